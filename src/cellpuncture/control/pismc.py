@@ -1,0 +1,118 @@
+"""Sliding-mode control with a PI-type reaching law (PISMC), (4.10)-(4.16), and FF + PISMC.
+
+The model (4.1) divided by ``ke d``::
+
+    Mb x'' + Cb x' + x/d = u - h/d + f_d/(ke d),   Mb = M/(ke d), Cb = C/(ke d)
+
+With ``e = xd - x``, ``s = e' + Lambda e``, ``xr' = xd' + Lambda e``::
+
+    tau   = tau_m + Kp s + Ki int(s) + Kr sat(s / phi)
+    tau_m = Mb0 xr'' + Cb0 xr' + x / d0
+
+``sat`` replaces the ``sgn`` of the proof (boundary layer ``phi`` [m/s]), as
+the book does to remove chattering.  FF + PISMC adds the feedforward's
+hysteresis compensation ``hh/d0``; it does not add ``u_d`` as well, because
+``tau_m`` already contains the inverse linear dynamics that ``u_d`` provides
+(adding both would count the linear model twice).
+"""
+
+from __future__ import annotations
+
+import numba as nb
+import numpy as np
+
+from ..plant.catalogue import PlantConfig
+from .base import (N_MODEL, Controller, clamp, hysteresis_observer, inverse_model_voltage,
+                   model_array, velocity_estimate)
+from .feedforward import FF_STATE, ff_initial
+from .gains import PISMCGains
+
+# gains at p[N_MODEL:]: Lambda [1/s], Kp [V s/m], Ki [V/m], Kr [V], phi [m/s]
+# state: [S, y_prev, v_est]
+
+
+@nb.njit(cache=True, nogil=True)
+def pismc_core(p, s, i, y, xd, vd, ad, dt, bias, sig, j):
+    """PISMC plus ``bias`` [V]; state slots ``s[i:i+3]``; signals ``sig[j:j+3]`` = s, tau_m, tau_fb."""
+    lam = p[N_MODEL]
+    kp = p[N_MODEL + 1]
+    ki = p[N_MODEL + 2]
+    kr = p[N_MODEL + 3]
+    phi = p[N_MODEL + 4]
+    kd_ = p[2] * p[3]
+    mb = p[0] / kd_
+    cb = p[1] / kd_
+    v = velocity_estimate(p, s, i + 1, y, dt)
+    e = xd - y
+    de = vd - v
+    sl = de + lam * e
+    tau_m = mb * (ad + lam * de) + cb * (vd + lam * e) + y / p[3]
+    sat = sl / phi
+    if sat > 1.0:
+        sat = 1.0
+    elif sat < -1.0:
+        sat = -1.0
+    i_new = s[i] + sl * dt
+    fb = kp * sl + ki * i_new + kr * sat
+    u = bias + tau_m + fb
+    if (u > p[8] and sl > 0.0) or (u < p[7] and sl < 0.0):
+        fb = kp * sl + ki * s[i] + kr * sat
+        u = bias + tau_m + fb
+    else:
+        s[i] = i_new
+    sig[j] = sl
+    sig[j + 1] = tau_m
+    sig[j + 2] = fb
+    return clamp(u, p[7], p[8])
+
+
+@nb.njit(cache=True, nogil=True)
+def pismc_kernel(p, s, y, xd, vd, ad, dt, sig):
+    """PISMC feedback (``pismc``)."""
+    return pismc_core(p, s, 0, y, xd, vd, ad, dt, 0.0, sig, 0)
+
+
+@nb.njit(cache=True, nogil=True)
+def ff_pismc_kernel(p, s, y, xd, vd, ad, dt, sig):
+    """FF + PISMC (``ff-pismc``): PISMC plus the observer's hysteresis compensation hh/d0."""
+    comp = hysteresis_observer(p, s, 3, inverse_model_voltage(p, xd, vd, ad)) / p[3]
+    sig[3] = comp
+    return pismc_core(p, s, 0, y, xd, vd, ad, dt, comp, sig, 0)
+
+
+def _tau_m0(p, x0, ref0):
+    kd_ = p[2] * p[3]
+    return (p[0] * ref0[2] + p[1] * ref0[1]) / kd_ + x0 / p[3]
+
+
+def _pismc_init(p, x0, u0, ref0):
+    ki = p[N_MODEL + 2]
+    return np.array([(u0 - _tau_m0(p, x0, ref0)) / ki if ki > 0 else 0.0, x0, ref0[1]])
+
+
+def _ff_pismc_init(p, x0, u0, ref0):
+    ffs, u_ff0 = ff_initial(p, *ref0)
+    comp0 = u_ff0 - float(inverse_model_voltage(p, *ref0))
+    ki = p[N_MODEL + 2]
+    s0 = (u0 - comp0 - _tau_m0(p, x0, ref0)) / ki if ki > 0 else 0.0
+    return np.concatenate([[s0, x0, ref0[1]], ffs])
+
+
+def _params(model: PlantConfig, g: PISMCGains) -> np.ndarray:
+    return np.concatenate([model_array(model, velocity_filter_s=g.velocity_filter_s),
+                           [g.lam, g.kp, g.ki, g.kr, g.phi]])
+
+
+_SIG = ("s", "tau_m", "tau_fb")
+_UNITS = ("m/s", "V", "V")
+
+
+def make_pismc(model: PlantConfig, gains: PISMCGains) -> Controller:
+    """Build PISMC feedback on a nominal model."""
+    return Controller("pismc", pismc_kernel, _params(model, gains), 3, _SIG, _UNITS, _pismc_init)
+
+
+def make_ff_pismc(model: PlantConfig, gains: PISMCGains) -> Controller:
+    """Build FF + PISMC on a nominal model."""
+    return Controller("ff-pismc", ff_pismc_kernel, _params(model, gains), 3 + FF_STATE,
+                      _SIG + ("u_hyst",), _UNITS + ("V",), _ff_pismc_init)

@@ -1,0 +1,1 @@
+"""Core shapes shared by every layer: errors, units and configuration loading."""

@@ -1,0 +1,26 @@
+"""Errors raised for bad input: one line, naming the field, the value and the valid range."""
+
+from __future__ import annotations
+
+
+class CellpunctureError(ValueError):
+    """Base class of every user-facing error; its message is one line."""
+
+
+class ConfigError(CellpunctureError):
+    """A configuration value (TOML key, CLI option, CSV content) is invalid."""
+
+
+def out_of_range(field: str, value: object, valid: str) -> ConfigError:
+    """Build the standard one-line message for an out-of-range value.
+
+    Parameters
+    ----------
+    field : str
+        Name of the offending field, e.g. ``"[plant] mass_kg"``.
+    value : object
+        The value received.
+    valid : str
+        Human-readable valid range, e.g. ``"0 < value <= 10"``.
+    """
+    return ConfigError(f"{field} = {value!r} is out of range (valid: {valid})")

@@ -1,0 +1,1 @@
+"""Pure physics models: the piezo stage with Bouc-Wen hysteresis, amplifier, sensors, catalogue."""

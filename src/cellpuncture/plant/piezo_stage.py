@@ -1,0 +1,252 @@
+"""The piezo-actuated mechanism of ch. 3: second-order linear part plus Bouc-Wen hysteresis.
+
+Model (EQUATIONS.md, ch. 3)::
+
+    M x'' + C x' + ke x = ke (d u - h) + f_d                 (3.1)
+    h' = xi1 d u' - xi2 |u'| h - xi3 u' |h|                  (3.2)
+
+``x`` output displacement [m], ``u`` piezo voltage [V], ``h`` hysteresis [m],
+``f_d`` lumped disturbance force [N].
+
+Discretisation used by the engine: the voltage is held over a step (the DAC
+is a zero-order hold), so ``u'`` is a train of impulses at the sample
+instants.  The Bouc-Wen state is therefore updated *event-wise*: at each
+voltage jump ``du`` we integrate ``dh/du`` exactly (it is linear in ``h`` on
+each sign segment), and the linear part is then advanced over the step with
+its exact zero-order-hold matrices.  This is exact for a held input and
+unconditionally stable for both catalogue entries (the printed one has a pole
+near -7e4 rad/s, the lightly damped one resonates near 105 Hz).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, asdict
+
+import numba as nb
+import numpy as np
+from scipy.linalg import expm
+
+
+@dataclass(frozen=True)
+class PiezoStageParams:
+    """Identified parameters of the mechanism.
+
+    Attributes
+    ----------
+    mass_kg : float
+        Moving mass M [kg].
+    damping_ns_per_m : float
+        Viscous damping C [N s/m].
+    stiffness_n_per_m : float
+        Stiffness ke [N/m].
+    d_m_per_v : float
+        Piezo gain d [m/V].
+    xi1 : float
+        Bouc-Wen shape parameter [1].
+    xi2 : float
+        Bouc-Wen parameter [1/V].
+    xi3 : float
+        Bouc-Wen parameter [1/V].
+    """
+
+    mass_kg: float
+    damping_ns_per_m: float
+    stiffness_n_per_m: float
+    d_m_per_v: float
+    xi1: float
+    xi2: float
+    xi3: float
+
+    def as_array(self) -> np.ndarray:
+        """Parameters as ``[M, C, ke, d, xi1, xi2, xi3]`` (SI), for compiled kernels."""
+        return np.array(
+            [self.mass_kg, self.damping_ns_per_m, self.stiffness_n_per_m,
+             self.d_m_per_v, self.xi1, self.xi2, self.xi3], dtype=np.float64)
+
+    def to_dict(self) -> dict:
+        """Plain dictionary of the fields (SI)."""
+        return asdict(self)
+
+    @property
+    def natural_frequency_hz(self) -> float:
+        """Undamped natural frequency sqrt(ke/M)/(2 pi) [Hz]."""
+        return float(np.sqrt(self.stiffness_n_per_m / self.mass_kg) / (2 * np.pi))
+
+    @property
+    def damping_ratio(self) -> float:
+        """Damping ratio C / (2 sqrt(ke M)) [1]."""
+        return float(self.damping_ns_per_m / (2 * np.sqrt(self.stiffness_n_per_m * self.mass_kg)))
+
+    @property
+    def hysteresis_bound_m(self) -> float:
+        """Asymptotic |h| under a monotone voltage, xi1 d / (xi2 + xi3) [m]."""
+        return self.xi1 * self.d_m_per_v / (self.xi2 + self.xi3)
+
+
+def zoh_matrices(params: PiezoStageParams, dt: float) -> tuple[np.ndarray, np.ndarray]:
+    """Exact zero-order-hold discretisation of the linear part.
+
+    Parameters
+    ----------
+    params : PiezoStageParams
+        Mechanism parameters.
+    dt : float
+        Step [s].
+
+    Returns
+    -------
+    phi : ndarray, shape (2, 2)
+        State transition of ``[x, x']`` over one step.
+    gamma : ndarray, shape (2,)
+        Response of ``[x, x']`` to a unit force [N] held over one step.
+    """
+    m, c, k = params.mass_kg, params.damping_ns_per_m, params.stiffness_n_per_m
+    a = np.zeros((3, 3))
+    a[0, 1] = 1.0
+    a[1, 0] = -k / m
+    a[1, 1] = -c / m
+    a[1, 2] = 1.0 / m
+    e = expm(a * dt)
+    return np.ascontiguousarray(e[:2, :2]), np.ascontiguousarray(e[:2, 2])
+
+
+@nb.njit(cache=True, nogil=True)
+def bouc_wen_jump(h: float, du: float, d: float, xi1: float, xi2: float, xi3: float) -> float:
+    """Exact Bouc-Wen update for a voltage jump ``du`` [V] (event-wise integration of dh/du).
+
+    On each segment of constant sign of ``du`` and ``h``,
+    ``dh/dr = a - k h`` with ``r = |u - u0|``, ``a = sign(du) xi1 d`` and
+    ``k = xi2 + sign(du) xi3 sign(h)``, which has a closed-form solution; a
+    zero crossing of ``h`` splits the jump in two segments.
+
+    Returns
+    -------
+    float
+        Hysteresis after the jump [m].
+    """
+    if du == 0.0:
+        return h
+    sig = 1.0 if du > 0.0 else -1.0
+    r = abs(du)
+    a = sig * xi1 * d
+    for _ in range(3):
+        if r <= 0.0:
+            break
+        sh = sig if h == 0.0 else (1.0 if h > 0.0 else -1.0)
+        k = xi2 + sig * xi3 * sh
+        if abs(k) < 1e-15:
+            hn = h + a * r
+            r = 0.0
+        else:
+            hinf = a / k
+            hn = hinf + (h - hinf) * np.exp(-k * r)
+            r_used = r
+            if h != 0.0 and hn * h < 0.0:
+                # h crosses zero inside the jump: stop there, continue with the other sign
+                r0 = -np.log(hinf / (hinf - h)) / k
+                if r0 < 0.0:
+                    r0 = 0.0
+                if r0 > r:
+                    r0 = r
+                hn = 0.0
+                r_used = r0
+            r -= r_used
+        h = hn
+    return h
+
+
+@nb.njit(cache=True, nogil=True)
+def plant_step(xs: np.ndarray, u: float, f_d: float, phi: np.ndarray, gamma: np.ndarray,
+               p: np.ndarray) -> None:
+    """Advance the plant one held step, in place.
+
+    Parameters
+    ----------
+    xs : ndarray, shape (4,)
+        ``[x (m), x' (m/s), h (m), u_last (V)]``; ``u_last`` is the voltage held
+        over the previous step (needed for the event-wise hysteresis update).
+    u : float
+        Voltage applied to the piezo over this step [V].
+    f_d : float
+        Lumped disturbance force held over this step [N].
+    phi, gamma : ndarray
+        From :func:`zoh_matrices`.
+    p : ndarray, shape (7,)
+        ``[M, C, ke, d, xi1, xi2, xi3]``.
+    """
+    ke = p[2]
+    d = p[3]
+    h = bouc_wen_jump(xs[2], u - xs[3], d, p[4], p[5], p[6])
+    w = ke * (d * u - h) + f_d
+    x0 = xs[0]
+    v0 = xs[1]
+    xs[0] = phi[0, 0] * x0 + phi[0, 1] * v0 + gamma[0] * w
+    xs[1] = phi[1, 0] * x0 + phi[1, 1] * v0 + gamma[1] * w
+    xs[2] = h
+    xs[3] = u
+
+
+def derivatives(state: np.ndarray, u: float, u_dot: float, f_d: float,
+                params: PiezoStageParams) -> np.ndarray:
+    """Continuous-time right-hand side of (3.1)-(3.2), for reference integrations.
+
+    Parameters
+    ----------
+    state : ndarray, shape (3,)
+        ``[x (m), x' (m/s), h (m)]``.
+    u, u_dot : float
+        Voltage [V] and its rate [V/s].
+    f_d : float
+        Disturbance force [N].
+    params : PiezoStageParams
+        Mechanism parameters.
+
+    Returns
+    -------
+    ndarray, shape (3,)
+        ``[x', x'', h']``.
+    """
+    x, v, h = state
+    m, c, k, d = params.mass_kg, params.damping_ns_per_m, params.stiffness_n_per_m, params.d_m_per_v
+    acc = (k * (d * u - h) + f_d - c * v - k * x) / m
+    h_dot = params.xi1 * d * u_dot - params.xi2 * abs(u_dot) * h - params.xi3 * u_dot * abs(h)
+    return np.array([v, acc, h_dot])
+
+
+def rest_state(params: PiezoStageParams, x0: float) -> tuple[float, float]:
+    """Voltage and hysteresis of the stage brought to rest at ``x0`` by a slow ramp from 0 V.
+
+    The ramp follows the virgin Bouc-Wen curve ``h(u) = bouc_wen_jump(0, u)``,
+    so ``x0 = d u0 - h(u0)``; ``u0`` is found by bisection (the curve is monotone
+    because ``dh/du < d``).
+
+    Parameters
+    ----------
+    params : PiezoStageParams
+        Mechanism parameters.
+    x0 : float
+        Rest displacement [m], ``>= 0``.
+
+    Returns
+    -------
+    u0, h0 : float
+        Held voltage [V] and hysteresis state [m].
+    """
+    if x0 <= 0.0:
+        return 0.0, 0.0
+    d = params.d_m_per_v
+
+    def f(u: float) -> float:
+        return d * u - bouc_wen_jump(0.0, u, d, params.xi1, params.xi2, params.xi3) - x0
+
+    lo, hi = 0.0, x0 / d
+    while f(hi) < 0.0:
+        hi *= 2.0
+    for _ in range(80):
+        mid = 0.5 * (lo + hi)
+        if f(mid) < 0.0:
+            lo = mid
+        else:
+            hi = mid
+    u0 = 0.5 * (lo + hi)
+    return u0, bouc_wen_jump(0.0, u0, d, params.xi1, params.xi2, params.xi3)

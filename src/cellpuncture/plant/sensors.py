@@ -1,0 +1,62 @@
+"""Measurement models: the laser displacement sensor (resolution, noise, range, delay)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, asdict
+
+import numba as nb
+import numpy as np
+
+
+@dataclass(frozen=True)
+class DisplacementSensorParams:
+    """Laser displacement sensor (book: Keyence LK-H020).
+
+    Attributes
+    ----------
+    resolution_m : float
+        Quantisation step [m]; 0 for an ideal sensor (book's sensor: 0.02 um).
+    noise_m : float
+        Standard deviation of additive white noise [m].
+    range_m : float
+        Measuring range is +/- this [m] (book's sensor: 3 mm); readings saturate.
+    delay_samples : int
+        Whole samples of transport delay (I/O delay) between the plant and the controller.
+    """
+
+    resolution_m: float = 0.0
+    noise_m: float = 0.0
+    range_m: float = 3e-3
+    delay_samples: int = 0
+
+    def as_array(self) -> np.ndarray:
+        """``[resolution, noise, range, delay]`` for the compiled kernel."""
+        return np.array([self.resolution_m, self.noise_m, self.range_m,
+                         float(self.delay_samples)], dtype=np.float64)
+
+    def to_dict(self) -> dict:
+        """Plain dictionary of the fields (SI)."""
+        return asdict(self)
+
+
+@nb.njit(cache=True, nogil=True)
+def sensor_reading(x: float, noise_sample: float, s: np.ndarray) -> float:
+    """Instantaneous reading of the sensor for true displacement ``x`` [m].
+
+    Parameters
+    ----------
+    x : float
+        True displacement [m].
+    noise_sample : float
+        A standard-normal draw for this sample (scaled here by ``noise_m``).
+    s : ndarray, shape (4,)
+        From :meth:`DisplacementSensorParams.as_array`.
+    """
+    y = x + s[1] * noise_sample
+    if s[0] > 0.0:
+        y = np.round(y / s[0]) * s[0]
+    if y > s[2]:
+        y = s[2]
+    elif y < -s[2]:
+        y = -s[2]
+    return y

@@ -1,0 +1,1 @@
+"""Simulation: the one fixed-step closed loop, references, disturbances, metrics, batch runs."""

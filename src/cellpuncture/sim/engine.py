@@ -1,0 +1,264 @@
+"""The one fixed-step, sample-and-hold closed loop, compiled.
+
+Per step ``k`` (instant ``t_k = k dt``)::
+
+    y_k   = sensor(x_k) delayed by whole samples
+    u_cmd = controller(y_k, xd_k, vd_k, ad_k)
+    u_k   = amplifier(u_cmd)                     (DAC, slew, limits)
+    plant held over [t_k, t_k+1) with u_k + disturbance voltage and force
+
+The whole loop runs inside one ``numba`` function (specialised per controller
+kernel); Python only prepares arrays and, when recording, hands over chunks.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from typing import Callable
+
+import numba as nb
+import numpy as np
+
+from .. import __version__
+from ..control.base import Controller
+from ..core.errors import ConfigError
+from ..core.results import Run
+from ..plant.amplifier import amplifier_output
+from ..plant.catalogue import PlantConfig
+from ..plant.piezo_stage import plant_step, rest_state, zoh_matrices
+from ..plant.sensors import sensor_reading
+from .references import Reference, check_within_stroke
+
+
+@nb.njit(cache=True, nogil=True)
+def closed_loop(kernel, cp, cs, xs, amp_last, phi, gamma, pp, amp, sen, dbuf, dpos,
+                xd, vd, ad, du, fd, noise, dt, lx, ly, lu, lh, lsig):
+    """Run ``xd.size`` steps of the closed loop in place; return the number completed.
+
+    Parameters
+    ----------
+    kernel : numba dispatcher
+        Controller step ``kernel(p, s, y, xd, vd, ad, dt, sig) -> u``.
+    cp, cs : ndarray
+        Controller parameters and state (state mutated).
+    xs : ndarray, shape (4,)
+        Plant state ``[x, x', h, u_piezo_last]`` (mutated).
+    amp_last : ndarray, shape (1,)
+        Amplifier output of the previous step [V] (mutated).
+    phi, gamma, pp : ndarray
+        Plant ZOH matrices and parameters.
+    amp, sen : ndarray
+        Amplifier and sensor parameter vectors.
+    dbuf : ndarray
+        Ring buffer of sensor readings, length ``delay + 1`` (mutated).
+    dpos : ndarray of int64, shape (1,)
+        Write position in ``dbuf`` (mutated).
+    xd, vd, ad : ndarray, shape (n,)
+        Reference samples [m, m/s, m/s^2].
+    du, fd : ndarray, shape (n,)
+        Disturbance voltage [V] and force [N].
+    noise : ndarray, shape (n,)
+        Standard-normal draws for the sensor.
+    dt : float
+        Step [s].
+    lx, ly, lu, lh : ndarray, shape (n,)
+        Logs of true x, measured y, applied u, hysteresis h.
+    lsig : ndarray, shape (n, nsig)
+        Log of the controller's internal signals.
+    """
+    n = xd.size
+    nb_ = dbuf.size
+    sig = np.zeros(lsig.shape[1])
+    for k in range(n):
+        x = xs[0]
+        if not np.isfinite(x):
+            return k
+        p = dpos[0]
+        dbuf[p] = sensor_reading(x, noise[k], sen)
+        p += 1
+        if p == nb_:
+            p = 0
+        dpos[0] = p
+        y = dbuf[p]  # oldest entry = reading of `delay` samples ago
+        u_cmd = kernel(cp, cs, y, xd[k], vd[k], ad[k], dt, sig)
+        u = amplifier_output(u_cmd, amp_last[0], amp, dt)
+        amp_last[0] = u
+        lx[k] = x
+        ly[k] = y
+        lu[k] = u
+        lh[k] = xs[2]
+        for j in range(sig.size):
+            lsig[k, j] = sig[j]
+        plant_step(xs, u + du[k], fd[k], phi, gamma, pp)
+    return n
+
+
+@dataclass
+class Simulation:
+    """A prepared closed loop: plant, controller, reference and disturbance on a time grid.
+
+    Build with :func:`prepare`; advance with :meth:`advance` (in chunks, for
+    recording) or run to the end with :meth:`run`.
+    """
+
+    controller: Controller
+    plant: PlantConfig
+    reference: Reference
+    dt: float
+    t: np.ndarray
+    xd: np.ndarray
+    vd: np.ndarray
+    ad: np.ndarray
+    du: np.ndarray
+    fd: np.ndarray
+    noise: np.ndarray
+    config: dict
+    _state: dict
+    _logs: dict
+    k: int = 0
+    completed: bool = True
+    wall_s: float = 0.0
+
+    @property
+    def n(self) -> int:
+        """Total number of steps."""
+        return int(self.t.size)
+
+    @property
+    def signal_names(self) -> tuple[str, ...]:
+        """Names of all logged signals, in record order."""
+        return ("xd", "x", "y", "u", "h") + self.controller.signal_names
+
+    @property
+    def signal_units(self) -> tuple[str, ...]:
+        """Units of :attr:`signal_names`."""
+        return ("m", "m", "m", "V", "m") + self.controller.signal_units
+
+    def advance(self, steps: int) -> dict[str, np.ndarray]:
+        """Run up to ``steps`` more steps; return the new samples of every signal."""
+        a, b = self.k, min(self.k + steps, self.n)
+        st, lg = self._state, self._logs
+        t0 = time.perf_counter()
+        done = closed_loop(self.controller.kernel, self.controller.params, st["cs"], st["xs"],
+                           st["amp_last"], st["phi"], st["gamma"], st["pp"], st["amp"], st["sen"],
+                           st["dbuf"], st["dpos"], self.xd[a:b], self.vd[a:b], self.ad[a:b],
+                           self.du[a:b], self.fd[a:b], self.noise[a:b], self.dt,
+                           lg["x"][a:b], lg["y"][a:b], lg["u"][a:b], lg["h"][a:b], lg["sig"][a:b])
+        self.wall_s += time.perf_counter() - t0
+        self.k = a + done
+        if done < b - a:
+            self.completed = False
+            self.k = self.n  # stop: nothing more will run
+        return self._chunk(a, a + done)
+
+    def _chunk(self, a: int, b: int) -> dict[str, np.ndarray]:
+        lg = self._logs
+        out = {"t": self.t[a:b], "xd": self.xd[a:b], "x": lg["x"][a:b], "y": lg["y"][a:b],
+               "u": lg["u"][a:b], "h": lg["h"][a:b]}
+        for j, name in enumerate(self.controller.signal_names):
+            out[name] = lg["sig"][a:b, j]
+        return out
+
+    @property
+    def finished(self) -> bool:
+        """Whether every step has run (or the run stopped early)."""
+        return self.k >= self.n
+
+    def result(self) -> Run:
+        """The :class:`~cellpuncture.core.results.Run` of the steps run so far."""
+        end = self.k if self.completed else int(np.count_nonzero(np.isfinite(self._logs["x"][: self.k])))
+        ch = self._chunk(0, end)
+        t = ch.pop("t")
+        return Run(t=t, signals=ch, units=dict(zip(self.signal_names, self.signal_units)),
+                   config=self.config, wall_s=self.wall_s, completed=self.completed)
+
+    def run(self, *, chunk_steps: int | None = None, on_chunk: Callable | None = None) -> Run:
+        """Run to the end; ``on_chunk(samples)`` is called after each chunk (e.g. a recorder)."""
+        step = chunk_steps or self.n
+        while not self.finished:
+            ch = self.advance(step)
+            if on_chunk is not None:
+                on_chunk(ch)
+        return self.result()
+
+
+def prepare(controller: Controller, reference: Reference, plant: PlantConfig, *, dt: float = 1e-4,
+            duration_s: float | None = None, disturbance=None, seed: int = 0,
+            model: PlantConfig | None = None) -> Simulation:
+    """Set up a closed loop.
+
+    The stage starts at rest at the reference's first point, reached by a slow
+    ramp from 0 V (see :func:`~cellpuncture.plant.piezo_stage.rest_state`), and
+    the controller starts bumplessly from the voltage that holds it there.
+
+    Parameters
+    ----------
+    controller : Controller
+        A registered controller, built on its nominal model.
+    reference : Reference
+        The trajectory; it must stay within the stroke ``[0, d v_max]``.
+    plant : PlantConfig
+        The true plant.
+    dt : float
+        Step [s], in (0, 0.1].
+    duration_s : float, optional
+        Length [s]; defaults to the reference's own.
+    disturbance : optional
+        An object with ``voltage(t)`` [V] and ``force(t)`` [N], or None.
+    seed : int
+        Seed of the sensor noise.
+    model : PlantConfig, optional
+        The controller's nominal model (recorded in the configuration only).
+
+    Raises
+    ------
+    ConfigError
+        For a non-positive step or duration, or a reference beyond the stroke.
+    """
+    if not (0 < dt <= 0.1):
+        raise ConfigError(f"dt = {dt!r} s is out of range (valid: 0 < dt <= 0.1 s)")
+    duration = reference.duration_s if duration_s is None else duration_s
+    if not (0 < duration <= 1e5):
+        raise ConfigError(f"duration = {duration!r} s is out of range (valid: 0 < duration <= 1e5 s)")
+    n = int(round(duration / dt)) + 1
+    t = np.arange(n) * dt
+    xd, vd, ad = (np.ascontiguousarray(a, dtype=np.float64) for a in reference.sample(t))
+    check_within_stroke(reference, t, xd, plant.stroke_m)
+    du = np.zeros(n) if disturbance is None else np.ascontiguousarray(disturbance.voltage(t), float)
+    fd = np.zeros(n) if disturbance is None else np.ascontiguousarray(disturbance.force(t), float)
+    rng = np.random.default_rng(seed)
+    noise = rng.standard_normal(n) if plant.sensor.noise_m > 0 else np.zeros(n)
+
+    u0, h0 = rest_state(plant.stage, float(xd[0]))
+    x0 = float(xd[0])
+    phi, gamma = zoh_matrices(plant.stage, dt)
+    delay = plant.sensor.delay_samples
+    sen = plant.sensor.as_array()
+    y0 = float(sensor_reading(x0, 0.0, sen))
+    cs = controller.initial_state(y0, u0, (float(xd[0]), float(vd[0]), float(ad[0])))
+    state = {
+        "cs": cs, "xs": np.array([x0, 0.0, h0, u0]), "amp_last": np.array([u0]),
+        "phi": phi, "gamma": gamma, "pp": plant.stage.as_array(),
+        "amp": plant.amplifier.as_array(), "sen": sen,
+        "dbuf": np.full(delay + 1, y0), "dpos": np.zeros(1, dtype=np.int64),
+    }
+    nsig = max(len(controller.signal_names), 1)
+    logs = {"x": np.full(n, np.nan), "y": np.full(n, np.nan), "u": np.full(n, np.nan),
+            "h": np.full(n, np.nan), "sig": np.full((n, nsig), np.nan)}
+    config = {
+        "package": "cellpuncture", "version": __version__, "seed": seed, "dt_s": dt,
+        "duration_s": duration, "steps": n, "controller": controller.name,
+        "controller_params": controller.params.tolist(),
+        "plant": plant.to_dict(), "model": (model.to_dict() if model is not None else None),
+        "reference": reference.to_dict(),
+        "disturbance": (disturbance.to_dict() if disturbance is not None else None),
+        "initial": {"x0_m": x0, "u0_v": u0, "h0_m": h0},
+    }
+    return Simulation(controller, plant, reference, dt, t, xd, vd, ad, du, fd, noise, config,
+                      state, logs)
+
+
+def simulate(controller: Controller, reference: Reference, plant: PlantConfig, **options) -> Run:
+    """Prepare and run a closed loop to the end (keyword options as :func:`prepare`)."""
+    return prepare(controller, reference, plant, **options).run()
