@@ -31,7 +31,11 @@ from ..plant.sensors import sensor_reading
 from .references import Reference, check_within_stroke
 
 
-@nb.njit(cache=True, nogil=True)
+# Not cached on disk: numba's cache cannot key a function that takes another
+# compiled function as an argument (each process would add a new cache file),
+# so the loop is compiled once per controller kernel per process (~0.4 s) and
+# :meth:`Simulation.advance` keeps that compile out of the timed wall time.
+@nb.njit(nogil=True)
 def closed_loop(kernel, cp, cs, xs, amp_last, phi, gamma, pp, amp, sen, dbuf, dpos,
                 xd, vd, ad, du, fd, noise, dt, lx, ly, lu, lh, lsig):
     """Run ``xd.size`` steps of the closed loop in place; return the number completed.
@@ -139,6 +143,8 @@ class Simulation:
         """Run up to ``steps`` more steps; return the new samples of every signal."""
         a, b = self.k, min(self.k + steps, self.n)
         st, lg = self._state, self._logs
+        if a == 0:
+            self._compile()
         t0 = time.perf_counter()
         done = closed_loop(self.controller.kernel, self.controller.params, st["cs"], st["xs"],
                            st["amp_last"], st["phi"], st["gamma"], st["pp"], st["amp"], st["sen"],
@@ -151,6 +157,15 @@ class Simulation:
             self.completed = False
             self.k = self.n  # stop: nothing more will run
         return self._chunk(a, a + done)
+
+    def _compile(self) -> None:
+        """Compile the loop for this controller kernel (a zero-step call), outside the timing."""
+        st, lg = self._state, self._logs
+        e = self.xd[:0]
+        closed_loop(self.controller.kernel, self.controller.params, st["cs"], st["xs"], st["amp_last"],
+                    st["phi"], st["gamma"], st["pp"], st["amp"], st["sen"], st["dbuf"], st["dpos"],
+                    e, e, e, e, e, e, self.dt, lg["x"][:0], lg["y"][:0], lg["u"][:0], lg["h"][:0],
+                    lg["sig"][:0])
 
     def _chunk(self, a: int, b: int) -> dict[str, np.ndarray]:
         lg = self._logs

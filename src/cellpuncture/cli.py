@@ -1,0 +1,155 @@
+"""Command-line interface: parse, call the library, print (rich tables or one JSON object)."""
+
+from __future__ import annotations
+
+import json
+import sys
+from typing import Optional
+
+import typer
+from typer.exceptions import Abort, Exit, TyperException
+from rich.console import Console
+from rich.table import Table
+
+from .core.errors import CellpunctureError
+from .plant.catalogue import DEFAULT_PLANT
+
+app = typer.Typer(add_completion=False, no_args_is_help=True, pretty_exceptions_enable=False,
+                  help="Autonomous positioning of a piezo-actuated cell puncture mechanism.")
+reproduce_app = typer.Typer(no_args_is_help=True, help="Reproduce the book's tables, ours beside the book's.")
+app.add_typer(reproduce_app, name="reproduce")
+
+console = Console()
+
+
+def _print_json(obj: dict) -> None:
+    sys.stdout.write(json.dumps(obj) + "\n")
+
+
+@app.command("controllers")
+def controllers_cmd(as_json: bool = typer.Option(False, "--json", help="Print one JSON object.")) -> None:
+    """List the registered controllers."""
+    from .control import available_controllers
+
+    ctrls = available_controllers()
+    if as_json:
+        _print_json({"controllers": ctrls})
+        return
+    t = Table("name", "description")
+    for k, v in ctrls.items():
+        t.add_row(k, v)
+    console.print(t)
+
+
+@app.command("track")
+def track_cmd(
+    controller: str = typer.Option(..., "--controller", help="Registered controller name."),
+    reference: str = typer.Option(..., "--reference", help="sine | chirp | triangle | ramp-hold | PATH.csv"),
+    duration: Optional[float] = typer.Option(None, "--duration", help="Length [s] (default: the reference's)."),
+    dt: float = typer.Option(1e-4, "--dt", help="Step [s]."),
+    plant: str = typer.Option(DEFAULT_PLANT, "--plant", help="True plant: catalogue name or TOML file."),
+    model: str = typer.Option(DEFAULT_PLANT, "--model", help="Nominal model: catalogue name or TOML file."),
+    disturbance: Optional[str] = typer.Option(None, "--disturbance", help="none | shock"),
+    noise_um: Optional[float] = typer.Option(None, "--noise-um", help="Sensor noise std [um]."),
+    seed: int = typer.Option(0, "--seed", help="Seed of every random draw."),
+    out: Optional[str] = typer.Option(None, "--out", help="Directory for run.h5 and run.png."),
+    as_json: bool = typer.Option(False, "--json", help="Print one JSON object."),
+) -> None:
+    """Track a reference with a controller on the simulator; print RMSE, max error, theta, max |u|."""
+    from .experiments.track import track
+
+    res = track(controller, reference, plant=plant, model=model, dt=dt, duration_s=duration,
+                disturbance=disturbance, noise_um=noise_um, seed=seed, out=out)
+    s = res.summary()
+    if as_json:
+        _print_json(s)
+        return
+    t = Table(title=f"{s['controller']} tracking {s['reference']}")
+    t.add_column("RMSE [um]", justify="right")
+    t.add_column("max error [um]", justify="right")
+    t.add_column("theta [%]", justify="right")
+    t.add_column("max |u| [V]", justify="right")
+    t.add_column("steps", justify="right")
+    t.add_column("sim wall [ms]", justify="right")
+    t.add_row(f"{s['rmse_um']:.4g}", f"{s['max_error_um']:.4g}", f"{s['nonlinearity_pct']:.3g}",
+              f"{s['u_max_v']:.1f}", str(s["steps"]), f"{s['sim_wall_s'] * 1e3:.1f}")
+    console.print(t)
+    if not s["completed"]:
+        console.print("[red]the run diverged and stopped early[/red]")
+    if res.record is not None:
+        console.print(f"record: {res.record}\nplot:   {res.plot}")
+
+
+@reproduce_app.command("table-4.1")
+def table_4_1_cmd(
+    plant: str = typer.Option(DEFAULT_PLANT, "--plant", help="Catalogue name or TOML file."),
+    as_json: bool = typer.Option(False, "--json", help="Print one JSON object."),
+) -> None:
+    """Table 4.1: FF, PID, PISMC, FF+PID, FF+PISMC on sine, chirp and triangle."""
+    from .reproduce import table_4_1
+
+    res = table_4_1.reproduce(plant=plant)
+    if as_json:
+        _print_json(res)
+        return
+    t = Table(title=f"Table 4.1 on {res['plant']} (ours / book)")
+    for col in ("reference", "controller", "RMSE [um]", "max error [um]", "theta [%]"):
+        t.add_column(col, justify="right" if "[" in col else "left")
+    for r in res["rows"]:
+        t.add_row(r["reference"], r["controller"],
+                  f"{r['rmse_um']:.4f} / {r['book_rmse_um']:.4f}",
+                  f"{r['max_error_um']:.3f} / {r['book_max_error_um']:.2f}",
+                  f"{r['nonlinearity_pct']:.3f} / {r['book_nonlinearity_pct']:.2f}")
+    console.print(t)
+    for ref in table_4_1.REFERENCES:
+        ok, ours, book = table_4_1.ranking_matches(res["rows"], ref)
+        console.print(f"{ref}: worst to best, ours {' > '.join(ours)}; book {' > '.join(book)}"
+                      f" -> FF worst and FF+PISMC best: {'yes' if ok else 'NO'}")
+    console.print("References are 10-100 um, about 0.75x the book's (stroke); see the README.")
+
+
+@reproduce_app.command("shock")
+def shock_cmd(
+    plant: str = typer.Option(DEFAULT_PLANT, "--plant", help="Catalogue name or TOML file."),
+    as_json: bool = typer.Option(False, "--json", help="Print one JSON object."),
+) -> None:
+    """Section 4.4.2: settling after a 60 V, 2 ms shock on the control input."""
+    from .reproduce import shock
+
+    res = shock.reproduce(plant=plant)
+    if as_json:
+        _print_json(res)
+        return
+    t = Table(title=f"Shock test on {res['plant']}")
+    for col in ("controller", "settling [ms] ours", "book [ms]", "peak error [um]", "final error [um]"):
+        t.add_column(col)
+    for r in res["rows"]:
+        ts = "never" if r["settling_ms"] is None else f"{r['settling_ms']:.1f}"
+        bk = "loses tracking" if r["book_settling_ms"] is None else f"{r['book_settling_ms']:.0f}"
+        t.add_row(r["controller"], ts, bk, f"{r['peak_error_um']:.2f}", f"{r['final_error_um']:.4f}")
+    console.print(t)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point: run the app; bad input prints one line on stderr and exits with 2."""
+    try:
+        app(args=argv, standalone_mode=False, prog_name="cellpuncture")
+    except CellpunctureError as exc:
+        sys.stderr.write(f"error: {exc}\n")
+        return 2
+    except Exit as exc:
+        return int(exc.exit_code or 0)
+    except (Abort, KeyboardInterrupt):
+        sys.stderr.write("error: aborted\n")
+        return 130
+    except TyperException as exc:
+        msg = " ".join(exc.format_message().split())
+        if not msg:  # no arguments: the help was printed
+            return 0
+        sys.stderr.write(f"error: {msg}\n")
+        return 2
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,1 @@
+"""Reports: book-versus-ours tables and plots."""
