@@ -9,6 +9,7 @@ from typing import Optional
 import typer
 from typer.exceptions import Abort, Exit, TyperException
 from rich.console import Console
+from rich.markup import escape
 from rich.table import Table
 
 from .core.errors import CellpunctureError
@@ -65,12 +66,12 @@ def track_cmd(
         _print_json(s)
         return
     t = Table(title=f"{s['controller']} tracking {s['reference']}")
-    t.add_column("RMSE [um]", justify="right")
-    t.add_column("max error [um]", justify="right")
-    t.add_column("theta [%]", justify="right")
-    t.add_column("max |u| [V]", justify="right")
+    t.add_column(escape("RMSE [um]"), justify="right")
+    t.add_column(escape("max error [um]"), justify="right")
+    t.add_column(escape("theta [%]"), justify="right")
+    t.add_column(escape("max |u| [V]"), justify="right")
     t.add_column("steps", justify="right")
-    t.add_column("sim wall [ms]", justify="right")
+    t.add_column(escape("sim wall [ms]"), justify="right")
     t.add_row(f"{s['rmse_um']:.4g}", f"{s['max_error_um']:.4g}", f"{s['nonlinearity_pct']:.3g}",
               f"{s['u_max_v']:.1f}", str(s["steps"]), f"{s['sim_wall_s'] * 1e3:.1f}")
     console.print(t)
@@ -94,7 +95,7 @@ def table_4_1_cmd(
         return
     t = Table(title=f"Table 4.1 on {res['plant']} (ours / book)")
     for col in ("reference", "controller", "RMSE [um]", "max error [um]", "theta [%]"):
-        t.add_column(col, justify="right" if "[" in col else "left")
+        t.add_column(escape(col), justify="right" if "[" in col else "left")
     for r in res["rows"]:
         t.add_row(r["reference"], r["controller"],
                   f"{r['rmse_um']:.4f} / {r['book_rmse_um']:.4f}",
@@ -122,7 +123,7 @@ def shock_cmd(
         return
     t = Table(title=f"Shock test on {res['plant']}")
     for col in ("controller", "settling [ms] ours", "book [ms]", "peak error [um]", "final error [um]"):
-        t.add_column(col)
+        t.add_column(escape(col))
     for r in res["rows"]:
         ts = "never" if r["settling_ms"] is None else f"{r['settling_ms']:.1f}"
         bk = "loses tracking" if r["book_settling_ms"] is None else f"{r['book_settling_ms']:.0f}"

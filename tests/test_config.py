@@ -1,0 +1,67 @@
+"""Plant/model TOML files: defaults, round trip, and one-line errors naming key, value and range."""
+
+import pytest
+
+from cellpuncture.core.config import plant_to_toml, resolve_plant
+from cellpuncture.core.errors import ConfigError
+
+
+def _toml(tmp_path, text, name="p.toml"):
+    p = tmp_path / name
+    p.write_text(text)
+    return str(p)
+
+
+def test_missing_keys_take_default_values(tmp_path, light):
+    cfg = resolve_plant(_toml(tmp_path, "[plant]\nmass_kg = 0.03\n[sensor]\nresolution_um = 0.02\n"))
+    assert cfg.stage.mass_kg == 0.03
+    assert cfg.stage.stiffness_n_per_m == light.stage.stiffness_n_per_m
+    assert cfg.sensor.resolution_m == pytest.approx(2e-8)
+    assert cfg.amplifier == light.amplifier
+
+
+def test_round_trip(tmp_path, printed):
+    text = plant_to_toml(printed)
+    cfg = resolve_plant(_toml(tmp_path, text))
+    assert cfg.stage == printed.stage and cfg.amplifier == printed.amplifier
+    assert cfg.sensor.delay_samples == printed.sensor.delay_samples
+
+
+def test_catalogue_names_resolve(printed):
+    assert resolve_plant("book-ch3").stage == printed.stage
+
+
+BAD_TOML = {
+    "unknown-key": ("[plant]\nmas_kg = 1\n", "unknown key 'mas_kg' in [plant]"),
+    "unknown-table": ("[plnt]\nmass_kg = 1\n", "unknown table [plnt]"),
+    "wrong-type": ('[plant]\nmass_kg = "heavy"\n', "mass_kg = 'heavy' has the wrong type"),
+    "bool": ("[plant]\nmass_kg = true\n", "wrong type"),
+    "negative-mass": ("[plant]\nmass_kg = -1.0\n", "mass_kg = -1.0 is out of range (valid: 0 < value <= 100"),
+    "zero-stiffness": ("[plant]\nstiffness_n_per_m = 0\n", "stiffness_n_per_m = 0 is out of range"),
+    "nan": ("[plant]\nd_m_per_v = nan\n", "d_m_per_v = nan is out of range"),
+    "huge-d": ("[plant]\nd_m_per_v = 1.0\n", "valid: 0 < value <= 0.001"),
+    "float-delay": ("[sensor]\ndelay_samples = 1.5\n", "delay_samples = 1.5 must be an integer"),
+    "negative-delay": ("[sensor]\ndelay_samples = -1\n", "delay_samples = -1 is out of range"),
+    "vmin-above-vmax": ("[amplifier]\nv_min = 130.0\n", "v_min = 130 must be below v_max = 120"),
+    "dac-bits": ("[amplifier]\ndac_bits = 64\n", "dac_bits = 64 is out of range"),
+    "syntax": ("[plant\nmass_kg = 1\n", "invalid TOML"),
+    "not-a-table": ("plant = 3\n", "plant must be a table"),
+    "negative-noise": ("[sensor]\nnoise_um = -0.1\n", "noise_um = -0.1 is out of range"),
+}
+
+
+@pytest.mark.parametrize("case", sorted(BAD_TOML))
+def test_bad_toml_one_line_error(tmp_path, case):
+    text, needle = BAD_TOML[case]
+    with pytest.raises(ConfigError) as ei:
+        resolve_plant(_toml(tmp_path, text))
+    msg = str(ei.value)
+    assert needle in msg, msg
+    assert "\n" not in msg
+
+
+def test_missing_file_and_unknown_name(tmp_path):
+    with pytest.raises(ConfigError, match="does not exist"):
+        resolve_plant(str(tmp_path / "nope.toml"))
+    with pytest.raises(ConfigError, match="not in the catalogue"):
+        resolve_plant("book-ch9")

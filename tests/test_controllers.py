@@ -1,0 +1,80 @@
+"""Controllers: the conformance contract, and closed-loop behaviour against closed forms."""
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from cellpuncture.control import available_controllers, make_controller
+from cellpuncture.control.conformance import check_controller
+from cellpuncture.control.gains import PID_DEFAULT, PISMC_DEFAULT, DESIGN_BANDWIDTH_HZ
+from cellpuncture.core.errors import ConfigError
+from cellpuncture.plant.catalogue import PlantConfig
+from cellpuncture.sim.engine import simulate
+from cellpuncture.sim.references import Sine, ramp_hold
+
+
+@pytest.mark.parametrize("name", sorted(available_controllers()))
+def test_every_registered_controller_conforms(name, light):
+    check_controller(make_controller(name, light))
+
+
+def test_unknown_controller():
+    with pytest.raises(ConfigError, match="valid: ff, pid"):
+        make_controller("lqr", None)
+
+
+def test_pid_gains_place_a_triple_pole(light):
+    s = light.stage
+    m, c, k, d = s.mass_kg, s.damping_ns_per_m, s.stiffness_n_per_m, s.d_m_per_v
+    g = PID_DEFAULT
+    poles = np.roots([m, c + k * d * g.kd, k * (1 + d * g.kp), k * d * g.ki])
+    assert np.allclose(poles, -2 * np.pi * DESIGN_BANDWIDTH_HZ, rtol=1e-3)
+    mb, cb = m / (k * d), c / (k * d)
+    sp = np.roots([mb, cb + PISMC_DEFAULT.kp, PISMC_DEFAULT.ki])
+    assert np.allclose(sp, -2 * np.pi * DESIGN_BANDWIDTH_HZ, rtol=1e-3)
+    assert PISMC_DEFAULT.kr >= s.xi1 / (s.xi2 + s.xi3)  # Kr >= |E| with E the hysteresis h/d
+
+
+def test_feedforward_is_exact_without_hysteresis(light):
+    """With xi = 0 the inverse model (4.4) is the exact inverse: only the ZOH lag remains."""
+    lin = PlantConfig("linear", replace(light.stage, xi1=0.0, xi2=0.0, xi3=0.0))
+    ref = Sine()
+    run = simulate(make_controller("ff", lin), ref, lin, dt=1e-4)
+    # a held input lags by half a step: error ~ |v| dt / 2 at most
+    vmax = ref.amplitude_m * 2 * np.pi * ref.frequency_hz
+    assert run.summary()["max_error_m"] < 1.5 * vmax * 1e-4, run.summary()
+
+
+def test_feedforward_error_is_hysteresis_sized(light):
+    """The book's observer runs on u_d, so FF keeps an error below the hysteresis bound."""
+    run = simulate(make_controller("ff", light), Sine(), light)
+    s = run.summary()
+    assert 0.2e-6 < s["max_error_m"] < light.stage.hysteresis_bound_m
+
+
+@pytest.mark.parametrize("name", ["pid", "pismc", "ff-pid", "ff-pismc"])
+def test_feedback_holds_a_ramp_hold_with_zero_steady_error(name, light):
+    run = simulate(make_controller(name, light), ramp_hold(), light)
+    e = run.error
+    assert abs(e[-1]) < 1e-10, e[-1]
+    assert run.completed
+
+
+@pytest.mark.parametrize("name", ["pid", "pismc", "ff-pid", "ff-pismc"])
+def test_feedback_rejects_model_mismatch(name, light):
+    """Nominal model 30 % off in mass, stiffness and d: still tracks, voltage in range."""
+    wrong = PlantConfig("wrong", replace(light.stage, mass_kg=light.stage.mass_kg * 1.3,
+                                         stiffness_n_per_m=light.stage.stiffness_n_per_m * 0.7,
+                                         d_m_per_v=light.stage.d_m_per_v * 1.3))
+    run = simulate(make_controller(name, wrong), Sine(), light, model=wrong)
+    s = run.summary()
+    assert s["rmse_m"] < 1e-6 and 0 <= run["u"].min() and run["u"].max() <= 120
+
+
+def test_voltage_never_leaves_the_amplifier_range(light):
+    """A reference at the top of the stroke saturates; the applied voltage stays in 0-120 V."""
+    ref = Sine(amplitude_m=55e-6, offset_m=60e-6)
+    for name in available_controllers():
+        run = simulate(make_controller(name, light), ref, light)
+        assert run["u"].min() >= 0.0 and run["u"].max() <= 120.0

@@ -1,0 +1,133 @@
+"""Engine: equivalence with the plant stepper, delays, determinism, batch, records."""
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from cellpuncture.control import make_controller
+from cellpuncture.core.errors import ConfigError
+from cellpuncture.plant.catalogue import PlantConfig
+from cellpuncture.plant.piezo_stage import plant_step, zoh_matrices
+from cellpuncture.plant.sensors import DisplacementSensorParams
+from cellpuncture.records import Recorder, read_record
+from cellpuncture.sim.batch import Job, run_batch
+from cellpuncture.sim.disturbances import Shock
+from cellpuncture.sim.engine import prepare, simulate
+from cellpuncture.sim.references import Sine, ramp_hold
+
+
+def test_logged_output_is_the_plant_driven_by_the_logged_voltage(light):
+    run = simulate(make_controller("ff-pismc", light), Sine(duration_s=0.3), light)
+    phi, gamma = zoh_matrices(light.stage, 1e-4)
+    ini = run.config["initial"]
+    xs = np.array([ini["x0_m"], 0.0, ini["h0_m"], ini["u0_v"]])
+    x = np.empty(run.steps)
+    for k in range(run.steps):
+        x[k] = xs[0]
+        plant_step(xs, run["u"][k], 0.0, phi, gamma, light.stage.as_array())
+    assert np.allclose(x, run["x"], atol=1e-15)
+
+
+def test_sensor_delay_is_whole_samples(light):
+    cfg = replace(light, sensor=DisplacementSensorParams(delay_samples=3))
+    run = simulate(make_controller("pid", cfg), Sine(duration_s=0.2), cfg)
+    assert np.array_equal(run["y"][3:], run["x"][:-3])
+
+
+def test_noise_is_seeded(light):
+    cfg = replace(light, sensor=DisplacementSensorParams(noise_m=1e-8))
+    a = simulate(make_controller("pid", cfg), Sine(duration_s=0.2), cfg, seed=4)
+    b = simulate(make_controller("pid", cfg), Sine(duration_s=0.2), cfg, seed=4)
+    c = simulate(make_controller("pid", cfg), Sine(duration_s=0.2), cfg, seed=5)
+    assert np.array_equal(a["y"], b["y"]) and not np.array_equal(a["y"], c["y"])
+    assert np.std(a["y"] - a["x"]) == pytest.approx(1e-8, rel=0.05)
+
+
+def test_shock_adds_voltage_at_the_piezo(light):
+    run = simulate(make_controller("ff-pismc", light), Sine(), light, disturbance=Shock())
+    i = np.searchsorted(run.t, 1.0)
+    assert np.max(np.abs(run.error[i:i + 100])) > 20e-6  # tens of micrometres
+    assert abs(run.error[-1]) < 1e-7
+
+
+def test_batch_equals_serial(light):
+    jobs = [Job(make_controller(c, light), Sine(duration_s=0.5), light, {"seed": 1})
+            for c in ("pid", "ff-pismc", "pismc")]
+    par = run_batch(jobs, workers=2)
+    ser = [simulate(j.controller, j.reference, j.plant, **j.options) for j in jobs]
+    for a, b in zip(par, ser):
+        assert np.array_equal(a["x"], b["x"])
+
+
+def test_chunks_equal_one_pass(light):
+    s1 = prepare(make_controller("ff-pid", light), Sine(duration_s=0.5), light)
+    s2 = prepare(make_controller("ff-pid", light), Sine(duration_s=0.5), light)
+    r1 = s1.run()
+    r2 = s2.run(chunk_steps=777)
+    assert np.array_equal(r1["u"], r2["u"])
+
+
+def test_non_finite_plant_state_stops_the_run(light):
+    """A loop whose plant state is no longer finite stops there and says so."""
+    sim = prepare(make_controller("pid", light), ramp_hold(), light)
+    sim.advance(500)
+    sim._state["xs"][0] = np.nan  # what an unbounded divergence ends in
+    run = sim.run()
+    assert not run.completed and run.steps == 500
+
+
+def test_nan_command_gives_the_safe_lower_limit(light):
+    ctrl = make_controller("pid", light)
+    ctrl.params[10] = np.nan  # a corrupted gain makes the command NaN
+    run = simulate(ctrl, Sine(duration_s=0.1), light)
+    assert np.all(run["u"] == light.amplifier.v_min)
+
+
+def test_reference_beyond_stroke_is_refused(light):
+    with pytest.raises(ConfigError, match="beyond the stroke"):
+        prepare(make_controller("ff", light), Sine(amplitude_m=80e-6, offset_m=60e-6), light)
+    with pytest.raises(ConfigError, match="dt"):
+        prepare(make_controller("ff", light), Sine(), light, dt=0.0)
+
+
+KILLED_WRITER = """
+import os, sys
+from cellpuncture.control import make_controller
+from cellpuncture.plant.catalogue import get_plant
+from cellpuncture.records import Recorder
+from cellpuncture.sim.engine import prepare
+from cellpuncture.sim.references import Sine
+p = get_plant("book-ch3-lightly-damped")
+sim = prepare(make_controller("ff-pismc", p), Sine(duration_s=1.0), p, seed=7)
+rec = Recorder(sys.argv[1], sim.signal_names, sim.signal_units, sim.config)
+rec.append(sim.advance(3000))
+rec.append(sim.advance(3000))
+os._exit(9)  # killed midway: nothing closed
+"""
+
+
+def test_record_of_a_killed_run_is_readable(tmp_path):
+    import subprocess
+    import sys
+    path = tmp_path / "killed.h5"
+    rc = subprocess.run([sys.executable, "-c", KILLED_WRITER, str(path)]).returncode
+    assert rc == 9
+    sig, units, attrs = read_record(path)
+    assert sig["x"].shape == (6000,) and units["u"] == "V"
+    assert not attrs["complete"] and attrs["seed"] == 7
+    assert np.all(np.isfinite(sig["x"]))
+
+
+def test_record_round_trip(tmp_path, light):
+    sim = prepare(make_controller("ff-pismc", light), Sine(duration_s=1.0), light, seed=7)
+    path = tmp_path / "r.h5"
+    rec = Recorder(path, sim.signal_names, sim.signal_units, sim.config)
+    while not sim.finished:
+        rec.append(sim.advance(3000))
+    rec.close(summary={"ok": 1})
+    sig, units, attrs = read_record(path)
+    assert sig["t"].size == sim.n and units["x"] == "m" and attrs["seed"] == 7
+    assert attrs["config"]["controller"] == "ff-pismc" and attrs["complete"]
+    assert attrs["config"]["plant"]["plant"]["damping_ns_per_m"] == 1.6
+    assert np.array_equal(sig["u"], sim.result()["u"])
