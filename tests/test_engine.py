@@ -8,7 +8,7 @@ import pytest
 from cellpuncture.control import make_controller
 from cellpuncture.core.errors import ConfigError
 from cellpuncture.plant.catalogue import PlantConfig
-from cellpuncture.plant.piezo_stage import plant_step, zoh_matrices
+from cellpuncture.plant.piezo_stage import plant_step, step_args
 from cellpuncture.plant.sensors import DisplacementSensorParams
 from cellpuncture.records import Recorder, read_record
 from cellpuncture.sim.batch import Job, run_batch
@@ -19,13 +19,14 @@ from cellpuncture.sim.references import Sine, ramp_hold
 
 def test_logged_output_is_the_plant_driven_by_the_logged_voltage(light):
     run = simulate(make_controller("ff-pismc", light), Sine(duration_s=0.3), light)
-    phi, gamma = zoh_matrices(light.stage, 1e-4)
+    args = step_args(light.stage, 1e-4)
     ini = run.config["initial"]
-    xs = np.array([ini["x0_m"], 0.0, ini["h0_m"], ini["u0_v"]])
+    xk, vk, hk, ul = ini["x0_m"], 0.0, ini["h0_m"], ini["u0_v"]
     x = np.empty(run.steps)
     for k in range(run.steps):
-        x[k] = xs[0]
-        plant_step(xs, run["u"][k], 0.0, phi, gamma, light.stage.as_array())
+        x[k] = xk
+        xk, vk, hk = plant_step(xk, vk, hk, ul, run["u"][k], 0.0, *args)
+        ul = run["u"][k]
     assert np.allclose(x, run["x"], atol=1e-15)
 
 

@@ -6,7 +6,7 @@ from scipy.integrate import solve_ivp
 
 from cellpuncture.plant.catalogue import get_plant
 from cellpuncture.plant.piezo_stage import (bouc_wen_jump, derivatives, plant_step, rest_state,
-                                            zoh_matrices)
+                                            step_args, zoh_matrices)
 
 BW = get_plant("book-ch3").stage
 
@@ -83,18 +83,19 @@ def _continuous_reference(p, t_end):
 
 
 def _stepped(p, dt, t_end):
-    phi, gamma = zoh_matrices(p, dt)
+    args = step_args(p, dt)
     n = int(round(t_end / dt))
     # x = x' = h = 0 with the drive's start value u(0) = 10 V already applied, as in the reference
-    xs = np.array([0.0, 0.0, 0.0, _drive(0.0)[0]])
+    x, v, h, ul = 0.0, 0.0, 0.0, _drive(0.0)[0]
     out = np.empty(n + 1)
-    out[0] = xs[0]
+    out[0] = x
     for k in range(n):
         # hold the voltage of the middle of the step: a ZOH of the smooth drive without its
         # half-sample lag, so that the comparison isolates the plant's discretisation
         u, _ = _drive((k + 0.5) * dt)
-        plant_step(xs, u, 0.0, phi, gamma, p.as_array())
-        out[k + 1] = xs[0]
+        x, v, h = plant_step(x, v, h, ul, u, 0.0, *args)
+        ul = u
+        out[k + 1] = x
     return np.arange(n + 1) * dt, out
 
 

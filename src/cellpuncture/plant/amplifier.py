@@ -35,13 +35,17 @@ class AmplifierParams:
     dac_range_v: float = 5.0
     gain: float = 12.0
 
-    def as_array(self) -> np.ndarray:
-        """``[v_min, v_max, slew, lsb]`` for the compiled kernel; ``lsb`` = 0 disables quantisation."""
+    def kernel_args(self, dt: float) -> tuple[float, float, float, float]:
+        """``(v_min, v_max, du_max, lsb)`` for :func:`amplifier_output` at step ``dt`` [s].
+
+        ``du_max`` is the slew limit over one step (huge when disabled) and
+        ``lsb`` the DAC step at the output (0 when quantisation is off).
+        """
         lsb = 0.0
         if self.dac_bits > 0:
             lsb = 2.0 * self.dac_range_v / (2 ** self.dac_bits) * self.gain
-        slew = self.slew_v_per_s if np.isfinite(self.slew_v_per_s) else 1e300
-        return np.array([self.v_min, self.v_max, slew, lsb], dtype=np.float64)
+        du_max = self.slew_v_per_s * dt if np.isfinite(self.slew_v_per_s) else 1e300
+        return float(self.v_min), float(self.v_max), float(du_max), float(lsb)
 
     def to_dict(self) -> dict:
         """Plain dictionary of the fields."""
@@ -49,7 +53,8 @@ class AmplifierParams:
 
 
 @nb.njit(cache=True, nogil=True)
-def amplifier_output(u_cmd: float, u_last: float, a: np.ndarray, dt: float) -> float:
+def amplifier_output(u_cmd: float, u_last: float, v_min: float, v_max: float, du_max: float,
+                     lsb: float) -> float:
     """Voltage the amplifier delivers for a command, given its previous output.
 
     Quantisation to the DAC step (referred to the amplifier output), then the
@@ -61,24 +66,24 @@ def amplifier_output(u_cmd: float, u_last: float, a: np.ndarray, dt: float) -> f
         Commanded voltage [V].
     u_last : float
         Output over the previous step [V].
-    a : ndarray, shape (4,)
-        From :meth:`AmplifierParams.as_array`.
-    dt : float
-        Step [s].
+    v_min, v_max : float
+        Output limits [V].
+    du_max : float
+        Largest change in one step [V] (slew rate times step).
+    lsb : float
+        DAC step at the output [V]; 0 for none.
     """
     if not np.isfinite(u_cmd):
-        u_cmd = a[0]
-    lsb = a[3]
+        u_cmd = v_min
     u = u_cmd
     if lsb > 0.0:
         u = np.round(u / lsb) * lsb
-    du_max = a[2] * dt
     if u - u_last > du_max:
         u = u_last + du_max
     elif u_last - u > du_max:
         u = u_last - du_max
-    if u < a[0]:
-        u = a[0]
-    elif u > a[1]:
-        u = a[1]
+    if u < v_min:
+        u = v_min
+    elif u > v_max:
+        u = v_max
     return u

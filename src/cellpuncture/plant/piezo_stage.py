@@ -156,34 +156,45 @@ def bouc_wen_jump(h: float, du: float, d: float, xi1: float, xi2: float, xi3: fl
 
 
 @nb.njit(cache=True, nogil=True)
-def plant_step(xs: np.ndarray, u: float, f_d: float, phi: np.ndarray, gamma: np.ndarray,
-               p: np.ndarray) -> None:
-    """Advance the plant one held step, in place.
+def plant_step(x: float, v: float, h: float, u_last: float, u: float, f_d: float,
+               p00: float, p01: float, p10: float, p11: float, g0: float, g1: float,
+               ke: float, d: float, xi1: float, xi2: float, xi3: float) -> tuple[float, float, float]:
+    """Advance the plant one held step.
+
+    Scalars rather than arrays so that the compiled loop keeps the state in
+    registers (array loads and stores cost the engine about 2x).
 
     Parameters
     ----------
-    xs : ndarray, shape (4,)
-        ``[x (m), x' (m/s), h (m), u_last (V)]``; ``u_last`` is the voltage held
-        over the previous step (needed for the event-wise hysteresis update).
+    x, v, h : float
+        Displacement [m], velocity [m/s] and hysteresis [m] at the start of the step.
+    u_last : float
+        Voltage held over the previous step [V] (the hysteresis jumps by ``u - u_last``).
     u : float
         Voltage applied to the piezo over this step [V].
     f_d : float
         Lumped disturbance force held over this step [N].
-    phi, gamma : ndarray
-        From :func:`zoh_matrices`.
-    p : ndarray, shape (7,)
-        ``[M, C, ke, d, xi1, xi2, xi3]``.
+    p00, p01, p10, p11, g0, g1 : float
+        Entries of ``phi`` and ``gamma`` from :func:`zoh_matrices`.
+    ke, d, xi1, xi2, xi3 : float
+        Stiffness [N/m], piezo gain [m/V] and Bouc-Wen parameters.
+
+    Returns
+    -------
+    x, v, h : float
+        State at the end of the step.
     """
-    ke = p[2]
-    d = p[3]
-    h = bouc_wen_jump(xs[2], u - xs[3], d, p[4], p[5], p[6])
+    h = bouc_wen_jump(h, u - u_last, d, xi1, xi2, xi3)
     w = ke * (d * u - h) + f_d
-    x0 = xs[0]
-    v0 = xs[1]
-    xs[0] = phi[0, 0] * x0 + phi[0, 1] * v0 + gamma[0] * w
-    xs[1] = phi[1, 0] * x0 + phi[1, 1] * v0 + gamma[1] * w
-    xs[2] = h
-    xs[3] = u
+    return p00 * x + p01 * v + g0 * w, p10 * x + p11 * v + g1 * w, h
+
+
+def step_args(params: PiezoStageParams, dt: float) -> tuple[float, ...]:
+    """The trailing arguments of :func:`plant_step` for a plant and a step, as floats."""
+    phi, gamma = zoh_matrices(params, dt)
+    return (float(phi[0, 0]), float(phi[0, 1]), float(phi[1, 0]), float(phi[1, 1]),
+            float(gamma[0]), float(gamma[1]), params.stiffness_n_per_m, params.d_m_per_v,
+            params.xi1, params.xi2, params.xi3)
 
 
 def derivatives(state: np.ndarray, u: float, u_dot: float, f_d: float,

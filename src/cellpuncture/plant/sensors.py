@@ -29,10 +29,9 @@ class DisplacementSensorParams:
     range_m: float = 3e-3
     delay_samples: int = 0
 
-    def as_array(self) -> np.ndarray:
-        """``[resolution, noise, range, delay]`` for the compiled kernel."""
-        return np.array([self.resolution_m, self.noise_m, self.range_m,
-                         float(self.delay_samples)], dtype=np.float64)
+    def kernel_args(self) -> tuple[float, float, float]:
+        """``(resolution, noise, range)`` [m] for :func:`sensor_reading`."""
+        return float(self.resolution_m), float(self.noise_m), float(self.range_m)
 
     def to_dict(self) -> dict:
         """Plain dictionary of the fields (SI)."""
@@ -40,7 +39,8 @@ class DisplacementSensorParams:
 
 
 @nb.njit(cache=True, nogil=True)
-def sensor_reading(x: float, noise_sample: float, s: np.ndarray) -> float:
+def sensor_reading(x: float, noise_sample: float, resolution: float, noise: float,
+                   range_: float) -> float:
     """Instantaneous reading of the sensor for true displacement ``x`` [m].
 
     Parameters
@@ -49,14 +49,15 @@ def sensor_reading(x: float, noise_sample: float, s: np.ndarray) -> float:
         True displacement [m].
     noise_sample : float
         A standard-normal draw for this sample (scaled here by ``noise_m``).
-    s : ndarray, shape (4,)
-        From :meth:`DisplacementSensorParams.as_array`.
+    resolution, noise, range_ : float
+        Quantisation step, noise standard deviation and range [m] (see
+        :class:`DisplacementSensorParams`).
     """
-    y = x + s[1] * noise_sample
-    if s[0] > 0.0:
-        y = np.round(y / s[0]) * s[0]
-    if y > s[2]:
-        y = s[2]
-    elif y < -s[2]:
-        y = -s[2]
+    y = x + noise * noise_sample
+    if resolution > 0.0:
+        y = np.round(y / resolution) * resolution
+    if y > range_:
+        y = range_
+    elif y < -range_:
+        y = -range_
     return y

@@ -26,7 +26,7 @@ from ..core.errors import ConfigError
 from ..core.results import Run
 from ..plant.amplifier import amplifier_output
 from ..plant.catalogue import PlantConfig
-from ..plant.piezo_stage import plant_step, rest_state, zoh_matrices
+from ..plant.piezo_stage import plant_step, rest_state, step_args
 from ..plant.sensors import sensor_reading
 from .references import Reference, check_within_stroke
 
@@ -36,8 +36,8 @@ from .references import Reference, check_within_stroke
 # so the loop is compiled once per controller kernel per process (~0.4 s) and
 # :meth:`Simulation.advance` keeps that compile out of the timed wall time.
 @nb.njit(nogil=True)
-def closed_loop(kernel, cp, cs, xs, amp_last, phi, gamma, pp, amp, sen, dbuf, dpos,
-                xd, vd, ad, du, fd, noise, dt, lx, ly, lu, lh, lsig):
+def closed_loop(kernel, cp, cs, xs, pk, ak, sk, dbuf, dpos, xd, vd, ad, du, fd, noise, dt,
+                lx, ly, lu, lh, lsig):
     """Run ``xd.size`` steps of the closed loop in place; return the number completed.
 
     Parameters
@@ -46,14 +46,14 @@ def closed_loop(kernel, cp, cs, xs, amp_last, phi, gamma, pp, amp, sen, dbuf, dp
         Controller step ``kernel(p, s, y, xd, vd, ad, dt, sig) -> u``.
     cp, cs : ndarray
         Controller parameters and state (state mutated).
-    xs : ndarray, shape (4,)
-        Plant state ``[x, x', h, u_piezo_last]`` (mutated).
-    amp_last : ndarray, shape (1,)
-        Amplifier output of the previous step [V] (mutated).
-    phi, gamma, pp : ndarray
-        Plant ZOH matrices and parameters.
-    amp, sen : ndarray
-        Amplifier and sensor parameter vectors.
+    xs : ndarray, shape (5,)
+        ``[x, x', h, u_piezo_last, u_amplifier_last]`` (mutated at the end).
+    pk : tuple
+        Plant constants, :func:`~cellpuncture.plant.piezo_stage.step_args`.
+    ak : tuple
+        Amplifier constants, :meth:`~cellpuncture.plant.amplifier.AmplifierParams.kernel_args`.
+    sk : tuple
+        Sensor constants, :meth:`~cellpuncture.plant.sensors.DisplacementSensorParams.kernel_args`.
     dbuf : ndarray
         Ring buffer of sensor readings, length ``delay + 1`` (mutated).
     dpos : ndarray of int64, shape (1,)
@@ -71,31 +71,39 @@ def closed_loop(kernel, cp, cs, xs, amp_last, phi, gamma, pp, amp, sen, dbuf, dp
     lsig : ndarray, shape (n, nsig)
         Log of the controller's internal signals.
     """
+    p00, p01, p10, p11, g0, g1, ke, d, xi1, xi2, xi3 = pk
+    v_min, v_max, du_max, lsb = ak
+    res, sd, rng_ = sk
+    x, v, h, up, ua = xs[0], xs[1], xs[2], xs[3], xs[4]
     n = xd.size
     nb_ = dbuf.size
+    p = dpos[0]
     sig = np.zeros(lsig.shape[1])
+    done = n
     for k in range(n):
-        x = xs[0]
         if not np.isfinite(x):
-            return k
-        p = dpos[0]
-        dbuf[p] = sensor_reading(x, noise[k], sen)
+            done = k
+            break
+        dbuf[p] = sensor_reading(x, noise[k], res, sd, rng_)
         p += 1
         if p == nb_:
             p = 0
-        dpos[0] = p
         y = dbuf[p]  # oldest entry = reading of `delay` samples ago
-        u_cmd = kernel(cp, cs, y, xd[k], vd[k], ad[k], dt, sig)
-        u = amplifier_output(u_cmd, amp_last[0], amp, dt)
-        amp_last[0] = u
+        u = amplifier_output(kernel(cp, cs, y, xd[k], vd[k], ad[k], dt, sig), ua, v_min, v_max,
+                             du_max, lsb)
+        ua = u
         lx[k] = x
         ly[k] = y
         lu[k] = u
-        lh[k] = xs[2]
+        lh[k] = h
         for j in range(sig.size):
             lsig[k, j] = sig[j]
-        plant_step(xs, u + du[k], fd[k], phi, gamma, pp)
-    return n
+        u_p = u + du[k]
+        x, v, h = plant_step(x, v, h, up, u_p, fd[k], p00, p01, p10, p11, g0, g1, ke, d, xi1, xi2, xi3)
+        up = u_p
+    dpos[0] = p
+    xs[0], xs[1], xs[2], xs[3], xs[4] = x, v, h, up, ua
+    return done
 
 
 @dataclass
@@ -147,8 +155,7 @@ class Simulation:
             self._compile()
         t0 = time.perf_counter()
         done = closed_loop(self.controller.kernel, self.controller.params, st["cs"], st["xs"],
-                           st["amp_last"], st["phi"], st["gamma"], st["pp"], st["amp"], st["sen"],
-                           st["dbuf"], st["dpos"], self.xd[a:b], self.vd[a:b], self.ad[a:b],
+                           st["pk"], st["ak"], st["sk"], st["dbuf"], st["dpos"], self.xd[a:b], self.vd[a:b], self.ad[a:b],
                            self.du[a:b], self.fd[a:b], self.noise[a:b], self.dt,
                            lg["x"][a:b], lg["y"][a:b], lg["u"][a:b], lg["h"][a:b], lg["sig"][a:b])
         self.wall_s += time.perf_counter() - t0
@@ -162,9 +169,8 @@ class Simulation:
         """Compile the loop for this controller kernel (a zero-step call), outside the timing."""
         st, lg = self._state, self._logs
         e = self.xd[:0]
-        closed_loop(self.controller.kernel, self.controller.params, st["cs"], st["xs"], st["amp_last"],
-                    st["phi"], st["gamma"], st["pp"], st["amp"], st["sen"], st["dbuf"], st["dpos"],
-                    e, e, e, e, e, e, self.dt, lg["x"][:0], lg["y"][:0], lg["u"][:0], lg["h"][:0],
+        closed_loop(self.controller.kernel, self.controller.params, st["cs"], st["xs"], st["pk"],
+                    st["ak"], st["sk"], st["dbuf"], st["dpos"], e, e, e, e, e, e, self.dt, lg["x"][:0], lg["y"][:0], lg["u"][:0], lg["h"][:0],
                     lg["sig"][:0])
 
     def _chunk(self, a: int, b: int) -> dict[str, np.ndarray]:
@@ -247,15 +253,13 @@ def prepare(controller: Controller, reference: Reference, plant: PlantConfig, *,
 
     u0, h0 = rest_state(plant.stage, float(xd[0]))
     x0 = float(xd[0])
-    phi, gamma = zoh_matrices(plant.stage, dt)
     delay = plant.sensor.delay_samples
-    sen = plant.sensor.as_array()
-    y0 = float(sensor_reading(x0, 0.0, sen))
+    sk = plant.sensor.kernel_args()
+    y0 = float(sensor_reading(x0, 0.0, *sk))
     cs = controller.initial_state(y0, u0, (float(xd[0]), float(vd[0]), float(ad[0])))
     state = {
-        "cs": cs, "xs": np.array([x0, 0.0, h0, u0]), "amp_last": np.array([u0]),
-        "phi": phi, "gamma": gamma, "pp": plant.stage.as_array(),
-        "amp": plant.amplifier.as_array(), "sen": sen,
+        "cs": cs, "xs": np.array([x0, 0.0, h0, u0, u0]),
+        "pk": step_args(plant.stage, dt), "ak": plant.amplifier.kernel_args(dt), "sk": sk,
         "dbuf": np.full(delay + 1, y0), "dpos": np.zeros(1, dtype=np.int64),
     }
     nsig = max(len(controller.signal_names), 1)

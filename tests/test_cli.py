@@ -1,0 +1,94 @@
+"""CLI: JSON shapes, records written, and one-line errors without traceback for bad input."""
+
+import json
+import subprocess
+import sys
+
+import pytest
+
+from cellpuncture.cli import main
+
+TRACK_KEYS = {"controller", "reference", "rmse_um", "max_error_um", "nonlinearity_pct", "u_max_v",
+              "steps", "sim_wall_s"}
+
+
+def _run(capsys, *argv):
+    rc = main(list(argv))
+    out = capsys.readouterr()
+    return rc, out.out, out.err
+
+
+def test_track_json(capsys):
+    rc, out, _ = _run(capsys, "track", "--controller", "ff-pismc", "--reference", "sine", "--json")
+    assert rc == 0
+    obj = json.loads(out)
+    assert TRACK_KEYS <= set(obj) and obj["steps"] == 20001
+    assert obj["rmse_um"] < 0.05 and obj["u_max_v"] <= 120
+
+
+def test_track_out_writes_record_and_plot(capsys, tmp_path):
+    rc, _, _ = _run(capsys, "track", "--controller", "pid", "--reference", "triangle", "--out",
+                    str(tmp_path), "--duration", "0.5")
+    assert rc == 0 and (tmp_path / "run.h5").stat().st_size > 0 and (tmp_path / "run.png").exists()
+
+
+def test_track_csv_and_toml(capsys, tmp_path):
+    csv = tmp_path / "r.csv"
+    csv.write_text("t,x_um\n0,10\n0.5,60\n1.0,20\n1.5,40\n")
+    model = tmp_path / "m.toml"
+    model.write_text("[plant]\nmass_kg = 0.025\n")
+    rc, out, _ = _run(capsys, "track", "--controller", "pismc", "--reference", str(csv), "--model",
+                      str(model), "--json")
+    assert rc == 0 and json.loads(out)["steps"] == 15001
+
+
+def test_controllers_json(capsys):
+    rc, out, _ = _run(capsys, "controllers", "--json")
+    assert set(json.loads(out)["controllers"]) == {"ff", "pid", "pismc", "ff-pid", "ff-pismc"}
+
+
+BAD_ARGS = {
+    "unknown-controller": (["track", "--controller", "lqr", "--reference", "sine"], "not registered"),
+    "unknown-reference": (["track", "--controller", "pid", "--reference", "square"], "unknown"),
+    "dt-not-number": (["track", "--controller", "pid", "--reference", "sine", "--dt", "fast"], "--dt"),
+    "dt-zero": (["track", "--controller", "pid", "--reference", "sine", "--dt", "0"], "dt = 0"),
+    "dt-negative": (["track", "--controller", "pid", "--reference", "sine", "--dt", "-1e-4"], "valid: 0 < dt"),
+    "duration-negative": (["track", "--controller", "pid", "--reference", "sine", "--duration", "-1"],
+                          "duration"),
+    "missing-controller": (["track", "--reference", "sine"], "Missing option '--controller'"),
+    "unknown-plant": (["track", "--controller", "pid", "--reference", "sine", "--plant", "book-ch9"],
+                      "not in the catalogue"),
+    "missing-plant-file": (["track", "--controller", "pid", "--reference", "sine", "--plant",
+                            "nope.toml"], "does not exist"),
+    "missing-csv": (["track", "--controller", "pid", "--reference", "nope.csv"], "cannot read"),
+    "bad-disturbance": (["track", "--controller", "pid", "--reference", "sine", "--disturbance",
+                         "quake"], "disturbance 'quake'"),
+    "bad-noise": (["track", "--controller", "pid", "--reference", "sine", "--noise-um", "-1"],
+                  "--noise-um"),
+    "unknown-command": (["fly"], "No such command"),
+    "unknown-option": (["track", "--controller", "pid", "--reference", "sine", "--speed", "2"],
+                       "No such option"),
+    "unknown-table": (["reproduce", "table-9.9"], "No such command"),
+}
+
+
+@pytest.mark.parametrize("case", sorted(BAD_ARGS))
+def test_bad_cli_input_is_one_line(capsys, case):
+    argv, needle = BAD_ARGS[case]
+    rc, out, err = _run(capsys, *argv)
+    assert rc == 2
+    assert err.count("\n") == 1 and err.startswith("error: ") and needle in err, err
+    assert "Traceback" not in err and out == ""
+
+
+def test_bad_toml_through_the_cli(capsys, tmp_path):
+    p = tmp_path / "bad.toml"
+    p.write_text("[plant]\nmass_kg = -2\n")
+    rc, _, err = _run(capsys, "track", "--controller", "pid", "--reference", "sine", "--plant", str(p))
+    assert rc == 2 and "mass_kg = -2 is out of range" in err and err.count("\n") == 1
+
+
+def test_console_script_has_no_traceback():
+    r = subprocess.run([sys.executable, "-m", "cellpuncture.cli", "track", "--controller", "x",
+                        "--reference", "sine"], capture_output=True, text=True)
+    assert r.returncode == 2 and r.stderr.count("\n") == 1 and "Traceback" not in r.stderr
