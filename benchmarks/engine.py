@@ -2,8 +2,10 @@
 
 * ours: the compiled engine (``cellpuncture.sim.engine``), compile time excluded;
 * python-control: ``input_output_response`` of a discrete ``nlsys`` whose
-  update runs the same plant (exact ZOH + event-wise Bouc-Wen, numpy) and the
-  same controller kernel;
+  update runs the same plant (exact ZOH + event-wise Bouc-Wen) and the same
+  controller, in two variants: written in plain Python/numpy as a
+  python-control user would, and calling our compiled kernels (the fastest
+  python-control can be made to go on this loop);
 * scipy: ``solve_ivp`` (LSODA) on the continuous plant over every held sample,
   the same controller kernel between samples.
 
@@ -15,6 +17,7 @@ Usage: ``python benchmarks/engine.py [--duration 10] [--baseline-duration 1]``.
 from __future__ import annotations
 
 import argparse
+import math
 import time
 
 import numpy as np
@@ -50,7 +53,54 @@ def _setup(duration):
     return plant, ctrl, t, xd, vd, ad, u0, h0, cs
 
 
-def python_control(duration: float) -> tuple[float, np.ndarray]:
+def _bw_python(h, du, d, xi1, xi2, xi3):
+    """Event-wise Bouc-Wen jump in plain Python (same algorithm as the compiled one)."""
+    if du == 0.0:
+        return h
+    sig = 1.0 if du > 0 else -1.0
+    r = abs(du)
+    a = sig * xi1 * d
+    for _ in range(3):
+        if r <= 0:
+            break
+        sh = sig if h == 0 else (1.0 if h > 0 else -1.0)
+        k = xi2 + sig * xi3 * sh
+        hinf = a / k
+        hn = hinf + (h - hinf) * math.exp(-k * r)
+        used = r
+        if h != 0 and hn * h < 0:
+            used = min(max(-math.log(hinf / (hinf - h)) / k, 0.0), r)
+            hn = 0.0
+        r -= used
+        h = hn
+    return h
+
+
+def _ff_pismc_python(cp, s, y, xd, vd, ad, dt):
+    """FF + PISMC in plain Python, the same law as ``ff_pismc_kernel``."""
+    m, c, k, d, xi1, xi2, xi3, vmin, vmax, tau = cp[:10]
+    lam, kp, ki, kr, phi = cp[10:15]
+    u_d = (m * ad + c * vd + k * xd) / (k * d)
+    s[3] = _bw_python(s[3], u_d - s[4], d, xi1, xi2, xi3)
+    s[4] = u_d
+    comp = s[3] / d
+    vr = (y - s[1]) / dt
+    v = s[2] + dt / (tau + dt) * (vr - s[2])
+    s[1], s[2] = y, v
+    e, de = xd - y, vd - v
+    sl = de + lam * e
+    tau_m = m / (k * d) * (ad + lam * de) + c / (k * d) * (vd + lam * e) + y / d
+    sat = min(max(sl / phi, -1.0), 1.0)
+    i_new = s[0] + sl * dt
+    u = comp + tau_m + kp * sl + ki * i_new + kr * sat
+    if (u > vmax and sl > 0) or (u < vmin and sl < 0):
+        u = comp + tau_m + kp * sl + ki * s[0] + kr * sat
+    else:
+        s[0] = i_new
+    return min(max(u, vmin), vmax)
+
+
+def python_control(duration: float, *, compiled: bool) -> tuple[float, np.ndarray]:
     import control as ct
 
     plant, ctrl, t, xd, vd, ad, u0, h0, cs = _setup(duration)
@@ -58,13 +108,19 @@ def python_control(duration: float) -> tuple[float, np.ndarray]:
     phi, gamma = zoh_matrices(p, DT)
     ncs = cs.size
     sig = np.zeros(8)
+    cp = [float(v) for v in ctrl.params]
+    bw = bouc_wen_jump if compiled else _bw_python
 
     def upd(_t, z, r, _params):
         z = np.array(z, dtype=float)
         x, v, h, ulast = z[:4]
         s = z[4:4 + ncs].copy()
-        u = min(max(ctrl.step(s, x, (r[0], r[1], r[2]), DT, sig), 0.0), 120.0)
-        h = bouc_wen_jump(h, u - ulast, p.d_m_per_v, p.xi1, p.xi2, p.xi3)
+        if compiled:
+            u = ctrl.step(s, x, (r[0], r[1], r[2]), DT, sig)
+        else:
+            u = _ff_pismc_python(cp, s, x, r[0], r[1], r[2], DT)
+        u = min(max(u, 0.0), 120.0)
+        h = bw(h, u - ulast, p.d_m_per_v, p.xi1, p.xi2, p.xi3)
         w = p.stiffness_n_per_m * (p.d_m_per_v * u - h)
         xv = phi @ np.array([x, v]) + gamma * w
         return np.concatenate([[xv[0], xv[1], h, u], s])
@@ -103,21 +159,26 @@ def main() -> None:
     a = ap.parse_args()
     scale = a.duration / a.baseline_duration
     t_ours, x_ours = ours(a.duration)
-    t_pc, x_pc = python_control(a.baseline_duration)
+    t_pc, x_pc = python_control(a.baseline_duration, compiled=False)
+    t_pk, x_pk = python_control(a.baseline_duration, compiled=True)
     t_sp, x_sp = scipy_lsoda(a.baseline_duration)
     nb_ = x_pc.size
     print(f"closed loop: ff-pismc on book-ch3-lightly-damped, 1 Hz sine, dt = {DT * 1e3:g} ms")
-    print(f"agreement over the first {a.baseline_duration:g} s: max |x_ours - x_control| = "
-          f"{np.max(np.abs(x_ours[:nb_] - x_pc)) * 1e6:.2e} um, "
-          f"max |x_ours - x_lsoda| = {np.max(np.abs(x_ours[:nb_] - x_sp)) * 1e6:.2e} um")
+    print(f"agreement over the first {a.baseline_duration:g} s: max |x_ours - x| = "
+          f"{np.max(np.abs(x_ours[:nb_] - x_pc)) * 1e6:.1e} um (python-control, Python update), "
+          f"{np.max(np.abs(x_ours[:nb_] - x_pk)) * 1e6:.1e} um (compiled update), "
+          f"{np.max(np.abs(x_ours[:nb_] - x_sp)) * 1e6:.1e} um (LSODA)")
     print(f"{'engine':<16}{'simulated [s]':>14}{'wall [s]':>12}{'wall for ' + f'{a.duration:g} s':>18}"
           f"{'x real time':>14}{'ratio':>10}")
-    rows = [("ours", a.duration, t_ours, t_ours), ("python-control", a.baseline_duration, t_pc, t_pc * scale),
+    rows = [("ours", a.duration, t_ours, t_ours),
+            ("python-control", a.baseline_duration, t_pc, t_pc * scale),
+            ("p-c + kernels", a.baseline_duration, t_pk, t_pk * scale),
             ("scipy LSODA", a.baseline_duration, t_sp, t_sp * scale)]
     for name, span, wall, full in rows:
         print(f"{name:<16}{span:>14g}{wall:>12.4f}{full:>18.3f}{a.duration / full:>14.0f}"
               f"{full / t_ours:>10.0f}")
-    print("ratio = wall time of that engine for the full span / ours (baselines scaled linearly)")
+    print("ratio = wall time of that engine for the full span / ours (baselines scaled linearly);")
+    print("python-control: plain-Python update; p-c + kernels: the update calls our compiled kernels")
 
 
 if __name__ == "__main__":
