@@ -53,27 +53,8 @@ def _setup(duration):
     return plant, ctrl, t, xd, vd, ad, u0, h0, cs
 
 
-def _bw_python(h, du, d, xi1, xi2, xi3):
-    """Event-wise Bouc-Wen jump in plain Python (same algorithm as the compiled one)."""
-    if du == 0.0:
-        return h
-    sig = 1.0 if du > 0 else -1.0
-    r = abs(du)
-    a = sig * xi1 * d
-    for _ in range(3):
-        if r <= 0:
-            break
-        sh = sig if h == 0 else (1.0 if h > 0 else -1.0)
-        k = xi2 + sig * xi3 * sh
-        hinf = a / k
-        hn = hinf + (h - hinf) * math.exp(-k * r)
-        used = r
-        if h != 0 and hn * h < 0:
-            used = min(max(-math.log(hinf / (hinf - h)) / k, 0.0), r)
-            hn = 0.0
-        r -= used
-        h = hn
-    return h
+_bw_python = bouc_wen_jump.py_func
+"""The event-wise Bouc-Wen jump run as plain Python (the same source, not compiled)."""
 
 
 def _ff_pismc_python(cp, s, y, xd, vd, ad, dt):
