@@ -107,7 +107,7 @@ class Controller:
 
 # --- shared compiled pieces -------------------------------------------------------------
 
-@nb.njit(cache=True, nogil=True, inline="always")
+@nb.njit(cache=True, nogil=True, error_model="numpy", inline="always")
 def clamp(u: float, lo: float, hi: float) -> float:
     """Clamp ``u`` to ``[lo, hi]``."""
     if u < lo:
@@ -117,7 +117,7 @@ def clamp(u: float, lo: float, hi: float) -> float:
     return u
 
 
-@nb.njit(cache=True, nogil=True)
+@nb.njit(cache=True, nogil=True, error_model="numpy")
 def velocity_estimate(p: np.ndarray, s: np.ndarray, i: int, y: float, dt: float) -> float:
     """Filtered backward difference of the measurement; state ``s[i] = y_prev, s[i+1] = v``.
 
@@ -131,13 +131,13 @@ def velocity_estimate(p: np.ndarray, s: np.ndarray, i: int, y: float, dt: float)
     return v
 
 
-@nb.njit(cache=True, nogil=True)
+@nb.njit(cache=True, nogil=True, error_model="numpy")
 def inverse_model_voltage(p: np.ndarray, xd: float, vd: float, ad: float) -> float:
     """u_d = (M0 xd'' + C0 xd' + ke0 xd) / (ke0 d0) of (4.4) [V]."""
     return (p[0] * ad + p[1] * vd + p[2] * xd) / (p[2] * p[3])
 
 
-@nb.njit(cache=True, nogil=True)
+@nb.njit(cache=True, nogil=True, error_model="numpy")
 def hysteresis_observer(p: np.ndarray, s: np.ndarray, i: int, u_d: float) -> float:
     """Observer hh of (4.5), driven by the desired voltage u_d; state ``s[i] = hh, s[i+1] = u_d prev``.
 

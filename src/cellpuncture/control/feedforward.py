@@ -23,7 +23,7 @@ from .base import (Controller, clamp, hysteresis_observer, inverse_model_voltage
 FF_STATE = 2
 
 
-@nb.njit(cache=True, nogil=True)
+@nb.njit(cache=True, nogil=True, error_model="numpy")
 def ff_voltage(p: np.ndarray, s: np.ndarray, i: int, xd: float, vd: float, ad: float) -> float:
     """Feedforward voltage u_ff [V]; uses state slots ``s[i], s[i+1]``."""
     u_d = inverse_model_voltage(p, xd, vd, ad)
@@ -31,7 +31,7 @@ def ff_voltage(p: np.ndarray, s: np.ndarray, i: int, xd: float, vd: float, ad: f
     return u_d + hh / p[3]
 
 
-@nb.njit(cache=True, nogil=True)
+@nb.njit(cache=True, nogil=True, error_model="numpy")
 def ff_kernel(p, s, y, xd, vd, ad, dt, sig):
     """Feedforward only (``ff``); signals: u_ff [V], hh [m]."""
     u = ff_voltage(p, s, 0, xd, vd, ad)

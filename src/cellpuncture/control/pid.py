@@ -21,7 +21,7 @@ from .gains import PIDGains
 # state: [I, y_prev, v_est]
 
 
-@nb.njit(cache=True, nogil=True)
+@nb.njit(cache=True, nogil=True, error_model="numpy")
 def pid_core(p, s, i, y, xd, vd, dt, bias, sig, j):
     """PID on ``e = xd - y`` plus ``bias`` [V]; state slots ``s[i:i+3]``; signals at ``sig[j:j+3]``."""
     kp = p[N_MODEL]
@@ -42,13 +42,13 @@ def pid_core(p, s, i, y, xd, vd, dt, bias, sig, j):
     return clamp(u, p[7], p[8])
 
 
-@nb.njit(cache=True, nogil=True)
+@nb.njit(cache=True, nogil=True, error_model="numpy")
 def pid_kernel(p, s, y, xd, vd, ad, dt, sig):
     """PID feedback only (``pid``); signals: u_prop, u_int, u_der [V]."""
     return pid_core(p, s, 0, y, xd, vd, dt, 0.0, sig, 0)
 
 
-@nb.njit(cache=True, nogil=True)
+@nb.njit(cache=True, nogil=True, error_model="numpy")
 def ff_pid_kernel(p, s, y, xd, vd, ad, dt, sig):
     """FF + PID (``ff-pid``); signals: u_prop, u_int, u_der, u_ff [V]."""
     u_ff = ff_voltage(p, s, 3, xd, vd, ad)

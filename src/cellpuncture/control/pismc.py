@@ -31,7 +31,7 @@ from .gains import PISMCGains
 # state: [S, y_prev, v_est]
 
 
-@nb.njit(cache=True, nogil=True)
+@nb.njit(cache=True, nogil=True, error_model="numpy")
 def pismc_core(p, s, i, y, xd, vd, ad, dt, bias, sig, j):
     """PISMC plus ``bias`` [V]; state slots ``s[i:i+3]``; signals ``sig[j:j+3]`` = s, tau_m, tau_fb."""
     lam = p[N_MODEL]
@@ -66,13 +66,13 @@ def pismc_core(p, s, i, y, xd, vd, ad, dt, bias, sig, j):
     return clamp(u, p[7], p[8])
 
 
-@nb.njit(cache=True, nogil=True)
+@nb.njit(cache=True, nogil=True, error_model="numpy")
 def pismc_kernel(p, s, y, xd, vd, ad, dt, sig):
     """PISMC feedback (``pismc``)."""
     return pismc_core(p, s, 0, y, xd, vd, ad, dt, 0.0, sig, 0)
 
 
-@nb.njit(cache=True, nogil=True)
+@nb.njit(cache=True, nogil=True, error_model="numpy")
 def ff_pismc_kernel(p, s, y, xd, vd, ad, dt, sig):
     """FF + PISMC (``ff-pismc``): PISMC plus the observer's hysteresis compensation hh/d0."""
     comp = hysteresis_observer(p, s, 3, inverse_model_voltage(p, xd, vd, ad)) / p[3]

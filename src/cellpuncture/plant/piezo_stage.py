@@ -110,7 +110,7 @@ def zoh_matrices(params: PiezoStageParams, dt: float) -> tuple[np.ndarray, np.nd
     return np.ascontiguousarray(e[:2, :2]), np.ascontiguousarray(e[:2, 2])
 
 
-@nb.njit(cache=True, nogil=True)
+@nb.njit(cache=True, nogil=True, error_model="numpy")
 def bouc_wen_jump(h: float, du: float, d: float, xi1: float, xi2: float, xi3: float) -> float:
     """Exact Bouc-Wen update for a voltage jump ``du`` [V] (event-wise integration of dh/du).
 
@@ -155,7 +155,7 @@ def bouc_wen_jump(h: float, du: float, d: float, xi1: float, xi2: float, xi3: fl
     return h
 
 
-@nb.njit(cache=True, nogil=True)
+@nb.njit(cache=True, nogil=True, error_model="numpy")
 def plant_step(x: float, v: float, h: float, u_last: float, u: float, f_d: float,
                p00: float, p01: float, p10: float, p11: float, g0: float, g1: float,
                ke: float, d: float, xi1: float, xi2: float, xi3: float) -> tuple[float, float, float]:

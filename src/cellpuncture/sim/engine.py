@@ -35,7 +35,7 @@ from .references import Reference, check_within_stroke
 # compiled function as an argument (each process would add a new cache file),
 # so the loop is compiled once per controller kernel per process (~0.4 s) and
 # :meth:`Simulation.advance` keeps that compile out of the timed wall time.
-@nb.njit(nogil=True)
+@nb.njit(nogil=True, error_model="numpy")
 def closed_loop(kernel, cp, cs, xs, pk, ak, sk, dbuf, dpos, xd, vd, ad, du, fd, noise, dt,
                 lx, ly, lu, lh, lsig):
     """Run ``xd.size`` steps of the closed loop in place; return the number completed.
