@@ -150,28 +150,28 @@ class Simulation:
     def advance(self, steps: int) -> dict[str, np.ndarray]:
         """Run up to ``steps`` more steps; return the new samples of every signal."""
         a, b = self.k, min(self.k + steps, self.n)
-        st, lg = self._state, self._logs
         if a == 0:
             self._compile()
         t0 = time.perf_counter()
-        done = closed_loop(self.controller.kernel, self.controller.params, st["cs"], st["xs"],
-                           st["pk"], st["ak"], st["sk"], st["dbuf"], st["dpos"], self.xd[a:b], self.vd[a:b], self.ad[a:b],
-                           self.du[a:b], self.fd[a:b], self.noise[a:b], self.dt,
-                           lg["x"][a:b], lg["y"][a:b], lg["u"][a:b], lg["h"][a:b], lg["sig"][a:b])
+        done = self._loop(a, b)
         self.wall_s += time.perf_counter() - t0
         self.k = a + done
         if done < b - a:
             self.completed = False
-            self.k = self.n  # stop: nothing more will run
         return self._chunk(a, a + done)
+
+    def _loop(self, a: int, b: int) -> int:
+        """Run steps ``a`` to ``b`` of the compiled loop; return how many completed."""
+        st, lg = self._state, self._logs
+        return closed_loop(self.controller.kernel, self.controller.params, st["cs"], st["xs"],
+                           st["pk"], st["ak"], st["sk"], st["dbuf"], st["dpos"],
+                           self.xd[a:b], self.vd[a:b], self.ad[a:b], self.du[a:b], self.fd[a:b],
+                           self.noise[a:b], self.dt,
+                           lg["x"][a:b], lg["y"][a:b], lg["u"][a:b], lg["h"][a:b], lg["sig"][a:b])
 
     def _compile(self) -> None:
         """Compile the loop for this controller kernel (a zero-step call), outside the timing."""
-        st, lg = self._state, self._logs
-        e = self.xd[:0]
-        closed_loop(self.controller.kernel, self.controller.params, st["cs"], st["xs"], st["pk"],
-                    st["ak"], st["sk"], st["dbuf"], st["dpos"], e, e, e, e, e, e, self.dt, lg["x"][:0], lg["y"][:0], lg["u"][:0], lg["h"][:0],
-                    lg["sig"][:0])
+        self._loop(self.k, self.k)
 
     def _chunk(self, a: int, b: int) -> dict[str, np.ndarray]:
         lg = self._logs
@@ -184,12 +184,11 @@ class Simulation:
     @property
     def finished(self) -> bool:
         """Whether every step has run (or the run stopped early)."""
-        return self.k >= self.n
+        return self.k >= self.n or not self.completed
 
     def result(self) -> Run:
         """The :class:`~cellpuncture.core.results.Run` of the steps run so far."""
-        end = self.k if self.completed else int(np.count_nonzero(np.isfinite(self._logs["x"][: self.k])))
-        ch = self._chunk(0, end)
+        ch = self._chunk(0, self.k)
         t = ch.pop("t")
         return Run(t=t, signals=ch, units=dict(zip(self.signal_names, self.signal_units)),
                    config=self.config, wall_s=self.wall_s, completed=self.completed)
