@@ -31,6 +31,20 @@ def test_bouc_wen_jump_matches_numerical_integration(h0, du):
     assert h == pytest.approx(ref, abs=1e-13), (h, ref)
 
 
+@pytest.mark.parametrize("h0", [0.0, 4e-6, -4e-6, 7.3e-6, -7.3e-6])
+@pytest.mark.parametrize("du", [1e-4, -1e-4, 5e-3, -5e-3, 0.05, -0.05])
+def test_bouc_wen_small_jump_series_equals_closed_form(h0, du):
+    """The per-sample fast path (series in z = k|du|) equals the exponential closed form."""
+    p = BW
+    h = bouc_wen_jump(h0, du, p.d_m_per_v, p.xi1, p.xi2, p.xi3)
+    sig = np.sign(du)
+    sh = sig if h0 == 0.0 else np.sign(h0)
+    k = p.xi2 + sig * p.xi3 * sh
+    a = sig * p.xi1 * p.d_m_per_v
+    exact = h0 + (a - k * h0) * -np.expm1(-k * abs(du)) / k
+    assert h - h0 == pytest.approx(exact - h0, rel=1e-12, abs=1e-22)
+
+
 def test_bouc_wen_saturates_at_its_bound():
     p = BW
     h = bouc_wen_jump(0.0, 1000.0, p.d_m_per_v, p.xi1, p.xi2, p.xi3)

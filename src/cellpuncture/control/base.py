@@ -117,27 +117,29 @@ def clamp(u: float, lo: float, hi: float) -> float:
     return u
 
 
-@nb.njit(cache=True, nogil=True, error_model="numpy")
+@nb.njit(cache=True, nogil=True, error_model="numpy", inline="always")
 def velocity_estimate(p: np.ndarray, s: np.ndarray, i: int, y: float, dt: float) -> float:
     """Filtered backward difference of the measurement; state ``s[i] = y_prev, s[i+1] = v``.
 
     The first-order filter has time constant ``p[9]`` [s] (0 disables it).
     """
-    v_raw = (y - s[i]) / dt
+    # reciprocals first: they do not wait for y, so the divisions leave the loop's critical path
+    inv_dt = 1.0 / dt
     a = dt / (p[9] + dt)
+    v_raw = (y - s[i]) * inv_dt
     v = s[i + 1] + a * (v_raw - s[i + 1])
     s[i] = y
     s[i + 1] = v
     return v
 
 
-@nb.njit(cache=True, nogil=True, error_model="numpy")
+@nb.njit(cache=True, nogil=True, error_model="numpy", inline="always")
 def inverse_model_voltage(p: np.ndarray, xd: float, vd: float, ad: float) -> float:
     """u_d = (M0 xd'' + C0 xd' + ke0 xd) / (ke0 d0) of (4.4) [V]."""
     return (p[0] * ad + p[1] * vd + p[2] * xd) / (p[2] * p[3])
 
 
-@nb.njit(cache=True, nogil=True, error_model="numpy")
+@nb.njit(cache=True, nogil=True, error_model="numpy", inline="always")
 def hysteresis_observer(p: np.ndarray, s: np.ndarray, i: int, u_d: float) -> float:
     """Observer hh of (4.5), driven by the desired voltage u_d; state ``s[i] = hh, s[i+1] = u_d prev``.
 

@@ -23,7 +23,7 @@ from .base import (Controller, clamp, hysteresis_observer, inverse_model_voltage
 FF_STATE = 2
 
 
-@nb.njit(cache=True, nogil=True, error_model="numpy")
+@nb.njit(cache=True, nogil=True, error_model="numpy", inline="always")
 def ff_voltage(p: np.ndarray, s: np.ndarray, i: int, xd: float, vd: float, ad: float) -> float:
     """Feedforward voltage u_ff [V]; uses state slots ``s[i], s[i+1]``."""
     u_d = inverse_model_voltage(p, xd, vd, ad)

@@ -21,7 +21,7 @@ from .gains import PIDGains
 # state: [I, y_prev, v_est]
 
 
-@nb.njit(cache=True, nogil=True, error_model="numpy")
+@nb.njit(cache=True, nogil=True, error_model="numpy", inline="always")
 def pid_core(p, s, i, y, xd, vd, dt, bias, sig, j):
     """PID on ``e = xd - y`` plus ``bias`` [V]; state slots ``s[i:i+3]``; signals at ``sig[j:j+3]``."""
     kp = p[N_MODEL]

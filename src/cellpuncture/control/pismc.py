@@ -31,7 +31,7 @@ from .gains import PISMCGains
 # state: [S, y_prev, v_est]
 
 
-@nb.njit(cache=True, nogil=True, error_model="numpy")
+@nb.njit(cache=True, nogil=True, error_model="numpy", inline="always")
 def pismc_core(p, s, i, y, xd, vd, ad, dt, bias, sig, j):
     """PISMC plus ``bias`` [V]; state slots ``s[i:i+3]``; signals ``sig[j:j+3]`` = s, tau_m, tau_fb."""
     lam = p[N_MODEL]
@@ -42,12 +42,14 @@ def pismc_core(p, s, i, y, xd, vd, ad, dt, bias, sig, j):
     kd_ = p[2] * p[3]
     mb = p[0] / kd_
     cb = p[1] / kd_
+    inv_d = 1.0 / p[3]
+    inv_phi = 1.0 / phi  # reciprocals off the critical path (they do not wait for y)
     v = velocity_estimate(p, s, i + 1, y, dt)
     e = xd - y
     de = vd - v
     sl = de + lam * e
-    tau_m = mb * (ad + lam * de) + cb * (vd + lam * e) + y / p[3]
-    sat = sl / phi
+    tau_m = mb * (ad + lam * de) + cb * (vd + lam * e) + y * inv_d
+    sat = sl * inv_phi
     if sat > 1.0:
         sat = 1.0
     elif sat < -1.0:

@@ -52,7 +52,7 @@ class AmplifierParams:
         return asdict(self)
 
 
-@nb.njit(cache=True, nogil=True, error_model="numpy")
+@nb.njit(cache=True, nogil=True, error_model="numpy", inline="always")
 def amplifier_output(u_cmd: float, u_last: float, v_min: float, v_max: float, du_max: float,
                      lsb: float) -> float:
     """Voltage the amplifier delivers for a command, given its previous output.

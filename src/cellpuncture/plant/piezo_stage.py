@@ -110,7 +110,7 @@ def zoh_matrices(params: PiezoStageParams, dt: float) -> tuple[np.ndarray, np.nd
     return np.ascontiguousarray(e[:2, :2]), np.ascontiguousarray(e[:2, 2])
 
 
-@nb.njit(cache=True, nogil=True, error_model="numpy")
+@nb.njit(cache=True, nogil=True, error_model="numpy", inline="always")
 def bouc_wen_jump(h: float, du: float, d: float, xi1: float, xi2: float, xi3: float) -> float:
     """Exact Bouc-Wen update for a voltage jump ``du`` [V] (event-wise integration of dh/du).
 
@@ -129,6 +129,16 @@ def bouc_wen_jump(h: float, du: float, d: float, xi1: float, xi2: float, xi3: fl
     sig = 1.0 if du > 0.0 else -1.0
     r = abs(du)
     a = sig * xi1 * d
+    # Fast path (every sample of a closed loop): one segment with |k r| <= 1e-3.
+    # hn = h + (a - k h) r (1 - e^-z)/z with z = k r; the series to z^3 leaves a
+    # relative error below z^4/120 ~ 1e-14, and needs neither exp nor a division.
+    sh = sig if h == 0.0 else (1.0 if h > 0.0 else -1.0)
+    k = xi2 + sig * xi3 * sh
+    z = k * r
+    if abs(z) <= 1e-3:
+        hn = h + (a - k * h) * r * (1.0 - z * (0.5 - z * (1.0 / 6.0 - z * (1.0 / 24.0))))
+        if h == 0.0 or hn * h >= 0.0:
+            return hn
     for _ in range(3):
         if r <= 0.0:
             break
@@ -155,7 +165,7 @@ def bouc_wen_jump(h: float, du: float, d: float, xi1: float, xi2: float, xi3: fl
     return h
 
 
-@nb.njit(cache=True, nogil=True, error_model="numpy")
+@nb.njit(cache=True, nogil=True, error_model="numpy", inline="always")
 def plant_step(x: float, v: float, h: float, u_last: float, u: float, f_d: float,
                p00: float, p01: float, p10: float, p11: float, g0: float, g1: float,
                ke: float, d: float, xi1: float, xi2: float, xi3: float) -> tuple[float, float, float]:

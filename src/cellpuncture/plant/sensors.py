@@ -38,7 +38,7 @@ class DisplacementSensorParams:
         return asdict(self)
 
 
-@nb.njit(cache=True, nogil=True, error_model="numpy")
+@nb.njit(cache=True, nogil=True, error_model="numpy", inline="always")
 def sensor_reading(x: float, noise_sample: float, resolution: float, noise: float,
                    range_: float) -> float:
     """Instantaneous reading of the sensor for true displacement ``x`` [m].
