@@ -2,10 +2,12 @@
 
 Every kernel has the signature::
 
-    kernel(p, s, y, xd, vd, ad, dt, sig) -> u
+    kernel(p, s, y, tr, xd, vd, ad, dt, sig) -> u
 
 ``p`` float64 parameters, ``s`` float64 state (mutated in place), ``y`` the
-measured displacement [m], ``xd, vd, ad`` the reference and its first two
+measured displacement [m], ``tr`` the simulator's true ``[x, x', x'']`` at this
+sample [m, m/s, m/s^2] (NaN on hardware; only a controller built with the
+clearly labelled ``exact`` derivative option reads it), ``xd, vd, ad`` the reference and its first two
 derivatives [m, m/s, m/s^2], ``dt`` the step [s], ``sig`` an output array the
 kernel fills with the internal signals it exposes (logged by the engine).
 A kernel never integrates the plant, reads a clock or touches a device.
@@ -79,7 +81,7 @@ class Controller:
         return s
 
     def step(self, state: np.ndarray, y: float, ref: tuple[float, float, float], dt: float,
-             signals: np.ndarray | None = None) -> float:
+             signals: np.ndarray | None = None, truth: np.ndarray | None = None) -> float:
         """One control update from Python (for tests and the hardware loop).
 
         Parameters
@@ -94,6 +96,8 @@ class Controller:
             Step [s].
         signals : ndarray, optional
             Receives the internal signals.
+        truth : ndarray, optional
+            True ``[x, x', x'']`` (simulation only); NaN when not given.
 
         Returns
         -------
@@ -102,7 +106,13 @@ class Controller:
         """
         if signals is None:
             signals = np.zeros(max(len(self.signal_names), 1))
-        return self.kernel(self.params, state, y, ref[0], ref[1], ref[2], dt, signals)
+        if truth is None:
+            truth = _NO_TRUTH
+        return self.kernel(self.params, state, y, truth, ref[0], ref[1], ref[2], dt, signals)
+
+
+_NO_TRUTH = np.full(3, np.nan)
+"""What a controller sees as the true state outside the simulator."""
 
 
 # --- shared compiled pieces -------------------------------------------------------------

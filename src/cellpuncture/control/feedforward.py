@@ -32,7 +32,7 @@ def ff_voltage(p: np.ndarray, s: np.ndarray, i: int, xd: float, vd: float, ad: f
 
 
 @nb.njit(cache=True, nogil=True, error_model="numpy")
-def ff_kernel(p, s, y, xd, vd, ad, dt, sig):
+def ff_kernel(p, s, y, tr, xd, vd, ad, dt, sig):
     """Feedforward only (``ff``); signals: u_ff [V], hh [m]."""
     u = ff_voltage(p, s, 0, xd, vd, ad)
     sig[0] = u

@@ -107,3 +107,76 @@ PID_DEFAULT = pid_gains_for_bandwidth(BOOK_CH3_LIGHTLY_DAMPED, DESIGN_BANDWIDTH_
 PISMC_DEFAULT = pismc_gains_for_bandwidth(BOOK_CH3_LIGHTLY_DAMPED, DESIGN_BANDWIDTH_HZ,
                                           kr=ROBUST_GAIN_V, phi=BOUNDARY_LAYER_M_PER_S)
 """Gains of ``pismc`` and ``ff-pismc`` (Lambda 942 /s, Kp 4.3e3 V s/m, Ki 2.1e6 V/m, Kr 8 V)."""
+
+
+# --- chapters 5 and 6: the TDE controllers -------------------------------------------------
+
+@dataclass(frozen=True)
+class FONTSMGains:
+    """Gains of the FONTSM family (chapter 5), SI units with ``e = x - xd`` in metres.
+
+    Attributes
+    ----------
+    alpha : float
+        Exponent of ``sig(e)^alpha`` in the manifold, in (0, 1).
+    beta : float
+        Exponent of the fast-TSM reaching term, in (0, 1).
+    lam : float
+        Fractional order ``lam`` of the law (the manifold has ``lam - 1``), in (0, 1).
+    p : float
+        Manifold gain [m^(1-alpha) s^(lam-2)]; the book's 4e-6 is not in SI units
+        and, tried in SI, leaves 0.04 um of drift (see the README).
+    k1 : float
+        Linear reaching gain [1/s] (the book's -2e4 in its sign convention; ours is
+        limited to ``1/dt`` at 0.1 ms).
+    k2 : float
+        Power reaching gain [m^(1-beta) s^(beta-2)].
+    memory : int
+        Grünwald–Letnikov memory [samples].
+    e_floor_m : float
+        Floor of ``|e|`` in the integer-order derivative ``alpha |e|^(alpha-1) e'`` [m].
+    mb_scale : float
+        ``mb`` of the model-free variants as a fraction of the nominal ``m/(k d)``.
+    """
+
+    alpha: float = 0.7
+    beta: float = 0.9
+    lam: float = 0.9
+    p: float = 10.0
+    k1: float = 1e4
+    k2: float = 0.05
+    memory: int = 256
+    e_floor_m: float = 1e-12
+    mb_scale: float = 1.0
+
+
+@dataclass(frozen=True)
+class FPIDGains:
+    """Gains of the FPID family (chapter 6, Table 6.1), SI units with ``e = xd - x`` in metres.
+
+    Attributes
+    ----------
+    beta : float
+        Reaching gain [m^(1-rho) s^(rho-2)].
+    rho : float
+        Reaching exponent, in (0, 1).
+    kp : float
+        KP [1/s].
+    ki : float
+        KI [1/s^2].
+    mb_scale : float
+        ``mb`` of the model-free variants as a fraction of the nominal ``m/(k d)``.
+    """
+
+    beta: float = 13.0
+    rho: float = 0.6
+    kp: float = 200.0
+    ki: float = 1e5
+    mb_scale: float = 1.0
+
+
+FONTSM_DEFAULT = FONTSMGains()
+"""Our gains for chapter 5: the book's alpha, beta, lam, k2; p = 10 and k1 = 1e4 (README)."""
+
+FPID_DEFAULT = FPIDGains()
+"""Table 6.1 (FPID-TDE row; the rivals zero KI or beta as the table does)."""

@@ -43,13 +43,13 @@ def pid_core(p, s, i, y, xd, vd, dt, bias, sig, j):
 
 
 @nb.njit(cache=True, nogil=True, error_model="numpy")
-def pid_kernel(p, s, y, xd, vd, ad, dt, sig):
+def pid_kernel(p, s, y, tr, xd, vd, ad, dt, sig):
     """PID feedback only (``pid``); signals: u_prop, u_int, u_der [V]."""
     return pid_core(p, s, 0, y, xd, vd, dt, 0.0, sig, 0)
 
 
 @nb.njit(cache=True, nogil=True, error_model="numpy")
-def ff_pid_kernel(p, s, y, xd, vd, ad, dt, sig):
+def ff_pid_kernel(p, s, y, tr, xd, vd, ad, dt, sig):
     """FF + PID (``ff-pid``); signals: u_prop, u_int, u_der, u_ff [V]."""
     u_ff = ff_voltage(p, s, 3, xd, vd, ad)
     sig[3] = u_ff

@@ -69,13 +69,13 @@ def pismc_core(p, s, i, y, xd, vd, ad, dt, bias, sig, j):
 
 
 @nb.njit(cache=True, nogil=True, error_model="numpy")
-def pismc_kernel(p, s, y, xd, vd, ad, dt, sig):
+def pismc_kernel(p, s, y, tr, xd, vd, ad, dt, sig):
     """PISMC feedback (``pismc``)."""
     return pismc_core(p, s, 0, y, xd, vd, ad, dt, 0.0, sig, 0)
 
 
 @nb.njit(cache=True, nogil=True, error_model="numpy")
-def ff_pismc_kernel(p, s, y, xd, vd, ad, dt, sig):
+def ff_pismc_kernel(p, s, y, tr, xd, vd, ad, dt, sig):
     """FF + PISMC (``ff-pismc``): PISMC plus the observer's hysteresis compensation hh/d0."""
     comp = hysteresis_observer(p, s, 3, inverse_model_voltage(p, xd, vd, ad)) / p[3]
     sig[3] = comp

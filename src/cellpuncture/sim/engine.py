@@ -37,19 +37,19 @@ from .references import Reference, check_within_stroke
 # :meth:`Simulation.advance` keeps that compile out of the timed wall time.
 @nb.njit(nogil=True, error_model="numpy")
 def closed_loop(kernel, cp, cs, xs, pk, ak, sk, dbuf, dpos, xd, vd, ad, du, fd, noise, dt,
-                lx, ly, lu, lh, lsig):
+                lx, lv, ly, lu, lh, lsig):
     """Run ``xd.size`` steps of the closed loop in place; return the number completed.
 
     Parameters
     ----------
     kernel : numba dispatcher
-        Controller step ``kernel(p, s, y, xd, vd, ad, dt, sig) -> u``.
+        Controller step ``kernel(p, s, y, tr, xd, vd, ad, dt, sig) -> u``.
     cp, cs : ndarray
         Controller parameters and state (state mutated).
-    xs : ndarray, shape (5,)
-        ``[x, x', h, u_piezo_last, u_amplifier_last]`` (mutated at the end).
+    xs : ndarray, shape (6,)
+        ``[x, x', h, u_piezo_last, u_amplifier_last, f_d_last]`` (mutated at the end).
     pk : tuple
-        Plant constants, :func:`~cellpuncture.plant.piezo_stage.step_args`.
+        Plant constants, :func:`~cellpuncture.plant.piezo_stage.step_args`, then ``M, C``.
     ak : tuple
         Amplifier constants, :meth:`~cellpuncture.plant.amplifier.AmplifierParams.kernel_args`.
     sk : tuple
@@ -66,19 +66,21 @@ def closed_loop(kernel, cp, cs, xs, pk, ak, sk, dbuf, dpos, xd, vd, ad, du, fd, 
         Standard-normal draws for the sensor.
     dt : float
         Step [s].
-    lx, ly, lu, lh : ndarray, shape (n,)
-        Logs of true x, measured y, applied u, hysteresis h.
+    lx, lv, ly, lu, lh : ndarray, shape (n,)
+        Logs of true x and x', measured y, applied u, hysteresis h.
     lsig : ndarray, shape (n, nsig)
         Log of the controller's internal signals.
     """
-    p00, p01, p10, p11, g0, g1, ke, d, xi1, xi2, xi3 = pk
+    p00, p01, p10, p11, g0, g1, ke, d, xi1, xi2, xi3, mass, damping = pk
     v_min, v_max, du_max, lsb = ak
     res, sd, rng_ = sk
-    x, v, h, up, ua = xs[0], xs[1], xs[2], xs[3], xs[4]
+    x, v, h, up, ua, fp = xs[0], xs[1], xs[2], xs[3], xs[4], xs[5]
     n = xd.size
     nb_ = dbuf.size
     p = dpos[0]
     sig = np.zeros(lsig.shape[1])
+    tr = np.empty(3)
+    inv_m = 1.0 / mass
     done = n
     for k in range(n):
         if not np.isfinite(x):
@@ -89,10 +91,14 @@ def closed_loop(kernel, cp, cs, xs, pk, ak, sk, dbuf, dpos, xd, vd, ad, du, fd, 
         if p == nb_:
             p = 0
         y = dbuf[p]  # oldest entry = reading of `delay` samples ago
-        u = amplifier_output(kernel(cp, cs, y, xd[k], vd[k], ad[k], dt, sig), ua, v_min, v_max,
+        tr[0] = x
+        tr[1] = v
+        tr[2] = (ke * (d * up - h) + fp - damping * v - ke * x) * inv_m  # under the held input
+        u = amplifier_output(kernel(cp, cs, y, tr, xd[k], vd[k], ad[k], dt, sig), ua, v_min, v_max,
                              du_max, lsb)
         ua = u
         lx[k] = x
+        lv[k] = v
         ly[k] = y
         lu[k] = u
         lh[k] = h
@@ -101,8 +107,9 @@ def closed_loop(kernel, cp, cs, xs, pk, ak, sk, dbuf, dpos, xd, vd, ad, du, fd, 
         u_p = u + du[k]
         x, v, h = plant_step(x, v, h, up, u_p, fd[k], p00, p01, p10, p11, g0, g1, ke, d, xi1, xi2, xi3)
         up = u_p
+        fp = fd[k]
     dpos[0] = p
-    xs[0], xs[1], xs[2], xs[3], xs[4] = x, v, h, up, ua
+    xs[0], xs[1], xs[2], xs[3], xs[4], xs[5] = x, v, h, up, ua, fp
     return done
 
 
@@ -140,12 +147,12 @@ class Simulation:
     @property
     def signal_names(self) -> tuple[str, ...]:
         """Names of all logged signals, in record order."""
-        return ("xd", "x", "y", "u", "h") + self.controller.signal_names
+        return ("xd", "x", "v", "y", "u", "h") + self.controller.signal_names
 
     @property
     def signal_units(self) -> tuple[str, ...]:
         """Units of :attr:`signal_names`."""
-        return ("m", "m", "m", "V", "m") + self.controller.signal_units
+        return ("m", "m", "m/s", "m", "V", "m") + self.controller.signal_units
 
     def advance(self, steps: int) -> dict[str, np.ndarray]:
         """Run up to ``steps`` more steps; return the new samples of every signal."""
@@ -167,7 +174,8 @@ class Simulation:
                            st["pk"], st["ak"], st["sk"], st["dbuf"], st["dpos"],
                            self.xd[a:b], self.vd[a:b], self.ad[a:b], self.du[a:b], self.fd[a:b],
                            self.noise[a:b], self.dt,
-                           lg["x"][a:b], lg["y"][a:b], lg["u"][a:b], lg["h"][a:b], lg["sig"][a:b])
+                           lg["x"][a:b], lg["v"][a:b], lg["y"][a:b], lg["u"][a:b], lg["h"][a:b],
+                           lg["sig"][a:b])
 
     def _compile(self) -> None:
         """Compile the loop for this controller kernel (a zero-step call), outside the timing."""
@@ -175,7 +183,8 @@ class Simulation:
 
     def _chunk(self, a: int, b: int) -> dict[str, np.ndarray]:
         lg = self._logs
-        out = {"t": self.t[a:b], "xd": self.xd[a:b], "x": lg["x"][a:b], "y": lg["y"][a:b],
+        out = {"t": self.t[a:b], "xd": self.xd[a:b], "x": lg["x"][a:b], "v": lg["v"][a:b],
+               "y": lg["y"][a:b],
                "u": lg["u"][a:b], "h": lg["h"][a:b]}
         for j, name in enumerate(self.controller.signal_names):
             out[name] = lg["sig"][a:b, j]
@@ -257,12 +266,14 @@ def prepare(controller: Controller, reference: Reference, plant: PlantConfig, *,
     y0 = float(sensor_reading(x0, 0.0, *sk))
     cs = controller.initial_state(y0, u0, (float(xd[0]), float(vd[0]), float(ad[0])))
     state = {
-        "cs": cs, "xs": np.array([x0, 0.0, h0, u0, u0]),
-        "pk": step_args(plant.stage, dt), "ak": plant.amplifier.kernel_args(dt), "sk": sk,
+        "cs": cs, "xs": np.array([x0, 0.0, h0, u0, u0, 0.0]),
+        "pk": step_args(plant.stage, dt) + (plant.stage.mass_kg, plant.stage.damping_ns_per_m),
+        "ak": plant.amplifier.kernel_args(dt), "sk": sk,
         "dbuf": np.full(delay + 1, y0), "dpos": np.zeros(1, dtype=np.int64),
     }
     nsig = max(len(controller.signal_names), 1)
-    logs = {"x": np.full(n, np.nan), "y": np.full(n, np.nan), "u": np.full(n, np.nan),
+    logs = {"x": np.full(n, np.nan), "v": np.full(n, np.nan), "y": np.full(n, np.nan),
+            "u": np.full(n, np.nan),
             "h": np.full(n, np.nan), "sig": np.full((n, nsig), np.nan)}
     config = {
         "package": "cellpuncture", "version": __version__, "seed": seed, "dt_s": dt,

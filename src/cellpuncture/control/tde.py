@@ -1,0 +1,288 @@
+"""Time-delay estimation (TDE) shared by the chapter 5 and 6 controllers.
+
+The simplified model (5.5)::
+
+    x'' = (kd/m) u - (b/m) x' - (k/m) x + dP,    dP = -(k/m) h + tau_d / m
+
+TDE takes the lumped term of ``L`` samples ago as today's (5.15).  In a
+sampled loop the pair that belongs together is the state at a sample and the
+input held over the period that *ended* there, so the instant estimate formed
+at sample ``k`` is::
+
+    dP_k = a_k - (kd/m) u_(k-1) + (b/m) v_k + (k/m) x_k          (model-based)
+    N_k  = u_(k-1) - mb a_k                                       (model-free: mb x'' + N = u)
+
+and the estimate used is ``dP_(k-L+1)`` (``L = 1``: the freshest consistent pair).
+
+Where the state ``x, x', x''`` comes from (``derivatives``):
+
+* ``"red"`` (default): the robust exact differentiator on the *model
+  residual*.  The controller runs the nominal linear model
+  ``m x'' + b x' + k x = kd u`` on the inputs it applied (exact ZOH) and
+  differentiates only ``r = y - x_model``; the state is the model's plus the
+  residual's.  In a zero-order-hold loop the measured position has a kink of
+  ``(kd/m) du`` in its acceleration at every sample, so ``x'''`` has no finite
+  bound and the RED on ``y`` itself (its Lipschitz assumption broken) lags the
+  acceleration by many samples; measured, that closes a TDE loop that
+  diverges for every Lipschitz constant tried.  The residual is driven only by
+  what the model lacks (hysteresis, disturbance, model error), which is what
+  the RED is for.  The instant estimate is then the residual's own forcing,
+  ``r'' + (b/m) r' + (k/m) r``.
+* ``"red-raw"``: the RED on the measurement itself, literally as in the book
+  (kept for comparison).
+* ``"exact"``: the simulator's true state (simulation only, clearly labelled).
+
+With a measurement delay of ``D`` samples the RED's estimate refers to
+``t_(k-D)``; it is carried to ``t_k`` by its Taylor terms (and the model part
+by the model), so the pairing above holds at the current sample.
+
+Parameter layout of every TDE kernel (after the shared model block of
+:mod:`~cellpuncture.control.base`)::
+
+    p[10]      derivative source: 0 RED on the model residual, 1 exact (simulation only), 2 RED raw
+    p[11]      RED order n (2 or 3)
+    p[12]      TDE delay L [samples], 1..8
+    p[13]      mb [V s^2/m], the inertia of the model-free variants
+    p[14]      measurement delay D [samples], 0..4
+    p[15:21]   RED gains (red_gains(n, Lipschitz))
+    p[21:]     the controller's own gains
+
+State layout::
+
+    s[0:12]    RED (prediction and corrected estimate)
+    s[12:20]   applied outputs u_(k-1), u_(k-2), ... (shift register)
+    s[20:28]   instant lumped estimates, newest first (shift register)
+    s[28:41]   nominal model: step of the cached ZOH, its 6 entries, x' now, x now .. 4 samples ago
+    s[41:]     the controller's own state
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numba as nb
+import numpy as np
+
+from ..core.errors import ConfigError
+from ..estimation.red import red_gains, red_update
+from ..plant.catalogue import PlantConfig
+from .base import model_array
+
+P_DERIV, P_ORDER, P_L, P_MB, P_DELAY, P_RED, P_OWN = 10, 11, 12, 13, 14, 15, 21
+S_RED, S_U, S_TDE, S_M, S_OWN = 0, 12, 20, 28, 41
+N_HIST = 8
+MAX_L = 8
+MAX_DELAY = 4
+
+TDE_SIGNALS = ("s", "lumped_hat", "u_tde", "u_smc", "x_hat", "v_hat", "a_hat")
+
+
+DERIVATIVE_SOURCES = {"red": 0.0, "exact": 1.0, "red-raw": 2.0}
+
+
+@dataclass(frozen=True)
+class TDEOptions:
+    """How a TDE controller gets its state and its delayed term.
+
+    Attributes
+    ----------
+    derivatives : str
+        ``"red"`` (the robust exact differentiator on the model residual),
+        ``"red-raw"`` (on the measurement itself) or ``"exact"`` (the
+        simulator's true state; simulation only).
+    lipschitz : float
+        RED Lipschitz constant ``L >= |r'''|`` of the differentiated signal [m/s^3].
+    red_order : int
+        RED order (2 gives x, x', x''; 3 adds x''' and smooths x'').
+    tde_delay : int
+        ``L`` of (5.15) in whole samples, 1..8.
+    measurement_delay : int
+        Samples of delay between the stage and the measurement the controller
+        receives (0..4); the state is carried forward by as many samples.
+    """
+
+    derivatives: str = "red"
+    lipschitz: float = 0.05
+    red_order: int = 2
+    tde_delay: int = 1
+    measurement_delay: int = 0
+
+    def validate(self) -> None:
+        """Raise :class:`ConfigError` naming the first invalid field."""
+        if self.derivatives not in DERIVATIVE_SOURCES:
+            raise ConfigError(f"derivatives = {self.derivatives!r} is not valid "
+                              f"(valid: {', '.join(DERIVATIVE_SOURCES)})")
+        if self.red_order not in (2, 3):
+            raise ConfigError(f"red_order = {self.red_order!r} is out of range (valid: 2, 3)")
+        red_gains(self.red_order, self.lipschitz)
+        if not (1 <= int(self.tde_delay) <= MAX_L) or int(self.tde_delay) != self.tde_delay:
+            raise ConfigError(f"tde_delay = {self.tde_delay!r} is out of range (valid: integer 1..{MAX_L})")
+        if (not (0 <= int(self.measurement_delay) <= MAX_DELAY)
+                or int(self.measurement_delay) != self.measurement_delay):
+            raise ConfigError(f"measurement_delay = {self.measurement_delay!r} is out of range "
+                              f"(valid: integer 0..{MAX_DELAY})")
+
+
+def tde_params(model: PlantConfig, opts: TDEOptions, mb: float) -> np.ndarray:
+    """The shared leading parameters ``p[0:21]`` of a TDE kernel."""
+    opts.validate()
+    k = np.zeros(6)
+    g = red_gains(opts.red_order, opts.lipschitz)
+    k[: g.size] = g
+    return np.concatenate([model_array(model, velocity_filter_s=0.0),
+                           [DERIVATIVE_SOURCES[opts.derivatives], float(opts.red_order),
+                            float(opts.tde_delay), float(mb), float(opts.measurement_delay)], k])
+
+
+def tde_initial_state(p: np.ndarray, own: np.ndarray, x0: float, u0: float) -> np.ndarray:
+    """State for a bumpless start at rest at ``x0`` [m] under ``u0`` [V]."""
+    s = np.zeros(S_OWN + own.size)
+    n = int(p[P_ORDER])
+    s[S_U:S_U + N_HIST] = u0
+    m, b, ke, d = p[0], p[1], p[2], p[3]
+    if p[P_DERIV] == 0.0:
+        # the model at rest under u0 (x = d u0), the residual (-h0 at rest) in the RED
+        s[S_M + 8:S_M + 13] = d * u0
+        s[S_RED] = s[S_RED + n + 1] = x0 - d * u0
+    else:
+        s[S_RED] = s[S_RED + n + 1] = x0
+    # the lumped term at rest: model-based dP = (k/m) x0 - (kd/m) u0; model-free N = u0
+    s[S_TDE:S_TDE + MAX_L] = (ke / m) * x0 - (ke * d / m) * u0
+    s[S_OWN:] = own
+    return s
+
+
+def init_model_free(s: np.ndarray, u0: float) -> None:
+    """Overwrite the instant estimates with the model-free value at rest (``N = u0``)."""
+    s[S_TDE:S_TDE + MAX_L] = u0
+
+
+@nb.njit(cache=True, nogil=True, error_model="numpy")
+def zoh2(m, b, k, dt):
+    """Exact ZOH of ``m x'' + b x' + k x = F``: ``(phi00, phi01, phi10, phi11, g0, g1)`` per unit force."""
+    mu = -0.5 * b / m
+    w2 = k / m - mu * mu
+    if w2 > 1e-12 * (k / m):
+        w = np.sqrt(w2)
+        c = np.cos(w * dt)
+        sn = np.sin(w * dt) / w
+    elif w2 < -1e-12 * (k / m):
+        w = np.sqrt(-w2)
+        c = np.cosh(w * dt)
+        sn = np.sinh(w * dt) / w
+    else:
+        c = 1.0
+        sn = dt
+    ex = np.exp(mu * dt)
+    p00 = ex * (c - mu * sn)
+    p01 = ex * sn
+    p10 = -ex * sn * k / m
+    p11 = ex * (c + (-b / m - mu) * sn)
+    g0 = -(b * p01 + m * (p11 - 1.0)) / (k * m)
+    g1 = p01 / m
+    return p00, p01, p10, p11, g0, g1
+
+
+@nb.njit(cache=True, nogil=True, error_model="numpy", inline="always")
+def tde_state(p, s, y, tr, dt):
+    """The state ``(x, x', x'')`` at this sample used by the law (see the module docstring)."""
+    mode = p[P_DERIV]
+    if mode == 1.0:
+        return tr[0], tr[1], tr[2]
+    m, b, k = p[0], p[1], p[2]
+    kd = p[2] * p[3]
+    n = int(p[P_ORDER])
+    dl = int(p[P_DELAY])
+    xm = 0.0
+    vm = 0.0
+    am = 0.0
+    r = y
+    if mode == 0.0:
+        if s[S_M] != dt:  # (re)build the cached ZOH of the nominal model for this step
+            q = zoh2(m, b, k, dt)
+            for i in range(6):
+                s[S_M + 1 + i] = q[i]
+            s[S_M] = dt
+        # advance the model to now with the input held over the last period
+        f = kd * s[S_U]
+        x0 = s[S_M + 8]
+        v0 = s[S_M + 7]
+        xm = s[S_M + 1] * x0 + s[S_M + 2] * v0 + s[S_M + 5] * f
+        vm = s[S_M + 3] * x0 + s[S_M + 4] * v0 + s[S_M + 6] * f
+        for i in range(4, 0, -1):
+            s[S_M + 8 + i] = s[S_M + 8 + i - 1]
+        s[S_M + 8] = xm
+        s[S_M + 7] = vm
+        am = (f - b * vm - k * xm) / m
+        r = y - s[S_M + 8 + dl]  # residual at the measurement's time
+    red_update(s, S_RED, n, r, p, P_RED, dt)
+    if dl == 0:
+        rx, rv, ra = s[S_RED + n + 1], s[S_RED + n + 2], s[S_RED + n + 3]
+    else:
+        # the RED's prediction is one step ahead; further steps by its Taylor terms
+        rx, rv, ra = s[S_RED], s[S_RED + 1], s[S_RED + 2]
+        j3 = s[S_RED + 3] if n >= 3 else 0.0
+        for _ in range(dl - 1):
+            rx = rx + dt * rv + 0.5 * dt * dt * ra
+            rv = rv + dt * ra + 0.5 * dt * dt * j3
+            ra = ra + dt * j3
+    return xm + rx, vm + rv, am + ra
+
+
+@nb.njit(cache=True, nogil=True, error_model="numpy", inline="always")
+def tde_push(p, s, inst):
+    """Store this sample's instant estimate; return the one of ``L - 1`` samples ago."""
+    for i in range(MAX_L - 1, 0, -1):
+        s[S_TDE + i] = s[S_TDE + i - 1]
+    s[S_TDE] = inst
+    return s[S_TDE + int(p[P_L]) - 1]
+
+
+@nb.njit(cache=True, nogil=True, error_model="numpy", inline="always")
+def u_paired(p, s):
+    """The applied input that the state at this sample responds to: ``u_(k-1)``."""
+    return s[S_U]
+
+
+@nb.njit(cache=True, nogil=True, error_model="numpy", inline="always")
+def record_output(s, u):
+    """Shift the applied-output history and store ``u`` (already within the limits)."""
+    for i in range(N_HIST - 1, 0, -1):
+        s[S_U + i] = s[S_U + i - 1]
+    s[S_U] = u
+
+
+@nb.njit(cache=True, nogil=True, error_model="numpy", inline="always")
+def sig_power(x, a):
+    """``sig(x)^a = |x|^a sign(x)``."""
+    if x > 0.0:
+        return x ** a
+    if x < 0.0:
+        return -((-x) ** a)
+    return 0.0
+
+
+def tde_error_v(run_signals: dict, plant: PlantConfig, model: PlantConfig, *, model_free: bool,
+                mb: float, du: np.ndarray | None = None, fd: np.ndarray | None = None) -> np.ndarray:
+    """TDE error of a logged run, in volts at the amplifier input, per sample [V].
+
+    The true lumped term in force over step ``k`` (after the hysteresis jump
+    of that step) in the controller's own frame, minus the estimate it used:
+    ``(m/kd) (dP_true - dP_hat)`` for the model-based laws and
+    ``N_true - N_hat`` for the model-free ones.  The last sample is NaN.
+    ``du`` [V] and ``fd`` [N] are the run's disturbance, if it had one.
+    """
+    x, v, u, h = (np.asarray(run_signals[k]) for k in ("x", "v", "u", "h"))
+    st = plant.stage
+    h_after = np.append(h[1:], np.nan)
+    u_p = u if du is None else u + du
+    f_d = 0.0 if fd is None else fd
+    a_true = (st.stiffness_n_per_m * (st.d_m_per_v * u_p - h_after) + f_d - st.damping_ns_per_m * v
+              - st.stiffness_n_per_m * x) / st.mass_kg
+    est = np.asarray(run_signals["lumped_hat"])
+    if model_free:
+        return u - mb * a_true - est
+    m0, b0, k0, d0 = (model.stage.mass_kg, model.stage.damping_ns_per_m,
+                      model.stage.stiffness_n_per_m, model.stage.d_m_per_v)
+    dp_true = a_true - (k0 * d0 / m0) * u + (b0 / m0) * v + (k0 / m0) * x
+    return (m0 / (k0 * d0)) * (dp_true - est)
