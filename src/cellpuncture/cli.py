@@ -45,9 +45,13 @@ def controllers_cmd(as_json: bool = typer.Option(False, "--json", help="Print on
 @app.command("track")
 def track_cmd(
     controller: str = typer.Option(..., "--controller", help="Registered controller name."),
-    reference: str = typer.Option(..., "--reference", help="sine | chirp | triangle | ramp-hold | PATH.csv"),
+    reference: str = typer.Option(..., "--reference",
+                                  help="sine | chirp | triangle | ramp-hold | sine-slow | triangle-slow | PATH.csv"),
     duration: Optional[float] = typer.Option(None, "--duration", help="Length [s] (default: the reference's)."),
-    dt: float = typer.Option(1e-4, "--dt", help="Step [s]."),
+    dt: Optional[float] = typer.Option(None, "--dt", help="Step [s] (default: the conditions', else 1e-4)."),
+    conditions: Optional[str] = typer.Option(None, "--conditions", help="sim | hil (presets; README)."),
+    derivatives: str = typer.Option("red", "--derivatives",
+                                    help="TDE state source: red | red-raw | exact (simulation only)."),
     plant: str = typer.Option(DEFAULT_PLANT, "--plant", help="True plant: catalogue name or TOML file."),
     model: str = typer.Option(DEFAULT_PLANT, "--model", help="Nominal model: catalogue name or TOML file."),
     disturbance: Optional[str] = typer.Option(None, "--disturbance", help="none | shock"),
@@ -60,7 +64,8 @@ def track_cmd(
     from .experiments.track import track
 
     res = track(controller, reference, plant=plant, model=model, dt=dt, duration_s=duration,
-                disturbance=disturbance, noise_um=noise_um, seed=seed, out=out)
+                disturbance=disturbance, noise_um=noise_um, seed=seed, out=out,
+                conditions=conditions, derivatives=derivatives)
     s = res.summary()
     if as_json:
         _print_json(s)

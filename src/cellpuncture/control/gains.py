@@ -180,3 +180,31 @@ FONTSM_DEFAULT = FONTSMGains()
 
 FPID_DEFAULT = FPIDGains()
 """Table 6.1 (FPID-TDE row; the rivals zero KI or beta as the table does)."""
+
+
+@dataclass(frozen=True)
+class TDETuning:
+    """Gains and TDE settings of both TDE families under one set of conditions."""
+
+    fontsm: FONTSMGains
+    fontsm_lipschitz: float
+    fontsm_model_free_mb_scale: float
+    fpid: FPIDGains
+    fpid_lipschitz: float
+    fpid_model_free_mb_scale: float
+    measurement_delay: int
+
+
+TDE_TUNING = {
+    # 0.1 ms, ideal sensor: the book's alpha, beta, lam, k2; k1 = 1/dt (the book's 2e4 is
+    # 2/dt, where the discrete reaching law flips sign every step), p = 10 (SI).  Table 6.1
+    # as printed.  The model-free chapter-5 laws use half the nominal inertia ("the value of
+    # m is reduced", §5.4); Jin's and Hsia's use all of it (Table 6.2: Jin's equals FPID-TDE).
+    "sim": TDETuning(FONTSMGains(), 0.3, 0.5, FPIDGains(), 0.3, 1.0, 0),
+    # 1 ms, 0.02 um sensor, one sample of I/O delay: k1 = 1/dt again, p = 3, |e| floored at
+    # the noise level (1e-8 m) in the integer-order laws; KP 300, KI 3e4 (the printed 200 and
+    # 1e5 leave 0.10 um); every model-free law at half the nominal inertia against the noise.
+    "hil": TDETuning(FONTSMGains(k1=1e3, p=3.0, e_floor_m=1e-8), 1.0, 0.5,
+                     FPIDGains(kp=300.0, ki=3e4), 3.0, 0.5, 1),
+}
+"""Our tuning of the chapter 5-6 controllers per conditions preset (README: "Tuning the TDE laws")."""

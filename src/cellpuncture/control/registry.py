@@ -6,19 +6,57 @@ from typing import Callable
 
 from ..core.errors import ConfigError
 from ..plant.catalogue import PlantConfig
+from dataclasses import replace
+
 from .base import Controller
 from .feedforward import make_ff
-from .gains import PID_DEFAULT, PISMC_DEFAULT
+from .fontsm import make_fontsm
+from .fpid import make_fpid
+from .gains import PID_DEFAULT, PISMC_DEFAULT, TDE_TUNING
 from .pid import make_ff_pid, make_pid
 from .pismc import make_ff_pismc, make_pismc
+from .tde import DERIVATIVE_SOURCES, TDEOptions
 
-_REGISTRY: dict[str, tuple[str, Callable[[PlantConfig], Controller]]] = {
-    "ff": ("inverse Bouc-Wen feedforward with hysteresis observer (4.4-4.6)", make_ff),
-    "pid": ("PID feedback (4.8)", lambda m: make_pid(m, PID_DEFAULT)),
-    "pismc": ("PI-type sliding-mode feedback (4.10-4.16)", lambda m: make_pismc(m, PISMC_DEFAULT)),
-    "ff-pid": ("feedforward + PID feedback (4.9)", lambda m: make_ff_pid(m, PID_DEFAULT)),
-    "ff-pismc": ("feedforward + PISMC feedback", lambda m: make_ff_pismc(m, PISMC_DEFAULT)),
+
+def _fontsm(name: str, model_free: bool):
+    def build(m: PlantConfig, conditions: str, derivatives: str) -> Controller:
+        t = TDE_TUNING[conditions]
+        g = replace(t.fontsm, mb_scale=t.fontsm_model_free_mb_scale) if model_free else t.fontsm
+        return make_fontsm(name, m, g, TDEOptions(derivatives, t.fontsm_lipschitz, 2, 1,
+                                                  t.measurement_delay))
+    return build
+
+
+def _fpid(name: str, model_free: bool):
+    def build(m: PlantConfig, conditions: str, derivatives: str) -> Controller:
+        t = TDE_TUNING[conditions]
+        g = replace(t.fpid, mb_scale=t.fpid_model_free_mb_scale) if model_free else t.fpid
+        return make_fpid(name, m, g, TDEOptions(derivatives, t.fpid_lipschitz, 2, 1,
+                                                t.measurement_delay))
+    return build
+
+
+def _ch4(factory):
+    return lambda m, conditions, derivatives: factory(m)
+
+_REGISTRY: dict[str, tuple[str, Callable[[PlantConfig, str, str], Controller]]] = {
+    "ff": ("inverse Bouc-Wen feedforward with hysteresis observer (4.4-4.6)", _ch4(make_ff)),
+    "pid": ("PID feedback (4.8)", _ch4(lambda m: make_pid(m, PID_DEFAULT))),
+    "pismc": ("PI-type sliding-mode feedback (4.10-4.16)", _ch4(lambda m: make_pismc(m, PISMC_DEFAULT))),
+    "ff-pid": ("feedforward + PID feedback (4.9)", _ch4(lambda m: make_ff_pid(m, PID_DEFAULT))),
+    "ff-pismc": ("feedforward + PISMC feedback", _ch4(lambda m: make_ff_pismc(m, PISMC_DEFAULT))),
+    "fontsm-tde": ("fractional-order NTSM + time-delay estimation (5.16)", _fontsm("fontsm-tde", False)),
+    "wang": ("Wang's model-free fractional NTSM + TDE (5.39)", _fontsm("wang", True)),
+    "mb-fntsm": ("model-based NTSM + TDE, integer order (5.41)", _fontsm("mb-fntsm", False)),
+    "mf-fntsm": ("model-free NTSM + TDE, integer order (5.43)", _fontsm("mf-fntsm", True)),
+    "fpid-tde": ("PID-type sliding surface, fast reaching law + TDE (6.5)", _fpid("fpid-tde", False)),
+    "fpd-tde": ("PD-type sliding surface + TDE (FPID-TDE with KI = 0)", _fpid("fpd-tde", False)),
+    "jin": ("Jin's model-free PID-type sliding mode + TDE", _fpid("jin", True)),
+    "hsia": ("Hsia's model-free TDE with PID error dynamics (Jin's with beta = 0)", _fpid("hsia", True)),
 }
+
+TDE_CONTROLLERS = ("fontsm-tde", "wang", "mb-fntsm", "mf-fntsm", "fpid-tde", "fpd-tde", "jin", "hsia")
+"""The chapter 5-6 controllers (time-delay estimation)."""
 
 
 def available_controllers() -> dict[str, str]:
@@ -26,16 +64,34 @@ def available_controllers() -> dict[str, str]:
     return {k: v[0] for k, v in _REGISTRY.items()}
 
 
-def make_controller(name: str, model: PlantConfig) -> Controller:
+def make_controller(name: str, model: PlantConfig, *, conditions: str = "sim",
+                    derivatives: str = "red") -> Controller:
     """Build a registered controller on a nominal model with its documented default gains.
+
+    Parameters
+    ----------
+    name : str
+        Registered name (:func:`available_controllers`).
+    model : PlantConfig
+        The controller's nominal model.
+    conditions : str
+        ``sim`` or ``hil``: selects the TDE controllers' tuning and the
+        measurement delay they compensate (the chapter-4 gains do not change).
+    derivatives : str
+        State source of the TDE controllers: ``red`` (default), ``red-raw`` or
+        ``exact`` (simulation only).
 
     Raises
     ------
     ConfigError
-        If the name is not registered (the message lists the valid names).
+        If the name, conditions or derivative source is not valid (the message lists the valid ones).
     """
-    try:
-        return _REGISTRY[name][1](model)
-    except KeyError:
+    if name not in _REGISTRY:
         raise ConfigError(f"controller {name!r} is not registered "
-                          f"(valid: {', '.join(_REGISTRY)})") from None
+                          f"(valid: {', '.join(_REGISTRY)})")
+    if conditions not in TDE_TUNING:
+        raise ConfigError(f"conditions {conditions!r} are unknown (valid: {', '.join(TDE_TUNING)})")
+    if derivatives not in DERIVATIVE_SOURCES:
+        raise ConfigError(f"derivatives = {derivatives!r} is not valid "
+                          f"(valid: {', '.join(DERIVATIVE_SOURCES)})")
+    return _REGISTRY[name][1](model, conditions, derivatives)

@@ -11,6 +11,7 @@ from ..core.errors import ConfigError
 from ..core.results import Run
 from ..plant.catalogue import DEFAULT_PLANT
 from ..records import Recorder
+from ..sim.conditions import get_conditions
 from ..sim.disturbances import resolve_disturbance
 from ..sim.engine import prepare
 from ..sim.references import resolve_reference
@@ -46,8 +47,9 @@ class TrackResult:
 
 
 def track(controller: str, reference: str, *, plant: str = DEFAULT_PLANT, model: str = DEFAULT_PLANT,
-          dt: float = 1e-4, duration_s: float | None = None, disturbance: str | None = None,
-          noise_um: float | None = None, seed: int = 0, out: str | Path | None = None) -> TrackResult:
+          dt: float | None = None, duration_s: float | None = None, disturbance: str | None = None,
+          noise_um: float | None = None, seed: int = 0, out: str | Path | None = None,
+          conditions: str | None = None, derivatives: str = "red") -> TrackResult:
     """Run one tracking experiment on the simulator.
 
     Parameters
@@ -58,8 +60,8 @@ def track(controller: str, reference: str, *, plant: str = DEFAULT_PLANT, model:
         ``sine``, ``chirp``, ``triangle``, ``ramp-hold`` or a ``t,x_um`` CSV path.
     plant, model : str
         True plant and the controller's nominal model: catalogue names or TOML files.
-    dt : float
-        Step [s].
+    dt : float, optional
+        Step [s]; default the conditions' (0.1 ms without conditions).
     duration_s : float, optional
         Length [s]; default the reference's own.
     disturbance : str, optional
@@ -70,17 +72,31 @@ def track(controller: str, reference: str, *, plant: str = DEFAULT_PLANT, model:
         Seed of every random draw.
     out : path, optional
         Directory receiving ``run.h5`` and ``run.png``.
+    conditions : str, optional
+        ``sim`` or ``hil`` (:mod:`~cellpuncture.sim.conditions`): sets the step,
+        the true plant's sensor and DAC, and the TDE controllers' tuning.
+        Without it the plant files are used as they are.
+    derivatives : str
+        State source of the TDE controllers (``red``, ``red-raw`` or ``exact``).
     """
     true_plant = resolve_plant(plant)
     nominal = resolve_plant(model)
+    cond = get_conditions(conditions) if conditions is not None else None
+    if cond is not None:
+        true_plant = cond.apply(true_plant)
+    if dt is None:
+        dt = cond.dt_s if cond is not None else 1e-4
     if noise_um is not None:
         if not (0 <= noise_um <= 1000):
             raise ConfigError(f"--noise-um = {noise_um!r} is out of range (valid: 0 <= value <= 1000 um)")
         true_plant = replace(true_plant, sensor=replace(true_plant.sensor, noise_m=noise_um * 1e-6))
-    ctrl = make_controller(controller, nominal)
+    ctrl = make_controller(controller, nominal, conditions=cond.name if cond is not None else "sim",
+                           derivatives=derivatives)
     ref = resolve_reference(reference, stroke_m=true_plant.stroke_m)
     sim = prepare(ctrl, ref, true_plant, dt=dt, duration_s=duration_s,
                   disturbance=resolve_disturbance(disturbance), seed=seed, model=nominal)
+    sim.config["conditions"] = cond.to_dict() if cond is not None else None
+    sim.config["derivatives"] = derivatives
     if out is None:
         return TrackResult(sim.run())
     out = Path(out)

@@ -142,6 +142,24 @@ def triangle() -> PiecewiseLinear:
     return PiecewiseLinear(t, tuple(v * UM for v in x), name="triangle")
 
 
+def sine_slow() -> Sine:
+    """The chapter 5/6 sine: 0.5 Hz, 10-100 um, 4 s (two periods).
+
+    The book's ``y = 50 + 50 sin(pi t - pi/2)`` um reaches 0 um after a descent,
+    which needs about -7 V (the hysteresis) and does not fit the 0-120 V
+    amplifier; ours has the same frequency and a 45 um amplitude on 55 um.
+    """
+    return Sine(amplitude_m=45 * UM, offset_m=55 * UM, frequency_hz=0.5, duration_s=4.0,
+                name="sine-slow")
+
+
+def triangle_slow() -> PiecewiseLinear:
+    """The chapter 5/6 semi-physical triangle: 10-100 um at 50 um/s, two periods (7.2 s)."""
+    t = (0.0, 1.8, 3.6, 5.4, 7.2)
+    x = (10, 100, 10, 100, 10)
+    return PiecewiseLinear(t, tuple(v * UM for v in x), name="triangle-slow")
+
+
 def ramp_hold(*, x_hold_m: float = 50 * UM, ramp_s: float = 0.5, hold_s: float = 1.5) -> PiecewiseLinear:
     """Ramp from 0 to ``x_hold_m`` in ``ramp_s``, then hold for ``hold_s``."""
     return PiecewiseLinear((0.0, ramp_s, ramp_s + hold_s), (0.0, x_hold_m, x_hold_m),
@@ -235,7 +253,7 @@ def load_csv(path: str | Path, *, stroke_m: float) -> CsvReference:
     return CsvReference(path=str(p), t_data=t - t[0], x_data=x * UM)
 
 
-BUILTIN = ("sine", "chirp", "triangle", "ramp-hold")
+BUILTIN = ("sine", "chirp", "triangle", "ramp-hold", "sine-slow", "triangle-slow")
 
 
 def resolve_reference(spec: str, *, stroke_m: float) -> Reference:
@@ -254,6 +272,10 @@ def resolve_reference(spec: str, *, stroke_m: float) -> Reference:
         ref = triangle()
     elif spec == "ramp-hold":
         ref = ramp_hold()
+    elif spec == "sine-slow":
+        ref = sine_slow()
+    elif spec == "triangle-slow":
+        ref = triangle_slow()
     elif spec.lower().endswith(".csv") or Path(spec).is_file():
         return load_csv(spec, stroke_m=stroke_m)
     else:
