@@ -44,7 +44,9 @@ def test_track_csv_and_toml(capsys, tmp_path):
 
 def test_controllers_json(capsys):
     rc, out, _ = _run(capsys, "controllers", "--json")
-    assert set(json.loads(out)["controllers"]) == {"ff", "pid", "pismc", "ff-pid", "ff-pismc"}
+    assert set(json.loads(out)["controllers"]) == {"ff", "pid", "pismc", "ff-pid", "ff-pismc", "fontsm-tde",
+                                                   "wang", "mb-fntsm", "mf-fntsm", "fpid-tde", "fpd-tde",
+                                                   "jin", "hsia"}
 
 
 BAD_ARGS = {
