@@ -33,3 +33,37 @@ def plot_tracking(run: Run, path: str | Path, *, title: str = "") -> Path:
     fig.savefig(p, dpi=110)
     plt.close(fig)
     return p
+
+
+def plot_tde_table(runs: list, spec, conditions: str, out: Path) -> list[Path]:
+    """Figures of a TDE table (like Figs 5.4-5.6 and 6.4-6.6), one PNG per plant and state source.
+
+    Rows: tracking error [um], TDE error [mV], control law and its sliding-mode
+    and TDE parts [V]; one column per controller.
+    """
+    paths = []
+    groups = sorted({(p, d) for p, d, *_ in runs})
+    for plant, dv in groups:
+        sel = [(c, run, te) for p, d, c, run, te in runs if (p, d) == (plant, dv)]
+        fig, ax = plt.subplots(3, len(sel), figsize=(3.2 * len(sel), 7), sharex=True, squeeze=False)
+        for j, (c, run, te) in enumerate(sel):
+            t = run.t
+            ax[0, j].plot(t, run.error * 1e6, lw=0.6)
+            ax[0, j].set_title(c)
+            ax[1, j].plot(t, te * 1e3, lw=0.6)
+            ax[2, j].plot(t, run["u"], "k", lw=0.8, label="u")
+            ax[2, j].plot(t, run["u_smc"], ":", lw=0.8, label="sliding mode")
+            ax[2, j].plot(t, run["u_tde"], "--", lw=0.8, label="TDE")
+            ax[2, j].set_xlabel("t [s]")
+        ax[0, 0].set_ylabel("error [um]")
+        ax[1, 0].set_ylabel("TDE error [mV]")
+        ax[2, 0].set_ylabel("u [V]")
+        ax[2, 0].legend(loc="best", fontsize=7)
+        fig.suptitle(f"Table {spec.table} ({conditions}, {plant}, derivatives: {dv})")
+        fig.tight_layout()
+        out.mkdir(parents=True, exist_ok=True)
+        p = out / f"table-{spec.table}-{plant}-{dv}.png"
+        fig.savefig(p, dpi=100)
+        plt.close(fig)
+        paths.append(p)
+    return paths

@@ -1,0 +1,148 @@
+"""Tables 5.1, 5.2, 6.2 and the semi-physical comparison of §6.4: the TDE controllers, ours beside the book's.
+
+Every table runs on the default plant (``book-ch3-lightly-damped``) and on the
+book's printed one (``book-ch3``, whose damping makes the TDE's sampled
+acceleration meaningless; see ``EQUATIONS.md``), each controller built on the
+true plant as its nominal model.  The simulation tables (``sim``) are run
+twice: with the state from the robust exact differentiator (the book's
+method) and with the simulator's exact derivatives (labelled ``exact``); the
+semi-physical ones (``hil``) with the differentiator only.
+
+References (the book's do not fit the 0-120 V amplifier; see
+:func:`~cellpuncture.sim.references.sine_slow`): the 0.5 Hz sine 10-100 um
+for Tables 5.1 and 6.2, the 50 um/s triangle 10-100 um for Table 5.2 and §6.4.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from ..control import make_controller
+from ..control.tde import tde_error_v
+from ..core.config import resolve_plant
+from ..plant.catalogue import DEFAULT_PLANT
+from ..sim.batch import Job, run_batch
+from ..sim.conditions import get_conditions
+from ..sim.references import Reference, sine_slow, triangle_slow
+
+MODEL_FREE = ("wang", "mf-fntsm", "jin", "hsia")
+
+
+@dataclass(frozen=True)
+class TableSpec:
+    """One book table: controllers, reference, conditions and the book's figures (um)."""
+
+    table: str
+    controllers: tuple[str, ...]
+    proposed: str
+    reference: str
+    conditions: str
+    book: dict  # controller -> (rmse um, max error um) or None where the book gives no number
+    note: str
+
+
+SPECS = {
+    "5.1": TableSpec("5.1", ("mf-fntsm", "mb-fntsm", "wang", "fontsm-tde"), "fontsm-tde", "sine-slow",
+                     "sim", {"mf-fntsm": (4.91e-4, 8.66e-4), "mb-fntsm": (1.02e-4, 5.22e-4),
+                             "wang": (1.58e-4, 4.53e-4), "fontsm-tde": (1.11e-4, 2.36e-4)},
+                     "book: y = 50 + 50 sin(pi t - pi/2) um; ours 55 + 45 sin(pi t - pi/2) um"),
+    "5.2": TableSpec("5.2", ("mf-fntsm", "mb-fntsm", "wang", "fontsm-tde"), "fontsm-tde", "triangle-slow",
+                     "hil", {"mf-fntsm": (0.077, 0.532), "mb-fntsm": (0.057, 0.294),
+                             "wang": (0.093, 0.298), "fontsm-tde": (0.041, 0.204)},
+                     "book: xPC Target rig, triangle of Fig. 5.9; ours 10-100 um at 50 um/s"),
+    "6.2": TableSpec("6.2", ("fpid-tde", "fpd-tde", "jin", "hsia"), "fpid-tde", "sine-slow",
+                     "sim", {"fpid-tde": (2.2e-5, 0.031), "fpd-tde": (4.6e-5, 0.101),
+                             "jin": (2.2e-5, 0.031), "hsia": (7.7e-5, 1.062)},
+                     "book: 100 um, 0.5 Hz sine; ours 55 + 45 sin(pi t - pi/2) um"),
+    "6.2-hil": TableSpec("6.2-hil", ("fpid-tde", "fpd-tde", "jin", "hsia"), "fpid-tde", "triangle-slow",
+                         "hil", {"fpid-tde": None, "fpd-tde": None, "jin": None, "hsia": None},
+                         "book (§6.4, no table): FPID-TDE most accurate, Jin's and Hsia's worst, "
+                         "error peaks at the corners; ours 10-100 um at 50 um/s"),
+}
+
+
+def _reference(name: str) -> Reference:
+    return {"sine-slow": sine_slow, "triangle-slow": triangle_slow}[name]()
+
+
+def reproduce(table: str, *, plants: tuple[str, ...] = (DEFAULT_PLANT, "book-ch3"),
+              conditions: str | None = None, seed: int = 0, out: str | Path | None = None) -> dict:
+    """Run one table; return ``{"table", "conditions", "reference", "rows", "checks"}``.
+
+    Each row: ``controller, plant, derivatives, rmse_um, max_error_um,
+    tde_error_max_mv, u_max_v, completed, book_rmse_um, book_max_error_um``.
+    ``conditions`` overrides the table's own preset.  With ``out``, figures
+    of the error, the TDE error and the parts of the control law are written
+    as PNG (one per plant and derivative source).
+    """
+    spec = SPECS[table]
+    cond = get_conditions(conditions or spec.conditions)
+    derivs = ("red", "exact") if cond.name == "sim" else ("red",)
+    ref = _reference(spec.reference)
+    jobs, keys = [], []
+    for pname in plants:
+        model = resolve_plant(pname)
+        true_plant = cond.apply(model)
+        for dv in derivs:
+            for c in spec.controllers:
+                ctrl = make_controller(c, model, conditions=cond.name, derivatives=dv)
+                jobs.append(Job(ctrl, ref, true_plant, {"dt": cond.dt_s, "model": model, "seed": seed}))
+                keys.append((pname, dv, c, ctrl, model, true_plant))
+    rows, runs = [], []
+    for (pname, dv, c, ctrl, model, true_plant), run in zip(keys, run_batch(jobs)):
+        s = run.summary()
+        mf = c in MODEL_FREE
+        te = tde_error_v(run.signals, true_plant, model, model_free=mf, mb=float(ctrl.params[13]))
+        skip = max(1, int(0.05 / cond.dt_s))  # the first 50 ms: the differentiator converging
+        book = spec.book[c]
+        rows.append({"controller": c, "plant": pname, "derivatives": dv, "reference": ref.name,
+                     "rmse_um": s["rmse_m"] * 1e6, "max_error_um": s["max_error_m"] * 1e6,
+                     "tde_error_max_mv": float(np.nanmax(np.abs(te[skip:]))) * 1e3,
+                     "u_max_v": s["u_max_v"], "completed": run.completed,
+                     "book_rmse_um": None if book is None else book[0],
+                     "book_max_error_um": None if book is None else book[1]})
+        runs.append((pname, dv, c, run, te))
+    result = {"table": table, "conditions": cond.name, "conditions_detail": cond.to_dict(),
+              "reference": ref.name, "note": spec.note, "rows": rows,
+              "checks": checks(spec, rows)}
+    if out is not None:
+        from ..reports.plots import plot_tde_table
+        result["figures"] = [str(p) for p in plot_tde_table(runs, spec, cond.name, Path(out))]
+    return result
+
+
+def _order(rows: list[dict], key: str) -> list[str]:
+    return [r["controller"] for r in sorted(rows, key=lambda r: -r[key])]
+
+
+def checks(spec: TableSpec, rows: list[dict]) -> list[dict]:
+    """Ranking and accuracy checks, per plant and derivative source.
+
+    For each group: our order worst to best by RMSE and by maximum error beside
+    the book's (where it has numbers), whether they match, and the proposed
+    controller's RMSE against the book's (``ratio`` = ours / book).
+    """
+    out = []
+    groups = sorted({(r["plant"], r["derivatives"]) for r in rows})
+    for plant, dv in groups:
+        sel = [r for r in rows if r["plant"] == plant and r["derivatives"] == dv]
+        prop = next(r for r in sel if r["controller"] == spec.proposed)
+        entry = {"plant": plant, "derivatives": dv,
+                 "order_rmse": _order(sel, "rmse_um"), "order_max_error": _order(sel, "max_error_um"),
+                 "proposed_rmse_um": prop["rmse_um"]}
+        if all(r["book_rmse_um"] is not None for r in sel):
+            entry["book_order_rmse"] = _order(sel, "book_rmse_um")
+            entry["book_order_max_error"] = _order(sel, "book_max_error_um")
+            entry["rmse_order_matches"] = entry["order_rmse"] == entry["book_order_rmse"]
+            entry["max_error_order_matches"] = entry["order_max_error"] == entry["book_order_max_error"]
+            entry["proposed_rmse_ratio"] = prop["rmse_um"] / prop["book_rmse_um"]
+        mb = [r for r in sel if r["controller"] not in MODEL_FREE]
+        mf = [r for r in sel if r["controller"] in MODEL_FREE]
+        entry["model_based_beat_model_free_rmse"] = (max(r["rmse_um"] for r in mb)
+                                                     < min(r["rmse_um"] for r in mf))
+        entry["proposed_best_max_error"] = entry["order_max_error"][-1] == spec.proposed
+        out.append(entry)
+    return out
