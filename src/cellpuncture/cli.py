@@ -89,16 +89,17 @@ def track_cmd(
 @reproduce_app.command("table-4.1")
 def table_4_1_cmd(
     plant: str = typer.Option(DEFAULT_PLANT, "--plant", help="Catalogue name or TOML file."),
+    conditions: str = typer.Option("sim", "--conditions", help="sim | hil (presets; README)."),
     as_json: bool = typer.Option(False, "--json", help="Print one JSON object."),
 ) -> None:
     """Table 4.1: FF, PID, PISMC, FF+PID, FF+PISMC on sine, chirp and triangle."""
     from .reproduce import table_4_1
 
-    res = table_4_1.reproduce(plant=plant)
+    res = table_4_1.reproduce(plant=plant, conditions=conditions)
     if as_json:
         _print_json(res)
         return
-    t = Table(title=f"Table 4.1 on {res['plant']} (ours / book)")
+    t = Table(title=f"Table 4.1 on {res['plant']}, conditions {res['conditions']} (ours / book)")
     for col in ("reference", "controller", "RMSE [um]", "max error [um]", "theta [%]"):
         t.add_column(escape(col), justify="right" if "[" in col else "left")
     for r in res["rows"]:
@@ -117,16 +118,17 @@ def table_4_1_cmd(
 @reproduce_app.command("shock")
 def shock_cmd(
     plant: str = typer.Option(DEFAULT_PLANT, "--plant", help="Catalogue name or TOML file."),
+    conditions: str = typer.Option("sim", "--conditions", help="sim | hil (presets; README)."),
     as_json: bool = typer.Option(False, "--json", help="Print one JSON object."),
 ) -> None:
     """Section 4.4.2: settling after a 60 V, 2 ms shock on the control input."""
     from .reproduce import shock
 
-    res = shock.reproduce(plant=plant)
+    res = shock.reproduce(plant=plant, conditions=conditions)
     if as_json:
         _print_json(res)
         return
-    t = Table(title=f"Shock test on {res['plant']}")
+    t = Table(title=f"Shock test on {res['plant']}, conditions {res['conditions']}")
     for col in ("controller", "settling [ms] ours", "book [ms]", "peak error [um]", "final error [um]"):
         t.add_column(escape(col))
     for r in res["rows"]:
@@ -134,6 +136,109 @@ def shock_cmd(
         bk = "loses tracking" if r["book_settling_ms"] is None else f"{r['book_settling_ms']:.0f}"
         t.add_row(r["controller"], ts, bk, f"{r['peak_error_um']:.2f}", f"{r['final_error_um']:.4f}")
     console.print(t)
+
+
+def _fmt(v: float | None) -> str:
+    return "-" if v is None else f"{v:.3g}"
+
+
+def _tde_table(table: str, plant: Optional[str], conditions: Optional[str], out: Optional[str],
+               as_json: bool) -> None:
+    from .reproduce import tde_tables
+
+    plants = (plant,) if plant else (DEFAULT_PLANT, "book-ch3")
+    res = tde_tables.reproduce(table, plants=plants, conditions=conditions, out=out)
+    if as_json:
+        _print_json(res)
+        return
+    t = Table(title=f"Table {table}, conditions {res['conditions']}, reference {res['reference']} "
+                    "(ours / book)")
+    for col in ("plant", "state", "controller", "RMSE [um]", "max error [um]", "TDE error [mV]",
+                "max u [V]"):
+        t.add_column(escape(col), justify="right" if "[" in col else "left")
+    for r in res["rows"]:
+        t.add_row(r["plant"], r["derivatives"], r["controller"],
+                  f"{r['rmse_um']:.3g} / {_fmt(r['book_rmse_um'])}",
+                  f"{r['max_error_um']:.3g} / {_fmt(r['book_max_error_um'])}",
+                  f"{r['tde_error_max_mv']:.3g}", f"{r['u_max_v']:.1f}")
+    console.print(t)
+    for c in res["checks"]:
+        line = (f"{c['plant']}, {c['derivatives']}: worst to best by RMSE {' > '.join(c['order_rmse'])}"
+                f"; by max error {' > '.join(c['order_max_error'])}")
+        if "book_order_rmse" in c:
+            line += (f"; book {' > '.join(c['book_order_rmse'])} / {' > '.join(c['book_order_max_error'])}"
+                     f" -> RMSE order agrees: {'yes' if c['rmse_order_matches'] else 'NO'}, "
+                     f"max-error order agrees: {'yes' if c['max_error_order_matches'] else 'NO'}; "
+                     f"proposed RMSE {c['proposed_rmse_ratio']:.2g}x the book's")
+        line += (f"; model-based beat model-free: {'yes' if c['model_based_beat_model_free_rmse'] else 'no'}")
+        console.print(escape(line))
+    console.print(escape(res["note"]))
+    for p in res.get("figures", []):
+        console.print(f"figure: {p}")
+
+
+_PLANT_HELP = "Catalogue name or TOML file (default: both book-ch3-lightly-damped and book-ch3)."
+_COND_HELP = "Override the table's conditions: sim | hil."
+
+
+@reproduce_app.command("table-5.1")
+def table_5_1_cmd(plant: Optional[str] = typer.Option(None, "--plant", help=_PLANT_HELP),
+                  conditions: Optional[str] = typer.Option(None, "--conditions", help=_COND_HELP),
+                  out: Optional[str] = typer.Option(None, "--out", help="Directory for the figures (PNG)."),
+                  as_json: bool = typer.Option(False, "--json", help="Print one JSON object.")) -> None:
+    """Table 5.1 (simulation): FONTSM-TDE, Wang's, MB-FNTSM, MF-FNTSM on the 0.5 Hz sine."""
+    _tde_table("5.1", plant, conditions, out, as_json)
+
+
+@reproduce_app.command("table-5.2")
+def table_5_2_cmd(plant: Optional[str] = typer.Option(None, "--plant", help=_PLANT_HELP),
+                  conditions: Optional[str] = typer.Option(None, "--conditions", help=_COND_HELP),
+                  out: Optional[str] = typer.Option(None, "--out", help="Directory for the figures (PNG)."),
+                  as_json: bool = typer.Option(False, "--json", help="Print one JSON object.")) -> None:
+    """Table 5.2 (semi-physical, hil): the chapter-5 controllers on the triangle."""
+    _tde_table("5.2", plant, conditions, out, as_json)
+
+
+@reproduce_app.command("table-6.2")
+def table_6_2_cmd(plant: Optional[str] = typer.Option(None, "--plant", help=_PLANT_HELP),
+                  conditions: Optional[str] = typer.Option(None, "--conditions", help=_COND_HELP),
+                  out: Optional[str] = typer.Option(None, "--out", help="Directory for the figures (PNG)."),
+                  as_json: bool = typer.Option(False, "--json", help="Print one JSON object.")) -> None:
+    """Table 6.2 (simulation): FPID-TDE, FPD-TDE, Jin's, Hsia's on the 0.5 Hz sine."""
+    _tde_table("6.2", plant, conditions, out, as_json)
+
+
+@reproduce_app.command("table-6.2-hil")
+def table_6_2_hil_cmd(plant: Optional[str] = typer.Option(None, "--plant", help=_PLANT_HELP),
+                      conditions: Optional[str] = typer.Option(None, "--conditions", help=_COND_HELP),
+                      out: Optional[str] = typer.Option(None, "--out", help="Directory for the figures (PNG)."),
+                      as_json: bool = typer.Option(False, "--json", help="Print one JSON object.")) -> None:
+    """Section 6.4 (semi-physical, hil): the chapter-6 controllers on the triangle."""
+    _tde_table("6.2-hil", plant, conditions, out, as_json)
+
+
+@reproduce_app.command("red")
+def red_cmd(out: Optional[str] = typer.Option(None, "--out", help="Directory for the figures (PNG)."),
+            seed: int = typer.Option(0, "--seed", help="Seed of the noise."),
+            as_json: bool = typer.Option(False, "--json", help="Print one JSON object.")) -> None:
+    """The robust exact differentiator on the book's test signals (Figs 5.2, 6.1)."""
+    from .reproduce import red
+
+    res = red.reproduce(seed=seed, out=out)
+    if as_json:
+        _print_json(res)
+        return
+    t = Table(title=f"RED tests: errors after {res['settle_s']} s")
+    for col in ("signal", "dt [s]", "noise", "L", "RMSE x", "RMSE x'", "RMSE x''", "max x", "max x'",
+                "max x''"):
+        t.add_column(escape(col), justify="right")
+    for r in res["rows"]:
+        L = f"{r['lipschitz']:.3g}" + (" (book)" if r["lipschitz_source"] == "book" else "")
+        t.add_row(r["signal"], f"{r['dt_s']:g}", f"{r['noise_std']:g}", L,
+                  *(f"{r[k]:.2e}" for k in ("rmse_x", "rmse_v", "rmse_a", "max_x", "max_v", "max_a")))
+    console.print(t)
+    for p in res.get("figures", []):
+        console.print(f"figure: {p}")
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -201,10 +201,9 @@ TDE_TUNING = {
     # as printed.  The model-free chapter-5 laws use half the nominal inertia ("the value of
     # m is reduced", §5.4); Jin's and Hsia's use all of it (Table 6.2: Jin's equals FPID-TDE).
     "sim": TDETuning(FONTSMGains(), 0.3, 0.5, FPIDGains(), 0.3, 1.0, 0),
-    # 1 ms, 0.02 um sensor, one sample of I/O delay: k1 = 1/dt again, p = 3, |e| floored at
-    # the noise level (1e-8 m) in the integer-order laws; KP 300, KI 3e4 (the printed 200 and
-    # 1e5 leave 0.10 um); every model-free law at half the nominal inertia against the noise.
-    "hil": TDETuning(FONTSMGains(k1=1e3, p=3.0, e_floor_m=1e-8), 1.0, 0.5,
-                     FPIDGains(kp=300.0, ki=3e4), 3.0, 0.5, 1),
+    # 1 ms, 0.02 um sensor, one sample of I/O delay: k1 = 1/dt again, p = 10, |e| floored at
+    # the noise level (1e-8 m) in the integer-order laws; Table 6.1 as printed; every
+    # model-free law at half the nominal inertia against the noise; RED L = 0.1 m/s^3.
+    "hil": TDETuning(FONTSMGains(k1=1e3, e_floor_m=1e-8), 0.1, 0.5, FPIDGains(), 0.1, 0.5, 1),
 }
 """Our tuning of the chapter 5-6 controllers per conditions preset (README: "Tuning the TDE laws")."""

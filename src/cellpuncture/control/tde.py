@@ -17,19 +17,23 @@ and the estimate used is ``dP_(k-L+1)`` (``L = 1``: the freshest consistent pair
 Where the state ``x, x', x''`` comes from (``derivatives``):
 
 * ``"red"`` (default): the robust exact differentiator on the *model
-  residual*.  The controller runs the nominal linear model
-  ``m x'' + b x' + k x = kd u`` on the inputs it applied (exact ZOH) and
-  differentiates only ``r = y - x_model``; the state is the model's plus the
-  residual's.  In a zero-order-hold loop the measured position has a kink of
-  ``(kd/m) du`` in its acceleration at every sample, so ``x'''`` has no finite
-  bound and the RED on ``y`` itself (its Lipschitz assumption broken) lags the
-  acceleration by many samples; measured, that closes a TDE loop that
-  diverges for every Lipschitz constant tried.  The residual is driven only by
-  what the model lacks (hysteresis, disturbance, model error), which is what
-  the RED is for.  The instant estimate is then the residual's own forcing,
-  ``r'' + (b/m) r' + (k/m) r``.
+  residual*.  The controller runs its nominal model of chapter 3 -- the linear
+  part ``m x'' + b x' + k x = k (d u - h)`` (exact ZOH) with the Bouc-Wen
+  hysteresis ``h`` driven by the inputs it applied -- and differentiates only
+  ``r = y - x_model``; the state is the model's plus the residual's.  In a
+  zero-order-hold loop the measured position has a kink in its acceleration
+  at every sample (``(kd/m) du`` from the input, about half as much again
+  from the hysteresis jump), so ``xPRIME3`` has no useful bound and the RED on
+  ``y`` itself (its Lipschitz assumption broken) lags the acceleration by many
+  samples; measured, that closes a TDE loop that diverges for every Lipschitz
+  constant tried.  The residual carries only what the model lacks
+  (disturbance, model error), which is what the RED is for.  The control law
+  is still the chapter 5/6 law on the simplified model (5.5); the instant
+  TDE estimate is the model's lumped term plus the residual's forcing.
+* ``"red-linear"``: the same with the linear model only (the hysteresis left
+  in the residual), for controllers built without a hysteresis model.
 * ``"red-raw"``: the RED on the measurement itself, literally as in the book
-  (kept for comparison).
+  (kept for comparison; it diverges in closed loop).
 * ``"exact"``: the simulator's true state (simulation only, clearly labelled).
 
 With a measurement delay of ``D`` samples the RED's estimate refers to
@@ -39,7 +43,8 @@ by the model), so the pairing above holds at the current sample.
 Parameter layout of every TDE kernel (after the shared model block of
 :mod:`~cellpuncture.control.base`)::
 
-    p[10]      derivative source: 0 RED on the model residual, 1 exact (simulation only), 2 RED raw
+    p[10]      derivative source: 0 RED on the model residual, 1 exact (simulation only),
+               2 RED on the measurement, 3 RED on the linear model's residual
     p[11]      RED order n (2 or 3)
     p[12]      TDE delay L [samples], 1..8
     p[13]      mb [V s^2/m], the inertia of the model-free variants
@@ -52,8 +57,9 @@ State layout::
     s[0:12]    RED (prediction and corrected estimate)
     s[12:20]   applied outputs u_(k-1), u_(k-2), ... (shift register)
     s[20:28]   instant lumped estimates, newest first (shift register)
-    s[28:41]   nominal model: step of the cached ZOH, its 6 entries, x' now, x now .. 4 samples ago
-    s[41:]     the controller's own state
+    s[28:42]   nominal model: step of the cached ZOH, its 6 entries, x' now, x now .. 4 samples
+               ago, the model's hysteresis
+    s[42:]     the controller's own state
 """
 
 from __future__ import annotations
@@ -65,11 +71,12 @@ import numpy as np
 
 from ..core.errors import ConfigError
 from ..estimation.red import red_gains, red_update
+from ..plant.piezo_stage import bouc_wen_jump
 from ..plant.catalogue import PlantConfig
 from .base import model_array
 
 P_DERIV, P_ORDER, P_L, P_MB, P_DELAY, P_RED, P_OWN = 10, 11, 12, 13, 14, 15, 21
-S_RED, S_U, S_TDE, S_M, S_OWN = 0, 12, 20, 28, 41
+S_RED, S_U, S_TDE, S_M, S_OWN = 0, 12, 20, 28, 42
 N_HIST = 8
 MAX_L = 8
 MAX_DELAY = 4
@@ -77,7 +84,7 @@ MAX_DELAY = 4
 TDE_SIGNALS = ("s", "lumped_hat", "u_tde", "u_smc", "x_hat", "v_hat", "a_hat")
 
 
-DERIVATIVE_SOURCES = {"red": 0.0, "exact": 1.0, "red-raw": 2.0}
+DERIVATIVE_SOURCES = {"red": 0.0, "exact": 1.0, "red-raw": 2.0, "red-linear": 3.0}
 
 
 @dataclass(frozen=True)
@@ -87,7 +94,8 @@ class TDEOptions:
     Attributes
     ----------
     derivatives : str
-        ``"red"`` (the robust exact differentiator on the model residual),
+        ``"red"`` (the robust exact differentiator on the residual of the
+        nominal model with hysteresis), ``"red-linear"`` (of its linear part),
         ``"red-raw"`` (on the measurement itself) or ``"exact"`` (the
         simulator's true state; simulation only).
     lipschitz : float
@@ -140,10 +148,16 @@ def tde_initial_state(p: np.ndarray, own: np.ndarray, x0: float, u0: float) -> n
     n = int(p[P_ORDER])
     s[S_U:S_U + N_HIST] = u0
     m, b, ke, d = p[0], p[1], p[2], p[3]
-    if p[P_DERIV] == 0.0:
-        # the model at rest under u0 (x = d u0), the residual (-h0 at rest) in the RED
+    if p[P_DERIV] == 3.0:
+        # the linear model at rest under u0 (x = d u0), the residual (-h0 at rest) in the RED
         s[S_M + 8:S_M + 13] = d * u0
         s[S_RED] = s[S_RED + n + 1] = x0 - d * u0
+    elif p[P_DERIV] == 0.0:
+        # the full model at rest under u0 after a slow ramp from 0 V (the virgin curve)
+        h0 = bouc_wen_jump(0.0, max(u0, 0.0), d, p[4], p[5], p[6])
+        s[S_M + 13] = h0
+        s[S_M + 8:S_M + 13] = d * u0 - h0
+        s[S_RED] = s[S_RED + n + 1] = x0 - (d * u0 - h0)
     else:
         s[S_RED] = s[S_RED + n + 1] = x0
     # the lumped term at rest: model-based dP = (k/m) x0 - (kd/m) u0; model-free N = u0
@@ -197,7 +211,7 @@ def tde_state(p, s, y, tr, dt):
     vm = 0.0
     am = 0.0
     r = y
-    if mode == 0.0:
+    if mode == 0.0 or mode == 3.0:
         if s[S_M] != dt:  # (re)build the cached ZOH of the nominal model for this step
             q = zoh2(m, b, k, dt)
             for i in range(6):
@@ -205,6 +219,9 @@ def tde_state(p, s, y, tr, dt):
             s[S_M] = dt
         # advance the model to now with the input held over the last period
         f = kd * s[S_U]
+        if mode == 0.0:
+            s[S_M + 13] = bouc_wen_jump(s[S_M + 13], s[S_U] - s[S_U + 1], p[3], p[4], p[5], p[6])
+            f -= k * s[S_M + 13]
         x0 = s[S_M + 8]
         v0 = s[S_M + 7]
         xm = s[S_M + 1] * x0 + s[S_M + 2] * v0 + s[S_M + 5] * f

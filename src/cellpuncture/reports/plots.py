@@ -67,3 +67,24 @@ def plot_tde_table(runs: list, spec, conditions: str, out: Path) -> list[Path]:
         plt.close(fig)
         paths.append(p)
     return paths
+
+
+def plot_red(t, truth, est, path: Path, *, title: str = "") -> Path:
+    """Differentiator test figure (like Fig. 5.2): estimates against truth, and their errors."""
+    fig, ax = plt.subplots(3, 2, figsize=(10, 7), sharex=True)
+    for i, name in enumerate(("x", "x'", "x''")):
+        ax[i, 0].plot(t, truth[i], "k", lw=0.8, label="true")
+        ax[i, 0].plot(t, est[:, i], "--", lw=0.8, label="RED")
+        ax[i, 0].set_ylabel(name)
+        ax[i, 1].plot(t, est[:, i] - truth[i], lw=0.6)
+        ax[i, 1].set_ylabel(f"error of {name}")
+    ax[0, 0].legend(loc="best", fontsize=7)
+    ax[2, 0].set_xlabel("t [s]")
+    ax[2, 1].set_xlabel("t [s]")
+    if title:
+        fig.suptitle(title)
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+    return path

@@ -14,6 +14,7 @@ from ..core.config import resolve_plant
 from ..core.metrics import settling_time
 from ..plant.catalogue import DEFAULT_PLANT
 from ..sim.batch import Job, run_batch
+from ..sim.conditions import get_conditions
 from ..sim.disturbances import Shock
 from ..sim.references import Sine
 
@@ -21,13 +22,15 @@ CONTROLLERS = ("ff", "ff-pid", "ff-pismc")
 BOOK_SETTLING_MS = {"ff": None, "ff-pid": 100.0, "ff-pismc": 70.0}
 
 
-def reproduce(*, plant: str = DEFAULT_PLANT, dt: float = 1e-4) -> dict:
-    """Run the shock test; return ``{"test": "shock", "rows": [...]}`` (ms, um)."""
-    cfg = resolve_plant(plant)
+def reproduce(*, plant: str = DEFAULT_PLANT, conditions: str = "sim") -> dict:
+    """Run the shock test; return ``{"test": "shock", "conditions": ..., "rows": [...]}`` (ms, um)."""
+    model = resolve_plant(plant)
+    cond = get_conditions(conditions)
+    cfg = cond.apply(model)
     shock = Shock()
     ref = Sine(duration_s=2.0)
-    jobs = [Job(make_controller(c, cfg), ref, cfg, {"dt": dt, "disturbance": shock, "model": cfg})
-            for c in CONTROLLERS]
+    jobs = [Job(make_controller(c, model, conditions=cond.name), ref, cfg,
+                {"dt": cond.dt_s, "disturbance": shock, "model": model}) for c in CONTROLLERS]
     rows = []
     for c, run in zip(CONTROLLERS, run_batch(jobs)):
         e = run.error
@@ -37,4 +40,5 @@ def reproduce(*, plant: str = DEFAULT_PLANT, dt: float = 1e-4) -> dict:
                      "peak_error_um": float(np.max(np.abs(e[after]))) * 1e6,
                      "final_error_um": float(abs(e[-1])) * 1e6,
                      "book_settling_ms": BOOK_SETTLING_MS[c]})
-    return {"test": "shock", "plant": cfg.name, "shock": shock.to_dict(), "rows": rows}
+    return {"test": "shock", "plant": cfg.name, "conditions": cond.name, "shock": shock.to_dict(),
+            "rows": rows}

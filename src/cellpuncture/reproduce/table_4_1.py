@@ -22,6 +22,7 @@ from ..control import make_controller
 from ..core.config import resolve_plant
 from ..plant.catalogue import DEFAULT_PLANT
 from ..sim.batch import Job, run_batch
+from ..sim.conditions import get_conditions
 from ..sim.references import resolve_reference
 
 CONTROLLERS = ("ff", "pid", "pismc", "ff-pid", "ff-pismc")
@@ -42,19 +43,24 @@ BOOK = {
 """Table 4.1 of the book."""
 
 
-def reproduce(*, plant: str = DEFAULT_PLANT, dt: float = 1e-4) -> dict:
-    """Run the table; return ``{"table": "4.1", "plant": ..., "rows": [...]}``.
+def reproduce(*, plant: str = DEFAULT_PLANT, conditions: str = "sim") -> dict:
+    """Run the table; return ``{"table": "4.1", "plant": ..., "conditions": ..., "rows": [...]}``.
 
     Each row has ``controller, reference, rmse_um, max_error_um, nonlinearity_pct``
     and the book's ``book_rmse_um, book_max_error_um, book_nonlinearity_pct``.
-    The nominal model of every controller is the true plant.
+    The nominal model of every controller is the plant file; the true plant is
+    that file under the conditions preset (the book's table is ``sim``).
     """
-    cfg = resolve_plant(plant)
+    model = resolve_plant(plant)
+    cond = get_conditions(conditions)
+    cfg = cond.apply(model)
+    dt = cond.dt_s
     jobs, keys = [], []
     for ref in REFERENCES:
         for c in CONTROLLERS:
-            jobs.append(Job(make_controller(c, cfg), resolve_reference(ref, stroke_m=cfg.stroke_m), cfg,
-                            {"dt": dt, "model": cfg}))
+            jobs.append(Job(make_controller(c, model, conditions=cond.name),
+                            resolve_reference(ref, stroke_m=cfg.stroke_m), cfg,
+                            {"dt": dt, "model": model}))
             keys.append((ref, c))
     rows = []
     for (ref, c), run in zip(keys, run_batch(jobs)):
@@ -65,7 +71,7 @@ def reproduce(*, plant: str = DEFAULT_PLANT, dt: float = 1e-4) -> dict:
                      "nonlinearity_pct": s["nonlinearity"] * 100, "u_max_v": s["u_max_v"],
                      "completed": run.completed,
                      "book_rmse_um": b[0], "book_max_error_um": b[1], "book_nonlinearity_pct": b[2]})
-    return {"table": "4.1", "plant": cfg.name, "dt_s": dt, "rows": rows}
+    return {"table": "4.1", "plant": cfg.name, "conditions": cond.name, "dt_s": dt, "rows": rows}
 
 
 def ranking_matches(rows: list[dict], reference: str) -> tuple[bool, list[str], list[str]]:

@@ -3,10 +3,11 @@
 Every table runs on the default plant (``book-ch3-lightly-damped``) and on the
 book's printed one (``book-ch3``, whose damping makes the TDE's sampled
 acceleration meaningless; see ``EQUATIONS.md``), each controller built on the
-true plant as its nominal model.  The simulation tables (``sim``) are run
-twice: with the state from the robust exact differentiator (the book's
-method) and with the simulator's exact derivatives (labelled ``exact``); the
-semi-physical ones (``hil``) with the differentiator only.
+true plant as its nominal model.  Each is run with the state from the robust
+exact differentiator on the residual of the nominal model with hysteresis
+(``red``, the default) and of its linear part (``red-linear``), and, in the
+simulation tables (``sim``), with the simulator's exact derivatives
+(``exact``); see :mod:`~cellpuncture.control.tde`.
 
 References (the book's do not fit the 0-120 V amplifier; see
 :func:`~cellpuncture.sim.references.sine_slow`): the 0.5 Hz sine 10-100 um
@@ -69,18 +70,24 @@ def _reference(name: str) -> Reference:
 
 
 def reproduce(table: str, *, plants: tuple[str, ...] = (DEFAULT_PLANT, "book-ch3"),
-              conditions: str | None = None, seed: int = 0, out: str | Path | None = None) -> dict:
+              conditions: str | None = None, seeds: tuple[int, ...] | None = None,
+              out: str | Path | None = None) -> dict:
     """Run one table; return ``{"table", "conditions", "reference", "rows", "checks"}``.
 
     Each row: ``controller, plant, derivatives, rmse_um, max_error_um,
-    tde_error_max_mv, u_max_v, completed, book_rmse_um, book_max_error_um``.
-    ``conditions`` overrides the table's own preset.  With ``out``, figures
-    of the error, the TDE error and the parts of the control law are written
-    as PNG (one per plant and derivative source).
+    rmse_um_sd, tde_error_max_mv, u_max_v, completed, book_rmse_um,
+    book_max_error_um``, the figures the means over ``seeds`` (the sensor
+    noise; default one seed for ``sim``, which has none, and five for ``hil``)
+    and ``rmse_um_sd`` their spread.  ``conditions`` overrides the table's own
+    preset.  With ``out``, figures of the error, the TDE error and the parts
+    of the control law (first seed) are written as PNG, one per plant and
+    derivative source.
     """
     spec = SPECS[table]
     cond = get_conditions(conditions or spec.conditions)
-    derivs = ("red", "exact") if cond.name == "sim" else ("red",)
+    derivs = ("red", "red-linear", "exact") if cond.name == "sim" else ("red", "red-linear")
+    if seeds is None:
+        seeds = (0,) if cond.noise_m == 0 else (0, 1, 2, 3, 4)
     ref = _reference(spec.reference)
     jobs, keys = [], []
     for pname in plants:
@@ -88,23 +95,30 @@ def reproduce(table: str, *, plants: tuple[str, ...] = (DEFAULT_PLANT, "book-ch3
         true_plant = cond.apply(model)
         for dv in derivs:
             for c in spec.controllers:
-                ctrl = make_controller(c, model, conditions=cond.name, derivatives=dv)
-                jobs.append(Job(ctrl, ref, true_plant, {"dt": cond.dt_s, "model": model, "seed": seed}))
-                keys.append((pname, dv, c, ctrl, model, true_plant))
+                for sd in seeds:
+                    ctrl = make_controller(c, model, conditions=cond.name, derivatives=dv)
+                    jobs.append(Job(ctrl, ref, true_plant, {"dt": cond.dt_s, "model": model, "seed": sd}))
+                    keys.append((pname, dv, c, ctrl, model, true_plant))
+    done = run_batch(jobs)
     rows, runs = [], []
-    for (pname, dv, c, ctrl, model, true_plant), run in zip(keys, run_batch(jobs)):
-        s = run.summary()
-        mf = c in MODEL_FREE
-        te = tde_error_v(run.signals, true_plant, model, model_free=mf, mb=float(ctrl.params[13]))
-        skip = max(1, int(0.05 / cond.dt_s))  # the first 50 ms: the differentiator converging
+    skip = max(1, int(0.05 / cond.dt_s))  # the first 50 ms: the differentiator converging
+    for i in range(0, len(jobs), len(seeds)):
+        pname, dv, c, ctrl, model, true_plant = keys[i]
+        group = done[i:i + len(seeds)]
+        summ = [r.summary() for r in group]
+        te = [tde_error_v(r.signals, true_plant, model, model_free=c in MODEL_FREE,
+                          mb=float(ctrl.params[13])) for r in group]
+        rmse = np.array([x["rmse_m"] for x in summ]) * 1e6
         book = spec.book[c]
         rows.append({"controller": c, "plant": pname, "derivatives": dv, "reference": ref.name,
-                     "rmse_um": s["rmse_m"] * 1e6, "max_error_um": s["max_error_m"] * 1e6,
-                     "tde_error_max_mv": float(np.nanmax(np.abs(te[skip:]))) * 1e3,
-                     "u_max_v": s["u_max_v"], "completed": run.completed,
+                     "rmse_um": float(rmse.mean()), "rmse_um_sd": float(rmse.std()),
+                     "max_error_um": float(np.mean([x["max_error_m"] for x in summ])) * 1e6,
+                     "tde_error_max_mv": float(np.mean([np.nanmax(np.abs(e[skip:])) for e in te])) * 1e3,
+                     "u_max_v": float(max(x["u_max_v"] for x in summ)),
+                     "completed": all(r.completed for r in group), "seeds": list(seeds),
                      "book_rmse_um": None if book is None else book[0],
                      "book_max_error_um": None if book is None else book[1]})
-        runs.append((pname, dv, c, run, te))
+        runs.append((pname, dv, c, group[0], te[0]))
     result = {"table": table, "conditions": cond.name, "conditions_detail": cond.to_dict(),
               "reference": ref.name, "note": spec.note, "rows": rows,
               "checks": checks(spec, rows)}
@@ -114,16 +128,33 @@ def reproduce(table: str, *, plants: tuple[str, ...] = (DEFAULT_PLANT, "book-ch3
     return result
 
 
+TIE = 0.05
+"""Two figures within 5 % of each other count as a tie when orders are compared."""
+
+
 def _order(rows: list[dict], key: str) -> list[str]:
     return [r["controller"] for r in sorted(rows, key=lambda r: -r[key])]
+
+
+def orders_agree(rows: list[dict], ours: str, book: str) -> bool:
+    """Whether every pair the book separates (by more than :data:`TIE`) is in the same order in ours."""
+    for i, a in enumerate(rows):
+        for b in rows[i + 1:]:
+            ba, bb = a[book], b[book]
+            if abs(ba - bb) <= TIE * max(ba, bb):
+                continue
+            if (a[ours] - b[ours]) * (ba - bb) <= 0:
+                return False
+    return True
 
 
 def checks(spec: TableSpec, rows: list[dict]) -> list[dict]:
     """Ranking and accuracy checks, per plant and derivative source.
 
     For each group: our order worst to best by RMSE and by maximum error beside
-    the book's (where it has numbers), whether they match, and the proposed
-    controller's RMSE against the book's (``ratio`` = ours / book).
+    the book's (where it has numbers), whether they agree (:func:`orders_agree`:
+    ties in the book, such as its equal FPID-TDE and Jin's, are not ranked),
+    and the proposed controller's RMSE against the book's (``ratio`` = ours / book).
     """
     out = []
     groups = sorted({(r["plant"], r["derivatives"]) for r in rows})
@@ -136,8 +167,8 @@ def checks(spec: TableSpec, rows: list[dict]) -> list[dict]:
         if all(r["book_rmse_um"] is not None for r in sel):
             entry["book_order_rmse"] = _order(sel, "book_rmse_um")
             entry["book_order_max_error"] = _order(sel, "book_max_error_um")
-            entry["rmse_order_matches"] = entry["order_rmse"] == entry["book_order_rmse"]
-            entry["max_error_order_matches"] = entry["order_max_error"] == entry["book_order_max_error"]
+            entry["rmse_order_matches"] = orders_agree(sel, "rmse_um", "book_rmse_um")
+            entry["max_error_order_matches"] = orders_agree(sel, "max_error_um", "book_max_error_um")
             entry["proposed_rmse_ratio"] = prop["rmse_um"] / prop["book_rmse_um"]
         mb = [r for r in sel if r["controller"] not in MODEL_FREE]
         mf = [r for r in sel if r["controller"] in MODEL_FREE]
