@@ -1,0 +1,153 @@
+"""The chapter 5-6 TDE controllers: contract, identities, tracking, robustness to model error."""
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from cellpuncture.control import make_controller
+from cellpuncture.control.conformance import check_controller
+from cellpuncture.control.fontsm import make_fontsm
+from cellpuncture.control.fpid import make_fpid
+from cellpuncture.control.gains import TDE_TUNING
+from cellpuncture.control.registry import TDE_CONTROLLERS
+from cellpuncture.control.tde import TDEOptions, tde_error_v, zoh2
+from cellpuncture.core.errors import ConfigError
+from cellpuncture.plant.catalogue import PlantConfig
+from cellpuncture.plant.piezo_stage import zoh_matrices
+from cellpuncture.sim.conditions import get_conditions
+from cellpuncture.sim.engine import simulate
+from cellpuncture.sim.references import Sine, sine_slow, triangle_slow
+
+
+def _rmse_um(run):
+    return float(np.sqrt(np.mean(run.error ** 2))) * 1e6
+
+
+@pytest.mark.parametrize("conditions", ["sim", "hil"])
+@pytest.mark.parametrize("name", TDE_CONTROLLERS)
+def test_tde_controllers_conform(name, conditions, light):
+    check_controller(make_controller(name, light, conditions=conditions))
+
+
+@pytest.mark.parametrize("name", ["book-ch3", "book-ch3-lightly-damped"])
+@pytest.mark.parametrize("dt", [1e-4, 1e-3])
+def test_controllers_zoh_matches_the_plants(name, dt, light, printed):
+    st = (printed if name == "book-ch3" else light).stage
+    phi, gamma = zoh_matrices(st, dt)
+    got = zoh2(st.mass_kg, st.damping_ns_per_m, st.stiffness_n_per_m, dt)
+    assert np.allclose(got, [*phi.ravel(), *gamma], rtol=1e-9, atol=0)
+
+
+def test_model_based_equals_model_free_at_the_nominal_inertia(light):
+    """With L = 1, the state of this sample and mb = m/(kd), (5.16) and (5.39) are the same law.
+
+    Only rounding separates them, which the terminal term (not Lipschitz at e = 0) slowly
+    amplifies: equal to 1 uV over the first 0.2 s, and the same accuracy over the run.
+    """
+    ref = sine_slow()
+    t = TDE_TUNING["sim"]
+    runs = [simulate(make_fontsm(n, light, replace(t.fontsm, mb_scale=1.0), TDEOptions("exact")), ref,
+                     light, duration_s=2.0) for n in ("fontsm-tde", "wang")]
+    assert np.allclose(runs[0]["u"][:2000], runs[1]["u"][:2000], rtol=0, atol=1e-6)
+    assert _rmse_um(runs[0]) == pytest.approx(_rmse_um(runs[1]), rel=0.1)
+
+
+@pytest.mark.parametrize("name,derivatives,bound_um", [
+    ("fontsm-tde", "exact", 1e-4), ("fontsm-tde", "red", 1e-4),
+    ("fpid-tde", "exact", 2e-4), ("fpid-tde", "red", 2e-4),
+    ("mb-fntsm", "red", 1e-4), ("jin", "red", 2e-4),
+])
+def test_tracking_in_simulation(name, derivatives, bound_um, light):
+    """0.1 ms, ideal sensor, 0.5 Hz 10-100 um sine: sub-angstrom RMSE (Tables 5.1, 6.2)."""
+    run = simulate(make_controller(name, light, conditions="sim", derivatives=derivatives), sine_slow(),
+                   light, dt=1e-4)
+    assert run.completed
+    assert _rmse_um(run) < bound_um
+
+
+def test_the_literal_red_on_the_measurement_fails(light):
+    """The RED on the raw position (kinks of x'' at every held sample) leaves the TDE loop far off."""
+    good = simulate(make_controller("fpid-tde", light), sine_slow(), light, duration_s=1.0)
+    raw = simulate(make_controller("fpid-tde", light, derivatives="red-raw"), sine_slow(), light,
+                   duration_s=1.0)
+    assert _rmse_um(raw) > 100 * _rmse_um(good)
+
+
+@pytest.mark.parametrize("name", ["fontsm-tde", "fpid-tde", "mb-fntsm"])
+def test_tracking_under_hil_conditions(name, light):
+    """1 ms, 0.02 um sensor with noise, 16-bit DAC, one sample of delay: at most 0.1 um RMSE."""
+    cond = get_conditions("hil")
+    run = simulate(make_controller(name, light, conditions="hil"), triangle_slow(), cond.apply(light),
+                   dt=cond.dt_s, seed=0)
+    assert run.completed
+    assert _rmse_um(run) <= 0.1
+    assert np.all((run["u"] >= 0) & (run["u"] <= 120))
+
+
+def test_tde_error_is_small_against_the_control(light):
+    """The TDE error stays a small fraction of the 0-110 V law (book: ~3 mV of 60 V)."""
+    c = make_controller("fpid-tde", light)
+    run = simulate(c, sine_slow(), light, dt=1e-4)
+    te = tde_error_v(run.signals, light, light, model_free=False, mb=float(c.params[13]))
+    assert np.nanmax(np.abs(te[100:])) < 0.02
+    assert run["u"].max() > 100
+
+
+def _scaled(p: PlantConfig, **factors) -> PlantConfig:
+    st = p.stage
+    return replace(p, name="scaled", stage=replace(st, **{k: getattr(st, k) * v for k, v in factors.items()}))
+
+
+ALL = ("mass_kg", "damping_ns_per_m", "stiffness_n_per_m", "d_m_per_v", "xi1", "xi2", "xi3")
+SINGLE = [{k: f} for k in ALL for f in (0.7, 1.3)] + [{k: f for k in ALL} for f in (0.7, 1.3)]
+"""Each parameter off by -30 % and +30 %, and all of them together."""
+
+CORNERS = [dict(mass_kg=a, stiffness_n_per_m=b, d_m_per_v=c) for a in (0.7, 1.3) for b in (0.7, 1.3)
+           for c in (0.7, 1.3)]
+"""The corners of (M, ke, d): the input gain kd/m is off by up to 2.4x, beyond the 2x that
+time-delay control tolerates in theory (0 < M_nominal (kd/m)_true / kd_nominal < 2)."""
+
+
+def _worst(name, conditions, light, cases):
+    cond = get_conditions(conditions)
+    ref = Sine(amplitude_m=25e-6, offset_m=40e-6, frequency_hz=0.5, duration_s=2.0)  # fits d x 0.7
+    worst = 0.0
+    for f in cases:
+        plant = cond.apply(_scaled(light, **f))
+        run = simulate(make_controller(name, light, conditions=conditions), ref, plant, dt=cond.dt_s)
+        assert run.completed, f
+        assert np.all(np.isfinite(run["u"])) and run["u"].min() >= 0 and run["u"].max() <= 120, f
+        worst = max(worst, _rmse_um(run))
+    return worst
+
+
+@pytest.mark.parametrize("conditions", ["sim", "hil"])
+@pytest.mark.parametrize("name", TDE_CONTROLLERS)
+def test_tde_controllers_survive_30_percent_model_error(name, conditions, light):
+    """True plant off by +/-30 % in each parameter and in all at once: tracks, within 0-120 V.
+
+    Bound: 0.5 um, or twice the controller's own error on the exact model where that is
+    larger (Hsia's, without a reaching term, has 0.44 um under hil conditions).
+    """
+    nominal = _worst(name, conditions, light, [{}])
+    worst = _worst(name, conditions, light, SINGLE)
+    assert worst < max(0.5, 2 * nominal), (worst, nominal)
+
+
+@pytest.mark.parametrize("conditions", ["sim", "hil"])
+@pytest.mark.parametrize("name", TDE_CONTROLLERS)
+def test_tde_controllers_stay_bounded_at_the_corners(name, conditions, light):
+    """At the corners of (M, ke, d) +/-30 % nothing diverges and the voltage stays in range."""
+    assert _worst(name, conditions, light, CORNERS) < 10.0
+
+
+def test_bad_tde_options_are_refused(light):
+    with pytest.raises(ConfigError, match="derivatives"):
+        make_controller("fpid-tde", light, derivatives="magic")
+    with pytest.raises(ConfigError, match="conditions"):
+        make_controller("fpid-tde", light, conditions="lab")
+    for bad in (dict(tde_delay=0), dict(tde_delay=9), dict(measurement_delay=5), dict(red_order=4),
+                dict(lipschitz=-1.0)):
+        with pytest.raises(ConfigError):
+            make_fpid("fpid-tde", light, TDE_TUNING["sim"].fpid, TDEOptions(**bad))
