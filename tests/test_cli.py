@@ -71,6 +71,13 @@ BAD_ARGS = {
     "unknown-option": (["track", "--controller", "pid", "--reference", "sine", "--speed", "2"],
                        "No such option"),
     "unknown-table": (["reproduce", "table-9.9"], "No such command"),
+    "unknown-conditions": (["track", "--controller", "fpid-tde", "--reference", "sine", "--conditions",
+                            "lab"], "conditions 'lab' are unknown (valid: sim, hil)"),
+    "unknown-derivatives": (["track", "--controller", "fpid-tde", "--reference", "sine", "--derivatives",
+                             "magic"], "derivatives = 'magic' is not valid"),
+    "reproduce-bad-conditions": (["reproduce", "table-5.1", "--conditions", "lab"], "conditions 'lab'"),
+    "table-4.1-bad-conditions": (["reproduce", "table-4.1", "--conditions", "x"], "conditions 'x'"),
+    "reproduce-bad-plant": (["reproduce", "table-6.2", "--plant", "book-ch9"], "not in the catalogue"),
 }
 
 
@@ -94,3 +101,32 @@ def test_console_script_has_no_traceback():
     r = subprocess.run([sys.executable, "-m", "cellpuncture.cli", "track", "--controller", "x",
                         "--reference", "sine"], capture_output=True, text=True)
     assert r.returncode == 2 and r.stderr.count("\n") == 1 and "Traceback" not in r.stderr
+
+
+TDE_ROW_KEYS = {"controller", "plant", "derivatives", "reference", "rmse_um", "max_error_um",
+                "tde_error_max_mv", "u_max_v", "book_rmse_um", "book_max_error_um"}
+
+
+@pytest.mark.parametrize("table", ["table-5.1", "table-6.2-hil"])
+def test_reproduce_tde_table_json(capsys, tmp_path, table):
+    rc, out, _ = _run(capsys, "reproduce", table, "--plant", "book-ch3-lightly-damped", "--json",
+                      "--out", str(tmp_path))
+    assert rc == 0
+    obj = json.loads(out)
+    assert obj["table"] == table.removeprefix("table-") and obj["conditions"] in ("sim", "hil")
+    assert all(TDE_ROW_KEYS <= set(r) for r in obj["rows"]) and len(obj["rows"]) >= 8
+    assert obj["checks"] and all((tmp_path / p.split("/")[-1]).exists() for p in obj["figures"])
+
+
+def test_reproduce_red_json(capsys):
+    rc, out, _ = _run(capsys, "reproduce", "red", "--json")
+    obj = json.loads(out)
+    assert rc == 0 and obj["test"] == "red" and len(obj["rows"]) == 10
+    assert {"rmse_x", "rmse_v", "rmse_a", "max_x", "max_v", "max_a"} <= set(obj["rows"][0])
+
+
+def test_track_hil_conditions(capsys):
+    rc, out, _ = _run(capsys, "track", "--controller", "fontsm-tde", "--reference", "triangle-slow",
+                      "--conditions", "hil", "--json")
+    obj = json.loads(out)
+    assert rc == 0 and obj["steps"] == 7201 and obj["rmse_um"] <= 0.1
