@@ -12,12 +12,14 @@ $(VENV)/.installed: pyproject.toml
 demo: $(VENV)/.installed
 	$(VENV)/bin/cellpuncture track --controller ff-pismc --reference sine --out out/demo
 	$(VENV)/bin/cellpuncture reproduce table-4.1
+	$(VENV)/bin/cellpuncture track --controller fontsm-tde --reference triangle-slow --conditions hil
 
 test: $(VENV)/.installed
 	$(PY) -m pytest -q
 
 bench: $(VENV)/.installed
 	$(PY) benchmarks/engine.py
+	$(PY) benchmarks/controllers.py
 
 clean:
 	rm -rf $(VENV) out build src/*.egg-info

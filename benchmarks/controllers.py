@@ -1,0 +1,85 @@
+"""Benchmark: the cost of one step of every registered controller, against a 10 kHz loop's budget.
+
+For each controller (the fractional ones with a 1000-sample Grünwald–Letnikov
+memory, four times the default) it measures, in this run:
+
+* compiled: the kernel called from a compiled loop, as the engine and the
+  real-time runner call it (mean over 200 000 steps on a varying measurement);
+* from Python: ``Controller.step`` called from the interpreter (mean over
+  20 000 calls), the path a Python-level hardware loop would take;
+
+and prints both against the 100 us budget of a 10 kHz loop, and their ratio.
+Usage: ``python benchmarks/controllers.py``.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import replace
+
+import numba as nb
+import numpy as np
+
+from cellpuncture.control import available_controllers, make_controller
+from cellpuncture.control.fontsm import VARIANTS as FONTSM_VARIANTS, make_fontsm
+from cellpuncture.control.gains import TDE_TUNING
+from cellpuncture.control.tde import TDEOptions
+from cellpuncture.plant.catalogue import get_plant
+
+BUDGET_S = 1e-4
+N_COMPILED = 200_000
+N_PYTHON = 20_000
+MEMORY = 1000
+
+
+@nb.njit(nogil=True)
+def _loop(kernel, p, s, y, xd, vd, ad, dt, sig, tr):
+    acc = 0.0
+    for k in range(y.size):
+        acc += kernel(p, s, y[k], tr, xd[k], vd[k], ad[k], dt, sig)
+    return acc
+
+
+def _build(name, plant):
+    if name in FONTSM_VARIANTS and FONTSM_VARIANTS[name][1]:
+        t = TDE_TUNING["sim"]
+        g = replace(t.fontsm, memory=MEMORY)
+        if FONTSM_VARIANTS[name][0]:
+            g = replace(g, mb_scale=t.fontsm_model_free_mb_scale)
+        return make_fontsm(name, plant, g, TDEOptions("red", t.fontsm_lipschitz)), f"{MEMORY}-sample memory"
+    return make_controller(name, plant), ""
+
+
+def main() -> None:
+    plant = get_plant("book-ch3-lightly-damped")
+    dt = 1e-4
+    t = np.arange(N_COMPILED) * dt
+    xd = 55e-6 - 45e-6 * np.cos(np.pi * t)
+    vd = 45e-6 * np.pi * np.sin(np.pi * t)
+    ad = 45e-6 * np.pi ** 2 * np.cos(np.pi * t)
+    y = xd + 1e-9 * np.random.default_rng(0).standard_normal(t.size)
+    tr = np.full(3, np.nan)
+    print(f"one controller step, dt = {dt:g} s; budget of a 10 kHz loop: {BUDGET_S * 1e6:.0f} us")
+    print(f"{'controller':12s} {'compiled [ns]':>14s} {'% budget':>9s} {'Python [us]':>12s} "
+          f"{'% budget':>9s} {'Python/compiled':>16s}  note")
+    for name in available_controllers():
+        c, note = _build(name, plant)
+        sig = np.zeros(max(len(c.signal_names), 1))
+        s = c.initial_state(float(xd[0]), 14.6, (float(xd[0]), float(vd[0]), float(ad[0])))
+        _loop(c.kernel, c.params, s, y[:10], xd[:10], vd[:10], ad[:10], dt, sig, tr)  # compile
+        s = c.initial_state(float(xd[0]), 14.6, (float(xd[0]), float(vd[0]), float(ad[0])))
+        t0 = time.perf_counter()
+        _loop(c.kernel, c.params, s, y, xd, vd, ad, dt, sig, tr)
+        comp = (time.perf_counter() - t0) / y.size
+        s = c.initial_state(float(xd[0]), 14.6, (float(xd[0]), float(vd[0]), float(ad[0])))
+        step = c.step
+        t0 = time.perf_counter()
+        for k in range(N_PYTHON):
+            step(s, float(y[k]), (float(xd[k]), float(vd[k]), float(ad[k])), dt, sig)
+        py = (time.perf_counter() - t0) / N_PYTHON
+        print(f"{name:12s} {comp * 1e9:14.0f} {comp / BUDGET_S * 100:9.2f} {py * 1e6:12.2f} "
+              f"{py / BUDGET_S * 100:9.1f} {py / comp:16.0f}  {note}")
+
+
+if __name__ == "__main__":
+    main()
