@@ -19,6 +19,10 @@ app = typer.Typer(add_completion=False, no_args_is_help=True, pretty_exceptions_
                   help="Autonomous positioning of a piezo-actuated cell puncture mechanism.")
 reproduce_app = typer.Typer(no_args_is_help=True, help="Reproduce the book's tables, ours beside the book's.")
 app.add_typer(reproduce_app, name="reproduce")
+experiment_app = typer.Typer(no_args_is_help=True, help="Identification experiments (open loop) on the simulator.")
+app.add_typer(experiment_app, name="experiment")
+identify_app = typer.Typer(no_args_is_help=True, help="Identify the plant from experiment records.")
+app.add_typer(identify_app, name="identify")
 
 console = Console()
 
@@ -239,6 +243,187 @@ def red_cmd(out: Optional[str] = typer.Option(None, "--out", help="Directory for
     console.print(t)
     for p in res.get("figures", []):
         console.print(f"figure: {p}")
+
+
+_NOISE_HELP = "Sensor noise std [um] (default 0.02)."
+
+
+@experiment_app.command("sweep")
+def experiment_sweep_cmd(
+    out: str = typer.Option(..., "--out", help="CSV file to write (t,u_v,x_um)."),
+    plant: str = typer.Option(DEFAULT_PLANT, "--plant", help="Simulated rig: catalogue name or TOML file."),
+    amplitude_v: float = typer.Option(5.0, "--amplitude-v", help="Sweep amplitude [V]."),
+    offset_v: float = typer.Option(60.0, "--offset-v", help="Operating point [V]."),
+    f0: float = typer.Option(1.0, "--f0", help="Start frequency [Hz]."),
+    f1: float = typer.Option(1000.0, "--f1", help="End frequency [Hz]."),
+    duration: float = typer.Option(10.0, "--duration", help="Length [s]."),
+    dt: float = typer.Option(1e-4, "--dt", help="Sampling step [s]."),
+    noise_um: Optional[float] = typer.Option(None, "--noise-um", help=_NOISE_HELP),
+    seed: int = typer.Option(0, "--seed", help="Seed of the sensor noise."),
+) -> None:
+    """Small-amplitude exponential swept sine (linear identification)."""
+    from .experiments.identification import sweep_experiment
+
+    d = sweep_experiment(plant=plant, amplitude_v=amplitude_v, offset_v=offset_v, f0_hz=f0, f1_hz=f1,
+                         duration_s=duration, dt=dt, noise_um=noise_um, seed=seed)
+    console.print(f"wrote {d.to_csv(out)}: {d.n} samples, u {d.u.min():.2f}..{d.u.max():.2f} V")
+
+
+@experiment_app.command("sine")
+def experiment_sine_cmd(
+    out: str = typer.Option(..., "--out", help="CSV file to write (t,u_v,x_um)."),
+    plant: str = typer.Option(DEFAULT_PLANT, "--plant", help="Simulated rig: catalogue name or TOML file."),
+    low_v: float = typer.Option(0.0, "--low-v", help="Lowest voltage [V]."),
+    high_v: float = typer.Option(80.0, "--high-v", help="Highest voltage [V]."),
+    frequency_hz: float = typer.Option(1.0, "--frequency-hz", help="Frequency [Hz]."),
+    duration: float = typer.Option(5.0, "--duration", help="Length [s]."),
+    dt: float = typer.Option(1e-4, "--dt", help="Sampling step [s]."),
+    noise_um: Optional[float] = typer.Option(None, "--noise-um", help=_NOISE_HELP),
+    seed: int = typer.Option(0, "--seed", help="Seed of the sensor noise."),
+) -> None:
+    """Large sine (hysteresis identification; book: 0-80 V, 1 Hz)."""
+    from .experiments.identification import sine_experiment
+
+    d = sine_experiment(plant=plant, low_v=low_v, high_v=high_v, frequency_hz=frequency_hz,
+                        duration_s=duration, dt=dt, noise_um=noise_um, seed=seed)
+    console.print(f"wrote {d.to_csv(out)}: {d.n} samples, u {d.u.min():.2f}..{d.u.max():.2f} V")
+
+
+def _print_identification(title: str, res, as_json: bool) -> None:
+    s = res.summary()
+    if as_json:
+        _print_json(s)
+        return
+    t = Table(title=title)
+    t.add_column("parameter")
+    t.add_column("value", justify="right")
+    t.add_column("std", justify="right")
+    for k, v in res.values.items():
+        sd = res.std.get(k)
+        t.add_row(k, "not determined" if v is None else f"{v:.5g}", "" if sd is None else f"{sd:.2g}")
+    console.print(t)
+    if res.rmse_m is not None:
+        console.print(f"model on the large sine: RMSE {res.rmse_m * 1e6:.4g} um, "
+                      f"max error {res.max_error_m * 1e6:.4g} um (book: 2.8 um)")
+    for k in ("natural_frequency_hz", "damping_ratio", "time_constant_s", "small_signal_gain_m_per_v",
+              "converged_generation"):
+        if s.get(k) is not None:
+            console.print(f"{k}: {s[k]:.5g}")
+    for n in res.notes:
+        console.print(escape(f"note: {n}"))
+
+
+@identify_app.command("linear")
+def identify_linear_cmd(
+    data: str = typer.Option(..., "--data", help="Swept-sine record: t,u_v,x_um CSV or track HDF5."),
+    mass: Optional[float] = typer.Option(None, "--mass", help="Weighed moving mass [kg] (else fitted)."),
+    out: Optional[str] = typer.Option(None, "--out", help="Directory for bode.png and linear.toml."),
+    as_json: bool = typer.Option(False, "--json", help="Print one JSON object."),
+) -> None:
+    """Linear part from a swept sine: frequency response, coherence, fit of ke d/(M s^2 + C s + ke)."""
+    from pathlib import Path
+
+    from .identification.data import load_data
+    from .identification.workflow import identify_linear
+
+    res = identify_linear(load_data(data), mass_kg=mass)
+    if out is not None:
+        from .reports.plots import plot_bode
+
+        o = Path(out)
+        res.extra["figure"] = str(plot_bode(res.linear, o / "bode.png", title=f"swept sine: {data}"))
+        if all(res.values[k] is not None for k in ("mass_kg", "damping_ns_per_m", "stiffness_n_per_m")):
+            p = o / "linear.toml"
+            p.write_text("# linear part identified by cellpuncture identify linear\n[plant]\n"
+                         + "".join(f"{k} = {res.values[k]!r}\n"
+                                   for k in ("mass_kg", "damping_ns_per_m", "stiffness_n_per_m")),
+                         encoding="utf-8")
+            res.extra["linear_toml"] = str(p)
+        else:
+            res.notes.append("linear.toml not written: the linear part is not determined")
+    _print_identification(f"linear part from {data}", res, as_json)
+
+
+@identify_app.command("hysteresis")
+def identify_hysteresis_cmd(
+    data: str = typer.Option(..., "--data", help="Large-sine record: t,u_v,x_um CSV or track HDF5."),
+    linear: str = typer.Option(..., "--linear", help="Plant file (or catalogue name) with the linear part."),
+    seed: int = typer.Option(0, "--seed", help="Seed of the swarm."),
+    out: Optional[str] = typer.Option(None, "--out", help="Directory for the figures (Figs 3.2-3.4)."),
+    as_json: bool = typer.Option(False, "--json", help="Print one JSON object."),
+) -> None:
+    """Bouc-Wen d, xi1, xi2, xi3 by particle swarm (the book's RMSE cost), then least squares."""
+    from pathlib import Path
+
+    from .identification.data import load_data
+    from .identification.workflow import identify_hysteresis, linear_from_plant
+
+    rec = load_data(data)
+    m, c, k = linear_from_plant(linear)
+    res = identify_hysteresis(rec, m, c, k, seed=seed)
+    if out is not None:
+        from .reports.plots import plot_hysteresis_fit
+
+        res.extra["figures"] = [str(p) for p in plot_hysteresis_fit(rec, res.x_model, res.hysteresis.history_,
+                                                                    Path(out))]
+    _print_identification(f"hysteresis from {data}", res, as_json)
+
+
+@identify_app.command("all")
+def identify_all_cmd(
+    sweep: str = typer.Option(..., "--sweep", help="Swept-sine record (CSV or HDF5)."),
+    sine: str = typer.Option(..., "--sine", help="Large-sine record (CSV or HDF5)."),
+    out: str = typer.Option(..., "--out", help="Plant file to write (TOML), accepted by track --model."),
+    mass: float = typer.Option(..., "--mass", help="Weighed moving mass [kg]."),
+    seed: int = typer.Option(0, "--seed", help="Seed of the swarm."),
+    as_json: bool = typer.Option(False, "--json", help="Print one JSON object."),
+) -> None:
+    """The whole procedure: linear fit, swarm, joint refinement; writes the plant file."""
+    from .identification.data import load_data
+    from .identification.workflow import identify_all
+
+    res = identify_all(load_data(sweep), load_data(sine), mass_kg=mass, seed=seed)
+    try:
+        res.extra["plant_file"] = str(res.write_toml(out))
+    except CellpunctureError:
+        res.extra["plant_file"] = None
+        _print_identification("identified plant", res, as_json)  # what was determined, then the error
+        raise
+    _print_identification("identified plant", res, as_json)
+    if not as_json:
+        console.print(f"plant file: {res.extra['plant_file']}")
+
+
+@reproduce_app.command("identification")
+def reproduce_identification_cmd(
+    seed: int = typer.Option(0, "--seed", help="Seed of the noise and the swarm."),
+    out: Optional[str] = typer.Option(None, "--out", help="Directory for the figures."),
+    as_json: bool = typer.Option(False, "--json", help="Print one JSON object."),
+) -> None:
+    """Chapter 3: the identification procedure on both simulated rigs, beside the true and the book's values."""
+    from .reproduce import identification
+
+    res = identification.reproduce(seed=seed, out=out)
+    if as_json:
+        _print_json(res)
+        return
+    for rig in res["rigs"]:
+        t = Table(title=f"identification of {rig['plant']} (sensor noise {res['noise_um']} um)")
+        for col in ("parameter", "true", "identified", "error [%]", "book"):
+            t.add_column(escape(col), justify="left" if col == "parameter" else "right")
+        for r in rig["rows"]:
+            ident = "not determined" if r["identified"] is None else f"{r['identified']:.5g}"
+            err = "" if r["error_pct"] is None else f"{r['error_pct']:+.2f}"
+            t.add_row(r["parameter"], f"{r['true']:.5g}", ident, err, f"{r['book']:.5g}")
+        console.print(t)
+        console.print(f"model on the 0-80 V sine: RMSE {rig['rmse_um']:.3g} um, max {rig['max_error_um']:.3g} um "
+                      f"(book {rig['book_max_error_um']} um); swarm within 1 % of its final cost at generation "
+                      f"{rig['converged_generation']} (book: about {rig['book_converged_generation']}); "
+                      f"{rig['wall_s']:.1f} s")
+        if rig["time_constant_s"] is not None:
+            console.print(f"C/ke: {rig['time_constant_s']:.4g} s (true {rig['true_time_constant_s']:.4g} s)")
+        for n in rig["notes"]:
+            console.print(escape(f"note: {n}"))
 
 
 def main(argv: list[str] | None = None) -> int:

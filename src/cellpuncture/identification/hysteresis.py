@@ -182,33 +182,36 @@ class JointFit:
         ``mass_kg, damping_ns_per_m, stiffness_n_per_m, d_m_per_v, xi1, xi2, xi3``.
     std : dict
         Standard uncertainties of the refined ones (from the Jacobian).
-    rmse_m : dict
-        ``{"sweep": ..., "sine": ...}`` after refinement.
+    rmse_m : list of float
+        RMSE on each record after refinement [m].
     """
 
     values: dict
     std: dict
-    rmse_m: dict
+    rmse_m: list
 
 
-def refine(sweep: IdentificationData, sine: IdentificationData, start: dict, *,
+def refine(records: list[IdentificationData], start: dict, *,
            free: tuple[str, ...] = ("damping_ns_per_m", "stiffness_n_per_m", "d_m_per_v", "xi1", "xi2",
                                     "xi3")) -> JointFit:
-    """Least squares on both records at once over the ``free`` parameters (the rest held at ``start``).
+    """Least squares on the records at once over the ``free`` parameters (the rest held at ``start``).
 
-    Each record gets its own sensor offset (solved linearly).  Residuals are
-    scaled by each record's RMS motion so that both weigh alike.
+    Each record gets its own sensor offset (its mean residual is removed).
+    Residuals are scaled by each record's RMS motion so that all weigh alike.
+    Positive parameters are fitted in logarithms (starting at 1e-3 at least,
+    so that a swarm result on a bound does not pin them), ``xi3`` linearly.
     """
     names = list(free)
-    recs = [(np.ascontiguousarray(r.u, float), np.ascontiguousarray(r.x, float), r.dt) for r in (sweep, sine)]
+    recs = [(np.ascontiguousarray(r.u, float), np.ascontiguousarray(r.x, float), r.dt) for r in records]
     scales = [max(float(np.std(r[1])), 1e-12) for r in recs]
     base = dict(start)
-    signs = {n: (-1.0 if base[n] < 0 else 1.0) for n in names}
+    # positive parameters in logarithms; xi3 (either sign) linearly, on the scale of xi2
+    lin_scale = {n: max(abs(base.get("xi2", 0.05)), 1e-3) for n in names if n == "xi3"}
 
     def unpack(q):
         vals = dict(base)
         for i, n in enumerate(names):
-            vals[n] = signs[n] * np.exp(q[i])
+            vals[n] = q[i] * lin_scale[n] if n in lin_scale else np.exp(q[i])
         return vals
 
     def resid(q):
@@ -223,16 +226,20 @@ def refine(sweep: IdentificationData, sine: IdentificationData, start: dict, *,
             out.append(r / sc)
         return np.concatenate(out)
 
-    q0 = np.log(np.array([abs(base[n]) for n in names]))
+    floor = {"xi1": 1e-3, "xi2": 1e-3}
+    q0 = np.array([base[n] / lin_scale[n] if n in lin_scale else np.log(max(abs(base[n]), floor.get(n, 1e-300)))
+                   for n in names])
     sol = least_squares(resid, q0, method="trf", x_scale=1.0, diff_step=1e-4, max_nfev=200)
     vals = unpack(sol.x)
     n, p = sol.fun.size, sol.x.size
     s2 = 2 * sol.cost / max(n - p, 1)
     cov = np.linalg.pinv(sol.jac.T @ sol.jac) * s2
     rel = np.sqrt(np.clip(np.diag(cov), 0, None))
-    std = {nm: float(rel[i] * abs(vals[nm])) for i, nm in enumerate(names)}
+    std = {nm: float(rel[i] * (lin_scale[nm] if nm in lin_scale else abs(vals[nm])))
+           for i, nm in enumerate(names)}
     r = resid(sol.x)
-    ns = sweep.n
-    rmse = {"sweep": float(np.sqrt(np.mean(r[:ns] ** 2)) * scales[0]),
-            "sine": float(np.sqrt(np.mean(r[ns:] ** 2)) * scales[1])}
+    rmse, i = [], 0
+    for (u, _, _), sc in zip(recs, scales):
+        rmse.append(float(np.sqrt(np.mean(r[i:i + u.size] ** 2)) * sc))
+        i += u.size
     return JointFit({k: float(v) for k, v in vals.items()}, std, rmse)

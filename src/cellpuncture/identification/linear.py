@@ -92,6 +92,8 @@ class LinearFit:
         The record's sampling interval [s].
     frf_ : FrequencyResponse
         The empirical response; ``used_`` marks the frequencies fitted.
+    poles_hz_ : list of float
+        Magnitudes of the fitted poles [Hz].
     rms_relative_residual_ : float
         RMS of ``|H_model - H_data| / |H_data|`` over the fitted frequencies.
     notes_ : list of str
@@ -149,14 +151,19 @@ class LinearFit:
             return np.concatenate([r.real, r.imag])
 
         best = None
-        for delay in range(4):
-            for k_s, c_s in starts:
-                q0 = [np.log(c_s), np.log(k_s), np.log(g0)]
-                if mass_fixed is None:
-                    q0.append(np.log(m_guess))
-                sol = least_squares(resid, q0, args=(delay,), method="lm", x_scale=1.0, max_nfev=2000)
-                if best is None or sol.cost < best[0].cost:
-                    best = (sol, delay)
+        # log-parameters bounded to 1e-6..1e6 of the starting scale (keeps the search finite)
+        span = np.log(1e6)
+        with np.errstate(all="ignore"):
+            for delay in range(4):
+                for k_s, c_s in starts:
+                    q0 = [np.log(c_s), np.log(k_s), np.log(g0)]
+                    if mass_fixed is None:
+                        q0.append(np.log(m_guess))
+                    q0 = np.array(q0)
+                    sol = least_squares(resid, q0, args=(delay,), method="trf", bounds=(q0 - span, q0 + span),
+                                        x_scale=1.0, max_nfev=2000)
+                    if best is None or sol.cost < best[0].cost:
+                        best = (sol, delay)
         sol, delay = best
         self.delay_samples_ = delay
         m, c, k, g = unpack(sol.x)
@@ -198,12 +205,31 @@ class LinearFit:
         self.rms_relative_residual_ = float(np.sqrt(np.mean(np.abs(
             (zoh_response(f, dt, m, c, k, g, delay) - h) / h) ** 2)))
         self.notes_ = []
+        # poles the data do not cover cannot be fitted, whatever the local covariance says
+        band = (float(f.min()), float(f.max()))
+        poles_hz = np.abs(np.roots([m, c, k])) / (2 * np.pi)
+        self.poles_hz_ = sorted(float(v) for v in poles_hz)
+        covered = [(band[0] / 2 <= p <= 2 * band[1]) for p in self.poles_hz_]
+        if mass_fixed is not None and self.damping_ratio_ > 1 and not covered[1]:
+            for nm in ("damping_ns_per_m", "stiffness_n_per_m"):
+                self.determined_[nm] = False
+            self.determined_["time_constant_s"] = bool(covered[0]) and self.determined_["time_constant_s"]
+            self.notes_.append(
+                f"damping and stiffness are not determined separately: the fitted fast pole "
+                f"C/M ~ {self.poles_hz_[1]:.3g} Hz is beyond the coherent band ({band[0]:.3g}-{band[1]:.3g} Hz; "
+                f"Nyquist {0.5 / dt:.3g} Hz)"
+                + (f"; only C/ke = {c / k:.4g} s is" if self.determined_["time_constant_s"] else ""))
+        if not covered[0] and self.damping_ratio_ > 1:
+            self.notes_.append(f"the slow pole ~ {self.poles_hz_[0]:.3g} Hz is below the coherent band; "
+                               "sweep from a lower frequency")
+            self.determined_["time_constant_s"] = False
+            self.determined_["gain_m_per_v"] = False
         if mass_fixed is None:
             self.notes_.append("mass, damping and stiffness are not determined separately with the mass "
                                "free (they scale together); weigh the moving mass and pass --mass")
             for nm in ("mass_kg", "damping_ns_per_m", "stiffness_n_per_m"):
                 self.determined_[nm] = False
-        else:
+        elif not any("not determined separately" in n for n in self.notes_):
             for nm in ("damping_ns_per_m", "stiffness_n_per_m"):
                 if not self.determined_[nm]:
                     fast = c / m / (2 * np.pi)

@@ -88,3 +88,75 @@ def plot_red(t, truth, est, path: Path, *, title: str = "") -> Path:
     fig.savefig(path, dpi=100)
     plt.close(fig)
     return path
+
+
+def plot_bode(lin, path: Path, *, title: str = "") -> Path:
+    """Bode plot of the measured response (coherent and not) against the fitted model, and the coherence."""
+    import numpy as np
+
+    frf = lin.frf_
+    f = frf.f_hz
+    hm = lin.model_response(f)
+    use = lin.used_
+    fig, ax = plt.subplots(3, 1, figsize=(8, 8), sharex=True)
+    ax[0].loglog(f[~use], np.abs(frf.h[~use]), ".", color="0.75", ms=2, label="data (low coherence)")
+    ax[0].loglog(f[use], np.abs(frf.h[use]), ".", ms=3, label="data")
+    ax[0].loglog(f, np.abs(hm), "k", lw=1, label="fit")
+    ax[0].set_ylabel("|X/U| [m/V]")
+    ax[0].legend(loc="best", fontsize=7)
+    ax[1].semilogx(f[use], np.degrees(np.angle(frf.h[use])), ".", ms=3)
+    ax[1].semilogx(f, np.degrees(np.angle(hm)), "k", lw=1)
+    ax[1].set_ylabel("phase [deg]")
+    ax[2].semilogx(f, frf.coherence, lw=0.8)
+    ax[2].set_ylabel("coherence")
+    ax[2].set_xlabel("f [Hz]")
+    if title:
+        ax[0].set_title(title)
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+    return path
+
+
+def plot_hysteresis_fit(data, x_model, history, out: Path, *, prefix: str = "") -> list[Path]:
+    """Figs 3.2-3.4: swarm convergence, model against data (time and voltage-displacement), error."""
+    import numpy as np
+
+    out.mkdir(parents=True, exist_ok=True)
+    paths = []
+    fig, ax = plt.subplots(figsize=(6, 4))
+    ax.plot(np.arange(history.size), history * 1e6, "o-", ms=3)
+    ax.set_xlabel("generation")
+    ax.set_ylabel("best RMSE [um]")
+    ax.set_yscale("log")
+    ax.set_title("particle swarm convergence (Fig. 3.2)")
+    fig.tight_layout()
+    paths.append(out / f"{prefix}pso-convergence.png")
+    fig.savefig(paths[-1], dpi=100)
+    plt.close(fig)
+    fig, ax = plt.subplots(1, 2, figsize=(11, 4))
+    ax[0].plot(data.t, data.x * 1e6, lw=0.8, label="measured")
+    ax[0].plot(data.t, x_model * 1e6, "--", lw=0.8, label="model")
+    ax[0].set_xlabel("t [s]")
+    ax[0].set_ylabel("x [um]")
+    ax[0].legend(loc="best", fontsize=7)
+    ax[1].plot(data.u, data.x * 1e6, lw=0.8, label="measured")
+    ax[1].plot(data.u, x_model * 1e6, "--", lw=0.8, label="model")
+    ax[1].set_xlabel("u [V]")
+    ax[1].set_ylabel("x [um]")
+    fig.suptitle("model against data (Fig. 3.3)")
+    fig.tight_layout()
+    paths.append(out / f"{prefix}hysteresis-fit.png")
+    fig.savefig(paths[-1], dpi=100)
+    plt.close(fig)
+    fig, ax = plt.subplots(figsize=(8, 3.5))
+    ax.plot(data.t, (data.x - x_model) * 1e6, lw=0.6)
+    ax.set_xlabel("t [s]")
+    ax.set_ylabel("error [um]")
+    ax.set_title("model error (Fig. 3.4)")
+    fig.tight_layout()
+    paths.append(out / f"{prefix}hysteresis-error.png")
+    fig.savefig(paths[-1], dpi=100)
+    plt.close(fig)
+    return paths
