@@ -230,3 +230,22 @@ def test_bad_mass(capsys, tmp_path):
     sweep_experiment(plant=LIGHT, duration_s=2.0).to_csv(p)
     rc, _, err = _run(capsys, "identify", "linear", "--data", str(p), "--mass", "-1")
     assert rc == 2 and "--mass = -1.0 is out of range" in err and err.count("\n") == 1
+
+
+def test_without_the_mass_only_the_mass_free_figures(light_records):
+    res = identify_all(*light_records, mass_kg=None)
+    assert set(res.not_determined) == {"mass_kg", "damping_ns_per_m", "stiffness_n_per_m"}
+    st = get_plant(LIGHT).stage
+    assert res.values["d_m_per_v"] == pytest.approx(st.d_m_per_v, rel=0.02)
+    assert res.extra["natural_frequency_hz"] == pytest.approx(st.natural_frequency_hz, rel=0.01)
+    assert res.extra["damping_ratio"] == pytest.approx(st.damping_ratio, rel=0.02)
+    with pytest.raises(ConfigError, match="not determined"):
+        res.plant()
+
+
+def test_track_records_are_accepted_as_data(capsys, tmp_path):
+    rc, _, _ = _run(capsys, "track", "--controller", "pid", "--reference", "sine", "--out", str(tmp_path),
+                    "--duration", "0.5")
+    d = load_data(tmp_path / "run.h5")
+    assert rc == 0 and d.n == 5001 and d.dt == pytest.approx(1e-4)
+    assert 0 < d.u.max() <= 120 and d.x.max() == pytest.approx(100e-6, rel=0.01)

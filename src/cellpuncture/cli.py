@@ -374,7 +374,8 @@ def identify_all_cmd(
     sweep: str = typer.Option(..., "--sweep", help="Swept-sine record (CSV or HDF5)."),
     sine: str = typer.Option(..., "--sine", help="Large-sine record (CSV or HDF5)."),
     out: str = typer.Option(..., "--out", help="Plant file to write (TOML), accepted by track --model."),
-    mass: float = typer.Option(..., "--mass", help="Weighed moving mass [kg]."),
+    mass: Optional[float] = typer.Option(None, "--mass",
+                                         help="Weighed moving mass [kg] (without it M, C, ke are not determined)."),
     seed: int = typer.Option(0, "--seed", help="Seed of the swarm."),
     as_json: bool = typer.Option(False, "--json", help="Print one JSON object."),
 ) -> None:

@@ -152,9 +152,15 @@ def _finish(vals, std, notes, hy, sine, full) -> IdentificationResult:
                                 hysteresis=hy, x_model=xm)
 
 
-def identify_all(sweep: IdentificationData, sine: IdentificationData, *, mass_kg: float,
+def identify_all(sweep: IdentificationData, sine: IdentificationData, *, mass_kg: float | None,
                  seed: int = 0) -> IdentificationResult:
-    """The whole procedure (``identify all``): linear, swarm, joint refinement on both records."""
+    """The whole procedure (``identify all``): linear, swarm, joint refinement on both records.
+
+    Without the weighed mass, M, C and ke cannot be told apart (they scale
+    together, in the time domain as in the frequency domain): they are
+    reported as not determined, with the natural frequency and damping ratio,
+    and ``d`` and the hysteresis are still identified.
+    """
     lin = LinearFit(mass_kg=mass_kg).fit(sweep)
     hy = HysteresisFit(lin.mass_kg_, lin.damping_ns_per_m_, lin.stiffness_n_per_m_, seed=seed).fit(sine)
     start = {"mass_kg": lin.mass_kg_, "damping_ns_per_m": lin.damping_ns_per_m_,
@@ -162,7 +168,9 @@ def identify_all(sweep: IdentificationData, sine: IdentificationData, *, mass_kg
              "xi1": hy.xi1_, "xi2": hy.xi2_, "xi3": hy.xi3_}
     separable = lin.determined_["damping_ns_per_m"] and lin.determined_["stiffness_n_per_m"]
     notes = [n for n in lin.notes_ if not n.startswith("the gain is")]
-    if separable:
+    if mass_kg is None:
+        free = ("damping_ns_per_m", "stiffness_n_per_m", "d_m_per_v", "xi1", "xi2", "xi3")
+    elif separable:
         free = ("damping_ns_per_m", "stiffness_n_per_m", "d_m_per_v", "xi1", "xi2", "xi3")
     else:
         # the fast pole is not in the data: hold ke and fit C, which sets C/ke
@@ -172,12 +180,19 @@ def identify_all(sweep: IdentificationData, sine: IdentificationData, *, mass_kg
     vals = {k: j.values[k] for k in KEYS}
     std = dict(j.std)
     std["mass_kg"] = 0.0
+    if mass_kg is None:
+        for k in ("mass_kg", "damping_ns_per_m", "stiffness_n_per_m"):
+            vals[k] = None
+            std.pop(k, None)
     res = _finish(vals, std, notes, hy, sine, j.values)
     res.linear = lin
-    res.extra.update({"natural_frequency_hz": lin.natural_frequency_hz_, "damping_ratio": lin.damping_ratio_,
+    jv = j.values
+    res.extra.update({"natural_frequency_hz": float(np.sqrt(jv["stiffness_n_per_m"] / jv["mass_kg"]) / (2 * np.pi)),
+                      "damping_ratio": float(jv["damping_ns_per_m"]
+                                             / (2 * np.sqrt(jv["stiffness_n_per_m"] * jv["mass_kg"]))),
                       "sweep_rmse_um": j.rmse_m[0] * 1e6,
                       "linear_fit_damping_ns_per_m": lin.damping_ns_per_m_})
-    if not separable:
+    if mass_kg is not None and not separable:
         tau = j.values["damping_ns_per_m"] / j.values["stiffness_n_per_m"]
         res.values["damping_ns_per_m"] = None
         res.values["stiffness_n_per_m"] = None
