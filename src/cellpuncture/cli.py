@@ -36,13 +36,18 @@ def controllers_cmd(as_json: bool = typer.Option(False, "--json", help="Print on
     """List the registered controllers."""
     from .control import available_controllers
 
+    from .control.force import FORCE_CONTROLLERS
+
     ctrls = available_controllers()
+    force = {k: v[0] for k, v in FORCE_CONTROLLERS.items()}
     if as_json:
-        _print_json({"controllers": ctrls})
+        _print_json({"controllers": ctrls, "force_controllers": force})
         return
     t = Table("name", "description")
     for k, v in ctrls.items():
         t.add_row(k, v)
+    for k, v in force.items():
+        t.add_row(k, v + " [force]")
     console.print(t)
 
 
@@ -425,6 +430,97 @@ def reproduce_identification_cmd(
             console.print(f"C/ke: {rig['time_constant_s']:.4g} s (true {rig['true_time_constant_s']:.4g} s)")
         for n in rig["notes"]:
             console.print(escape(f"note: {n}"))
+
+
+@app.command("puncture")
+def puncture_cmd(
+    embryos: int = typer.Option(20, "--embryos", help="Embryos in the row."),
+    stage: str = typer.Option("gastrula", "--stage", help="blastula | gastrula | pharyngula | prehatching | mixed"),
+    mode: str = typer.Option("hybrid", "--mode", help="hybrid | position | force | hard-switch"),
+    seed: int = typer.Option(0, "--seed", help="Seed of the embryos and every noise."),
+    conditions: str = typer.Option("sim", "--conditions", help="sim | hil"),
+    scheduler: Optional[str] = typer.Option(None, "--scheduler", help="Dask scheduler address (not built yet)."),
+    out: Optional[str] = typer.Option(None, "--out", help="Directory for embryos.csv, campaign.h5, puncture.png."),
+    as_json: bool = typer.Option(False, "--json", help="Print one JSON object."),
+) -> None:
+    """Puncture a row of zebrafish embryos autonomously on the simulator; print the campaign summary."""
+    from .puncture.campaign import CampaignSpec, run_campaign, write_campaign
+
+    if scheduler is not None:
+        raise CellpunctureError(f"--scheduler {scheduler!r}: the distributed (Dask) backend is not built yet; "
+                                "campaigns run across this machine's cores")
+    spec = CampaignSpec(embryos=embryos, stage=stage, mode=mode, conditions=conditions, seed=seed)
+    res = run_campaign(spec)
+    summary = res["summary"]
+    if out is not None:
+        summary = {**summary, "files": write_campaign(res, spec, out)}
+    if as_json:
+        _print_json(summary)
+        return
+    t = Table(title=f"{embryos} {stage} embryos, {mode} mode, {conditions} conditions")
+    t.add_column("figure")
+    t.add_column("value", justify="right")
+    for k, v in summary.items():
+        if k in ("files",):
+            continue
+        t.add_row(escape(k), "-" if v is None else (f"{v:.4g}" if isinstance(v, float) else escape(str(v))))
+    console.print(t)
+    for p in summary.get("files", []):
+        console.print(f"wrote {p}")
+
+
+@reproduce_app.command("force-tracking")
+def reproduce_force_tracking_cmd(
+    conditions: str = typer.Option("sim", "--conditions", help="sim | hil"),
+    out: Optional[str] = typer.Option(None, "--out", help="Directory for the figure."),
+    as_json: bool = typer.Option(False, "--json", help="Print one JSON object."),
+) -> None:
+    """Chapter 7: TDE-PID against PID on a sine and a triangle force reference."""
+    from .reproduce import force_tracking
+
+    res = force_tracking.reproduce(conditions=conditions, out=out)
+    if as_json:
+        _print_json(res)
+        return
+    t = Table(title=f"force tracking ({res['conditions']})")
+    for col in ("reference", "controller", "RMSE [mN]", "max error [mN]", "effort RMS du/dt [V/s]"):
+        t.add_column(escape(col), justify="right" if "[" in col else "left")
+    for r in res["rows"]:
+        t.add_row(r["reference"], r["controller"], f"{r['rmse_mN']:.3g}", f"{r['max_error_mN']:.3g}",
+                  f"{r['effort_rms_v_per_s']:.4g}")
+    console.print(t)
+    for ref in ("sine", "triangle"):
+        console.print(f"{ref}: TDE-PID better RMSE: {'yes' if res[ref + '_tde_pid_better_rmse'] else 'NO'}; "
+                      f"less effort: {'yes' if res[ref + '_tde_pid_less_effort'] else 'NO'}")
+    for p in res.get("figures", []):
+        console.print(f"figure: {p}")
+
+
+@reproduce_app.command("hybrid")
+def reproduce_hybrid_cmd(
+    conditions: str = typer.Option("sim", "--conditions", help="sim | hil"),
+    out: Optional[str] = typer.Option(None, "--out", help="Directory for the figure."),
+    as_json: bool = typer.Option(False, "--json", help="Print one JSON object."),
+) -> None:
+    """Chapter 8: the weight factor and the force through the switch, every mode on one embryo."""
+    from .reproduce import hybrid
+
+    res = hybrid.reproduce(conditions=conditions, out=out)
+    if as_json:
+        _print_json(res)
+        return
+    cols = ("mode", "outcome", "detection_delay_ms", "switch_in_force_step_mN", "switch_out_force_step_mN",
+            "switch_in_voltage_step_v", "switch_out_voltage_step_v", "deformation_um", "overshoot_um",
+            "puncture_time_s")
+    t = Table(title=f"hybrid switching ({res['conditions']}), gastrula embryo, rupture at 92 mN")
+    for c in cols:
+        t.add_column(escape(c))
+    for r in res["rows"]:
+        t.add_row(*[("-" if r[c] is None else (f"{r[c]:.3g}" if isinstance(r[c], float) else str(r[c])))
+                    for c in cols])
+    console.print(t)
+    for p in res.get("figures", []):
+        console.print(f"figure: {p}")
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -59,7 +59,9 @@ State layout::
     s[20:28]   instant lumped estimates, newest first (shift register)
     s[28:42]   nominal model: step of the cached ZOH, its 6 entries, x' now, x now .. 4 samples
                ago, the model's hysteresis
-    s[42:]     the controller's own state
+    s[42]      a known external force on the stage [N], written by the caller before each step
+               (the measured flexure force during a puncture; 0 otherwise)
+    s[43:]     the controller's own state
 """
 
 from __future__ import annotations
@@ -76,7 +78,7 @@ from ..plant.catalogue import PlantConfig
 from .base import model_array
 
 P_DERIV, P_ORDER, P_L, P_MB, P_DELAY, P_RED, P_OWN = 10, 11, 12, 13, 14, 15, 21
-S_RED, S_U, S_TDE, S_M, S_OWN = 0, 12, 20, 28, 42
+S_RED, S_U, S_TDE, S_M, S_FEXT, S_OWN = 0, 12, 20, 28, 42, 43
 N_HIST = 8
 MAX_L = 8
 MAX_DELAY = 4
@@ -218,7 +220,7 @@ def tde_state(p, s, y, tr, dt):
                 s[S_M + 1 + i] = q[i]
             s[S_M] = dt
         # advance the model to now with the input held over the last period
-        f = kd * s[S_U]
+        f = kd * s[S_U] - s[S_FEXT]
         if mode == 0.0:
             s[S_M + 13] = bouc_wen_jump(s[S_M + 13], s[S_U] - s[S_U + 1], p[3], p[4], p[5], p[6])
             f -= k * s[S_M + 13]

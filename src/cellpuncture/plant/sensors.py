@@ -61,3 +61,145 @@ def sensor_reading(x: float, noise_sample: float, resolution: float, noise: floa
     elif y < -range_:
         y = -range_
     return y
+
+
+# --- the strain-gauge force sensor (ch. 7) --------------------------------------------------
+
+@dataclass(frozen=True)
+class ForceSensorParams:
+    """Parallelogram flexure with four semiconductor gauges in a full bridge, read by a CS1237.
+
+    The needle hangs on the flexure: the flexure force ``F = k (x - y) + c (x' - y')``
+    (stage at ``x``, needle tip at ``y``) is what the gauges see, and the needle's
+    mass and the flexure's light damping make the body ring after a rupture.
+
+    Attributes
+    ----------
+    stiffness_n_per_m : float
+        Flexure stiffness (1e4 N/m: 10 um at 100 mN, under the 15 um the issue allows).
+    needle_mass_kg : float
+        Mass moving with the tip (needle, holder, half the flexure) [kg].
+    damping_ns_per_m : float
+        Flexure damping [N s/m] (damping ratio about 0.02: it rings).
+    strain_per_n : float
+        Gauge strain per newton of flexure force (1.2e-4: 24 ue at 200 mN).
+    gauge_factor : float
+        HU-101B-350: 130.
+    gauge_ohm : float
+        350 ohm (for the record; the bridge output depends on dR/R only).
+    excitation_v : float
+        Bridge excitation E [V].
+    imbalance_v : float
+        Bridge output at zero force after the balance trimmer [V].
+    adc_bits : int
+        CS1237: 24.
+    adc_gain : float
+        Programmable gain: 128.
+    adc_vref_v : float
+        Reference; the input range is +/- 0.5 vref / gain.
+    adc_rate_hz : float
+        Conversion rate (CS1237: 10, 40, 640 or 1280 Hz); readings are held between conversions.
+    noise_v : float
+        Input-referred noise per conversion (1 sigma) [V]: 4 uV, 0.05 mN, half the
+        rated 0.1 mN resolution (the book gives the resolution, not the noise).
+    range_n : float
+        Rated range (200 mN); beyond it the reading is flagged as a sensor fault.
+    """
+
+    stiffness_n_per_m: float = 1.0e4
+    needle_mass_kg: float = 2.0e-3
+    damping_ns_per_m: float = 0.18
+    strain_per_n: float = 1.2e-4
+    gauge_factor: float = 130.0
+    gauge_ohm: float = 350.0
+    excitation_v: float = 5.0
+    imbalance_v: float = 2.0e-4
+    adc_bits: int = 24
+    adc_gain: float = 128.0
+    adc_vref_v: float = 5.0
+    adc_rate_hz: float = 1280.0
+    noise_v: float = 4.0e-6
+    range_n: float = 0.2
+
+    @property
+    def volts_per_n(self) -> float:
+        """Bridge output per newton: full bridge of four active gauges, ``U = GF eps E`` [V/N]."""
+        return self.gauge_factor * self.strain_per_n * self.excitation_v
+
+    @property
+    def lsb_v(self) -> float:
+        """ADC step referred to the bridge output [V]."""
+        return self.adc_vref_v / self.adc_gain / 2 ** self.adc_bits
+
+    @property
+    def noise_n(self) -> float:
+        """Force noise per conversion (1 sigma) [N]."""
+        return self.noise_v / self.volts_per_n
+
+    def kernel_args(self) -> tuple[float, ...]:
+        """``(volts_per_n, imbalance_v, lsb_v, noise_v, full_scale_counts)`` for :func:`force_counts`."""
+        return (self.volts_per_n, self.imbalance_v, self.lsb_v, self.noise_v,
+                float(2 ** (self.adc_bits - 1) - 1))
+
+    def to_dict(self) -> dict:
+        """Plain dictionary of the fields (SI)."""
+        return asdict(self)
+
+
+@nb.njit(cache=True, nogil=True, error_model="numpy", inline="always")
+def force_counts(force_n: float, noise_sample: float, volts_per_n: float, imbalance_v: float,
+                 lsb_v: float, noise_v: float, full_scale: float) -> float:
+    """ADC counts for a flexure force [N]: bridge output plus noise, quantised, clipped to 24 bits."""
+    u = volts_per_n * force_n + imbalance_v + noise_v * noise_sample
+    c = np.round(u / lsb_v)
+    if c > full_scale:
+        c = full_scale
+    elif c < -full_scale - 1.0:
+        c = -full_scale - 1.0
+    return c
+
+
+@dataclass(frozen=True)
+class ForceCalibration:
+    """The run-time map from ADC counts to newtons: ``F = (counts - offset) newtons_per_count``.
+
+    Attributes
+    ----------
+    offset_counts : float
+        Reading at zero load.
+    newtons_per_count : float
+        Scale.
+    residual_n : float
+        RMS residual of the calibration fit [N].
+    """
+
+    offset_counts: float
+    newtons_per_count: float
+    residual_n: float = 0.0
+
+    def force(self, counts):
+        """Newtons for counts."""
+        return (counts - self.offset_counts) * self.newtons_per_count
+
+
+STANDARD_WEIGHTS_G = (0.0, 1.0, 2.0, 5.0, 10.0, 20.0)
+"""Calibration weights [g] (20 g = 196 mN, near the 200 mN range)."""
+
+GRAVITY = 9.80665
+
+
+def calibrate(params: ForceSensorParams, *, weights_g: tuple[float, ...] = STANDARD_WEIGHTS_G,
+              readings_per_weight: int = 200, seed: int = 0) -> ForceCalibration:
+    """Calibrate with standard weights hung on the needle: a least-squares line through the averages.
+
+    Each weight is read ``readings_per_weight`` times (seeded noise); the map is
+    fitted on the mean counts.  With hardware the same fit takes the rig's readings.
+    """
+    rng = np.random.default_rng(seed)
+    f = np.array(weights_g) * 1e-3 * GRAVITY
+    args = params.kernel_args()
+    means = np.array([np.mean([force_counts(fi, rng.standard_normal(), *args)
+                               for _ in range(readings_per_weight)]) for fi in f])
+    slope, intercept = np.polyfit(f, means, 1)
+    resid = means - (slope * f + intercept)
+    return ForceCalibration(float(intercept), float(1.0 / slope), float(np.sqrt(np.mean(resid ** 2)) / slope))

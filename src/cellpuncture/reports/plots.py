@@ -160,3 +160,57 @@ def plot_hysteresis_fit(data, x_model, history, out: Path, *, prefix: str = "") 
     fig.savefig(paths[-1], dpi=100)
     plt.close(fig)
     return paths
+
+
+def plot_force_tracking(runs, path: Path) -> Path:
+    """Desired and contact force, and the voltage, for each reference and law (Figs 7.x)."""
+    refs = sorted({r[0] for r in runs})
+    fig, ax = plt.subplots(2, len(refs), figsize=(6 * len(refs), 6), squeeze=False, sharex="col")
+    for j, ref in enumerate(refs):
+        for rr, law, run, keep in runs:
+            if rr != ref:
+                continue
+            if law == "tde-pid-force":
+                ax[0, j].plot(run["t"], run["fd"] * 1e3, "k", lw=0.8, label="desired")
+            ax[0, j].plot(run["t"], run["f_contact"] * 1e3, lw=0.8, label=law)
+            ax[1, j].plot(run["t"], run["u"], lw=0.8, label=law)
+        ax[0, j].set_title(f"{ref} force reference")
+        ax[0, j].set_ylabel("force [mN]")
+        ax[1, j].set_ylabel("u [V]")
+        ax[1, j].set_xlabel("t [s]")
+        ax[0, j].legend(loc="best", fontsize=7)
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+    return path
+
+
+def plot_puncture(result, path: Path, *, title: str = "") -> Path:
+    """One puncture: force (measured, contact, desired), position and reference, weight factor, stage."""
+    run = result.run
+    t = run["t"]
+    fig, ax = plt.subplots(4, 1, figsize=(8, 9), sharex=True)
+    ax[0].plot(t, run["f_meas"] * 1e3, lw=0.7, label="measured")
+    ax[0].plot(t, run["f_contact"] * 1e3, lw=0.7, label="contact (true)")
+    ax[0].plot(t, run["fd"] * 1e3, "k--", lw=0.7, label="desired")
+    ax[0].set_ylabel("force [mN]")
+    ax[0].legend(loc="best", fontsize=7)
+    ax[1].plot(t, run["x"] * 1e6, lw=0.8, label="stage")
+    ax[1].plot(t, run["y_tip"] * 1e6, lw=0.8, label="needle tip")
+    ax[1].plot(t, run["xd"] * 1e6, "k--", lw=0.6, label="reference")
+    ax[1].set_ylabel("x [um]")
+    ax[1].legend(loc="best", fontsize=7)
+    ax[2].plot(t, run["rho"], lw=0.8)
+    ax[2].set_ylabel("weight rho")
+    ax[3].step(t, run["stage"], where="post", lw=0.8)
+    ax[3].set_yticks(range(7))
+    ax[3].set_yticklabels(["approach", "puncture", "positioning", "exit", "done", "retract", "tripped"], fontsize=7)
+    ax[3].set_xlabel("t [s]")
+    if title:
+        ax[0].set_title(title)
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+    return path

@@ -1,0 +1,1 @@
+"""The autonomous puncture: stages, supervisor, campaigns."""

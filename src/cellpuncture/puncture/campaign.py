@@ -1,0 +1,294 @@
+"""One puncture, and a campaign of many embryos in a row.
+
+:func:`puncture_one` builds the loop of :mod:`~cellpuncture.sim.puncture` for
+one embryo (plant under the conditions, FONTSM-TDE and the chosen force law
+on the nominal model, the supervisor with its settings, the force sensor
+calibrated with weights) and measures it.  :func:`run_campaign` punctures a
+row, moving the XYZ stage one pitch between embryos, across the cores.
+
+Per embryo: outcome (``done`` or the trip), rupture time and detection delay,
+peak force, chorion deformation at rupture, overshoot past the target, the
+largest force step between samples while the weight factor is between 0 and 1
+(the switching), cycle time (puncture plus the stage move to the next embryo).
+
+Survival criterion (ours, documented): an embryo survives a successful
+puncture if the chorion was deformed by at most ``SURVIVAL_DEFORMATION_M``
+(45 um, about 4 % of its 1.2 mm diameter) and the needle went at most
+``SURVIVAL_OVERSHOOT_M`` (5 um) past the target depth.
+"""
+
+from __future__ import annotations
+
+import os
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import asdict, dataclass, field, replace
+
+import numpy as np
+
+from ..control import make_controller
+from ..control.force import make_force_controller
+from ..core.config import resolve_plant
+from ..core.errors import ConfigError
+from ..plant.catalogue import DEFAULT_PLANT
+from ..plant.contact import EmbryoParams, draw_embryos, embryo
+from ..plant.piezo_stage import rest_state, step_args
+from ..plant.sensors import ForceSensorParams, calibrate, force_counts
+from ..sim.conditions import get_conditions
+from ..sim.puncture import PunctureRun, run_loop
+from .stages import Reason, Stage, decode_events
+from .stage_move import stage_move_time
+from .supervisor import N_STATE, S_TSTAGE, S_UF, S_ULAST, PunctureSettings, puncture_task
+
+SURVIVAL_DEFORMATION_M = 45e-6
+SURVIVAL_OVERSHOOT_M = 5e-6
+MAX_TASK_S = 2.0
+
+
+@dataclass
+class PunctureResult:
+    """One embryo's puncture."""
+
+    embryo: EmbryoParams
+    outcome: str
+    metrics: dict
+    events: list
+    run: PunctureRun = field(repr=False)
+
+    def row(self) -> dict:
+        """The per-embryo CSV row (um, mN, ms, s)."""
+        m = self.metrics
+        return {"stage": self.embryo.stage, "outcome": self.outcome, "survived": m["survived"],
+                "rupture_force_mN": self.embryo.rupture_force_n * 1e3, "peak_force_mN": m["peak_force_n"] * 1e3,
+                "rupture_time_s": m["rupture_time_s"], "detection_delay_ms": m["detection_delay_s"] * 1e3
+                if m["detection_delay_s"] is not None else None,
+                "deformation_um": m["deformation_m"] * 1e6 if m["deformation_m"] is not None else None,
+                "overshoot_um": m["overshoot_m"] * 1e6 if m["overshoot_m"] is not None else None,
+                "max_switch_force_step_mN": m["max_switch_force_step_n"] * 1e3,
+                "max_voltage_step_v": m["max_voltage_step_v"],
+                "puncture_time_s": m["puncture_time_s"], "cycle_s": m["cycle_s"]}
+
+
+def _metrics(run: PunctureRun, emb: EmbryoParams, events: list, settings: PunctureSettings, x_start: float,
+             move_s: float) -> tuple[str, dict]:
+    t, fe, f_meas, rho, x, y = run["t"], run["f_contact"], run["f_meas"], run["rho"], run["x"], run["y_tip"]
+    xe = x_start + emb.surface_m
+    last = events[-1] if events else None
+    outcome = "done" if last and last["to"] == "done" else (
+        next((e["reason"] for e in events if e["to"] == "retract"), "unfinished"))
+    rupture_t = run.torn_at_s if run.torn_at_s >= 0 else None
+    det = next((e["t_s"] for e in events if e["reason"] == "rupture"), None)
+    delay = (det - rupture_t) if (det is not None and rupture_t is not None) else None
+    deform = float(np.interp(rupture_t, t, y) - xe) if rupture_t is not None else None
+    target = None
+    overshoot = None
+    if det is not None:
+        k_det = int(np.searchsorted(t, det))
+        target = float(run["x"][k_det] + settings.target_depth_m)
+        overshoot = max(0.0, float(np.max(x[k_det:]) - target))
+    # the two switches: in (contact until the weight reaches 1) and out (rupture detection until it
+    # is back at 0), 5 samples either side; the membrane's own tear (its force falls by itself over
+    # drop_time_s) is left out, since no controller causes it
+    t_contact = next((e["t_s"] for e in events if e["reason"] == "contact"), None)
+    k_in = k_out = None
+    win_in = np.zeros(t.size, bool)
+    win_out = np.zeros(t.size, bool)
+    if t_contact is not None:
+        k_in = int(np.searchsorted(t, t_contact - 1e-12))
+        full = np.nonzero(rho[k_in:] >= 0.999)[0]
+        k_end = k_in + (int(full[0]) if full.size else 0)
+        win_in[max(0, k_in - 5):k_end + 6] = True
+    if det is not None:
+        k_out = int(np.searchsorted(t, det - 1e-12))
+        zero = np.nonzero(rho[k_out:] <= 1e-3)[0]
+        k_end = k_out + (int(zero[0]) if zero.size else t.size)
+        win_out[max(0, k_out - 5):k_end + 6] = True
+    if rupture_t is not None:
+        tear = (t >= rupture_t - run.dt) & (t <= rupture_t + emb.drop_time_s + 1e-3)
+        win_in &= ~tear
+        win_out &= ~tear
+    u = run["u"]
+
+    def step(a, w):
+        w2 = w[1:] & w[:-1]
+        return float(np.max(np.abs(np.diff(a))[w2])) if w2.any() else 0.0
+
+    fin, fout = step(fe, win_in), step(fe, win_out)
+    vin, vout = step(u, win_in), step(u, win_out)
+    fstep, vstep = max(fin, fout), max(vin, vout)
+    ptime = float(t[-1] + run.dt)
+    survived = bool(outcome == "done" and deform is not None and deform <= SURVIVAL_DEFORMATION_M
+                    and overshoot is not None and overshoot <= SURVIVAL_OVERSHOOT_M)
+    return outcome, {"peak_force_n": float(np.max(fe)), "rupture_time_s": rupture_t, "detection_delay_s": delay,
+                     "deformation_m": deform, "overshoot_m": overshoot, "target_m": target,
+                     "max_switch_force_step_n": fstep, "max_voltage_step_v": vstep,
+                     "switch_in_force_step_n": fin, "switch_out_force_step_n": fout,
+                     "switch_in_voltage_step_v": vin, "switch_out_voltage_step_v": vout,
+                     "puncture_time_s": ptime, "cycle_s": ptime + move_s, "survived": survived}
+
+
+def puncture_one(emb: EmbryoParams, *, settings: PunctureSettings = PunctureSettings(),
+                 plant: str = DEFAULT_PLANT, conditions: str = "sim", sensor: ForceSensorParams = ForceSensorParams(),
+                 seed: int = 0, late=None, force_fault=None, move_s: float = 0.0,
+                 max_s: float = MAX_TASK_S, force_profile=None) -> PunctureResult:
+    """Puncture one embryo on the simulator.
+
+    ``late`` / ``force_fault`` inject faults (arrays of one value per step);
+    ``force_profile`` replaces the puncture's force ramp by a desired force per
+    step from the contact on [N] (force-tracking studies).
+    """
+    cond = get_conditions(conditions)
+    model = resolve_plant(plant)
+    true = cond.apply(model)
+    dt = cond.dt_s
+    cal = calibrate(sensor, seed=seed)
+    x0 = settings.x_start_m
+    u0, h0 = rest_state(true.stage, x0)
+    pos = make_controller("fontsm-tde", model, conditions=cond.name)
+    frc = make_force_controller(settings.force_law, model, measurement_delay=cond.delay_samples)
+    ref0 = (x0, settings.approach_speed_m_per_s, 0.0)
+    ps, fs = pos.initial_state(x0, u0, ref0), frc.initial_state(x0, u0, ref0)
+    ss = np.zeros(N_STATE)
+    ss[S_ULAST] = u0
+    ss[S_TSTAGE] = 0.0
+    counts0 = float(force_counts(0.0, 0.0, *sensor.kernel_args()))
+    xs = np.array([x0, 0.0, h0, u0, u0, x0, 0.0, -1.0, counts0])
+    nsub = max(1, int(np.ceil(dt / 1e-5 - 1e-9)))
+    pk = step_args(true.stage, dt / nsub) + (true.stage.mass_kg, true.stage.damping_ns_per_m)
+    fk = sensor.kernel_args() + (sensor.stiffness_n_per_m, sensor.needle_mass_kg, sensor.damping_ns_per_m,
+                                 1.0 / min(sensor.adc_rate_hz, 1.0 / dt))
+    ek = replace(emb, surface_m=x0 + emb.surface_m).kernel_args()
+    n = int(round(max_s / dt))
+    period = 1.0 / min(sensor.adc_rate_hz, 1.0 / dt)
+    ss[S_UF] = u0  # the force law's held output starts at the rest voltage
+    run = run_loop(puncture_task, settings.params(cal, period), ss, pos.params, ps, frc.params, fs, xs, pk,
+                   true.amplifier.kernel_args(dt), true.sensor.kernel_args(), fk, ek, n=n, dt=dt, seed=seed,
+                   noise_m=true.sensor.noise_m, delay=true.sensor.delay_samples, late=late, fault=force_fault,
+                   force_profile=force_profile)
+    events = decode_events(run.events)
+    outcome, metrics = _metrics(run, emb, events, settings, x0, move_s)
+    return PunctureResult(emb, outcome, metrics, events, run)
+
+
+@dataclass(frozen=True)
+class CampaignSpec:
+    """A row of embryos.
+
+    Attributes
+    ----------
+    embryos : int
+        How many.
+    stage : str
+        Developmental stage, or ``mixed``.
+    mode : str
+        Supervisor mode (``hybrid``, ``position``, ``force``, ``hard-switch``).
+    conditions : str
+        ``sim`` or ``hil``.
+    pitch_m : float
+        Spacing of the row [m] (the XYZ stage moves this between embryos).
+    seed : int
+        Seed of the embryos' properties and of every noise.
+    """
+
+    embryos: int = 20
+    stage: str = "gastrula"
+    mode: str = "hybrid"
+    conditions: str = "sim"
+    pitch_m: float = 1.5e-3
+    seed: int = 0
+    plant: str = DEFAULT_PLANT
+
+    def validate(self) -> None:
+        """Raise :class:`ConfigError` naming the first invalid field."""
+        if not (1 <= int(self.embryos) <= 1_000_000):
+            raise ConfigError(f"--embryos = {self.embryos!r} is out of range (valid: 1..1000000)")
+        if self.stage != "mixed":
+            embryo(self.stage)
+        from .supervisor import MODES
+        if self.mode not in MODES:
+            raise ConfigError(f"--mode = {self.mode!r} is not valid (valid: {', '.join(MODES)})")
+        get_conditions(self.conditions)
+        if not (0 < self.pitch_m <= 0.05):
+            raise ConfigError(f"pitch = {self.pitch_m!r} m is out of range (valid: 0 < pitch <= 0.05 m)")
+
+
+def run_campaign(spec: CampaignSpec, *, workers: int | None = None) -> dict:
+    """Puncture the row; return ``{"summary": ..., "embryos": [rows], "results": [...]}``."""
+    spec.validate()
+    rng = np.random.default_rng(spec.seed)
+    embryos = draw_embryos(spec.stage, spec.embryos, rng)
+    settings = PunctureSettings(mode=spec.mode)
+    move = stage_move_time(spec.pitch_m)
+
+    def one(i):
+        return puncture_one(embryos[i], settings=settings, plant=spec.plant, conditions=spec.conditions,
+                            seed=spec.seed * 100_003 + i, move_s=move)
+
+    puncture_one(embryos[0], settings=settings, plant=spec.plant, conditions=spec.conditions, seed=0,
+                 max_s=0.01)  # compile once, outside the threads
+    n = workers or os.cpu_count() or 1
+    with ThreadPoolExecutor(max_workers=n) as pool:
+        results = list(pool.map(one, range(spec.embryos)))
+    return {"summary": summarize(results, spec), "embryos": [r.row() for r in results], "results": results}
+
+
+def write_campaign(res: dict, spec: CampaignSpec, out) -> list[str]:
+    """Write ``embryos.csv`` (one row per embryo), ``campaign.h5`` (every log with units, the
+    spec, the embryo and the transitions) and ``puncture.png`` (the first embryo); return the paths."""
+    import csv
+    import json
+    from pathlib import Path
+
+    import h5py
+
+    from .. import __version__
+    from ..reports.plots import plot_puncture
+    from ..sim.puncture import LOG, LOG_UNITS
+
+    o = Path(out)
+    o.mkdir(parents=True, exist_ok=True)
+    rows = res["embryos"]
+    with open(o / "embryos.csv", "w", newline="", encoding="utf-8") as fh:
+        w = csv.DictWriter(fh, fieldnames=["index", *rows[0].keys()])
+        w.writeheader()
+        for i, r in enumerate(rows):
+            w.writerow({"index": i, **r})
+    with h5py.File(o / "campaign.h5", "w") as f:
+        f.attrs["package"] = "cellpuncture"
+        f.attrs["version"] = __version__
+        f.attrs["spec"] = json.dumps(asdict(spec))
+        f.attrs["summary"] = json.dumps(res["summary"])
+        for i, r in enumerate(res["results"]):
+            g = f.create_group(f"embryo_{i:05d}")
+            g.attrs["embryo"] = json.dumps(r.embryo.to_dict())
+            g.attrs["events"] = json.dumps(r.events)
+            g.attrs["outcome"] = r.outcome
+            for j, (name, unit) in enumerate(zip(LOG, LOG_UNITS)):
+                d = g.create_dataset(name, data=r.run.log[:, j], compression="gzip")
+                d.attrs["unit"] = unit
+    png = plot_puncture(res["results"][0], o / "puncture.png", title=f"embryo 0 ({spec.mode})")
+    return [str(o / "embryos.csv"), str(o / "campaign.h5"), str(png)]
+
+
+def summarize(results: list[PunctureResult], spec: CampaignSpec) -> dict:
+    """The campaign summary (the ``--json`` keys of ``cellpuncture puncture``)."""
+    rows = [r.row() for r in results]
+    ok = [r for r in rows if r["outcome"] == "done"]
+    cyc = np.array([r["cycle_s"] for r in rows])
+    delays = np.array([r["detection_delay_ms"] for r in rows if r["detection_delay_ms"] is not None])
+
+    def mean(key):
+        v = [r[key] for r in ok if r[key] is not None]
+        return float(np.mean(v)) if v else None
+
+    return {"embryos": len(rows), "mode": spec.mode, "stage": spec.stage, "conditions": spec.conditions,
+            "success_rate": len(ok) / len(rows), "survival_rate": sum(r["survived"] for r in rows) / len(rows),
+            "mean_cycle_s": float(cyc.mean()), "embryos_per_min": 60.0 / float(cyc.mean()),
+            "mean_peak_force_mN": mean("peak_force_mN"), "mean_deformation_um": mean("deformation_um"),
+            "mean_overshoot_um": mean("overshoot_um"),
+            "max_switch_force_step_mN": float(max(r["max_switch_force_step_mN"] for r in rows)),
+            "detection_delay_ms_p95": float(np.percentile(delays, 95)) if delays.size else None,
+            "outcomes": {o: sum(r["outcome"] == o for r in rows) for o in sorted({r["outcome"] for r in rows})}}
+
+
+__all__ = ["puncture_one", "run_campaign", "CampaignSpec", "PunctureResult", "summarize", "Stage", "Reason",
+           "asdict"]

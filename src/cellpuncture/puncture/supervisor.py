@@ -1,0 +1,332 @@
+"""The puncture supervisor: the four stages, the force/position switching, and the safety trips, compiled.
+
+One step of :func:`puncture_task` reads the laser measurement and the force
+sensor's ADC counts (converted with the calibration map), checks the trips,
+advances the stage machine of :mod:`~cellpuncture.puncture.stages` (every
+transition checked against its table and recorded), plans the position
+reference, updates the weight factor and mixes the two controllers::
+
+    u = (1 - rho) u_p + rho u_f                              (8.1)
+    rho' = kf (fe - fp2f), projected onto [0, 1]             (8.4, mode "hybrid")
+
+``u_p`` is FONTSM-TDE and ``u_f`` TDE-PID (or PID).  Both run every step on
+the voltage actually applied, so either can take over without a step.  The
+baselines: ``hard-switch`` (rho jumps between 0 and 1 at the threshold),
+``force`` (a fixed-rate blend towards force control while the force is above
+the threshold, back after the rupture), and ``position`` (rho = 0 throughout).
+
+Puncture is detected from the force drop: the reading falls below its running
+peak by ``max(drop_abs, drop_frac * peak)``.  After it the position reference
+is re-planned from where the stage is, with its velocity, to the target depth
+(a quintic), and the force loop is paused.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+
+import numba as nb
+import numpy as np
+
+from ..control.fontsm import fontsm_kernel
+from ..control.force import force_engage, pid_force_kernel, tde_pid_force_kernel
+from ..control.tde import S_FEXT, S_OWN, S_U
+from .stages import TRANSITIONS, Reason, Stage
+
+MODES = {"hybrid": 0.0, "position": 1.0, "force": 2.0, "hard-switch": 3.0}
+FORCE_LAWS = {"tde-pid-force": 0.0, "pid-force": 1.0}
+
+# parameter slots
+(P_MODE, P_X0, P_VAPP, P_FP2F, P_KF, P_BLEND, P_FDRATE, P_DROPABS, P_DROPFRAC, P_DEPTH, P_TPOS, P_TEXIT,
+ P_FLIM, P_XMAX, P_RANGE, P_CALOFF, P_CALSCALE, P_TPMAX, P_XCMAX, P_TOL, P_TSETTLE, P_TRET, P_LAW,
+ P_FPERIOD) = range(24)
+P_TABLE = 24
+N_PARAMS = P_TABLE + TRANSITIONS.size
+
+# state slots
+(S_STAGE, S_RHO, S_TSTAGE, S_FPEAK, S_FCONTACT, S_TCONTACT, S_MX0, S_MV0, S_MX1, S_MT, S_MT0, S_XRUP,
+ S_FMEAS, S_SETTLE, S_ULAST, S_TDETECT, S_FD, S_XTARGET, S_RHORATE, S_UF) = range(20)
+N_STATE = 20
+
+N_EVENTS = 64
+SIGNALS = ("stage", "rho", "f_meas", "fd", "xd_task", "u_p", "u_f")
+UNITS = ("1", "1", "N", "N", "m", "V", "V")
+
+
+@dataclass(frozen=True)
+class PunctureSettings:
+    """The task's settings (SI).
+
+    Attributes
+    ----------
+    mode : str
+        ``hybrid``, ``position``, ``force`` or ``hard-switch``.
+    force_law : str
+        ``tde-pid-force`` or ``pid-force``.
+    x_start_m : float
+        Needle start position (stage coordinates) [m].
+    approach_speed_m_per_s : float
+        Constant approach speed [m/s] (position control).
+    switch_force_n : float
+        fp2f, the force above which force control takes over (book: 0.05 N in its
+        reconstructed units; ours 5 mN, a gentle contact detection).
+    weight_gain : float
+        kf of (8.4) [1/(N s)]: 4e4 hands back to position control in 1 / (kf fp2f) = 5 ms
+        after the rupture, and over to force control about 10 ms after contact.
+    blend_rate_per_s : float
+        Rate of the fixed-rate blend (mode ``force``) [1/s].
+    force_rate_n_per_s : float
+        Slope of the desired force during the puncture (book: 0.48 N/s) [N/s].
+    drop_abs_n, drop_frac : float
+        Rupture detection: the reading falls below its peak by the larger of these.
+    target_depth_m : float
+        Depth past the rupture position to reach [m].
+    position_time_s, exit_time_s, retract_time_s : float
+        Durations of the positioning, exit and safe-retract moves [s].
+    force_limit_n : float
+        Safety trip above this force [N].
+    travel_limit_m : float
+        Safety trip beyond this stage position [m].
+    max_puncture_s : float
+        Safety trip if no rupture is detected this long after contact [s].
+    max_contact_travel_m : float
+        Safety trip if no contact is made before the approach reference reaches this [m].
+    settle_tol_m, settle_time_s : float
+        On target when within the tolerance for this long.
+    """
+
+    mode: str = "hybrid"
+    force_law: str = "tde-pid-force"
+    x_start_m: float = 5e-6
+    approach_speed_m_per_s: float = 200e-6
+    switch_force_n: float = 5e-3
+    weight_gain: float = 4.0e4
+    blend_rate_per_s: float = 50.0
+    force_rate_n_per_s: float = 0.48
+    drop_abs_n: float = 5e-3
+    drop_frac: float = 0.15
+    target_depth_m: float = 20e-6
+    position_time_s: float = 0.05
+    exit_time_s: float = 0.08
+    retract_time_s: float = 0.05
+    force_limit_n: float = 0.15
+    travel_limit_m: float = 112e-6
+    max_puncture_s: float = 0.5
+    max_contact_travel_m: float = 60e-6
+    settle_tol_m: float = 0.2e-6
+    settle_time_s: float = 0.01
+
+    def params(self, calibration, force_period_s: float) -> np.ndarray:
+        """The parameter vector of :func:`puncture_task` (``force_period_s``: the force sensor's period)."""
+        p = np.zeros(N_PARAMS)
+        p[P_FPERIOD] = force_period_s
+        p[P_MODE] = MODES[self.mode]
+        p[P_X0], p[P_VAPP], p[P_FP2F], p[P_KF] = (self.x_start_m, self.approach_speed_m_per_s,
+                                                  self.switch_force_n, self.weight_gain)
+        p[P_BLEND], p[P_FDRATE], p[P_DROPABS], p[P_DROPFRAC] = (self.blend_rate_per_s, self.force_rate_n_per_s,
+                                                                self.drop_abs_n, self.drop_frac)
+        p[P_DEPTH], p[P_TPOS], p[P_TEXIT] = self.target_depth_m, self.position_time_s, self.exit_time_s
+        p[P_FLIM], p[P_XMAX], p[P_RANGE] = self.force_limit_n, self.travel_limit_m, 0.2
+        p[P_CALOFF], p[P_CALSCALE] = calibration.offset_counts, calibration.newtons_per_count
+        p[P_TPMAX], p[P_XCMAX], p[P_TOL], p[P_TSETTLE], p[P_TRET] = (self.max_puncture_s, self.max_contact_travel_m,
+                                                                      self.settle_tol_m, self.settle_time_s,
+                                                                      self.retract_time_s)
+        p[P_LAW] = FORCE_LAWS[self.force_law]
+        p[P_TABLE:] = TRANSITIONS.ravel()
+        return p
+
+    def to_dict(self) -> dict:
+        """Plain dictionary (SI)."""
+        return asdict(self)
+
+
+@nb.njit(cache=True, nogil=True, error_model="numpy", inline="always")
+def _quintic(x0, v0, x1, T, tau):
+    """Position, velocity, acceleration of the quintic from (x0, v0, 0) to (x1, 0, 0) at ``tau`` in [0, T]."""
+    if tau >= T:
+        return x1, 0.0, 0.0
+    if tau < 0.0:
+        tau = 0.0
+    dx = x1 - x0
+    a3 = (10.0 * dx - 6.0 * v0 * T) / T ** 3
+    a4 = (-15.0 * dx + 8.0 * v0 * T) / T ** 4
+    a5 = (6.0 * dx - 3.0 * v0 * T) / T ** 5
+    x = x0 + v0 * tau + a3 * tau ** 3 + a4 * tau ** 4 + a5 * tau ** 5
+    v = v0 + 3.0 * a3 * tau ** 2 + 4.0 * a4 * tau ** 3 + 5.0 * a5 * tau ** 4
+    a = 6.0 * a3 * tau + 12.0 * a4 * tau ** 2 + 20.0 * a5 * tau ** 3
+    return x, v, a
+
+
+@nb.njit(cache=True, nogil=True, error_model="numpy", inline="always")
+def _plan(ss, x0, v0, x1, T, t):
+    ss[S_MX0] = x0
+    ss[S_MV0] = v0
+    ss[S_MX1] = x1
+    ss[S_MT] = T
+    ss[S_MT0] = t
+
+
+@nb.njit(cache=True, nogil=True, error_model="numpy")
+def _go(sp, ss, ev, t, to, reason):
+    """Transition to stage ``to`` if the table allows it (recorded either way); return the new stage."""
+    a = int(ss[S_STAGE])
+    n = int(ev[1])
+    if sp[P_TABLE + a * 7 + to] != 1.0:
+        to = 5  # RETRACT
+        reason = 10  # ILLEGAL
+    if n < (ev.size - 2) // 4:
+        ev[2 + 4 * n] = t
+        ev[3 + 4 * n] = a
+        ev[4 + 4 * n] = to
+        ev[5 + 4 * n] = reason
+        ev[1] = n + 1
+    ss[S_STAGE] = to
+    ss[S_TSTAGE] = t
+    return to
+
+
+@nb.njit(cache=True, nogil=True, error_model="numpy")
+def puncture_task(sp, ss, pp, ps, fp, fs, ym, counts, fresh, late, tr, t, dt, sig, psig, fsig, ev, fdp):
+    """One supervisor step; returns the voltage command. ``ev[0]`` becomes 1 when the task has ended.
+
+    ``fdp``: a desired-force profile [N] per step from the contact on (force-tracking
+    studies), or a single value (ignored) for the puncture's own ramp.
+    ``fresh`` is 1 when the force sensor delivered a new conversion this step:
+    the force law runs at the sensor's rate (its TDE delay is one conversion),
+    and holds its output in between.
+    """
+    stage = int(ss[S_STAGE])
+    mode = sp[P_MODE]
+    fe = (counts - sp[P_CALOFF]) * sp[P_CALSCALE]
+    working = stage <= 3
+    # --- safety trips -------------------------------------------------------------------
+    if working:
+        reason = -1
+        if late != 0.0:
+            reason = 7
+        elif not np.isfinite(fe) or abs(fe) > sp[P_RANGE]:
+            reason = 6
+        elif fe > sp[P_FLIM]:
+            reason = 4
+        elif ym > sp[P_XMAX] or not np.isfinite(ym):
+            reason = 5
+        elif stage == 0 and sp[P_X0] + sp[P_VAPP] * (t - ss[S_TSTAGE]) > sp[P_XCMAX]:
+            reason = 9
+        elif stage == 1 and t - ss[S_TCONTACT] > sp[P_TPMAX]:
+            reason = 8
+        if reason >= 0:
+            stage = _go(sp, ss, ev, t, 5, reason)
+            y0 = ym if np.isfinite(ym) else ss[S_MX1]
+            _plan(ss, y0, 0.0, sp[P_X0], sp[P_TRET], t)
+            ss[S_RHORATE] = ss[S_RHO] / 5e-3  # force control off within 5 ms: no voltage step
+    if not np.isfinite(fe):
+        fe = ss[S_FMEAS]
+    ss[S_FMEAS] = fe
+    # --- stage logic ----------------------------------------------------------------------
+    if stage == 0 and fe > sp[P_FP2F]:
+        ss[S_MX1] = sp[P_X0] + sp[P_VAPP] * (t - ss[S_TSTAGE])  # where the approach reference is
+        stage = _go(sp, ss, ev, t, 1, 0)
+        ss[S_FCONTACT] = fe
+        ss[S_TCONTACT] = t
+        ss[S_FPEAK] = fe
+    elif stage == 1:
+        if fe > ss[S_FPEAK]:
+            ss[S_FPEAK] = fe
+        drop = sp[P_DROPABS]
+        if sp[P_DROPFRAC] * ss[S_FPEAK] > drop:
+            drop = sp[P_DROPFRAC] * ss[S_FPEAK]
+        if fe < ss[S_FPEAK] - drop:
+            stage = _go(sp, ss, ev, t, 2, 1)
+            ss[S_TDETECT] = t
+            ss[S_XRUP] = ym
+            ss[S_XTARGET] = ym + sp[P_DEPTH]
+            _plan(ss, ym, 0.0, ss[S_XTARGET], sp[P_TPOS], t)
+    elif stage == 2:
+        if t - ss[S_MT0] >= ss[S_MT] and abs(ym - ss[S_XTARGET]) < sp[P_TOL]:
+            ss[S_SETTLE] += dt
+        else:
+            ss[S_SETTLE] = 0.0
+        if ss[S_SETTLE] >= sp[P_TSETTLE]:
+            stage = _go(sp, ss, ev, t, 3, 2)
+            _plan(ss, ym, 0.0, sp[P_X0], sp[P_TEXIT], t)
+    elif stage == 3 and t - ss[S_MT0] >= ss[S_MT] + sp[P_TSETTLE]:
+        stage = _go(sp, ss, ev, t, 4, 3)
+        ev[0] = 1.0
+    elif stage == 5 and t - ss[S_MT0] >= ss[S_MT] + sp[P_TSETTLE]:
+        stage = _go(sp, ss, ev, t, 6, 3)
+        ev[0] = 1.0
+    # --- references -------------------------------------------------------------------------
+    if stage == 0:
+        xd = sp[P_X0] + sp[P_VAPP] * (t - ss[S_TSTAGE])
+        vd = sp[P_VAPP]
+        ad = 0.0
+    elif stage == 1:
+        # the position law keeps the approach going while the weight hands over to force
+        # control (position-only: it pushes on until the rupture)
+        xd = ss[S_MX1] + sp[P_VAPP] * dt
+        vd = sp[P_VAPP]
+        ad = 0.0
+        ss[S_MX1] = xd
+    else:
+        xd, vd, ad = _quintic(ss[S_MX0], ss[S_MV0], ss[S_MX1], ss[S_MT], t - ss[S_MT0])
+    fd = 0.0
+    fd_dot = 0.0
+    if stage == 1:
+        if fdp.size > 1:
+            i = int((t - ss[S_TCONTACT]) / dt + 0.5)
+            if i > fdp.size - 2:
+                i = fdp.size - 2
+            fd = fdp[i]
+            fd_dot = (fdp[i + 1] - fdp[i]) / dt
+        else:
+            fd = ss[S_FCONTACT] + sp[P_FDRATE] * (t - ss[S_TCONTACT])
+            fd_dot = sp[P_FDRATE]
+    ss[S_FD] = fd
+    # --- weight factor ----------------------------------------------------------------------
+    rho = ss[S_RHO]
+    if stage >= 5:
+        rho -= ss[S_RHORATE] * dt
+    elif mode == 0.0:
+        if stage == 1:
+            rho += sp[P_KF] * (fe - sp[P_FP2F]) * dt
+        elif stage == 2:  # after the rupture only back towards position control (no re-engaging
+            d_rho = sp[P_KF] * (fe - sp[P_FP2F]) * dt  # on the sensor's ringing)
+            if d_rho < 0.0:
+                rho += d_rho
+        else:
+            rho = 0.0
+    elif mode == 2.0:
+        rho += (sp[P_BLEND] if (stage == 1) else -sp[P_BLEND]) * dt
+    elif mode == 3.0:
+        rho = 1.0 if stage == 1 else 0.0
+    else:
+        rho = 0.0
+    if rho < 0.0:
+        rho = 0.0
+    elif rho > 1.0:
+        rho = 1.0
+    ss[S_RHO] = rho
+    # --- the two laws, then the mix ---------------------------------------------------------
+    ps[S_FEXT] = fe
+    u_p = fontsm_kernel(pp, ps, ym, tr, xd, vd, ad, dt, psig)
+    engaged = stage == 1 and mode != 1.0
+    if fresh != 0.0 or (engaged and fs[S_OWN + 3] != 1.0):
+        force_engage(fs, ss[S_ULAST], fe, engaged)
+        fs[S_U] = ss[S_ULAST]  # the voltage applied since the last force update
+        if sp[P_LAW] == 0.0:
+            u_f = tde_pid_force_kernel(fp, fs, ym, fe, tr, fd, fd_dot, sp[P_FPERIOD], fsig)
+        else:
+            u_f = pid_force_kernel(fp, fs, ym, fe, tr, fd, fd_dot, sp[P_FPERIOD], fsig)
+        ss[S_UF] = u_f
+    u_f = ss[S_UF]
+    u = (1.0 - rho) * u_p + rho * u_f
+    ps[S_U] = u
+    ss[S_ULAST] = u
+    sig[0] = stage
+    sig[1] = rho
+    sig[2] = fe
+    sig[3] = fd
+    sig[4] = xd
+    sig[5] = u_p
+    sig[6] = u_f
+    return u

@@ -1,0 +1,137 @@
+"""The closed loop of a puncture: stage, needle on the force-sensor flexure, embryo, ADC, supervisor.
+
+The same plant kernels as the tracking engine (exact-ZOH stage with the
+event-wise Bouc-Wen, amplifier, laser sensor), plus the needle: a mass on the
+flexure, pushed by the stage and pushed back by the embryo.  Stage and needle
+advance together in sub-steps of at most 10 us with the voltage held (the
+hysteresis jumps once per control step), so the stiff flexure and contact are
+resolved at any control step.  The force sensor converts at its own rate and
+holds its reading between conversions.
+
+Fault injection for tests and studies: ``late[k] != 0`` tells the supervisor
+that step ``k`` overran its deadline; ``force_fault[k] != 0`` makes that
+force reading NaN.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numba as nb
+import numpy as np
+
+from ..plant.amplifier import amplifier_output
+from ..plant.contact import contact_force
+from ..plant.piezo_stage import plant_step
+from ..plant.sensors import force_counts, sensor_reading
+
+LOG = ("t", "x", "y_tip", "y_meas", "f_meas", "f_flexure", "f_contact", "u", "rho", "stage", "xd", "fd")
+"""Columns of the puncture log."""
+LOG_UNITS = ("s", "m", "m", "m", "N", "N", "N", "V", "1", "1", "m", "N")
+
+
+@nb.njit(nogil=True, error_model="numpy")
+def puncture_loop(task, sp, ss, pp, ps, fp, fs, xs, pk, ak, sk, fk, ek, dbuf, noise_y, noise_f, late, fault,
+                  dt, nsub, log, psig, fsig, ev, fdp):
+    """Run up to ``log.shape[0]`` steps or until the task ends; return the number of steps run."""
+    p00, p01, p10, p11, g0, g1, ke, d, xi1, xi2, xi3, mass, damping = pk
+    v_min, v_max, du_max, lsb = ak
+    res, sd, rng_ = sk
+    vpn, imb, lsbf, noisev, fs_counts, ks, mn, cs, period = fk
+    kc, cc, frup, tdrop, cin, xe = ek
+    x, v, h, up, ua = xs[0], xs[1], xs[2], xs[3], xs[4]
+    yt, ytv, torn = xs[5], xs[6], xs[7]
+    counts = xs[8]
+    t_next = 0.0
+    hsub = dt / nsub
+    sig = np.zeros(7)
+    tr = np.empty(3)
+    n = log.shape[0]
+    done = n
+    for k in range(n):
+        t = k * dt
+        # the laser reading, delayed by len(dbuf) - 1 samples (newest written last)
+        for i in range(dbuf.size - 1):
+            dbuf[i] = dbuf[i + 1]
+        dbuf[dbuf.size - 1] = sensor_reading(x, noise_y[k], res, sd, rng_)
+        y = dbuf[0]
+        f_flex = ks * (x - yt) + cs * (v - ytv)
+        fresh = 0.0
+        if t >= t_next - 1e-12:
+            counts = force_counts(f_flex, noise_f[k], vpn, imb, lsbf, noisev, fs_counts)
+            t_next += period
+            fresh = 1.0
+        c_in = np.nan if fault[k] != 0.0 else counts
+        fe_now, _ = contact_force(yt, ytv, torn, t, kc, cc, frup, tdrop, cin, xe)
+        tr[0] = x
+        tr[1] = v
+        tr[2] = (ke * (d * up - h) - f_flex - damping * v - ke * x) / mass
+        u = amplifier_output(task(sp, ss, pp, ps, fp, fs, y, c_in, fresh, late[k], tr, t, dt, sig, psig, fsig, ev,
+                                  fdp),
+                             ua, v_min, v_max, du_max, lsb)
+        ua = u
+        log[k, 0] = t
+        log[k, 1] = x
+        log[k, 2] = yt
+        log[k, 3] = y
+        log[k, 4] = sig[2]
+        log[k, 5] = f_flex
+        log[k, 6] = fe_now
+        log[k, 7] = u
+        log[k, 8] = sig[1]
+        log[k, 9] = sig[0]
+        log[k, 10] = sig[4]
+        log[k, 11] = sig[3]
+        ulast = up
+        for j in range(nsub):
+            f_flex = ks * (x - yt) + cs * (v - ytv)
+            x, v, h = plant_step(x, v, h, ulast, u, -f_flex, p00, p01, p10, p11, g0, g1, ke, d, xi1, xi2, xi3)
+            ulast = u
+            fe, torn = contact_force(yt, ytv, torn, t + (j + 1) * hsub, kc, cc, frup, tdrop, cin, xe)
+            ytv += (f_flex - fe) / mn * hsub
+            yt += ytv * hsub
+        up = u
+        if not np.isfinite(x):
+            done = k + 1
+            break
+        if ev[0] == 1.0:
+            done = k + 1
+            break
+    xs[0], xs[1], xs[2], xs[3], xs[4], xs[5], xs[6], xs[7], xs[8] = x, v, h, up, ua, yt, ytv, torn, counts
+    return done
+
+
+@dataclass
+class PunctureRun:
+    """The log of one puncture (SI) and what the supervisor recorded."""
+
+    log: np.ndarray
+    events: np.ndarray
+    wall_s: float
+    dt: float
+    torn_at_s: float = -1.0
+
+    def __getitem__(self, name: str) -> np.ndarray:
+        return self.log[:, LOG.index(name)]
+
+
+def run_loop(task, sp, ss, pp, ps, fp, fs, xs, pk, ak, sk, fk, ek, *, n: int, dt: float, seed: int,
+             noise_m: float, delay: int = 0, late=None, fault=None, sub_step_s: float = 1e-5,
+             force_profile=None) -> PunctureRun:
+    """Prepare the noise and the fault arrays, run the loop (compile excluded), return the log."""
+    rng = np.random.default_rng(seed)
+    noise_y = rng.standard_normal(n) if noise_m > 0 else np.zeros(n)
+    noise_f = rng.standard_normal(n)
+    late = np.zeros(n) if late is None else np.asarray(late, float)
+    fault = np.zeros(n) if fault is None else np.asarray(fault, float)
+    nsub = max(1, int(np.ceil(dt / sub_step_s - 1e-9)))
+    log = np.full((n, len(LOG)), np.nan)
+    psig, fsig = np.zeros(7), np.zeros(7)
+    ev = np.zeros(2 + 4 * 64)
+    t0 = time.perf_counter()
+    dbuf = np.full(delay + 1, xs[0])
+    k = puncture_loop(task, sp, ss, pp, ps, fp, fs, xs, pk, ak, sk, fk, ek, dbuf, noise_y, noise_f, late, fault,
+                      dt, nsub, log, psig, fsig, ev,
+                      np.zeros(1) if force_profile is None else np.ascontiguousarray(force_profile, float))
+    return PunctureRun(log[:k], ev, time.perf_counter() - t0, dt, float(xs[7]))
