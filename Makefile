@@ -10,6 +10,7 @@ $(VENV)/.installed: pyproject.toml
 	touch $@
 
 demo: $(VENV)/.installed
+	$(VENV)/bin/cellpuncture puncture --embryos 20 --out out/demo/puncture
 	$(VENV)/bin/cellpuncture track --controller ff-pismc --reference sine --out out/demo
 	$(VENV)/bin/cellpuncture reproduce table-4.1
 	$(VENV)/bin/cellpuncture track --controller fontsm-tde --reference triangle-slow --conditions hil

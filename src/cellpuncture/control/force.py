@@ -54,8 +54,9 @@ from .base import Controller, clamp
 from .tde import (P_OWN, S_FEXT, S_OWN, TDEOptions, record_output, tde_initial_state, tde_params, tde_push,
                   tde_state, u_paired)
 
-FORCE_BANDWIDTH_HZ = 40.0
-"""Triple pole of TDE-PID's force-error dynamics [Hz] (measured best of 5, 10, 20, 40 Hz on a ramp)."""
+FORCE_BANDWIDTH_HZ = 25.0
+"""Triple pole of TDE-PID's force-error dynamics [Hz]: 40 Hz tracks a ramp best (0.4 mN) but rings
+on soft chorions (2 false rupture detections in 100 mixed embryos); 25 Hz has none in 300."""
 
 PID_FORCE_BANDWIDTH_HZ = 20.0
 """Crossover of the PID baseline [Hz] (its measured best of the same four; 40 Hz rings)."""

@@ -42,10 +42,11 @@ class Reason(IntEnum):
     NO_RUPTURE = 8       # no rupture within the allowed time
     NO_CONTACT = 9       # no contact within the allowed travel
     ILLEGAL = 10         # a transition not in the table was requested
+    NOT_ON_TARGET = 11   # the positioning did not settle in time (e.g. the chorion is still intact)
 
 
 TRIPS = (Reason.FORCE_LIMIT, Reason.TRAVEL_LIMIT, Reason.SENSOR_FAULT, Reason.WATCHDOG, Reason.NO_RUPTURE,
-         Reason.NO_CONTACT, Reason.ILLEGAL)
+         Reason.NO_CONTACT, Reason.ILLEGAL, Reason.NOT_ON_TARGET)
 
 _LEGAL = [
     (Stage.APPROACH, Stage.PUNCTURE), (Stage.PUNCTURE, Stage.POSITIONING),

@@ -64,7 +64,8 @@ class PunctureSettings:
     force_law : str
         ``tde-pid-force`` or ``pid-force``.
     x_start_m : float
-        Needle start position (stage coordinates) [m].
+        Needle start position (stage coordinates) [m]: 10 um, above the 7 um the
+        stage keeps at 0 V after a descent (the hysteresis), so that home is reachable.
     approach_speed_m_per_s : float
         Constant approach speed [m/s] (position control).
     switch_force_n : float
@@ -92,12 +93,13 @@ class PunctureSettings:
     max_contact_travel_m : float
         Safety trip if no contact is made before the approach reference reaches this [m].
     settle_tol_m, settle_time_s : float
-        On target when within the tolerance for this long.
+        On target when within the tolerance for this long (a trip if not within
+        ``position_time_s + 0.2 s``).
     """
 
     mode: str = "hybrid"
     force_law: str = "tde-pid-force"
-    x_start_m: float = 5e-6
+    x_start_m: float = 10e-6
     approach_speed_m_per_s: float = 200e-6
     switch_force_n: float = 5e-3
     weight_gain: float = 4.0e4
@@ -112,7 +114,7 @@ class PunctureSettings:
     force_limit_n: float = 0.15
     travel_limit_m: float = 112e-6
     max_puncture_s: float = 0.5
-    max_contact_travel_m: float = 60e-6
+    max_contact_travel_m: float = 65e-6
     settle_tol_m: float = 0.2e-6
     settle_time_s: float = 0.01
 
@@ -214,8 +216,11 @@ def puncture_task(sp, ss, pp, ps, fp, fs, ym, counts, fresh, late, tr, t, dt, si
             reason = 9
         elif stage == 1 and t - ss[S_TCONTACT] > sp[P_TPMAX]:
             reason = 8
+        elif stage == 2 and t - ss[S_TSTAGE] > sp[P_TPOS] + 0.2:
+            reason = 11
         if reason >= 0:
             stage = _go(sp, ss, ev, t, 5, reason)
+            ss[S_SETTLE] = 0.0
             y0 = ym if np.isfinite(ym) else ss[S_MX1]
             _plan(ss, y0, 0.0, sp[P_X0], sp[P_TRET], t)
             ss[S_RHORATE] = ss[S_RHO] / 5e-3  # force control off within 5 ms: no voltage step
@@ -252,9 +257,15 @@ def puncture_task(sp, ss, pp, ps, fp, fs, ym, counts, fresh, late, tr, t, dt, si
     elif stage == 3 and t - ss[S_MT0] >= ss[S_MT] + sp[P_TSETTLE]:
         stage = _go(sp, ss, ev, t, 4, 3)
         ev[0] = 1.0
-    elif stage == 5 and t - ss[S_MT0] >= ss[S_MT] + sp[P_TSETTLE]:
-        stage = _go(sp, ss, ev, t, 6, 3)
-        ev[0] = 1.0
+    elif stage == 5 and t - ss[S_MT0] >= ss[S_MT]:
+        # home when within 1 um for the settling time (or, failing that, 0.3 s after the move)
+        if abs(ym - sp[P_X0]) < 1e-6:
+            ss[S_SETTLE] += dt
+        else:
+            ss[S_SETTLE] = 0.0
+        if ss[S_SETTLE] >= sp[P_TSETTLE] or t - ss[S_MT0] >= ss[S_MT] + 0.3:
+            stage = _go(sp, ss, ev, t, 6, 3)
+            ev[0] = 1.0
     # --- references -------------------------------------------------------------------------
     if stage == 0:
         xd = sp[P_X0] + sp[P_VAPP] * (t - ss[S_TSTAGE])

@@ -1,0 +1,252 @@
+"""The autonomous puncture: sensor, embryo, force laws, switching, detection, trips, campaigns, CLI."""
+
+import json
+import time
+
+import numpy as np
+import pytest
+
+from cellpuncture.cli import main
+from cellpuncture.control.force import make_force_controller
+from cellpuncture.core.errors import ConfigError
+from cellpuncture.plant.catalogue import get_plant
+from cellpuncture.plant.contact import STAGES, EmbryoParams, contact_force, draw_embryos, embryo
+from cellpuncture.plant.sensors import GRAVITY, ForceSensorParams, calibrate, force_counts
+from cellpuncture.puncture.campaign import CampaignSpec, puncture_one, run_campaign
+from cellpuncture.puncture.stages import TRANSITIONS, Stage
+from cellpuncture.puncture.supervisor import PunctureSettings
+from cellpuncture.reproduce import force_tracking
+
+GASTRULA = embryo("gastrula")
+
+
+@pytest.fixture(scope="module")
+def runs():
+    return {m: puncture_one(GASTRULA, settings=PunctureSettings(mode=m)) for m in
+            ("hybrid", "position", "hard-switch", "force")}
+
+
+# --- sensor and embryo -------------------------------------------------------------------------
+
+def test_force_sensor_meets_its_specification():
+    p = ForceSensorParams()
+    assert 0.1 / p.stiffness_n_per_m < 15e-6  # < 15 um at 100 mN
+    # the body rings: lightly damped needle on the flexure
+    zeta = p.damping_ns_per_m / (2 * np.sqrt(p.stiffness_n_per_m * p.needle_mass_kg))
+    assert zeta < 0.05
+    # 200 mN within the ADC's range at gain 128; 0.1 mN is hundreds of counts
+    full = 0.5 * p.adc_vref_v / p.adc_gain
+    assert p.volts_per_n * 0.2 + p.imbalance_v < full
+    assert 1e-4 * p.volts_per_n / p.lsb_v > 100
+    assert p.noise_n <= 0.06e-3  # about half the rated 0.1 mN resolution
+
+
+def test_calibration_with_weights_recovers_the_map():
+    p = ForceSensorParams()
+    cal = calibrate(p, seed=3)
+    assert cal.newtons_per_count == pytest.approx(p.lsb_v / p.volts_per_n, rel=1e-3)
+    assert cal.offset_counts == pytest.approx(p.imbalance_v / p.lsb_v, rel=1e-3)
+    f = 10e-3 * GRAVITY
+    counts = force_counts(f, 0.0, *p.kernel_args())
+    assert cal.force(counts) == pytest.approx(f, abs=0.1e-3)  # within the 0.1 mN resolution
+
+
+def test_contact_spring_rupture_drop_and_friction():
+    k, c, fr, td, cin, xe = GASTRULA.kernel_args()
+    f, torn = contact_force(xe - 1e-6, 0.0, -1.0, 0.0, k, c, fr, td, cin, xe)
+    assert f == 0.0 and torn == -1.0
+    f, torn = contact_force(xe + 10e-6, 0.0, -1.0, 0.0, k, c, fr, td, cin, xe)
+    assert f == pytest.approx(k * 10e-6) and torn == -1.0
+    y_r = xe + fr / k
+    f, torn = contact_force(y_r * 1.0001, 0.0, -1.0, 0.5, k, c, fr, td, cin, xe)
+    assert torn == 0.5 and f == pytest.approx(fr, rel=1e-3)  # tears now
+    f, _ = contact_force(y_r, 1e-3, torn, 0.5 + td, k, c, fr, td, cin, xe)
+    assert f == pytest.approx(cin * 1e-3)  # membrane force gone, friction left
+
+
+def test_stage_defaults_are_consistent_with_the_book():
+    assert STAGES["gastrula"][0] == pytest.approx(0.092)  # the book's 92 mN
+    assert STAGES["blastula"][0] / STAGES["prehatching"][0] == pytest.approx(1.3, rel=0.01)
+    st = get_plant("book-ch3-lightly-damped")
+    budget = st.stroke_m - st.stage.hysteresis_bound_m
+    e = GASTRULA
+    need = (e.surface_m + e.deformation_at_rupture_m + e.rupture_force_n / st.stage.stiffness_n_per_m
+            + e.rupture_force_n / ForceSensorParams().stiffness_n_per_m + PunctureSettings().target_depth_m)
+    assert need < budget
+    rng = np.random.default_rng(0)
+    a, b = draw_embryos("mixed", 50, rng), draw_embryos("mixed", 50, np.random.default_rng(0))
+    assert a == b and len({x.stage for x in a}) == 4
+
+
+# --- force laws -------------------------------------------------------------------------------
+
+@pytest.fixture(scope="module")
+def tracking():
+    return force_tracking.reproduce()
+
+
+@pytest.mark.parametrize("ref", ["sine", "triangle"])
+def test_tde_pid_beats_pid_on_force_rmse(tracking, ref):
+    rows = {r["controller"]: r for r in tracking["rows"] if r["reference"] == ref}
+    assert rows["tde-pid-force"]["rmse_mN"] < 0.5 * rows["pid-force"]["rmse_mN"]
+    assert rows["tde-pid-force"]["rmse_mN"] < 0.5  # mN, on 20-80 mN references
+
+
+def test_force_controllers_are_registered_and_checked(light=get_plant("book-ch3-lightly-damped")):
+    for name in ("tde-pid-force", "pid-force"):
+        c = make_force_controller(name, light)
+        s = c.initial_state(10e-6, 15.0, (10e-6, 0, 0))
+        assert s.shape == (c.state_size,)
+    with pytest.raises(ConfigError, match="valid: tde-pid-force, pid-force"):
+        make_force_controller("lqr-force", light)
+
+
+# --- the puncture -----------------------------------------------------------------------------
+
+@pytest.mark.parametrize("mode", ["hybrid", "position", "hard-switch", "force"])
+def test_every_mode_punctures_and_comes_home(runs, mode):
+    r = runs[mode]
+    assert r.outcome == "done"
+    assert [e["to"] for e in r.events] == ["puncture", "positioning", "exit", "done"]
+    assert r.metrics["peak_force_n"] == pytest.approx(GASTRULA.rupture_force_n, rel=0.03)
+    assert 0 < r.metrics["detection_delay_s"] < 5e-3
+    assert r.metrics["overshoot_m"] < 2e-6
+
+
+def test_switch_into_force_control_is_bumpless(runs):
+    """Contact to weight 1: the contact force never steps by more than 2 mN between samples."""
+    m = runs["hybrid"].metrics
+    assert m["switch_in_force_step_n"] < 2e-3
+    rho = runs["hybrid"].run["rho"]
+    k0 = int(np.argmax(rho > 0))
+    k1 = k0 + int(np.argmax(rho[k0:] >= 1.0))
+    assert k1 - k0 > 20 and np.max(np.abs(np.diff(rho[k0:k1 + 1]))) < 0.1  # a smooth hand-over
+
+
+def test_position_mode_cycle_is_within_the_books_0_6_s(runs):
+    assert runs["position"].metrics["puncture_time_s"] <= 0.6
+
+
+def test_transition_table_allows_only_the_designed_moves():
+    legal = {(Stage(a).name, Stage(b).name) for a, b in zip(*np.nonzero(TRANSITIONS))}
+    assert ("APPROACH", "PUNCTURE") in legal and ("PUNCTURE", "APPROACH") not in legal
+    assert all(b == "RETRACT" or (a, b) in {("APPROACH", "PUNCTURE"), ("PUNCTURE", "POSITIONING"),
+                                             ("POSITIONING", "EXIT"), ("EXIT", "DONE"), ("RETRACT", "TRIPPED")}
+               for a, b in legal)
+
+
+# --- safety trips: each fault injected, each ends in a safe retract that is recorded ------------
+
+def _trip(result, reason):
+    kinds = [e["reason"] for e in result.events]
+    assert reason in kinds, kinds
+    i = kinds.index(reason)
+    assert result.events[i]["to"] == "retract" and result.events[-1]["to"] == "tripped"
+    x = result.run["x"]
+    assert x[-1] == pytest.approx(PunctureSettings().x_start_m, abs=1e-6)  # back home
+    assert np.all(result.run["u"] <= 120) and np.all(result.run["u"] >= 0)
+    return result.events[i]["t_s"]
+
+
+def test_trip_force_limit():
+    tough = embryo("gastrula", rupture_force_n=1.0)
+    r = puncture_one(tough, settings=PunctureSettings(force_limit_n=0.06))
+    _trip(r, "force_limit")
+    assert r.metrics["peak_force_n"] < 0.07
+
+
+def test_trip_travel_limit():
+    r = puncture_one(GASTRULA, settings=PunctureSettings(mode="position", travel_limit_m=40e-6))
+    _trip(r, "travel_limit")
+    assert np.max(r.run["x"]) < 41e-6
+
+
+def test_trip_sensor_fault():
+    n = 20000
+    fault = np.zeros(n)
+    fault[1200:] = 1.0  # the force reading becomes NaN at 0.12 s
+    t = _trip(puncture_one(GASTRULA, force_fault=fault), "sensor_fault")
+    assert t == pytest.approx(0.12, abs=1e-3)
+
+
+def test_trip_watchdog():
+    n = 20000
+    late = np.zeros(n)
+    late[900] = 1.0  # one overrun at 90 ms
+    t = _trip(puncture_one(GASTRULA, late=late), "watchdog")
+    assert t == pytest.approx(0.09, abs=1e-4)
+
+
+def test_trip_no_rupture():
+    tough = embryo("gastrula", rupture_force_n=1.0)
+    _trip(puncture_one(tough, settings=PunctureSettings(max_puncture_s=0.1, force_limit_n=0.19)), "no_rupture")
+
+
+def test_trip_no_contact():
+    far = embryo("gastrula", surface_m=80e-6)
+    _trip(puncture_one(far), "no_contact")
+
+
+# --- detection over seeded noisy trials and campaigns ------------------------------------------
+
+@pytest.fixture(scope="module")
+def campaigns():
+    out = {}
+    for mode in ("hybrid", "position"):
+        t0 = time.perf_counter()
+        out[mode] = run_campaign(CampaignSpec(embryos=100, mode=mode, stage="mixed", seed=7))
+        out[mode]["wall_s"] = time.perf_counter() - t0
+    return out
+
+
+def test_rupture_detected_within_5_ms_without_false_detection(campaigns):
+    for mode, res in campaigns.items():
+        ok = 0
+        for r in res["results"]:
+            det = next((e["t_s"] for e in r.events if e["reason"] == "rupture"), None)
+            assert det is not None and r.run.torn_at_s >= 0 and det >= r.run.torn_at_s, (mode, r.events)
+            ok += (det - r.run.torn_at_s) <= 5e-3
+        assert ok >= 0.99 * len(res["results"]), mode
+
+
+def test_campaign_speed_and_throughput(campaigns):
+    for mode, res in campaigns.items():
+        assert res["wall_s"] < 60
+        assert res["summary"]["embryos_per_min"] >= 15
+        assert res["summary"]["success_rate"] >= 0.99
+
+
+def test_campaigns_are_seeded():
+    a = run_campaign(CampaignSpec(embryos=4, seed=11))["summary"]
+    b = run_campaign(CampaignSpec(embryos=4, seed=11))["summary"]
+    assert a == b
+
+
+# --- CLI ----------------------------------------------------------------------------------------
+
+def _run(capsys, *argv):
+    rc = main(list(argv))
+    out = capsys.readouterr()
+    return rc, out.out, out.err
+
+
+def test_puncture_cli_json_and_files(capsys, tmp_path):
+    rc, out, _ = _run(capsys, "puncture", "--embryos", "3", "--json", "--out", str(tmp_path))
+    obj = json.loads(out)
+    keys = {"embryos", "success_rate", "survival_rate", "mean_cycle_s", "embryos_per_min", "mean_peak_force_mN",
+            "mean_deformation_um", "mean_overshoot_um", "max_switch_force_step_mN", "detection_delay_ms_p95"}
+    assert rc == 0 and keys <= set(obj) and obj["embryos"] == 3
+    for f in ("embryos.csv", "campaign.h5", "puncture.png"):
+        assert (tmp_path / f).stat().st_size > 0
+
+
+@pytest.mark.parametrize("argv,needle", [
+    (["puncture", "--embryos", "0"], "--embryos = 0"),
+    (["puncture", "--stage", "larva"], "stage 'larva' is unknown"),
+    (["puncture", "--mode", "magic"], "--mode = 'magic'"),
+    (["puncture", "--conditions", "lab"], "conditions 'lab'"),
+    (["puncture", "--scheduler", "tcp://x:8786"], "not built yet"),
+])
+def test_puncture_cli_errors(capsys, argv, needle):
+    rc, out, err = _run(capsys, *argv)
+    assert rc == 2 and needle in err and err.count("\n") == 1 and out == ""
