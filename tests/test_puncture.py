@@ -245,8 +245,19 @@ def test_puncture_cli_json_and_files(capsys, tmp_path):
     (["puncture", "--stage", "larva"], "stage 'larva' is unknown"),
     (["puncture", "--mode", "magic"], "--mode = 'magic'"),
     (["puncture", "--conditions", "lab"], "conditions 'lab'"),
-    (["puncture", "--scheduler", "tcp://x:8786"], "not built yet"),
+    (["puncture", "--embryos", "2", "--scheduler", "tcp://127.0.0.1:1"], "cannot connect"),
 ])
 def test_puncture_cli_errors(capsys, argv, needle):
     rc, out, err = _run(capsys, *argv)
     assert rc == 2 and needle in err and err.count("\n") == 1 and out == ""
+
+
+@pytest.mark.slow
+def test_campaign_on_a_local_dask_cluster_gives_the_same_results():
+    from dask.distributed import LocalCluster
+
+    spec = CampaignSpec(embryos=6, stage="mixed", seed=5)
+    local = run_campaign(spec)["summary"]
+    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cluster:
+        remote = run_campaign(spec, scheduler=cluster.scheduler_address)["summary"]
+    assert remote == local

@@ -439,18 +439,16 @@ def puncture_cmd(
     mode: str = typer.Option("hybrid", "--mode", help="hybrid | position | force | hard-switch"),
     seed: int = typer.Option(0, "--seed", help="Seed of the embryos and every noise."),
     conditions: str = typer.Option("sim", "--conditions", help="sim | hil"),
-    scheduler: Optional[str] = typer.Option(None, "--scheduler", help="Dask scheduler address (not built yet)."),
+    scheduler: Optional[str] = typer.Option(None, "--scheduler",
+                                            help="Dask scheduler address (optional 'distributed' extra)."),
     out: Optional[str] = typer.Option(None, "--out", help="Directory for embryos.csv, campaign.h5, puncture.png."),
     as_json: bool = typer.Option(False, "--json", help="Print one JSON object."),
 ) -> None:
     """Puncture a row of zebrafish embryos autonomously on the simulator; print the campaign summary."""
     from .puncture.campaign import CampaignSpec, run_campaign, write_campaign
 
-    if scheduler is not None:
-        raise CellpunctureError(f"--scheduler {scheduler!r}: the distributed (Dask) backend is not built yet; "
-                                "campaigns run across this machine's cores")
     spec = CampaignSpec(embryos=embryos, stage=stage, mode=mode, conditions=conditions, seed=seed)
-    res = run_campaign(spec)
+    res = run_campaign(spec, scheduler=scheduler)
     summary = res["summary"]
     if out is not None:
         summary = {**summary, "files": write_campaign(res, spec, out)}

@@ -211,24 +211,56 @@ class CampaignSpec:
             raise ConfigError(f"pitch = {self.pitch_m!r} m is out of range (valid: 0 < pitch <= 0.05 m)")
 
 
-def run_campaign(spec: CampaignSpec, *, workers: int | None = None) -> dict:
-    """Puncture the row; return ``{"summary": ..., "embryos": [rows], "results": [...]}``."""
+def _embryo_task(spec: CampaignSpec, emb: EmbryoParams, i: int, move: float) -> PunctureResult:
+    """One embryo of a campaign (a plain function, so that Dask workers can run it)."""
+    return puncture_one(emb, settings=PunctureSettings(mode=spec.mode), plant=spec.plant,
+                        conditions=spec.conditions, seed=spec.seed * 100_003 + i, move_s=move)
+
+
+def run_campaign(spec: CampaignSpec, *, workers: int | None = None, scheduler: str | None = None) -> dict:
+    """Puncture the row; return ``{"summary": ..., "embryos": [rows], "results": [...]}``.
+
+    Embryos run across this machine's cores (threads: the compiled loop
+    releases the GIL), or, with ``scheduler`` (a Dask scheduler address; the
+    optional ``distributed`` extra), across a Dask cluster, with the same
+    seeds and therefore the same results.
+
+    Raises
+    ------
+    ConfigError
+        For an invalid spec, a missing ``distributed`` extra or an unreachable scheduler.
+    """
     spec.validate()
     rng = np.random.default_rng(spec.seed)
     embryos = draw_embryos(spec.stage, spec.embryos, rng)
-    settings = PunctureSettings(mode=spec.mode)
     move = stage_move_time(spec.pitch_m)
-
-    def one(i):
-        return puncture_one(embryos[i], settings=settings, plant=spec.plant, conditions=spec.conditions,
-                            seed=spec.seed * 100_003 + i, move_s=move)
-
-    puncture_one(embryos[0], settings=settings, plant=spec.plant, conditions=spec.conditions, seed=0,
-                 max_s=0.01)  # compile once, outside the threads
-    n = workers or os.cpu_count() or 1
-    with ThreadPoolExecutor(max_workers=n) as pool:
-        results = list(pool.map(one, range(spec.embryos)))
+    if scheduler is not None:
+        results = _run_on_dask(spec, embryos, move, scheduler)
+    else:
+        puncture_one(embryos[0], settings=PunctureSettings(mode=spec.mode), plant=spec.plant,
+                     conditions=spec.conditions, seed=0, max_s=0.01)  # compile once, outside the threads
+        n = workers or os.cpu_count() or 1
+        with ThreadPoolExecutor(max_workers=n) as pool:
+            results = list(pool.map(lambda i: _embryo_task(spec, embryos[i], i, move), range(spec.embryos)))
     return {"summary": summarize(results, spec), "embryos": [r.row() for r in results], "results": results}
+
+
+def _run_on_dask(spec, embryos, move, scheduler):
+    try:
+        from dask.distributed import Client
+    except ImportError:
+        raise ConfigError("--scheduler needs the optional 'distributed' extra "
+                          "(pip install 'cellpuncture[distributed]')") from None
+    try:
+        client = Client(scheduler, timeout="10s")
+    except (OSError, TimeoutError) as exc:
+        raise ConfigError(f"--scheduler {scheduler!r}: cannot connect ({exc})") from None
+    try:
+        futures = client.map(_embryo_task, [spec] * len(embryos), embryos, range(len(embryos)),
+                             [move] * len(embryos), pure=False)
+        return client.gather(futures)
+    finally:
+        client.close()
 
 
 def write_campaign(res: dict, spec: CampaignSpec, out) -> list[str]:
