@@ -23,6 +23,8 @@ experiment_app = typer.Typer(no_args_is_help=True, help="Identification experime
 app.add_typer(experiment_app, name="experiment")
 identify_app = typer.Typer(no_args_is_help=True, help="Identify the plant from experiment records.")
 app.add_typer(identify_app, name="identify")
+hil_app = typer.Typer(no_args_is_help=True, help="The real-time hardware-in-the-loop emulator.")
+app.add_typer(hil_app, name="hil")
 
 console = Console()
 
@@ -519,6 +521,88 @@ def reproduce_hybrid_cmd(
     console.print(t)
     for p in res.get("figures", []):
         console.print(f"figure: {p}")
+
+
+@hil_app.command("serve")
+def hil_serve_cmd(
+    port: int = typer.Option(47000, "--port", help="UDP port on 127.0.0.1."),
+    plant: str = typer.Option(DEFAULT_PLANT, "--plant", help="Emulated rig: catalogue name or TOML file."),
+    conditions: str = typer.Option("hil", "--conditions", help="Sensor and DAC preset applied to the plant."),
+    rate: float = typer.Option(1000.0, "--rate", help="Emulator rate [Hz]."),
+    seed: int = typer.Option(0, "--seed", help="Seed of the sensor noise."),
+) -> None:
+    """Run the plant in real time behind UDP; stops when its client goes away."""
+    from .core.config import resolve_plant
+    from .hardware.backends.hil import serve
+    from .sim.conditions import get_conditions
+
+    cfg = get_conditions(conditions).apply(resolve_plant(plant))
+    if not (1 <= port <= 65535):
+        raise CellpunctureError(f"--port = {port!r} is out of range (valid: 1..65535)")
+    res = serve(port, cfg, rate_hz=rate, seed=seed, ready=lambda: print(f"ready on 127.0.0.1:{port}", flush=True))
+    print(f"stopped: {res['reason']} after {res['ticks']} ticks, {res['received']} commands", flush=True)
+
+
+@app.command("run")
+def run_cmd(
+    controller: str = typer.Option(..., "--controller", help="Registered controller name."),
+    reference: str = typer.Option(..., "--reference", help="A built-in reference or a t,x_um CSV."),
+    backend: str = typer.Option("sim", "--backend", help="sim | hil | daqmx"),
+    rate: float = typer.Option(1000.0, "--rate", help="Loop rate [Hz]."),
+    duration: float = typer.Option(2.0, "--duration", help="Length [s]."),
+    plant: str = typer.Option(DEFAULT_PLANT, "--plant", help="Simulated rig (sim backend)."),
+    model: str = typer.Option(DEFAULT_PLANT, "--model", help="Controller's nominal model."),
+    port: int = typer.Option(47000, "--port", help="The emulator's UDP port (hil backend)."),
+    rig: Optional[str] = typer.Option(None, "--rig", help="Rig file (daqmx backend; not built yet)."),
+    out: Optional[str] = typer.Option(None, "--out", help="Directory for run.h5."),
+    as_json: bool = typer.Option(False, "--json", help="Print one JSON object."),
+) -> None:
+    """Run a controller in the real-time loop against a backend, with safe stop and timing statistics."""
+    from pathlib import Path
+
+    from .control import make_controller
+    from .core.config import resolve_plant
+    from .hardware.loop import LoopSettings, run_loop, write_record
+    from .sim.conditions import get_conditions
+    from .sim.references import resolve_reference
+
+    nominal = resolve_plant(model)
+    cond = get_conditions("hil")
+    true = cond.apply(resolve_plant(plant))
+    ctrl = make_controller(controller, nominal, conditions="hil")
+    ref = resolve_reference(reference, stroke_m=true.stroke_m)
+    if backend == "sim":
+        from .hardware.backends.sim import SimRig
+
+        the_rig = SimRig(true, 1.0 / rate)
+        settings = LoopSettings(rate_hz=rate, duration_s=duration, realtime=False)
+    elif backend == "hil":
+        from .hardware.backends.hil import HilRig
+
+        the_rig = HilRig(port, true)
+        settings = LoopSettings(rate_hz=rate, duration_s=duration, realtime=True)
+    elif backend == "daqmx":
+        raise CellpunctureError("--backend daqmx is not built yet (the nidaqmx backend and rig files are "
+                                "planned; use sim or hil)")
+    else:
+        raise CellpunctureError(f"--backend = {backend!r} is not valid (valid: sim, hil, daqmx)")
+    try:
+        res = run_loop(ctrl, the_rig, ref, settings)
+    finally:
+        the_rig.close()
+    s = res.summary()
+    if out is not None:
+        s["record"] = str(write_record(res, Path(out) / "run.h5", {"controller": controller, "backend": backend,
+                                                                  "rate_hz": rate, "reference": ref.to_dict()}))
+    if as_json:
+        _print_json(s)
+        return
+    t = Table(title=f"{controller} on {backend} at {rate:g} Hz")
+    t.add_column("figure")
+    t.add_column("value", justify="right")
+    for k, v in s.items():
+        t.add_row(escape(k), "-" if v is None else (f"{v:.4g}" if isinstance(v, float) else escape(str(v))))
+    console.print(t)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -1,0 +1,1 @@
+"""Hardware: capability interfaces, backends (sim, hil), and the real-time loop runner."""

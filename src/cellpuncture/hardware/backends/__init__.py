@@ -1,0 +1,1 @@
+"""Backends behind the capability interfaces; real-device ones are imported only when chosen."""

@@ -1,0 +1,177 @@
+"""The hardware-in-the-loop emulator: the plant in its own process, in real time, over UDP on loopback.
+
+``serve`` runs the plant (and its sensor) at a fixed rate on its own clock:
+every tick it applies the newest voltage it has received, advances one
+period, and sends the reading to the client.  The loop therefore meets real
+timing, one-way latency, and lost or late packets.  It stops by itself when
+its client has sent nothing for ``idle_timeout_s`` (or says goodbye).
+
+Packets (little-endian): command ``<qd`` = (sequence, volts), with sequence
+-1 for goodbye; reading ``<qdd`` = (tick, time [s], displacement [m]).
+
+:class:`HilRig` is the client side behind the capability interfaces.
+"""
+
+from __future__ import annotations
+
+import socket
+import struct
+import time
+
+import numpy as np
+
+from ...plant.amplifier import amplifier_output
+from ...plant.catalogue import PlantConfig
+from ...plant.piezo_stage import plant_step, rest_state, step_args
+from ...plant.sensors import sensor_reading
+from ..interfaces import DeviceGone, SensorTimeout
+
+CMD = struct.Struct("<qd")
+MEAS = struct.Struct("<qdd")
+
+
+def wait_until(t_target: float) -> None:
+    """Sleep then spin until ``time.perf_counter() >= t_target`` (sub-10-us wake-up)."""
+    while True:
+        rest = t_target - time.perf_counter()
+        if rest <= 0:
+            return
+        if rest > 1.5e-3:
+            time.sleep(rest - 1e-3)
+
+
+def serve(port: int, plant: PlantConfig, *, rate_hz: float = 1000.0, x0: float = 10e-6, seed: int = 0,
+          idle_timeout_s: float = 1.0, max_s: float = 3600.0, ready=None) -> dict:
+    """Run the emulator until the client goes away; return counts of what happened."""
+    dt = 1.0 / rate_hz
+    args = step_args(plant.stage, dt)
+    ak = plant.amplifier.kernel_args(dt)
+    sk = plant.sensor.kernel_args()
+    u0, h0 = rest_state(plant.stage, x0)
+    x, v, h, up, u_new = x0, 0.0, h0, u0, u0
+    rng = np.random.default_rng(seed)
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    sock.bind(("127.0.0.1", port))
+    sock.setblocking(False)
+    if ready is not None:
+        ready()
+    client = None
+    last_heard = time.perf_counter()
+    t0 = time.perf_counter()
+    tick = 0
+    received = stale = 0
+    last_seq = -1
+    try:
+        while True:
+            wait_until(t0 + tick * dt)
+            while True:  # drain: the newest command wins
+                try:
+                    data, addr = sock.recvfrom(64)
+                except BlockingIOError:
+                    break
+                seq, volts = CMD.unpack(data[:CMD.size])
+                if seq < 0:
+                    return {"ticks": tick, "received": received, "stale": stale, "reason": "goodbye"}
+                client, last_heard = addr, time.perf_counter()
+                received += 1
+                if seq > last_seq:
+                    last_seq, u_new = seq, volts
+                else:
+                    stale += 1
+            now = time.perf_counter()
+            if client is not None and now - last_heard > idle_timeout_s:
+                return {"ticks": tick, "received": received, "stale": stale, "reason": "client gone"}
+            if now - t0 > max_s:
+                return {"ticks": tick, "received": received, "stale": stale, "reason": "time limit"}
+            u = float(amplifier_output(u_new, up, *ak))
+            x, v, h = plant_step(x, v, h, up, u, 0.0, *args)
+            up = u
+            y = float(sensor_reading(x, rng.standard_normal(), *sk))
+            if client is not None:
+                try:
+                    sock.sendto(MEAS.pack(tick, tick * dt, y), client)
+                except OSError:
+                    pass
+            tick += 1
+    finally:
+        sock.close()
+
+
+class _Clock:
+    def now(self) -> float:
+        return time.perf_counter()
+
+
+class HilRig:
+    """The client of :func:`serve`, behind the capability interfaces."""
+
+    def __init__(self, port: int, plant: PlantConfig, *, x0: float = 10e-6):
+        self.addr = ("127.0.0.1", port)
+        self.u0 = rest_state(plant.stage, x0)[0]  # the emulator starts at rest there
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.connect(self.addr)
+        self.seq = 0
+        self.v_min, self.v_max = plant.amplifier.v_min, plant.amplifier.v_max
+        self.actuator = self
+        self.displacement = self
+        self.clock = _Clock()
+        self.lost = 0
+        self.stale = 0
+        self._latest = None
+        self._fresh_at = 0.0
+        self._last_tick = -1
+        self.write(self.u0)  # hello: the emulator starts streaming to whoever commanded it
+
+    def write(self, volts: float) -> None:
+        """Send a voltage command (not acknowledged: UDP)."""
+        try:
+            self.sock.send(CMD.pack(self.seq, float(volts)))
+        except OSError as exc:
+            raise DeviceGone(f"the emulator at {self.addr[1]} is gone ({exc})") from None
+        self.seq += 1
+
+    def read(self, timeout_s: float) -> tuple[float, float]:
+        """The newest reading the emulator has sent (the sensor runs on its own clock).
+
+        Returns at once with the newest packet received so far; waits only
+        when none has ever arrived.  Raises :class:`SensorTimeout` when the
+        newest is older than ``timeout_s``, :class:`DeviceGone` when the
+        emulator's port is closed.
+        """
+        data = None
+        self.sock.setblocking(False)
+        while True:  # drain to the newest
+            try:
+                data = self.sock.recv(64)
+            except BlockingIOError:
+                break
+            except OSError as exc:  # connection refused: the emulator is gone
+                raise DeviceGone(f"the emulator at port {self.addr[1]} is gone ({exc})") from None
+        now = time.perf_counter()
+        if data is None and self._latest is None:
+            self.sock.settimeout(timeout_s)
+            try:
+                data = self.sock.recv(64)
+            except socket.timeout:
+                raise SensorTimeout(f"no reading from the emulator within {timeout_s * 1e3:.1f} ms") from None
+            except OSError as exc:
+                raise DeviceGone(f"the emulator at port {self.addr[1]} is gone ({exc})") from None
+        if data is not None:
+            tick, t, y = MEAS.unpack(data[:MEAS.size])
+            if self._last_tick >= 0 and tick > self._last_tick + 1:
+                self.lost += tick - self._last_tick - 1
+            self._last_tick = tick
+            self._latest = (y, t)
+            self._fresh_at = now
+        elif now - self._fresh_at > timeout_s:
+            raise SensorTimeout(f"no reading from the emulator for {(now - self._fresh_at) * 1e3:.1f} ms")
+        else:
+            self.stale += 1
+        return self._latest
+
+    def close(self) -> None:
+        try:
+            self.sock.send(CMD.pack(-1, 0.0))
+        except OSError:
+            pass
+        self.sock.close()

@@ -1,0 +1,84 @@
+"""Capability interfaces (``typing.Protocol``) that every backend implements.
+
+A controller never touches these: the loop runner (:mod:`~cellpuncture.hardware.loop`)
+reads the sensors, calls the controller's step and writes the actuator.
+Units are SI at this boundary too (volts, metres, newtons, seconds).
+"""
+
+from __future__ import annotations
+
+from typing import Protocol, runtime_checkable
+
+
+class SensorTimeout(Exception):
+    """A sensor did not deliver a reading in time (the loop's safe stop handles it)."""
+
+
+class DeviceGone(Exception):
+    """The device (or the emulator) is no longer there."""
+
+
+@runtime_checkable
+class Clock(Protocol):
+    """Monotonic time [s]."""
+
+    def now(self) -> float: ...
+
+
+@runtime_checkable
+class Actuator(Protocol):
+    """The amplifier input: write a voltage [V] (after the DAC and the amplifier's gain)."""
+
+    v_min: float
+    v_max: float
+
+    def write(self, volts: float) -> None: ...
+
+
+@runtime_checkable
+class DisplacementSensor(Protocol):
+    """Read the stage position [m] and its timestamp [s]."""
+
+    def read(self, timeout_s: float) -> tuple[float, float]: ...
+
+
+@runtime_checkable
+class ForceSensor(Protocol):
+    """Read the force [N] and its timestamp [s]."""
+
+    def read(self, timeout_s: float) -> tuple[float, float]: ...
+
+
+@runtime_checkable
+class Stage(Protocol):
+    """The XYZ stage: move to a position [m] and report where it is."""
+
+    def move_to(self, xyz_m: tuple[float, float, float]) -> None: ...
+
+    def position(self) -> tuple[float, float, float]: ...
+
+
+@runtime_checkable
+class Injector(Protocol):
+    """Aspirate or eject a volume [m^3]."""
+
+    def aspirate(self, volume_m3: float) -> None: ...
+
+    def eject(self, volume_m3: float) -> None: ...
+
+
+@runtime_checkable
+class Camera(Protocol):
+    """Grab one frame (an ndarray) with its timestamp [s]."""
+
+    def grab(self): ...
+
+
+class Rig(Protocol):
+    """What the loop runner needs: an actuator, a displacement sensor, a clock, and a close."""
+
+    actuator: Actuator
+    displacement: DisplacementSensor
+    clock: Clock
+
+    def close(self) -> None: ...

@@ -1,0 +1,190 @@
+"""The real-time loop runner: any registered controller, at a fixed rate, against any backend, safely.
+
+Each period: wait for its start, read the displacement (with a timeout),
+step the controller (the same object and kernel as in the simulator), clamp
+the output to the actuator's range, write it.  The runner measures each
+period's lateness (start against schedule) and compute time, counts
+overruns, and on a fault — too many overruns in a row, a sensor timeout, a
+NaN reading, the device gone, Ctrl-C — ramps the output down to 0 V over
+``ramp_s`` and records why.  Everything goes into the result (and the HDF5
+record with ``out``), timing statistics included.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from ..control.base import Controller
+from ..core.errors import ConfigError
+from ..sim.references import Reference
+from .backends.hil import wait_until
+from .interfaces import DeviceGone, SensorTimeout
+
+
+@dataclass(frozen=True)
+class LoopSettings:
+    """Loop runner settings.
+
+    Attributes
+    ----------
+    rate_hz : float
+        Loop rate.
+    duration_s : float
+        Length of the run.
+    max_consecutive_overruns : int
+        Safe stop after this many late periods in a row.
+    sensor_timeout_s : float
+        Safe stop if the newest reading is older [s] (default: two periods, at least 5 ms).
+    ramp_s : float
+        Time to ramp the output to 0 V on a safe stop [s].
+    realtime : bool
+        Wait for wall-clock time (False for the in-process simulator, which runs as fast as it can).
+    """
+
+    rate_hz: float = 1000.0
+    duration_s: float = 2.0
+    max_consecutive_overruns: int = 10
+    sensor_timeout_s: float | None = None
+    ramp_s: float = 0.05
+    realtime: bool = True
+
+    def validate(self) -> None:
+        """Raise :class:`ConfigError` naming the first bad field."""
+        if not (10.0 <= self.rate_hz <= 20000.0):
+            raise ConfigError(f"--rate = {self.rate_hz!r} is out of range (valid: 10 <= rate <= 20000 Hz)")
+        if not (0 < self.duration_s <= 3600):
+            raise ConfigError(f"--duration = {self.duration_s!r} is out of range (valid: 0 < duration <= 3600 s)")
+        if not (0 < self.ramp_s <= 5):
+            raise ConfigError(f"ramp_s = {self.ramp_s!r} is out of range (valid: 0 < ramp <= 5 s)")
+
+
+@dataclass
+class LoopResult:
+    """What a run did: signals, timing and how it ended."""
+
+    t: np.ndarray
+    y: np.ndarray
+    xd: np.ndarray
+    u: np.ndarray
+    lateness_s: np.ndarray
+    compute_s: np.ndarray
+    overruns: int
+    safe_stop: bool
+    stop_reason: str
+    ramp_u: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    rate_hz: float = 0.0
+    extra: dict = field(default_factory=dict)
+
+    def summary(self) -> dict:
+        """The ``--json`` object of ``cellpuncture run`` (um, us)."""
+        e = self.y - self.xd
+        ok = np.isfinite(e)
+        lat = self.lateness_s * 1e6
+        return {"rmse_um": float(np.sqrt(np.mean(e[ok] ** 2))) * 1e6 if ok.any() else None,
+                "max_error_um": float(np.max(np.abs(e[ok]))) * 1e6 if ok.any() else None,
+                "rate_hz": self.rate_hz,
+                "lateness_p50_us": float(np.percentile(lat, 50)) if lat.size else 0.0,
+                "lateness_p99_us": float(np.percentile(lat, 99)) if lat.size else 0.0,
+                "lateness_max_us": float(np.max(lat)) if lat.size else 0.0,
+                "compute_p99_us": float(np.percentile(self.compute_s * 1e6, 99)) if lat.size else 0.0,
+                "overruns": self.overruns, "safe_stop": self.safe_stop, "stop_reason": self.stop_reason,
+                "periods": int(self.t.size), **self.extra}
+
+
+def run_loop(controller: Controller, rig, reference: Reference, settings: LoopSettings) -> LoopResult:
+    """Run ``controller`` against ``rig`` tracking ``reference``; never raises on a device fault."""
+    settings.validate()
+    T = 1.0 / settings.rate_hz
+    n = int(round(settings.duration_s / T))
+    tk = np.arange(n) * T
+    xd, vd, ad = reference.sample(tk)
+    timeout = settings.sensor_timeout_s or max(2 * T, 5e-3)
+    v_lo, v_hi = rig.actuator.v_min, rig.actuator.v_max
+    ys, us, lat, comp = (np.full(n, np.nan) for _ in range(4))
+    sig = np.zeros(max(len(controller.signal_names), 1))
+    # bumpless start from the first reading, holding the rig's present voltage
+    u_last = float(getattr(rig, "u0", 0.0))
+    state = None
+    overruns = in_a_row = 0
+    reason, safe = "completed", False
+    k = 0
+    try:
+        # before the clock starts: a first reading (it may take a while) and a warm kernel
+        y0, _ = rig.displacement.read(max(timeout, 0.5))
+        ref0 = (float(xd[0]), float(vd[0]), float(ad[0]))
+        controller.step(controller.initial_state(y0, u_last, ref0), y0, ref0, T, sig)
+        state = controller.initial_state(y0, u_last, ref0)
+        t_start = rig.clock.now()
+        for k in range(n):
+            target = t_start + k * T
+            if settings.realtime:
+                wait_until(target)
+            t0 = time.perf_counter()
+            now = rig.clock.now()
+            late = max(0.0, now - target) if settings.realtime else 0.0
+            y, _ = rig.displacement.read(timeout)
+            if not np.isfinite(y):
+                reason, safe = "sensor returned NaN", True
+                break
+            u = controller.step(state, y, (float(xd[k]), float(vd[k]), float(ad[k])), T, sig)
+            if not np.isfinite(u):
+                u = v_lo
+            u = min(max(u, v_lo), v_hi)
+            rig.actuator.write(u)
+            u_last = u
+            c = time.perf_counter() - t0
+            ys[k], us[k], lat[k], comp[k] = y, u, late, c
+            if settings.realtime and (late > T or c > T):
+                overruns += 1
+                in_a_row += 1
+                if in_a_row >= settings.max_consecutive_overruns:
+                    reason, safe = f"{in_a_row} overruns in a row", True
+                    k += 1
+                    break
+            else:
+                in_a_row = 0
+        else:
+            k = n
+    except SensorTimeout as exc:
+        reason, safe = f"sensor timeout: {exc}", True
+    except DeviceGone as exc:
+        reason, safe = f"device gone: {exc}", True
+    except KeyboardInterrupt:
+        reason, safe = "interrupted (Ctrl-C)", True
+    ramp = _ramp_down(rig, u_last, settings, T) if safe else np.zeros(0)
+    m = k
+    res = LoopResult(tk[:m], ys[:m], xd[:m], us[:m], lat[:m], comp[:m], overruns, safe, reason, ramp,
+                     settings.rate_hz)
+    return res
+
+
+def _ramp_down(rig, u_from: float, settings: LoopSettings, T: float) -> np.ndarray:
+    """Write a linear ramp from ``u_from`` to 0 V over ``ramp_s`` (best effort: the device may be gone)."""
+    steps = max(1, int(np.ceil(settings.ramp_s / T)))
+    vals = u_from * (1.0 - np.arange(1, steps + 1) / steps)
+    t0 = time.perf_counter()
+    written = []
+    for i, v in enumerate(vals):
+        if settings.realtime:
+            wait_until(t0 + (i + 1) * T)
+        try:
+            rig.actuator.write(float(min(max(v, rig.actuator.v_min), rig.actuator.v_max)))
+            written.append(v)
+        except Exception:  # the device is gone: nothing more can be written
+            break
+    return np.array(written)
+
+
+def write_record(res: LoopResult, path: str | Path, config: dict) -> Path:
+    """The HDF5 record of a loop run (signals with units, timing, the stop reason, the config)."""
+    from ..records import Recorder
+
+    rec = Recorder(path, ("y", "xd", "u", "lateness", "compute"), ("m", "m", "V", "s", "s"), config)
+    rec.append({"t": res.t, "y": res.y, "xd": res.xd, "u": res.u, "lateness": res.lateness_s,
+                "compute": res.compute_s})
+    rec.close(summary=res.summary())
+    return Path(path)
