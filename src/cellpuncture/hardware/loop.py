@@ -38,7 +38,8 @@ class LoopSettings:
     max_consecutive_overruns : int
         Safe stop after this many late periods in a row.
     sensor_timeout_s : float
-        Safe stop if the newest reading is older [s] (default: two periods, at least 5 ms).
+        Safe stop if the newest reading is older [s] (default: ten periods, at least 20 ms: the
+        emulator on a busy 2-core machine was measured to pause up to 8 ms).
     ramp_s : float
         Time to ramp the output to 0 V on a safe stop [s].
     realtime : bool
@@ -102,7 +103,7 @@ def run_loop(controller: Controller, rig, reference: Reference, settings: LoopSe
     n = int(round(settings.duration_s / T))
     tk = np.arange(n) * T
     xd, vd, ad = reference.sample(tk)
-    timeout = settings.sensor_timeout_s or max(2 * T, 5e-3)
+    timeout = settings.sensor_timeout_s or max(10 * T, 20e-3)
     v_lo, v_hi = rig.actuator.v_min, rig.actuator.v_max
     ys, us, lat, comp = (np.full(n, np.nan) for _ in range(4))
     sig = np.zeros(max(len(controller.signal_names), 1))

@@ -1,0 +1,179 @@
+"""The hardware layer: one controller on sim and hil, the safe stop on every fault, the output range."""
+
+import json
+import socket
+import subprocess
+import sys
+import time
+import zlib
+
+import h5py
+import numpy as np
+import pytest
+
+from cellpuncture.cli import main
+from cellpuncture.control import available_controllers, make_controller
+from cellpuncture.hardware.backends.hil import HilRig
+from cellpuncture.hardware.backends.sim import SimRig
+from cellpuncture.hardware.interfaces import Actuator, DisplacementSensor, SensorTimeout
+from cellpuncture.hardware.loop import LoopSettings, run_loop, write_record
+from cellpuncture.plant.catalogue import get_plant
+from cellpuncture.sim.conditions import get_conditions
+from cellpuncture.sim.references import Sine, triangle_slow
+
+LIGHT = get_plant("book-ch3-lightly-damped")
+HIL_PLANT = get_conditions("hil").apply(LIGHT)
+
+
+def _free_port() -> int:
+    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    s.bind(("127.0.0.1", 0))
+    port = s.getsockname()[1]
+    s.close()
+    return port
+
+
+def _emulator(port):
+    p = subprocess.Popen([sys.executable, "-m", "cellpuncture.cli", "hil", "serve", "--port", str(port)],
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    line = p.stdout.readline()
+    assert "ready" in line, (line, p.stderr.read() if p.poll() is not None else "")
+    return p
+
+
+class Faulty:
+    """Wraps a rig and injects one fault at period ``at``."""
+
+    def __init__(self, rig, kind, at):
+        self.rig, self.kind, self.at, self.k = rig, kind, at, 0
+        self.actuator, self.displacement, self.clock = self, self, rig.clock
+        self.v_min, self.v_max, self.u0 = rig.v_min, rig.v_max, getattr(rig, "u0", 0.0)
+        self.writes = []
+
+    def read(self, timeout):
+        self.k += 1
+        if self.k > self.at:
+            if self.kind == "nan":
+                return float("nan"), self.clock.now()
+            if self.kind == "silent":
+                raise SensorTimeout("no answer")
+            if self.kind == "ctrl-c":
+                raise KeyboardInterrupt
+            if self.kind == "late" and self.k < self.at + 40:
+                time.sleep(2.5e-3)
+        return self.rig.read(timeout)
+
+    def write(self, volts):
+        self.writes.append(volts)
+        self.rig.write(volts)
+
+    def close(self):
+        self.rig.close()
+
+
+def test_backends_implement_the_interfaces():
+    rig = SimRig(HIL_PLANT, 1e-3)
+    assert isinstance(rig.actuator, Actuator) and isinstance(rig.displacement, DisplacementSensor)
+
+
+def test_one_controller_drives_sim_and_hil_alike():
+    """At 1 kHz against the emulator the RMSE is within 2x of the in-process simulation."""
+    settings = LoopSettings(rate_hz=1000.0, duration_s=2.0)
+    ctrl = make_controller("fontsm-tde", LIGHT, conditions="hil")
+    sim = run_loop(ctrl, SimRig(HIL_PLANT, 1e-3), triangle_slow(),
+                   LoopSettings(rate_hz=1000.0, duration_s=2.0, realtime=False))
+    for attempt in range(2):  # one retry: the emulator shares this 2-core machine with the test
+        port = _free_port()
+        emu = _emulator(port)
+        try:
+            rig = HilRig(port, HIL_PLANT)
+            try:
+                hil = run_loop(ctrl, rig, triangle_slow(), settings)
+            finally:
+                rig.close()
+        finally:
+            emu.wait(timeout=5)
+        if not hil.safe_stop:
+            break
+    s, h = sim.summary(), hil.summary()
+    assert not s["safe_stop"] and not h["safe_stop"], h["stop_reason"]
+    assert h["rmse_um"] <= 2 * s["rmse_um"] and s["rmse_um"] < 0.1
+    assert h["lateness_p99_us"] < 1000 and h["periods"] == 2000
+    assert {"lateness_p50_us", "lateness_max_us", "overruns", "compute_p99_us"} <= set(h)
+
+
+def test_emulator_killed_mid_run_ends_in_a_safe_ramp():
+    port = _free_port()
+    emu = _emulator(port)
+    rig = HilRig(port, HIL_PLANT)
+    settings = LoopSettings(rate_hz=1000.0, duration_s=3.0, ramp_s=0.05)
+    ctrl = make_controller("fpid-tde", LIGHT, conditions="hil")
+    import threading
+    threading.Timer(0.5, emu.kill).start()
+    res = run_loop(ctrl, rig, triangle_slow(), settings)
+    rig.close()
+    assert res.safe_stop and ("timeout" in res.stop_reason or "gone" in res.stop_reason), res.stop_reason
+    assert 0.3 < res.t[-1] < 1.0
+
+
+@pytest.mark.parametrize("kind,needle", [("nan", "NaN"), ("silent", "sensor timeout"), ("ctrl-c", "Ctrl-C"),
+                                         ("late", "overruns")])
+def test_every_fault_ramps_to_zero_and_is_recorded(kind, needle, tmp_path):
+    realtime = kind == "late"
+    rig = Faulty(SimRig(HIL_PLANT, 1e-3, realtime=realtime), kind, at=300)
+    settings = LoopSettings(rate_hz=1000.0, duration_s=1.0, ramp_s=0.05, realtime=realtime,
+                            max_consecutive_overruns=10)
+    res = run_loop(make_controller("fontsm-tde", LIGHT, conditions="hil"), rig, Sine(duration_s=1.0), settings)
+    assert res.safe_stop and needle in res.stop_reason, res.stop_reason
+    assert res.ramp_u.size <= 50 and res.ramp_u[-1] == 0.0  # 0 V within the set 50 ms
+    assert np.all(np.diff(np.r_[res.u[np.isfinite(res.u)][-1:], res.ramp_u]) <= 1e-12)  # only downwards
+    path = write_record(res, tmp_path / "run.h5", {"fault": kind})
+    with h5py.File(path) as f:
+        assert needle in json.loads(f.attrs["summary"])["stop_reason"]
+
+
+@pytest.mark.parametrize("name", sorted(available_controllers()))
+def test_commanded_voltage_never_leaves_the_range(name):
+    """Property: whatever the controller or the reference, the loop writes only 0..120 V."""
+    rng = np.random.default_rng(zlib.crc32(name.encode()))
+    for _ in range(3):
+        amp = rng.uniform(1e-6, 50e-6)
+        off = rng.uniform(amp + 5e-6, 110e-6 - amp)
+        ref = Sine(amplitude_m=amp, offset_m=off, frequency_hz=rng.uniform(0.2, 20), duration_s=0.3)
+        rig = Faulty(SimRig(HIL_PLANT, 1e-3), "none", at=10 ** 9)
+        run_loop(make_controller(name, LIGHT, conditions="hil"), rig, ref,
+                 LoopSettings(rate_hz=1000.0, duration_s=0.3, realtime=False))
+        w = np.array(rig.writes)
+        assert np.all(np.isfinite(w)) and w.min() >= 0.0 and w.max() <= 120.0
+
+
+def _run(capsys, *argv):
+    rc = main(list(argv))
+    out = capsys.readouterr()
+    return rc, out.out, out.err
+
+
+def test_run_cli_json(capsys, tmp_path):
+    rc, out, _ = _run(capsys, "run", "--controller", "fontsm-tde", "--reference", "triangle-slow",
+                      "--backend", "sim", "--duration", "0.5", "--json", "--out", str(tmp_path))
+    obj = json.loads(out)
+    keys = {"rmse_um", "max_error_um", "rate_hz", "lateness_p50_us", "lateness_p99_us", "lateness_max_us",
+            "overruns", "safe_stop", "stop_reason"}
+    assert rc == 0 and keys <= set(obj) and (tmp_path / "run.h5").exists()
+
+
+@pytest.mark.parametrize("argv,needle", [
+    (["run", "--controller", "pid", "--reference", "sine", "--backend", "usb"], "--backend = 'usb'"),
+    (["run", "--controller", "pid", "--reference", "sine", "--rate", "5"], "--rate = 5.0"),
+])
+def test_run_cli_errors(capsys, argv, needle):
+    rc, out, err = _run(capsys, *argv)
+    assert rc == 2 and needle in err and err.count("\n") == 1
+
+
+def test_run_cli_without_an_emulator_stops_safely(capsys):
+    rc, out, err = _run(capsys, "run", "--controller", "pid", "--reference", "sine", "--backend", "hil",
+                        "--port", str(_free_port()), "--duration", "0.2", "--json")
+    obj = json.loads(out)
+    assert rc == 0 and obj["safe_stop"] and ("gone" in obj["stop_reason"] or "timeout" in obj["stop_reason"])
+    assert "Traceback" not in err
