@@ -11,3 +11,7 @@ def light():
 @pytest.fixture(scope="session")
 def printed():
     return get_plant("book-ch3")
+
+
+def pytest_addoption(parser):
+    parser.addoption("--daq-device", default=None, help="run the real NI-DAQmx device test on this device")

@@ -25,6 +25,8 @@ identify_app = typer.Typer(no_args_is_help=True, help="Identify the plant from e
 app.add_typer(identify_app, name="identify")
 hil_app = typer.Typer(no_args_is_help=True, help="The real-time hardware-in-the-loop emulator.")
 app.add_typer(hil_app, name="hil")
+rig_app = typer.Typer(no_args_is_help=True, help="Rig files: validate, and read each sensor once.")
+app.add_typer(rig_app, name="rig")
 
 console = Console()
 
@@ -543,6 +545,39 @@ def hil_serve_cmd(
     print(f"stopped: {res['reason']} after {res['ticks']} ticks, {res['received']} commands", flush=True)
 
 
+@rig_app.command("check")
+def rig_check_cmd(
+    rig: str = typer.Option(..., "--rig", help="Rig file (TOML)."),
+    as_json: bool = typer.Option(False, "--json", help="Print one JSON object."),
+) -> None:
+    """Validate a rig file; where the hardware is there, read each sensor once."""
+    from dataclasses import asdict
+
+    from .hardware.rig import load_rig
+
+    cfg = load_rig(rig)
+    out = {"rig": asdict(cfg), "valid": True, "readings": None, "hardware": "not checked"}
+    if cfg.backend == "daqmx":
+        try:
+            from .hardware.backends.daqmx import DaqmxRig
+
+            r = DaqmxRig(cfg)
+            try:
+                x, _ = r.read(1.0)
+                out["readings"] = {"displacement_um": x * 1e6, "force_mN": r.force_n * 1e3}
+                out["hardware"] = "present"
+            finally:
+                r.close()
+        except CellpunctureError as exc:
+            out["hardware"] = f"not available: {exc}"
+    if as_json:
+        _print_json(out)
+        return
+    console.print(f"{rig}: valid ({cfg.backend} backend, {cfg.rate_hz:g} Hz); hardware: {escape(out['hardware'])}")
+    if out["readings"]:
+        console.print(f"readings: {out['readings']}")
+
+
 @app.command("run")
 def run_cmd(
     controller: str = typer.Option(..., "--controller", help="Registered controller name."),
@@ -553,7 +588,7 @@ def run_cmd(
     plant: str = typer.Option(DEFAULT_PLANT, "--plant", help="Simulated rig (sim backend)."),
     model: str = typer.Option(DEFAULT_PLANT, "--model", help="Controller's nominal model."),
     port: int = typer.Option(47000, "--port", help="The emulator's UDP port (hil backend)."),
-    rig: Optional[str] = typer.Option(None, "--rig", help="Rig file (daqmx backend; not built yet)."),
+    rig: Optional[str] = typer.Option(None, "--rig", help="Rig file (TOML): backend, channels, limits."),
     out: Optional[str] = typer.Option(None, "--out", help="Directory for run.h5."),
     as_json: bool = typer.Option(False, "--json", help="Print one JSON object."),
 ) -> None:
@@ -571,6 +606,13 @@ def run_cmd(
     true = cond.apply(resolve_plant(plant))
     ctrl = make_controller(controller, nominal, conditions="hil")
     ref = resolve_reference(reference, stroke_m=true.stroke_m)
+    rig_cfg = None
+    if rig is not None:
+        from .hardware.rig import load_rig
+
+        rig_cfg = load_rig(rig)
+        backend, rate = rig_cfg.backend, rig_cfg.rate_hz
+        port = rig_cfg.hil_port
     if backend == "sim":
         from .hardware.backends.sim import SimRig
 
@@ -582,8 +624,12 @@ def run_cmd(
         the_rig = HilRig(port, true)
         settings = LoopSettings(rate_hz=rate, duration_s=duration, realtime=True)
     elif backend == "daqmx":
-        raise CellpunctureError("--backend daqmx is not built yet (the nidaqmx backend and rig files are "
-                                "planned; use sim or hil)")
+        if rig_cfg is None:
+            raise CellpunctureError("--backend daqmx needs --rig FILE.toml (channels and limits)")
+        from .hardware.backends.daqmx import DaqmxRig
+
+        the_rig = DaqmxRig(rig_cfg)
+        settings = LoopSettings(rate_hz=rate, duration_s=duration, realtime=True)
     else:
         raise CellpunctureError(f"--backend = {backend!r} is not valid (valid: sim, hil, daqmx)")
     try:
