@@ -177,3 +177,14 @@ def test_run_cli_without_an_emulator_stops_safely(capsys):
     obj = json.loads(out)
     assert rc == 0 and obj["safe_stop"] and ("gone" in obj["stop_reason"] or "timeout" in obj["stop_reason"])
     assert "Traceback" not in err
+
+
+def test_emulator_stops_by_itself_when_its_client_goes_away():
+    port = _free_port()
+    emu = _emulator(port)
+    rig = HilRig(port, HIL_PLANT)  # says hello, then falls silent without a goodbye
+    rig.read(0.5)
+    t0 = time.perf_counter()
+    out, _ = emu.communicate(timeout=10)
+    assert "client gone" in out and time.perf_counter() - t0 < 3.0
+    rig.sock.close()
