@@ -17,7 +17,6 @@ Usage: ``python benchmarks/engine.py [--duration 10] [--baseline-duration 1]``.
 from __future__ import annotations
 
 import argparse
-import math
 import time
 
 import numpy as np

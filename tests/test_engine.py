@@ -7,7 +7,6 @@ import pytest
 
 from cellpuncture.control import make_controller
 from cellpuncture.core.errors import ConfigError
-from cellpuncture.plant.catalogue import PlantConfig
 from cellpuncture.plant.piezo_stage import plant_step, step_args
 from cellpuncture.plant.sensors import DisplacementSensorParams
 from cellpuncture.records import Recorder, read_record

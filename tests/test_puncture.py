@@ -10,7 +10,7 @@ from cellpuncture.cli import main
 from cellpuncture.control.force import make_force_controller
 from cellpuncture.core.errors import ConfigError
 from cellpuncture.plant.catalogue import get_plant
-from cellpuncture.plant.contact import STAGES, EmbryoParams, contact_force, draw_embryos, embryo
+from cellpuncture.plant.contact import STAGES, contact_force, draw_embryos, embryo
 from cellpuncture.plant.sensors import GRAVITY, ForceSensorParams, calibrate, force_counts
 from cellpuncture.puncture.campaign import CampaignSpec, puncture_one, run_campaign
 from cellpuncture.puncture.stages import TRANSITIONS, Stage

@@ -149,7 +149,7 @@ def tde_initial_state(p: np.ndarray, own: np.ndarray, x0: float, u0: float) -> n
     s = np.zeros(S_OWN + own.size)
     n = int(p[P_ORDER])
     s[S_U:S_U + N_HIST] = u0
-    m, b, ke, d = p[0], p[1], p[2], p[3]
+    m, ke, d = p[0], p[2], p[3]
     if p[P_DERIV] == 3.0:
         # the linear model at rest under u0 (x = d u0), the residual (-h0 at rest) in the RED
         s[S_M + 8:S_M + 13] = d * u0

@@ -14,7 +14,7 @@ import numpy as np
 
 from ..control.playback import make_playback
 from ..core.config import resolve_plant
-from ..core.errors import ConfigError, out_of_range
+from ..core.errors import out_of_range
 from ..identification.data import IdentificationData
 from ..plant.catalogue import DEFAULT_PLANT, PlantConfig
 from ..plant.piezo_stage import bouc_wen_jump
@@ -110,5 +110,4 @@ def sine_experiment(*, plant: str | PlantConfig = DEFAULT_PLANT, low_v: float = 
     return run_waveform(u, cfg, dt, seed=seed)
 
 
-__all__ = ["sweep_experiment", "sine_experiment", "run_waveform", "sweep_waveform", "sine_waveform",
-           "ConfigError"]
+__all__ = ["sweep_experiment", "sine_experiment", "run_waveform", "sweep_waveform", "sine_waveform"]

@@ -36,7 +36,7 @@ from scipy.optimize import least_squares
 from ..control.tde import zoh2
 from ..core.errors import ConfigError, out_of_range
 from .data import IdentificationData
-from .frequency_response import FrequencyResponse, frequency_response
+from .frequency_response import frequency_response
 
 DETERMINED_REL_STD = 0.05
 """Largest relative standard uncertainty of a parameter reported as determined."""

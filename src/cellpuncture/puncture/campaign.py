@@ -35,7 +35,7 @@ from ..plant.piezo_stage import rest_state, step_args
 from ..plant.sensors import ForceSensorParams, calibrate, force_counts
 from ..sim.conditions import get_conditions
 from ..sim.puncture import PunctureRun, run_loop
-from .stages import Reason, Stage, decode_events
+from .stages import decode_events
 from .stage_move import stage_move_time
 from .supervisor import N_STATE, S_TSTAGE, S_UF, S_ULAST, PunctureSettings, puncture_task
 
@@ -70,7 +70,7 @@ class PunctureResult:
 
 def _metrics(run: PunctureRun, emb: EmbryoParams, events: list, settings: PunctureSettings, x_start: float,
              move_s: float) -> tuple[str, dict]:
-    t, fe, f_meas, rho, x, y = run["t"], run["f_contact"], run["f_meas"], run["rho"], run["x"], run["y_tip"]
+    t, fe, rho, x, y = run["t"], run["f_contact"], run["rho"], run["x"], run["y_tip"]
     xe = x_start + emb.surface_m
     last = events[-1] if events else None
     outcome = "done" if last and last["to"] == "done" else (
@@ -322,5 +322,4 @@ def summarize(results: list[PunctureResult], spec: CampaignSpec) -> dict:
             "outcomes": {o: sum(r["outcome"] == o for r in rows) for o in sorted({r["outcome"] for r in rows})}}
 
 
-__all__ = ["puncture_one", "run_campaign", "CampaignSpec", "PunctureResult", "summarize", "Stage", "Reason",
-           "asdict"]
+__all__ = ["puncture_one", "run_campaign", "write_campaign", "CampaignSpec", "PunctureResult", "summarize"]

@@ -31,7 +31,7 @@ import numpy as np
 from ..control.fontsm import fontsm_kernel
 from ..control.force import force_engage, pid_force_kernel, tde_pid_force_kernel
 from ..control.tde import S_FEXT, S_OWN, S_U
-from .stages import TRANSITIONS, Reason, Stage
+from .stages import TRANSITIONS
 
 MODES = {"hybrid": 0.0, "position": 1.0, "force": 2.0, "hard-switch": 3.0}
 FORCE_LAWS = {"tde-pid-force": 0.0, "pid-force": 1.0}
