@@ -651,6 +651,30 @@ def run_cmd(
     console.print(t)
 
 
+@app.command("detect")
+def detect_cmd(
+    image: str = typer.Argument(..., help="PNG or TIFF (colour: fluorescence channels, or bright field)."),
+    organelle: str = typer.Option("mitochondria", "--organelle", help="mitochondria | nucleus | store"),
+    pixel_um: float = typer.Option(0.2, "--pixel-um", help="Object-side pixel size [um/px]."),
+    as_json: bool = typer.Option(False, "--json", help="Print one JSON object."),
+) -> None:
+    """Find an organelle (or the store) in a microscope image; print its position or 'not found'."""
+    from .vision.detect import detect, read_image
+
+    d = detect(read_image(image), organelle, pixel_um)
+    out = {k: getattr(d, k) for k in ("found", "x_px", "y_px", "x_um", "y_um", "confidence")}
+    if not d.found:
+        out["reason"] = d.reason
+    if as_json:
+        _print_json(out)
+        return
+    if d.found:
+        console.print(f"{organelle}: x = {d.x_um:.3f} um, y = {d.y_um:.3f} um "
+                      f"({d.x_px:.1f}, {d.y_px:.1f} px), confidence {d.confidence:.2f}")
+    else:
+        console.print(f"{organelle}: not found ({d.reason})")
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point: run the app; bad input prints one line on stderr and exits with 2."""
     try:

@@ -1,0 +1,1 @@
+"""Vision: detectors (OpenCV), the synthetic microscope, calibration."""

@@ -1,0 +1,224 @@
+"""Organelle and store detection in microscope images (ch. 9), OpenCV, ndarray in, result out.
+
+* mitochondria (MitoTracker red): HSV threshold on the book's red hue bands
+  (0-10 and 160-179), Gaussian and median filters, contours, then normalised
+  cross-correlation template matching (``TM_CCORR_NORMED``) of a blob template
+  to choose the target: the contour whose best match is strongest;
+* nucleus (Hoechst blue): HSV threshold, filters, the largest contour, its
+  centroid from the image moments;
+* store (bright field): grayscale, Gaussian, threshold (dark outline; the level
+  a fraction of the background so that brightness does not matter), template
+  matching of a rectangle outline (``TM_CCOEFF_NORMED``), the rectangle's centre.
+
+Each returns a :class:`Detection`: position in pixels and micrometres, a
+confidence in [0, 1], or ``found = False`` — never a guess.  Thresholds are
+parameters with the book's values (or ours, where it gives none) as defaults.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from ..core.errors import ConfigError
+
+
+@dataclass(frozen=True)
+class Detection:
+    """A detector's answer."""
+
+    found: bool
+    x_px: float | None = None
+    y_px: float | None = None
+    x_um: float | None = None
+    y_um: float | None = None
+    confidence: float = 0.0
+    reason: str = ""
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+@dataclass(frozen=True)
+class Thresholds:
+    """Detector settings (OpenCV HSV: hue 0-179, saturation and value 0-255)."""
+
+    red_hue_bands: tuple[tuple[int, int], ...] = ((0, 10), (160, 179))
+    blue_hue_band: tuple[int, int] = (100, 130)
+    min_saturation: int = 90
+    min_value: int = 90
+    gaussian_px: int = 5
+    median_px: int = 5
+    min_area_um2: float = 0.8
+    mito_template_sigma_um: float = 0.9
+    min_match: float = 0.5
+    store_size_um: tuple[float, float] = (15.0, 10.0)
+    store_dark_fraction: float = 0.6
+    min_store_match: float = 0.4
+
+
+def check_image(img) -> np.ndarray:
+    """A colour image as uint8 BGR, or a one-line :class:`ConfigError` saying what is wrong."""
+    if not isinstance(img, np.ndarray):
+        raise ConfigError("image: not an array")
+    if img.size == 0:
+        raise ConfigError("image: empty")
+    if img.ndim != 3 or img.shape[2] != 3:
+        raise ConfigError(f"image: shape {img.shape} is not a colour image (valid: height x width x 3)")
+    if img.shape[0] < 32 or img.shape[1] < 32 or img.shape[0] > 20000 or img.shape[1] > 20000:
+        raise ConfigError(f"image: size {img.shape[1]}x{img.shape[0]} px is out of range (valid: 32..20000 px)")
+    if img.dtype == np.uint16:
+        img = (img / 257).astype(np.uint8)
+    elif img.dtype != np.uint8:
+        raise ConfigError(f"image: depth {img.dtype} is not supported (valid: 8 or 16 bit)")
+    return img
+
+
+def read_image(path: str | Path) -> np.ndarray:
+    """Read a PNG or TIFF as 8-bit BGR (one-line error when unreadable or wrong)."""
+    p = Path(path)
+    if not p.is_file():
+        raise ConfigError(f"{p}: cannot read (no such file)")
+    img = cv2.imread(str(p), cv2.IMREAD_UNCHANGED)
+    if img is None:
+        raise ConfigError(f"{p}: not a readable image (PNG or TIFF)")
+    if img.ndim == 2:
+        raise ConfigError(f"{p}: a grayscale image; the detectors need colour (fluorescence channels)")
+    if img.shape[2] == 4:
+        img = img[:, :, :3]
+    try:
+        return check_image(img)
+    except ConfigError as exc:
+        raise ConfigError(f"{p}: {str(exc).removeprefix('image: ')}") from None
+
+
+def _mask(hsv, bands, th: Thresholds):
+    m = np.zeros(hsv.shape[:2], np.uint8)
+    for lo, hi in bands:
+        m |= cv2.inRange(hsv, (lo, th.min_saturation, th.min_value), (hi, 255, 255))
+    return cv2.medianBlur(m, th.median_px)
+
+
+def _blur(img, th):
+    k = th.gaussian_px | 1
+    return cv2.GaussianBlur(img, (k, k), 0)
+
+
+def _gauss_template(sigma_px: float) -> np.ndarray:
+    n = int(np.ceil(3 * sigma_px)) * 2 + 1
+    ax = np.arange(n) - n // 2
+    t = np.exp(-(ax[None, :] ** 2 + ax[:, None] ** 2) / (2 * sigma_px ** 2))
+    return (255 * t).astype(np.float32)
+
+
+def _done(x, y, pixel_um, conf, reason=""):
+    return Detection(True, float(x), float(y), float(x * pixel_um), float(y * pixel_um), float(conf), reason)
+
+
+def detect_mitochondria(img: np.ndarray, pixel_um: float, th: Thresholds = Thresholds()) -> Detection:
+    """The target mitochondrion: the red contour with the strongest template match."""
+    img = check_image(img)
+    hsv = cv2.cvtColor(_blur(img, th), cv2.COLOR_BGR2HSV)
+    mask = _mask(hsv, th.red_hue_bands, th)
+    contours, _ = cv2.findContours(mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
+    min_area = th.min_area_um2 / pixel_um ** 2
+    contours = [c for c in contours if cv2.contourArea(c) >= min_area]
+    if not contours:
+        return Detection(False, reason="no red region above the threshold")
+    red = img[:, :, 2].astype(np.float32) - 0.5 * (img[:, :, 0].astype(np.float32) + img[:, :, 1])
+    red = np.clip(red, 0, None)
+    tmpl = _gauss_template(th.mito_template_sigma_um / pixel_um)
+    score = cv2.matchTemplate(red, tmpl, cv2.TM_CCORR_NORMED)
+    h, w = tmpl.shape
+    best = None
+    for c in contours:
+        x, y, cw, ch = cv2.boundingRect(c)
+        x0, y0 = max(0, x - w // 2), max(0, y - h // 2)
+        x1, y1 = min(score.shape[1], x + cw - w // 2 + 1), min(score.shape[0], y + ch - h // 2 + 1)
+        if x1 <= x0 or y1 <= y0:
+            continue
+        sub = score[y0:y1, x0:x1]
+        j = np.unravel_index(int(np.argmax(sub)), sub.shape)
+        s = float(sub[j])
+        # rank by match and brightness of the region (the target is the bright, blob-like one)
+        m = cv2.moments(c)
+        strength = s * float(red[y:y + ch, x:x + cw].max())
+        if best is None or strength > best[0]:
+            best = (strength, s, c, m)
+    if best is None or best[1] < th.min_match:
+        return Detection(False, reason="no region matches the mitochondrion template")
+    _, s, c, m = best
+    # sub-pixel centre: intensity-weighted centroid of the red signal inside the contour
+    cm = np.zeros(mask.shape, np.uint8)
+    cv2.drawContours(cm, [c], -1, 255, -1)
+    wts = red * (cm > 0)
+    tot = wts.sum()
+    ys, xs = np.mgrid[0:mask.shape[0], 0:mask.shape[1]]
+    x = float((wts * (xs + 0.5)).sum() / tot)
+    y = float((wts * (ys + 0.5)).sum() / tot)
+    return _done(x, y, pixel_um, s)
+
+
+def detect_nucleus(img: np.ndarray, pixel_um: float, th: Thresholds = Thresholds()) -> Detection:
+    """The nucleus: the largest blue contour, its centroid from the moments."""
+    img = check_image(img)
+    hsv = cv2.cvtColor(_blur(img, th), cv2.COLOR_BGR2HSV)
+    mask = _mask(hsv, (th.blue_hue_band,), th)
+    contours, _ = cv2.findContours(mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
+    min_area = 10 * th.min_area_um2 / pixel_um ** 2
+    contours = [c for c in contours if cv2.contourArea(c) >= min_area]
+    if not contours:
+        return Detection(False, reason="no blue region large enough for a nucleus")
+    c = max(contours, key=cv2.contourArea)
+    m = cv2.moments(c)
+    x, y = m["m10"] / m["m00"] + 0.5, m["m01"] / m["m00"] + 0.5
+    area = cv2.contourArea(c)
+    hull = cv2.contourArea(cv2.convexHull(c))
+    return _done(x, y, pixel_um, area / hull if hull > 0 else 0.0)
+
+
+def detect_store(img: np.ndarray, pixel_um: float, th: Thresholds = Thresholds()) -> Detection:
+    """The store pocket: a dark rectangular outline found by template matching."""
+    img = check_image(img)
+    gray = cv2.cvtColor(img, cv2.COLOR_BGR2GRAY)
+    gray = _blur(gray, th)
+    # dark = below a fraction of the background (the median), so brightness does not matter
+    level = th.store_dark_fraction * float(np.median(gray))
+    _, dark = cv2.threshold(gray, level, 255, cv2.THRESH_BINARY_INV)
+    w = int(round(th.store_size_um[0] / pixel_um))
+    h = int(round(th.store_size_um[1] / pixel_um))
+    if w + 4 >= img.shape[1] or h + 4 >= img.shape[0]:
+        return Detection(False, reason="the image is smaller than the store")
+    t = np.zeros((h + 4, w + 4), np.uint8)
+    cv2.rectangle(t, (2, 2), (w + 1, h + 1), 255, max(1, int(round(0.8 / pixel_um))))
+    score = cv2.matchTemplate(dark, t, cv2.TM_CCOEFF_NORMED)
+    _, s, _, loc = cv2.minMaxLoc(score)
+    if s < th.min_store_match:
+        return Detection(False, reason="no rectangle outline matches the store template")
+    # the centre: the middle of the dark outline's extent inside the matched window
+    win = dark[loc[1]:loc[1] + h + 4, loc[0]:loc[0] + w + 4] > 0
+    cols, rows = np.nonzero(win.any(axis=0))[0], np.nonzero(win.any(axis=1))[0]
+    x = loc[0] + (cols.min() + cols.max() + 1) / 2 if cols.size else loc[0] + (w + 4) / 2
+    y = loc[1] + (rows.min() + rows.max() + 1) / 2 if rows.size else loc[1] + (h + 4) / 2
+    return _done(x, y, pixel_um, s)
+
+
+DETECTORS = {"mitochondria": detect_mitochondria, "nucleus": detect_nucleus, "store": detect_store}
+
+
+def detect(img: np.ndarray, organelle: str, pixel_um: float, th: Thresholds = Thresholds()) -> Detection:
+    """Run a detector by name.
+
+    Raises
+    ------
+    ConfigError
+        For an unknown organelle or a pixel size out of range.
+    """
+    if organelle not in DETECTORS:
+        raise ConfigError(f"organelle {organelle!r} is unknown (valid: {', '.join(DETECTORS)})")
+    if not (np.isfinite(pixel_um) and 0.01 <= pixel_um <= 10):
+        raise ConfigError(f"--pixel-um = {pixel_um!r} is out of range (valid: 0.01 <= value <= 10 um)")
+    return DETECTORS[organelle](img, pixel_um, th)

@@ -1,0 +1,82 @@
+"""Vision: the detectors on seeded synthetic images (ground truth), not-found, and bad images."""
+
+import json
+
+import cv2
+import numpy as np
+import pytest
+
+from cellpuncture.cli import main
+from cellpuncture.core.errors import ConfigError
+from cellpuncture.vision.detect import check_image, detect, read_image
+from cellpuncture.vision.synthetic import CameraParams, Scene, random_scene, render
+
+KEYS = {"mitochondria": "mitochondria_xy_um", "nucleus": "nucleus_xy_um", "store": "store_xy_um"}
+
+
+@pytest.mark.parametrize("organelle", sorted(KEYS))
+def test_detection_error_under_half_a_micrometre_and_no_false_finds(organelle):
+    """200 seeded images across brightness and noise; one in five without the organelle."""
+    rng = np.random.default_rng({"mitochondria": 1, "nucleus": 2, "store": 3}[organelle])
+    errs, false_finds, absent = [], 0, 0
+    for i in range(200):
+        cam = CameraParams(brightness=rng.uniform(0.7, 1.3), photons_per_level=rng.uniform(1, 8),
+                           read_noise=rng.uniform(1, 5))
+        present = i % 5 != 0
+        r = render(random_scene(rng, organelle=organelle, present=present), cam, seed=i)
+        d = detect(r.image, organelle, cam.pixel_um)
+        if KEYS[organelle] in r.truth:
+            tx, ty = r.truth[KEYS[organelle]]
+            errs.append(np.hypot(d.x_um - tx, d.y_um - ty) if d.found else np.inf)
+        else:
+            absent += 1
+            false_finds += d.found
+    errs = np.array(errs)
+    assert absent == 40 and false_finds == 0
+    assert np.mean(errs < 0.5) >= 0.95, np.percentile(errs, [50, 95])
+
+
+def test_detection_reports_micrometres_consistently():
+    r = render(Scene(), CameraParams(pixel_um=0.25), seed=0)
+    d = detect(r.image, "nucleus", 0.25)
+    assert d.found and d.x_um == pytest.approx(d.x_px * 0.25) and 0 < d.confidence <= 1
+
+
+@pytest.mark.parametrize("img,needle", [
+    (np.zeros((0, 0, 3), np.uint8), "empty"),
+    (np.zeros((100, 100), np.uint8), "not a colour image"),
+    (np.zeros((10, 10, 3), np.uint8), "out of range"),
+    (np.zeros((100, 100, 3), np.float64), "depth float64"),
+])
+def test_bad_arrays(img, needle):
+    with pytest.raises(ConfigError, match=needle):
+        check_image(img)
+
+
+def test_bad_image_files_and_cli(tmp_path, capsys):
+    gray = tmp_path / "gray.png"
+    cv2.imwrite(str(gray), np.zeros((64, 64), np.uint8))
+    junk = tmp_path / "junk.png"
+    junk.write_bytes(b"not an image")
+    small = tmp_path / "small.png"
+    cv2.imwrite(str(small), np.zeros((8, 8, 3), np.uint8))
+    for path, needle in ((gray, "grayscale"), (junk, "not a readable image"), (small, "out of range"),
+                         (tmp_path / "none.png", "cannot read")):
+        with pytest.raises(ConfigError, match=needle):
+            read_image(path)
+        rc = main(["detect", str(path), "--json"])
+        err = capsys.readouterr().err
+        assert rc == 2 and needle in err and err.count("\n") == 1 and "Traceback" not in err
+
+
+def test_detect_cli_on_png_and_tiff(tmp_path, capsys):
+    r = render(Scene(), CameraParams(), seed=4)
+    for ext in ("png", "tif"):
+        p = tmp_path / f"cell.{ext}"
+        cv2.imwrite(str(p), r.image)
+        rc = main(["detect", str(p), "--organelle", "mitochondria", "--pixel-um", "0.2", "--json"])
+        obj = json.loads(capsys.readouterr().out)
+        assert rc == 0 and obj["found"] and {"x_px", "y_px", "x_um", "y_um", "confidence"} <= set(obj)
+        assert np.hypot(obj["x_um"] - 35.0, obj["y_um"] - 27.0) < 0.5
+    rc = main(["detect", str(p), "--organelle", "golgi"])
+    assert rc == 2 and "organelle 'golgi' is unknown" in capsys.readouterr().err
