@@ -675,6 +675,73 @@ def detect_cmd(
         console.print(f"{organelle}: not found ({d.reason})")
 
 
+@app.command("biopsy")
+def biopsy_cmd(
+    cells: int = typer.Option(20, "--cells", help="Cells to operate on."),
+    cell: str = typer.Option("nb4", "--cell", help="nb4 | hdf"),
+    organelle: str = typer.Option("mitochondria", "--organelle", help="mitochondria | nucleus"),
+    tip_um: Optional[float] = typer.Option(None, "--tip-um", help="Pipette tip [um] (default 2 / 6.5)."),
+    volume: str = typer.Option("p1", "--volume", help="p1 | p2 (aspiration volume)."),
+    seed: int = typer.Option(0, "--seed", help="Seed of the cells, the images and the outcomes."),
+    out: Optional[str] = typer.Option(None, "--out", help="Directory for cells.csv."),
+    as_json: bool = typer.Option(False, "--json", help="Print one JSON object."),
+) -> None:
+    """Automated organelle extraction on the simulated microscope; print the summary."""
+    from .biopsy.campaign import run_biopsy
+
+    res = run_biopsy(cells=cells, cell=cell, organelle=organelle, tip_um=tip_um, volume=volume, seed=seed)
+    s = res["summary"]
+    if out is not None:
+        import csv
+        from pathlib import Path
+
+        o = Path(out)
+        o.mkdir(parents=True, exist_ok=True)
+        cols = ["extracted", "survived", "detection_error_um", "miss_um", "align_error_x_um", "align_error_y_um",
+                "time_s", "reason", "pixel_um_calibrated", "rotation_rad_calibrated"]
+        with open(o / "cells.csv", "w", newline="", encoding="utf-8") as fh:
+            w = csv.writer(fh)
+            w.writerow(["index", *cols])
+            for i, r in enumerate(res["cells"]):
+                w.writerow([i, *[r.get(c) for c in cols]])
+        s = {**s, "file": str(o / "cells.csv")}
+    if as_json:
+        _print_json(s)
+        return
+    t = Table(title=f"biopsy: {cells} {cell} cells, {organelle}")
+    t.add_column("figure")
+    t.add_column("value", justify="right")
+    for k, v in s.items():
+        t.add_row(escape(k), "-" if v is None else (f"{v:.4g}" if isinstance(v, float) else escape(str(v))))
+    console.print(t)
+
+
+@reproduce_app.command("table-9.1")
+def reproduce_table_9_1_cmd(
+    seed: int = typer.Option(0, "--seed", help="Seed."),
+    as_json: bool = typer.Option(False, "--json", help="Print one JSON object."),
+) -> None:
+    """Table 9.1: extraction rates for NB4 and HDF cells, mitochondria and nuclei, ours beside the book's."""
+    from .biopsy.campaign import reproduce_table_9_1
+
+    res = reproduce_table_9_1(seed=seed)
+    if as_json:
+        _print_json(res)
+        return
+    t = Table(title="Table 9.1 (ours / book)")
+    for c in ("cell", "organelle", "cells", "successes", "rate", "survival", "align x p95 [um]", "align y p95 [um]"):
+        t.add_column(escape(c))
+    for r in res["rows"]:
+        t.add_row(r["cell"], r["organelle"], str(r["cells"]), f"{r['successes']} / {r['book_successes']}",
+                  f"{r['rate']:.1%} / {r['book_rate']:.1%}", f"{r['survival_rate']:.1%}",
+                  f"{r['align_error_x_um_p95']:.3f}", f"{r['align_error_y_um_p95']:.3f}")
+    console.print(t)
+    for r in res["tip_sweep"]:
+        console.print(f"{r['organelle']}, tip {r['tip_um']:g} um: extraction {r['extraction_rate']:.0%}, "
+                      f"survival {r['survival_rate']:.0%}")
+    console.print(escape("note: " + res["note"]))
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point: run the app; bad input prints one line on stderr and exits with 2."""
     try:

@@ -1,0 +1,1 @@
+"""Automated organelle biopsy: the injector, the workflow, campaigns (ch. 9)."""

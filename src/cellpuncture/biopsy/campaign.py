@@ -1,0 +1,78 @@
+"""Biopsy campaigns: N cells of a type, one organelle, seeded; the summary beside Table 9.1."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..core.errors import ConfigError
+from .injector import BOOK_RATES, VOLUMES
+from .workflow import CELLS, BiopsySettings, calibrate, extract, new_cell
+
+BOOK_TABLE_9_1 = {("nb4", "mitochondria"): (125, 78), ("nb4", "nucleus"): (125, 86),
+                  ("hdf", "mitochondria"): (50, 29), ("hdf", "nucleus"): (50, 36)}
+"""Table 9.1: (cells, successes)."""
+
+
+def run_biopsy(*, cells: int = 20, cell: str = "nb4", organelle: str = "mitochondria", tip_um: float | None = None,
+               volume: str = "p1", seed: int = 0, keep_frames: bool = False) -> dict:
+    """Extract from ``cells`` cells; return ``{"summary": ..., "cells": [per-cell rows]}``.
+
+    Raises
+    ------
+    ConfigError
+        For an unknown cell type, organelle or volume, or counts out of range.
+    """
+    if not (1 <= cells <= 100_000):
+        raise ConfigError(f"--cells = {cells!r} is out of range (valid: 1..100000)")
+    if cell not in CELLS:
+        raise ConfigError(f"--cell = {cell!r} is not valid (valid: {', '.join(CELLS)})")
+    if organelle not in ("mitochondria", "nucleus"):
+        raise ConfigError(f"--organelle = {organelle!r} is not valid (valid: mitochondria, nucleus)")
+    if volume not in VOLUMES:
+        raise ConfigError(f"--volume = {volume!r} is not valid (valid: {', '.join(VOLUMES)})")
+    rng = np.random.default_rng(seed)
+    settings = BiopsySettings(organelle=organelle, cell=cell, tip_um=tip_um, volume=volume)
+    rows = []
+    for i in range(cells):
+        mic = new_cell(rng, cell)
+        cal = calibrate(mic)
+        r = extract(mic, cal, settings, rng)
+        row = {k: v for k, v in r.items() if k != "frames" or keep_frames}
+        row.update({"pixel_um_calibrated": cal.pixel_um, "rotation_rad_calibrated": cal.rotation_rad})
+        rows.append(row)
+    done = [r for r in rows if r["events"] and r["events"][-1]["to"] == "done"]
+    ax = np.array([r["align_error_x_um"] for r in rows if r["align_error_x_um"] is not None])
+    ay = np.array([r["align_error_y_um"] for r in rows if r["align_error_y_um"] is not None])
+    summary = {"cells": cells, "cell": cell, "organelle": organelle, "tip_um": settings.tip_um or
+               {"mitochondria": 2.0, "nucleus": 6.5}[organelle], "volume": volume,
+               "extraction_rate": sum(r["extracted"] for r in done) / cells,
+               "survival_rate": sum(r["survived"] for r in rows) / cells,
+               "completed_rate": len(done) / cells,
+               "mean_time_s": float(np.mean([r["time_s"] for r in rows])),
+               "align_error_x_um_p95": float(np.percentile(ax, 95)) if ax.size else None,
+               "align_error_y_um_p95": float(np.percentile(ay, 95)) if ay.size else None,
+               "detection_error_um_p95": float(np.percentile([r["detection_error_um"] for r in rows
+                                                              if r["detection_error_um"] is not None], 95)),
+               "book_rate": BOOK_RATES[(cell, organelle)]}
+    return {"summary": summary, "cells": rows}
+
+
+def reproduce_table_9_1(*, seed: int = 0) -> dict:
+    """Table 9.1 with the book's cell counts, ours beside the book's successes and rates."""
+    rows = []
+    for (cell, org), (n, ok) in BOOK_TABLE_9_1.items():
+        s = run_biopsy(cells=n, cell=cell, organelle=org, seed=seed)["summary"]
+        rows.append({"cell": cell, "organelle": org, "cells": n, "successes": round(s["extraction_rate"] * n),
+                     "rate": s["extraction_rate"], "survival_rate": s["survival_rate"],
+                     "book_successes": ok, "book_rate": ok / n,
+                     "align_error_x_um_p95": s["align_error_x_um_p95"],
+                     "align_error_y_um_p95": s["align_error_y_um_p95"], "mean_time_s": s["mean_time_s"]})
+    sweep = []
+    for org, tips in (("mitochondria", (1.0, 2.0, 3.0)), ("nucleus", (5.0, 6.5, 8.0))):
+        for tip in tips:
+            s = run_biopsy(cells=60, cell="nb4", organelle=org, tip_um=tip, seed=seed + 1)["summary"]
+            sweep.append({"organelle": org, "tip_um": tip, "extraction_rate": s["extraction_rate"],
+                          "survival_rate": s["survival_rate"]})
+    return {"table": "9.1", "rows": rows, "tip_sweep": sweep,
+            "note": "the injector model is fitted to the book's rates at its tips and P1 "
+                    "(see biopsy/injector.py): agreement here is by construction"}

@@ -1,0 +1,118 @@
+"""Biopsy: camera calibration, the workflow's transitions and accuracy, the injector's trade-off, the CLI."""
+
+import json
+
+import numpy as np
+import pytest
+
+from cellpuncture.biopsy.campaign import run_biopsy
+from cellpuncture.biopsy.injector import InjectorModel, P1_M3, P2_M3
+from cellpuncture.biopsy.workflow import TRANSITIONS, BiopsySettings, Step, calibrate, extract, new_cell
+from cellpuncture.cli import main
+from cellpuncture.core.errors import ConfigError
+from cellpuncture.vision.calibrate import calibrate_camera
+
+
+def test_calibration_recovers_pixel_size_and_rotation_exactly_from_clean_tracks():
+    s, th = 0.2, 0.05
+    c, sn = np.cos(th), np.sin(th)
+    moves = np.array([[10.0, 0.0], [0.0, 10.0], [-7.0, 4.0]])
+    p = [np.zeros(2)]
+    for m in moves:
+        p.append(p[-1] + np.array([[c, -sn], [sn, c]]) @ m / s)
+    cal = calibrate_camera(moves, np.array(p))
+    assert cal.pixel_um == pytest.approx(s, rel=1e-9) and cal.rotation_rad == pytest.approx(th, abs=1e-9)
+    dq = cal.image_to_stage(np.array(p[1]) - np.array(p[0]))
+    assert dq == pytest.approx(moves[0], abs=1e-9)
+    with pytest.raises(ConfigError, match="two independent"):
+        calibrate_camera(np.array([[1.0, 0.0], [2.0, 0.0]]), np.zeros((3, 2)))
+
+
+def test_calibration_on_the_synthetic_microscope():
+    rng = np.random.default_rng(3)
+    mic = new_cell(rng, "nb4")
+    cal = calibrate(mic)
+    assert cal.pixel_um == pytest.approx(mic.camera.pixel_um, rel=0.02)
+    assert cal.rotation_rad == pytest.approx(mic.theta, abs=0.01)
+
+
+def test_one_extraction_runs_the_procedure_of_fig_9_5():
+    rng = np.random.default_rng(1)
+    mic = new_cell(rng, "nb4")
+    r = extract(mic, calibrate(mic), BiopsySettings(), rng)
+    steps = [e["to"] for e in r["events"]]
+    assert steps == ["align_y", "approach_x", "aspirate", "retract", "to_store", "detect_store", "align_store",
+                     "penetrate", "eject", "done"]
+    assert r["events"][0]["frame"] == 0 and r["frames"][0].shape == (300, 400, 3)  # the image that decided
+    assert all((Step[e["from"].upper()], Step[e["to"].upper()]) in TRANSITIONS for e in r["events"])
+
+
+def test_missing_organelle_aborts_safely_after_retries():
+    rng = np.random.default_rng(2)
+    mic = new_cell(rng, "nb4")
+    from dataclasses import replace
+    cal = calibrate(mic)
+    mic.scene = replace(mic.scene, show_mitochondria=False)
+    r = extract(mic, cal, BiopsySettings(detection_retries=3), rng)
+    assert r["events"][-1]["to"] == "aborted" and r["reason"] == "organelle not found"
+    assert len(r["frames"]) == 3 and not r["extracted"]
+
+
+@pytest.fixture(scope="module")
+def campaign():
+    return run_biopsy(cells=40, seed=4)
+
+
+def test_alignment_within_0_05_um_and_5_s(campaign):
+    rows = campaign["cells"]
+    ax = np.array([r["align_error_x_um"] for r in rows])
+    ay = np.array([r["align_error_y_um"] for r in rows])
+    assert np.mean(ax < 0.05) >= 0.95 and np.mean(ay < 0.05) >= 0.95
+    for r in rows:
+        t_align = next(e["t_s"] for e in r["events"] if e["to"] == "aspirate")
+        assert t_align < 5.0
+    assert campaign["summary"]["detection_error_um_p95"] < 0.5
+
+
+def test_injector_trade_off_larger_tips_extract_more_and_harm_more():
+    m = InjectorModel()
+    pe = [m.probabilities("nb4", "mitochondria", tip, P1_M3, 0.2)[0] for tip in (1.0, 2.0, 3.0)]
+    ps = [m.probabilities("nb4", "mitochondria", tip, P1_M3, 0.2)[1] for tip in (1.0, 2.0, 3.0)]
+    assert pe[0] < pe[1] < pe[2] and ps[0] > ps[1] > ps[2]
+    assert m.probabilities("nb4", "nucleus", 6.5, P2_M3, 0)[0] > m.probabilities("nb4", "nucleus", 6.5, P1_M3, 0)[0]
+    # missing the organelle by more than the model's scale costs extraction
+    assert m.probabilities("hdf", "nucleus", 6.5, P1_M3, 2.0)[0] < 0.5 * m.probabilities("hdf", "nucleus", 6.5,
+                                                                                          P1_M3, 0.0)[0]
+
+
+def test_tip_trade_off_in_campaigns():
+    small = run_biopsy(cells=40, tip_um=1.0, seed=9)["summary"]
+    large = run_biopsy(cells=40, tip_um=3.0, seed=9)["summary"]
+    assert large["extraction_rate"] > small["extraction_rate"]
+    assert large["survival_rate"] < small["survival_rate"]
+
+
+def test_biopsy_cli(capsys, tmp_path):
+    rc = main(["biopsy", "--cells", "3", "--json", "--out", str(tmp_path)])
+    obj = json.loads(capsys.readouterr().out)
+    keys = {"cells", "extraction_rate", "survival_rate", "mean_time_s", "align_error_x_um_p95",
+            "align_error_y_um_p95"}
+    assert rc == 0 and keys <= set(obj) and (tmp_path / "cells.csv").exists()
+    for argv, needle in ((["biopsy", "--cell", "hela"], "--cell = 'hela'"),
+                         (["biopsy", "--organelle", "golgi"], "--organelle = 'golgi'"),
+                         (["biopsy", "--cells", "1", "--tip-um", "50"], "--tip-um = 50.0")):
+        rc = main(argv)
+        err = capsys.readouterr().err
+        assert rc == 2 and needle in err and err.count("\n") == 1
+
+
+def test_abort_after_the_approach_retracts_the_tip():
+    rng = np.random.default_rng(5)
+    mic = new_cell(rng, "nb4")
+    cal = calibrate(mic)
+    from dataclasses import replace
+    mic.scene = replace(mic.scene, store_xy_um=(200.0, 200.0))  # the store is not where it should be
+    q0 = mic.q.copy()
+    r = extract(mic, cal, BiopsySettings(), rng)
+    assert r["events"][-1]["to"] == "aborted" and r["reason"] == "store not found"
+    assert r["retracted"] and mic.q[0] == pytest.approx(q0[0], abs=0.01)
