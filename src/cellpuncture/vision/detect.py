@@ -192,17 +192,27 @@ def detect_store(img: np.ndarray, pixel_um: float, th: Thresholds = Thresholds()
     h = int(round(th.store_size_um[1] / pixel_um))
     if w + 4 >= img.shape[1] or h + 4 >= img.shape[0]:
         return Detection(False, reason="the image is smaller than the store")
+    # the outline as the pocket's wall: a band 0.8 um wide just inside the nominal rectangle,
+    # drawn symmetrically so that the template's centre is the store's
     t = np.zeros((h + 4, w + 4), np.uint8)
-    cv2.rectangle(t, (2, 2), (w + 1, h + 1), 255, max(1, int(round(0.8 / pixel_um))))
+    band = max(1, int(round(0.8 / pixel_um)))
+    inset = 2 + band // 2
+    cv2.rectangle(t, (inset, inset), (w + 3 - inset, h + 3 - inset), 255, band)
     score = cv2.matchTemplate(dark, t, cv2.TM_CCOEFF_NORMED)
     _, s, _, loc = cv2.minMaxLoc(score)
     if s < th.min_store_match:
         return Detection(False, reason="no rectangle outline matches the store template")
-    # the centre: the middle of the dark outline's extent inside the matched window
-    win = dark[loc[1]:loc[1] + h + 4, loc[0]:loc[0] + w + 4] > 0
-    cols, rows = np.nonzero(win.any(axis=0))[0], np.nonzero(win.any(axis=1))[0]
-    x = loc[0] + (cols.min() + cols.max() + 1) / 2 if cols.size else loc[0] + (w + 4) / 2
-    y = loc[1] + (rows.min() + rows.max() + 1) / 2 if rows.size else loc[1] + (h + 4) / 2
+
+    def peak(a, i, n):  # parabolic sub-pixel refinement of the score's maximum
+        if 0 < i < n - 1:
+            l, c, r = a(i - 1), a(i), a(i + 1)
+            den = l - 2 * c + r
+            return i + (0.5 * (l - r) / den if den < 0 else 0.0)
+        return float(i)
+
+    xs = peak(lambda i: score[loc[1], i], loc[0], score.shape[1])
+    ys = peak(lambda j: score[j, loc[0]], loc[1], score.shape[0])
+    x, y = xs + (w + 4) / 2, ys + (h + 4) / 2
     return _done(x, y, pixel_um, s)
 
 
