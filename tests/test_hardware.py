@@ -77,8 +77,12 @@ def test_backends_implement_the_interfaces():
 
 
 def test_one_controller_drives_sim_and_hil_alike():
-    """At 1 kHz against the emulator the RMSE is within 2x of the in-process simulation."""
-    settings = LoopSettings(rate_hz=1000.0, duration_s=2.0)
+    """At 1 kHz against the emulator the RMSE is within 2x of the in-process simulation.
+
+    The sensor timeout is relaxed to 0.2 s here: this test compares tracking, and the
+    emulator shares two cores with the whole suite (the timeout faults have their own tests).
+    """
+    settings = LoopSettings(rate_hz=1000.0, duration_s=2.0, sensor_timeout_s=0.2)
     ctrl = make_controller("fontsm-tde", LIGHT, conditions="hil")
     sim = run_loop(ctrl, SimRig(HIL_PLANT, 1e-3), triangle_slow(),
                    LoopSettings(rate_hz=1000.0, duration_s=2.0, realtime=False))

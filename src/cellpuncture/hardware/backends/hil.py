@@ -31,13 +31,17 @@ MEAS = struct.Struct("<qdd")
 
 
 def wait_until(t_target: float) -> None:
-    """Sleep then spin until ``time.perf_counter() >= t_target`` (sub-10-us wake-up)."""
+    """Sleep, then spin the last 0.3 ms, until ``time.perf_counter() >= t_target``.
+
+    Spinning only the last 0.3 ms keeps two loops (emulator and controller) from
+    holding both cores of a small machine busy.
+    """
     while True:
         rest = t_target - time.perf_counter()
         if rest <= 0:
             return
-        if rest > 1.5e-3:
-            time.sleep(rest - 1e-3)
+        if rest > 0.5e-3:
+            time.sleep(rest - 0.3e-3)
 
 
 def serve(port: int, plant: PlantConfig, *, rate_hz: float = 1000.0, x0: float = 10e-6, seed: int = 0,
