@@ -30,18 +30,19 @@ CMD = struct.Struct("<qd")
 MEAS = struct.Struct("<qdd")
 
 
-def wait_until(t_target: float) -> None:
-    """Sleep, then spin the last 0.3 ms, until ``time.perf_counter() >= t_target``.
+def wait_until(t_target: float, spin_s: float = 1e-3) -> None:
+    """Sleep, then spin the last ``spin_s``, until ``time.perf_counter() >= t_target``.
 
-    Spinning only the last 0.3 ms keeps two loops (emulator and controller) from
-    holding both cores of a small machine busy.
+    The controller loop spins 1 ms (the OS's sleep wakes up to 0.5 ms late);
+    the emulator spins 0.3 ms, so that the two do not hold both cores of a small
+    machine busy.
     """
     while True:
         rest = t_target - time.perf_counter()
         if rest <= 0:
             return
-        if rest > 0.5e-3:
-            time.sleep(rest - 0.3e-3)
+        if rest > spin_s + 0.2e-3:
+            time.sleep(rest - spin_s)
 
 
 def serve(port: int, plant: PlantConfig, *, rate_hz: float = 1000.0, x0: float = 10e-6, seed: int = 0,
@@ -67,7 +68,7 @@ def serve(port: int, plant: PlantConfig, *, rate_hz: float = 1000.0, x0: float =
     last_seq = -1
     try:
         while True:
-            wait_until(t0 + tick * dt)
+            wait_until(t0 + tick * dt, 0.3e-3)
             while True:  # drain: the newest command wins
                 try:
                     data, addr = sock.recvfrom(64)
