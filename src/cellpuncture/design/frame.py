@@ -1,0 +1,180 @@
+"""A 2D Euler-Bernoulli beam-frame solver: statics and modes (the start of the ch. 2 design tools).
+
+Each element is a straight prismatic beam between two nodes with three
+degrees of freedom per node (u, v, theta): axial stiffness ``E A / L``,
+bending ``E I``, and the consistent mass matrix (axial and bending parts).
+Assembly, supports (fixed degrees of freedom), a static solve ``K d = f`` and
+the generalised eigenproblem ``K phi = w^2 M phi`` (lowest modes first) are
+vectorised with numpy/scipy, fast enough to sit inside an optimiser.
+Element stresses: axial ``N / A`` plus bending ``M c / I`` at both ends.
+SI throughout.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.linalg import eigh
+
+from ..core.errors import ConfigError
+
+
+@dataclass
+class Frame:
+    """Nodes, elements, supports and loads of a plane frame.
+
+    Attributes
+    ----------
+    nodes : ndarray, shape (n, 2)
+        Coordinates [m].
+    elements : ndarray of int, shape (e, 2)
+        Node indices of each beam.
+    E, A, I, rho : ndarray, shape (e,)
+        Young's modulus [Pa], area [m^2], second moment [m^4], density [kg/m^3].
+    half_depth : ndarray, shape (e,)
+        Distance from the neutral axis to the outer fibre [m] (for stresses).
+    fixed : list of int
+        Fixed global degrees of freedom (3 per node: u, v, theta).
+    point_masses : dict
+        Node index -> lumped mass [kg] (blocks, output platform).
+    """
+
+    nodes: np.ndarray
+    elements: np.ndarray
+    E: np.ndarray
+    A: np.ndarray
+    I: np.ndarray
+    rho: np.ndarray
+    half_depth: np.ndarray
+    fixed: list = field(default_factory=list)
+    point_masses: dict = field(default_factory=dict)
+
+    def __post_init__(self):
+        self.nodes = np.asarray(self.nodes, float)
+        self.elements = np.asarray(self.elements, int)
+        n_e = self.elements.shape[0]
+        for name in ("E", "A", "I", "rho", "half_depth"):
+            v = np.broadcast_to(np.asarray(getattr(self, name), float), (n_e,)).copy()
+            if not np.all(np.isfinite(v)) or np.any(v <= 0):
+                raise ConfigError(f"frame: {name} must be positive and finite for every element")
+            setattr(self, name, v)
+        lengths = self.lengths
+        if np.any(lengths <= 0):
+            raise ConfigError("frame: an element has zero length")
+
+    @property
+    def ndof(self) -> int:
+        return 3 * self.nodes.shape[0]
+
+    @property
+    def lengths(self) -> np.ndarray:
+        d = self.nodes[self.elements[:, 1]] - self.nodes[self.elements[:, 0]]
+        return np.hypot(d[:, 0], d[:, 1])
+
+    def _transforms(self):
+        d = self.nodes[self.elements[:, 1]] - self.nodes[self.elements[:, 0]]
+        L = np.hypot(d[:, 0], d[:, 1])
+        c, s = d[:, 0] / L, d[:, 1] / L
+        T = np.zeros((len(L), 6, 6))
+        for k in (0, 3):
+            T[:, k, k] = c
+            T[:, k, k + 1] = s
+            T[:, k + 1, k] = -s
+            T[:, k + 1, k + 1] = c
+            T[:, k + 2, k + 2] = 1.0
+        return L, T
+
+    def _local(self, L):
+        E, A, I, rho = self.E, self.A, self.I, self.rho
+        k = np.zeros((len(L), 6, 6))
+        ea, ei = E * A / L, E * I
+        k[:, 0, 0] = k[:, 3, 3] = ea
+        k[:, 0, 3] = k[:, 3, 0] = -ea
+        b = np.array([[12, 6, -12, 6], [6, 4, -6, 2], [-12, -6, 12, -6], [6, 2, -6, 4]], float)
+        idx = [1, 2, 4, 5]  # v1, theta1, v2, theta2; theta rows and columns carry a factor L
+        for a, ia in enumerate(idx):
+            for bb, ib in enumerate(idx):
+                k[:, ia, ib] = b[a, bb] * ei * L ** ((a % 2) + (bb % 2)) / L ** 3
+        m = np.zeros((len(L), 6, 6))
+        mt = rho * A * L
+        m[:, 0, 0] = m[:, 3, 3] = mt / 3
+        m[:, 0, 3] = m[:, 3, 0] = mt / 6
+        mb = np.array([[156, 22, 54, -13], [22, 4, 13, -3], [54, 13, 156, -22], [-13, -3, -22, 4]], float)
+        for a, ia in enumerate(idx):
+            for bb, ib in enumerate(idx):
+                m[:, ia, ib] = mt / 420 * mb[a, bb] * L ** ((a % 2) + (bb % 2))
+        return k, m
+
+    def matrices(self) -> tuple[np.ndarray, np.ndarray]:
+        """Global stiffness and consistent mass matrices (before supports)."""
+        L, T = self._transforms()
+        kl, ml = self._local(L)
+        kg = np.einsum("eji,ejk,ekl->eil", T, kl, T)
+        mg = np.einsum("eji,ejk,ekl->eil", T, ml, T)
+        dofs = np.concatenate([3 * self.elements[:, [0]] + np.arange(3), 3 * self.elements[:, [1]] + np.arange(3)],
+                              axis=1)
+        K = np.zeros((self.ndof, self.ndof))
+        M = np.zeros((self.ndof, self.ndof))
+        for e in range(len(L)):
+            ix = np.ix_(dofs[e], dofs[e])
+            K[ix] += kg[e]
+            M[ix] += mg[e]
+        for node, mass in self.point_masses.items():
+            M[3 * node, 3 * node] += mass
+            M[3 * node + 1, 3 * node + 1] += mass
+        return K, M
+
+    def _free(self):
+        free = np.ones(self.ndof, bool)
+        free[list(self.fixed)] = False
+        return free
+
+    def solve(self, loads: dict) -> np.ndarray:
+        """Static displacements for ``{dof: force or moment}``; all dofs [m, rad].
+
+        Raises
+        ------
+        ConfigError
+            If the supports leave the frame a mechanism (singular stiffness).
+        """
+        K, _ = self.matrices()
+        f = np.zeros(self.ndof)
+        for dof, val in loads.items():
+            f[dof] += val
+        free = self._free()
+        d = np.zeros(self.ndof)
+        try:
+            d[free] = np.linalg.solve(K[np.ix_(free, free)], f[free])
+        except np.linalg.LinAlgError:
+            raise ConfigError("frame: the supports leave a mechanism (singular stiffness)") from None
+        return d
+
+    def modes(self, n: int = 6) -> tuple[np.ndarray, np.ndarray]:
+        """The ``n`` lowest natural frequencies [Hz] and mode shapes (columns over all dofs)."""
+        K, M = self.matrices()
+        free = self._free()
+        w2, v = eigh(K[np.ix_(free, free)], M[np.ix_(free, free)], subset_by_index=[0, n - 1])
+        shapes = np.zeros((self.ndof, n))
+        shapes[free] = v
+        return np.sqrt(np.clip(w2, 0, None)) / (2 * np.pi), shapes
+
+    def stresses(self, d: np.ndarray) -> np.ndarray:
+        """Largest |normal stress| in each element (axial plus bending at the ends) [Pa]."""
+        L, T = self._transforms()
+        kl, _ = self._local(L)
+        dofs = np.concatenate([3 * self.elements[:, [0]] + np.arange(3), 3 * self.elements[:, [1]] + np.arange(3)],
+                              axis=1)
+        de = np.einsum("eij,ej->ei", T, d[dofs])
+        fl = np.einsum("eij,ej->ei", kl, de)  # local end forces: N1, V1, M1, N2, V2, M2
+        axial = np.abs(fl[:, 0]) / self.A
+        bend = np.maximum(np.abs(fl[:, 2]), np.abs(fl[:, 5])) * self.half_depth / self.I
+        return axial + bend
+
+
+def cantilever(length: float, n_el: int, *, E: float, b: float, h: float, rho: float) -> Frame:
+    """A cantilever along x, clamped at x = 0, of rectangular section ``b x h`` (for tests and checks)."""
+    x = np.linspace(0.0, length, n_el + 1)
+    nodes = np.column_stack([x, np.zeros_like(x)])
+    els = np.column_stack([np.arange(n_el), np.arange(1, n_el + 1)])
+    return Frame(nodes, els, E, b * h, b * h ** 3 / 12, rho, h / 2, fixed=[0, 1, 2])
