@@ -37,8 +37,8 @@ from ..estimation.fractional import gl_push, gl_sum, gl_weights
 from ..plant.catalogue import PlantConfig
 from .base import Controller, clamp
 from .gains import FONTSMGains
-from .tde import (P_MB, P_OWN, S_OWN, TDE_SIGNALS, TDEOptions, init_model_free, record_output,
-                  sig_power, tde_initial_state, tde_params, tde_push, tde_state, u_paired)
+from .tde import (P_OWN, S_OWN, TDE_SIGNALS, TDEOptions, init_model_free, record_output, sig_power,
+                  tde_initial_state, tde_law, tde_params, tde_signals, tde_state)
 
 # own parameters at p[P_OWN:]: alpha, beta, lam, p, k1, k2, e_floor, model_free, N, w_lam[N]
 # own state at s[S_OWN:]: ring position, ring of g (N), ring of g' (N)
@@ -77,27 +77,10 @@ def fontsm_kernel(p, s, y, tr, xd, vd, ad, dt, sig):
         d_lam1 = g_dot
     sl = de + pg * d_lam
     a_cmd = ad - pg * d_lam1 - k1 * sl - k2 * sig_power(sl, beta)
-    up = u_paired(p, s)
-    if model_free:
-        mb = p[P_MB]
-        est = tde_push(p, s, up - mb * ah)
-        u_tde = est
-        u_smc = mb * a_cmd
-    else:
-        m, b, k = p[0], p[1], p[2]
-        kd = p[2] * p[3]
-        est = tde_push(p, s, ah - (kd / m) * up + (b / m) * vh + (k / m) * xh)
-        u_tde = -(m / kd) * est
-        u_smc = (m * a_cmd + b * vh + k * xh) / kd
+    est, u_tde, u_smc = tde_law(p, s, a_cmd, xh, vh, ah, model_free)
     u = clamp(u_tde + u_smc, p[7], p[8])
     record_output(s, u)
-    sig[0] = sl
-    sig[1] = est
-    sig[2] = u_tde
-    sig[3] = u_smc
-    sig[4] = xh
-    sig[5] = vh
-    sig[6] = ah
+    tde_signals(sig, sl, est, u_tde, u_smc, xh, vh, ah)
     return u
 
 

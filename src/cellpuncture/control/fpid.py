@@ -21,8 +21,8 @@ import numpy as np
 from ..plant.catalogue import PlantConfig
 from .base import Controller, clamp
 from .gains import FPIDGains
-from .tde import (P_MB, P_OWN, S_OWN, TDE_SIGNALS, TDEOptions, init_model_free, record_output,
-                  sig_power, tde_initial_state, tde_params, tde_push, tde_state, u_paired)
+from .tde import (P_OWN, S_OWN, TDE_SIGNALS, TDEOptions, init_model_free, record_output, sig_power,
+                  tde_initial_state, tde_law, tde_params, tde_signals, tde_state)
 
 # own parameters at p[P_OWN:]: beta, rho, KP, KI, model_free
 # own state at s[S_OWN:]: int(e)
@@ -43,32 +43,13 @@ def fpid_kernel(p, s, y, tr, xd, vd, ad, dt, sig):
     i_new = s[S_OWN] + e * dt
     sl = de + kp * e + ki * i_new
     a_cmd = ad + kp * de + ki * e + beta * sig_power(sl, rho)
-    up = u_paired(p, s)
-    if model_free:
-        mb = p[P_MB]
-        est = tde_push(p, s, up - mb * ah)
-        u_tde = est
-        u_smc = mb * a_cmd
-    else:
-        m, b, k = p[0], p[1], p[2]
-        kd = p[2] * p[3]
-        est = tde_push(p, s, ah - (kd / m) * up + (b / m) * vh + (k / m) * xh)
-        u_tde = -(m / kd) * est
-        u_smc = (m * a_cmd + b * vh + k * xh) / kd
+    est, u_tde, u_smc = tde_law(p, s, a_cmd, xh, vh, ah, model_free)
     u = u_tde + u_smc
-    if (u > p[8] and e > 0.0) or (u < p[7] and e < 0.0):
-        pass  # hold the integral while saturated in the direction of the error
-    else:
-        s[S_OWN] = i_new
+    if not ((u > p[8] and e > 0.0) or (u < p[7] and e < 0.0)):
+        s[S_OWN] = i_new  # (held while saturated in the direction of the error)
     u = clamp(u, p[7], p[8])
     record_output(s, u)
-    sig[0] = sl
-    sig[1] = est
-    sig[2] = u_tde
-    sig[3] = u_smc
-    sig[4] = xh
-    sig[5] = vh
-    sig[6] = ah
+    tde_signals(sig, sl, est, u_tde, u_smc, xh, vh, ah)
     return u
 
 

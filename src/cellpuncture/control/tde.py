@@ -264,6 +264,36 @@ def u_paired(p, s):
 
 
 @nb.njit(cache=True, nogil=True, error_model="numpy", inline="always")
+def tde_law(p, s, a_cmd, xh, vh, ah, model_free):
+    """The delayed estimate and the two parts of the output for a commanded acceleration.
+
+    Model-based (5.16)/(6.5): ``u = (m a_cmd + b x' + k x)/kd - (m/kd) dP_hat``;
+    model-free (5.39)/Jin's: ``u = mb a_cmd + N_hat``.  Returns ``(estimate, u_tde, u_smc)``.
+    """
+    up = u_paired(p, s)
+    if model_free:
+        mb = p[P_MB]
+        est = tde_push(p, s, up - mb * ah)
+        return est, est, mb * a_cmd
+    m, b, k = p[0], p[1], p[2]
+    kd = p[2] * p[3]
+    est = tde_push(p, s, ah - (kd / m) * up + (b / m) * vh + (k / m) * xh)
+    return est, -(m / kd) * est, (m * a_cmd + b * vh + k * xh) / kd
+
+
+@nb.njit(cache=True, nogil=True, error_model="numpy", inline="always")
+def tde_signals(sig, sl, est, u_tde, u_smc, xh, vh, ah):
+    """Write :data:`TDE_SIGNALS` in order."""
+    sig[0] = sl
+    sig[1] = est
+    sig[2] = u_tde
+    sig[3] = u_smc
+    sig[4] = xh
+    sig[5] = vh
+    sig[6] = ah
+
+
+@nb.njit(cache=True, nogil=True, error_model="numpy", inline="always")
 def record_output(s, u):
     """Shift the applied-output history and store ``u`` (already within the limits)."""
     for i in range(N_HIST - 1, 0, -1):
