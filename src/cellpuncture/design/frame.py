@@ -12,12 +12,17 @@ SI throughout.
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass, field
 
 import numpy as np
+from scipy import sparse
 from scipy.linalg import eigh
+from scipy.sparse.linalg import MatrixRankWarning, spsolve
 
 from ..core.errors import ConfigError
+
+SHEAR_FACTOR = 5.0 / 6.0  # Timoshenko's shear coefficient of a rectangular section
 
 
 @dataclass
@@ -38,6 +43,9 @@ class Frame:
         Fixed global degrees of freedom (3 per node: u, v, theta).
     point_masses : dict
         Node index -> lumped mass [kg] (blocks, output platform).
+    G : ndarray, shape (e,), optional
+        Shear modulus [Pa]: Timoshenko bending stiffness with the rectangle's
+        shear factor 5/6 (deep beams); ``None`` is Euler-Bernoulli.
     """
 
     nodes: np.ndarray
@@ -49,6 +57,7 @@ class Frame:
     half_depth: np.ndarray
     fixed: list = field(default_factory=list)
     point_masses: dict = field(default_factory=dict)
+    G: np.ndarray | None = None
 
     def __post_init__(self):
         self.nodes = np.asarray(self.nodes, float)
@@ -59,6 +68,10 @@ class Frame:
             if not np.all(np.isfinite(v)) or np.any(v <= 0):
                 raise ConfigError(f"frame: {name} must be positive and finite for every element")
             setattr(self, name, v)
+        if self.G is not None:
+            self.G = np.broadcast_to(np.asarray(self.G, float), (n_e,)).copy()
+            if not np.all(np.isfinite(self.G)) or np.any(self.G <= 0):
+                raise ConfigError("frame: G must be positive and finite for every element")
         lengths = self.lengths
         if np.any(lengths <= 0):
             raise ConfigError("frame: an element has zero length")
@@ -91,7 +104,11 @@ class Frame:
         ea, ei = E * A / L, E * I
         k[:, 0, 0] = k[:, 3, 3] = ea
         k[:, 0, 3] = k[:, 3, 0] = -ea
-        b = np.array([[12, 6, -12, 6], [6, 4, -6, 2], [-12, -6, 12, -6], [6, 2, -6, 4]], float)
+        # Timoshenko's shear parameter (0: Euler-Bernoulli)
+        phi = np.zeros_like(L) if self.G is None else 12 * ei / (SHEAR_FACTOR * self.G * A * L ** 2)
+        one, four, two = np.ones_like(L), 4 + phi, 2 - phi
+        b = np.array([[12 * one, 6 * one, -12 * one, 6 * one], [6 * one, four, -6 * one, two],
+                      [-12 * one, -6 * one, 12 * one, -6 * one], [6 * one, two, -6 * one, four]]) / (1 + phi)
         idx = [1, 2, 4, 5]  # v1, theta1, v2, theta2; theta rows and columns carry a factor L
         for a, ia in enumerate(idx):
             for bb, ib in enumerate(idx):
@@ -106,20 +123,28 @@ class Frame:
                 m[:, ia, ib] = mt / 420 * mb[a, bb] * L ** ((a % 2) + (bb % 2))
         return k, m
 
-    def matrices(self) -> tuple[np.ndarray, np.ndarray]:
-        """Global stiffness and consistent mass matrices (before supports)."""
+    def _element_matrices(self):
         L, T = self._transforms()
         kl, ml = self._local(L)
         kg = np.einsum("eji,ejk,ekl->eil", T, kl, T)
         mg = np.einsum("eji,ejk,ekl->eil", T, ml, T)
         dofs = np.concatenate([3 * self.elements[:, [0]] + np.arange(3), 3 * self.elements[:, [1]] + np.arange(3)],
                               axis=1)
-        K = np.zeros((self.ndof, self.ndof))
-        M = np.zeros((self.ndof, self.ndof))
-        for e in range(len(L)):
-            ix = np.ix_(dofs[e], dofs[e])
-            K[ix] += kg[e]
-            M[ix] += mg[e]
+        rows = np.repeat(dofs[:, :, None], 6, axis=2).ravel()
+        cols = np.repeat(dofs[:, None, :], 6, axis=1).ravel()
+        return rows, cols, kg.ravel(), mg.ravel()
+
+    def stiffness(self) -> sparse.csc_matrix:
+        """Global stiffness matrix (sparse, before supports)."""
+        rows, cols, kv, _ = self._element_matrices()
+        return sparse.csc_matrix((kv, (rows, cols)), shape=(self.ndof, self.ndof))
+
+    def matrices(self) -> tuple[np.ndarray, np.ndarray]:
+        """Global stiffness and consistent mass matrices (dense, before supports)."""
+        rows, cols, kv, mv = self._element_matrices()
+        shape = (self.ndof, self.ndof)
+        K = sparse.coo_matrix((kv, (rows, cols)), shape=shape).toarray()
+        M = sparse.coo_matrix((mv, (rows, cols)), shape=shape).toarray()
         for node, mass in self.point_masses.items():
             M[3 * node, 3 * node] += mass
             M[3 * node + 1, 3 * node + 1] += mass
@@ -138,16 +163,20 @@ class Frame:
         ConfigError
             If the supports leave the frame a mechanism (singular stiffness).
         """
-        K, _ = self.matrices()
+        K = self.stiffness()
         f = np.zeros(self.ndof)
         for dof, val in loads.items():
             f[dof] += val
-        free = self._free()
+        free = np.flatnonzero(self._free())
         d = np.zeros(self.ndof)
-        try:
-            d[free] = np.linalg.solve(K[np.ix_(free, free)], f[free])
-        except np.linalg.LinAlgError:
-            raise ConfigError("frame: the supports leave a mechanism (singular stiffness)") from None
+        with warnings.catch_warnings():
+            warnings.simplefilter("error", MatrixRankWarning)
+            try:
+                d[free] = spsolve(K[free][:, free], f[free])
+            except MatrixRankWarning:
+                raise ConfigError("frame: the supports leave a mechanism (singular stiffness)") from None
+        if not np.all(np.isfinite(d)):
+            raise ConfigError("frame: the supports leave a mechanism (singular stiffness)")
         return d
 
     def modes(self, n: int = 6) -> tuple[np.ndarray, np.ndarray]:
