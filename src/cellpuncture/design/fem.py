@@ -144,7 +144,7 @@ class FEMResult:
 
 def _assemble(g: PBDAMGeometry, refine: int):
     p, t = mesh_pbdam(g, refine)
-    mesh = MeshTri(p.T, t.T)
+    mesh = MeshTri(np.ascontiguousarray(p.T), np.ascontiguousarray(t.T))
     basis = Basis(mesh, ElementVector(ElementTriP2()), intorder=4)
     lam, mu = lame_parameters(g.E, g.nu)
     lam_ps = 2 * lam * mu / (lam + 2 * mu)  # plane stress

@@ -181,6 +181,8 @@ class PBDAMGeometry:
 def quarter(k_par: float, k_perp: float, alpha: float) -> tuple[float, float]:
     """``(A, k_quarter [N/m])`` of a link with end stiffnesses along and across it (module docstring)."""
     s, c = np.sin(alpha), np.cos(alpha)
+    if np.isinf(k_par):  # links rigid in tension
+        return float(c / s), float(k_perp / (s * s))
     den = k_par * s * s + k_perp * c * c
     return float(s * c * (k_par - k_perp) / den), float(k_par * k_perp / den)
 
@@ -222,16 +224,21 @@ def root_stiffness(g: PBDAMGeometry) -> float:
     return np.pi * g.E * g.w * g.t ** 2 / 16.67
 
 
+def hinge_kr_effective(g: PBDAMGeometry, root_compliance: bool = True) -> float:
+    """A hinge's rotational stiffness with (or without) its two roots in series [N m/rad]."""
+    if not root_compliance:
+        return g.hinge_kr
+    return 1.0 / (1.0 / g.hinge_kr + 2.0 / root_stiffness(g))
+
+
 def model2(g: PBDAMGeometry, *, kr: float | None = None, kt: float | None = None,
            root_compliance: bool = True) -> tuple[float, float]:
     """``(A, k_quarter [N/m])`` of model 2; ``kr``, ``kt`` override the hinges' own.
 
     ``root_compliance`` adds the two roots of :func:`root_stiffness` in series
-    with each hinge (the book's model leaves them out).
+    with each hinge (the book's model leaves them out); an explicit ``kr`` is used as given.
     """
-    kr = g.hinge_kr if kr is None else kr
-    if root_compliance:
-        kr = 1.0 / (1.0 / kr + 2.0 / root_stiffness(g))
+    kr = hinge_kr_effective(g, root_compliance) if kr is None else kr
     kt = g.link_kt if kt is None else kt
     return quarter(kt, 2 * kr / g.pivot_length ** 2, g.alpha)
 
@@ -263,23 +270,28 @@ def model3(g: PBDAMGeometry, *, root_compliance: bool = True) -> tuple[float, fl
     return quarter(g.link_kt, link_perp_stiffness(g, root_compliance=root_compliance), g.alpha)
 
 
-def link_end_loads(g: PBDAMGeometry, dx: float, k_perp: float) -> tuple[float, float]:
+def link_end_loads(g: PBDAMGeometry, dx: float, k_perp: float, *, lever: float | None = None,
+                   k_par: float | None = None) -> tuple[float, float]:
     """Axial force [N] and largest hinge moment [N m] in a link for an input ``dx`` per side.
 
-    The link's end moves ``d_par`` along and ``d_perp`` across it; the guided
-    beam's root moment is ``V l / 2`` (antisymmetric bending).
+    The link's end moves ``d_perp = dx (sin(alpha) + A cos(alpha))`` across
+    it, so the transverse force is ``V = k_perp d_perp``; the block's y
+    balance gives the axial force ``N = V cot(alpha)``; the end moment is
+    ``V lever / 2`` (antisymmetric bending; ``lever`` is ``l`` for the beam
+    chain, ``l_p`` for hinges at their centres).
     """
-    amp, _ = quarter(g.link_kt, k_perp, g.alpha)
+    k_par = g.link_kt if k_par is None else k_par
+    lever = g.l if lever is None else lever
+    amp, _ = quarter(k_par, k_perp, g.alpha)
     s, c = np.sin(g.alpha), np.cos(g.alpha)
-    dyb = amp * dx  # the block's motion relative to the platform, across the input axis
-    d_par = dx * c - dyb * s
-    d_perp = dx * s + dyb * c
-    return float(g.link_kt * d_par), float(k_perp * d_perp * g.l / 2)
+    v = k_perp * dx * (s + amp * c)
+    return float(v * c / s), float(v * lever / 2)
 
 
-def hinge_stress(g: PBDAMGeometry, dx: float, k_perp: float) -> float:
+def hinge_stress(g: PBDAMGeometry, dx: float, k_perp: float, *, lever: float | None = None,
+                 k_par: float | None = None) -> float:
     """Largest normal stress in a hinge [Pa]: bending ``6 M / (w t^2)`` plus axial ``N / (w t)``."""
-    n, m = link_end_loads(g, dx, k_perp)
+    n, m = link_end_loads(g, dx, k_perp, lever=lever, k_par=k_par)
     return abs(n) / (g.w * g.t) + 6 * abs(m) / (g.w * g.t ** 2)
 
 
