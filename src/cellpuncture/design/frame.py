@@ -179,11 +179,21 @@ class Frame:
             raise ConfigError("frame: the supports leave a mechanism (singular stiffness)")
         return d
 
-    def modes(self, n: int = 6) -> tuple[np.ndarray, np.ndarray]:
-        """The ``n`` lowest natural frequencies [Hz] and mode shapes (columns over all dofs)."""
+    def _free_matrices(self):
         K, M = self.matrices()
         free = self._free()
-        w2, v = eigh(K[np.ix_(free, free)], M[np.ix_(free, free)], subset_by_index=[0, n - 1])
+        return K[np.ix_(free, free)], M[np.ix_(free, free)], free
+
+    def frequencies(self, n: int = 1) -> np.ndarray:
+        """The ``n`` lowest natural frequencies [Hz], without the shapes (cheaper)."""
+        Kf, Mf, _ = self._free_matrices()
+        w2 = eigh(Kf, Mf, subset_by_index=[0, n - 1], eigvals_only=True)
+        return np.sqrt(np.clip(w2, 0, None)) / (2 * np.pi)
+
+    def modes(self, n: int = 6) -> tuple[np.ndarray, np.ndarray]:
+        """The ``n`` lowest natural frequencies [Hz] and mode shapes (columns over all dofs)."""
+        Kf, Mf, free = self._free_matrices()
+        w2, v = eigh(Kf, Mf, subset_by_index=[0, n - 1])
         shapes = np.zeros((self.ndof, n))
         shapes[free] = v
         return np.sqrt(np.clip(w2, 0, None)) / (2 * np.pi), shapes
