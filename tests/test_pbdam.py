@@ -29,13 +29,15 @@ def test_model1_refuses_a_flipping_link():
 
 def test_model2_tends_to_model1_as_the_links_stiffen_in_tension():
     cot = 1 / np.tan(G.alpha)
-    c2, kq = model2(G)
+    c2, kq = model2(G, root_compliance=False)
     assert c2 < cot
-    ratios = [model2(G, kt=f * G.link_kt)[0] for f in (1.0, 1e3, 1e9)]
+    ratios = [model2(G, kt=f * G.link_kt, root_compliance=False)[0] for f in (1.0, 1e3, 1e9)]
     assert ratios[0] < ratios[1] < ratios[2] and ratios[2] == pytest.approx(cot, rel=1e-8)
     # with rigid hinges in rotation only the stretch is left: no output motion that way
-    c_rot, k_rot = model2(G, kr=1e12 * G.hinge_kr)
-    assert k_rot > 50 * kq and c_rot == pytest.approx(-np.tan(G.alpha), rel=1e-6)  # pure stretch: -tan(alpha)
+    c_rot, k_rot = model2(G, kr=1e12 * G.hinge_kr, root_compliance=False)
+    # pure stretch: the link slides along itself, so dy/dx = -tan(alpha) and Fx/dx = Kt / cos^2(alpha)
+    assert c_rot == pytest.approx(-np.tan(G.alpha), rel=1e-6)
+    assert k_rot == pytest.approx(G.link_kt / np.cos(G.alpha) ** 2, rel=1e-6) and k_rot > 30 * kq
 
 
 def test_hinge_stiffnesses_and_the_input_stiffness_convention():

@@ -12,6 +12,7 @@ from rich.console import Console
 from rich.markup import escape
 from rich.table import Table
 
+from .cli_design import design_app, table_2_3_cmd, table_2_4_cmd
 from .core.errors import CellpunctureError
 from .plant.catalogue import DEFAULT_PLANT
 
@@ -27,6 +28,9 @@ hil_app = typer.Typer(no_args_is_help=True, help="The real-time hardware-in-the-
 app.add_typer(hil_app, name="hil")
 rig_app = typer.Typer(no_args_is_help=True, help="Rig files: validate, and read each sensor once.")
 app.add_typer(rig_app, name="rig")
+app.add_typer(design_app, name="design")
+reproduce_app.command("table-2.3")(table_2_3_cmd)
+reproduce_app.command("table-2.4")(table_2_4_cmd)
 
 console = Console()
 
