@@ -78,8 +78,8 @@ SCHEMA: dict[str, dict[str, Key]] = {
 }
 
 
-def check_value(table: str, key: str, value: object, *, source: str = "") -> float | int:
-    """Validate one value against :data:`SCHEMA`; return it as the key's type.
+def check_key(spec: Key, label: str, value: object, *, source: str = "") -> float | int:
+    """Validate one value against its :class:`Key`; ``label`` names it (``[table] key``).
 
     Raises
     ------
@@ -87,19 +87,23 @@ def check_value(table: str, key: str, value: object, *, source: str = "") -> flo
         Naming the key, the value and the valid range.
     """
     where = f"{source}: " if source else ""
-    spec = SCHEMA[table][key]
     if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise ConfigError(f"{where}[{table}] {key} = {value!r} has the wrong type "
+        raise ConfigError(f"{where}{label} = {value!r} has the wrong type "
                           f"(expected a {'number' if spec.kind is float else 'integer'} in {spec.unit}, "
                           f"{spec.describe()})")
     if spec.kind is int and not isinstance(value, int):
-        raise ConfigError(f"{where}[{table}] {key} = {value!r} must be an integer "
+        raise ConfigError(f"{where}{label} = {value!r} must be an integer "
                           f"({spec.describe()})")
     v = float(value)
     if math.isnan(v) or v > spec.hi or v < spec.lo or (spec.lo_open and v == spec.lo):
-        raise ConfigError(f"{where}[{table}] {key} = {value!r} is out of range "
+        raise ConfigError(f"{where}{label} = {value!r} is out of range "
                           f"(valid: {spec.describe()} {spec.unit})")
     return int(value) if spec.kind is int else v
+
+
+def check_value(table: str, key: str, value: object, *, source: str = "") -> float | int:
+    """Validate one value of a plant file against :data:`SCHEMA`; return it as the key's type."""
+    return check_key(SCHEMA[table][key], f"[{table}] {key}", value, source=source)
 
 
 def parse_tables(data: dict, *, source: str) -> dict[str, dict[str, float | int]]:

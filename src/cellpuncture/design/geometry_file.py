@@ -30,7 +30,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..core.config import Key, load_toml
+from ..core.config import Key, check_key, load_toml
 from ..core.errors import ConfigError
 from .pbdam import PBDAMGeometry
 
@@ -56,18 +56,6 @@ GEOMETRY_KEYS: dict[str, tuple[str, float, Key]] = {
 }
 
 
-def _check(key: str, value: object, source: str) -> float:
-    spec = GEOMETRY_KEYS[key][2]
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise ConfigError(f"{source}: [geometry] {key} = {value!r} has the wrong type "
-                          f"(expected a number in {spec.unit}, {spec.describe()})")
-    v = float(value)
-    if math.isnan(v) or v > spec.hi or v < spec.lo or (spec.lo_open and v == spec.lo):
-        raise ConfigError(f"{source}: [geometry] {key} = {value!r} is out of range "
-                          f"(valid: {spec.describe()} {spec.unit})")
-    return v
-
-
 def geometry_from_dict(data: dict, *, source: str = "geometry", base: PBDAMGeometry | None = None) -> PBDAMGeometry:
     """Build a geometry from a parsed document (``{"geometry": {...}}``).
 
@@ -87,8 +75,8 @@ def geometry_from_dict(data: dict, *, source: str = "geometry", base: PBDAMGeome
     for key, value in content.items():
         if key not in GEOMETRY_KEYS:
             raise ConfigError(f"{source}: unknown key {key!r} in [geometry] (valid: {', '.join(GEOMETRY_KEYS)})")
-        name, factor, _ = GEOMETRY_KEYS[key]
-        values[name] = _check(key, value, source) * factor
+        name, factor, spec = GEOMETRY_KEYS[key]
+        values[name] = check_key(spec, f"[geometry] {key}", value, source=source) * factor
     try:
         return replace(base or PBDAMGeometry(), **values)
     except ConfigError as exc:
