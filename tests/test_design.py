@@ -208,3 +208,18 @@ def test_default_optimizer_run_meets_every_constraint_in_both_models():
     res = optimize(seed=0)  # the frame drives it; model 3 checks it
     assert res.model == "frame" and res.constraints_satisfied and _feasible(res)
     assert res.check["constraints_satisfied"]
+
+
+def test_pareto_front_trades_frequency_for_amplification(capsys, tmp_path):
+    from cellpuncture.design.optimize import pareto
+
+    front = pareto(points=4)
+    ok = [p for p in front if p["feasible"]]
+    assert len(ok) >= 3
+    assert all(p["amplification"] >= p["min_amplification"] - 1e-9 for p in ok)
+    amps, fns = [p["amplification"] for p in ok], [p["natural_frequency_hz"] for p in ok]
+    assert amps == sorted(amps) and fns == sorted(fns, reverse=True)
+    assert main(["design", "pareto", "--points", "2", "--out", str(tmp_path), "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["front"] and (tmp_path / "pareto.png").exists()
+    with pytest.raises(ConfigError, match="points"):
+        pareto(points=1)

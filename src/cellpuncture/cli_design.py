@@ -101,6 +101,46 @@ def optimize_cmd(
         console.print(f"wrote {out}")
 
 
+@design_app.command("pareto")
+def pareto_cmd(
+    points: int = typer.Option(6, "--points", help="Amplification floors from 8 to 0.97 cot(alpha)."),
+    model: str = typer.Option("3", "--model", help="3 (default, ~2 s a point) or frame (~30 s a point)."),
+    seed: int = typer.Option(0, "--seed", help="Seed of each search."),
+    geometry: Optional[str] = typer.Option(None, "--geometry", help=_GEOMETRY_HELP),
+    out: Optional[str] = typer.Option(None, "--out", help="Directory: pareto.csv and pareto.png."),
+    as_json: bool = typer.Option(False, "--json", help="Print one JSON object."),
+) -> None:
+    """Amplification against natural frequency: the optimum under a rising amplification floor."""
+    from .design.geometry_file import load_geometry
+    from .design.optimize import pareto
+
+    front = pareto(load_geometry(geometry), model=model, seed=seed, points=points)
+    res = {"model": model, "seed": seed, "front": front}
+    if out:
+        from .reports.design_plots import plot_pareto
+
+        d = Path(out)
+        d.mkdir(parents=True, exist_ok=True)
+        keys = [k for k in front[0]]
+        lines = [",".join(keys)] + [",".join(str(p.get(k, "")) for k in keys) for p in front]
+        (d / "pareto.csv").write_text("\n".join(lines) + "\n", encoding="utf-8")
+        res["files"] = [str(d / "pareto.csv"), str(plot_pareto(front, model, d / "pareto.png"))]
+    if as_json:
+        _json(res)
+        return
+    t = Table(title=f"Pareto front, model {model} (check: the other model)")
+    for c in ("A floor", "A", "fn [Hz]", "safety", "a, b, c, t [mm]", "check A", "check fn [Hz]"):
+        t.add_column(escape(c))
+    for p in front:
+        if not p["feasible"]:
+            t.add_row(f"{p['min_amplification']:.2f}", "infeasible", "", "", "", "", "")
+            continue
+        t.add_row(f"{p['min_amplification']:.2f}", f"{p['amplification']:.2f}", f"{p['natural_frequency_hz']:.0f}",
+                  f"{p['safety_factor']:.1f}", ", ".join(f"{p[k]:.3f}" for k in ("a_mm", "b_mm", "c_mm", "t_mm")),
+                  f"{p['check_amplification']:.2f}", f"{p['check_frequency_hz']:.0f}")
+    console.print(t)
+
+
 def table_2_3_cmd(
     geometry: Optional[str] = typer.Option(None, "--geometry", help=_GEOMETRY_HELP),
     out: Optional[str] = typer.Option(None, "--out", help="Directory for the figures (deformed shape, modes)."),

@@ -87,6 +87,7 @@ class OptimizationResult:
             "amplification": self.amplification,
             "input_stiffness_n_per_m": self.input_stiffness,
             "natural_frequencies_hz": [self.frequency],
+            "max_stress_mpa": self.geometry.yield_strength / self.safety_factor / 1e6,
             "safety_factor": self.safety_factor,
             "constraints_satisfied": self.constraints_satisfied,
             "active_constraints": self.active,
@@ -202,3 +203,31 @@ def _explain(x: np.ndarray, fn: float, active: list[str], base: pb.PBDAMGeometry
             + ("Model 3 treats the blocks as rigid, which flatters stiff hinges: see the frame's check."
                if model == "3" else "The frame includes the blocks' and platforms' own bending, which model 3 "
                "leaves out and which takes amplification away once the hinges are stiff."))
+
+
+def pareto(base: pb.PBDAMGeometry | None = None, *, model: str = "3", seed: int = 0, points: int = 6,
+           amplifications: tuple[float, float] | None = None) -> list[dict]:
+    """Amplification against frequency: the optimum for a rising amplification floor (epsilon constraint).
+
+    ``amplifications`` is the floor's range (default from Table 2.1's 8 to
+    97 % of ``cot(alpha)``, the rigid-link ceiling).  A floor no design meets
+    ends the front with ``feasible: False``.
+    """
+    base = base or pb.PBDAMGeometry()
+    if not 2 <= points <= 50:
+        raise ConfigError(f"points = {points!r} is out of range (valid: 2 <= value <= 50)")
+    lo, hi = amplifications or (DesignLimits().min_amplification, 0.97 / np.tan(base.alpha))
+    front = []
+    for a_min in np.linspace(lo, hi, points):
+        try:
+            r = optimize(base, model=model, seed=seed, limits=DesignLimits(min_amplification=float(a_min)))
+        except ConfigError:
+            front.append({"min_amplification": float(a_min), "feasible": False})
+            break
+        g = r.geometry
+        front.append({"min_amplification": float(a_min), "feasible": True, "amplification": r.amplification,
+                      "natural_frequency_hz": r.frequency, "safety_factor": r.safety_factor,
+                      "a_mm": g.a * 1e3, "b_mm": g.b * 1e3, "c_mm": g.c * 1e3, "t_mm": g.t * 1e3,
+                      "check_model": r.check["model"], "check_amplification": r.check["amplification"],
+                      "check_frequency_hz": r.check["natural_frequencies_hz"][0]})
+    return front

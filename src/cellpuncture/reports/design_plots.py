@@ -73,3 +73,17 @@ def plot_modes(res, frame, frame_f: np.ndarray, frame_shapes: np.ndarray, path: 
         ff = f", frame {frame_f[i]:.0f} Hz" if i < len(frame_f) else ""
         ax.set_title(f"mode {i + 1}: FEM {res.frequencies[i]:.0f} Hz{ff}", fontsize=9)
     return _save(fig, path)
+
+
+def plot_pareto(front: list[dict], model: str, path: Path) -> Path:
+    """Natural frequency against amplification along the front, with the check model's figures."""
+    pts = [p for p in front if p["feasible"]]
+    fig, ax = plt.subplots(figsize=(6, 4))
+    ax.plot([p["amplification"] for p in pts], [p["natural_frequency_hz"] for p in pts], "o-", label=f"model {model}")
+    ax.plot([p["check_amplification"] for p in pts], [p["check_frequency_hz"] for p in pts], "s--",
+            label=f"same designs, {pts[0]['check_model'] if pts else ''}")
+    ax.set_xlabel("amplification")
+    ax.set_ylabel("natural frequency [Hz]")
+    ax.legend(loc="best")
+    ax.grid(True, alpha=0.3)
+    return _save(fig, path)
