@@ -223,3 +223,12 @@ def test_pareto_front_trades_frequency_for_amplification(capsys, tmp_path):
     assert json.loads(capsys.readouterr().out)["front"] and (tmp_path / "pareto.png").exists()
     with pytest.raises(ConfigError, match="points"):
         pareto(points=1)
+
+
+def test_optimizer_says_when_no_design_meets_the_constraints():
+    from cellpuncture.design.optimize import DesignLimits
+
+    with pytest.raises(ConfigError, match="no design"):
+        optimize(model="3", seed=0, limits=DesignLimits(min_frequency=1e5), maxiter=20)
+    with pytest.raises(ConfigError, match="model"):
+        optimize(model="fem")
