@@ -133,12 +133,9 @@ def parse_tables(data: dict, *, source: str) -> dict[str, dict[str, float | int]
 
 def load_toml(path: Path) -> dict:
     """Read a TOML file, turning read and syntax errors into one-line :class:`ConfigError`."""
-    try:
-        text = path.read_text(encoding="utf-8")
-    except OSError as exc:
-        raise ConfigError(f"{path}: cannot read ({exc.strerror})") from None
-    except UnicodeDecodeError:
-        raise ConfigError(f"{path}: not a UTF-8 text file") from None
+    from .files import read_text
+
+    text = read_text(path)
     try:
         return tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:

@@ -8,14 +8,13 @@ modified.
 
 from __future__ import annotations
 
-import csv
-import math
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from ..core.errors import ConfigError
+from ..core.files import read_csv_columns
 
 MIN_SAMPLES = 200
 """Fewest samples an identification record may have."""
@@ -126,31 +125,7 @@ def load_data(path: str | Path) -> IdentificationData:
     p = Path(path)
     if p.suffix.lower() in (".h5", ".hdf5"):
         return _load_h5(p)
-    try:
-        text = p.read_text(encoding="utf-8")
-    except OSError as exc:
-        raise ConfigError(f"{p}: cannot read ({exc.strerror})") from None
-    except UnicodeDecodeError:
-        raise ConfigError(f"{p}: not a UTF-8 text file") from None
-    rows = list(csv.reader(line for line in text.splitlines() if line.strip()))
-    if not rows:
-        raise ConfigError(f"{p}: empty file (expected a header 't,u_v,x_um')")
-    header = [h.strip() for h in rows[0]]
-    for col in ("t", "u_v", "x_um"):
-        if col not in header:
-            raise ConfigError(f"{p}: missing column {col!r} (header is {','.join(header)!r}; "
-                              "expected 't,u_v,x_um')")
-    idx = [header.index(c) for c in ("t", "u_v", "x_um")]
-    data = rows[1:]
-    arr = np.empty((len(data), 3))
-    for n, row in enumerate(data, start=2):
-        try:
-            arr[n - 2] = [float(row[i]) for i in idx]
-        except (ValueError, IndexError):
-            raise ConfigError(f"{p}: line {n}: not a number in columns t, u_v, x_um: "
-                              f"{','.join(row)!r}") from None
-        if not all(math.isfinite(v) for v in arr[n - 2]):
-            raise ConfigError(f"{p}: line {n}: NaN or infinite value: {','.join(row)!r}")
+    arr = read_csv_columns(p, ("t", "u_v", "x_um"))
     return validate(arr[:, 0], arr[:, 1], arr[:, 2] * 1e-6, str(p))
 
 

@@ -7,7 +7,6 @@ amplitude and frequency), ``ramp-hold``, and user CSV files ``t,x_um``.
 from __future__ import annotations
 
 import abc
-import csv
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -16,6 +15,7 @@ import numpy as np
 from scipy.interpolate import CubicSpline
 
 from ..core.errors import ConfigError
+from ..core.files import read_csv_columns
 
 UM = 1e-6
 
@@ -211,34 +211,8 @@ def load_csv(path: str | Path, *, stroke_m: float) -> CsvReference:
         NaN, fewer than 3 rows, non-increasing time or a position beyond the stroke.
     """
     p = Path(path)
-    try:
-        text = p.read_text(encoding="utf-8")
-    except OSError as exc:
-        raise ConfigError(f"{p}: cannot read ({exc.strerror})") from None
-    except UnicodeDecodeError:
-        raise ConfigError(f"{p}: not a UTF-8 text file") from None
-    rows = list(csv.reader(line for line in text.splitlines() if line.strip()))
-    if not rows:
-        raise ConfigError(f"{p}: empty file (expected a header 't,x_um' and at least 3 rows)")
-    header = [h.strip() for h in rows[0]]
-    for col in ("t", "x_um"):
-        if col not in header:
-            raise ConfigError(f"{p}: missing column {col!r} (header is {','.join(header)!r}; "
-                              "expected 't,x_um')")
-    it, ix = header.index("t"), header.index("x_um")
-    data = rows[1:]
-    if len(data) < 3:
-        raise ConfigError(f"{p}: {len(data)} data rows; at least 3 are needed")
-    t = np.empty(len(data))
-    x = np.empty(len(data))
-    for n, row in enumerate(data, start=2):
-        try:
-            t[n - 2] = float(row[it])
-            x[n - 2] = float(row[ix])
-        except (ValueError, IndexError):
-            raise ConfigError(f"{p}: line {n}: not a number in columns t, x_um: {','.join(row)!r}") from None
-        if not (math.isfinite(t[n - 2]) and math.isfinite(x[n - 2])):
-            raise ConfigError(f"{p}: line {n}: NaN or infinite value: {','.join(row)!r}")
+    arr = read_csv_columns(p, ("t", "x_um"), min_rows=3)
+    t, x = arr[:, 0], arr[:, 1]
     bad = np.nonzero(np.diff(t) <= 0)[0]
     if bad.size:
         k = int(bad[0]) + 3
