@@ -18,6 +18,7 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 
 from .errors import ConfigError
+from .files import read_text
 
 
 @dataclass(frozen=True)
@@ -133,8 +134,6 @@ def parse_tables(data: dict, *, source: str) -> dict[str, dict[str, float | int]
 
 def load_toml(path: Path) -> dict:
     """Read a TOML file, turning read and syntax errors into one-line :class:`ConfigError`."""
-    from .files import read_text
-
     text = read_text(path)
     try:
         return tomllib.loads(text)
