@@ -12,6 +12,8 @@ import numpy as np  # noqa: E402
 from matplotlib.tri import Triangulation  # noqa: E402
 from scipy.spatial import cKDTree  # noqa: E402
 
+from .plots import save_figure  # noqa: E402
+
 
 def _nodal(res, field: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Vertex values (x, y) of a P2 vector field on the FEM's mesh."""
@@ -40,15 +42,6 @@ def _draw(ax, res, field: np.ndarray, frame, frame_d: np.ndarray | None, scale: 
     ax.set_ylabel("y [mm]")
 
 
-def _save(fig, path: Path) -> Path:
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
-
-
 def plot_deformed(res, frame, frame_d: np.ndarray, path: Path) -> Path:
     """The static deformation (exaggerated), colour = |u|; the frame's deformed centrelines in white."""
     fig, ax = plt.subplots(figsize=(7, 5))
@@ -56,7 +49,7 @@ def plot_deformed(res, frame, frame_d: np.ndarray, path: Path) -> Path:
     scale = 0.05 * max(np.ptp(res.mesh.p[0]), np.ptp(res.mesh.p[1])) / umax
     _draw(ax, res, res.displacement, frame, frame_d, scale)
     ax.set_title(f"PBDAM, 5 um each side: amplification {res.amplification:.2f} (shape x{scale:.0f})")
-    return _save(fig, path)
+    return save_figure(fig, path, dpi=110)
 
 
 def plot_modes(res, frame, frame_f: np.ndarray, frame_shapes: np.ndarray, path: Path) -> Path:
@@ -72,7 +65,7 @@ def plot_modes(res, frame, frame_f: np.ndarray, frame_shapes: np.ndarray, path: 
         _draw(ax, res, shape, frame, fd, scale)
         ff = f", frame {frame_f[i]:.0f} Hz" if i < len(frame_f) else ""
         ax.set_title(f"mode {i + 1}: FEM {res.frequencies[i]:.0f} Hz{ff}", fontsize=9)
-    return _save(fig, path)
+    return save_figure(fig, path, dpi=110)
 
 
 def plot_pareto(front: list[dict], model: str, path: Path) -> Path:
@@ -86,4 +79,4 @@ def plot_pareto(front: list[dict], model: str, path: Path) -> Path:
     ax.set_ylabel("natural frequency [Hz]")
     ax.legend(loc="best")
     ax.grid(True, alpha=0.3)
-    return _save(fig, path)
+    return save_figure(fig, path, dpi=110)

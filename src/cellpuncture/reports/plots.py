@@ -12,6 +12,16 @@ import matplotlib.pyplot as plt  # noqa: E402
 from ..core.results import Run  # noqa: E402
 
 
+def save_figure(fig, path: str | Path, *, dpi: int = 100) -> Path:
+    """Lay the figure out, write it as PNG (creating the folder) and close it; return the path."""
+    p = Path(path)
+    fig.tight_layout()
+    p.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(p, dpi=dpi)
+    plt.close(fig)
+    return p
+
+
 def plot_tracking(run: Run, path: str | Path, *, title: str = "") -> Path:
     """Save a three-panel PNG: reference and output [um], error [um], voltage [V]."""
     t = run.t
@@ -27,12 +37,7 @@ def plot_tracking(run: Run, path: str | Path, *, title: str = "") -> Path:
     ax[2].set_xlabel("t [s]")
     if title:
         ax[0].set_title(title)
-    fig.tight_layout()
-    p = Path(path)
-    p.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(p, dpi=110)
-    plt.close(fig)
-    return p
+    return save_figure(fig, path, dpi=110)
 
 
 def plot_tde_table(runs: list, spec, conditions: str, out: Path) -> list[Path]:
@@ -60,12 +65,7 @@ def plot_tde_table(runs: list, spec, conditions: str, out: Path) -> list[Path]:
         ax[2, 0].set_ylabel("u [V]")
         ax[2, 0].legend(loc="best", fontsize=7)
         fig.suptitle(f"Table {spec.table} ({conditions}, {plant}, derivatives: {dv})")
-        fig.tight_layout()
-        out.mkdir(parents=True, exist_ok=True)
-        p = out / f"table-{spec.table}-{plant}-{dv}.png"
-        fig.savefig(p, dpi=100)
-        plt.close(fig)
-        paths.append(p)
+        paths.append(save_figure(fig, out / f"table-{spec.table}-{plant}-{dv}.png"))
     return paths
 
 
@@ -83,11 +83,7 @@ def plot_red(t, truth, est, path: Path, *, title: str = "") -> Path:
     ax[2, 1].set_xlabel("t [s]")
     if title:
         fig.suptitle(title)
-    fig.tight_layout()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path)
 
 
 def plot_bode(lin, path: Path, *, title: str = "") -> Path:
@@ -112,18 +108,13 @@ def plot_bode(lin, path: Path, *, title: str = "") -> Path:
     ax[2].set_xlabel("f [Hz]")
     if title:
         ax[0].set_title(title)
-    fig.tight_layout()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path)
 
 
 def plot_hysteresis_fit(data, x_model, history, out: Path, *, prefix: str = "") -> list[Path]:
     """Figs 3.2-3.4: swarm convergence, model against data (time and voltage-displacement), error."""
     import numpy as np
 
-    out.mkdir(parents=True, exist_ok=True)
     paths = []
     fig, ax = plt.subplots(figsize=(6, 4))
     ax.plot(np.arange(history.size), history * 1e6, "o-", ms=3)
@@ -131,10 +122,7 @@ def plot_hysteresis_fit(data, x_model, history, out: Path, *, prefix: str = "") 
     ax.set_ylabel("best RMSE [um]")
     ax.set_yscale("log")
     ax.set_title("particle swarm convergence (Fig. 3.2)")
-    fig.tight_layout()
-    paths.append(out / f"{prefix}pso-convergence.png")
-    fig.savefig(paths[-1], dpi=100)
-    plt.close(fig)
+    paths.append(save_figure(fig, out / f"{prefix}pso-convergence.png"))
     fig, ax = plt.subplots(1, 2, figsize=(11, 4))
     ax[0].plot(data.t, data.x * 1e6, lw=0.8, label="measured")
     ax[0].plot(data.t, x_model * 1e6, "--", lw=0.8, label="model")
@@ -146,19 +134,13 @@ def plot_hysteresis_fit(data, x_model, history, out: Path, *, prefix: str = "") 
     ax[1].set_xlabel("u [V]")
     ax[1].set_ylabel("x [um]")
     fig.suptitle("model against data (Fig. 3.3)")
-    fig.tight_layout()
-    paths.append(out / f"{prefix}hysteresis-fit.png")
-    fig.savefig(paths[-1], dpi=100)
-    plt.close(fig)
+    paths.append(save_figure(fig, out / f"{prefix}hysteresis-fit.png"))
     fig, ax = plt.subplots(figsize=(8, 3.5))
     ax.plot(data.t, (data.x - x_model) * 1e6, lw=0.6)
     ax.set_xlabel("t [s]")
     ax.set_ylabel("error [um]")
     ax.set_title("model error (Fig. 3.4)")
-    fig.tight_layout()
-    paths.append(out / f"{prefix}hysteresis-error.png")
-    fig.savefig(paths[-1], dpi=100)
-    plt.close(fig)
+    paths.append(save_figure(fig, out / f"{prefix}hysteresis-error.png"))
     return paths
 
 
@@ -179,11 +161,7 @@ def plot_force_tracking(runs, path: Path) -> Path:
         ax[1, j].set_ylabel("u [V]")
         ax[1, j].set_xlabel("t [s]")
         ax[0, j].legend(loc="best", fontsize=7)
-    fig.tight_layout()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path)
 
 
 def plot_puncture(result, path: Path, *, title: str = "") -> Path:
@@ -209,8 +187,4 @@ def plot_puncture(result, path: Path, *, title: str = "") -> Path:
     ax[3].set_xlabel("t [s]")
     if title:
         ax[0].set_title(title)
-    fig.tight_layout()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
-    return path
+    return save_figure(fig, path)
