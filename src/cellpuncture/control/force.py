@@ -125,28 +125,22 @@ def _force_derivative(p, s, fe, dt, i, tau):
     return d
 
 
-@nb.njit(cache=True, nogil=True, error_model="numpy")
-def tde_pid_force_kernel(p, s, y, fe, tr, fd, fd_dot, dt, sig):
-    """TDE-PID force tracking (7.12); own state: int(df), fe_prev, dfe, integrate flag, bias."""
+@nb.njit(cache=True, nogil=True, error_model="numpy", inline="always")
+def _force_common(p, s, y, fe, tr, fd, fd_dot, dt):
+    """What both force laws compute first: the state estimate, the force error, its rate, the new integral."""
     s[S_FEXT] = fe
     xh, vh, ah = tde_state(p, s, y, tr, dt)
-    m, b, k = p[0], p[1], p[2]
-    zeta = p[2] * p[3]
-    ki = p[P_OWN]
-    tau = p[P_OWN + 2]
-    kp = p[P_OWN + 6]
-    kd = p[P_OWN + 7]
-    kenv = p[P_OWN + 8]
     q = S_OWN
-    dfe = _force_derivative(p, s, fe, dt, q + 1, tau)
+    dfe = _force_derivative(p, s, fe, dt, q + 1, p[P_OWN + 2])
     df = fd - fe
-    ddf = fd_dot - dfe
-    up = u_paired(p, s)
-    ehat = tde_push(p, s, up - (m * ah + b * vh + k * xh + fe) / zeta)
     i_new = s[q] + df * dt if s[q + 3] == 1.0 else s[q]
-    a_f = (kd * ddf + kp * df + ki * i_new) / kenv if s[q + 3] == 1.0 else 0.0  # paused: brake
-    u_aux = (m * a_f + b * vh + k * xh + fe) / zeta
-    u = ehat + u_aux
+    return xh, vh, ah, dfe, df, fd_dot - dfe, i_new
+
+
+@nb.njit(cache=True, nogil=True, error_model="numpy", inline="always")
+def _force_finish(p, s, sig, u, df, i_new, ehat, u_aux, dfe, xh, ah):
+    """Anti-windup (keep the integral unless saturated the same way), clamp, record, signals; return u."""
+    q = S_OWN
     if not ((u > p[8] and df > 0.0) or (u < p[7] and df < 0.0)):
         s[q] = i_new
     u = clamp(u, p[7], p[8])
@@ -162,32 +156,25 @@ def tde_pid_force_kernel(p, s, y, fe, tr, fd, fd_dot, dt, sig):
 
 
 @nb.njit(cache=True, nogil=True, error_model="numpy")
+def tde_pid_force_kernel(p, s, y, fe, tr, fd, fd_dot, dt, sig):
+    """TDE-PID force tracking (7.12); own state: int(df), fe_prev, dfe, integrate flag, bias."""
+    xh, vh, ah, dfe, df, ddf, i_new = _force_common(p, s, y, fe, tr, fd, fd_dot, dt)
+    m, b, k = p[0], p[1], p[2]
+    zeta = p[2] * p[3]
+    ki, kp, kd, kenv = p[P_OWN], p[P_OWN + 6], p[P_OWN + 7], p[P_OWN + 8]
+    up = u_paired(p, s)
+    ehat = tde_push(p, s, up - (m * ah + b * vh + k * xh + fe) / zeta)
+    a_f = (kd * ddf + kp * df + ki * i_new) / kenv if s[S_OWN + 3] == 1.0 else 0.0  # paused: brake
+    u_aux = (m * a_f + b * vh + k * xh + fe) / zeta
+    return _force_finish(p, s, sig, ehat + u_aux, df, i_new, ehat, u_aux, dfe, xh, ah)
+
+
+@nb.njit(cache=True, nogil=True, error_model="numpy")
 def pid_force_kernel(p, s, y, fe, tr, fd, fd_dot, dt, sig):
     """PID on the force error (7.24) from the bias ``s[q+4]``; own state as TDE-PID's plus the bias."""
-    s[S_FEXT] = fe
-    xh, vh, ah = tde_state(p, s, y, tr, dt)  # only for the signals
-    kp = p[P_OWN + 3]
-    ki = p[P_OWN + 4]
-    kd = p[P_OWN + 5]
-    tau = p[P_OWN + 2]
-    q = S_OWN
-    dfe = _force_derivative(p, s, fe, dt, q + 1, tau)
-    df = fd - fe
-    ddf = fd_dot - dfe
-    i_new = s[q] + df * dt if s[q + 3] == 1.0 else s[q]
-    u = s[q + 4] + kp * df + ki * i_new + kd * ddf
-    if not ((u > p[8] and df > 0.0) or (u < p[7] and df < 0.0)):
-        s[q] = i_new
-    u = clamp(u, p[7], p[8])
-    record_output(s, u)
-    sig[0] = df
-    sig[1] = 0.0
-    sig[2] = u
-    sig[3] = s[q]
-    sig[4] = dfe
-    sig[5] = xh
-    sig[6] = ah
-    return u
+    xh, vh, ah, dfe, df, ddf, i_new = _force_common(p, s, y, fe, tr, fd, fd_dot, dt)  # xh, ah: signals only
+    u = s[S_OWN + 4] + p[P_OWN + 3] * df + p[P_OWN + 4] * i_new + p[P_OWN + 5] * ddf
+    return _force_finish(p, s, sig, u, df, i_new, 0.0, u, dfe, xh, ah)
 
 
 @nb.njit(cache=True, nogil=True, error_model="numpy", inline="always")
