@@ -261,3 +261,14 @@ def test_campaign_on_a_local_dask_cluster_gives_the_same_results():
     with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cluster:
         remote = run_campaign(spec, scheduler=cluster.scheduler_address)["summary"]
     assert remote == local
+
+
+def test_force_tracking_reports_the_effort_ratios_by_each_measure(tracking):
+    for ref in ("sine", "triangle"):
+        q = tracking[f"{ref}_ratios"]
+        rows = {r["controller"]: r for r in tracking["rows"] if r["reference"] == ref}
+        assert q["effort_amplitude"] == pytest.approx(rows["tde-pid-force"]["u_amplitude_v"]
+                                                      / rows["pid-force"]["u_amplitude_v"])
+        # the physics sets the voltage: both laws within 10 % of each other on every measure
+        assert 0.9 < q["effort_rate"] < 1.1 and 0.9 < q["effort_amplitude"] < 1.1
+        assert 20 < rows["pid-force"]["u_amplitude_v"] < 30  # V, for a 60 mN swing through ~2.3 mN/V

@@ -489,15 +489,18 @@ def reproduce_force_tracking_cmd(
         _print_json(res)
         return
     t = Table(title=f"force tracking ({res['conditions']})")
-    for col in ("reference", "controller", "RMSE [mN]", "max error [mN]", "effort RMS du/dt [V/s]"):
+    for col in ("reference", "controller", "RMSE [mN]", "max error [mN]", "effort RMS du/dt [V/s]",
+                "u amplitude [V]"):
         t.add_column(escape(col), justify="right" if "[" in col else "left")
     for r in res["rows"]:
         t.add_row(r["reference"], r["controller"], f"{r['rmse_mN']:.3g}", f"{r['max_error_mN']:.3g}",
-                  f"{r['effort_rms_v_per_s']:.4g}")
+                  f"{r['effort_rms_v_per_s']:.4g}", f"{r['u_amplitude_v']:.4g}")
     console.print(t)
+    console.print(escape("note: " + res["note"]))
     for ref in ("sine", "triangle"):
-        console.print(f"{ref}: TDE-PID better RMSE: {'yes' if res[ref + '_tde_pid_better_rmse'] else 'NO'}; "
-                      f"less effort: {'yes' if res[ref + '_tde_pid_less_effort'] else 'NO'}")
+        q = res[ref + "_ratios"]
+        console.print(f"{ref}, TDE-PID / PID: RMSE {q['rmse']:.2f}, effort {q['effort_rate']:.3f} (rate), "
+                      f"{q['effort_amplitude']:.3f} (amplitude)")
     for p in res.get("figures", []):
         console.print(f"figure: {p}")
 

@@ -7,7 +7,9 @@ tracks the desired force.  References (ours; the book's reconstructed
 50 +/- 30 mN and a 1 Hz triangle 20-80 mN, each reached by a 0.2 s ramp from
 the contact force, 2.2 s in all.  Reported: force RMSE and maximum error
 after the ramp, and the control effort as the RMS of the voltage's rate of
-change [V/s] and the RMS voltage change per step.
+change [V/s] (the amplifier's current into the piezo's capacitance), the RMS
+voltage change per step, and the book's own measure, the amplitude of the
+control law [V].
 """
 
 from __future__ import annotations
@@ -24,6 +26,10 @@ RAMP_S = 0.2
 TRACK_S = 2.0
 BLOCK = EmbryoParams("block", 2.5e3, 0.3, 10.0, surface_m=10e-6)
 LAWS = ("tde-pid-force", "pid-force")
+EFFORT_NOTE = ("Both laws must apply the voltage that makes the force: the efforts differ by under 1 % on the "
+               "sine and 1-5 % on the triangle by every measure (rate, step, amplitude), TDE-PID's slightly "
+               "higher where it follows the triangle's corners more closely. The book's smaller control-law "
+               "amplitude for TDE-PID (Fig. 7.4) is not reproduced; TDE-PID's gain is its accuracy.")
 
 
 def profile(name: str, dt: float, f0: float) -> np.ndarray:
@@ -59,14 +65,19 @@ def reproduce(*, conditions: str = "sim", seed: int = 0, out: str | Path | None 
             rows.append({"reference": ref, "controller": law, "rmse_mN": float(np.sqrt(np.mean(e ** 2))) * 1e3,
                          "max_error_mN": float(np.max(np.abs(e))) * 1e3,
                          "effort_rms_v_per_s": float(np.sqrt(np.mean((du / run.dt) ** 2))),
-                         "u_rms_step_v": float(np.sqrt(np.mean(du ** 2))), "outcome": r.outcome,
+                         "u_rms_step_v": float(np.sqrt(np.mean(du ** 2))),
+                         "u_amplitude_v": float(np.ptp(run["u"][keep]) / 2), "outcome": r.outcome,
                          "samples": int(keep.sum())})
             runs.append((ref, law, run, keep))
-    res = {"test": "force-tracking", "conditions": conditions, "object": BLOCK.to_dict(), "rows": rows}
+    res = {"test": "force-tracking", "conditions": conditions, "object": BLOCK.to_dict(), "rows": rows,
+           "note": EFFORT_NOTE}
     for ref in ("sine", "triangle"):
         a, b = (next(r for r in rows if r["reference"] == ref and r["controller"] == c) for c in LAWS)
         res[f"{ref}_tde_pid_better_rmse"] = a["rmse_mN"] < b["rmse_mN"]
         res[f"{ref}_tde_pid_less_effort"] = a["effort_rms_v_per_s"] < b["effort_rms_v_per_s"]
+        res[f"{ref}_ratios"] = {"rmse": a["rmse_mN"] / b["rmse_mN"],
+                                "effort_rate": a["effort_rms_v_per_s"] / b["effort_rms_v_per_s"],
+                                "effort_amplitude": a["u_amplitude_v"] / b["u_amplitude_v"]}
     if out is not None:
         from ..reports.plots import plot_force_tracking
         res["figures"] = [str(plot_force_tracking(runs, Path(out) / "force-tracking.png"))]
