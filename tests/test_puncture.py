@@ -271,4 +271,4 @@ def test_force_tracking_reports_the_effort_ratios_by_each_measure(tracking):
                                                       / rows["pid-force"]["u_amplitude_v"])
         # the physics sets the voltage: both laws within 10 % of each other on every measure
         assert 0.9 < q["effort_rate"] < 1.1 and 0.9 < q["effort_amplitude"] < 1.1
-        assert 20 < rows["pid-force"]["u_amplitude_v"] < 30  # V, for a 60 mN swing through ~2.3 mN/V
+        assert 20 < rows["pid-force"]["u_amplitude_v"] < 30  # V: a +/-30 mN swing needs about +/-25 V here
