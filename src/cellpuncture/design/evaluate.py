@@ -16,7 +16,7 @@ factor is the resin's allowable stress over it.
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -96,8 +96,3 @@ def evaluate(g: pb.PBDAMGeometry, model: str = "3", *, design_input: float = DES
         amp, k_in, stress, freqs = res.amplification, res.input_stiffness, res.max_stress, tuple(res.frequencies)
     return DesignReport(model, float(amp), float(k_in), tuple(float(f) for f in freqs), float(stress),
                         float(g.yield_strength / stress), design_input)
-
-
-def report_dict(r: DesignReport) -> dict:
-    """The report as a plain dict in SI (for records)."""
-    return asdict(r)

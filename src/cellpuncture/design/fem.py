@@ -88,7 +88,7 @@ def mesh_pbdam(g: PBDAMGeometry, refine: int = 1) -> tuple[np.ndarray, np.ndarra
         parts.append(_tensor(sx * xs, ys, lambda u, v: (u, v)))
     # platforms
     for sy in (1, -1):
-        spans = [(sy * y - ht, sy * y + ht) if sy > 0 else (sy * y - ht, sy * y + ht) for y in lay.y_platform]
+        spans = [(sy * y - ht, sy * y + ht) for y in lay.y_platform]
         yp = sorted({sy * lay.platform_y0, sy * lay.platform_y1, *(v for sp in spans for v in sp)})
         ys_p = _axis(yp, _intervals_with(yp, spans), nt, h)
         xs = _axis([-g.platform_width / 2, g.platform_width / 2], set(), 0, h)

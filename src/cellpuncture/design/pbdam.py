@@ -295,13 +295,6 @@ def hinge_stress(g: PBDAMGeometry, dx: float, k_perp: float, *, lever: float | N
     return abs(n) / (g.w * g.t) + 6 * abs(m) / (g.w * g.t ** 2)
 
 
-def block_height(g: PBDAMGeometry) -> float:
-    """Full height of an input block along y [m] (from :mod:`cellpuncture.design.layout`)."""
-    from .layout import layout
-
-    return layout(g).block_half_height * 2
-
-
 def lagrange_mass(g: PBDAMGeometry, amplification: float) -> float:
     """Equivalent mass ``M`` of the working mode in the coordinate ``q = 2 dx`` [kg] ((2.33)-(2.37), ours).
 
