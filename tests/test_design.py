@@ -205,9 +205,9 @@ def test_the_frame_has_the_book_s_sixteen_hinges_two_beams_each():
 
 @pytest.mark.slow
 def test_default_optimizer_run_meets_every_constraint_in_both_models():
-    res = optimize(seed=0)  # the frame drives it; model 3 checks it
+    res = optimize(seed=0, check_fem=True)  # the frame drives it; model 3 and the FEM check it
     assert res.model == "frame" and res.constraints_satisfied and _feasible(res)
-    assert res.check["constraints_satisfied"]
+    assert res.check["constraints_satisfied"] and res.fem_check["constraints_satisfied"]
 
 
 def test_pareto_front_trades_frequency_for_amplification(capsys, tmp_path):

@@ -58,13 +58,14 @@ def optimize_cmd(
     model: str = typer.Option("frame", "--model", help="frame (default) or 3 (the book's model 3, faster)."),
     geometry: Optional[str] = typer.Option(None, "--geometry", help=_GEOMETRY_HELP + " (a, b, c, t are searched)"),
     out: Optional[str] = typer.Option(None, "--out", help="Directory: optimum.toml, optimize.json, figures."),
+    check_fem: bool = typer.Option(False, "--check-fem", help="Also check the optimum with the FEM (~1 s)."),
     as_json: bool = typer.Option(False, "--json", help="Print one JSON object."),
 ) -> None:
     """Maximise the natural frequency over (a, b, c, t) in Table 2.2's ranges under Table 2.1's constraints."""
     from .design.geometry_file import geometry_to_toml, load_geometry
     from .design.optimize import optimize
 
-    res = optimize(load_geometry(geometry), model=model, seed=seed)
+    res = optimize(load_geometry(geometry), model=model, seed=seed, check_fem=check_fem)
     out_json = res.to_json()
     if out:
         from .reproduce.table_2 import design_figures
@@ -89,12 +90,18 @@ def optimize_cmd(
     t.add_row(f"check: model {ck['model']}", "", "", "", "", f"{ck['amplification']:.2f}",
               f"{ck['input_stiffness_n_per_m']:.3g}", f"{ck['natural_frequencies_hz'][0]:.1f}",
               f"{ck['safety_factor']:.1f}")
+    if res.fem_check:
+        fc = res.fem_check
+        t.add_row("check: FEM", "", "", "", "", f"{fc['amplification']:.2f}", f"{fc['input_stiffness_n_per_m']:.3g}",
+                  f"{fc['natural_frequencies_hz'][0]:.1f}", f"{fc['safety_factor']:.1f}")
     b = out_json["book"]
     t.add_row("book", f"{b['a_mm']}", f"{b['b_mm']}", f"{b['c_mm']}", f"{b['t_mm']}", "", "",
               f"{b['natural_frequency_hz']}", "")
     console.print(t)
     console.print(f"constraints satisfied: {res.constraints_satisfied} (active: {', '.join(res.active) or 'none'}); "
-                  f"check model satisfies them: {ck['constraints_satisfied']}; {res.evaluations} evaluations "
+                  f"check model satisfies them: {ck['constraints_satisfied']}"
+                  + (f"; the FEM: {res.fem_check['constraints_satisfied']}" if res.fem_check else "")
+                  + f"; {res.evaluations} evaluations "
                   f"in {res.wall_s:.1f} s")
     console.print(escape(res.explanation))
     if out:

@@ -77,6 +77,7 @@ class OptimizationResult:
     seed: int
     active: list[str]
     check: dict
+    fem_check: dict | None
     explanation: str
 
     def to_json(self) -> dict:
@@ -96,6 +97,7 @@ class OptimizationResult:
             "wall_s": self.wall_s,
             "seed": self.seed,
             "check": self.check,
+            "fem_check": self.fem_check,
             "book": {**{k + "_mm": v for k, v in BOOK_OPTIMUM_MM.items()}, "natural_frequency_hz": BOOK_FREQUENCY_HZ},
             "explanation": self.explanation,
         }
@@ -118,7 +120,7 @@ OPTIMIZER_MODELS = {"3": _metrics, "frame": _metrics_frame}
 
 def optimize(base: pb.PBDAMGeometry | None = None, *, model: str = "frame", seed: int = 0,
              limits: DesignLimits | None = None, maxiter: int | None = None,
-             popsize: int | None = None) -> OptimizationResult:
+             popsize: int | None = None, check_fem: bool = False) -> OptimizationResult:
     """Run the constrained differential evolution (see the module docstring).
 
     Raises
@@ -169,15 +171,17 @@ def optimize(base: pb.PBDAMGeometry | None = None, *, model: str = "frame", seed
     scale = np.array([lim.min_amplification, lim.min_safety_factor, lim.pea_stiffness, lim.min_frequency])
     active = [n for n, mg, sc in zip(names, marg, scale) if mg <= 0.01 * sc]
     g = replace(base, a=x[0] * 1e-3, b=x[1] * 1e-3, c=x[2] * 1e-3, t=x[3] * 1e-3)
-    other = "frame" if model == "3" else "3"
-    chk = evaluate(g, other, design_input=dx)
-    check = {"model": other, "amplification": chk.amplification, "input_stiffness_n_per_m": chk.input_stiffness,
-             "natural_frequencies_hz": list(chk.natural_frequencies), "safety_factor": chk.safety_factor,
-             "constraints_satisfied": bool(np.all(margins(np.array([chk.amplification, chk.input_stiffness,
-                                                                    chk.natural_frequencies[0],
-                                                                    chk.safety_factor])) >= 0))}
+    def check(name: str) -> dict:
+        r = evaluate(g, name, design_input=dx)
+        mr = np.array([r.amplification, r.input_stiffness, r.natural_frequencies[0], r.safety_factor])
+        return {"model": name, "amplification": r.amplification, "input_stiffness_n_per_m": r.input_stiffness,
+                "natural_frequencies_hz": list(r.natural_frequencies), "safety_factor": r.safety_factor,
+                "constraints_satisfied": bool(np.all(margins(mr) >= 0))}
+
+    fem = check("fem") if check_fem else None
     return OptimizationResult(g, model, float(m[0]), float(m[1]), float(m[2]), float(m[3]), ok, int(res.nfev),
-                              len(cache), wall, seed, active, check, _explain(x, float(m[2]), active, base, model))
+                              len(cache), wall, seed, active, check("frame" if model == "3" else "3"), fem,
+                              _explain(x, float(m[2]), active, base, model))
 
 
 def _explain(x: np.ndarray, fn: float, active: list[str], base: pb.PBDAMGeometry, model: str) -> str:
