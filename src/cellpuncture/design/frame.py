@@ -98,8 +98,8 @@ class Frame:
             T[:, k + 2, k + 2] = 1.0
         return L, T
 
-    def _local(self, L):
-        E, A, I, rho = self.E, self.A, self.I, self.rho
+    def _local_stiffness(self, L):
+        E, A, I = self.E, self.A, self.I
         k = np.zeros((len(L), 6, 6))
         ea, ei = E * A / L, E * I
         k[:, 0, 0] = k[:, 3, 3] = ea
@@ -113,30 +113,34 @@ class Frame:
         for a, ia in enumerate(idx):
             for bb, ib in enumerate(idx):
                 k[:, ia, ib] = b[a, bb] * ei * L ** ((a % 2) + (bb % 2)) / L ** 3
+        return k
+
+    def _local_mass(self, L):
+        idx = [1, 2, 4, 5]
         m = np.zeros((len(L), 6, 6))
-        mt = rho * A * L
+        mt = self.rho * self.A * L
         m[:, 0, 0] = m[:, 3, 3] = mt / 3
         m[:, 0, 3] = m[:, 3, 0] = mt / 6
         mb = np.array([[156, 22, 54, -13], [22, 4, 13, -3], [54, 13, 156, -22], [-13, -3, -22, 4]], float)
         for a, ia in enumerate(idx):
             for bb, ib in enumerate(idx):
                 m[:, ia, ib] = mt / 420 * mb[a, bb] * L ** ((a % 2) + (bb % 2))
-        return k, m
+        return m
 
-    def _element_matrices(self):
+    def _element_matrices(self, mass: bool = True):
         L, T = self._transforms()
-        kl, ml = self._local(L)
-        kg = np.einsum("eji,ejk,ekl->eil", T, kl, T)
-        mg = np.einsum("eji,ejk,ekl->eil", T, ml, T)
+        Tt = np.swapaxes(T, 1, 2)
+        kg = Tt @ self._local_stiffness(L) @ T
+        mg = Tt @ self._local_mass(L) @ T if mass else None
         dofs = np.concatenate([3 * self.elements[:, [0]] + np.arange(3), 3 * self.elements[:, [1]] + np.arange(3)],
                               axis=1)
         rows = np.repeat(dofs[:, :, None], 6, axis=2).ravel()
         cols = np.repeat(dofs[:, None, :], 6, axis=1).ravel()
-        return rows, cols, kg.ravel(), mg.ravel()
+        return rows, cols, kg.ravel(), None if mg is None else mg.ravel()
 
     def stiffness(self) -> sparse.csc_matrix:
         """Global stiffness matrix (sparse, before supports)."""
-        rows, cols, kv, _ = self._element_matrices()
+        rows, cols, kv, _ = self._element_matrices(mass=False)
         return sparse.csc_matrix((kv, (rows, cols)), shape=(self.ndof, self.ndof))
 
     def matrices(self) -> tuple[np.ndarray, np.ndarray]:
@@ -201,7 +205,7 @@ class Frame:
     def stresses(self, d: np.ndarray) -> np.ndarray:
         """Largest |normal stress| in each element (axial plus bending at the ends) [Pa]."""
         L, T = self._transforms()
-        kl, _ = self._local(L)
+        kl = self._local_stiffness(L)
         dofs = np.concatenate([3 * self.elements[:, [0]] + np.arange(3), 3 * self.elements[:, [1]] + np.arange(3)],
                               axis=1)
         de = np.einsum("eij,ej->ei", T, d[dofs])
