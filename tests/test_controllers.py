@@ -78,3 +78,44 @@ def test_voltage_never_leaves_the_amplifier_range(light):
     for name in available_controllers():
         run = simulate(make_controller(name, light), ref, light)
         assert run["u"].min() >= 0.0 and run["u"].max() <= 120.0
+
+
+def _pismc_textbook(p, s, y, xd, vd, ad, dt, bias):
+    """PISMC (4.10)-(4.16) step written as the book writes it (the kernel evaluates it rearranged)."""
+    from cellpuncture.control.base import N_MODEL
+
+    lam, kp, ki, kr, phi = p[N_MODEL:N_MODEL + 5]
+    kd_ = p[2] * p[3]
+    a = dt / (p[9] + dt)
+    v = s[2] + a * ((y - s[1]) / dt - s[2])
+    e, de = xd - y, vd - v
+    sl = de + lam * e
+    tau_m = p[0] / kd_ * (ad + lam * de) + p[1] / kd_ * (vd + lam * e) + y / p[3]
+    sat = min(1.0, max(-1.0, sl / phi))
+    i_new = s[0] + sl * dt
+    u = bias + tau_m + kp * sl + ki * i_new + kr * sat
+    if (u > p[8] and sl > 0) or (u < p[7] and sl < 0):
+        u = bias + tau_m + kp * sl + ki * s[0] + kr * sat
+        i_new = s[0]
+    return min(p[8], max(p[7], u)), np.array([i_new, y, v]), (sl, tau_m)
+
+
+@pytest.mark.parametrize("filter_s", [0.0, 2e-4])
+def test_pismc_kernel_is_the_textbook_law_rearranged(light, filter_s):
+    from cellpuncture.control.pismc import make_pismc
+
+    c = make_pismc(light, replace(PISMC_DEFAULT, velocity_filter_s=filter_s))
+    rng = np.random.default_rng(4)
+    dt, saturated = 1e-4, 0
+    for _ in range(400):
+        s = np.array([rng.normal(0, 1e-5), rng.uniform(0, 100e-6), rng.normal(0, 1e-3)])
+        y, xd = rng.uniform(0, 100e-6), rng.uniform(0, 100e-6)
+        vd, ad = rng.normal(0, 1e-3), rng.normal(0, 0.1)
+        u_ref, s_ref, (sl, tau_m) = _pismc_textbook(c.params, s.copy(), y, xd, vd, ad, dt, 0.0)
+        sig = np.zeros(3)
+        u = c.step(s, y, (xd, vd, ad), dt, sig)
+        saturated += u_ref in (c.params[7], c.params[8])
+        assert u == pytest.approx(u_ref, rel=1e-9, abs=1e-9)
+        assert np.allclose(s, s_ref, rtol=1e-9, atol=1e-18)
+        assert sig[0] == pytest.approx(sl, rel=1e-9, abs=1e-12) and sig[1] == pytest.approx(tau_m, rel=1e-9)
+    assert 0 < saturated < 400  # both the linear and the anti-windup branches were exercised

@@ -23,7 +23,7 @@ import numpy as np
 
 from ..plant.catalogue import PlantConfig
 from .base import (N_MODEL, Controller, clamp, hysteresis_observer, inverse_model_voltage,
-                   model_array, velocity_estimate)
+                   model_array)
 from .feedforward import FF_STATE, ff_initial
 from .gains import PISMCGains
 
@@ -33,7 +33,22 @@ from .gains import PISMCGains
 
 @nb.njit(cache=True, nogil=True, error_model="numpy", inline="always")
 def pismc_core(p, s, i, y, xd, vd, ad, dt, bias, sig, j):
-    """PISMC plus ``bias`` [V]; state slots ``s[i:i+3]``; signals ``sig[j:j+3]`` = s, tau_m, tau_fb."""
+    """PISMC plus ``bias`` [V]; state slots ``s[i:i+3]``; signals ``sig[j:j+3]`` = s, tau_m, tau_fb.
+
+    The law is affine in the measurement ``y`` apart from the saturation, so
+    it is evaluated as ``u = U0 - Gu y + Kr sat((S0 - Gs y) / phi)``, with
+    every term that does not wait for ``y`` computed first: the loop's
+    critical path (y -> u -> plant -> y) then holds six operations instead
+    of about twenty (measured in ``benchmarks/engine.py``).  Expanded from::
+
+        v  = v_prev + a ((y - y_prev)/dt - v_prev)          (velocity_estimate)
+        s  = (vd - v) + Lambda (xd - y)
+        tau_m = Mb (ad + Lambda (vd - v)) + Cb (vd + Lambda (xd - y)) + y/d
+        u  = bias + tau_m + Kp s + Ki (S + s dt) + Kr sat(s/phi)
+
+    and, where the integral would wind up (``u`` beyond a limit with ``s``
+    pushing it further), the same without the new ``s dt`` in the integral.
+    """
     lam = p[N_MODEL]
     kp = p[N_MODEL + 1]
     ki = p[N_MODEL + 2]
@@ -43,28 +58,38 @@ def pismc_core(p, s, i, y, xd, vd, ad, dt, bias, sig, j):
     mb = p[0] / kd_
     cb = p[1] / kd_
     inv_d = 1.0 / p[3]
-    inv_phi = 1.0 / phi  # reciprocals off the critical path (they do not wait for y)
-    v = velocity_estimate(p, s, i + 1, y, dt)
-    e = xd - y
-    de = vd - v
-    sl = de + lam * e
-    tau_m = mb * (ad + lam * de) + cb * (vd + lam * e) + y * inv_d
+    inv_phi = 1.0 / phi
+    # the velocity estimate as v0 + gv y (see velocity_estimate)
+    a = dt / (p[9] + dt)
+    gv = a / dt
+    y_prev, v_prev = s[i + 1], s[i + 2]
+    v0 = (1.0 - a) * v_prev - gv * y_prev
+    s0 = vd - v0 + lam * xd  # sliding variable s = s0 - gs y
+    gs = gv + lam
+    t0 = mb * (ad + lam * (vd - v0)) + cb * (vd + lam * xd)  # tau_m = t0 - gt y
+    gt = mb * lam * gv + cb * lam - inv_d
+    kq = kp + ki * dt
+    u0 = bias + t0 + ki * s[i] + kq * s0
+    gu = gt + kq * gs
+    # --- the critical path: y arrives
+    sl = s0 - gs * y
     sat = sl * inv_phi
     if sat > 1.0:
         sat = 1.0
     elif sat < -1.0:
         sat = -1.0
-    i_new = s[i] + sl * dt
-    fb = kp * sl + ki * i_new + kr * sat
-    u = bias + tau_m + fb
+    u = u0 - gu * y + kr * sat
+    # --- off the critical path: the integral's anti-windup, the state, the signals
     if (u > p[8] and sl > 0.0) or (u < p[7] and sl < 0.0):
-        fb = kp * sl + ki * s[i] + kr * sat
-        u = bias + tau_m + fb
+        u = u - ki * dt * sl
     else:
-        s[i] = i_new
+        s[i] = s[i] + sl * dt
+    s[i + 1] = y
+    s[i + 2] = v0 + gv * y
+    tau_m = t0 - gt * y
     sig[j] = sl
     sig[j + 1] = tau_m
-    sig[j + 2] = fb
+    sig[j + 2] = u - bias - tau_m
     return clamp(u, p[7], p[8])
 
 

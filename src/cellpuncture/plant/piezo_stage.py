@@ -136,7 +136,8 @@ def bouc_wen_jump(h: float, du: float, d: float, xi1: float, xi2: float, xi3: fl
     k = xi2 + sig * xi3 * sh
     z = k * r
     if abs(z) <= 1e-3:
-        hn = h + (a - k * h) * r * (1.0 - z * (0.5 - z * (1.0 / 6.0 - z * (1.0 / 24.0))))
+        # (1 - e^-z)/z to z^3 in Estrin's form: two short chains instead of one long one
+        hn = h + (a - k * h) * r * ((1.0 - 0.5 * z) + (z * z) * (1.0 / 6.0 - z * (1.0 / 24.0)))
         if h == 0.0 or hn * h >= 0.0:
             return hn
     for _ in range(3):
@@ -194,9 +195,11 @@ def plant_step(x: float, v: float, h: float, u_last: float, u: float, f_d: float
     x, v, h : float
         State at the end of the step.
     """
-    h = bouc_wen_jump(h, u - u_last, d, xi1, xi2, xi3)
-    w = ke * (d * u - h) + f_d
-    return p00 * x + p01 * v + g0 * w, p10 * x + p11 * v + g1 * w, h
+    # x' = phi x + gamma (ke (d u - h') + f_d), arranged so that the new hysteresis h', the last
+    # value to arrive, enters with one product and one difference (the loop's critical path)
+    drive = ke * d * u + f_d
+    hn = bouc_wen_jump(h, u - u_last, d, xi1, xi2, xi3)
+    return (p00 * x + p01 * v + g0 * drive) - (g0 * ke) * hn, (p10 * x + p11 * v + g1 * drive) - (g1 * ke) * hn, hn
 
 
 def step_args(params: PiezoStageParams, dt: float) -> tuple[float, ...]:
