@@ -26,6 +26,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import connected_components
 from scipy.sparse.linalg import eigsh
 from scipy.spatial import cKDTree
 from skfem import Basis, BilinearForm, ElementTriP2, ElementVector, MeshTri, asm, condense, solve
@@ -112,18 +114,11 @@ def mesh_pbdam(g: PBDAMGeometry, refine: int = 1) -> tuple[np.ndarray, np.ndarra
     offsets = np.cumsum([0] + [p.shape[0] for p, _ in parts])
     pts = np.concatenate([p for p, _ in parts])
     tris = np.concatenate([t + o for (_, t), o in zip(parts, offsets[:-1])])
-    tree = cKDTree(pts)
-    rep = np.arange(len(pts))
-    for i, j in sorted(tree.query_pairs(1e-9)):
-        rep[j] = rep[i] if rep[i] == i else rep[rep[i]]
-    root = rep.copy()
-    while True:
-        nxt = root[root]
-        if np.array_equal(nxt, root):
-            break
-        root = nxt
-    keep, inverse = np.unique(root, return_inverse=True)
-    return pts[keep], inverse[tris]
+    pairs = cKDTree(pts).query_pairs(1e-9, output_type="ndarray")
+    graph = coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(len(pts), len(pts)))
+    _, label = connected_components(graph, directed=False)  # one label (0, 1, ...) per physical node
+    _, first = np.unique(label, return_index=True)
+    return pts[first], label[tris]
 
 
 @dataclass(frozen=True)
