@@ -51,13 +51,14 @@ class DesignReport:
         }
 
 
-def _analytic(g: pb.PBDAMGeometry, model: str, dx: float, root_compliance: bool) -> tuple[float, float, float]:
+def analytic_metrics(g: pb.PBDAMGeometry, model: str, dx: float,
+                     root_compliance: bool = True) -> tuple[float, float, float]:
     """``(A, k_in [N/m], hinge stress [Pa])`` of model 1, 2 or 3 at ``dx`` per side."""
     if model == "3":
         k_perp = pb.link_perp_stiffness(g, root_compliance=root_compliance)
-        amp, kq = pb.model3(g, root_compliance=root_compliance)
+        amp, kq = pb.quarter(g.link_kt, k_perp, g.alpha)
         return amp, pb.input_stiffness(kq), pb.hinge_stress(g, dx, k_perp)
-    k_perp = 2 * pb.hinge_kr_effective(g, root_compliance) / g.pivot_length ** 2
+    k_perp = pb.hinge_pair_perp_stiffness(g, pb.hinge_kr_effective(g, root_compliance))
     k_par = np.inf if model == "1" else g.link_kt
     amp, kq = pb.quarter(k_par, k_perp, g.alpha)
     if model == "1":
@@ -80,7 +81,7 @@ def evaluate(g: pb.PBDAMGeometry, model: str = "3", *, design_input: float = DES
     if not (0 < design_input <= 100e-6):
         raise ConfigError(f"design input = {design_input!r} m is out of range (valid: 0 < value <= 1e-4 m)")
     if model in ("1", "2", "3"):
-        amp, k_in, stress = _analytic(g, model, design_input, root_compliance)
+        amp, k_in, stress = analytic_metrics(g, model, design_input, root_compliance)
         freqs = (pb.lagrange_frequency(g, amp, k_in),)
     elif model == "frame":
         from .pbdam_frame import build_frame, frame_modes, frame_statics

@@ -32,7 +32,7 @@ from scipy.optimize import NonlinearConstraint, differential_evolution
 
 from ..core.errors import ConfigError
 from . import pbdam as pb
-from .evaluate import DESIGN_INPUT, evaluate
+from .evaluate import DESIGN_INPUT, analytic_metrics, evaluate
 
 BOUNDS_MM = {"a": (2.0, 5.0), "b": (5.0, 10.0), "c": (1.0, 5.0), "t": (0.25, 0.5)}  # Table 2.2
 BOOK_OPTIMUM_MM = {"a": 3.1252, "b": 6.4608, "c": 4.3552, "t": 0.2905}
@@ -50,14 +50,17 @@ class DesignLimits:
     design_input: float = DESIGN_INPUT
 
 
-def _metrics(x_mm: np.ndarray, base: pb.PBDAMGeometry, dx: float) -> tuple[float, float, float, float]:
-    """``(A, k_in, fn, safety)`` of model 3 at hinge ``x_mm = (a, b, c, t)``."""
+def _hinge(base: pb.PBDAMGeometry, x_mm) -> pb.PBDAMGeometry:
+    """``base`` with the hinge ``x_mm = (a, b, c, t)`` [mm]."""
     a, b, c, t = np.asarray(x_mm, float) * 1e-3
-    g = replace(base, a=a, b=b, c=c, t=t)
-    k_perp = pb.link_perp_stiffness(g)
-    amp, kq = pb.quarter(g.link_kt, k_perp, g.alpha)
-    k_in = pb.input_stiffness(kq)
-    return amp, k_in, pb.lagrange_frequency(g, amp, k_in), g.yield_strength / pb.hinge_stress(g, dx, k_perp)
+    return replace(base, a=a, b=b, c=c, t=t)
+
+
+def _metrics(x_mm: np.ndarray, base: pb.PBDAMGeometry, dx: float) -> tuple[float, float, float, float]:
+    """``(A, k_in, fn, safety)`` of model 3 (with the Lagrangian frequency) at hinge ``x_mm``."""
+    g = _hinge(base, x_mm)
+    amp, k_in, stress = analytic_metrics(g, "3", dx)
+    return amp, k_in, pb.lagrange_frequency(g, amp, k_in), g.yield_strength / stress
 
 
 @dataclass(frozen=True)
@@ -107,8 +110,7 @@ def _metrics_frame(x_mm: np.ndarray, base: pb.PBDAMGeometry, dx: float) -> tuple
     """``(A, k_in, f1, safety)`` of the frame model (its lowest mode) at hinge ``x_mm``."""
     from .pbdam_frame import build_frame, frame_statics
 
-    a, b, c, t = np.asarray(x_mm, float) * 1e-3
-    g = replace(base, a=a, b=b, c=c, t=t)
+    g = _hinge(base, x_mm)
     fr = build_frame(g)
     st = frame_statics(g, dx, fr)
     return st.amplification, st.input_stiffness, float(fr.frame.frequencies(1)[0]), \
@@ -170,7 +172,7 @@ def optimize(base: pb.PBDAMGeometry | None = None, *, model: str = "frame", seed
              "input stiffness < PEA", "fn > %g Hz" % lim.min_frequency]
     scale = np.array([lim.min_amplification, lim.min_safety_factor, lim.pea_stiffness, lim.min_frequency])
     active = [n for n, mg, sc in zip(names, marg, scale) if mg <= 0.01 * sc]
-    g = replace(base, a=x[0] * 1e-3, b=x[1] * 1e-3, c=x[2] * 1e-3, t=x[3] * 1e-3)
+    g = _hinge(base, x)
     def check(name: str) -> dict:
         r = evaluate(g, name, design_input=dx)
         mr = np.array([r.amplification, r.input_stiffness, r.natural_frequencies[0], r.safety_factor])

@@ -240,7 +240,12 @@ def model2(g: PBDAMGeometry, *, kr: float | None = None, kt: float | None = None
     """
     kr = hinge_kr_effective(g, root_compliance) if kr is None else kr
     kt = g.link_kt if kt is None else kt
-    return quarter(kt, 2 * kr / g.pivot_length ** 2, g.alpha)
+    return quarter(kt, hinge_pair_perp_stiffness(g, kr), g.alpha)
+
+
+def hinge_pair_perp_stiffness(g: PBDAMGeometry, kr: float) -> float:
+    """Transverse stiffness of a rigid link turning on two hinges of stiffness ``kr`` at its pivots [N/m]."""
+    return 2 * kr / g.pivot_length ** 2
 
 
 def _chain_integrals(g: PBDAMGeometry, root_compliance: bool) -> tuple[float, float, float]:
