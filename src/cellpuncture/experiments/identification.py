@@ -63,6 +63,13 @@ def _plant(plant: str | PlantConfig, noise_um: float | None) -> PlantConfig:
     return replace(cfg, sensor=replace(cfg.sensor, noise_m=noise))
 
 
+def _time_grid(dt: float, duration_s: float) -> np.ndarray:
+    """The sample instants [s] of an experiment, after checking its step and duration."""
+    _check("--dt", dt, 1e-6, 1e-2, "s")
+    _check("--duration", duration_s, 100 * dt, 3600.0, "s")
+    return np.arange(int(round(duration_s / dt)) + 1) * dt
+
+
 def sweep_experiment(*, plant: str | PlantConfig = DEFAULT_PLANT, amplitude_v: float = 5.0,
                      offset_v: float = 60.0, f0_hz: float = 1.0, f1_hz: float = 1000.0,
                      duration_s: float = 10.0, dt: float = 1e-4, noise_um: float | None = None,
@@ -75,8 +82,7 @@ def sweep_experiment(*, plant: str | PlantConfig = DEFAULT_PLANT, amplitude_v: f
         For settings out of range (named in the message).
     """
     cfg = _plant(plant, noise_um)
-    _check("--dt", dt, 1e-6, 1e-2, "s")
-    _check("--duration", duration_s, 100 * dt, 3600.0, "s")
+    t = _time_grid(dt, duration_s)
     _check("--f0", f0_hz, 1e-3, 0.5 / dt, "Hz")
     _check("--f1", f1_hz, f0_hz * 1.0001, 0.5 / dt, "Hz")
     _check("--amplitude-v", amplitude_v, 1e-3, 60.0, "V")
@@ -84,7 +90,6 @@ def sweep_experiment(*, plant: str | PlantConfig = DEFAULT_PLANT, amplitude_v: f
     if not (lo <= offset_v <= hi):
         raise out_of_range("--offset-v", offset_v, f"{lo:g} <= value <= {hi:g} V for a "
                            f"{amplitude_v:g} V amplitude in {cfg.amplifier.v_min:g}..{cfg.amplifier.v_max:g} V")
-    t = np.arange(int(round(duration_s / dt)) + 1) * dt
     u = sweep_waveform(t, amplitude_v=amplitude_v, offset_v=offset_v, f0_hz=f0_hz, f1_hz=f1_hz)
     return run_waveform(u, cfg, dt, seed=seed)
 
@@ -100,12 +105,10 @@ def sine_experiment(*, plant: str | PlantConfig = DEFAULT_PLANT, low_v: float = 
         For settings out of range (named in the message).
     """
     cfg = _plant(plant, noise_um)
-    _check("--dt", dt, 1e-6, 1e-2, "s")
-    _check("--duration", duration_s, 100 * dt, 3600.0, "s")
+    t = _time_grid(dt, duration_s)
     _check("--frequency-hz", frequency_hz, 1e-3, 0.1 / dt, "Hz")
     _check("--low-v", low_v, cfg.amplifier.v_min, cfg.amplifier.v_max, "V")
     _check("--high-v", high_v, low_v + 1e-3, cfg.amplifier.v_max, "V")
-    t = np.arange(int(round(duration_s / dt)) + 1) * dt
     u = sine_waveform(t, low_v=low_v, high_v=high_v, frequency_hz=frequency_hz)
     return run_waveform(u, cfg, dt, seed=seed)
 
