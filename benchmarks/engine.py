@@ -9,9 +9,10 @@
 * scipy: ``solve_ivp`` (LSODA) on the continuous plant over every held sample,
   the same controller kernel between samples.
 
-All three run in this process, now; the baselines run a shorter span (they
-are slow) and their time is scaled to the full span, which the output says.
-Usage: ``python benchmarks/engine.py [--duration 10] [--baseline-duration 1]``.
+All three run in this process, now, each the best of ``--repeats`` runs (3);
+the baselines run a shorter span (they are slow) and their time is scaled to
+the full span, which the output says.
+Usage: ``python benchmarks/engine.py [--duration 10] [--baseline-duration 1] [--repeats 3]``.
 """
 
 from __future__ import annotations
@@ -23,6 +24,7 @@ import numpy as np
 from scipy.integrate import solve_ivp
 
 from cellpuncture.control import make_controller
+from cellpuncture.control.base import N_MODEL
 from cellpuncture.plant.catalogue import get_plant
 from cellpuncture.plant.piezo_stage import bouc_wen_jump, derivatives, rest_state, zoh_matrices
 from cellpuncture.sim.engine import prepare
@@ -38,6 +40,12 @@ def ours(duration: float) -> tuple[float, np.ndarray]:
     t0 = time.perf_counter()
     run = sim.run()
     return time.perf_counter() - t0, run["x"]
+
+
+def best_of(repeats: int, engine, *args, **kw) -> tuple[float, np.ndarray]:
+    """The shortest wall time of ``repeats`` runs of ``engine`` (and the output of the last)."""
+    runs = [engine(*args, **kw) for _ in range(repeats)]
+    return min(r[0] for r in runs), runs[-1][1]
 
 
 def _setup(duration):
@@ -59,7 +67,7 @@ _bw_python = bouc_wen_jump.py_func
 def _ff_pismc_python(cp, s, y, xd, vd, ad, dt):
     """FF + PISMC in plain Python, the same law as ``ff_pismc_kernel``."""
     m, c, k, d, xi1, xi2, xi3, vmin, vmax, tau = cp[:10]
-    lam, kp, ki, kr, phi = cp[10:15]
+    lam, kp, ki, kr, phi = cp[N_MODEL:N_MODEL + 5]
     u_d = (m * ad + c * vd + k * xd) / (k * d)
     s[3] = _bw_python(s[3], u_d - s[4], d, xi1, xi2, xi3)
     s[4] = u_d
@@ -136,12 +144,14 @@ def main() -> None:
     ap.add_argument("--duration", type=float, default=10.0, help="simulated span of our engine [s]")
     ap.add_argument("--baseline-duration", type=float, default=1.0,
                     help="simulated span of each baseline [s], scaled to --duration")
+    ap.add_argument("--repeats", type=int, default=3, help="runs of each engine; the best counts")
     a = ap.parse_args()
     scale = a.duration / a.baseline_duration
-    t_ours, x_ours = ours(a.duration)
-    t_pc, x_pc = python_control(a.baseline_duration, compiled=False)
-    t_pk, x_pk = python_control(a.baseline_duration, compiled=True)
-    t_sp, x_sp = scipy_lsoda(a.baseline_duration)
+    r = max(1, a.repeats)
+    t_ours, x_ours = best_of(r, ours, a.duration)
+    t_pc, x_pc = best_of(r, python_control, a.baseline_duration, compiled=False)
+    t_pk, x_pk = best_of(r, python_control, a.baseline_duration, compiled=True)
+    t_sp, x_sp = best_of(r, scipy_lsoda, a.baseline_duration)
     nb_ = x_pc.size
     print(f"closed loop: ff-pismc on book-ch3-lightly-damped, 1 Hz sine, dt = {DT * 1e3:g} ms")
     print(f"agreement over the first {a.baseline_duration:g} s: max |x_ours - x| = "
@@ -157,7 +167,8 @@ def main() -> None:
     for name, span, wall, full in rows:
         print(f"{name:<16}{span:>14g}{wall:>12.4f}{full:>18.3f}{a.duration / full:>14.0f}"
               f"{full / t_ours:>10.0f}")
-    print("ratio = wall time of that engine for the full span / ours (baselines scaled linearly);")
+    print(f"best of {r} runs each; ratio = wall time of that engine for the full span / ours "
+          "(baselines scaled linearly);")
     print("python-control: plain-Python update; p-c + kernels: the update calls our compiled kernels")
 
 

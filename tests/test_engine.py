@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from cellpuncture.control import make_controller
+from cellpuncture.control.base import N_MODEL
 from cellpuncture.core.errors import ConfigError
 from cellpuncture.plant.piezo_stage import plant_step, step_args
 from cellpuncture.plant.sensors import DisplacementSensorParams
@@ -79,7 +80,7 @@ def test_non_finite_plant_state_stops_the_run(light):
 
 def test_nan_command_gives_the_safe_lower_limit(light):
     ctrl = make_controller("pid", light)
-    ctrl.params[10] = np.nan  # a corrupted gain makes the command NaN
+    ctrl.params[N_MODEL] = np.nan  # a corrupted gain makes the command NaN
     run = simulate(ctrl, Sine(duration_s=0.1), light)
     assert np.all(run["u"] == light.amplifier.v_min)
 

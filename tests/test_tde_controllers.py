@@ -11,7 +11,7 @@ from cellpuncture.control.fontsm import make_fontsm
 from cellpuncture.control.fpid import make_fpid
 from cellpuncture.control.gains import TDE_TUNING
 from cellpuncture.control.registry import TDE_CONTROLLERS
-from cellpuncture.control.tde import TDEOptions, tde_error_v, zoh2
+from cellpuncture.control.tde import P_MB, TDEOptions, tde_error_v, zoh2
 from cellpuncture.core.errors import ConfigError
 from cellpuncture.plant.catalogue import PlantConfig
 from cellpuncture.plant.piezo_stage import zoh_matrices
@@ -89,7 +89,7 @@ def test_tde_error_is_small_against_the_control(light):
     """The TDE error stays a small fraction of the 0-110 V law (book: ~3 mV of 60 V)."""
     c = make_controller("fpid-tde", light)
     run = simulate(c, sine_slow(), light, dt=1e-4)
-    te = tde_error_v(run.signals, light, light, model_free=False, mb=float(c.params[13]))
+    te = tde_error_v(run.signals, light, light, model_free=False, mb=float(c.params[P_MB]))
     assert np.nanmax(np.abs(te[100:])) < 0.02
     assert run["u"].max() > 100
 

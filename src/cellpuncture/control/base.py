@@ -17,7 +17,10 @@ Parameter layout shared by all chapter-4 kernels (see :func:`model_array`)::
     p[0:7]  nominal model  M0, C0, ke0, d0, xi1, xi2, xi3
     p[7:9]  output limits  v_min, v_max [V]
     p[9]    velocity filter time constant [s] (0: plain backward difference)
-    p[10:]  the controller's own gains
+    p[10]   1 / (ke0 d0) [V/N] and p[11] = 1 / d0 [V/m]: reciprocals, so that
+            no kernel divides by a parameter at every step (the divider, not the arithmetic,
+            limits a compiled loop that divides; measured in ``benchmarks/engine.py``)
+    p[12:]  the controller's own gains
 """
 
 from __future__ import annotations
@@ -31,14 +34,16 @@ import numpy as np
 from ..plant.catalogue import PlantConfig
 from ..plant.piezo_stage import bouc_wen_jump
 
-N_MODEL = 10
+N_MODEL = 12
 """Number of leading parameter slots holding the nominal model, limits and filter."""
 
 
 def model_array(model: PlantConfig, *, velocity_filter_s: float) -> np.ndarray:
     """The leading ``N_MODEL`` parameters from a nominal model."""
-    return np.concatenate([model.stage.as_array(),
-                           [model.amplifier.v_min, model.amplifier.v_max, velocity_filter_s]])
+    st = model.stage
+    return np.concatenate([st.as_array(),
+                           [model.amplifier.v_min, model.amplifier.v_max, velocity_filter_s,
+                            1.0 / (st.stiffness_n_per_m * st.d_m_per_v), 1.0 / st.d_m_per_v]])
 
 
 @dataclass
@@ -133,7 +138,7 @@ def velocity_estimate(p: np.ndarray, s: np.ndarray, i: int, y: float, dt: float)
 
     The first-order filter has time constant ``p[9]`` [s] (0 disables it).
     """
-    # reciprocals first: they do not wait for y, so the divisions leave the loop's critical path
+    # 1/dt does not change from step to step: a compiled loop computes it once
     inv_dt = 1.0 / dt
     a = dt / (p[9] + dt)
     v_raw = (y - s[i]) * inv_dt
@@ -146,7 +151,7 @@ def velocity_estimate(p: np.ndarray, s: np.ndarray, i: int, y: float, dt: float)
 @nb.njit(cache=True, nogil=True, error_model="numpy", inline="always")
 def inverse_model_voltage(p: np.ndarray, xd: float, vd: float, ad: float) -> float:
     """u_d = (M0 xd'' + C0 xd' + ke0 xd) / (ke0 d0) of (4.4) [V]."""
-    return (p[0] * ad + p[1] * vd + p[2] * xd) / (p[2] * p[3])
+    return (p[0] * ad + p[1] * vd + p[2] * xd) * p[10]
 
 
 @nb.njit(cache=True, nogil=True, error_model="numpy", inline="always")

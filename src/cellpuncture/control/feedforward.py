@@ -28,7 +28,7 @@ def ff_voltage(p: np.ndarray, s: np.ndarray, i: int, xd: float, vd: float, ad: f
     """Feedforward voltage u_ff [V]; uses state slots ``s[i], s[i+1]``."""
     u_d = inverse_model_voltage(p, xd, vd, ad)
     hh = hysteresis_observer(p, s, i, u_d)
-    return u_d + hh / p[3]
+    return u_d + hh * p[11]
 
 
 @nb.njit(cache=True, nogil=True, error_model="numpy")

@@ -27,7 +27,7 @@ from .base import (N_MODEL, Controller, clamp, hysteresis_observer, inverse_mode
 from .feedforward import FF_STATE, ff_initial
 from .gains import PISMCGains
 
-# gains at p[N_MODEL:]: Lambda [1/s], Kp [V s/m], Ki [V/m], Kr [V], phi [m/s]
+# gains at p[N_MODEL:]: Lambda [1/s], Kp [V s/m], Ki [V/m], Kr [V], phi [m/s], then 1/phi [s/m]
 # state: [S, y_prev, v_est]
 
 
@@ -53,15 +53,13 @@ def pismc_core(p, s, i, y, xd, vd, ad, dt, bias, sig, j):
     kp = p[N_MODEL + 1]
     ki = p[N_MODEL + 2]
     kr = p[N_MODEL + 3]
-    phi = p[N_MODEL + 4]
-    kd_ = p[2] * p[3]
-    mb = p[0] / kd_
-    cb = p[1] / kd_
-    inv_d = 1.0 / p[3]
-    inv_phi = 1.0 / phi
+    mb = p[0] * p[10]
+    cb = p[1] * p[10]
+    inv_d = p[11]
+    inv_phi = p[N_MODEL + 5]
     # the velocity estimate as v0 + gv y (see velocity_estimate)
     a = dt / (p[9] + dt)
-    gv = a / dt
+    gv = a * (1.0 / dt)
     y_prev, v_prev = s[i + 1], s[i + 2]
     v0 = (1.0 - a) * v_prev - gv * y_prev
     s0 = vd - v0 + lam * xd  # sliding variable s = s0 - gs y
@@ -102,7 +100,7 @@ def pismc_kernel(p, s, y, tr, xd, vd, ad, dt, sig):
 @nb.njit(cache=True, nogil=True, error_model="numpy")
 def ff_pismc_kernel(p, s, y, tr, xd, vd, ad, dt, sig):
     """FF + PISMC (``ff-pismc``): PISMC plus the observer's hysteresis compensation hh/d0."""
-    comp = hysteresis_observer(p, s, 3, inverse_model_voltage(p, xd, vd, ad)) / p[3]
+    comp = hysteresis_observer(p, s, 3, inverse_model_voltage(p, xd, vd, ad)) * p[11]
     sig[3] = comp
     return pismc_core(p, s, 0, y, xd, vd, ad, dt, comp, sig, 0)
 
@@ -127,7 +125,7 @@ def _ff_pismc_init(p, x0, u0, ref0):
 
 def _params(model: PlantConfig, g: PISMCGains) -> np.ndarray:
     return np.concatenate([model_array(model, velocity_filter_s=g.velocity_filter_s),
-                           [g.lam, g.kp, g.ki, g.kr, g.phi]])
+                           [g.lam, g.kp, g.ki, g.kr, g.phi, 1.0 / g.phi]])
 
 
 _SIG = ("s", "tau_m", "tau_fb")

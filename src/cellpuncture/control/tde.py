@@ -43,14 +43,14 @@ by the model), so the pairing above holds at the current sample.
 Parameter layout of every TDE kernel (after the shared model block of
 :mod:`~cellpuncture.control.base`)::
 
-    p[10]      derivative source: 0 RED on the model residual, 1 exact (simulation only),
+    p[12]      derivative source: 0 RED on the model residual, 1 exact (simulation only),
                2 RED on the measurement, 3 RED on the linear model's residual
-    p[11]      RED order n (2 or 3)
-    p[12]      TDE delay L [samples], 1..8
-    p[13]      mb [V s^2/m], the inertia of the model-free variants
-    p[14]      measurement delay D [samples], 0..4
-    p[15:21]   RED gains (red_gains(n, Lipschitz))
-    p[21:]     the controller's own gains
+    p[13]      RED order n (2 or 3)
+    p[14]      TDE delay L [samples], 1..8
+    p[15]      mb [V s^2/m], the inertia of the model-free variants
+    p[16]      measurement delay D [samples], 0..4
+    p[17:23]   RED gains (red_gains(n, Lipschitz))
+    p[23:]     the controller's own gains
 
 State layout::
 
@@ -75,9 +75,10 @@ from ..core.errors import ConfigError
 from ..estimation.red import red_gains, red_update
 from ..plant.piezo_stage import bouc_wen_jump
 from ..plant.catalogue import PlantConfig
-from .base import model_array
+from .base import N_MODEL, model_array
 
-P_DERIV, P_ORDER, P_L, P_MB, P_DELAY, P_RED, P_OWN = 10, 11, 12, 13, 14, 15, 21
+P_DERIV, P_ORDER, P_L, P_MB, P_DELAY, P_RED = range(N_MODEL, N_MODEL + 6)
+P_OWN = P_RED + 6
 S_RED, S_U, S_TDE, S_M, S_FEXT, S_OWN = 0, 12, 20, 28, 42, 43
 N_HIST = 8
 MAX_L = 8
@@ -134,7 +135,7 @@ class TDEOptions:
 
 
 def tde_params(model: PlantConfig, opts: TDEOptions, mb: float) -> np.ndarray:
-    """The shared leading parameters ``p[0:21]`` of a TDE kernel."""
+    """The shared leading parameters ``p[0:P_OWN]`` of a TDE kernel."""
     opts.validate()
     k = np.zeros(6)
     g = red_gains(opts.red_order, opts.lipschitz)

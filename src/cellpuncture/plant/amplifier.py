@@ -73,8 +73,6 @@ def amplifier_output(u_cmd: float, u_last: float, v_min: float, v_max: float, du
     lsb : float
         DAC step at the output [V]; 0 for none.
     """
-    if not np.isfinite(u_cmd):
-        u_cmd = v_min
     u = u_cmd
     if lsb > 0.0:
         u = np.round(u / lsb) * lsb
@@ -86,4 +84,16 @@ def amplifier_output(u_cmd: float, u_last: float, v_min: float, v_max: float, du
         u = v_min
     elif u > v_max:
         u = v_max
+    elif u != u:
+        # NaN (it passed every comparison above): the lower limit, slew-limited. Tested last,
+        # as a branch, so that it is not a select on the loop's critical path.
+        u = v_min
+        if u - u_last > du_max:
+            u = u_last + du_max
+        elif u_last - u > du_max:
+            u = u_last - du_max
+        if u < v_min:
+            u = v_min
+        elif u > v_max:
+            u = v_max
     return u

@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from ..control import make_controller
-from ..control.tde import tde_error_v
+from ..control.tde import P_MB, tde_error_v
 from ..core.config import resolve_plant
 from ..plant.catalogue import DEFAULT_PLANT
 from ..sim.batch import Job, run_batch
@@ -107,7 +107,7 @@ def reproduce(table: str, *, plants: tuple[str, ...] = (DEFAULT_PLANT, "book-ch3
         group = done[i:i + len(seeds)]
         summ = [r.summary() for r in group]
         te = [tde_error_v(r.signals, true_plant, model, model_free=c in MODEL_FREE,
-                          mb=float(ctrl.params[13])) for r in group]
+                          mb=float(ctrl.params[P_MB])) for r in group]
         rmse = np.array([x["rmse_m"] for x in summ]) * 1e6
         book = spec.book[c]
         rows.append({"controller": c, "plant": pname, "derivatives": dv, "reference": ref.name,

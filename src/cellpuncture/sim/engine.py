@@ -31,86 +31,126 @@ from ..plant.sensors import sensor_reading
 from .references import Reference, check_within_stroke
 
 
-# Not cached on disk: numba's cache cannot key a function that takes another
-# compiled function as an argument (each process would add a new cache file),
-# so the loop is compiled once per controller kernel per process (~0.4 s) and
-# :meth:`Simulation.advance` keeps that compile out of the timed wall time.
-@nb.njit(nogil=True, error_model="numpy")
-def closed_loop(kernel, cp, cs, xs, pk, ak, sk, dbuf, dpos, xd, vd, ad, du, fd, noise, dt,
-                lx, lv, ly, lu, lh, lsig):
-    """Run ``xd.size`` steps of the closed loop in place; return the number completed.
+def _loop_source(kernel, quantize_sensor: bool, quantize_dac: bool, delayed: bool):
+    """The closed loop compiled for one controller kernel and one set of plant options.
+
+    The kernel is compiled into the loop (``inline="always"``) rather than
+    called, and the sensor's quantisation, the DAC's and the transport delay
+    are chosen when the loop is compiled: a runtime ``if`` on them becomes a
+    select that keeps a division and a rounding on the loop's critical path
+    even when they are off (measured in ``benchmarks/engine.py``).
+    """
+    step = nb.njit(nogil=True, error_model="numpy", inline="always")(kernel.py_func)
+
+    # Not cached on disk: numba's cache cannot key a closure over a compiled
+    # function, so the loop is compiled once per kernel and options per process
+    # (~0.5 s), and :meth:`Simulation.advance` keeps that compile out of the wall time.
+    @nb.njit(nogil=True, error_model="numpy")
+    def closed_loop(cp, cs, xs, pk, ak, sk, dbuf, dpos, xd, vd, ad, du, fd, noise, dt,
+                    lx, lv, ly, lu, lh, lsig):
+        """Run ``xd.size`` steps of the closed loop in place; return the number completed.
+
+        Parameters
+        ----------
+        cp, cs : ndarray
+            Controller parameters and state (state mutated).
+        xs : ndarray, shape (6,)
+            ``[x, x', h, u_piezo_last, u_amplifier_last, f_d_last]`` (mutated at the end).
+        pk : tuple
+            Plant constants, :func:`~cellpuncture.plant.piezo_stage.step_args`, then ``M, C``.
+        ak : tuple
+            Amplifier constants, :meth:`~cellpuncture.plant.amplifier.AmplifierParams.kernel_args`.
+        sk : tuple
+            Sensor constants, :meth:`~cellpuncture.plant.sensors.DisplacementSensorParams.kernel_args`.
+        dbuf : ndarray
+            Ring buffer of sensor readings, length ``delay + 1`` (mutated).
+        dpos : ndarray of int64, shape (1,)
+            Write position in ``dbuf`` (mutated).
+        xd, vd, ad : ndarray, shape (n,)
+            Reference samples [m, m/s, m/s^2].
+        du, fd : ndarray, shape (n,)
+            Disturbance voltage [V] and force [N].
+        noise : ndarray, shape (n,)
+            Standard-normal draws for the sensor.
+        dt : float
+            Step [s].
+        lx, lv, ly, lu, lh : ndarray, shape (n,)
+            Logs of true x and x', measured y, applied u, hysteresis h.
+        lsig : ndarray, shape (n, nsig)
+            Log of the controller's internal signals.
+        """
+        p00, p01, p10, p11, g0, g1, ke, d, xi1, xi2, xi3, mass, damping = pk
+        v_min, v_max, du_max, lsb = ak
+        res, sd, rng_ = sk
+        if not quantize_sensor:
+            res = 0.0
+        if not quantize_dac:
+            lsb = 0.0
+        x, v, h, up, ua, fp = xs[0], xs[1], xs[2], xs[3], xs[4], xs[5]
+        n = xd.size
+        nb_ = dbuf.size
+        p = dpos[0]
+        sig = np.zeros(lsig.shape[1])
+        tr = np.empty(3)
+        inv_m = 1.0 / mass
+        done = n
+        for k in range(n):
+            if not np.isfinite(x):
+                done = k
+                break
+            if delayed:
+                dbuf[p] = sensor_reading(x, noise[k], res, sd, rng_)
+                p += 1
+                if p == nb_:
+                    p = 0
+                y = dbuf[p]  # oldest entry = reading of `delay` samples ago
+            else:
+                y = sensor_reading(x, noise[k], res, sd, rng_)
+            tr[0] = x
+            tr[1] = v
+            tr[2] = (ke * (d * up - h) + fp - damping * v - ke * x) * inv_m  # under the held input
+            u = amplifier_output(step(cp, cs, y, tr, xd[k], vd[k], ad[k], dt, sig), ua, v_min, v_max,
+                                 du_max, lsb)
+            ua = u
+            lx[k] = x
+            lv[k] = v
+            ly[k] = y
+            lu[k] = u
+            lh[k] = h
+            for j in range(sig.size):
+                lsig[k, j] = sig[j]
+            u_p = u + du[k]
+            x, v, h = plant_step(x, v, h, up, u_p, fd[k], p00, p01, p10, p11, g0, g1, ke, d, xi1, xi2,
+                                 xi3)
+            up = u_p
+            fp = fd[k]
+        dpos[0] = p
+        xs[0], xs[1], xs[2], xs[3], xs[4], xs[5] = x, v, h, up, ua, fp
+        return done
+
+    return closed_loop
+
+
+_LOOPS: dict = {}
+
+
+def closed_loop_for(kernel, *, quantize_sensor: bool, quantize_dac: bool, delayed: bool):
+    """The compiled closed loop for a controller kernel and the plant's options (built once per process).
 
     Parameters
     ----------
     kernel : numba dispatcher
         Controller step ``kernel(p, s, y, tr, xd, vd, ad, dt, sig) -> u``.
-    cp, cs : ndarray
-        Controller parameters and state (state mutated).
-    xs : ndarray, shape (6,)
-        ``[x, x', h, u_piezo_last, u_amplifier_last, f_d_last]`` (mutated at the end).
-    pk : tuple
-        Plant constants, :func:`~cellpuncture.plant.piezo_stage.step_args`, then ``M, C``.
-    ak : tuple
-        Amplifier constants, :meth:`~cellpuncture.plant.amplifier.AmplifierParams.kernel_args`.
-    sk : tuple
-        Sensor constants, :meth:`~cellpuncture.plant.sensors.DisplacementSensorParams.kernel_args`.
-    dbuf : ndarray
-        Ring buffer of sensor readings, length ``delay + 1`` (mutated).
-    dpos : ndarray of int64, shape (1,)
-        Write position in ``dbuf`` (mutated).
-    xd, vd, ad : ndarray, shape (n,)
-        Reference samples [m, m/s, m/s^2].
-    du, fd : ndarray, shape (n,)
-        Disturbance voltage [V] and force [N].
-    noise : ndarray, shape (n,)
-        Standard-normal draws for the sensor.
-    dt : float
-        Step [s].
-    lx, lv, ly, lu, lh : ndarray, shape (n,)
-        Logs of true x and x', measured y, applied u, hysteresis h.
-    lsig : ndarray, shape (n, nsig)
-        Log of the controller's internal signals.
+    quantize_sensor, quantize_dac : bool
+        Whether the sensor's resolution and the DAC's step apply.
+    delayed : bool
+        Whether the sensor reading is delayed by whole samples (a ring buffer).
     """
-    p00, p01, p10, p11, g0, g1, ke, d, xi1, xi2, xi3, mass, damping = pk
-    v_min, v_max, du_max, lsb = ak
-    res, sd, rng_ = sk
-    x, v, h, up, ua, fp = xs[0], xs[1], xs[2], xs[3], xs[4], xs[5]
-    n = xd.size
-    nb_ = dbuf.size
-    p = dpos[0]
-    sig = np.zeros(lsig.shape[1])
-    tr = np.empty(3)
-    inv_m = 1.0 / mass
-    done = n
-    for k in range(n):
-        if not np.isfinite(x):
-            done = k
-            break
-        dbuf[p] = sensor_reading(x, noise[k], res, sd, rng_)
-        p += 1
-        if p == nb_:
-            p = 0
-        y = dbuf[p]  # oldest entry = reading of `delay` samples ago
-        tr[0] = x
-        tr[1] = v
-        tr[2] = (ke * (d * up - h) + fp - damping * v - ke * x) * inv_m  # under the held input
-        u = amplifier_output(kernel(cp, cs, y, tr, xd[k], vd[k], ad[k], dt, sig), ua, v_min, v_max,
-                             du_max, lsb)
-        ua = u
-        lx[k] = x
-        lv[k] = v
-        ly[k] = y
-        lu[k] = u
-        lh[k] = h
-        for j in range(sig.size):
-            lsig[k, j] = sig[j]
-        u_p = u + du[k]
-        x, v, h = plant_step(x, v, h, up, u_p, fd[k], p00, p01, p10, p11, g0, g1, ke, d, xi1, xi2, xi3)
-        up = u_p
-        fp = fd[k]
-    dpos[0] = p
-    xs[0], xs[1], xs[2], xs[3], xs[4], xs[5] = x, v, h, up, ua, fp
-    return done
+    key = (kernel, bool(quantize_sensor), bool(quantize_dac), bool(delayed))
+    loop = _LOOPS.get(key)
+    if loop is None:
+        loop = _LOOPS[key] = _loop_source(*key)
+    return loop
 
 
 @dataclass
@@ -170,12 +210,12 @@ class Simulation:
     def _loop(self, a: int, b: int) -> int:
         """Run steps ``a`` to ``b`` of the compiled loop; return how many completed."""
         st, lg = self._state, self._logs
-        return closed_loop(self.controller.kernel, self.controller.params, st["cs"], st["xs"],
-                           st["pk"], st["ak"], st["sk"], st["dbuf"], st["dpos"],
-                           self.xd[a:b], self.vd[a:b], self.ad[a:b], self.du[a:b], self.fd[a:b],
-                           self.noise[a:b], self.dt,
-                           lg["x"][a:b], lg["v"][a:b], lg["y"][a:b], lg["u"][a:b], lg["h"][a:b],
-                           lg["sig"][a:b])
+        return st["loop"](self.controller.params, st["cs"], st["xs"],
+                          st["pk"], st["ak"], st["sk"], st["dbuf"], st["dpos"],
+                          self.xd[a:b], self.vd[a:b], self.ad[a:b], self.du[a:b], self.fd[a:b],
+                          self.noise[a:b], self.dt,
+                          lg["x"][a:b], lg["v"][a:b], lg["y"][a:b], lg["u"][a:b], lg["h"][a:b],
+                          lg["sig"][a:b])
 
     def _compile(self) -> None:
         """Compile the loop for this controller kernel (a zero-step call), outside the timing."""
@@ -270,6 +310,8 @@ def prepare(controller: Controller, reference: Reference, plant: PlantConfig, *,
         "pk": step_args(plant.stage, dt) + (plant.stage.mass_kg, plant.stage.damping_ns_per_m),
         "ak": plant.amplifier.kernel_args(dt), "sk": sk,
         "dbuf": np.full(delay + 1, y0), "dpos": np.zeros(1, dtype=np.int64),
+        "loop": closed_loop_for(controller.kernel, quantize_sensor=plant.sensor.resolution_m > 0,
+                                quantize_dac=plant.amplifier.kernel_args(dt)[3] > 0, delayed=delay > 0),
     }
     nsig = max(len(controller.signal_names), 1)
     logs = {"x": np.full(n, np.nan), "v": np.full(n, np.nan), "y": np.full(n, np.nan),
