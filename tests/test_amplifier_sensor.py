@@ -22,6 +22,12 @@ def test_dac_step_of_the_books_card():
     assert abs(u - 50.0004) <= lsb / 2 and u / lsb == pytest.approx(round(u / lsb))
 
 
+def test_nan_command_under_a_slew_limit_falls_at_the_slew_rate():
+    a = AmplifierParams(slew_v_per_s=1e4).kernel_args(1e-4)  # 1 V per step
+    assert amplifier_output(float("nan"), 10.0, *a) == pytest.approx(9.0)
+    assert amplifier_output(float("nan"), 0.5, *a) == 0.0
+
+
 def test_slew_limit():
     a = AmplifierParams(slew_v_per_s=1e4).kernel_args(1e-4)
     assert amplifier_output(100.0, 10.0, *a) == pytest.approx(11.0)

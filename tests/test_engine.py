@@ -8,8 +8,9 @@ import pytest
 from cellpuncture.control import make_controller
 from cellpuncture.control.base import N_MODEL
 from cellpuncture.core.errors import ConfigError
+from cellpuncture.plant.amplifier import amplifier_output
 from cellpuncture.plant.piezo_stage import plant_step, step_args
-from cellpuncture.plant.sensors import DisplacementSensorParams
+from cellpuncture.plant.sensors import DisplacementSensorParams, sensor_reading
 from cellpuncture.records import Recorder, read_record
 from cellpuncture.sim.batch import Job, run_batch
 from cellpuncture.sim.disturbances import Shock
@@ -28,6 +29,34 @@ def test_logged_output_is_the_plant_driven_by_the_logged_voltage(light):
         xk, vk, hk = plant_step(xk, vk, hk, ul, run["u"][k], 0.0, *args)
         ul = run["u"][k]
     assert np.allclose(x, run["x"], atol=1e-15)
+
+
+@pytest.mark.parametrize("resolution, dac_bits, delay", [(0.0, 0, 0), (2e-8, 16, 0), (2e-8, 0, 2),
+                                                         (0.0, 16, 1)])
+def test_engine_equals_a_step_by_step_loop(light, resolution, dac_bits, delay):
+    # each combination of sensor quantisation, DAC and delay is its own compiled loop
+    cfg = replace(light, sensor=DisplacementSensorParams(resolution_m=resolution, noise_m=1e-8,
+                                                         delay_samples=delay),
+                  amplifier=replace(light.amplifier, dac_bits=dac_bits))
+    ctrl = make_controller("ff-pismc", cfg)
+    run = simulate(ctrl, Sine(duration_s=0.05), cfg, seed=3)
+    sim = prepare(ctrl, Sine(duration_s=0.05), cfg, seed=3)
+    args = step_args(cfg.stage, 1e-4)
+    ak, sk = cfg.amplifier.kernel_args(1e-4), cfg.sensor.kernel_args()
+    ini = run.config["initial"]
+    x, v, h, ul = ini["x0_m"], 0.0, ini["h0_m"], ini["u0_v"]
+    cs = sim._state["cs"].copy()
+    buf = [float(sensor_reading(x, 0.0, *sk))] * (delay + 1)
+    u_ref = np.empty(run.steps)
+    for k in range(run.steps):
+        buf = buf[1:] + [float(sensor_reading(x, sim.noise[k], *sk))]
+        u_ref[k] = amplifier_output(ctrl.step(cs, buf[0], (sim.xd[k], sim.vd[k], sim.ad[k]), 1e-4), ul, *ak)
+        x, v, h = plant_step(x, v, h, ul, u_ref[k], 0.0, *args)
+        ul = u_ref[k]
+    assert np.allclose(run["u"], u_ref, rtol=0, atol=1e-9)
+    if dac_bits:
+        lsb = ak[3]
+        assert np.allclose(run["u"] / lsb, np.round(run["u"] / lsb), atol=1e-6)
 
 
 def test_sensor_delay_is_whole_samples(light):
