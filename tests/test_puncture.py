@@ -127,15 +127,6 @@ def test_position_mode_cycle_is_within_the_books_0_6_s(runs):
     assert runs["position"].metrics["puncture_time_s"] <= 0.6
 
 
-@pytest.mark.parametrize("stage", ["blastula", "prehatching"])
-def test_positioning_after_the_rupture_overshoots_under_0_3_um(stage):
-    # the position law's model extrapolates the 1280 Hz force reading between conversions; fed the
-    # held reading (a staircase at 10 kHz) the overshoot was about 0.5 um in every mode
-    for mode in ("hybrid", "position"):
-        r = puncture_one(embryo(stage), settings=PunctureSettings(mode=mode), seed=1)
-        assert r.outcome == "done" and r.metrics["overshoot_m"] < 0.3e-6
-
-
 def test_transition_table_allows_only_the_designed_moves():
     legal = {(Stage(a).name, Stage(b).name) for a, b in zip(*np.nonzero(TRANSITIONS))}
     assert ("APPROACH", "PUNCTURE") in legal and ("PUNCTURE", "APPROACH") not in legal

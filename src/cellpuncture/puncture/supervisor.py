@@ -45,9 +45,8 @@ N_PARAMS = P_TABLE + TRANSITIONS.size
 
 # state slots
 (S_STAGE, S_RHO, S_TSTAGE, S_FPEAK, S_FCONTACT, S_TCONTACT, S_MX0, S_MV0, S_MX1, S_MT, S_MT0, S_XRUP,
- S_FMEAS, S_SETTLE, S_ULAST, S_TDETECT, S_FD, S_XTARGET, S_RHORATE, S_UF, S_FLAST, S_FPREV,
- S_TFRESH) = range(23)
-N_STATE = 23
+ S_FMEAS, S_SETTLE, S_ULAST, S_TDETECT, S_FD, S_XTARGET, S_RHORATE, S_UF) = range(20)
+N_STATE = 20
 
 N_EVENTS = 64
 SIGNALS = ("stage", "rho", "f_meas", "fd", "xd_task", "u_p", "u_f")
@@ -319,14 +318,7 @@ def puncture_task(sp, ss, pp, ps, fp, fs, ym, counts, fresh, late, tr, t, dt, si
         rho = 1.0
     ss[S_RHO] = rho
     # --- the two laws, then the mix ---------------------------------------------------------
-    # the position law's model takes the force on the stage between the sensor's conversions
-    # extrapolated from the last two (first-order hold): the held reading is a staircase, and
-    # its steps, differentiated by the RED, cost 0.5 um of positioning accuracy at 0.1 ms
-    if fresh != 0.0:
-        ss[S_FPREV] = ss[S_FLAST]
-        ss[S_FLAST] = fe
-        ss[S_TFRESH] = t
-    ps[S_FEXT] = ss[S_FLAST] + (ss[S_FLAST] - ss[S_FPREV]) * ((t - ss[S_TFRESH]) / sp[P_FPERIOD])
+    ps[S_FEXT] = fe
     u_p = fontsm_kernel(pp, ps, ym, tr, xd, vd, ad, dt, psig)
     engaged = stage == 1 and mode != 1.0
     if fresh != 0.0 or (engaged and fs[S_OWN + 3] != 1.0):
