@@ -127,6 +127,20 @@ def test_position_mode_cycle_is_within_the_books_0_6_s(runs):
     assert runs["position"].metrics["puncture_time_s"] <= 0.6
 
 
+@pytest.mark.parametrize("stage", ["blastula", "prehatching"])
+def test_after_the_rupture_hybrid_hands_back_gently_and_lands_on_target(stage):
+    # the force law holds its output from the rupture on, the positioning is planned with the
+    # stage's velocity, and the position law's model fades the measured force out: before, the
+    # voltage stepped by 15-34 V a sample and the stage overshot the target by 0.5 um
+    steps = {}
+    for mode in ("hybrid", "position"):
+        r = puncture_one(embryo(stage), settings=PunctureSettings(mode=mode), seed=1)
+        assert r.outcome == "done" and r.metrics["overshoot_m"] < 0.2e-6
+        k = int(np.searchsorted(r.run["t"], r.run.torn_at_s))
+        steps[mode] = float(np.max(np.abs(np.diff(r.run["u"][k:k + 200]))))
+    assert steps["hybrid"] < 3.0 and steps["hybrid"] < steps["position"]
+
+
 def test_transition_table_allows_only_the_designed_moves():
     legal = {(Stage(a).name, Stage(b).name) for a, b in zip(*np.nonzero(TRANSITIONS))}
     assert ("APPROACH", "PUNCTURE") in legal and ("PUNCTURE", "APPROACH") not in legal

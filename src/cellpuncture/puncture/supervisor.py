@@ -39,14 +39,14 @@ FORCE_LAWS = {"tde-pid-force": 0.0, "pid-force": 1.0}
 # parameter slots
 (P_MODE, P_X0, P_VAPP, P_FP2F, P_KF, P_BLEND, P_FDRATE, P_DROPABS, P_DROPFRAC, P_DEPTH, P_TPOS, P_TEXIT,
  P_FLIM, P_XMAX, P_RANGE, P_CALOFF, P_CALSCALE, P_TPMAX, P_XCMAX, P_TOL, P_TSETTLE, P_TRET, P_LAW,
- P_FPERIOD) = range(24)
-P_TABLE = 24
+ P_FPERIOD, P_FADE) = range(25)
+P_TABLE = 25
 N_PARAMS = P_TABLE + TRANSITIONS.size
 
 # state slots
 (S_STAGE, S_RHO, S_TSTAGE, S_FPEAK, S_FCONTACT, S_TCONTACT, S_MX0, S_MV0, S_MX1, S_MT, S_MT0, S_XRUP,
- S_FMEAS, S_SETTLE, S_ULAST, S_TDETECT, S_FD, S_XTARGET, S_RHORATE, S_UF) = range(20)
-N_STATE = 20
+ S_FMEAS, S_SETTLE, S_ULAST, S_TDETECT, S_FD, S_XTARGET, S_RHORATE, S_UF, S_FDET) = range(21)
+N_STATE = 21
 
 N_EVENTS = 64
 SIGNALS = ("stage", "rho", "f_meas", "fd", "xd_task", "u_p", "u_f")
@@ -95,6 +95,10 @@ class PunctureSettings:
     settle_tol_m, settle_time_s : float
         On target when within the tolerance for this long (a trip if not within
         ``position_time_s + 0.2 s``).
+    force_feed_fade_s : float
+        After the rupture the position law's model stops taking the measured force (the
+        yolk's friction and the flexure's ringing, faster than the sensor converts): the last
+        reading fades out over this time [s].
     """
 
     mode: str = "hybrid"
@@ -117,6 +121,7 @@ class PunctureSettings:
     max_contact_travel_m: float = 65e-6
     settle_tol_m: float = 0.2e-6
     settle_time_s: float = 0.01
+    force_feed_fade_s: float = 2e-3
 
     def params(self, calibration, force_period_s: float) -> np.ndarray:
         """The parameter vector of :func:`puncture_task` (``force_period_s``: the force sensor's period)."""
@@ -134,6 +139,7 @@ class PunctureSettings:
                                                                       self.settle_tol_m, self.settle_time_s,
                                                                       self.retract_time_s)
         p[P_LAW] = FORCE_LAWS[self.force_law]
+        p[P_FADE] = self.force_feed_fade_s
         p[P_TABLE:] = TRANSITIONS.ravel()
         return p
 
@@ -243,9 +249,13 @@ def puncture_task(sp, ss, pp, ps, fp, fs, ym, counts, fresh, late, tr, t, dt, si
         if fe < ss[S_FPEAK] - drop:
             stage = _go(sp, ss, ev, t, 2, 1)
             ss[S_TDETECT] = t
+            ss[S_FDET] = fe
             ss[S_XRUP] = ym
             ss[S_XTARGET] = ym + sp[P_DEPTH]
-            _plan(ss, ym, 0.0, ss[S_XTARGET], sp[P_TPOS], t)
+            # from where the stage is, with the velocity the position law estimates (the stage
+            # lurches forward as the load vanishes): a plan from rest would have the law brake
+            # the lurch, then push on to the target, and the voltage would step
+            _plan(ss, ym, psig[5], ss[S_XTARGET], sp[P_TPOS], t)
     elif stage == 2:
         if t - ss[S_MT0] >= ss[S_MT] and abs(ym - ss[S_XTARGET]) < sp[P_TOL]:
             ss[S_SETTLE] += dt
@@ -301,7 +311,10 @@ def puncture_task(sp, ss, pp, ps, fp, fs, ym, counts, fresh, late, tr, t, dt, si
         if stage == 1:
             rho += sp[P_KF] * (fe - sp[P_FP2F]) * dt
         elif stage == 2:  # after the rupture only back towards position control (no re-engaging
-            d_rho = sp[P_KF] * (fe - sp[P_FP2F]) * dt  # on the sensor's ringing)
+            # on the sensor's ringing), at most at the rate kf fp2f of a contact force of zero:
+            # the needle cannot pull on the embryo, and a negative reading is the flexure ringing
+            f_c = fe if fe > 0.0 else 0.0
+            d_rho = sp[P_KF] * (f_c - sp[P_FP2F]) * dt
             if d_rho < 0.0:
                 rho += d_rho
         else:
@@ -318,10 +331,20 @@ def puncture_task(sp, ss, pp, ps, fp, fs, ym, counts, fresh, late, tr, t, dt, si
         rho = 1.0
     ss[S_RHO] = rho
     # --- the two laws, then the mix ---------------------------------------------------------
-    ps[S_FEXT] = fe
+    if stage == 2 or stage == 3:
+        # after the rupture the force on the stage is the yolk's friction and the flexure's ringing,
+        # which the sensor's 1280 conversions a second cannot follow: the position law's model
+        # hands its share over to the TDE, fading the last reading out (over 2 ms, about three
+        # conversions: at once, the model's force would step, and the voltage with it)
+        w = 1.0 - (t - ss[S_TDETECT]) / sp[P_FADE]
+        ps[S_FEXT] = ss[S_FDET] * w if w > 0.0 else 0.0
+    else:
+        ps[S_FEXT] = fe
     u_p = fontsm_kernel(pp, ps, ym, tr, xd, vd, ad, dt, psig)
     engaged = stage == 1 and mode != 1.0
-    if fresh != 0.0 or (engaged and fs[S_OWN + 3] != 1.0):
+    # from the rupture on the force law holds its last output: chasing a desired force of zero
+    # after the tear would step the voltage while the weight still gives it the command
+    if stage <= 1 and (fresh != 0.0 or (engaged and fs[S_OWN + 3] != 1.0)):
         force_engage(fs, ss[S_ULAST], fe, engaged)
         fs[S_U] = ss[S_ULAST]  # the voltage applied since the last force update
         if sp[P_LAW] == 0.0:
