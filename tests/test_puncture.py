@@ -123,6 +123,13 @@ def test_switch_into_force_control_is_bumpless(runs):
     assert k1 - k0 > 20 and np.max(np.abs(np.diff(rho[k0:k1 + 1]))) < 0.1  # a smooth hand-over
 
 
+def test_switch_back_is_smooth_in_voltage_and_the_hard_switch_is_not(runs):
+    # measured through the tear: the voltage is the controllers' alone
+    smooth, hard = runs["hybrid"].metrics, runs["hard-switch"].metrics
+    assert smooth["switch_out_voltage_step_v"] < 3.0 and smooth["switch_in_voltage_step_v"] < 1.0
+    assert hard["switch_out_voltage_step_v"] > 10.0
+
+
 def test_position_mode_cycle_is_within_the_books_0_6_s(runs):
     assert runs["position"].metrics["puncture_time_s"] <= 0.6
 

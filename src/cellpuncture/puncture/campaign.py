@@ -9,7 +9,8 @@ row, moving the XYZ stage one pitch between embryos, across the cores.
 Per embryo: outcome (``done`` or the trip), rupture time and detection delay,
 peak force, chorion deformation at rupture, overshoot past the target, the
 largest force step between samples while the weight factor is between 0 and 1
-(the switching), cycle time (puncture plus the stage move to the next embryo).
+(the switching; the membrane's own tear left out) and the largest voltage step
+(the tear included), cycle time (puncture plus the stage move to the next embryo).
 
 Survival criterion (ours, documented): an embryo survives a successful
 puncture if the chorion was deformed by at most ``SURVIVAL_DEFORMATION_M``
@@ -86,8 +87,9 @@ def _metrics(run: PunctureRun, emb: EmbryoParams, events: list, settings: Punctu
         target = float(run["x"][k_det] + settings.target_depth_m)
         overshoot = max(0.0, float(np.max(x[k_det:]) - target))
     # the two switches: in (contact until the weight reaches 1) and out (rupture detection until it
-    # is back at 0), 5 samples either side; the membrane's own tear (its force falls by itself over
-    # drop_time_s) is left out, since no controller causes it
+    # is back at 0), 5 samples either side; for the force, the membrane's own tear (its force falls
+    # by itself over drop_time_s) is left out, since no controller causes it; the voltage is
+    # measured through it, since only the controllers make it
     t_contact = next((e["t_s"] for e in events if e["reason"] == "contact"), None)
     k_in = k_out = None
     win_in = np.zeros(t.size, bool)
@@ -102,17 +104,16 @@ def _metrics(run: PunctureRun, emb: EmbryoParams, events: list, settings: Punctu
         zero = np.nonzero(rho[k_out:] <= 1e-3)[0]
         k_end = k_out + (int(zero[0]) if zero.size else t.size)
         win_out[max(0, k_out - 5):k_end + 6] = True
+    tear = np.zeros(t.size, bool)
     if rupture_t is not None:
         tear = (t >= rupture_t - run.dt) & (t <= rupture_t + emb.drop_time_s + 1e-3)
-        win_in &= ~tear
-        win_out &= ~tear
     u = run["u"]
 
     def step(a, w):
         w2 = w[1:] & w[:-1]
         return float(np.max(np.abs(np.diff(a))[w2])) if w2.any() else 0.0
 
-    fin, fout = step(fe, win_in), step(fe, win_out)
+    fin, fout = step(fe, win_in & ~tear), step(fe, win_out & ~tear)
     vin, vout = step(u, win_in), step(u, win_out)
     fstep, vstep = max(fin, fout), max(vin, vout)
     ptime = float(t[-1] + run.dt)
