@@ -255,7 +255,8 @@ def test_puncture_cli_json_and_files(capsys, tmp_path):
     rc, out, _ = _run(capsys, "puncture", "--embryos", "3", "--json", "--out", str(tmp_path))
     obj = json.loads(out)
     keys = {"embryos", "success_rate", "survival_rate", "mean_cycle_s", "embryos_per_min", "mean_peak_force_mN",
-            "mean_deformation_um", "mean_overshoot_um", "max_switch_force_step_mN", "detection_delay_ms_p95"}
+            "mean_deformation_um", "mean_overshoot_um", "max_switch_force_step_mN", "detection_delay_ms_p95",
+            "max_switch_voltage_step_V"}
     assert rc == 0 and keys <= set(obj) and obj["embryos"] == 3
     for f in ("embryos.csv", "campaign.h5", "puncture.png"):
         assert (tmp_path / f).stat().st_size > 0

@@ -319,6 +319,7 @@ def summarize(results: list[PunctureResult], spec: CampaignSpec) -> dict:
             "mean_peak_force_mN": mean("peak_force_mN"), "mean_deformation_um": mean("deformation_um"),
             "mean_overshoot_um": mean("overshoot_um"),
             "max_switch_force_step_mN": float(max(r["max_switch_force_step_mN"] for r in rows)),
+            "max_switch_voltage_step_V": float(max(r["max_voltage_step_v"] for r in rows)),
             "detection_delay_ms_p95": float(np.percentile(delays, 95)) if delays.size else None,
             "outcomes": {o: sum(r["outcome"] == o for r in rows) for o in sorted({r["outcome"] for r in rows})}}
 
