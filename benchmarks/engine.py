@@ -9,10 +9,10 @@
 * scipy: ``solve_ivp`` (LSODA) on the continuous plant over every held sample,
   the same controller kernel between samples.
 
-All three run in this process, now, each the best of ``--repeats`` runs (3);
+All three run in this process, now, each the best of ``--repeats`` runs (5: the machine is shared);
 the baselines run a shorter span (they are slow) and their time is scaled to
 the full span, which the output says.
-Usage: ``python benchmarks/engine.py [--duration 10] [--baseline-duration 1] [--repeats 3]``.
+Usage: ``python benchmarks/engine.py [--duration 10] [--baseline-duration 1] [--repeats 5]``.
 """
 
 from __future__ import annotations
@@ -144,7 +144,7 @@ def main() -> None:
     ap.add_argument("--duration", type=float, default=10.0, help="simulated span of our engine [s]")
     ap.add_argument("--baseline-duration", type=float, default=1.0,
                     help="simulated span of each baseline [s], scaled to --duration")
-    ap.add_argument("--repeats", type=int, default=3, help="runs of each engine; the best counts")
+    ap.add_argument("--repeats", type=int, default=5, help="runs of each engine; the best counts")
     a = ap.parse_args()
     scale = a.duration / a.baseline_duration
     r = max(1, a.repeats)

@@ -68,6 +68,11 @@ class Controller:
         ``init(params, x0, u0, ref0) -> state``: the state for a bumpless start with
         the stage at rest at ``x0`` [m] under a held voltage ``u0`` [V] and the
         reference sample ``ref0 = (xd, vd, ad)``.
+    inline : bool
+        Whether the simulation engine compiles the kernel into its loop instead of
+        calling it: worth it for the chapter-4 laws, whose whole step (10-20 ns) is
+        comparable to the call, and not for the TDE laws (0.1-1.3 us a step, and
+        3-4 s of compiling each when inlined).
     """
 
     name: str
@@ -77,6 +82,7 @@ class Controller:
     signal_names: tuple[str, ...]
     signal_units: tuple[str, ...]
     init: Callable
+    inline: bool = False
 
     def initial_state(self, x0: float = 0.0, u0: float = 0.0,
                       ref0: tuple[float, float, float] = (0.0, 0.0, 0.0)) -> np.ndarray:

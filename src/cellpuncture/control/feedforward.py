@@ -54,4 +54,4 @@ def _init(p, x0, u0, ref0):
 def make_ff(model: PlantConfig, *, velocity_filter_s: float = 0.0) -> Controller:
     """Build the feedforward controller on a nominal model."""
     return Controller("ff", ff_kernel, model_array(model, velocity_filter_s=velocity_filter_s),
-                      FF_STATE, ("u_ff", "hh"), ("V", "m"), _init)
+                      FF_STATE, ("u_ff", "hh"), ("V", "m"), _init, inline=True)

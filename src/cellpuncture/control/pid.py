@@ -75,10 +75,11 @@ def _params(model: PlantConfig, g: PIDGains) -> np.ndarray:
 def make_pid(model: PlantConfig, gains: PIDGains) -> Controller:
     """Build PID feedback on a nominal model (the model only supplies the output limits)."""
     return Controller("pid", pid_kernel, _params(model, gains), 3,
-                      ("u_prop", "u_int", "u_der"), ("V", "V", "V"), _pid_init)
+                      ("u_prop", "u_int", "u_der"), ("V", "V", "V"), _pid_init, inline=True)
 
 
 def make_ff_pid(model: PlantConfig, gains: PIDGains) -> Controller:
     """Build FF + PID on a nominal model."""
     return Controller("ff-pid", ff_pid_kernel, _params(model, gains), 3 + FF_STATE,
-                      ("u_prop", "u_int", "u_der", "u_ff"), ("V", "V", "V", "V"), _ff_pid_init)
+                      ("u_prop", "u_int", "u_der", "u_ff"), ("V", "V", "V", "V"), _ff_pid_init,
+                      inline=True)

@@ -134,10 +134,11 @@ _UNITS = ("m/s", "V", "V")
 
 def make_pismc(model: PlantConfig, gains: PISMCGains) -> Controller:
     """Build PISMC feedback on a nominal model."""
-    return Controller("pismc", pismc_kernel, _params(model, gains), 3, _SIG, _UNITS, _pismc_init)
+    return Controller("pismc", pismc_kernel, _params(model, gains), 3, _SIG, _UNITS, _pismc_init,
+                      inline=True)
 
 
 def make_ff_pismc(model: PlantConfig, gains: PISMCGains) -> Controller:
     """Build FF + PISMC on a nominal model."""
     return Controller("ff-pismc", ff_pismc_kernel, _params(model, gains), 3 + FF_STATE,
-                      _SIG + ("u_hyst",), _UNITS + ("V",), _ff_pismc_init)
+                      _SIG + ("u_hyst",), _UNITS + ("V",), _ff_pismc_init, inline=True)

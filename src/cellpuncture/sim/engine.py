@@ -31,20 +31,20 @@ from ..plant.sensors import sensor_reading
 from .references import Reference, check_within_stroke
 
 
-def _loop_source(kernel, quantize_sensor: bool, quantize_dac: bool, delayed: bool):
+def _loop_source(kernel, inline: bool, quantize_sensor: bool, quantize_dac: bool, delayed: bool):
     """The closed loop compiled for one controller kernel and one set of plant options.
 
-    The kernel is compiled into the loop (``inline="always"``) rather than
-    called, and the sensor's quantisation, the DAC's and the transport delay
-    are chosen when the loop is compiled: a runtime ``if`` on them becomes a
-    select that keeps a division and a rounding on the loop's critical path
-    even when they are off (measured in ``benchmarks/engine.py``).
+    The sensor's quantisation, the DAC's and the transport delay are chosen
+    when the loop is compiled: a runtime ``if`` on them becomes a select that
+    keeps a division and a rounding on the loop's critical path even when they
+    are off (measured in ``benchmarks/engine.py``).  With ``inline`` the kernel
+    is compiled into the loop rather than called (see :class:`Controller`).
     """
-    step = nb.njit(nogil=True, error_model="numpy", inline="always")(kernel.py_func)
-
+    if inline:
+        kernel = nb.njit(nogil=True, error_model="numpy", inline="always")(kernel.py_func)
     # Not cached on disk: numba's cache cannot key a closure over a compiled
     # function, so the loop is compiled once per kernel and options per process
-    # (~0.5 s), and :meth:`Simulation.advance` keeps that compile out of the wall time.
+    # (0.5-1.5 s), and :meth:`Simulation.advance` keeps that compile out of the wall time.
     @nb.njit(nogil=True, error_model="numpy")
     def closed_loop(cp, cs, xs, pk, ak, sk, dbuf, dpos, xd, vd, ad, du, fd, noise, dt,
                     lx, lv, ly, lu, lh, lsig):
@@ -109,7 +109,7 @@ def _loop_source(kernel, quantize_sensor: bool, quantize_dac: bool, delayed: boo
             tr[0] = x
             tr[1] = v
             tr[2] = (ke * (d * up - h) + fp - damping * v - ke * x) * inv_m  # under the held input
-            u = amplifier_output(step(cp, cs, y, tr, xd[k], vd[k], ad[k], dt, sig), ua, v_min, v_max,
+            u = amplifier_output(kernel(cp, cs, y, tr, xd[k], vd[k], ad[k], dt, sig), ua, v_min, v_max,
                                  du_max, lsb)
             ua = u
             lx[k] = x
@@ -134,19 +134,22 @@ def _loop_source(kernel, quantize_sensor: bool, quantize_dac: bool, delayed: boo
 _LOOPS: dict = {}
 
 
-def closed_loop_for(kernel, *, quantize_sensor: bool, quantize_dac: bool, delayed: bool):
+def closed_loop_for(kernel, *, inline: bool = False, quantize_sensor: bool, quantize_dac: bool,
+                    delayed: bool):
     """The compiled closed loop for a controller kernel and the plant's options (built once per process).
 
     Parameters
     ----------
     kernel : numba dispatcher
         Controller step ``kernel(p, s, y, tr, xd, vd, ad, dt, sig) -> u``.
+    inline : bool
+        Compile the kernel into the loop instead of calling it.
     quantize_sensor, quantize_dac : bool
         Whether the sensor's resolution and the DAC's step apply.
     delayed : bool
         Whether the sensor reading is delayed by whole samples (a ring buffer).
     """
-    key = (kernel, bool(quantize_sensor), bool(quantize_dac), bool(delayed))
+    key = (kernel, bool(inline), bool(quantize_sensor), bool(quantize_dac), bool(delayed))
     loop = _LOOPS.get(key)
     if loop is None:
         loop = _LOOPS[key] = _loop_source(*key)
@@ -310,7 +313,8 @@ def prepare(controller: Controller, reference: Reference, plant: PlantConfig, *,
         "pk": step_args(plant.stage, dt) + (plant.stage.mass_kg, plant.stage.damping_ns_per_m),
         "ak": plant.amplifier.kernel_args(dt), "sk": sk,
         "dbuf": np.full(delay + 1, y0), "dpos": np.zeros(1, dtype=np.int64),
-        "loop": closed_loop_for(controller.kernel, quantize_sensor=plant.sensor.resolution_m > 0,
+        "loop": closed_loop_for(controller.kernel, inline=controller.inline,
+                                quantize_sensor=plant.sensor.resolution_m > 0,
                                 quantize_dac=plant.amplifier.kernel_args(dt)[3] > 0, delayed=delay > 0),
     }
     nsig = max(len(controller.signal_names), 1)
