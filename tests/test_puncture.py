@@ -130,6 +130,14 @@ def test_switch_back_is_smooth_in_voltage_and_the_hard_switch_is_not(runs):
     assert hard["switch_out_voltage_step_v"] > 10.0
 
 
+def test_the_approach_starts_without_a_kick(runs):
+    # the speed ramps up over 5 ms from rest; a step to 200 um/s kicked the command by 12 V a sample
+    r = runs["hybrid"].run
+    n = int(0.02 / r.dt)
+    assert np.max(np.abs(np.diff(r["u"][:n]))) < 0.5
+    assert np.max(np.abs(r["x"][:n] - r["xd"][:n])) < 0.02e-6
+
+
 def test_position_mode_cycle_is_within_the_books_0_6_s(runs):
     assert runs["position"].metrics["puncture_time_s"] <= 0.6
 

@@ -146,7 +146,7 @@ def puncture_one(emb: EmbryoParams, *, settings: PunctureSettings = PunctureSett
     u0, h0 = rest_state(true.stage, x0)
     pos = make_controller("fontsm-tde", model, conditions=cond.name)
     frc = make_force_controller(settings.force_law, model, measurement_delay=cond.delay_samples)
-    ref0 = (x0, settings.approach_speed_m_per_s, 0.0)
+    ref0 = (x0, 0.0, 0.0)  # the approach starts from rest (PunctureSettings.approach_ramp_s)
     ps, fs = pos.initial_state(x0, u0, ref0), frc.initial_state(x0, u0, ref0)
     ss = np.zeros(N_STATE)
     ss[S_ULAST] = u0

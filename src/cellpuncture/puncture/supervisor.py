@@ -39,8 +39,8 @@ FORCE_LAWS = {"tde-pid-force": 0.0, "pid-force": 1.0}
 # parameter slots
 (P_MODE, P_X0, P_VAPP, P_FP2F, P_KF, P_BLEND, P_FDRATE, P_DROPABS, P_DROPFRAC, P_DEPTH, P_TPOS, P_TEXIT,
  P_FLIM, P_XMAX, P_RANGE, P_CALOFF, P_CALSCALE, P_TPMAX, P_XCMAX, P_TOL, P_TSETTLE, P_TRET, P_LAW,
- P_FPERIOD, P_FADE) = range(25)
-P_TABLE = 25
+ P_FPERIOD, P_FADE, P_TRAMP) = range(26)
+P_TABLE = 26
 N_PARAMS = P_TABLE + TRANSITIONS.size
 
 # state slots
@@ -99,6 +99,9 @@ class PunctureSettings:
         After the rupture the position law's model stops taking the measured force (the
         yolk's friction and the flexure's ringing, faster than the sensor converts): the last
         reading fades out over this time [s].
+    approach_ramp_s : float
+        The approach reaches its speed smoothly over this time [s] (a step from rest to
+        200 um/s would kick the position law by about 20 V at 0.1 ms).
     """
 
     mode: str = "hybrid"
@@ -122,6 +125,7 @@ class PunctureSettings:
     settle_tol_m: float = 0.2e-6
     settle_time_s: float = 0.01
     force_feed_fade_s: float = 2e-3
+    approach_ramp_s: float = 5e-3
 
     def params(self, calibration, force_period_s: float) -> np.ndarray:
         """The parameter vector of :func:`puncture_task` (``force_period_s``: the force sensor's period)."""
@@ -140,6 +144,7 @@ class PunctureSettings:
                                                                       self.retract_time_s)
         p[P_LAW] = FORCE_LAWS[self.force_law]
         p[P_FADE] = self.force_feed_fade_s
+        p[P_TRAMP] = self.approach_ramp_s
         p[P_TABLE:] = TRANSITIONS.ravel()
         return p
 
@@ -163,6 +168,18 @@ def _quintic(x0, v0, x1, T, tau):
     v = v0 + 3.0 * a3 * tau ** 2 + 4.0 * a4 * tau ** 3 + 5.0 * a5 * tau ** 4
     a = 6.0 * a3 * tau + 12.0 * a4 * tau ** 2 + 20.0 * a5 * tau ** 3
     return x, v, a
+
+
+@nb.njit(cache=True, nogil=True, error_model="numpy", inline="always")
+def _approach(x0, v, ta, tau):
+    """Position, velocity, acceleration of the approach ``tau`` after its start: from rest at
+    ``x0`` to the speed ``v`` with a smoothstep over ``ta``, then constant speed."""
+    if tau <= 0.0:
+        return x0, 0.0, 0.0
+    if tau >= ta:
+        return x0 + v * (tau - 0.5 * ta), v, 0.0
+    r = tau / ta
+    return x0 + v * ta * (r ** 3 - 0.5 * r ** 4), v * r * r * (3.0 - 2.0 * r), 6.0 * v / ta * r * (1.0 - r)
 
 
 @nb.njit(cache=True, nogil=True, error_model="numpy", inline="always")
@@ -218,7 +235,7 @@ def puncture_task(sp, ss, pp, ps, fp, fs, ym, counts, fresh, late, tr, t, dt, si
             reason = 4
         elif ym > sp[P_XMAX] or not np.isfinite(ym):
             reason = 5
-        elif stage == 0 and sp[P_X0] + sp[P_VAPP] * (t - ss[S_TSTAGE]) > sp[P_XCMAX]:
+        elif stage == 0 and _approach(sp[P_X0], sp[P_VAPP], sp[P_TRAMP], t - ss[S_TSTAGE])[0] > sp[P_XCMAX]:
             reason = 9
         elif stage == 1 and t - ss[S_TCONTACT] > sp[P_TPMAX]:
             reason = 8
@@ -235,7 +252,7 @@ def puncture_task(sp, ss, pp, ps, fp, fs, ym, counts, fresh, late, tr, t, dt, si
     ss[S_FMEAS] = fe
     # --- stage logic ----------------------------------------------------------------------
     if stage == 0 and fe > sp[P_FP2F]:
-        ss[S_MX1] = sp[P_X0] + sp[P_VAPP] * (t - ss[S_TSTAGE])  # where the approach reference is
+        ss[S_MX1] = _approach(sp[P_X0], sp[P_VAPP], sp[P_TRAMP], t - ss[S_TSTAGE])[0]  # where the reference is
         stage = _go(sp, ss, ev, t, 1, 0)
         ss[S_FCONTACT] = fe
         ss[S_TCONTACT] = t
@@ -278,9 +295,7 @@ def puncture_task(sp, ss, pp, ps, fp, fs, ym, counts, fresh, late, tr, t, dt, si
             ev[0] = 1.0
     # --- references -------------------------------------------------------------------------
     if stage == 0:
-        xd = sp[P_X0] + sp[P_VAPP] * (t - ss[S_TSTAGE])
-        vd = sp[P_VAPP]
-        ad = 0.0
+        xd, vd, ad = _approach(sp[P_X0], sp[P_VAPP], sp[P_TRAMP], t - ss[S_TSTAGE])
     elif stage == 1:
         # the position law keeps the approach going while the weight hands over to force
         # control (position-only: it pushes on until the rupture)
