@@ -14,7 +14,7 @@ from cellpuncture.plant.contact import STAGES, contact_force, draw_embryos, embr
 from cellpuncture.plant.sensors import GRAVITY, ForceSensorParams, calibrate, force_counts
 from cellpuncture.puncture.campaign import CampaignSpec, puncture_one, run_campaign
 from cellpuncture.puncture.stages import TRANSITIONS, Stage
-from cellpuncture.puncture.supervisor import PunctureSettings
+from cellpuncture.puncture.supervisor import PunctureSettings, _quintic, monotone_start_velocity
 from cellpuncture.reproduce import force_tracking
 
 GASTRULA = embryo("gastrula")
@@ -128,6 +128,17 @@ def test_switch_back_is_smooth_in_voltage_and_the_hard_switch_is_not(runs):
     smooth, hard = runs["hybrid"].metrics, runs["hard-switch"].metrics
     assert smooth["switch_out_voltage_step_v"] < 3.0 and smooth["switch_in_voltage_step_v"] < 1.0
     assert hard["switch_out_voltage_step_v"] > 10.0
+
+
+@pytest.mark.parametrize("v_est", [-1e-3, 0.0, 0.3e-3, 1.0e-3, 5e-3])
+def test_the_positioning_plan_never_passes_the_target(v_est):
+    x0, x1, T = 66e-6, 86e-6, 0.05
+    v0 = monotone_start_velocity(v_est, x0, x1, T)
+    x = np.array([_quintic(x0, v0, x1, T, tau)[0] for tau in np.linspace(0.0, T, 2001)])
+    assert np.all(np.diff(x) >= -1e-15) and x.max() <= x1 + 1e-15
+    assert v0 == (min(v_est, 2.5 * (x1 - x0) / T) if v_est > 0 else 0.0)
+    # unlimited, a lurch of 2 mm/s would pass the target by 5.7 um
+    assert max(_quintic(x0, 2e-3, x1, T, tau)[0] for tau in np.linspace(0.0, T, 2001)) > x1 + 5e-6
 
 
 def test_the_approach_starts_without_a_kick(runs):

@@ -183,6 +183,20 @@ def _approach(x0, v, ta, tau):
 
 
 @nb.njit(cache=True, nogil=True, error_model="numpy", inline="always")
+def monotone_start_velocity(v0, x0, x1, T):
+    """``v0`` limited to ``[0, 2.5 (x1 - x0) / T]`` (for ``x1 > x0``): within it the quintic of
+    :func:`_quintic` moves monotonically and never passes ``x1``; beyond it, it would."""
+    if x1 <= x0:
+        return 0.0
+    vmax = 2.5 * (x1 - x0) / T
+    if v0 > vmax:
+        return vmax
+    if v0 < 0.0:
+        return 0.0
+    return v0
+
+
+@nb.njit(cache=True, nogil=True, error_model="numpy", inline="always")
 def _plan(ss, x0, v0, x1, T, t):
     ss[S_MX0] = x0
     ss[S_MV0] = v0
@@ -272,7 +286,9 @@ def puncture_task(sp, ss, pp, ps, fp, fs, ym, counts, fresh, late, tr, t, dt, si
             # from where the stage is, with the velocity the position law estimates (the stage
             # lurches forward as the load vanishes): a plan from rest would have the law brake
             # the lurch, then push on to the target, and the voltage would step
-            _plan(ss, ym, psig[5], ss[S_XTARGET], sp[P_TPOS], t)
+            # (limited so that the plan never passes the target, whatever the estimate)
+            v0 = monotone_start_velocity(psig[5], ym, ss[S_XTARGET], sp[P_TPOS])
+            _plan(ss, ym, v0, ss[S_XTARGET], sp[P_TPOS], t)
     elif stage == 2:
         if t - ss[S_MT0] >= ss[S_MT] and abs(ym - ss[S_XTARGET]) < sp[P_TOL]:
             ss[S_SETTLE] += dt
