@@ -18,7 +18,10 @@ the threshold, back after the rupture), and ``position`` (rho = 0 throughout).
 Puncture is detected from the force drop: the reading falls below its running
 peak by ``max(drop_abs, drop_frac * peak)``.  After it the position reference
 is re-planned from where the stage is, with its velocity, to the target depth
-(a quintic), and the force loop is paused.
+(a quintic that never passes the target), the force law holds its last output
+while the weight hands back (at most at the rate of a zero contact force), and
+the position law's model fades the measured force out.  The approach starts
+from rest and reaches its speed smoothly.
 """
 
 from __future__ import annotations
