@@ -53,6 +53,20 @@ class AmplifierParams:
 
 
 @nb.njit(cache=True, nogil=True, error_model="numpy", inline="always")
+def _slew_and_limit(u: float, u_last: float, v_min: float, v_max: float, du_max: float) -> float:
+    """The slew limit from ``u_last``, then the output limits (a NaN passes both unchanged)."""
+    if u - u_last > du_max:
+        u = u_last + du_max
+    elif u_last - u > du_max:
+        u = u_last - du_max
+    if u < v_min:
+        u = v_min
+    elif u > v_max:
+        u = v_max
+    return u
+
+
+@nb.njit(cache=True, nogil=True, error_model="numpy", inline="always")
 def amplifier_output(u_cmd: float, u_last: float, v_min: float, v_max: float, du_max: float,
                      lsb: float) -> float:
     """Voltage the amplifier delivers for a command, given its previous output.
@@ -76,24 +90,9 @@ def amplifier_output(u_cmd: float, u_last: float, v_min: float, v_max: float, du
     u = u_cmd
     if lsb > 0.0:
         u = np.round(u / lsb) * lsb
-    if u - u_last > du_max:
-        u = u_last + du_max
-    elif u_last - u > du_max:
-        u = u_last - du_max
-    if u < v_min:
-        u = v_min
-    elif u > v_max:
-        u = v_max
-    elif u != u:
-        # NaN (it passed every comparison above): the lower limit, slew-limited. Tested last,
-        # as a branch, so that it is not a select on the loop's critical path.
-        u = v_min
-        if u - u_last > du_max:
-            u = u_last + du_max
-        elif u_last - u > du_max:
-            u = u_last - du_max
-        if u < v_min:
-            u = v_min
-        elif u > v_max:
-            u = v_max
+    u = _slew_and_limit(u, u_last, v_min, v_max, du_max)
+    if u != u:
+        # NaN (it passed every comparison): the lower limit, slew-limited. Tested last, as a
+        # branch, so that it is not a select on the loop's critical path.
+        u = _slew_and_limit(v_min, u_last, v_min, v_max, du_max)
     return u
