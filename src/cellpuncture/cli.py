@@ -39,6 +39,18 @@ def _print_json(obj: dict) -> None:
     sys.stdout.write(json.dumps(obj) + "\n")
 
 
+def _print_figures(title: str, figures: dict, skip: tuple[str, ...] = ()) -> None:
+    """A two-column table of a summary's figures (floats to 4 significant digits, None as "-")."""
+    t = Table(title=title)
+    t.add_column("figure")
+    t.add_column("value", justify="right")
+    for k, v in figures.items():
+        if k in skip:
+            continue
+        t.add_row(escape(k), "-" if v is None else (f"{v:.4g}" if isinstance(v, float) else escape(str(v))))
+    console.print(t)
+
+
 @app.command("controllers")
 def controllers_cmd(as_json: bool = typer.Option(False, "--json", help="Print one JSON object.")) -> None:
     """List the registered controllers."""
@@ -463,14 +475,7 @@ def puncture_cmd(
     if as_json:
         _print_json(summary)
         return
-    t = Table(title=f"{embryos} {stage} embryos, {mode} mode, {conditions} conditions")
-    t.add_column("figure")
-    t.add_column("value", justify="right")
-    for k, v in summary.items():
-        if k in ("files",):
-            continue
-        t.add_row(escape(k), "-" if v is None else (f"{v:.4g}" if isinstance(v, float) else escape(str(v))))
-    console.print(t)
+    _print_figures(f"{embryos} {stage} embryos, {mode} mode, {conditions} conditions", summary, skip=("files",))
     for p in summary.get("files", []):
         console.print(f"wrote {p}")
 
@@ -650,12 +655,7 @@ def run_cmd(
     if as_json:
         _print_json(s)
         return
-    t = Table(title=f"{controller} on {backend} at {rate:g} Hz")
-    t.add_column("figure")
-    t.add_column("value", justify="right")
-    for k, v in s.items():
-        t.add_row(escape(k), "-" if v is None else (f"{v:.4g}" if isinstance(v, float) else escape(str(v))))
-    console.print(t)
+    _print_figures(f"{controller} on {backend} at {rate:g} Hz", s)
 
 
 @app.command("detect")
@@ -715,12 +715,7 @@ def biopsy_cmd(
     if as_json:
         _print_json(s)
         return
-    t = Table(title=f"biopsy: {cells} {cell} cells, {organelle}")
-    t.add_column("figure")
-    t.add_column("value", justify="right")
-    for k, v in s.items():
-        t.add_row(escape(k), "-" if v is None else (f"{v:.4g}" if isinstance(v, float) else escape(str(v))))
-    console.print(t)
+    _print_figures(f"biopsy: {cells} {cell} cells, {organelle}", s)
 
 
 @reproduce_app.command("table-9.1")
