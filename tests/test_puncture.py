@@ -307,9 +307,29 @@ def test_campaign_on_a_local_dask_cluster_gives_the_same_results():
 def test_force_tracking_reports_the_effort_ratios_by_each_measure(tracking):
     for ref in ("sine", "triangle"):
         q = tracking[f"{ref}_ratios"]
-        rows = {r["controller"]: r for r in tracking["rows"] if r["reference"] == ref}
-        assert q["effort_amplitude"] == pytest.approx(rows["tde-pid-force"]["u_amplitude_v"]
-                                                      / rows["pid-force"]["u_amplitude_v"])
-        # the physics sets the voltage: both laws within 10 % of each other on every measure
-        assert 0.9 < q["effort_rate"] < 1.1 and 0.9 < q["effort_amplitude"] < 1.1
-        assert 20 < rows["pid-force"]["u_amplitude_v"] < 30  # V: a +/-30 mN swing needs about +/-25 V here
+        rows = {(r["controller"], r["force_between_conversions"]): r for r in tracking["rows"]
+                if r["reference"] == ref}
+        tde, pid = rows["tde-pid-force", "predicted"], rows["pid-force", "held"]
+        assert tde["baseline"] and pid["baseline"] and not rows["tde-pid-force", "held"]["baseline"]
+        assert q["effort_amplitude"] == pytest.approx(tde["u_amplitude_v"] / pid["u_amplitude_v"])
+        # the physics sets the voltage: amplitude and charge moved within 5 % for every variant
+        for r in rows.values():
+            assert abs(r["u_amplitude_v"] / pid["u_amplitude_v"] - 1) < 0.05
+            assert abs(r["effort_mean_abs_v_per_s"] / pid["effort_mean_abs_v_per_s"] - 1) < 0.05
+        assert 20 < pid["u_amplitude_v"] < 30  # V: a +/-30 mN swing needs about +/-25 V here
+        # on the held reading the voltage steps at every conversion: about 3x the RMS rate of a
+        # smooth 25 V, 1 Hz swing (111 V/s); on the predicted force TDE-PID stays near it
+        assert pid["effort_rms_v_per_s"] > 250 and tde["effort_rms_v_per_s"] < 130
+        assert q["effort_rate"] < 0.5
+        # the ablation: the gain is the prediction's, not the law's
+        held = rows["tde-pid-force", "held"]["effort_rms_v_per_s"]
+        assert abs(held / pid["effort_rms_v_per_s"] - 1) < 0.1
+        assert rows["pid-force", "predicted"]["effort_rms_v_per_s"] < 130
+
+
+def test_puncture_settings_reject_bad_values():
+    with pytest.raises(ConfigError, match=r"force_observer_gain = 0 is outside \(0, 1\]"):
+        PunctureSettings(force_observer_gain=0)
+    with pytest.raises(ConfigError, match="force_law 'pd' is not one of"):
+        PunctureSettings(force_law="pd")
+    assert PunctureSettings().predicts_force() and not PunctureSettings(force_law="pid-force").predicts_force()

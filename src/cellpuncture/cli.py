@@ -494,17 +494,20 @@ def reproduce_force_tracking_cmd(
         _print_json(res)
         return
     t = Table(title=f"force tracking ({res['conditions']})")
-    for col in ("reference", "controller", "RMSE [mN]", "max error [mN]", "effort RMS du/dt [V/s]",
-                "u amplitude [V]"):
+    for col in ("reference", "controller", "force between conversions", "RMSE [mN]", "max error [mN]",
+                "RMS du/dt [V/s]", "mean |du/dt| [V/s]", "u amplitude [V]"):
         t.add_column(escape(col), justify="right" if "[" in col else "left")
     for r in res["rows"]:
-        t.add_row(r["reference"], r["controller"], f"{r['rmse_mN']:.3g}", f"{r['max_error_mN']:.3g}",
-                  f"{r['effort_rms_v_per_s']:.4g}", f"{r['u_amplitude_v']:.4g}")
+        t.add_row(r["reference"], r["controller"] + ("" if r["baseline"] else " (ablation)"),
+                  r["force_between_conversions"], f"{r['rmse_mN']:.3g}", f"{r['max_error_mN']:.3g}",
+                  f"{r['effort_rms_v_per_s']:.4g}", f"{r['effort_mean_abs_v_per_s']:.4g}",
+                  f"{r['u_amplitude_v']:.4g}")
     console.print(t)
     console.print(escape("note: " + res["note"]))
     for ref in ("sine", "triangle"):
         q = res[ref + "_ratios"]
-        console.print(f"{ref}, TDE-PID / PID: RMSE {q['rmse']:.2f}, effort {q['effort_rate']:.3f} (rate), "
+        console.print(f"{ref}, TDE-PID / PID: RMSE {q['rmse']:.2f}, effort {q['effort_rate']:.3f} (RMS rate), "
+                      f"{q['effort_mean_abs_rate']:.3f} (mean absolute rate), "
                       f"{q['effort_amplitude']:.3f} (amplitude)")
     for p in res.get("figures", []):
         console.print(f"figure: {p}")

@@ -32,8 +32,9 @@ import numba as nb
 import numpy as np
 
 from ..control.fontsm import fontsm_kernel
+from ..core.errors import ConfigError
 from ..control.force import force_engage, pid_force_kernel, tde_pid_force_kernel
-from ..control.tde import S_FEXT, S_OWN, S_U
+from ..control.tde import P_OWN, S_FEXT, S_OWN, S_U
 from .stages import TRANSITIONS
 
 MODES = {"hybrid": 0.0, "position": 1.0, "force": 2.0, "hard-switch": 3.0}
@@ -42,14 +43,14 @@ FORCE_LAWS = {"tde-pid-force": 0.0, "pid-force": 1.0}
 # parameter slots
 (P_MODE, P_X0, P_VAPP, P_FP2F, P_KF, P_BLEND, P_FDRATE, P_DROPABS, P_DROPFRAC, P_DEPTH, P_TPOS, P_TEXIT,
  P_FLIM, P_XMAX, P_RANGE, P_CALOFF, P_CALSCALE, P_TPMAX, P_XCMAX, P_TOL, P_TSETTLE, P_TRET, P_LAW,
- P_FPERIOD, P_FADE, P_TRAMP) = range(26)
-P_TABLE = 26
+ P_FPERIOD, P_FADE, P_TRAMP, P_PREDICT) = range(27)
+P_TABLE = 27
 N_PARAMS = P_TABLE + TRANSITIONS.size
 
 # state slots
 (S_STAGE, S_RHO, S_TSTAGE, S_FPEAK, S_FCONTACT, S_TCONTACT, S_MX0, S_MV0, S_MX1, S_MT, S_MT0, S_XRUP,
- S_FMEAS, S_SETTLE, S_ULAST, S_TDETECT, S_FD, S_XTARGET, S_RHORATE, S_UF, S_FDET) = range(21)
-N_STATE = 21
+ S_FMEAS, S_SETTLE, S_ULAST, S_TDETECT, S_FD, S_XTARGET, S_RHORATE, S_UF, S_FDET, S_FANCH, S_YANCH) = range(23)
+N_STATE = 23
 
 N_EVENTS = 64
 SIGNALS = ("stage", "rho", "f_meas", "fd", "xd_task", "u_p", "u_f")
@@ -105,6 +106,17 @@ class PunctureSettings:
     approach_ramp_s : float
         The approach reaches its speed smoothly over this time [s] (a step from rest to
         200 um/s would kick the position law by about 20 V at 0.1 ms).
+    force_prediction : bool
+        In contact, run the force law every control step on the force predicted between the
+        sensor's conversions from the laser displacement, ``fe = fe_conv + K_env (y - y_conv)``
+        (``K_env`` the law's nominal stiffness of flexure and contact in series), instead of at
+        the sensor's rate on the held reading, whose steps the law would pass on to the voltage.
+        A model-based element: on (``None``) for TDE-PID, off for the book's PID baseline.
+    force_observer_gain : float
+        Weight of a new conversion against the prediction when it arrives, in (0, 1]: 1
+        re-anchors on every reading (its 0.05 mN of ADC noise steps the voltage at every
+        conversion); 0.5 averages the noise over about two conversions, and a wrong ``K_env``
+        leaves a bias of one conversion's prediction error (about 0.1 mN at the puncture's rate).
     """
 
     mode: str = "hybrid"
@@ -129,6 +141,22 @@ class PunctureSettings:
     settle_time_s: float = 0.01
     force_feed_fade_s: float = 2e-3
     approach_ramp_s: float = 5e-3
+    force_prediction: bool | None = None
+    force_observer_gain: float = 0.5
+
+    def __post_init__(self) -> None:
+        if self.mode not in MODES:
+            raise ConfigError(f"mode {self.mode!r} is not one of {', '.join(MODES)}")
+        if self.force_law not in FORCE_LAWS:
+            raise ConfigError(f"force_law {self.force_law!r} is not one of {', '.join(FORCE_LAWS)}")
+        if not 0.0 < self.force_observer_gain <= 1.0:
+            raise ConfigError(f"force_observer_gain = {self.force_observer_gain!r} is outside (0, 1]")
+
+    def predicts_force(self) -> bool:
+        """Whether the force law runs on the predicted force (default: TDE-PID yes, PID no)."""
+        if self.force_prediction is None:
+            return self.force_law == "tde-pid-force"
+        return bool(self.force_prediction)
 
     def params(self, calibration, force_period_s: float) -> np.ndarray:
         """The parameter vector of :func:`puncture_task` (``force_period_s``: the force sensor's period)."""
@@ -148,6 +176,7 @@ class PunctureSettings:
         p[P_LAW] = FORCE_LAWS[self.force_law]
         p[P_FADE] = self.force_feed_fade_s
         p[P_TRAMP] = self.approach_ramp_s
+        p[P_PREDICT] = self.force_observer_gain if self.predicts_force() else 0.0
         p[P_TABLE:] = TRANSITIONS.ravel()
         return p
 
@@ -225,6 +254,17 @@ def _go(sp, ss, ev, t, to, reason):
     ss[S_STAGE] = to
     ss[S_TSTAGE] = t
     return to
+
+
+@nb.njit(cache=True, nogil=True, error_model="numpy", inline="always")
+def _force_step(sp, ss, fp, fs, ym, fe, tr, fd, fd_dot, dt, fsig, engaged):
+    """One step of the force law on the voltage applied since its last step; its output to ``ss``."""
+    force_engage(fs, ss[S_ULAST], fe, engaged)
+    fs[S_U] = ss[S_ULAST]
+    if sp[P_LAW] == 0.0:
+        ss[S_UF] = tde_pid_force_kernel(fp, fs, ym, fe, tr, fd, fd_dot, dt, fsig)
+    else:
+        ss[S_UF] = pid_force_kernel(fp, fs, ym, fe, tr, fd, fd_dot, dt, fsig)
 
 
 @nb.njit(cache=True, nogil=True, error_model="numpy")
@@ -376,16 +416,21 @@ def puncture_task(sp, ss, pp, ps, fp, fs, ym, counts, fresh, late, tr, t, dt, si
         ps[S_FEXT] = fe
     u_p = fontsm_kernel(pp, ps, ym, tr, xd, vd, ad, dt, psig)
     engaged = stage == 1 and mode != 1.0
+    if fresh != 0.0:  # where the last conversion was taken
+        if engaged and sp[P_PREDICT] != 0.0:
+            pred = ss[S_FANCH] + fp[P_OWN + 8] * (ym - ss[S_YANCH])
+            ss[S_FANCH] = pred + sp[P_PREDICT] * (fe - pred)
+        else:
+            ss[S_FANCH] = fe
+        ss[S_YANCH] = ym
     # from the rupture on the force law holds its last output: chasing a desired force of zero
     # after the tear would step the voltage while the weight still gives it the command
-    if stage <= 1 and (fresh != 0.0 or (engaged and fs[S_OWN + 3] != 1.0)):
-        force_engage(fs, ss[S_ULAST], fe, engaged)
-        fs[S_U] = ss[S_ULAST]  # the voltage applied since the last force update
-        if sp[P_LAW] == 0.0:
-            u_f = tde_pid_force_kernel(fp, fs, ym, fe, tr, fd, fd_dot, sp[P_FPERIOD], fsig)
-        else:
-            u_f = pid_force_kernel(fp, fs, ym, fe, tr, fd, fd_dot, sp[P_FPERIOD], fsig)
-        ss[S_UF] = u_f
+    if stage <= 1 and sp[P_PREDICT] != 0.0:
+        # every control step, on the force predicted from the displacement since the conversion
+        fe_f = ss[S_FANCH] + fp[P_OWN + 8] * (ym - ss[S_YANCH]) if engaged else fe
+        _force_step(sp, ss, fp, fs, ym, fe_f, tr, fd, fd_dot, dt, fsig, engaged)
+    elif stage <= 1 and (fresh != 0.0 or (engaged and fs[S_OWN + 3] != 1.0)):
+        _force_step(sp, ss, fp, fs, ym, fe, tr, fd, fd_dot, sp[P_FPERIOD], fsig, engaged)
     u_f = ss[S_UF]
     u = (1.0 - rho) * u_p + rho * u_f
     ps[S_U] = u
