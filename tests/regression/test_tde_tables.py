@@ -30,19 +30,35 @@ def test_simulation_tables_proposed_within_3x_of_the_book(tables, table, derivat
     assert c["proposed_rmse_ratio"] <= 3.0, c
 
 
-def test_table_6_2_ranking_agrees_with_the_book(tables):
-    """Hsia's > FPD-TDE > FPID-TDE = Jin's (the book's tie is not ranked)."""
-    c = _check(tables, "6.2")
+@pytest.mark.parametrize("table", ["5.1", "6.2"])
+@pytest.mark.parametrize("derivatives", ["red", "exact"])
+def test_simulation_tables_ranking_agrees_with_the_book(tables, table, derivatives):
+    """5.1: MF-FNTSM > Wang's > FONTSM-TDE > MB-FNTSM by RMSE; 6.2: Hsia's > FPD-TDE >
+    FPID-TDE = Jin's (the book's tie is not ranked)."""
+    c = _check(tables, table, derivatives)
     assert c["rmse_order_matches"], c
 
 
 def test_table_5_1_model_based_beat_model_free_and_proposed_best_by_max_error(tables):
-    """The book's reading of Table 5.1; its RMSE order puts MB-FNTSM 9 % ahead of FONTSM-TDE,
-    ours the other way round by 12 % (reported, not asserted)."""
+    """The book's reading of Table 5.1: MB-FNTSM slightly ahead by RMSE, FONTSM-TDE well ahead by
+    the maximum error (its fractional integral smooths the manifold's zero crossings)."""
     c = _check(tables, "5.1")
     assert c["model_based_beat_model_free_rmse"], c
     assert c["proposed_best_max_error"], c
-    assert c["order_rmse"][:2] == ["mf-fntsm", "wang"], c
+    assert c["order_rmse"] == ["mf-fntsm", "wang", "fontsm-tde", "mb-fntsm"], c
+    fo, mb = _row(tables, "5.1", "fontsm-tde"), _row(tables, "5.1", "mb-fntsm")
+    assert mb["max_error_um"] > 2 * fo["max_error_um"], (mb, fo)
+
+
+def test_the_ntsm_floor_is_the_sampling_bound():
+    from cellpuncture.control.gains import TDE_TUNING, ntsm_floor_m
+
+    for cond, dt in (("sim", 1e-4), ("hil", 1e-3)):
+        g = TDE_TUNING[cond].fontsm
+        assert g.e_floor_m == ntsm_floor_m(dt)
+        # at the floor the manifold's gain on e' is 1/dt, and k1 is 1/dt too
+        assert g.p * g.alpha * g.e_floor_m ** (g.alpha - 1) == pytest.approx(1 / dt)
+        assert g.k1 == pytest.approx(1 / dt)
 
 
 @pytest.mark.parametrize("table,proposed", [("5.2", "fontsm-tde"), ("6.2-hil", "fpid-tde")])

@@ -111,6 +111,17 @@ PISMC_DEFAULT = pismc_gains_for_bandwidth(BOOK_CH3_LIGHTLY_DAMPED, DESIGN_BANDWI
 
 # --- chapters 5 and 6: the TDE controllers -------------------------------------------------
 
+def ntsm_floor_m(dt_s: float, p: float = 10.0, alpha: float = 0.7) -> float:
+    """The ``|e|`` [m] below which the manifold's gain on ``e'``, ``p alpha |e|^(alpha-1)``, would
+    pass ``1/dt``, the bound of a sampled first-order loop that also sets ``k1``: ``(p alpha dt)^(1/(1-alpha))``.
+
+    Below it the gain would grow without bound as ``e -> 0`` and a 0.1 ms loop answers each zero
+    crossing with a spike (measured: 0.4 nm spikes on a 0.02 nm RMSE at a floor of 1e-12 m).
+    3.0e-11 m at 0.1 ms, 6.6e-8 m at 1 ms with the default ``p, alpha``.
+    """
+    return (p * alpha * dt_s) ** (1.0 / (1.0 - alpha))
+
+
 @dataclass(frozen=True)
 class FONTSMGains:
     """Gains of the FONTSM family (chapter 5), SI units with ``e = x - xd`` in metres.
@@ -134,7 +145,9 @@ class FONTSMGains:
     memory : int
         Grünwald–Letnikov memory [samples].
     e_floor_m : float
-        Floor of ``|e|`` in the integer-order derivative ``alpha |e|^(alpha-1) e'`` [m].
+        Floor of ``|e|`` in the integer-order derivative ``alpha |e|^(alpha-1) e'`` [m]; the
+        presets put it where that term's gain on ``e'`` reaches the sampling bound
+        (:func:`ntsm_floor_m`).
     mb_scale : float
         ``mb`` of the model-free variants as a fraction of the nominal ``m/(k d)``.
     """
@@ -146,7 +159,7 @@ class FONTSMGains:
     k1: float = 1e4
     k2: float = 0.05
     memory: int = 256
-    e_floor_m: float = 1e-12
+    e_floor_m: float = ntsm_floor_m(1e-4)
     mb_scale: float = 1.0
 
 
@@ -200,10 +213,11 @@ TDE_TUNING = {
     # 2/dt, where the discrete reaching law flips sign every step), p = 10 (SI).  Table 6.1
     # as printed.  The model-free chapter-5 laws use half the nominal inertia ("the value of
     # m is reduced", §5.4); Jin's and Hsia's use all of it (Table 6.2: Jin's equals FPID-TDE).
-    "sim": TDETuning(FONTSMGains(), 0.3, 0.5, FPIDGains(), 0.3, 1.0, 0),
+    # |e| floored at the sampling bound of the manifold's gain (ntsm_floor_m).
+    "sim": TDETuning(FONTSMGains(e_floor_m=ntsm_floor_m(1e-4)), 0.3, 0.5, FPIDGains(), 0.3, 1.0, 0),
     # 1 ms, 0.02 um sensor, one sample of I/O delay: k1 = 1/dt again, p = 10, |e| floored at
-    # the noise level (1e-8 m) in the integer-order laws; Table 6.1 as printed; every
-    # model-free law at half the nominal inertia against the noise; RED L = 0.1 m/s^3.
-    "hil": TDETuning(FONTSMGains(k1=1e3, e_floor_m=1e-8), 0.1, 0.5, FPIDGains(), 0.1, 0.5, 1),
+    # the sampling bound again (6.6e-8 m, above the 1e-8 m noise level); Table 6.1 as printed;
+    # every model-free law at half the nominal inertia against the noise; RED L = 0.1 m/s^3.
+    "hil": TDETuning(FONTSMGains(k1=1e3, e_floor_m=ntsm_floor_m(1e-3)), 0.1, 0.5, FPIDGains(), 0.1, 0.5, 1),
 }
 """Our tuning of the chapter 5-6 controllers per conditions preset (README: "Tuning the TDE laws")."""
