@@ -281,10 +281,21 @@ def test_puncture_cli_json_and_files(capsys, tmp_path):
         assert (tmp_path / f).stat().st_size > 0
 
 
+def test_puncture_cli_force_law_reaches_the_supervisor(capsys):
+    runs = {}
+    for law in ("tde-pid-force", "pid-force"):
+        rc, out, _ = _run(capsys, "puncture", "--embryos", "2", "--force-law", law, "--json")
+        runs[law] = json.loads(out)
+        assert rc == 0 and runs[law]["force_law"] == law and runs[law]["success_rate"] == 1.0
+    # a different law makes a different puncture: the peak force differs
+    assert runs["tde-pid-force"]["mean_peak_force_mN"] != runs["pid-force"]["mean_peak_force_mN"]
+
+
 @pytest.mark.parametrize("argv,needle", [
     (["puncture", "--embryos", "0"], "--embryos = 0"),
     (["puncture", "--stage", "larva"], "stage 'larva' is unknown"),
     (["puncture", "--mode", "magic"], "--mode = 'magic'"),
+    (["puncture", "--force-law", "pd"], "--force-law = 'pd' is not valid (valid: tde-pid-force, pid-force)"),
     (["puncture", "--conditions", "lab"], "conditions 'lab'"),
     (["puncture", "--embryos", "2", "--scheduler", "tcp://127.0.0.1:1"], "cannot connect"),
 ])

@@ -457,6 +457,7 @@ def puncture_cmd(
     embryos: int = typer.Option(20, "--embryos", help="Embryos in the row."),
     stage: str = typer.Option("gastrula", "--stage", help="blastula | gastrula | pharyngula | prehatching | mixed"),
     mode: str = typer.Option("hybrid", "--mode", help="hybrid | position | force | hard-switch"),
+    force_law: str = typer.Option("tde-pid-force", "--force-law", help="tde-pid-force | pid-force"),
     seed: int = typer.Option(0, "--seed", help="Seed of the embryos and every noise."),
     conditions: str = typer.Option("sim", "--conditions", help="sim | hil"),
     scheduler: Optional[str] = typer.Option(None, "--scheduler",
@@ -467,7 +468,8 @@ def puncture_cmd(
     """Puncture a row of zebrafish embryos autonomously on the simulator; print the campaign summary."""
     from .puncture.campaign import CampaignSpec, run_campaign, write_campaign
 
-    spec = CampaignSpec(embryos=embryos, stage=stage, mode=mode, conditions=conditions, seed=seed)
+    spec = CampaignSpec(embryos=embryos, stage=stage, mode=mode, conditions=conditions, seed=seed,
+                        force_law=force_law)
     res = run_campaign(spec, scheduler=scheduler)
     summary = res["summary"]
     if out is not None:

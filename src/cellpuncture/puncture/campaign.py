@@ -188,6 +188,11 @@ class CampaignSpec:
         Spacing of the row [m] (the XYZ stage moves this between embryos).
     seed : int
         Seed of the embryos' properties and of every noise.
+    plant : str
+        Catalogue entry or plant file of the piezo stage.
+    force_law : str
+        ``tde-pid-force`` (on the force predicted between conversions) or ``pid-force``
+        (the book's baseline, on the held reading).
     """
 
     embryos: int = 20
@@ -197,6 +202,11 @@ class CampaignSpec:
     pitch_m: float = 1.5e-3
     seed: int = 0
     plant: str = DEFAULT_PLANT
+    force_law: str = "tde-pid-force"
+
+    def settings(self) -> PunctureSettings:
+        """The supervisor's settings for this campaign."""
+        return PunctureSettings(mode=self.mode, force_law=self.force_law)
 
     def validate(self) -> None:
         """Raise :class:`ConfigError` naming the first invalid field."""
@@ -207,6 +217,9 @@ class CampaignSpec:
         from .supervisor import MODES
         if self.mode not in MODES:
             raise ConfigError(f"--mode = {self.mode!r} is not valid (valid: {', '.join(MODES)})")
+        from .supervisor import FORCE_LAWS
+        if self.force_law not in FORCE_LAWS:
+            raise ConfigError(f"--force-law = {self.force_law!r} is not valid (valid: {', '.join(FORCE_LAWS)})")
         get_conditions(self.conditions)
         if not (0 < self.pitch_m <= 0.05):
             raise ConfigError(f"pitch = {self.pitch_m!r} m is out of range (valid: 0 < pitch <= 0.05 m)")
@@ -214,7 +227,7 @@ class CampaignSpec:
 
 def _embryo_task(spec: CampaignSpec, emb: EmbryoParams, i: int, move: float) -> PunctureResult:
     """One embryo of a campaign (a plain function, so that Dask workers can run it)."""
-    return puncture_one(emb, settings=PunctureSettings(mode=spec.mode), plant=spec.plant,
+    return puncture_one(emb, settings=spec.settings(), plant=spec.plant,
                         conditions=spec.conditions, seed=spec.seed * 100_003 + i, move_s=move)
 
 
@@ -238,7 +251,7 @@ def run_campaign(spec: CampaignSpec, *, workers: int | None = None, scheduler: s
     if scheduler is not None:
         results = _run_on_dask(spec, embryos, move, scheduler)
     else:
-        puncture_one(embryos[0], settings=PunctureSettings(mode=spec.mode), plant=spec.plant,
+        puncture_one(embryos[0], settings=spec.settings(), plant=spec.plant,
                      conditions=spec.conditions, seed=0, max_s=0.01)  # compile once, outside the threads
         n = workers or os.cpu_count() or 1
         with ThreadPoolExecutor(max_workers=n) as pool:
@@ -313,7 +326,8 @@ def summarize(results: list[PunctureResult], spec: CampaignSpec) -> dict:
         v = [r[key] for r in ok if r[key] is not None]
         return float(np.mean(v)) if v else None
 
-    return {"embryos": len(rows), "mode": spec.mode, "stage": spec.stage, "conditions": spec.conditions,
+    return {"embryos": len(rows), "mode": spec.mode, "force_law": spec.force_law, "stage": spec.stage,
+            "conditions": spec.conditions,
             "success_rate": len(ok) / len(rows), "survival_rate": sum(r["survived"] for r in rows) / len(rows),
             "mean_cycle_s": float(cyc.mean()), "embryos_per_min": 60.0 / float(cyc.mean()),
             "mean_peak_force_mN": mean("peak_force_mN"), "mean_deformation_um": mean("deformation_um"),
