@@ -9,6 +9,9 @@ memory, four times the default) it measures, in this run:
   20 000 calls), the path a Python-level hardware loop would take;
 
 and prints both against the 100 us budget of a 10 kHz loop, and their ratio.
+Then the puncture supervisor's step (``puncture_task``: the trips, the stage
+machine, the references, the weight factor and both laws), in contact, where
+both laws run every step, for each force law, compiled.
 Usage: ``python benchmarks/controllers.py``.
 """
 
@@ -81,5 +84,50 @@ def main() -> None:
               f"{py / BUDGET_S * 100:9.1f} {py / comp:16.0f}  {note}")
 
 
+@nb.njit(cache=False)
+def _supervisor_loop(task, sp, ss, pp, ps, fp, fs, y, counts, fresh, dt, sig, psig, fsig, ev, fdp):
+    tr = np.full(3, np.nan)
+    acc = 0.0
+    for k in range(y.size):
+        acc += task(sp, ss, pp, ps, fp, fs, y[k], counts[k], fresh[k], 0.0, tr, k * dt, dt, sig, psig, fsig, ev, fdp)
+    return acc
+
+
+def supervisor() -> None:
+    """Time the supervisor's step in contact (stage 1) with each force law."""
+    from cellpuncture.plant.contact import embryo
+    from cellpuncture.plant.sensors import ForceSensorParams, calibrate
+    from cellpuncture.puncture.campaign import prepare_puncture
+    from cellpuncture.puncture.supervisor import PunctureSettings, puncture_task
+
+    sensor = ForceSensorParams()
+    cal = calibrate(sensor, seed=0)
+    dt = 1e-4
+    n = N_COMPILED
+    t = np.arange(n) * dt
+    # in contact from the first step: the stage moving about 40 um, the force rising slowly from
+    # 6 to 106 mN (no rupture; the no-rupture trip set beyond the run)
+    y = 40e-6 + 5e-6 * np.sin(2 * np.pi * 0.5 * t)
+    force = 6e-3 + 0.1 * t / t[-1]
+    counts = cal.offset_counts + force / cal.newtons_per_count
+    fresh = (np.arange(n) % 8 == 0).astype(float)
+    print(f"\npuncture supervisor step in contact (both laws), dt = {dt:g} s")
+    print(f"{'force law':14s} {'compiled [ns]':>14s} {'% budget':>9s}")
+    for law in ("tde-pid-force", "pid-force"):
+        su = prepare_puncture(embryo("gastrula"), PunctureSettings(force_law=law, max_puncture_s=1e3), sensor=sensor)
+        args = (su.sp, su.ss.copy(), su.position.params, su.ps.copy(), su.force.params, su.fs.copy())
+        bufs = (np.zeros(7), np.zeros(7), np.zeros(7), np.zeros(2 + 4 * 64), np.zeros(1))
+        _supervisor_loop(puncture_task, *args, y[:20], counts[:20], fresh[:20], dt, *bufs)  # compile
+        args = (su.sp, su.ss.copy(), su.position.params, su.ps.copy(), su.force.params, su.fs.copy())
+        bufs = (np.zeros(7), np.zeros(7), np.zeros(7), np.zeros(2 + 4 * 64), np.zeros(1))
+        t0 = time.perf_counter()
+        _supervisor_loop(puncture_task, *args, y, counts, fresh, dt, *bufs)
+        comp = (time.perf_counter() - t0) / n
+        stage = int(args[1][0])
+        assert stage == 1, f"the benchmark left contact (stage {stage})"
+        print(f"{law:14s} {comp * 1e9:14.0f} {comp / BUDGET_S * 100:9.2f}")
+
+
 if __name__ == "__main__":
     main()
+    supervisor()

@@ -27,6 +27,7 @@ from dataclasses import asdict, dataclass, field, replace
 import numpy as np
 
 from ..control import make_controller
+from ..control.base import Controller
 from ..control.force import make_force_controller
 from ..core.config import resolve_plant
 from ..core.errors import ConfigError
@@ -127,16 +128,32 @@ def _metrics(run: PunctureRun, emb: EmbryoParams, events: list, settings: Punctu
                      "puncture_time_s": ptime, "cycle_s": ptime + move_s, "survived": survived}
 
 
-def puncture_one(emb: EmbryoParams, *, settings: PunctureSettings = PunctureSettings(),
-                 plant: str = DEFAULT_PLANT, conditions: str = "sim", sensor: ForceSensorParams = ForceSensorParams(),
-                 seed: int = 0, late=None, force_fault=None, move_s: float = 0.0,
-                 max_s: float = MAX_TASK_S, force_profile=None) -> PunctureResult:
-    """Puncture one embryo on the simulator.
+@dataclass
+class PunctureSetup:
+    """Everything one puncture's loop needs: the supervisor's and both laws' parameters and states,
+    the plant's, sensor's and embryo's kernel arguments (SI), built by :func:`prepare_puncture`."""
 
-    ``late`` / ``force_fault`` inject faults (arrays of one value per step);
-    ``force_profile`` replaces the puncture's force ramp by a desired force per
-    step from the contact on [N] (force-tracking studies).
-    """
+    sp: np.ndarray
+    ss: np.ndarray
+    position: Controller
+    ps: np.ndarray
+    force: Controller
+    fs: np.ndarray
+    xs: np.ndarray
+    pk: tuple
+    ak: tuple
+    sk: tuple
+    fk: tuple
+    ek: tuple
+    dt: float
+    noise_m: float
+    delay: int
+
+
+def prepare_puncture(emb: EmbryoParams, settings: PunctureSettings = PunctureSettings(), *,
+                     plant: str = DEFAULT_PLANT, conditions: str = "sim",
+                     sensor: ForceSensorParams = ForceSensorParams(), seed: int = 0) -> PunctureSetup:
+    """Build the supervisor, both laws and the simulated rig for one puncture, at rest at the start."""
     cond = get_conditions(conditions)
     model = resolve_plant(plant)
     true = cond.apply(model)
@@ -151,22 +168,36 @@ def puncture_one(emb: EmbryoParams, *, settings: PunctureSettings = PunctureSett
     ss = np.zeros(N_STATE)
     ss[S_ULAST] = u0
     ss[S_TSTAGE] = 0.0
+    ss[S_UF] = u0  # the force law's held output starts at the rest voltage
     counts0 = float(force_counts(0.0, 0.0, *sensor.kernel_args()))
     xs = np.array([x0, 0.0, h0, u0, u0, x0, 0.0, -1.0, counts0])
     nsub = max(1, int(np.ceil(dt / 1e-5 - 1e-9)))
     pk = step_args(true.stage, dt / nsub) + (true.stage.mass_kg, true.stage.damping_ns_per_m)
-    fk = sensor.kernel_args() + (sensor.stiffness_n_per_m, sensor.needle_mass_kg, sensor.damping_ns_per_m,
-                                 1.0 / min(sensor.adc_rate_hz, 1.0 / dt))
-    ek = replace(emb, surface_m=x0 + emb.surface_m).kernel_args()
-    n = int(round(max_s / dt))
     period = 1.0 / min(sensor.adc_rate_hz, 1.0 / dt)
-    ss[S_UF] = u0  # the force law's held output starts at the rest voltage
-    run = run_loop(puncture_task, settings.params(cal, period), ss, pos.params, ps, frc.params, fs, xs, pk,
-                   true.amplifier.kernel_args(dt), true.sensor.kernel_args(), fk, ek, n=n, dt=dt, seed=seed,
-                   noise_m=true.sensor.noise_m, delay=true.sensor.delay_samples, late=late, fault=force_fault,
-                   force_profile=force_profile)
+    fk = sensor.kernel_args() + (sensor.stiffness_n_per_m, sensor.needle_mass_kg, sensor.damping_ns_per_m, period)
+    ek = replace(emb, surface_m=x0 + emb.surface_m).kernel_args()
+    return PunctureSetup(settings.params(cal, period), ss, pos, ps, frc, fs, xs, pk,
+                         true.amplifier.kernel_args(dt), true.sensor.kernel_args(), fk, ek, dt,
+                         true.sensor.noise_m, true.sensor.delay_samples)
+
+
+def puncture_one(emb: EmbryoParams, *, settings: PunctureSettings = PunctureSettings(),
+                 plant: str = DEFAULT_PLANT, conditions: str = "sim", sensor: ForceSensorParams = ForceSensorParams(),
+                 seed: int = 0, late=None, force_fault=None, move_s: float = 0.0,
+                 max_s: float = MAX_TASK_S, force_profile=None) -> PunctureResult:
+    """Puncture one embryo on the simulator.
+
+    ``late`` / ``force_fault`` inject faults (arrays of one value per step);
+    ``force_profile`` replaces the puncture's force ramp by a desired force per
+    step from the contact on [N] (force-tracking studies).
+    """
+    su = prepare_puncture(emb, settings, plant=plant, conditions=conditions, sensor=sensor, seed=seed)
+    n = int(round(max_s / su.dt))
+    run = run_loop(puncture_task, su.sp, su.ss, su.position.params, su.ps, su.force.params, su.fs, su.xs, su.pk,
+                   su.ak, su.sk, su.fk, su.ek, n=n, dt=su.dt, seed=seed, noise_m=su.noise_m, delay=su.delay,
+                   late=late, fault=force_fault, force_profile=force_profile)
     events = decode_events(run.events)
-    outcome, metrics = _metrics(run, emb, events, settings, x0, move_s)
+    outcome, metrics = _metrics(run, emb, events, settings, settings.x_start_m, move_s)
     return PunctureResult(emb, outcome, metrics, events, run)
 
 
