@@ -9,8 +9,9 @@ reference, updates the weight factor and mixes the two controllers::
     u = (1 - rho) u_p + rho u_f                              (8.1)
     rho' = kf (fe - fp2f), projected onto [0, 1]             (8.4, mode "hybrid")
 
-``u_p`` is FONTSM-TDE and ``u_f`` TDE-PID (or PID).  Both run every step on
-the voltage actually applied, so either can take over without a step.  The
+``u_p`` is FONTSM-TDE and ``u_f`` TDE-PID (or PID), both on the voltage
+actually applied, so either can take over without a step; in contact TDE-PID
+runs every step on the force predicted between the sensor's conversions.  The
 baselines: ``hard-switch`` (rho jumps between 0 and 1 at the threshold),
 ``force`` (a fixed-rate blend towards force control while the force is above
 the threshold, back after the rupture), and ``position`` (rho = 0 throughout).
@@ -273,9 +274,13 @@ def puncture_task(sp, ss, pp, ps, fp, fs, ym, counts, fresh, late, tr, t, dt, si
 
     ``fdp``: a desired-force profile [N] per step from the contact on (force-tracking
     studies), or a single value (ignored) for the puncture's own ramp.
-    ``fresh`` is 1 when the force sensor delivered a new conversion this step:
-    the force law runs at the sensor's rate (its TDE delay is one conversion),
-    and holds its output in between.
+    ``fresh`` is 1 when the force sensor delivered a new conversion this step.
+    With ``force_prediction`` (TDE-PID's default) the force law runs every step
+    in contact on the force predicted from the displacement since the last
+    conversion, each new conversion weighted ``force_observer_gain`` against
+    the prediction; without it (the PID baseline) the law runs at the sensor's
+    rate on the held reading (its TDE delay one conversion) and holds its output
+    in between.
     """
     stage = int(ss[S_STAGE])
     mode = sp[P_MODE]
