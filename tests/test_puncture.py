@@ -1,5 +1,6 @@
 """The autonomous puncture: sensor, embryo, force laws, switching, detection, trips, campaigns, CLI."""
 
+import dataclasses
 import json
 import time
 
@@ -87,9 +88,31 @@ def tracking():
 
 @pytest.mark.parametrize("ref", ["sine", "triangle"])
 def test_tde_pid_beats_pid_on_force_rmse(tracking, ref):
-    rows = {r["controller"]: r for r in tracking["rows"] if r["reference"] == ref}
+    rows = {r["controller"]: r for r in tracking["rows"] if r["reference"] == ref and r["baseline"]}
+    assert len(rows) == 2
     assert rows["tde-pid-force"]["rmse_mN"] < 0.5 * rows["pid-force"]["rmse_mN"]
     assert rows["tde-pid-force"]["rmse_mN"] < 0.5  # mN, on 20-80 mN references
+
+
+@pytest.mark.parametrize("stiffness", [1.25e3, 5e3])
+def test_force_prediction_survives_a_wrong_contact_stiffness(stiffness):
+    """The prediction's K_env is nominal (2.5 N/mm contact); on half or twice that the predicted law
+    still tracks, and still moves the voltage more smoothly than on the held reading."""
+    block = dataclasses.replace(force_tracking.BLOCK, stiffness_n_per_m=stiffness)
+    out = {}
+    for pred in (True, False):
+        st = PunctureSettings(mode="hard-switch", drop_abs_n=10.0, drop_frac=1.0, max_puncture_s=10.0,
+                              force_limit_n=0.19, travel_limit_m=115e-6, force_prediction=pred)
+        r = puncture_one(block, settings=st, seed=0, max_s=1.4,
+                         force_profile=force_tracking.profile("sine", 1e-4, st.switch_force_n))
+        t_c = next(e["t_s"] for e in r.events if e["reason"] == "contact")
+        keep = (r.run["t"] >= t_c + force_tracking.RAMP_S) & (r.run["stage"] == 1)
+        e = (r.run["fd"] - r.run["f_contact"])[keep]
+        du = np.diff(r.run["u"][keep]) / r.run.dt
+        out[pred] = (float(np.sqrt(np.mean(e ** 2))), float(np.sqrt(np.mean(du ** 2))))
+        assert r.outcome == "unfinished" and keep.sum() > 5000  # tracked to the end, no trip
+    assert out[True][0] < 0.3e-3  # N
+    assert out[True][1] < 0.6 * out[False][1]
 
 
 def test_force_controllers_are_registered_and_checked(light=get_plant("book-ch3-lightly-damped")):
