@@ -107,12 +107,14 @@ class PunctureSettings:
     approach_ramp_s : float
         The approach reaches its speed smoothly over this time [s] (a step from rest to
         200 um/s would kick the position law by about 20 V at 0.1 ms).
-    force_prediction : bool
+    force_prediction : bool or None
         In contact, run the force law every control step on the force predicted between the
         sensor's conversions from the laser displacement, ``fe = fe_conv + K_env (y - y_conv)``
         (``K_env`` the law's nominal stiffness of flexure and contact in series), instead of at
         the sensor's rate on the held reading, whose steps the law would pass on to the voltage.
-        A model-based element: on (``None``) for TDE-PID, off for the book's PID baseline.
+        A model-based element. ``None`` (default): on for TDE-PID, off for the book's PID
+        baseline; ``True`` or ``False`` sets it for either law (the ablation of
+        ``reproduce force-tracking``).
     force_observer_gain : float
         Weight of a new conversion against the prediction when it arrives, in (0, 1]: 1
         re-anchors on every reading (its 0.05 mN of ADC noise steps the voltage at every
