@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from cellpuncture.cli import main
-from cellpuncture.control.force import make_force_controller
+from cellpuncture.control.force import force_between_conversions, make_force_controller
 from cellpuncture.core.errors import ConfigError
 from cellpuncture.plant.catalogue import get_plant
 from cellpuncture.plant.contact import STAGES, contact_force, draw_embryos, embryo
@@ -92,6 +92,35 @@ def test_tde_pid_beats_pid_on_force_rmse(tracking, ref):
     assert len(rows) == 2
     assert rows["tde-pid-force"]["rmse_mN"] < 0.5 * rows["pid-force"]["rmse_mN"]
     assert rows["tde-pid-force"]["rmse_mN"] < 0.5  # mN, on 20-80 mN references
+
+
+def _predict_on_a_spring(k_true, k_env, gain, n=4000, every=8):
+    """A spring f = k_true y under a 100 um/s ramp, read every ``every`` steps of 0.1 ms."""
+    y = 20e-6 + 100e-6 * np.arange(n) * 1e-4
+    f_true = k_true * (y - 20e-6)
+    fa, ya, err = 0.0, y[0], np.zeros(n)
+    for k in range(n):
+        fresh = 1.0 if k % every == 0 else 0.0
+        f_hat, fa, ya = force_between_conversions(fa, ya, f_true[k], y[k], fresh, k_env, gain)
+        err[k] = f_hat - f_true[k]
+    return err, (k_true - k_env) * (y[every] - y[0])
+
+
+@pytest.mark.parametrize("gain", [1.0, 0.5, 0.2])
+def test_force_prediction_is_exact_with_the_true_stiffness(gain):
+    err, _ = _predict_on_a_spring(2000.0, 2000.0, gain)
+    assert np.max(np.abs(err)) < 1e-15
+
+
+@pytest.mark.parametrize("gain", [1.0, 0.5, 0.2])
+def test_force_prediction_error_with_a_wrong_stiffness_settles_at_its_closed_form(gain):
+    """Steady state: (1 - g)/g of one conversion's prediction error just after a conversion,
+    1/g of it just before."""
+    err, delta = _predict_on_a_spring(2600.0, 2000.0, gain)
+    late = err[2000:]
+    # the last step before a conversion is 7/8 of the way to it
+    assert np.max(np.abs(late)) == pytest.approx(abs(delta) * ((1 - gain) / gain + 7 / 8), rel=1e-6)
+    assert np.abs(late[::8]).max() == pytest.approx(abs(delta) * (1 - gain) / gain, rel=1e-6, abs=1e-15)
 
 
 @pytest.mark.parametrize("stiffness", [1.25e3, 5e3])

@@ -178,6 +178,25 @@ def pid_force_kernel(p, s, y, fe, tr, fd, fd_dot, dt, sig):
 
 
 @nb.njit(cache=True, nogil=True, error_model="numpy", inline="always")
+def force_between_conversions(f_anchor, y_anchor, fe, y, fresh, k_env, gain):
+    """The force between a slow sensor's conversions, predicted from a fast displacement.
+
+    ``f_hat = f_anchor + k_env (y - y_anchor)``; when a conversion ``fe`` arrives (``fresh``)
+    the anchor moves to ``y`` and to the prediction corrected by ``gain (fe - prediction)``
+    (``gain`` 1: the reading itself).  Returns ``(f_hat, f_anchor, y_anchor)`` [N, N, m].
+    With the true stiffness the prediction is exact for any gain; with a wrong one, at a
+    steady rate, the error settles at ``(1 - gain) / gain`` times one conversion's
+    prediction error ``|dk| dy`` just after a conversion and ``1 / gain`` times it just before.
+    """
+    pred = f_anchor + k_env * (y - y_anchor)
+    if fresh != 0.0:
+        f_anchor = pred + gain * (fe - pred)
+        y_anchor = y
+        pred = f_anchor
+    return pred, f_anchor, y_anchor
+
+
+@nb.njit(cache=True, nogil=True, error_model="numpy", inline="always")
 def force_engage(s, u_now, fe_now, integrate):
     """Start (``integrate`` True) or pause a force loop bumplessly at the applied voltage and force."""
     q = S_OWN

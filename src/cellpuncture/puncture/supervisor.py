@@ -34,7 +34,7 @@ import numpy as np
 
 from ..control.fontsm import fontsm_kernel
 from ..core.errors import ConfigError
-from ..control.force import force_engage, pid_force_kernel, tde_pid_force_kernel
+from ..control.force import force_between_conversions, force_engage, pid_force_kernel, tde_pid_force_kernel
 from ..control.tde import P_OWN, S_FEXT, S_OWN, S_U
 from .stages import TRANSITIONS
 
@@ -423,19 +423,15 @@ def puncture_task(sp, ss, pp, ps, fp, fs, ym, counts, fresh, late, tr, t, dt, si
         ps[S_FEXT] = fe
     u_p = fontsm_kernel(pp, ps, ym, tr, xd, vd, ad, dt, psig)
     engaged = stage == 1 and mode != 1.0
-    if fresh != 0.0:  # where the last conversion was taken
-        if engaged and sp[P_PREDICT] != 0.0:
-            pred = ss[S_FANCH] + fp[P_OWN + 8] * (ym - ss[S_YANCH])
-            ss[S_FANCH] = pred + sp[P_PREDICT] * (fe - pred)
-        else:
-            ss[S_FANCH] = fe
-        ss[S_YANCH] = ym
+    predict = sp[P_PREDICT] != 0.0
+    fe_f, ss[S_FANCH], ss[S_YANCH] = force_between_conversions(
+        ss[S_FANCH], ss[S_YANCH], fe, ym, fresh, fp[P_OWN + 8], sp[P_PREDICT] if engaged and predict else 1.0)
     # from the rupture on the force law holds its last output: chasing a desired force of zero
     # after the tear would step the voltage while the weight still gives it the command
-    if stage <= 1 and sp[P_PREDICT] != 0.0:
-        # every control step, on the force predicted from the displacement since the conversion
-        fe_f = ss[S_FANCH] + fp[P_OWN + 8] * (ym - ss[S_YANCH]) if engaged else fe
-        _force_step(sp, ss, fp, fs, ym, fe_f, tr, fd, fd_dot, dt, fsig, engaged)
+    if stage <= 1 and predict:
+        # every control step, in contact on the force predicted from the displacement since the
+        # last conversion
+        _force_step(sp, ss, fp, fs, ym, fe_f if engaged else fe, tr, fd, fd_dot, dt, fsig, engaged)
     elif stage <= 1 and (fresh != 0.0 or (engaged and fs[S_OWN + 3] != 1.0)):
         _force_step(sp, ss, fp, fs, ym, fe, tr, fd, fd_dot, sp[P_FPERIOD], fsig, engaged)
     u_f = ss[S_UF]
