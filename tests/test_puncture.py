@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from cellpuncture.cli import main
-from cellpuncture.control.force import force_between_conversions, make_force_controller
+from cellpuncture.control.force import P_KENV, force_between_conversions, make_force_controller
 from cellpuncture.core.errors import ConfigError
 from cellpuncture.plant.catalogue import get_plant
 from cellpuncture.plant.contact import STAGES, contact_force, draw_embryos, embryo
@@ -149,6 +149,8 @@ def test_force_controllers_are_registered_and_checked(light=get_plant("book-ch3-
         c = make_force_controller(name, light)
         s = c.initial_state(10e-6, 15.0, (10e-6, 0, 0))
         assert s.shape == (c.state_size,)
+        # the predictor's stiffness slot: flexure (10 N/mm) and a 2.5 N/mm chorion in series
+        assert c.params[P_KENV] == pytest.approx(1 / (1 / 1e4 + 1 / 2.5e3))
     with pytest.raises(ConfigError, match="valid: tde-pid-force, pid-force"):
         make_force_controller("lqr-force", light)
 

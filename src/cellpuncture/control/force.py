@@ -61,6 +61,9 @@ on soft chorions (2 false rupture detections in 100 mixed embryos); 25 Hz has no
 PID_FORCE_BANDWIDTH_HZ = 20.0
 """Crossover of the PID baseline [Hz] (its measured best of the same four; 40 Hz rings)."""
 
+P_KENV = P_OWN + 8
+"""Slot of the nominal stiffness in front of the stage (flexure and contact in series) [N/m]."""
+
 FORCE_SIGNALS = ("df", "ehat", "u_aux", "int_df", "dfe", "x_hat", "a_hat")
 FORCE_UNITS = ("N", "V", "V", "N s", "N/s", "m", "m/s^2")
 
@@ -161,7 +164,7 @@ def tde_pid_force_kernel(p, s, y, fe, tr, fd, fd_dot, dt, sig):
     xh, vh, ah, dfe, df, ddf, i_new = _force_common(p, s, y, fe, tr, fd, fd_dot, dt)
     m, b, k = p[0], p[1], p[2]
     zeta = p[2] * p[3]
-    ki, kp, kd, kenv = p[P_OWN], p[P_OWN + 6], p[P_OWN + 7], p[P_OWN + 8]
+    ki, kp, kd, kenv = p[P_OWN], p[P_OWN + 6], p[P_OWN + 7], p[P_KENV]
     up = u_paired(p, s)
     ehat = tde_push(p, s, up - (m * ah + b * vh + k * xh + fe) / zeta)
     a_f = (kd * ddf + kp * df + ki * i_new) / kenv if s[S_OWN + 3] == 1.0 else 0.0  # paused: brake

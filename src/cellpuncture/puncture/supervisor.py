@@ -33,9 +33,9 @@ import numba as nb
 import numpy as np
 
 from ..control.fontsm import fontsm_kernel
+from ..control.force import P_KENV, force_between_conversions, force_engage, pid_force_kernel, tde_pid_force_kernel
+from ..control.tde import S_FEXT, S_OWN, S_U
 from ..core.errors import ConfigError
-from ..control.force import force_between_conversions, force_engage, pid_force_kernel, tde_pid_force_kernel
-from ..control.tde import P_OWN, S_FEXT, S_OWN, S_U
 from .stages import TRANSITIONS
 
 MODES = {"hybrid": 0.0, "position": 1.0, "force": 2.0, "hard-switch": 3.0}
@@ -425,7 +425,7 @@ def puncture_task(sp, ss, pp, ps, fp, fs, ym, counts, fresh, late, tr, t, dt, si
     engaged = stage == 1 and mode != 1.0
     predict = sp[P_PREDICT] != 0.0
     fe_f, ss[S_FANCH], ss[S_YANCH] = force_between_conversions(
-        ss[S_FANCH], ss[S_YANCH], fe, ym, fresh, fp[P_OWN + 8], sp[P_PREDICT] if engaged and predict else 1.0)
+        ss[S_FANCH], ss[S_YANCH], fe, ym, fresh, fp[P_KENV], sp[P_PREDICT] if engaged and predict else 1.0)
     # from the rupture on the force law holds its last output: chasing a desired force of zero
     # after the tear would step the voltage while the weight still gives it the command
     if stage <= 1 and predict:
