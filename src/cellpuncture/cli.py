@@ -496,15 +496,18 @@ def reproduce_force_tracking_cmd(
         _print_json(res)
         return
     t = Table(title=f"force tracking ({res['conditions']})")
-    for col in ("reference", "controller", "force between conversions", "RMSE [mN]", "max error [mN]",
-                "RMS du/dt [V/s]", "mean |du/dt| [V/s]", "u amplitude [V]"):
-        t.add_column(escape(col), justify="right" if "[" in col else "left")
+    for col in ("ref.", "law", "force", "RMSE [mN]", "max [mN]", "RMS du/dt [V/s]", "mean |du| /dt [V/s]",
+                "ampl. [V]"):
+        t.add_column(escape(col), justify="right" if "[" in col else "left", no_wrap="[" not in col)
+    short = {"tde-pid-force": "TDE-PID", "pid-force": "PID"}
     for r in res["rows"]:
-        t.add_row(r["reference"], r["controller"] + ("" if r["baseline"] else " (ablation)"),
+        t.add_row(r["reference"], short[r["controller"]] + ("" if r["baseline"] else "*"),
                   r["force_between_conversions"], f"{r['rmse_mN']:.3g}", f"{r['max_error_mN']:.3g}",
                   f"{r['effort_rms_v_per_s']:.4g}", f"{r['effort_mean_abs_v_per_s']:.4g}",
                   f"{r['u_amplitude_v']:.4g}")
     console.print(t)
+    console.print("* ablation: the law on the other force between conversions (predicted from the "
+                  "displacement, or the held reading)")
     console.print(escape("note: " + res["note"]))
     for ref in ("sine", "triangle"):
         q = res[ref + "_ratios"]
