@@ -217,7 +217,9 @@ TDE_TUNING = {
     "sim": TDETuning(FONTSMGains(e_floor_m=ntsm_floor_m(1e-4)), 0.3, 0.5, FPIDGains(), 0.3, 1.0, 0),
     # 1 ms, 0.02 um sensor, one sample of I/O delay: k1 = 1/dt again, p = 10, |e| floored at
     # the sampling bound again (6.6e-8 m, above the 1e-8 m noise level); Table 6.1 as printed;
-    # every model-free law at half the nominal inertia against the noise; RED L = 0.1 m/s^3.
+    # every model-free law at half the nominal inertia, as the book reduces m for its model-free
+    # laws (its reason: the noise; measured here the reduction only costs accuracy, since at the
+    # full inertia they are the model-based laws, README); RED L = 0.1 m/s^3.
     "hil": TDETuning(FONTSMGains(k1=1e3, e_floor_m=ntsm_floor_m(1e-3)), 0.1, 0.5, FPIDGains(), 0.1, 0.5, 1),
 }
 """Our tuning of the chapter 5-6 controllers per conditions preset (README: "Tuning the TDE laws")."""
