@@ -153,7 +153,30 @@ class PunctureSetup:
 def prepare_puncture(emb: EmbryoParams, settings: PunctureSettings = PunctureSettings(), *,
                      plant: str = DEFAULT_PLANT, conditions: str = "sim",
                      sensor: ForceSensorParams = ForceSensorParams(), seed: int = 0) -> PunctureSetup:
-    """Build the supervisor, both laws and the simulated rig for one puncture, at rest at the start."""
+    """Build the supervisor, both laws and the simulated rig for one puncture, at rest at the start.
+
+    Parameters
+    ----------
+    emb : EmbryoParams
+        The embryo (its surface relative to the needle's start position).
+    settings : PunctureSettings
+        The supervisor's settings.
+    plant : str
+        Catalogue entry or plant file of the piezo stage (also the laws' nominal model).
+    conditions : str
+        ``sim`` or ``hil``: the step, the sensor and DAC, the I/O delay, the laws' tuning.
+    sensor : ForceSensorParams
+        The force sensor (calibrated with standard weights, seeded).
+    seed : int
+        Seed of the calibration's noise.
+
+    Returns
+    -------
+    PunctureSetup
+        The arguments of :func:`~cellpuncture.sim.puncture.run_loop` (SI), which
+        :func:`puncture_one` runs, and a benchmark or a rig loop can call
+        :func:`~cellpuncture.puncture.supervisor.puncture_task` with.
+    """
     cond = get_conditions(conditions)
     model = resolve_plant(plant)
     true = cond.apply(model)
