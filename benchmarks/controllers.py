@@ -115,11 +115,15 @@ def supervisor() -> None:
     print(f"{'force law':14s} {'compiled [ns]':>14s} {'% budget':>9s}")
     for law in ("tde-pid-force", "pid-force"):
         su = prepare_puncture(embryo("gastrula"), PunctureSettings(force_law=law, max_puncture_s=1e3), sensor=sensor)
-        args = (su.sp, su.ss.copy(), su.position.params, su.ps.copy(), su.force.params, su.fs.copy())
-        bufs = (np.zeros(7), np.zeros(7), np.zeros(7), np.zeros(2 + 4 * 64), np.zeros(1))
+
+        def at_rest():
+            """The supervisor's and the laws' states at the start, and the signal and event buffers."""
+            return (su.sp, su.ss.copy(), su.position.params, su.ps.copy(), su.force.params, su.fs.copy()), \
+                (np.zeros(7), np.zeros(7), np.zeros(7), np.zeros(2 + 4 * 64), np.zeros(1))
+
+        args, bufs = at_rest()
         _supervisor_loop(puncture_task, *args, y[:20], counts[:20], fresh[:20], dt, *bufs)  # compile
-        args = (su.sp, su.ss.copy(), su.position.params, su.ps.copy(), su.force.params, su.fs.copy())
-        bufs = (np.zeros(7), np.zeros(7), np.zeros(7), np.zeros(2 + 4 * 64), np.zeros(1))
+        args, bufs = at_rest()
         t0 = time.perf_counter()
         _supervisor_loop(puncture_task, *args, y, counts, fresh, dt, *bufs)
         comp = (time.perf_counter() - t0) / n

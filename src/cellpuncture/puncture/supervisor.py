@@ -423,14 +423,13 @@ def puncture_task(sp, ss, pp, ps, fp, fs, ym, counts, fresh, late, tr, t, dt, si
         ps[S_FEXT] = fe
     u_p = fontsm_kernel(pp, ps, ym, tr, xd, vd, ad, dt, psig)
     engaged = stage == 1 and mode != 1.0
-    predict = sp[P_PREDICT] != 0.0
-    fe_f, ss[S_FANCH], ss[S_YANCH] = force_between_conversions(
-        ss[S_FANCH], ss[S_YANCH], fe, ym, fresh, fp[P_KENV], sp[P_PREDICT] if engaged and predict else 1.0)
     # from the rupture on the force law holds its last output: chasing a desired force of zero
     # after the tear would step the voltage while the weight still gives it the command
-    if stage <= 1 and predict:
+    if stage <= 1 and sp[P_PREDICT] != 0.0:
         # every control step, in contact on the force predicted from the displacement since the
-        # last conversion
+        # last conversion (before contact the anchor just follows the readings)
+        fe_f, ss[S_FANCH], ss[S_YANCH] = force_between_conversions(
+            ss[S_FANCH], ss[S_YANCH], fe, ym, fresh, fp[P_KENV], sp[P_PREDICT] if engaged else 1.0)
         _force_step(sp, ss, fp, fs, ym, fe_f if engaged else fe, tr, fd, fd_dot, dt, fsig, engaged)
     elif stage <= 1 and (fresh != 0.0 or (engaged and fs[S_OWN + 3] != 1.0)):
         _force_step(sp, ss, fp, fs, ym, fe, tr, fd, fd_dot, sp[P_FPERIOD], fsig, engaged)

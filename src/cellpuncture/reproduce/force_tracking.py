@@ -58,10 +58,6 @@ def profile(name: str, dt: float, f0: float) -> np.ndarray:
     return np.where(t < RAMP_S, ramp, ref)
 
 
-def _label(law: str, predicted: bool) -> str:
-    return f"{law} ({'predicted' if predicted else 'held'} force)"
-
-
 def reproduce(*, conditions: str = "sim", seed: int = 0, out: str | Path | None = None) -> dict:
     """Run both laws on both references, as the book's and swapped; return ``{"test": "force-tracking", ...}``.
 
@@ -85,7 +81,7 @@ def reproduce(*, conditions: str = "sim", seed: int = 0, out: str | Path | None 
             keep = (run["t"] >= t_c + RAMP_S) & (run["stage"] == 1)
             e = (run["fd"] - run["f_contact"])[keep]
             du = np.diff(run["u"][keep])
-            book = predicted == (law == "tde-pid-force")
+            book = predicted == PunctureSettings(force_law=law).predicts_force()  # the law's default
             rows.append({"reference": ref, "controller": law,
                          "force_between_conversions": "predicted" if predicted else "held", "baseline": book,
                          "rmse_mN": float(np.sqrt(np.mean(e ** 2))) * 1e3,
