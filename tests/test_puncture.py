@@ -11,7 +11,7 @@ from cellpuncture.cli import main
 from cellpuncture.control.force import P_KENV, force_between_conversions, make_force_controller
 from cellpuncture.core.errors import ConfigError
 from cellpuncture.plant.catalogue import get_plant
-from cellpuncture.plant.contact import STAGES, contact_force, draw_embryos, embryo
+from cellpuncture.plant.contact import STAGES, contact_force, draw_embryos, embryo, needle_drag_ns_per_m
 from cellpuncture.plant.sensors import GRAVITY, ForceSensorParams, calibrate, force_counts
 from cellpuncture.puncture.campaign import CampaignSpec, puncture_one, run_campaign
 from cellpuncture.puncture.stages import TRANSITIONS, Stage
@@ -63,6 +63,19 @@ def test_contact_spring_rupture_drop_and_friction():
     assert torn == 0.5 and f == pytest.approx(fr, rel=1e-3)  # tears now
     f, _ = contact_force(y_r, 1e-3, torn, 0.5 + td, k, c, fr, td, cin, xe)
     assert f == pytest.approx(cin * 1e-3)  # membrane force gone, friction left
+
+
+def test_yolk_drag_is_the_slender_body_stokes_drag():
+    # F/U = 2 pi mu L / (ln(2L/a) - 1/2); at L = 100 a: 2 pi mu 100 a / (ln 200 - 0.5)
+    a, mu = 2.5e-6, 1.0
+    assert needle_drag_ns_per_m(mu, 100 * a, a) == pytest.approx(2 * np.pi * 100 * a / (np.log(200) - 0.5))
+    # linear in the viscosity, and the default embryo's friction is the default needle in yolk
+    assert needle_drag_ns_per_m(3.0, 60e-6, a) == pytest.approx(3 * needle_drag_ns_per_m(1.0, 60e-6, a))
+    assert GASTRULA.friction_ns_per_m == pytest.approx(needle_drag_ns_per_m())
+    assert 0.5e-4 < GASTRULA.friction_ns_per_m < 2e-4  # 1.1e-4 N s/m: 1.6 uN at 14 mm/s
+    for bad in ({"viscosity_pa_s": 0.0}, {"length_m": -1.0}, {"radius_m": float("nan")}, {"length_m": 5e-6}):
+        with pytest.raises(ConfigError, match=next(iter(bad))):
+            needle_drag_ns_per_m(**bad)
 
 
 def test_stage_defaults_are_consistent_with_the_book():
@@ -178,10 +191,23 @@ def test_switch_into_force_control_is_bumpless(runs):
 
 
 def test_switch_back_is_smooth_in_voltage_and_the_hard_switch_is_not(runs):
-    # measured through the tear: the voltage is the controllers' alone
-    smooth, hard = runs["hybrid"].metrics, runs["hard-switch"].metrics
-    assert smooth["switch_out_voltage_step_v"] < 3.0 and smooth["switch_in_voltage_step_v"] < 1.0
+    # measured through the tear: the voltage is the controllers' alone; position mode (no switch)
+    # answers the needle's lurch with larger steps than the hybrid's hand-back
+    smooth, hard, pos = runs["hybrid"].metrics, runs["hard-switch"].metrics, runs["position"].metrics
+    assert smooth["switch_in_voltage_step_v"] < 1.0
+    assert smooth["switch_out_voltage_step_v"] < 5.0
+    assert smooth["max_voltage_step_v"] < pos["max_voltage_step_v"]
     assert hard["switch_out_voltage_step_v"] > 10.0
+
+
+def test_switch_back_does_not_step_the_force_on_the_embryo(runs):
+    """Rupture detection to weight 0 (the tear itself left out): under 2 mN a sample."""
+    m = runs["hybrid"].metrics
+    assert m["switch_out_force_step_n"] < 2e-3
+    r = runs["hybrid"].run
+    k = int(np.searchsorted(r["t"], r.torn_at_s + GASTRULA.drop_time_s + 1e-3))
+    # inside, the embryo holds the needle by the yolk's drag alone: micronewtons at the lurch's speed
+    assert np.max(r["f_contact"][k:]) < 1e-4
 
 
 @pytest.mark.parametrize("v_est", [-1e-3, 0.0, 0.3e-3, 1.0e-3, 5e-3])
@@ -211,11 +237,19 @@ def test_position_mode_cycle_is_within_the_books_0_6_s(runs):
 def test_after_the_rupture_hybrid_hands_back_gently_and_lands_on_target(stage):
     # the force law holds its output from the rupture on, the positioning is planned with the
     # stage's velocity, and the position law's model fades the measured force out: before, the
-    # voltage stepped by 15-34 V a sample and the stage overshot the target by 0.5 um
+    # voltage stepped by 15-34 V a sample and the plan itself passed the target
     steps = {}
     for mode in ("hybrid", "position"):
         r = puncture_one(embryo(stage), settings=PunctureSettings(mode=mode), seed=1)
-        assert r.outcome == "done" and r.metrics["overshoot_m"] < 0.2e-6
+        assert r.outcome == "done"
+        k_det = int(np.searchsorted(r.run["t"], next(e["t_s"] for e in r.events if e["reason"] == "rupture")))
+        # the plan starts where the laser sees the stage and never passes the target it set
+        k_on = int(np.searchsorted(r.run["t"], next(e["t_s"] for e in r.events if e["reason"] == "on_target")))
+        target = r.run["xd"][k_det] + PunctureSettings().target_depth_m
+        assert np.max(r.run["xd"][k_det:k_on]) <= target + 1e-12
+        # the stage does, by the needle's ring on the flexure (about 100 Hz with the stage), which
+        # the yolk does not damp: about 1 um
+        assert r.metrics["overshoot_m"] < 2e-6
         k = int(np.searchsorted(r.run["t"], r.run.torn_at_s))
         steps[mode] = float(np.max(np.abs(np.diff(r.run["u"][k:k + 200]))))
     assert steps["hybrid"] < 3.0 and steps["hybrid"] < steps["position"]

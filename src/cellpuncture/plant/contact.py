@@ -10,6 +10,16 @@ recorded), and inside only the yolk's viscous friction ``c_in y'`` remains
 (pushing only).  The needle is then past the chorion: the target depth is
 measured from the surface.
 
+The friction inside is the Stokes drag on the needle's immersed end
+(:func:`needle_drag_ns_per_m`): a slender cylinder of the book's 5 um end
+diameter, 60 um inside (the chorion's deformation at rupture plus the target
+depth), moving along its axis through yolk of 1 Pa s (early-embryo cytoplasm
+measured at about 1000x water's viscosity: Wessel et al., Biophys. J. 2015):
+1.1e-4 N s/m, 1.6 uN at the lurch's 14 mm/s.  The book's sensor saw the
+force fall from 92 mN "to 0" after the tear and ring about zero, which a drag
+of this size reproduces.  (Until this version the default was an unsourced
+2 N s/m, 28 mN at the lurch's speed: a yolk some 2e4 times more viscous.)
+
 Per-stage defaults (``STAGES``) are ours, made self-consistent with the book:
 
 * rupture near 92 mN for the book's embryos, which we take as gastrula;
@@ -34,6 +44,46 @@ import numpy as np
 
 from ..core.errors import ConfigError
 
+YOLK_VISCOSITY_PA_S = 1.0
+"""Dynamic viscosity of the yolk [Pa s] (early-embryo cytoplasm, about 1000x water's)."""
+
+NEEDLE_END_RADIUS_M = 2.5e-6
+"""Radius of the needle's end [m] (the book's 5 um end diameter, ch. 8)."""
+
+NEEDLE_IMMERSED_M = 60e-6
+"""Needle length inside the embryo after the tear [m] (37 um of deformation plus the 20 um target)."""
+
+
+def needle_drag_ns_per_m(viscosity_pa_s: float = YOLK_VISCOSITY_PA_S, length_m: float = NEEDLE_IMMERSED_M,
+                         radius_m: float = NEEDLE_END_RADIUS_M) -> float:
+    """Stokes drag coefficient of a slender cylinder moving along its axis [N s/m].
+
+    Slender-body theory (Cox, J. Fluid Mech. 1970; Batchelor 1970)::
+
+        F / U = 2 pi mu L / (ln(2 L / a) - 1/2)
+
+    Parameters
+    ----------
+    viscosity_pa_s : float
+        Dynamic viscosity mu of the fluid [Pa s].
+    length_m : float
+        Immersed length L [m]; slender: ``L >> a``.
+    radius_m : float
+        Cylinder radius a [m].
+
+    Raises
+    ------
+    ConfigError
+        For a non-positive input or a cylinder not slender (``L < 10 a``).
+    """
+    for name, v in (("viscosity_pa_s", viscosity_pa_s), ("length_m", length_m), ("radius_m", radius_m)):
+        if not (v > 0.0 and np.isfinite(v)):
+            raise ConfigError(f"{name} = {v!r} is out of range (valid: > 0)")
+    if length_m < 10.0 * radius_m:
+        raise ConfigError(f"length_m = {length_m!r} is out of range (valid: >= 10 radius_m = {10 * radius_m!r}, "
+                          "slender)")
+    return 2.0 * np.pi * viscosity_pa_s * length_m / (np.log(2.0 * length_m / radius_m) - 0.5)
+
 
 @dataclass(frozen=True)
 class EmbryoParams:
@@ -52,7 +102,8 @@ class EmbryoParams:
     drop_time_s : float
         Time for the membrane force to fall to zero after the tear [s].
     friction_ns_per_m : float
-        Viscous friction inside, after the tear [N s/m].
+        Viscous friction inside, after the tear [N s/m] (default: the needle's Stokes drag in
+        yolk, :func:`needle_drag_ns_per_m`).
     surface_m : float
         Chorion surface position along the needle axis, from the needle's start [m].
     """
@@ -62,7 +113,7 @@ class EmbryoParams:
     damping_ns_per_m: float
     rupture_force_n: float
     drop_time_s: float = 0.5e-3
-    friction_ns_per_m: float = 2.0
+    friction_ns_per_m: float = float(needle_drag_ns_per_m())
     surface_m: float = 10e-6
 
     @property
