@@ -136,3 +136,60 @@ def test_red_rejects_bad_signals():
         red.fit(np.array([0.0, np.nan, 1.0]), 1e-3)
     with pytest.raises(ConfigError):
         red.fit(np.array([0.0, 1.0]), 0.0)
+
+
+# --- the needle observer -------------------------------------------------------------------------
+
+def _free_needle(k, c, m, q0, qd0, t):
+    """Closed form of m q'' + c q' + k q = 0 from (q0, qd0) [m, m/s]: (q, q') at times t."""
+    s = -c / (2 * m)
+    w = np.sqrt(k / m - s * s)
+    b = (qd0 - s * q0) / w
+    q = np.exp(s * t) * (q0 * np.cos(w * t) + b * np.sin(w * t))
+    qd = np.exp(s * t) * ((s * q0 + w * b) * np.cos(w * t) + (s * b - w * q0) * np.sin(w * t))
+    return q, qd
+
+
+@pytest.mark.parametrize("dt,conv_steps", [(1e-4, 8), (1e-3, 1)])
+def test_needle_observer_is_deadbeat_and_predicts_the_free_ring(dt, conv_steps):
+    from cellpuncture.estimation.needle import needle_observer_params, needle_observer_step
+    k, c, m = 1e4, 0.18, 2e-3  # the default sensor's flexure and needle: 356 Hz, damping ratio 0.02
+    p = needle_observer_params(m, c, k, dt, conv_steps * dt)
+    n = 40 * conv_steps
+    t = np.arange(n + 1) * dt
+    q, qd = _free_needle(k, c, m, 8e-6, 5e-3, t)
+    f = k * q + c * qd
+    z = np.array([0.0, 0.0])  # a wrong start: the needle at rest, unloaded
+    pred = np.empty(n)
+    for i in range(n):
+        pred[i] = needle_observer_step(p, z, 0.0, f[i], 1.0 if i % conv_steps == 0 else 0.0)
+    # after two conversions the state is exact: every later step's mean force is the ring's
+    after = 2 * conv_steps
+    mean = 0.5 * (f[:-1] + f[1:])  # the trapezoid of the true force over each step
+    assert np.max(np.abs(pred[after:] - mean[after:])) < 1e-9 * np.max(np.abs(f))
+    assert np.max(np.abs(pred[:after] - mean[:after])) > 0.01 * np.max(np.abs(f))  # wrong before
+    np.testing.assert_allclose(z, [q[-1], qd[-1]], rtol=1e-8, atol=1e-15)
+
+
+def test_needle_observer_starts_exactly_from_two_readings():
+    from cellpuncture.estimation.needle import needle_observer_params, needle_observer_start
+    k, c, m, dt = 1e4, 0.18, 2e-3, 1e-4
+    p = needle_observer_params(m, c, k, dt, 8 * dt)
+    t = np.array([0.0, 7 * dt])
+    q, qd = _free_needle(k, c, m, -3e-6, 12e-3, t)
+    f = k * q + c * qd
+    z = np.zeros(2)
+    needle_observer_start(p, z, f[0], f[1], 7)
+    np.testing.assert_allclose(z, [q[1], qd[1]], rtol=1e-8)
+    needle_observer_start(p, z, f[0], f[1], 0)  # no interval: from the reading, at rest
+    assert z[0] == pytest.approx(f[1] / k) and z[1] == 0.0
+
+
+@pytest.mark.parametrize("field,value", [("mass_kg", 0.0), ("stiffness_n_per_m", -1.0), ("dt_s", float("nan")),
+                                         ("damping_ns_per_m", -0.1), ("conversion_s", 0.0)])
+def test_needle_observer_rejects_bad_parameters(field, value):
+    from cellpuncture.estimation.needle import needle_observer_params
+    kw = {"mass_kg": 2e-3, "damping_ns_per_m": 0.18, "stiffness_n_per_m": 1e4, "dt_s": 1e-4, "conversion_s": 8e-4}
+    kw[field] = value
+    with pytest.raises(ConfigError, match=field):
+        needle_observer_params(**kw)

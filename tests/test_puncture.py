@@ -255,6 +255,21 @@ def test_after_the_rupture_hybrid_hands_back_gently_and_lands_on_target(stage):
     assert steps["hybrid"] < 3.0 and steps["hybrid"] < steps["position"]
 
 
+def test_the_needle_observer_halves_the_overshoot_where_the_step_resolves_the_ring():
+    from cellpuncture.puncture.campaign import prepare_puncture
+    from cellpuncture.puncture.supervisor import P_NOBS
+    on = PunctureSettings(needle_observer=True)
+    assert prepare_puncture(GASTRULA, on, conditions="sim").sp[P_NOBS] == 1.0
+    assert prepare_puncture(GASTRULA, on, conditions="hil").sp[P_NOBS] == 0.0  # 356 Hz at 1 ms: not used
+    assert prepare_puncture(GASTRULA, PunctureSettings(), conditions="sim").sp[P_NOBS] == 0.0  # off by default
+    for stage in ("gastrula", "blastula"):
+        r = {obs: puncture_one(embryo(stage), settings=PunctureSettings(needle_observer=obs), seed=3)
+             for obs in (False, True)}
+        assert r[True].outcome == "done" and r[True].metrics["switch_out_force_step_n"] < 2e-3
+        assert r[True].metrics["overshoot_m"] < 0.6 * r[False].metrics["overshoot_m"]
+        assert r[True].metrics["puncture_time_s"] < r[False].metrics["puncture_time_s"]
+
+
 def test_transition_table_allows_only_the_designed_moves():
     legal = {(Stage(a).name, Stage(b).name) for a, b in zip(*np.nonzero(TRANSITIONS))}
     assert ("APPROACH", "PUNCTURE") in legal and ("PUNCTURE", "APPROACH") not in legal
@@ -377,6 +392,15 @@ def test_puncture_cli_force_law_reaches_the_supervisor(capsys):
         assert rc == 0 and runs[law]["force_law"] == law and runs[law]["success_rate"] == 1.0
     # a different law makes a different puncture: the peak force differs
     assert runs["tde-pid-force"]["mean_peak_force_mN"] != runs["pid-force"]["mean_peak_force_mN"]
+
+
+def test_puncture_cli_needle_observer_reaches_the_supervisor(capsys):
+    runs = {}
+    for flag in ("--needle-observer", "--no-needle-observer"):
+        rc, out, _ = _run(capsys, "puncture", "--embryos", "2", flag, "--json")
+        runs[flag] = json.loads(out)
+        assert rc == 0 and runs[flag]["needle_observer"] == (flag == "--needle-observer")
+    assert runs["--needle-observer"]["mean_overshoot_um"] < runs["--no-needle-observer"]["mean_overshoot_um"]
 
 
 @pytest.mark.parametrize("argv,needle", [

@@ -458,6 +458,9 @@ def puncture_cmd(
     stage: str = typer.Option("gastrula", "--stage", help="blastula | gastrula | pharyngula | prehatching | mixed"),
     mode: str = typer.Option("hybrid", "--mode", help="hybrid | position | force | hard-switch"),
     force_law: str = typer.Option("tde-pid-force", "--force-law", help="tde-pid-force | pid-force"),
+    needle_observer: bool = typer.Option(False, "--needle-observer/--no-needle-observer",
+                                         help="After the rupture, feed the position law the needle's "
+                                              "predicted ring (0.1 ms steps only; README)."),
     seed: int = typer.Option(0, "--seed", help="Seed of the embryos and every noise."),
     conditions: str = typer.Option("sim", "--conditions", help="sim | hil"),
     scheduler: Optional[str] = typer.Option(None, "--scheduler",
@@ -469,7 +472,7 @@ def puncture_cmd(
     from .puncture.campaign import CampaignSpec, run_campaign, write_campaign
 
     spec = CampaignSpec(embryos=embryos, stage=stage, mode=mode, conditions=conditions, seed=seed,
-                        force_law=force_law)
+                        force_law=force_law, needle_observer=needle_observer)
     res = run_campaign(spec, scheduler=scheduler)
     summary = res["summary"]
     if out is not None:

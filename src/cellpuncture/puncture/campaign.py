@@ -32,6 +32,7 @@ from ..control.force import make_force_controller
 from ..core.config import resolve_plant
 from ..core.errors import ConfigError
 from ..plant.catalogue import DEFAULT_PLANT
+from ..estimation.needle import needle_observer_params
 from ..plant.contact import EmbryoParams, draw_embryos, embryo
 from ..plant.piezo_stage import rest_state, step_args
 from ..plant.sensors import ForceSensorParams, calibrate, force_counts
@@ -199,7 +200,11 @@ def prepare_puncture(emb: EmbryoParams, settings: PunctureSettings = PunctureSet
     period = 1.0 / min(sensor.adc_rate_hz, 1.0 / dt)
     fk = sensor.kernel_args() + (sensor.stiffness_n_per_m, sensor.needle_mass_kg, sensor.damping_ns_per_m, period)
     ek = replace(emb, surface_m=x0 + emb.surface_m).kernel_args()
-    return PunctureSetup(settings.params(cal, period), ss, pos, ps, frc, fs, xs, pk,
+    # the needle observer where the step resolves the needle's ring (PunctureSettings.needle_observer)
+    resolves = np.sqrt(sensor.stiffness_n_per_m / sensor.needle_mass_kg) * dt < 1.0
+    needle = (needle_observer_params(sensor.needle_mass_kg, sensor.damping_ns_per_m, sensor.stiffness_n_per_m,
+                                     dt, period) if resolves else None)
+    return PunctureSetup(settings.params(cal, period, needle), ss, pos, ps, frc, fs, xs, pk,
                          true.amplifier.kernel_args(dt), true.sensor.kernel_args(), fk, ek, dt,
                          true.sensor.noise_m, true.sensor.delay_samples)
 
@@ -247,6 +252,9 @@ class CampaignSpec:
     force_law : str
         ``tde-pid-force`` (on the force predicted between conversions) or ``pid-force``
         (the book's baseline, on the held reading).
+    needle_observer : bool
+        After the rupture, feed the position law the needle's ring predicted by the needle
+        observer (:attr:`PunctureSettings.needle_observer`; used at 0.1 ms, not at 1 ms).
     """
 
     embryos: int = 20
@@ -257,10 +265,11 @@ class CampaignSpec:
     seed: int = 0
     plant: str = DEFAULT_PLANT
     force_law: str = "tde-pid-force"
+    needle_observer: bool = False
 
     def settings(self) -> PunctureSettings:
         """The supervisor's settings for this campaign."""
-        return PunctureSettings(mode=self.mode, force_law=self.force_law)
+        return PunctureSettings(mode=self.mode, force_law=self.force_law, needle_observer=bool(self.needle_observer))
 
     def validate(self) -> None:
         """Raise :class:`ConfigError` naming the first invalid field."""
@@ -380,7 +389,8 @@ def summarize(results: list[PunctureResult], spec: CampaignSpec) -> dict:
         v = [r[key] for r in ok if r[key] is not None]
         return float(np.mean(v)) if v else None
 
-    return {"embryos": len(rows), "mode": spec.mode, "force_law": spec.force_law, "stage": spec.stage,
+    return {"embryos": len(rows), "mode": spec.mode, "force_law": spec.force_law,
+            "needle_observer": bool(spec.needle_observer), "stage": spec.stage,
             "conditions": spec.conditions,
             "success_rate": len(ok) / len(rows), "survival_rate": sum(r["survived"] for r in rows) / len(rows),
             "mean_cycle_s": float(cyc.mean()), "embryos_per_min": 60.0 / float(cyc.mean()),

@@ -21,8 +21,10 @@ peak by ``max(drop_abs, drop_frac * peak)``.  After it the position reference
 is re-planned from where the stage is, with its velocity, to the target depth
 (a quintic that never passes the target), the force law holds its last output
 while the weight hands back (at most at the rate of a zero contact force), and
-the position law's model fades the measured force out.  The approach starts
-from rest and reaches its speed smoothly.
+the position law's model fades the measured force out -- into the needle's
+ring on the flexure predicted by :mod:`~cellpuncture.estimation.needle`
+where the settings ask for it.  The approach starts from rest and reaches its
+speed smoothly.
 """
 
 from __future__ import annotations
@@ -36,6 +38,8 @@ from ..control.fontsm import fontsm_kernel
 from ..control.force import P_KENV, force_between_conversions, force_engage, pid_force_kernel, tde_pid_force_kernel
 from ..control.tde import S_FEXT, S_OWN, S_U
 from ..core.errors import ConfigError
+from ..estimation.needle import N_PARAMS as N_NEEDLE
+from ..estimation.needle import needle_observer_start, needle_observer_step
 from .stages import TRANSITIONS
 
 MODES = {"hybrid": 0.0, "position": 1.0, "force": 2.0, "hard-switch": 3.0}
@@ -45,13 +49,16 @@ FORCE_LAWS = {"tde-pid-force": 0.0, "pid-force": 1.0}
 (P_MODE, P_X0, P_VAPP, P_FP2F, P_KF, P_BLEND, P_FDRATE, P_DROPABS, P_DROPFRAC, P_DEPTH, P_TPOS, P_TEXIT,
  P_FLIM, P_XMAX, P_RANGE, P_CALOFF, P_CALSCALE, P_TPMAX, P_XCMAX, P_TOL, P_TSETTLE, P_TRET, P_LAW,
  P_FPERIOD, P_FADE, P_TRAMP, P_PREDICT) = range(27)
-P_TABLE = 27
+P_NOBS = 27
+P_NEEDLE = 28  # the needle observer's parameters (estimation.needle), N_NEEDLE of them
+P_TABLE = P_NEEDLE + N_NEEDLE
 N_PARAMS = P_TABLE + TRANSITIONS.size
 
 # state slots
 (S_STAGE, S_RHO, S_TSTAGE, S_FPEAK, S_FCONTACT, S_TCONTACT, S_MX0, S_MV0, S_MX1, S_MT, S_MT0, S_XRUP,
- S_FMEAS, S_SETTLE, S_ULAST, S_TDETECT, S_FD, S_XTARGET, S_RHORATE, S_UF, S_FDET, S_FANCH, S_YANCH) = range(23)
-N_STATE = 23
+ S_FMEAS, S_SETTLE, S_ULAST, S_TDETECT, S_FD, S_XTARGET, S_RHORATE, S_UF, S_FDET, S_FANCH, S_YANCH,
+ S_NQ, S_NQD, S_FLAST, S_FPREV, S_NSTEP, S_NCONV) = range(29)
+N_STATE = 29
 
 N_EVENTS = 64
 SIGNALS = ("stage", "rho", "f_meas", "fd", "xd_task", "u_p", "u_f")
@@ -102,8 +109,18 @@ class PunctureSettings:
         ``position_time_s + 0.2 s``).
     force_feed_fade_s : float
         After the rupture the position law's model stops taking the measured force (the
-        yolk's friction and the flexure's ringing, faster than the sensor converts): the last
-        reading fades out over this time [s].
+        flexure's ringing, faster than the sensor converts): the last reading fades out over
+        this time [s], to zero or into the needle observer's prediction.
+    needle_observer : bool
+        After the rupture, give the position law's model the flexure force predicted every
+        step by the needle observer (:mod:`~cellpuncture.estimation.needle`, corrected at
+        each conversion) instead of nothing: the ring of the unloaded needle pulls the stage
+        by tens of millinewtons, and the law's differentiator, tuned for nanometre residuals,
+        does not follow it.  Used where the control step resolves the ring
+        (``sqrt(k/m) dt < 1``: at 0.1 ms, not at 1 ms).  Off by default (the book's scheme has
+        none); measured on 30 embryos in ``sim`` it halves the stage's overshoot (0.99 to
+        0.49 um) and shortens the cycle by 0.05 s, and the law's compensation of the ring
+        swings the voltage by up to 5.8 V a sample (3.9 V without).
     approach_ramp_s : float
         The approach reaches its speed smoothly over this time [s] (a step from rest to
         200 um/s would kick the position law by about 20 V at 0.1 ms).
@@ -146,6 +163,7 @@ class PunctureSettings:
     approach_ramp_s: float = 5e-3
     force_prediction: bool | None = None
     force_observer_gain: float = 0.5
+    needle_observer: bool = False
 
     def __post_init__(self) -> None:
         if self.mode not in MODES:
@@ -161,9 +179,13 @@ class PunctureSettings:
             return self.force_law == "tde-pid-force"
         return bool(self.force_prediction)
 
-    def params(self, calibration, force_period_s: float) -> np.ndarray:
-        """The parameter vector of :func:`puncture_task` (``force_period_s``: the force sensor's period)."""
+    def params(self, calibration, force_period_s: float, needle: np.ndarray | None = None) -> np.ndarray:
+        """The parameter vector of :func:`puncture_task` (``force_period_s``: the force sensor's
+        period; ``needle``: the needle observer's parameters, ``None`` where it is not used)."""
         p = np.zeros(N_PARAMS)
+        if needle is not None and self.needle_observer:
+            p[P_NOBS] = 1.0
+            p[P_NEEDLE:P_NEEDLE + N_NEEDLE] = needle
         p[P_FPERIOD] = force_period_s
         p[P_MODE] = MODES[self.mode]
         p[P_X0], p[P_VAPP], p[P_FP2F], p[P_KF] = (self.x_start_m, self.approach_speed_m_per_s,
@@ -314,6 +336,13 @@ def puncture_task(sp, ss, pp, ps, fp, fs, ym, counts, fresh, late, tr, t, dt, si
     if not np.isfinite(fe):
         fe = ss[S_FMEAS]
     ss[S_FMEAS] = fe
+    # the last two conversions and the steps between them (to start the needle observer)
+    if fresh != 0.0:
+        ss[S_FPREV] = ss[S_FLAST]
+        ss[S_FLAST] = fe
+        ss[S_NCONV] = ss[S_NSTEP]
+        ss[S_NSTEP] = 0.0
+    ss[S_NSTEP] += 1.0
     # --- stage logic ----------------------------------------------------------------------
     if stage == 0 and fe > sp[P_FP2F]:
         ss[S_MX1] = _approach(sp[P_X0], sp[P_VAPP], sp[P_TRAMP], t - ss[S_TSTAGE])[0]  # where the reference is
@@ -331,6 +360,10 @@ def puncture_task(sp, ss, pp, ps, fp, fs, ym, counts, fresh, late, tr, t, dt, si
             stage = _go(sp, ss, ev, t, 2, 1)
             ss[S_TDETECT] = t
             ss[S_FDET] = fe
+            # the needle observer starts from the last two readings
+            if sp[P_NOBS] != 0.0:
+                needle_observer_start(sp[P_NEEDLE:P_NEEDLE + N_NEEDLE], ss[S_NQ:S_NQ + 2], ss[S_FPREV], fe,
+                                      int(ss[S_NCONV]))
             ss[S_XRUP] = ym
             ss[S_XTARGET] = ym + sp[P_DEPTH]
             # from where the stage is, with the velocity the position law estimates (the stage
@@ -418,7 +451,15 @@ def puncture_task(sp, ss, pp, ps, fp, fs, ym, counts, fresh, late, tr, t, dt, si
         # hands its share over to the TDE, fading the last reading out (over 2 ms, about three
         # conversions: at once, the model's force would step, and the voltage with it)
         w = 1.0 - (t - ss[S_TDETECT]) / sp[P_FADE]
-        ps[S_FEXT] = ss[S_FDET] * w if w > 0.0 else 0.0
+        if w < 0.0:
+            w = 0.0
+        f_ring = 0.0
+        if sp[P_NOBS] != 0.0:
+            # the needle's ring, predicted between conversions (none at the detection's own step,
+            # whose reading started the observer); the stage's acceleration is the law's estimate
+            f_ring = needle_observer_step(sp[P_NEEDLE:P_NEEDLE + N_NEEDLE], ss[S_NQ:S_NQ + 2], psig[6], fe,
+                                          fresh if t > ss[S_TDETECT] else 0.0)
+        ps[S_FEXT] = ss[S_FDET] * w + (1.0 - w) * f_ring
     else:
         ps[S_FEXT] = fe
     u_p = fontsm_kernel(pp, ps, ym, tr, xd, vd, ad, dt, psig)
