@@ -117,10 +117,11 @@ class PunctureSettings:
         each conversion) instead of nothing: the ring of the unloaded needle pulls the stage
         by tens of millinewtons, and the law's differentiator, tuned for nanometre residuals,
         does not follow it.  Used where the control step resolves the ring
-        (``sqrt(k/m) dt < 1``: at 0.1 ms, not at 1 ms).  Off by default (the book's scheme has
-        none); measured on 30 embryos in ``sim`` it halves the stage's overshoot (0.99 to
-        0.49 um) and shortens the cycle by 0.05 s, and the law's compensation of the ring
-        swings the voltage by up to 5.8 V a sample (3.9 V without).
+        (``sqrt(k/m) dt < 1``: at 0.1 ms, not at 1 ms).  Off by default: measured on 100
+        embryos in ``sim`` (hybrid) it halves the stage's overshoot (0.96 to 0.50 um) and
+        shortens the cycle by 0.05 s, but the needle, ringing against a stage that now holds,
+        passes the target by more (the tip: 2.51 against 1.49 um on average), and the law's
+        compensation swings the voltage by up to 6.6 V a sample (4.4 V without).
     approach_ramp_s : float
         The approach reaches its speed smoothly over this time [s] (a step from rest to
         200 um/s would kick the position law by about 20 V at 0.1 ms).
