@@ -231,6 +231,9 @@ def test_the_approach_starts_without_a_kick(runs):
 
 def test_position_mode_cycle_is_within_the_books_0_6_s(runs):
     assert runs["position"].metrics["puncture_time_s"] <= 0.6
+    # every embryo of a mixed row, the slowest stage included (measured: 0.57 s at most over 100)
+    res = run_campaign(CampaignSpec(embryos=30, stage="mixed", mode="position", seed=7))
+    assert max(r["puncture_time_s"] for r in res["embryos"]) <= 0.6
 
 
 @pytest.mark.parametrize("stage", ["blastula", "prehatching"])
