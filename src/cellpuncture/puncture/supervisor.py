@@ -447,10 +447,11 @@ def puncture_task(sp, ss, pp, ps, fp, fs, ym, counts, fresh, late, tr, t, dt, si
     ss[S_RHO] = rho
     # --- the two laws, then the mix ---------------------------------------------------------
     if stage == 2 or stage == 3:
-        # after the rupture the force on the stage is the yolk's friction and the flexure's ringing,
-        # which the sensor's 1280 conversions a second cannot follow: the position law's model
-        # hands its share over to the TDE, fading the last reading out (over 2 ms, about three
-        # conversions: at once, the model's force would step, and the voltage with it)
+        # after the rupture the force on the stage is the flexure's ringing (the yolk's drag is
+        # micronewtons), which the sensor's 1280 conversions a second cannot follow: the position
+        # law's model hands its share over to the TDE, or to the needle observer, fading the last
+        # reading out (over 2 ms, about three conversions: at once, the model's force would step,
+        # and the voltage with it)
         w = 1.0 - (t - ss[S_TDETECT]) / sp[P_FADE]
         if w < 0.0:
             w = 0.0
