@@ -198,6 +198,14 @@ def test_switch_back_is_smooth_in_voltage_and_the_hard_switch_is_not(runs):
     assert smooth["switch_out_voltage_step_v"] < 5.0
     assert smooth["max_voltage_step_v"] < pos["max_voltage_step_v"]
     assert hard["switch_out_voltage_step_v"] > 10.0
+    # the switch's own share, d(rho) (u_f - u_p), against the laws' own motion
+    assert smooth["switch_in_blend_step_v"] < 0.2 and smooth["switch_out_blend_step_v"] < 3.0
+    assert hard["switch_out_blend_step_v"] > 10.0 * smooth["switch_out_blend_step_v"]
+    assert pos["switch_in_blend_step_v"] == 0.0 == pos["switch_out_blend_step_v"]  # no switch, no share
+    r = runs["hybrid"].run
+    mix = (1.0 - r["rho"]) * r["u_p"] + r["rho"] * r["u_f"]
+    inside = (r["u"] > 0.5) & (r["u"] < 119.5)  # away from the amplifier's limits
+    assert np.max(np.abs(mix - r["u"])[inside]) < 0.01  # the logged laws' outputs are what was mixed
 
 
 def test_switch_back_does_not_step_the_force_on_the_embryo(runs):

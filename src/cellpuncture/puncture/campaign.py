@@ -117,6 +117,13 @@ def _metrics(run: PunctureRun, emb: EmbryoParams, events: list, settings: Punctu
 
     fin, fout = step(fe, win_in & ~tear), step(fe, win_out & ~tear)
     vin, vout = step(u, win_in), step(u, win_out)
+    # the switch's own share of a voltage change, d(rho) (u_f - u_p): the rest of it is the laws'
+    # own motion, (1 - rho) du_p + rho du_f
+    blend = np.abs(np.diff(rho) * (run["u_f"][:-1] - run["u_p"][:-1]))
+
+    def blend_step(w):
+        w2 = w[1:] & w[:-1]
+        return float(np.max(blend[w2])) if w2.any() else 0.0
     fstep, vstep = max(fin, fout), max(vin, vout)
     ptime = float(t[-1] + run.dt)
     survived = bool(outcome == "done" and deform is not None and deform <= SURVIVAL_DEFORMATION_M
@@ -126,6 +133,7 @@ def _metrics(run: PunctureRun, emb: EmbryoParams, events: list, settings: Punctu
                      "max_switch_force_step_n": fstep, "max_voltage_step_v": vstep,
                      "switch_in_force_step_n": fin, "switch_out_force_step_n": fout,
                      "switch_in_voltage_step_v": vin, "switch_out_voltage_step_v": vout,
+                     "switch_in_blend_step_v": blend_step(win_in), "switch_out_blend_step_v": blend_step(win_out),
                      "puncture_time_s": ptime, "cycle_s": ptime + move_s, "survived": survived}
 
 

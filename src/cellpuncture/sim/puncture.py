@@ -26,9 +26,10 @@ from ..plant.contact import contact_force
 from ..plant.piezo_stage import plant_step
 from ..plant.sensors import force_counts, sensor_reading
 
-LOG = ("t", "x", "y_tip", "y_meas", "f_meas", "f_flexure", "f_contact", "u", "rho", "stage", "xd", "fd")
-"""Columns of the puncture log."""
-LOG_UNITS = ("s", "m", "m", "m", "N", "N", "N", "V", "1", "1", "m", "N")
+LOG = ("t", "x", "y_tip", "y_meas", "f_meas", "f_flexure", "f_contact", "u", "rho", "stage", "xd", "fd",
+       "u_p", "u_f")
+"""Columns of the puncture log (``u_p``, ``u_f``: the position and force laws' outputs before the mix)."""
+LOG_UNITS = ("s", "m", "m", "m", "N", "N", "N", "V", "1", "1", "m", "N", "V", "V")
 
 
 @nb.njit(nogil=True, error_model="numpy")
@@ -83,6 +84,8 @@ def puncture_loop(task, sp, ss, pp, ps, fp, fs, xs, pk, ak, sk, fk, ek, dbuf, no
         log[k, 9] = sig[0]
         log[k, 10] = sig[4]
         log[k, 11] = sig[3]
+        log[k, 12] = sig[5]
+        log[k, 13] = sig[6]
         ulast = up
         for j in range(nsub):
             f_flex = ks * (x - yt) + cs * (v - ytv)
