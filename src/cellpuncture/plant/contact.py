@@ -33,6 +33,14 @@ Per-stage defaults (``STAGES``) are ours, made self-consistent with the book:
   force and deformation (stiffness scales with the rupture force here);
 * embryo-to-embryo variation: lognormal, 8 % in rupture force and 10 % in
   stiffness (independent), seeded.
+* contact damping 0.3 N s/m: the printed coefficient of (8.5) taken in SI.
+  EQUATIONS.md reconstructs (8.5) with x in mm, which would make it 300 N s/m
+  (and the stiffness 0.4 N/mm, below what the stroke allows).  Measured on 30
+  mixed embryos, seed 7: at 300 N s/m hybrid mode loses every puncture
+  (``not_on_target``); at 30 N s/m hybrid deforms the chorion 3 % less than
+  position mode in ``sim`` (32.6 against 33.7 um), and position mode detects
+  false ruptures in ``hil``; at 0.3 the two deform alike.  The chorion's damping
+  is not identified by anything we have.
 """
 
 from __future__ import annotations
