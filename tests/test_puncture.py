@@ -13,7 +13,7 @@ from cellpuncture.core.errors import ConfigError
 from cellpuncture.plant.catalogue import get_plant
 from cellpuncture.plant.contact import STAGES, contact_force, draw_embryos, embryo, needle_drag_ns_per_m
 from cellpuncture.plant.sensors import GRAVITY, ForceSensorParams, calibrate, force_counts
-from cellpuncture.puncture.campaign import CampaignSpec, puncture_one, run_campaign
+from cellpuncture.puncture.campaign import CampaignSpec, puncture_one, run_campaign, summarize
 from cellpuncture.puncture.stages import TRANSITIONS, Stage
 from cellpuncture.puncture.supervisor import PunctureSettings, _quintic, monotone_start_velocity
 from cellpuncture.reproduce import force_tracking
@@ -279,6 +279,18 @@ def test_the_needle_observer_halves_the_overshoot_where_the_step_resolves_the_ri
         assert r[True].outcome == "done" and r[True].metrics["switch_out_force_step_n"] < 2e-3
         assert r[True].metrics["overshoot_m"] < 0.6 * r[False].metrics["overshoot_m"]
         assert r[True].metrics["puncture_time_s"] < r[False].metrics["puncture_time_s"]
+
+
+def test_a_cycle_finished_on_a_false_rupture_detection_is_a_failure():
+    # a chorion 100x more viscous than the default, in position mode at 1 ms: the force drops by the
+    # detector's margin before the chorion tears, the supervisor positions and exits as if it had
+    # punctured; the simulator knows it never tore
+    r = puncture_one(embryo("gastrula", damping_ns_per_m=30.0), settings=PunctureSettings(mode="position"),
+                     conditions="hil", seed=0)
+    assert [e["reason"] for e in r.events] == ["contact", "rupture", "on_target", "home"]
+    assert r.run.torn_at_s < 0 and r.outcome == "not_torn" and not r.metrics["survived"]
+    s = summarize([r], CampaignSpec(embryos=1, mode="position", conditions="hil"))
+    assert s["success_rate"] == 0.0
 
 
 def test_transition_table_allows_only_the_designed_moves():

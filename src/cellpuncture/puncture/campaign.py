@@ -6,7 +6,8 @@ on the nominal model, the supervisor with its settings, the force sensor
 calibrated with weights) and measures it.  :func:`run_campaign` punctures a
 row, moving the XYZ stage one pitch between embryos, across the cores.
 
-Per embryo: outcome (``done`` or the trip), rupture time and detection delay,
+Per embryo: outcome (``done``, the trip, or ``not_torn`` where the cycle ran to its end on a
+false rupture detection while the chorion never tore), rupture time and detection delay,
 peak force, chorion deformation at rupture, overshoot past the target, the
 largest force step between samples while the weight factor is between 0 and 1
 (the switching; the membrane's own tear left out) and the largest voltage step
@@ -79,6 +80,10 @@ def _metrics(run: PunctureRun, emb: EmbryoParams, events: list, settings: Punctu
     outcome = "done" if last and last["to"] == "done" else (
         next((e["reason"] for e in events if e["to"] == "retract"), "unfinished"))
     rupture_t = run.torn_at_s if run.torn_at_s >= 0 else None
+    if outcome == "done" and rupture_t is None:
+        # the cycle ran to its end on a false rupture detection: the chorion never tore (which only
+        # the simulator knows), so the puncture failed
+        outcome = "not_torn"
     det = next((e["t_s"] for e in events if e["reason"] == "rupture"), None)
     delay = (det - rupture_t) if (det is not None and rupture_t is not None) else None
     deform = float(np.interp(rupture_t, t, y) - xe) if rupture_t is not None else None
