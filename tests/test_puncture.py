@@ -293,6 +293,20 @@ def test_a_cycle_finished_on_a_false_rupture_detection_is_a_failure():
     assert s["success_rate"] == 0.0
 
 
+def test_a_slower_hand_back_smooths_the_voltage():
+    base = puncture_one(GASTRULA, settings=PunctureSettings())
+    slow = puncture_one(GASTRULA, settings=PunctureSettings(handback_min_s=0.05))
+    assert slow.outcome == "done"
+    r = slow.run
+    k = int(np.searchsorted(r["t"], next(e["t_s"] for e in slow.events if e["reason"] == "rupture")))
+    d_rho = np.diff(r["rho"][k:])
+    assert np.all(d_rho <= 1e-12) and np.min(d_rho) >= -r.dt / 0.05 - 1e-12  # never faster than 50 ms
+    assert slow.metrics["switch_out_voltage_step_v"] < 2.0 < base.metrics["switch_out_voltage_step_v"]
+    assert slow.metrics["switch_out_blend_step_v"] < base.metrics["switch_out_blend_step_v"]
+    with pytest.raises(ConfigError, match="handback_min_s = 0.1 is outside"):
+        PunctureSettings(handback_min_s=0.1)  # longer than the positioning move
+
+
 def test_transition_table_allows_only_the_designed_moves():
     legal = {(Stage(a).name, Stage(b).name) for a, b in zip(*np.nonzero(TRANSITIONS))}
     assert ("APPROACH", "PUNCTURE") in legal and ("PUNCTURE", "APPROACH") not in legal

@@ -48,9 +48,9 @@ FORCE_LAWS = {"tde-pid-force": 0.0, "pid-force": 1.0}
 # parameter slots
 (P_MODE, P_X0, P_VAPP, P_FP2F, P_KF, P_BLEND, P_FDRATE, P_DROPABS, P_DROPFRAC, P_DEPTH, P_TPOS, P_TEXIT,
  P_FLIM, P_XMAX, P_RANGE, P_CALOFF, P_CALSCALE, P_TPMAX, P_XCMAX, P_TOL, P_TSETTLE, P_TRET, P_LAW,
- P_FPERIOD, P_FADE, P_TRAMP, P_PREDICT) = range(27)
-P_NOBS = 27
-P_NEEDLE = 28  # the needle observer's parameters (estimation.needle), N_NEEDLE of them
+ P_FPERIOD, P_FADE, P_TRAMP, P_PREDICT, P_HBMIN) = range(28)
+P_NOBS = 28
+P_NEEDLE = 29  # the needle observer's parameters (estimation.needle), N_NEEDLE of them
 P_TABLE = P_NEEDLE + N_NEEDLE
 N_PARAMS = P_TABLE + TRANSITIONS.size
 
@@ -84,8 +84,14 @@ class PunctureSettings:
         fp2f, the force above which force control takes over (book: 0.05 N in its
         reconstructed units; ours 5 mN, a gentle contact detection).
     weight_gain : float
-        kf of (8.4) [1/(N s)]: 4e4 hands back to position control in 1 / (kf fp2f) = 5 ms
-        after the rupture, and over to force control about 10 ms after contact.
+        kf of (8.4) [1/(N s)]: 4e4 hands over to force control about 10 ms after contact, and
+        back to position control in 1 / (kf fp2f) = 5 ms after the rupture.
+    handback_min_s : float
+        If above 0, the weight falls after the rupture no faster than over this time [s]
+        (0: as (8.4) has it, 5 ms).  Measured on 100 embryos (README): over 50 ms the worst
+        voltage change between samples falls from 4.4 / 6.9 V to 1.7 / 1.6 V (``sim`` /
+        ``hil``), but the held force-control voltage pushes the needle deeper for longer: its
+        tip passes the target by 1.88 / 1.04 um on average against 1.49 / 0.58.
     blend_rate_per_s : float
         Rate of the fixed-rate blend (mode ``force``) [1/s].
     force_rate_n_per_s : float
@@ -165,6 +171,7 @@ class PunctureSettings:
     force_prediction: bool | None = None
     force_observer_gain: float = 0.5
     needle_observer: bool = False
+    handback_min_s: float = 0.0
 
     def __post_init__(self) -> None:
         if self.mode not in MODES:
@@ -173,6 +180,9 @@ class PunctureSettings:
             raise ConfigError(f"force_law {self.force_law!r} is not one of {', '.join(FORCE_LAWS)}")
         if not 0.0 < self.force_observer_gain <= 1.0:
             raise ConfigError(f"force_observer_gain = {self.force_observer_gain!r} is outside (0, 1]")
+        if not 0.0 <= self.handback_min_s <= self.position_time_s:
+            raise ConfigError(f"handback_min_s = {self.handback_min_s!r} is outside [0, position_time_s = "
+                              f"{self.position_time_s!r}] s")
 
     def predicts_force(self) -> bool:
         """Whether the force law runs on the predicted force (default: TDE-PID yes, PID no)."""
@@ -202,6 +212,7 @@ class PunctureSettings:
         p[P_LAW] = FORCE_LAWS[self.force_law]
         p[P_FADE] = self.force_feed_fade_s
         p[P_TRAMP] = self.approach_ramp_s
+        p[P_HBMIN] = self.handback_min_s
         p[P_PREDICT] = self.force_observer_gain if self.predicts_force() else 0.0
         p[P_TABLE:] = TRANSITIONS.ravel()
         return p
@@ -426,10 +437,14 @@ def puncture_task(sp, ss, pp, ps, fp, fs, ym, counts, fresh, late, tr, t, dt, si
         if stage == 1:
             rho += sp[P_KF] * (fe - sp[P_FP2F]) * dt
         elif stage == 2:  # after the rupture only back towards position control (no re-engaging
-            # on the sensor's ringing), at most at the rate kf fp2f of a contact force of zero:
-            # the needle cannot pull on the embryo, and a negative reading is the flexure ringing
+            # on the sensor's ringing), at most at the rate kf fp2f of a contact force of zero
+            # (the needle cannot pull on the embryo, and a negative reading is the flexure
+            # ringing), and no faster than over handback_min_s where it is set: each sample the
+            # weight carries d(rho) (u_f - u_p) into the command, tens of volts of gap at the lurch
             f_c = fe if fe > 0.0 else 0.0
             d_rho = sp[P_KF] * (f_c - sp[P_FP2F]) * dt
+            if sp[P_HBMIN] > 0.0 and d_rho < -dt / sp[P_HBMIN]:
+                d_rho = -dt / sp[P_HBMIN]
             if d_rho < 0.0:
                 rho += d_rho
         else:
