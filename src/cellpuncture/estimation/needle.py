@@ -60,12 +60,13 @@ def needle_observer_params(mass_kg: float, damping_ns_per_m: float, stiffness_n_
     Raises
     ------
     ConfigError
-        For a non-positive input.
+        For a non-positive input (a negative damping).
     """
     for name, v in (("mass_kg", mass_kg), ("damping_ns_per_m", damping_ns_per_m),
                     ("stiffness_n_per_m", stiffness_n_per_m), ("dt_s", dt_s), ("conversion_s", conversion_s)):
-        if not (v >= 0.0 if name == "damping_ns_per_m" else v > 0.0) or not np.isfinite(v):
-            raise ConfigError(f"{name} = {v!r} is out of range (valid: > 0)")
+        zero_ok = name == "damping_ns_per_m"
+        if not (v >= 0.0 if zero_ok else v > 0.0) or not np.isfinite(v):
+            raise ConfigError(f"{name} = {v!r} is out of range (valid: {'>= 0' if zero_ok else '> 0'})")
     a = np.array([[0.0, 1.0], [-stiffness_n_per_m / mass_kg, -damping_ns_per_m / mass_kg]])
     b = np.array([0.0, 1.0])
     ad, bd = _zoh(a, b, dt_s)
