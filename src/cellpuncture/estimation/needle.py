@@ -28,20 +28,18 @@ from __future__ import annotations
 
 import numba as nb
 import numpy as np
-from scipy.linalg import expm
 
+from ..control.tde import zoh2
 from ..core.errors import ConfigError
 
 N_PARAMS = 10
 
 
-def _zoh(a: np.ndarray, b: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
-    n = a.shape[0]
-    big = np.zeros((n + 1, n + 1))
-    big[:n, :n] = a * dt
-    big[:n, n] = b * dt
-    e = expm(big)
-    return e[:n, :n], e[:n, n]
+def _zoh(m: float, c: float, k: float, dt: float) -> tuple[np.ndarray, np.ndarray]:
+    """Transition of ``(q, q')`` over ``dt`` and its response to a held stage acceleration
+    (the force ``m x''`` of ``m q'' + c q' + k q = m x''``), by :func:`~cellpuncture.control.tde.zoh2`."""
+    p00, p01, p10, p11, g0, g1 = zoh2(m, c, k, dt)
+    return np.array([[p00, p01], [p10, p11]]), m * np.array([g0, g1])
 
 
 def needle_observer_params(mass_kg: float, damping_ns_per_m: float, stiffness_n_per_m: float, dt_s: float,
@@ -67,10 +65,8 @@ def needle_observer_params(mass_kg: float, damping_ns_per_m: float, stiffness_n_
         zero_ok = name == "damping_ns_per_m"
         if not (v >= 0.0 if zero_ok else v > 0.0) or not np.isfinite(v):
             raise ConfigError(f"{name} = {v!r} is out of range (valid: {'>= 0' if zero_ok else '> 0'})")
-    a = np.array([[0.0, 1.0], [-stiffness_n_per_m / mass_kg, -damping_ns_per_m / mass_kg]])
-    b = np.array([0.0, 1.0])
-    ad, bd = _zoh(a, b, dt_s)
-    ac, _ = _zoh(a, b, conversion_s)
+    ad, bd = _zoh(mass_kg, damping_ns_per_m, stiffness_n_per_m, dt_s)
+    ac, _ = _zoh(mass_kg, damping_ns_per_m, stiffness_n_per_m, conversion_s)
     h = np.array([stiffness_n_per_m, damping_ns_per_m])
     return np.concatenate([ad.ravel(), bd, deadbeat_gain(ac, h), h])
 
