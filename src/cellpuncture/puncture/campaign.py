@@ -116,19 +116,17 @@ def _metrics(run: PunctureRun, emb: EmbryoParams, events: list, settings: Punctu
         tear = (t >= rupture_t - run.dt) & (t <= rupture_t + emb.drop_time_s + 1e-3)
     u = run["u"]
 
-    def step(a, w):
+    def largest(change, w):
+        """The largest of the sample-to-sample ``change`` between two samples both in ``w``."""
         w2 = w[1:] & w[:-1]
-        return float(np.max(np.abs(np.diff(a))[w2])) if w2.any() else 0.0
+        return float(np.max(change[w2])) if w2.any() else 0.0
 
-    fin, fout = step(fe, win_in & ~tear), step(fe, win_out & ~tear)
-    vin, vout = step(u, win_in), step(u, win_out)
+    dfe, du = np.abs(np.diff(fe)), np.abs(np.diff(u))
+    fin, fout = largest(dfe, win_in & ~tear), largest(dfe, win_out & ~tear)
+    vin, vout = largest(du, win_in), largest(du, win_out)
     # the switch's own share of a voltage change, d(rho) (u_f - u_p): the rest of it is the laws'
     # own motion, (1 - rho) du_p + rho du_f
     blend = np.abs(np.diff(rho) * (run["u_f"][:-1] - run["u_p"][:-1]))
-
-    def blend_step(w):
-        w2 = w[1:] & w[:-1]
-        return float(np.max(blend[w2])) if w2.any() else 0.0
     fstep, vstep = max(fin, fout), max(vin, vout)
     ptime = float(t[-1] + run.dt)
     survived = bool(outcome == "done" and deform is not None and deform <= SURVIVAL_DEFORMATION_M
@@ -138,7 +136,8 @@ def _metrics(run: PunctureRun, emb: EmbryoParams, events: list, settings: Punctu
                      "max_switch_force_step_n": fstep, "max_voltage_step_v": vstep,
                      "switch_in_force_step_n": fin, "switch_out_force_step_n": fout,
                      "switch_in_voltage_step_v": vin, "switch_out_voltage_step_v": vout,
-                     "switch_in_blend_step_v": blend_step(win_in), "switch_out_blend_step_v": blend_step(win_out),
+                     "switch_in_blend_step_v": largest(blend, win_in),
+                     "switch_out_blend_step_v": largest(blend, win_out),
                      "puncture_time_s": ptime, "cycle_s": ptime + move_s, "survived": survived}
 
 

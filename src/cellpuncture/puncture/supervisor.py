@@ -349,12 +349,13 @@ def puncture_task(sp, ss, pp, ps, fp, fs, ym, counts, fresh, late, tr, t, dt, si
         fe = ss[S_FMEAS]
     ss[S_FMEAS] = fe
     # the last two conversions and the steps between them (to start the needle observer)
-    if fresh != 0.0:
-        ss[S_FPREV] = ss[S_FLAST]
-        ss[S_FLAST] = fe
-        ss[S_NCONV] = ss[S_NSTEP]
-        ss[S_NSTEP] = 0.0
-    ss[S_NSTEP] += 1.0
+    if sp[P_NOBS] != 0.0:
+        if fresh != 0.0:
+            ss[S_FPREV] = ss[S_FLAST]
+            ss[S_FLAST] = fe
+            ss[S_NCONV] = ss[S_NSTEP]
+            ss[S_NSTEP] = 0.0
+        ss[S_NSTEP] += 1.0
     # --- stage logic ----------------------------------------------------------------------
     if stage == 0 and fe > sp[P_FP2F]:
         ss[S_MX1] = _approach(sp[P_X0], sp[P_VAPP], sp[P_TRAMP], t - ss[S_TSTAGE])[0]  # where the reference is
