@@ -493,3 +493,75 @@ def test_puncture_settings_reject_bad_values():
     with pytest.raises(ConfigError, match="force_law 'pd' is not one of"):
         PunctureSettings(force_law="pd")
     assert PunctureSettings().predicts_force() and not PunctureSettings(force_law="pid-force").predicts_force()
+
+
+# --- one seeded row in several modes ---------------------------------------------------------------
+
+def test_paired_difference_against_closed_forms():
+    from cellpuncture.puncture.compare import paired_difference
+
+    b = [1.0, 2.0, 3.0, 4.0]
+    d = paired_difference([x - 0.5 for x in b], b)  # a constant shift: no scatter, resolved
+    assert d["n"] == 4 and d["mean_diff"] == pytest.approx(-0.5) and d["ci"] == pytest.approx([-0.5, -0.5])
+    assert d["verdict"] == "less" and d["relative"] == pytest.approx(-0.5 / 2.5)
+    # the interval is Student's: mean +- t(0.975, n - 1) s / sqrt(n)
+    a = [1.0, 3.0, 2.0, 6.0, 4.0]
+    diffs = np.array(a) - 2.0
+    half = 2.7764451051977987 * diffs.std(ddof=1) / np.sqrt(5)
+    d = paired_difference(a, [2.0] * 5)
+    assert d["ci"] == pytest.approx([diffs.mean() - half, diffs.mean() + half])
+    assert d["ci"][0] < 0.0 < d["ci"][1] and d["verdict"] == "not resolved"  # mean 1.2 +- 2.39
+    # embryos missing a figure in either mode drop out of the pairs
+    d = paired_difference([1.0, None, 3.0], [0.0, 1.0, None])
+    assert d["n"] == 1 and d["mean_diff"] == 1.0 and d["ci"] is None and d["verdict"] == "not resolved"
+    with pytest.raises(ConfigError, match="the same embryos"):
+        paired_difference([1.0], [1.0, 2.0])
+
+
+def test_deformation_at_the_tear_is_the_closed_form_of_the_contact_model(runs):
+    """(8.5) tears where k d + c v reaches the rupture force: d = (f_rupture - c v) / k, to within
+    one plant sub-step of travel (10 us)."""
+    e = GASTRULA
+    for mode, r in runs.items():
+        v = r.metrics["speed_at_rupture_m_per_s"]
+        assert 100e-6 < v < 300e-6, mode
+        d_closed = (e.rupture_force_n - e.damping_ns_per_m * v) / e.stiffness_n_per_m
+        assert d_closed <= r.metrics["deformation_m"] <= d_closed + v * 1e-5 + 1e-12, mode
+
+
+@pytest.mark.parametrize("conditions", ["sim", "hil"])
+def test_hybrid_deforms_less_than_position_by_what_its_speed_at_the_tear_predicts(conditions):
+    from cellpuncture.puncture.compare import compare_modes
+
+    res = compare_modes(CampaignSpec(embryos=8, stage="gastrula", seed=3, conditions=conditions), ["position"])
+    p = res["paired"]["position"]
+    # the force law indents faster at the tear than the position law, whose stage speed the
+    # flexure and the chorion share; by (8.5) that is a few nanometres less deformation
+    assert p["speed_at_rupture_um_per_s"]["verdict"] == "more"
+    d = p["deformation_um"]
+    assert d["verdict"] == "less" and -0.02 < d["mean_diff"] < 0.0
+    assert d["mean_diff"] == pytest.approx(d["predicted_from_speeds"], rel=0.2)
+    assert set(res["summaries"]) == {"hybrid", "position"}
+    assert all(s["success_rate"] == 1.0 for s in res["summaries"].values())
+
+
+def test_puncture_cli_compare(capsys, tmp_path):
+    rc, out, _ = _run(capsys, "puncture", "--embryos", "3", "--compare", "position", "--json", "--out", str(tmp_path))
+    obj = json.loads(out)
+    assert rc == 0 and obj["mode"] == "hybrid" and set(obj["summaries"]) == {"hybrid", "position"}
+    assert obj["paired"]["position"]["deformation_um"]["n"] == 3
+    for m in ("hybrid", "position"):
+        assert (tmp_path / m / "embryos.csv").stat().st_size > 0
+    rc, out, _ = _run(capsys, "puncture", "--embryos", "3", "--compare", "position")
+    assert rc == 0 and "hybrid minus position" in out and "predicts" in out
+
+
+@pytest.mark.parametrize("value,needle", [
+    ("hybrid", "is the campaign's own --mode"),
+    ("bogus", "--compare mode 'bogus' is not valid"),
+    (",", "--compare is empty"),
+    ("position,position", "repeats a mode"),
+])
+def test_puncture_cli_compare_errors(capsys, value, needle):
+    rc, out, err = _run(capsys, "puncture", "--embryos", "2", "--compare", value)
+    assert rc == 2 and needle in err and err.count("\n") == 1 and out == ""

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import sys
+from dataclasses import replace
 from typing import Optional
 
 import typer
@@ -465,7 +466,12 @@ def puncture_cmd(
     conditions: str = typer.Option("sim", "--conditions", help="sim | hil"),
     scheduler: Optional[str] = typer.Option(None, "--scheduler",
                                             help="Dask scheduler address (optional 'distributed' extra)."),
-    out: Optional[str] = typer.Option(None, "--out", help="Directory for embryos.csv, campaign.h5, puncture.png."),
+    out: Optional[str] = typer.Option(None, "--out", help="Directory for embryos.csv, campaign.h5, puncture.png "
+                                                        "(with --compare: one folder per mode)."),
+    compare: Optional[str] = typer.Option(None, "--compare",
+                                          help="Also puncture the same seeded row in these modes (comma-separated, "
+                                               "e.g. position,hard-switch): summaries side by side and the "
+                                               "embryo-by-embryo differences with 95 % intervals."),
     as_json: bool = typer.Option(False, "--json", help="Print one JSON object."),
 ) -> None:
     """Puncture a row of zebrafish embryos autonomously on the simulator; print the campaign summary."""
@@ -473,6 +479,9 @@ def puncture_cmd(
 
     spec = CampaignSpec(embryos=embryos, stage=stage, mode=mode, conditions=conditions, seed=seed,
                         force_law=force_law, needle_observer=needle_observer)
+    if compare is not None:
+        _puncture_compare(spec, [m.strip() for m in compare.split(",") if m.strip()], scheduler, out, as_json)
+        return
     res = run_campaign(spec, scheduler=scheduler)
     summary = res["summary"]
     if out is not None:
@@ -483,6 +492,65 @@ def puncture_cmd(
     _print_figures(f"{embryos} {stage} embryos, {mode} mode, {conditions} conditions", summary, skip=("files",))
     for p in summary.get("files", []):
         console.print(f"wrote {p}")
+
+
+_PAIRED_LABELS = {"deformation_um": "deform. [um]", "speed_at_rupture_um_per_s": "tear speed [um/s]",
+                  "overshoot_um": "stage past [um]", "tip_overshoot_um": "tip past [um]",
+                  "peak_force_mN": "peak force [mN]", "max_voltage_step_v": "max dV [V]", "cycle_s": "cycle [s]"}
+
+
+def _puncture_compare(spec, against: list[str], scheduler: Optional[str], out: Optional[str],
+                      as_json: bool) -> None:
+    """``puncture --compare``: the same seeded row in several modes, paired embryo by embryo."""
+    from pathlib import Path
+
+    from .puncture.campaign import write_campaign
+    from .puncture.compare import compare_modes
+
+    res = compare_modes(spec, against, scheduler=scheduler)
+    files = []
+    if out is not None:
+        for m, c in res["campaigns"].items():
+            files += write_campaign(c, replace(spec, mode=m), Path(out) / m)
+    if as_json:
+        _print_json({"mode": res["mode"], "summaries": res["summaries"], "paired": res["paired"],
+                     **({"files": files} if files else {})})
+        return
+    modes = list(res["summaries"])
+    t = Table(title=f"{spec.embryos} {spec.stage} embryos, seed {spec.seed}, {spec.conditions} conditions")
+    t.add_column("figure")
+    for m in modes:
+        t.add_column(escape(m), justify="right")
+    skip = ("embryos", "mode", "force_law", "needle_observer", "stage", "conditions")
+    for k in res["summaries"][modes[0]]:
+        if k in skip:
+            continue
+        cells = []
+        for m in modes:
+            v = res["summaries"][m][k]
+            cells.append("-" if v is None else (f"{v:.4g}" if isinstance(v, float) else escape(str(v))))
+        t.add_row(escape(k), *cells)
+    console.print(t)
+    for other, figs in res["paired"].items():
+        n = max(d["n"] for d in figs.values())
+        p = Table(title=f"{res['mode']} minus {other}, {n} embryos paired: mean, 95 % interval", show_edge=False)
+        for col in ("figure", res["mode"], other, "diff.", "95 % CI", "verdict"):
+            p.add_column(escape(col), justify="left" if col in ("figure", "verdict") else "right", no_wrap=True)
+        for k, d in figs.items():
+            label = escape(_PAIRED_LABELS.get(k, k) + ("" if d["n"] == n else f" (n={d['n']})"))
+            if d["n"] == 0:
+                p.add_row(label, "-", "-", "-", "-", d["verdict"])
+                continue
+            ci = "-" if d["ci"] is None else f"{d['ci'][0]:.2g}..{d['ci'][1]:.2g}"
+            p.add_row(label, f"{d['mean_a']:.4g}", f"{d['mean_b']:.4g}", f"{d['mean_diff']:.2g}", ci,
+                      d["verdict"].replace("not resolved", "unresolved"))
+        console.print(p)
+        pred = figs["deformation_um"].get("predicted_from_speeds")
+        if pred is not None:
+            console.print(escape(f"deformation: (8.5) predicts {pred:.3g} um from the tip's speeds at the tear "
+                                 f"(d = (f_rupture - c v) / k); measured {figs['deformation_um']['mean_diff']:.3g} um"))
+    for f in files:
+        console.print(f"wrote {f}")
 
 
 @reproduce_app.command("force-tracking")

@@ -8,15 +8,21 @@ row, moving the XYZ stage one pitch between embryos, across the cores.
 
 Per embryo: outcome (``done``, the trip, or ``not_torn`` where the cycle ran to its end on a
 false rupture detection while the chorion never tore), rupture time and detection delay,
-peak force, chorion deformation at rupture, overshoot past the target, the
+peak force, chorion deformation at rupture and the tip's speed into it just before the tear,
+overshoot past the target (of the stage, which the laser measures, and of the needle's tip,
+which rings on the sensor's flexure after the tear), the
 largest force step between samples while the weight factor is between 0 and 1
 (the switching; the membrane's own tear left out) and the largest voltage step
 (the tear included), cycle time (puncture plus the stage move to the next embryo).
 
 Survival criterion (ours, documented): an embryo survives a successful
 puncture if the chorion was deformed by at most ``SURVIVAL_DEFORMATION_M``
-(45 um, about 4 % of its 1.2 mm diameter) and the needle went at most
-``SURVIVAL_OVERSHOOT_M`` (5 um) past the target depth.
+(45 um, about 4 % of its 1.2 mm diameter) and the needle's tip went at most
+``SURVIVAL_OVERSHOOT_M`` (5 um) past the target depth (the tip, not the stage: it is what
+enters the embryo, and it rings on the sensor's flexure past where the stage stops).
+
+:mod:`~cellpuncture.puncture.compare` runs one seeded row in several modes and pairs the
+embryos.
 """
 
 from __future__ import annotations
@@ -63,13 +69,19 @@ class PunctureResult:
         m = self.metrics
         return {"stage": self.embryo.stage, "outcome": self.outcome, "survived": m["survived"],
                 "rupture_force_mN": self.embryo.rupture_force_n * 1e3, "peak_force_mN": m["peak_force_n"] * 1e3,
-                "rupture_time_s": m["rupture_time_s"], "detection_delay_ms": m["detection_delay_s"] * 1e3
-                if m["detection_delay_s"] is not None else None,
-                "deformation_um": m["deformation_m"] * 1e6 if m["deformation_m"] is not None else None,
-                "overshoot_um": m["overshoot_m"] * 1e6 if m["overshoot_m"] is not None else None,
+                "rupture_time_s": m["rupture_time_s"], "detection_delay_ms": _scaled(m["detection_delay_s"], 1e3),
+                "deformation_um": _scaled(m["deformation_m"], 1e6),
+                "speed_at_rupture_um_per_s": _scaled(m["speed_at_rupture_m_per_s"], 1e6),
+                "overshoot_um": _scaled(m["overshoot_m"], 1e6),
+                "tip_overshoot_um": _scaled(m["tip_overshoot_m"], 1e6),
                 "max_switch_force_step_mN": m["max_switch_force_step_n"] * 1e3,
                 "max_voltage_step_v": m["max_voltage_step_v"],
                 "puncture_time_s": m["puncture_time_s"], "cycle_s": m["cycle_s"]}
+
+
+def _scaled(v: float | None, scale: float) -> float | None:
+    """``v * scale`` (a unit at the edge), ``None`` kept."""
+    return None if v is None else v * scale
 
 
 def _metrics(run: PunctureRun, emb: EmbryoParams, events: list, settings: PunctureSettings, x_start: float,
@@ -86,13 +98,19 @@ def _metrics(run: PunctureRun, emb: EmbryoParams, events: list, settings: Punctu
         outcome = "not_torn"
     det = next((e["t_s"] for e in events if e["reason"] == "rupture"), None)
     delay = (det - rupture_t) if (det is not None and rupture_t is not None) else None
-    deform = float(np.interp(rupture_t, t, y) - xe) if rupture_t is not None else None
+    # the tip where and how fast it went into the chorion at the tear (recorded by the plant's
+    # sub-steps, not interpolated from the log, whose sample may straddle the lurch after the
+    # tear): at a force-threshold tear of (8.5) the deformation is (f_rupture - c v) / k, so the
+    # speed is the one thing about the deformation that a controller decides
+    deform = float(run.tip_at_tear_m - xe) if rupture_t is not None else None
+    speed = float(run.tip_speed_at_tear_m_per_s) if rupture_t is not None else None
     target = None
-    overshoot = None
+    overshoot = tip_overshoot = None
     if det is not None:
         k_det = int(np.searchsorted(t, det))
         target = float(run["x"][k_det] + settings.target_depth_m)
         overshoot = max(0.0, float(np.max(x[k_det:]) - target))
+        tip_overshoot = max(0.0, float(np.max(y[k_det:]) - target))
     # the two switches: in (contact until the weight reaches 1) and out (rupture detection until it
     # is back at 0), 5 samples either side; for the force, the membrane's own tear (its force falls
     # by itself over drop_time_s) is left out, since no controller causes it; the voltage is
@@ -130,9 +148,10 @@ def _metrics(run: PunctureRun, emb: EmbryoParams, events: list, settings: Punctu
     fstep, vstep = max(fin, fout), max(vin, vout)
     ptime = float(t[-1] + run.dt)
     survived = bool(outcome == "done" and deform is not None and deform <= SURVIVAL_DEFORMATION_M
-                    and overshoot is not None and overshoot <= SURVIVAL_OVERSHOOT_M)
+                    and tip_overshoot is not None and tip_overshoot <= SURVIVAL_OVERSHOOT_M)
     return outcome, {"peak_force_n": float(np.max(fe)), "rupture_time_s": rupture_t, "detection_delay_s": delay,
-                     "deformation_m": deform, "overshoot_m": overshoot, "target_m": target,
+                     "deformation_m": deform, "speed_at_rupture_m_per_s": speed, "overshoot_m": overshoot,
+                     "tip_overshoot_m": tip_overshoot, "target_m": target,
                      "max_switch_force_step_n": fstep, "max_voltage_step_v": vstep,
                      "switch_in_force_step_n": fin, "switch_out_force_step_n": fout,
                      "switch_in_voltage_step_v": vin, "switch_out_voltage_step_v": vout,
@@ -206,7 +225,7 @@ def prepare_puncture(emb: EmbryoParams, settings: PunctureSettings = PunctureSet
     ss[S_TSTAGE] = 0.0
     ss[S_UF] = u0  # the force law's held output starts at the rest voltage
     counts0 = float(force_counts(0.0, 0.0, *sensor.kernel_args()))
-    xs = np.array([x0, 0.0, h0, u0, u0, x0, 0.0, -1.0, counts0])
+    xs = np.array([x0, 0.0, h0, u0, u0, x0, 0.0, -1.0, counts0, np.nan, np.nan])
     nsub = max(1, int(np.ceil(dt / 1e-5 - 1e-9)))
     pk = step_args(true.stage, dt / nsub) + (true.stage.mass_kg, true.stage.damping_ns_per_m)
     period = 1.0 / min(sensor.adc_rate_hz, 1.0 / dt)
@@ -407,7 +426,7 @@ def summarize(results: list[PunctureResult], spec: CampaignSpec) -> dict:
             "success_rate": len(ok) / len(rows), "survival_rate": sum(r["survived"] for r in rows) / len(rows),
             "mean_cycle_s": float(cyc.mean()), "embryos_per_min": 60.0 / float(cyc.mean()),
             "mean_peak_force_mN": mean("peak_force_mN"), "mean_deformation_um": mean("deformation_um"),
-            "mean_overshoot_um": mean("overshoot_um"),
+            "mean_overshoot_um": mean("overshoot_um"), "mean_tip_overshoot_um": mean("tip_overshoot_um"),
             "max_switch_force_step_mN": float(max(r["max_switch_force_step_mN"] for r in rows)),
             "max_switch_voltage_step_V": float(max(r["max_voltage_step_v"] for r in rows)),
             "detection_delay_ms_p95": float(np.percentile(delays, 95)) if delays.size else None,

@@ -91,7 +91,10 @@ def puncture_loop(task, sp, ss, pp, ps, fp, fs, xs, pk, ak, sk, fk, ek, dbuf, no
             f_flex = ks * (x - yt) + cs * (v - ytv)
             x, v, h = plant_step(x, v, h, ulast, u, -f_flex, p00, p01, p10, p11, g0, g1, ke, d, xi1, xi2, xi3)
             ulast = u
+            was_torn = torn >= 0.0
             fe, torn = contact_force(yt, ytv, torn, t + (j + 1) * hsub, kc, cc, frup, tdrop, cin, xe)
+            if torn >= 0.0 and not was_torn:
+                xs[9], xs[10] = yt, ytv  # the tip where, and how fast, the chorion tore
             ytv += (f_flex - fe) / mn * hsub
             yt += ytv * hsub
         up = u
@@ -114,6 +117,8 @@ class PunctureRun:
     wall_s: float
     dt: float
     torn_at_s: float = -1.0
+    tip_at_tear_m: float = float("nan")
+    tip_speed_at_tear_m_per_s: float = float("nan")
 
     def __getitem__(self, name: str) -> np.ndarray:
         return self.log[:, LOG.index(name)]
@@ -137,4 +142,4 @@ def run_loop(task, sp, ss, pp, ps, fp, fs, xs, pk, ak, sk, fk, ek, *, n: int, dt
     k = puncture_loop(task, sp, ss, pp, ps, fp, fs, xs, pk, ak, sk, fk, ek, dbuf, noise_y, noise_f, late, fault,
                       dt, nsub, log, psig, fsig, ev,
                       np.zeros(1) if force_profile is None else np.ascontiguousarray(force_profile, float))
-    return PunctureRun(log[:k], ev, time.perf_counter() - t0, dt, float(xs[7]))
+    return PunctureRun(log[:k], ev, time.perf_counter() - t0, dt, float(xs[7]), float(xs[9]), float(xs[10]))
