@@ -565,3 +565,19 @@ def test_puncture_cli_compare(capsys, tmp_path):
 def test_puncture_cli_compare_errors(capsys, value, needle):
     rc, out, err = _run(capsys, "puncture", "--embryos", "2", "--compare", value)
     assert rc == 2 and needle in err and err.count("\n") == 1 and out == ""
+
+
+def test_reproduce_hybrid_cli(capsys, tmp_path):
+    rc, out, _ = _run(capsys, "reproduce", "hybrid", "--json", "--out", str(tmp_path))
+    obj = json.loads(out)
+    rows = {r["mode"]: r for r in obj["rows"]}
+    assert rc == 0 and set(rows) == {"hybrid", "position", "force", "hard-switch"}
+    assert all(r["outcome"] == "done" for r in rows.values())
+    # one embryo, four modes: the same tear (to within the tear speed's share, (8.5)), and the
+    # hybrid's hand-back moves the voltage less than position mode's answer to the lurch
+    assert max(r["deformation_um"] for r in rows.values()) - min(r["deformation_um"] for r in rows.values()) < 0.02
+    assert rows["hybrid"]["switch_out_voltage_step_v"] < rows["position"]["switch_out_voltage_step_v"]
+    assert rows["hybrid"]["switch_in_force_step_mN"] < 2.0 and rows["hybrid"]["switch_out_force_step_mN"] < 2.0
+    assert (tmp_path / "hybrid.png").stat().st_size > 0
+    rc, out, _ = _run(capsys, "reproduce", "hybrid")
+    assert rc == 0 and "tip_overshoot_um" in out and "hard-switch" in out

@@ -602,15 +602,17 @@ def reproduce_hybrid_cmd(
     if as_json:
         _print_json(res)
         return
-    cols = ("mode", "outcome", "detection_delay_ms", "switch_in_force_step_mN", "switch_out_force_step_mN",
+    figs = ("outcome", "detection_delay_ms", "switch_in_force_step_mN", "switch_out_force_step_mN",
             "switch_in_voltage_step_v", "switch_out_voltage_step_v", "deformation_um", "overshoot_um",
-            "puncture_time_s")
+            "tip_overshoot_um", "puncture_time_s")
+    # one column per mode, one row per figure: legible at 80 columns
     t = Table(title=f"hybrid switching ({res['conditions']}), gastrula embryo, rupture at 92 mN")
-    for c in cols:
-        t.add_column(escape(c))
+    t.add_column("figure", no_wrap=True)
     for r in res["rows"]:
-        t.add_row(*[("-" if r[c] is None else (f"{r[c]:.3g}" if isinstance(r[c], float) else str(r[c])))
-                    for c in cols])
+        t.add_column(escape(r["mode"]), justify="right")
+    for c in figs:
+        t.add_row(escape(c), *[("-" if r[c] is None else (f"{r[c]:.4g}" if isinstance(r[c], float) else str(r[c])))
+                               for r in res["rows"]])
     console.print(t)
     for p in res.get("figures", []):
         console.print(f"figure: {p}")

@@ -42,6 +42,7 @@ def reproduce(*, conditions: str = "sim", seed: int = 0, out: str | Path | None 
                      "switch_out_voltage_step_v": m["switch_out_voltage_step_v"],
                      "deformation_um": None if m["deformation_m"] is None else m["deformation_m"] * 1e6,
                      "overshoot_um": None if m["overshoot_m"] is None else m["overshoot_m"] * 1e6,
+                     "tip_overshoot_um": None if m["tip_overshoot_m"] is None else m["tip_overshoot_m"] * 1e6,
                      "puncture_time_s": m["puncture_time_s"]})
         if mode == "hybrid":
             hybrid_run = r
