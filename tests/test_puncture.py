@@ -581,3 +581,18 @@ def test_reproduce_hybrid_cli(capsys, tmp_path):
     assert (tmp_path / "hybrid.png").stat().st_size > 0
     rc, out, _ = _run(capsys, "reproduce", "hybrid")
     assert rc == 0 and "tip_overshoot_um" in out and "hard-switch" in out
+
+
+def test_idle_tracking_keeps_the_idle_position_law_on_the_applied_voltage():
+    on = {m: puncture_one(GASTRULA, settings=PunctureSettings(mode=m, idle_tracking=True))
+          for m in ("hybrid", "hard-switch")}
+    off_hard = puncture_one(GASTRULA, settings=PunctureSettings(mode="hard-switch"))
+    for m, r in on.items():
+        assert r.outcome == "done", m
+        run = r.run
+        k = int(np.searchsorted(run["t"], run.torn_at_s)) - 1  # the last sample before the tear
+        assert abs(run["u_p"][k] - run["u_f"][k]) < 1.0, m  # the idle law agrees with the one in charge
+    k = int(np.searchsorted(off_hard.run["t"], off_hard.run.torn_at_s)) - 1
+    assert off_hard.run["u_f"][k] - off_hard.run["u_p"][k] > 20.0  # a stale approach reference: tens of volts
+    # so the hard switch back no longer jumps between the two laws' outputs
+    assert on["hard-switch"].metrics["switch_out_blend_step_v"] < 0.1 * off_hard.metrics["switch_out_blend_step_v"]

@@ -49,8 +49,9 @@ FORCE_LAWS = {"tde-pid-force": 0.0, "pid-force": 1.0}
 (P_MODE, P_X0, P_VAPP, P_FP2F, P_KF, P_BLEND, P_FDRATE, P_DROPABS, P_DROPFRAC, P_DEPTH, P_TPOS, P_TEXIT,
  P_FLIM, P_XMAX, P_RANGE, P_CALOFF, P_CALSCALE, P_TPMAX, P_XCMAX, P_TOL, P_TSETTLE, P_TRET, P_LAW,
  P_FPERIOD, P_FADE, P_TRAMP, P_PREDICT, P_HBMIN) = range(28)
-P_NOBS = 28
-P_NEEDLE = 29  # the needle observer's parameters (estimation.needle), N_NEEDLE of them
+P_TRACK = 28
+P_NOBS = 29
+P_NEEDLE = 30  # the needle observer's parameters (estimation.needle), N_NEEDLE of them
 P_TABLE = P_NEEDLE + N_NEEDLE
 N_PARAMS = P_TABLE + TRANSITIONS.size
 
@@ -139,6 +140,18 @@ class PunctureSettings:
         A model-based element. ``None`` (default): on for TDE-PID, off for the book's PID
         baseline; ``True`` or ``False`` sets it for either law (the ablation of
         ``reproduce force-tracking``).
+    idle_tracking : bool
+        While the force law alone has the command (weight 1), the idle position law's reference
+        follows the stage (its own estimate), so that it takes back over with nothing stale in
+        its error, sliding variable or fractional memory: bumpless transfer by tracking.  Off
+        (default), the approach reference runs on under force control and lags the stage by
+        some 7 um by the rupture, and the idle law's output sits tens of volts below the force
+        law's (sim: 41 against 84 V).  Measured on 100 embryos (README): on, the hard switch's own
+        share of the voltage change at the hand-back falls from 87 to 0.2 V (``sim``), the
+        hybrid's worst voltage step from 4.4 to 4.0 V (``sim``) and 6.9 to 6.6 V (``hil``), but in
+        ``hil`` the needle's lurch after the tear goes further, since the stale error had the law
+        pull the stage back: the tip passes the target by 1.00 um on average against 0.58 (position
+        mode: 0.61), hence off.
     force_observer_gain : float
         Weight of a new conversion against the prediction when it arrives, in (0, 1]: 1
         re-anchors on every reading (its 0.05 mN of ADC noise steps the voltage at every
@@ -172,6 +185,7 @@ class PunctureSettings:
     force_observer_gain: float = 0.5
     needle_observer: bool = False
     handback_min_s: float = 0.0
+    idle_tracking: bool = False
 
     def __post_init__(self) -> None:
         if self.mode not in MODES:
@@ -213,6 +227,7 @@ class PunctureSettings:
         p[P_FADE] = self.force_feed_fade_s
         p[P_TRAMP] = self.approach_ramp_s
         p[P_HBMIN] = self.handback_min_s
+        p[P_TRACK] = 1.0 if self.idle_tracking else 0.0
         p[P_PREDICT] = self.force_observer_gain if self.predicts_force() else 0.0
         p[P_TABLE:] = TRANSITIONS.ravel()
         return p
@@ -408,6 +423,16 @@ def puncture_task(sp, ss, pp, ps, fp, fs, ym, counts, fresh, late, tr, t, dt, si
     # --- references -------------------------------------------------------------------------
     if stage == 0:
         xd, vd, ad = _approach(sp[P_X0], sp[P_VAPP], sp[P_TRAMP], t - ss[S_TSTAGE])
+    elif stage == 1 and ss[S_RHO] >= 1.0 and sp[P_TRACK] != 0.0:
+        # the force law alone has the command: the idle position law's reference follows the
+        # stage (its own estimate, one step on), so that its error, its sliding variable and its
+        # fractional memory hold nothing stale when it takes back over (bumpless transfer by
+        # tracking); the approach would otherwise lag the stage by micrometres, and the law
+        # answer that with tens of volts against the force law's output at the hand-back
+        xd = psig[4] + psig[5] * dt
+        vd = psig[5] + psig[6] * dt
+        ad = psig[6]
+        ss[S_MX1] = xd
     elif stage == 1:
         # the position law keeps the approach going while the weight hands over to force
         # control (position-only: it pushes on until the rupture)
