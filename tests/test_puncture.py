@@ -580,7 +580,9 @@ def test_reproduce_hybrid_cli(capsys, tmp_path):
     assert rows["hybrid"]["switch_in_force_step_mN"] < 2.0 and rows["hybrid"]["switch_out_force_step_mN"] < 2.0
     assert (tmp_path / "hybrid.png").stat().st_size > 0
     rc, out, _ = _run(capsys, "reproduce", "hybrid")
-    assert rc == 0 and "tip_overshoot_um" in out and "hard-switch" in out
+    assert rc == 0 and "tip_overshoot_um" in out and "hard-switch" in out and "Figs 8.4-8.5" in out
+    assert [s["noise_mN"] for s in obj["weight_study"]] == pytest.approx([0.0513, 2.0], rel=0.01)
+    assert all((tmp_path / f).stat().st_size > 0 for f in ("weight.png", "weight_zoom.png"))
 
 
 def test_idle_tracking_keeps_the_idle_position_law_on_the_applied_voltage():
@@ -596,3 +598,40 @@ def test_idle_tracking_keeps_the_idle_position_law_on_the_applied_voltage():
     assert off_hard.run["u_f"][k] - off_hard.run["u_p"][k] > 20.0  # a stale approach reference: tens of volts
     # so the hard switch back no longer jumps between the two laws' outputs
     assert on["hard-switch"].metrics["switch_out_blend_step_v"] < 0.1 * off_hard.metrics["switch_out_blend_step_v"]
+
+
+# --- the weight laws on their own (Figs 8.4-8.5) --------------------------------------------------
+
+@pytest.mark.parametrize("conditions", ["sim", "hil"])
+def test_weight_law_84_meets_its_closed_forms_without_noise(conditions):
+    from cellpuncture.reproduce.hybrid import weight_study
+
+    st = weight_study(conditions=conditions, noise_n=0.0)
+    s, dt = PunctureSettings(), st["dt_s"]
+    w = st["laws"]["hybrid"]
+    # on a ramp of slope r the integral of kf (fe - fp2f) reaches rho after sqrt(2 rho / (kf r))
+    # (measured at 0.99)
+    assert w["engaged_after_s"] == pytest.approx(np.sqrt(2.0 * 0.99 / (s.weight_gain * 0.1)), abs=2 * dt)
+    # after the tear: at 1 until the falling force passes the threshold, then kf fp2f a second
+    drop = 0.5e-3 * (1.0 - s.switch_force_n / 0.092)
+    assert w["released_after_s"] == pytest.approx(drop + 1.0 / (s.weight_gain * s.switch_force_n), abs=2 * dt)
+    assert w["max_step"] == pytest.approx(s.weight_gain * s.switch_force_n * dt, rel=0.05)  # the way back
+    # the fixed-rate blend takes 1 / rate (to 0.99: 0.99 / rate); the hard switch one sample
+    b = st["laws"]["force"]
+    assert b["engaged_after_s"] == pytest.approx(0.99 / s.blend_rate_per_s, abs=2 * dt)
+    assert st["laws"]["hard-switch"]["engaged_after_s"] == 0.0
+    assert all(v["false_engagements"] == 0 and v["crossings_of_half"] == 2 for v in st["laws"].values())
+
+
+def test_weight_law_84_rides_out_noise_that_makes_the_hard_switch_chatter():
+    from cellpuncture.reproduce.hybrid import weight_study
+
+    st = weight_study(conditions="sim", noise_n=2e-3, seed=1)
+    a, h = st["laws"]["hybrid"], st["laws"]["hard-switch"]
+    assert st["noise_crossings"] > 50  # the reading crosses the threshold over and over
+    assert a["false_engagements"] == 0 and a["crossings_of_half"] == 2 and a["max_rho_before_crossing"] < 0.1
+    assert h["false_engagements"] > 10 and h["crossings_of_half"] > 50 and h["max_step"] == 1.0
+    # the noise averages out in the integral: (8.4) engages as it would without noise, to a few ms
+    assert a["engaged_after_s"] == pytest.approx(np.sqrt(2.0 / (PunctureSettings().weight_gain * 0.1)), abs=3e-3)
+    with pytest.raises(ConfigError, match="noise_n"):
+        weight_study(noise_n=-1.0)

@@ -614,6 +614,20 @@ def reproduce_hybrid_cmd(
         t.add_row(escape(c), *[("-" if r[c] is None else (f"{r[c]:.4g}" if isinstance(r[c], float) else str(r[c])))
                                for r in res["rows"]])
     console.print(t)
+    for st in res["weight_study"]:
+        w = Table(title=f"weight factor under a noisy contact force (Figs 8.4-8.5): {st['noise_mN']:.3g} mN noise, "
+                        f"threshold {st['threshold_mN']:.3g} mN crossed at {st['t_cross_s']:.4g} s")
+        w.add_column("figure", no_wrap=True)
+        for law, label in (("hybrid", "(8.4)"), ("hard-switch", "hard switch"), ("force", "fixed rate")):
+            w.add_column(escape(label), justify="right")
+        for key in ("max_rho_before_crossing", "false_engagements", "crossings_of_half", "engaged_after_s",
+                    "released_after_s", "max_rho_after_release", "max_step"):
+            cells = []
+            for law in ("hybrid", "hard-switch", "force"):
+                v = st["laws"][law][key]
+                cells.append("-" if v is None else (f"{v:.4g}" if isinstance(v, float) else str(v)))
+            w.add_row(escape(key), *cells)
+        console.print(w)
     for p in res.get("figures", []):
         console.print(f"figure: {p}")
 

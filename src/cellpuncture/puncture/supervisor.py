@@ -289,6 +289,64 @@ def _plan(ss, x0, v0, x1, T, t):
     ss[S_MT0] = t
 
 
+@nb.njit(cache=True, nogil=True, error_model="numpy", inline="always")
+def weight_step(mode, stage, rho, fe, kf, fp2f, blend, hbmin, rhorate, dt):
+    """The weight factor one step on, projected onto [0, 1].
+
+    Parameters
+    ----------
+    mode : float
+        :data:`MODES` code: 0 ``hybrid`` ((8.4)), 1 ``position``, 2 ``force`` (fixed-rate
+        blend), 3 ``hard-switch``.
+    stage : int
+        The supervisor's stage (:class:`~cellpuncture.puncture.stages.Stage`): 1 in contact,
+        2 after the rupture, 5 and above retracting.
+    rho : float
+        The weight so far (1: force control).
+    fe : float
+        The force reading [N].
+    kf, fp2f : float
+        (8.4)'s growth coefficient [1/(N s)] and threshold [N].
+    blend : float
+        The fixed-rate blend's rate [1/s].
+    hbmin : float
+        If above 0, after the rupture the weight falls no faster than over this time [s].
+    rhorate : float
+        Rate of the fade out of force control while retracting [1/s].
+    dt : float
+        Step [s].
+    """
+    if stage >= 5:
+        rho -= rhorate * dt
+    elif mode == 0.0:
+        if stage == 1:
+            rho += kf * (fe - fp2f) * dt
+        elif stage == 2:  # after the rupture only back towards position control (no re-engaging
+            # on the sensor's ringing), at most at the rate kf fp2f of a contact force of zero
+            # (the needle cannot pull on the embryo, and a negative reading is the flexure
+            # ringing), and no faster than over handback_min_s where it is set: each sample the
+            # weight carries d(rho) (u_f - u_p) into the command, tens of volts of gap at the lurch
+            f_c = fe if fe > 0.0 else 0.0
+            d_rho = kf * (f_c - fp2f) * dt
+            if hbmin > 0.0 and d_rho < -dt / hbmin:
+                d_rho = -dt / hbmin
+            if d_rho < 0.0:
+                rho += d_rho
+        else:
+            rho = 0.0
+    elif mode == 2.0:
+        rho += (blend if (stage == 1) else -blend) * dt
+    elif mode == 3.0:
+        rho = 1.0 if stage == 1 else 0.0
+    else:
+        rho = 0.0
+    if rho < 0.0:
+        rho = 0.0
+    elif rho > 1.0:
+        rho = 1.0
+    return rho
+
+
 @nb.njit(cache=True, nogil=True, error_model="numpy")
 def _go(sp, ss, ev, t, to, reason):
     """Transition to stage ``to`` if the table allows it (recorded either way); return the new stage."""
@@ -456,35 +514,8 @@ def puncture_task(sp, ss, pp, ps, fp, fs, ym, counts, fresh, late, tr, t, dt, si
             fd_dot = sp[P_FDRATE]
     ss[S_FD] = fd
     # --- weight factor ----------------------------------------------------------------------
-    rho = ss[S_RHO]
-    if stage >= 5:
-        rho -= ss[S_RHORATE] * dt
-    elif mode == 0.0:
-        if stage == 1:
-            rho += sp[P_KF] * (fe - sp[P_FP2F]) * dt
-        elif stage == 2:  # after the rupture only back towards position control (no re-engaging
-            # on the sensor's ringing), at most at the rate kf fp2f of a contact force of zero
-            # (the needle cannot pull on the embryo, and a negative reading is the flexure
-            # ringing), and no faster than over handback_min_s where it is set: each sample the
-            # weight carries d(rho) (u_f - u_p) into the command, tens of volts of gap at the lurch
-            f_c = fe if fe > 0.0 else 0.0
-            d_rho = sp[P_KF] * (f_c - sp[P_FP2F]) * dt
-            if sp[P_HBMIN] > 0.0 and d_rho < -dt / sp[P_HBMIN]:
-                d_rho = -dt / sp[P_HBMIN]
-            if d_rho < 0.0:
-                rho += d_rho
-        else:
-            rho = 0.0
-    elif mode == 2.0:
-        rho += (sp[P_BLEND] if (stage == 1) else -sp[P_BLEND]) * dt
-    elif mode == 3.0:
-        rho = 1.0 if stage == 1 else 0.0
-    else:
-        rho = 0.0
-    if rho < 0.0:
-        rho = 0.0
-    elif rho > 1.0:
-        rho = 1.0
+    rho = weight_step(mode, stage, ss[S_RHO], fe, sp[P_KF], sp[P_FP2F], sp[P_BLEND], sp[P_HBMIN],
+                      ss[S_RHORATE], dt)
     ss[S_RHO] = rho
     # --- the two laws, then the mix ---------------------------------------------------------
     if stage == 2 or stage == 3:

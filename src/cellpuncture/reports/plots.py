@@ -188,3 +188,30 @@ def plot_puncture(result, path: Path, *, title: str = "") -> Path:
     if title:
         ax[0].set_title(title)
     return save_figure(fig, path)
+
+
+def plot_weight_study(study: dict, series: dict, out: Path) -> list[Path]:
+    """Figs 8.4-8.5: the noisy contact force and each law's weight factor; the whole course
+    (``weight.png``) and around the threshold crossing (``weight_zoom.png``)."""
+    t = series["t"]
+    paths = []
+    for name, window in (("weight.png", None), ("weight_zoom.png", (study["t_cross_s"] - 0.02,
+                                                                     study["t_cross_s"] + 0.03))):
+        fig, ax = plt.subplots(2, 1, figsize=(8, 6), sharex=True)
+        ax[0].plot(t, series["f"] * 1e3, lw=0.4, label="contact force (noisy)")
+        ax[0].plot(t, series["f_clean"] * 1e3, "k", lw=0.8, label="without noise")
+        ax[0].axhline(study["threshold_mN"], color="r", ls="--", lw=0.8, label="threshold fp2f")
+        ax[0].set_ylabel("force [mN]")
+        ax[0].legend(loc="best", fontsize=7)
+        for law, label in (("hybrid", "adaptive (8.4)"), ("hard-switch", "hard switch"),
+                           ("force", "fixed-rate blend")):
+            ax[1].plot(t, series[law], lw=0.8, label=label)
+        ax[1].set_ylabel("weight rho")
+        ax[1].set_xlabel("t [s]")
+        ax[1].legend(loc="best", fontsize=7)
+        if window is not None:
+            ax[1].set_xlim(*window)
+            ax[0].set_ylim(-5.0, 3.0 * study["threshold_mN"])
+        ax[0].set_title(f"weight factor under a noisy contact force ({study['noise_mN']:.3g} mN noise)")
+        paths.append(save_figure(fig, Path(out) / name))
+    return paths
