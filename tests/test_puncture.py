@@ -527,6 +527,9 @@ def test_deformation_at_the_tear_is_the_closed_form_of_the_contact_model(runs):
         assert 100e-6 < v < 300e-6, mode
         d_closed = (e.rupture_force_n - e.damping_ns_per_m * v) / e.stiffness_n_per_m
         assert d_closed <= r.metrics["deformation_m"] <= d_closed + v * 1e-5 + 1e-12, mode
+        # and the peak force is the rupture force, to within a sub-step's rise (not the last
+        # logged sample before the tear)
+        assert e.rupture_force_n <= r.metrics["peak_force_n"] <= e.rupture_force_n + 1e-5, mode
 
 
 @pytest.mark.parametrize("conditions", ["sim", "hil"])

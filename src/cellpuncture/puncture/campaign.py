@@ -149,7 +149,12 @@ def _metrics(run: PunctureRun, emb: EmbryoParams, events: list, settings: Punctu
     ptime = float(t[-1] + run.dt)
     survived = bool(outcome == "done" and deform is not None and deform <= SURVIVAL_DEFORMATION_M
                     and tip_overshoot is not None and tip_overshoot <= SURVIVAL_OVERSHOOT_M)
-    return outcome, {"peak_force_n": float(np.max(fe)), "rupture_time_s": rupture_t, "detection_delay_s": delay,
+    # the peak contact force: the log's samples, or the force at the tear itself (between
+    # samples at 1 ms, about 0.5 mN above the last sample before it at the puncture's rate)
+    peak = float(np.max(fe))
+    if rupture_t is not None:
+        peak = max(peak, emb.stiffness_n_per_m * deform + emb.damping_ns_per_m * speed)
+    return outcome, {"peak_force_n": peak, "rupture_time_s": rupture_t, "detection_delay_s": delay,
                      "deformation_m": deform, "speed_at_rupture_m_per_s": speed, "overshoot_m": overshoot,
                      "tip_overshoot_m": tip_overshoot, "target_m": target,
                      "max_switch_force_step_n": fstep, "max_voltage_step_v": vstep,
