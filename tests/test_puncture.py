@@ -638,3 +638,27 @@ def test_weight_law_84_rides_out_noise_that_makes_the_hard_switch_chatter():
     assert a["engaged_after_s"] == pytest.approx(np.sqrt(2.0 / (PunctureSettings().weight_gain * 0.1)), abs=3e-3)
     with pytest.raises(ConfigError, match="noise_n"):
         weight_study(noise_n=-1.0)
+
+
+def test_measure_helpers_on_synthetic_records():
+    from cellpuncture.puncture.measure import largest_change, outcome_of, switch_windows
+
+    done = [{"t_s": 0.1, "from": "approach", "to": "puncture", "reason": "contact"},
+            {"t_s": 0.3, "from": "exit", "to": "done", "reason": "exited"}]
+    assert outcome_of(done, 0.2) == "done" and outcome_of(done, -1.0) == "not_torn"
+    tripped = [{"t_s": 0.1, "from": "puncture", "to": "retract", "reason": "force_limit"},
+               {"t_s": 0.2, "from": "retract", "to": "tripped", "reason": "home"}]
+    assert outcome_of(tripped, -1.0) == "force_limit" and outcome_of([], -1.0) == "unfinished"
+    # a change counts only between two samples both inside the window
+    change = np.array([9.0, 1.0, 2.0, 9.0])
+    w = np.array([False, True, True, True, False])
+    assert largest_change(change, w) == 2.0 and largest_change(change, np.zeros(5, bool)) == 0.0
+    # the hand-over windows: contact to weight 1, detection to weight 0, 5 samples either side
+    t = np.arange(40) * 1e-3
+    rho = np.zeros(40)
+    rho[10:15] = np.linspace(0.2, 1.0, 5)
+    rho[15:30] = 1.0
+    rho[30:33] = [0.6, 0.3, 0.0]
+    w_in, w_out = switch_windows(t, rho, t[10], t[30])
+    assert np.flatnonzero(w_in).tolist() == list(range(5, 20))
+    assert np.flatnonzero(w_out).tolist() == list(range(25, 38))

@@ -6,23 +6,10 @@ on the nominal model, the supervisor with its settings, the force sensor
 calibrated with weights) and measures it.  :func:`run_campaign` punctures a
 row, moving the XYZ stage one pitch between embryos, across the cores.
 
-Per embryo: outcome (``done``, the trip, or ``not_torn`` where the cycle ran to its end on a
-false rupture detection while the chorion never tore), rupture time and detection delay,
-peak force, chorion deformation at rupture and the tip's speed into it just before the tear,
-overshoot past the target (of the stage, which the laser measures, and of the needle's tip,
-which rings on the sensor's flexure after the tear), the
-largest force step between samples while the weight factor is between 0 and 1
-(the switching; the membrane's own tear left out) and the largest voltage step
-(the tear included), cycle time (puncture plus the stage move to the next embryo).
-
-Survival criterion (ours, documented): an embryo survives a successful
-puncture if the chorion was deformed by at most ``SURVIVAL_DEFORMATION_M``
-(45 um, about 4 % of its 1.2 mm diameter) and the needle's tip went at most
-``SURVIVAL_OVERSHOOT_M`` (5 um) past the target depth (the tip, not the stage: it is what
-enters the embryo, and it rings on the sensor's flexure past where the stage stops).
-
-:mod:`~cellpuncture.puncture.compare` runs one seeded row in several modes and pairs the
-embryos.
+Each puncture is measured by :mod:`~cellpuncture.puncture.measure` (outcome, forces,
+deformation, overshoot, switching steps, the survival criterion); the cycle adds the stage's
+move to the next embryo.  :mod:`~cellpuncture.puncture.compare` runs one seeded row in several
+modes and pairs the embryos.
 """
 
 from __future__ import annotations
@@ -38,19 +25,18 @@ from ..control.base import Controller
 from ..control.force import make_force_controller
 from ..core.config import resolve_plant
 from ..core.errors import ConfigError
-from ..plant.catalogue import DEFAULT_PLANT
 from ..estimation.needle import needle_observer_params
+from ..plant.catalogue import DEFAULT_PLANT
 from ..plant.contact import EmbryoParams, draw_embryos, embryo
 from ..plant.piezo_stage import rest_state, step_args
 from ..plant.sensors import ForceSensorParams, calibrate, force_counts
 from ..sim.conditions import get_conditions
 from ..sim.puncture import PunctureRun, run_loop
+from .measure import measure
 from .stages import decode_events
 from .stage_move import stage_move_time
 from .supervisor import N_STATE, S_TSTAGE, S_UF, S_ULAST, PunctureSettings, puncture_task
 
-SURVIVAL_DEFORMATION_M = 45e-6
-SURVIVAL_OVERSHOOT_M = 5e-6
 MAX_TASK_S = 2.0
 
 
@@ -82,87 +68,6 @@ class PunctureResult:
 def _scaled(v: float | None, scale: float) -> float | None:
     """``v * scale`` (a unit at the edge), ``None`` kept."""
     return None if v is None else v * scale
-
-
-def _metrics(run: PunctureRun, emb: EmbryoParams, events: list, settings: PunctureSettings, x_start: float,
-             move_s: float) -> tuple[str, dict]:
-    t, fe, rho, x, y = run["t"], run["f_contact"], run["rho"], run["x"], run["y_tip"]
-    xe = x_start + emb.surface_m
-    last = events[-1] if events else None
-    outcome = "done" if last and last["to"] == "done" else (
-        next((e["reason"] for e in events if e["to"] == "retract"), "unfinished"))
-    rupture_t = run.torn_at_s if run.torn_at_s >= 0 else None
-    if outcome == "done" and rupture_t is None:
-        # the cycle ran to its end on a false rupture detection: the chorion never tore (which only
-        # the simulator knows), so the puncture failed
-        outcome = "not_torn"
-    det = next((e["t_s"] for e in events if e["reason"] == "rupture"), None)
-    delay = (det - rupture_t) if (det is not None and rupture_t is not None) else None
-    # the tip where and how fast it went into the chorion at the tear (recorded by the plant's
-    # sub-steps, not interpolated from the log, whose sample may straddle the lurch after the
-    # tear): at a force-threshold tear of (8.5) the deformation is (f_rupture - c v) / k, so the
-    # speed is the one thing about the deformation that a controller decides
-    deform = float(run.tip_at_tear_m - xe) if rupture_t is not None else None
-    speed = float(run.tip_speed_at_tear_m_per_s) if rupture_t is not None else None
-    target = None
-    overshoot = tip_overshoot = None
-    if det is not None:
-        k_det = int(np.searchsorted(t, det))
-        target = float(run["x"][k_det] + settings.target_depth_m)
-        overshoot = max(0.0, float(np.max(x[k_det:]) - target))
-        tip_overshoot = max(0.0, float(np.max(y[k_det:]) - target))
-    # the two switches: in (contact until the weight reaches 1) and out (rupture detection until it
-    # is back at 0), 5 samples either side; for the force, the membrane's own tear (its force falls
-    # by itself over drop_time_s) is left out, since no controller causes it; the voltage is
-    # measured through it, since only the controllers make it
-    t_contact = next((e["t_s"] for e in events if e["reason"] == "contact"), None)
-    k_in = k_out = None
-    win_in = np.zeros(t.size, bool)
-    win_out = np.zeros(t.size, bool)
-    if t_contact is not None:
-        k_in = int(np.searchsorted(t, t_contact - 1e-12))
-        full = np.nonzero(rho[k_in:] >= 0.999)[0]
-        k_end = k_in + (int(full[0]) if full.size else 0)
-        win_in[max(0, k_in - 5):k_end + 6] = True
-    if det is not None:
-        k_out = int(np.searchsorted(t, det - 1e-12))
-        zero = np.nonzero(rho[k_out:] <= 1e-3)[0]
-        k_end = k_out + (int(zero[0]) if zero.size else t.size)
-        win_out[max(0, k_out - 5):k_end + 6] = True
-    tear = np.zeros(t.size, bool)
-    if rupture_t is not None:
-        tear = (t >= rupture_t - run.dt) & (t <= rupture_t + emb.drop_time_s + 1e-3)
-    u = run["u"]
-
-    def largest(change, w):
-        """The largest of the sample-to-sample ``change`` between two samples both in ``w``."""
-        w2 = w[1:] & w[:-1]
-        return float(np.max(change[w2])) if w2.any() else 0.0
-
-    dfe, du = np.abs(np.diff(fe)), np.abs(np.diff(u))
-    fin, fout = largest(dfe, win_in & ~tear), largest(dfe, win_out & ~tear)
-    vin, vout = largest(du, win_in), largest(du, win_out)
-    # the switch's own share of a voltage change, d(rho) (u_f - u_p): the rest of it is the laws'
-    # own motion, (1 - rho) du_p + rho du_f
-    blend = np.abs(np.diff(rho) * (run["u_f"][:-1] - run["u_p"][:-1]))
-    fstep, vstep = max(fin, fout), max(vin, vout)
-    ptime = float(t[-1] + run.dt)
-    survived = bool(outcome == "done" and deform is not None and deform <= SURVIVAL_DEFORMATION_M
-                    and tip_overshoot is not None and tip_overshoot <= SURVIVAL_OVERSHOOT_M)
-    # the peak contact force: the log's samples, or the force at the tear itself (between
-    # samples at 1 ms, about 0.5 mN above the last sample before it at the puncture's rate)
-    peak = float(np.max(fe))
-    if rupture_t is not None:
-        peak = max(peak, emb.stiffness_n_per_m * deform + emb.damping_ns_per_m * speed)
-    return outcome, {"peak_force_n": peak, "rupture_time_s": rupture_t, "detection_delay_s": delay,
-                     "deformation_m": deform, "speed_at_rupture_m_per_s": speed, "overshoot_m": overshoot,
-                     "tip_overshoot_m": tip_overshoot, "target_m": target,
-                     "max_switch_force_step_n": fstep, "max_voltage_step_v": vstep,
-                     "switch_in_force_step_n": fin, "switch_out_force_step_n": fout,
-                     "switch_in_voltage_step_v": vin, "switch_out_voltage_step_v": vout,
-                     "switch_in_blend_step_v": largest(blend, win_in),
-                     "switch_out_blend_step_v": largest(blend, win_out),
-                     "puncture_time_s": ptime, "cycle_s": ptime + move_s, "survived": survived}
 
 
 @dataclass
@@ -261,7 +166,9 @@ def puncture_one(emb: EmbryoParams, *, settings: PunctureSettings = PunctureSett
                    su.ak, su.sk, su.fk, su.ek, n=n, dt=su.dt, seed=seed, noise_m=su.noise_m, delay=su.delay,
                    late=late, fault=force_fault, force_profile=force_profile)
     events = decode_events(run.events)
-    outcome, metrics = _metrics(run, emb, events, settings, settings.x_start_m, move_s)
+    outcome, metrics = measure(run, emb, events, x_start_m=settings.x_start_m,
+                               target_depth_m=settings.target_depth_m)
+    metrics["cycle_s"] = metrics["puncture_time_s"] + move_s
     return PunctureResult(emb, outcome, metrics, events, run)
 
 
