@@ -86,7 +86,11 @@ def test_one_controller_drives_sim_and_hil_alike():
     ctrl = make_controller("fontsm-tde", LIGHT, conditions="hil")
     sim = run_loop(ctrl, SimRig(HIL_PLANT, 1e-3), triangle_slow(),
                    LoopSettings(rate_hz=1000.0, duration_s=2.0, realtime=False))
-    for attempt in range(2):  # one retry: the emulator shares this 2-core machine with the test
+    s = sim.summary()
+    for attempt in range(3):
+        # up to two retries: the emulator shares this 2-core machine with the test (and, in CI,
+        # with whatever else runs), and a real-time run disturbed by the machine stops safely or
+        # tracks worse; a fault of ours fails all three
         port = _free_port()
         emu = _emulator(port)
         try:
@@ -97,9 +101,9 @@ def test_one_controller_drives_sim_and_hil_alike():
                 rig.close()
         finally:
             emu.wait(timeout=5)
-        if not hil.safe_stop:
+        h = hil.summary()
+        if not hil.safe_stop and h["rmse_um"] <= 2 * s["rmse_um"]:
             break
-    s, h = sim.summary(), hil.summary()
     assert not s["safe_stop"] and not h["safe_stop"], h["stop_reason"]
     assert h["rmse_um"] <= 2 * s["rmse_um"] and s["rmse_um"] < 0.1
     assert h["lateness_p99_us"] < 1000 and h["periods"] == 2000

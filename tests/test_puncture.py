@@ -662,3 +662,80 @@ def test_measure_helpers_on_synthetic_records():
     w_in, w_out = switch_windows(t, rho, t[10], t[30])
     assert np.flatnonzero(w_in).tolist() == list(range(5, 20))
     assert np.flatnonzero(w_out).tolist() == list(range(25, 38))
+
+
+# --- embryo files ----------------------------------------------------------------------------------
+
+def test_embryo_file_round_trips_and_reproduces_the_built_in_campaign(tmp_path):
+    from cellpuncture.plant.contact import DEFAULT_EMBRYOS, load_embryo_model
+
+    f = tmp_path / "embryos.toml"
+    f.write_text(DEFAULT_EMBRYOS.to_toml())
+    m = load_embryo_model(f)
+    assert m.stages == DEFAULT_EMBRYOS.stages and dataclasses.replace(m, source="built-in") == DEFAULT_EMBRYOS
+    a = run_campaign(CampaignSpec(embryos=4, stage="mixed", seed=3))["summary"]
+    b = run_campaign(CampaignSpec(embryos=4, stage="mixed", seed=3, embryo_file=str(f)))["summary"]
+    assert b.pop("embryo_file") == str(f) and a.pop("embryo_file") is None and a == b
+
+
+def test_an_embryo_file_with_its_own_stage(tmp_path):
+    from cellpuncture.plant.contact import load_embryo_model
+
+    f = tmp_path / "line.toml"
+    f.write_text("[stage.my-line]\nrupture_force_mN = 60\nstiffness_n_per_mm = 1.5\n"
+                 "[stage.gastrula]\nrupture_force_mN = 80\n[variation]\nrupture_cv = 0.0\nstiffness_cv = 0.0\n")
+    m = load_embryo_model(f)
+    assert list(m.stages) == ["my-line", "gastrula"]
+    assert m.stages["my-line"] == (0.06, 1500.0, 0.3) and m.stages["gastrula"] == (0.08, 2500.0, 0.3)
+    res = run_campaign(CampaignSpec(embryos=2, stage="my-line", seed=1, embryo_file=str(f)))
+    assert res["summary"]["success_rate"] == 1.0
+    for r in res["results"]:  # no spread: every embryo tears at the file's 60 mN, near 40 um deep
+        assert r.metrics["peak_force_n"] == pytest.approx(0.06, abs=1e-5)
+        v = r.metrics["speed_at_rupture_m_per_s"]
+        assert r.metrics["deformation_m"] == pytest.approx((0.06 - 0.3 * v) / 1500.0, abs=v * 1e-5 + 1e-12)
+    with pytest.raises(ConfigError, match="stage 'blastula' is unknown"):
+        CampaignSpec(stage="blastula", embryo_file=str(f)).validate()
+
+
+def test_an_embryo_beyond_the_stroke_is_flagged_and_fails_safe(tmp_path):
+    from cellpuncture.plant.contact import load_embryo_model
+    from cellpuncture.puncture.stroke import stroke_budget
+
+    f = tmp_path / "tough.toml"
+    f.write_text("[stage.tough]\nrupture_force_mN = 140\nstiffness_n_per_mm = 1.0\n")
+    tough = load_embryo_model(f).embryo("tough")
+    b = stroke_budget(tough)
+    assert not b["fits"] and b["stroke_needed_um"] > b["stroke_um"]
+    assert stroke_budget(GASTRULA)["fits"]
+    r = puncture_one(tough)
+    assert r.outcome not in ("done", "unfinished") and [e["to"] for e in r.events][-2:] == ["retract", "tripped"]
+    assert abs(r.run["x"][-1] - PunctureSettings().x_start_m) < 1e-6  # back home
+
+
+@pytest.mark.parametrize("text,needle", [
+    ("[stage.x]\nstiffness_n_per_mm = 2\n", "[stage.x] needs rupture_force_mN"),
+    ("[stage.gastrula]\nrupture_force_mN = -3\n", "[stage.gastrula] rupture_force_mN = -3 is out of range"),
+    ("[stage.gastrula]\nforce = 3\n", "unknown key 'force' in [stage.gastrula]"),
+    ("[stages]\n", "unknown table [stages]"),
+    ("[stage.mixed]\nrupture_force_mN = 50\nstiffness_n_per_mm = 2\n", "'mixed' is reserved"),
+    ("[variation]\nrupture_cv = 2\n", "[variation] rupture_cv = 2 is out of range"),
+    ("[common]\nsurface_um = 'far'\n", "[common] surface_um = 'far' has the wrong type"),
+])
+def test_embryo_file_errors(tmp_path, capsys, text, needle):
+    f = tmp_path / "bad.toml"
+    f.write_text(text)
+    rc, out, err = _run(capsys, "puncture", "--embryos", "2", "--embryo-file", str(f))
+    assert rc == 2 and needle in err and err.count("\n") == 1 and out == ""
+
+
+def test_embryos_cli(capsys, tmp_path):
+    rc, out, _ = _run(capsys, "embryos", "--json")
+    obj = json.loads(out)
+    assert rc == 0 and [r["stage"] for r in obj["stages"]] == list(STAGES) and all(r["fits"] for r in obj["stages"])
+    rc, out, _ = _run(capsys, "embryos", "--template")
+    f = tmp_path / "t.toml"
+    f.write_text(out)
+    rc, out, _ = _run(capsys, "embryos", "--embryo-file", str(f))
+    assert rc == 0 and "prehatching" in out and "fits" in out
+    rc, out, err = _run(capsys, "embryos", "--embryo-file", str(tmp_path / "none.toml"))
+    assert rc == 2 and "does not exist" in err

@@ -464,6 +464,9 @@ def puncture_cmd(
                                               "predicted ring (0.1 ms steps only; README)."),
     seed: int = typer.Option(0, "--seed", help="Seed of the embryos and every noise."),
     conditions: str = typer.Option("sim", "--conditions", help="sim | hil"),
+    embryo_file: Optional[str] = typer.Option(None, "--embryo-file",
+                                              help="Embryo file (TOML): chorion mechanics per stage "
+                                                   "(`cellpuncture embryos --template` writes the built-in one)."),
     scheduler: Optional[str] = typer.Option(None, "--scheduler",
                                             help="Dask scheduler address (optional 'distributed' extra)."),
     out: Optional[str] = typer.Option(None, "--out", help="Directory for embryos.csv, campaign.h5, puncture.png "
@@ -478,7 +481,7 @@ def puncture_cmd(
     from .puncture.campaign import CampaignSpec, run_campaign, write_campaign
 
     spec = CampaignSpec(embryos=embryos, stage=stage, mode=mode, conditions=conditions, seed=seed,
-                        force_law=force_law, needle_observer=needle_observer)
+                        force_law=force_law, needle_observer=needle_observer, embryo_file=embryo_file)
     if compare is not None:
         _puncture_compare(spec, [m.strip() for m in compare.split(",") if m.strip()], scheduler, out, as_json)
         return
@@ -497,6 +500,43 @@ def puncture_cmd(
 _PAIRED_LABELS = {"deformation_um": "deform. [um]", "speed_at_rupture_um_per_s": "tear speed [um/s]",
                   "overshoot_um": "stage past [um]", "tip_overshoot_um": "tip past [um]",
                   "peak_force_mN": "peak force [mN]", "max_voltage_step_v": "max dV [V]", "cycle_s": "cycle [s]"}
+
+
+@app.command("embryos")
+def embryos_cmd(
+    embryo_file: Optional[str] = typer.Option(None, "--embryo-file", help="Embryo file (TOML); default: built in."),
+    template: bool = typer.Option(False, "--template", help="Print the embryo file of these embryos (TOML)."),
+    as_json: bool = typer.Option(False, "--json", help="Print one JSON object."),
+) -> None:
+    """List the embryos a campaign draws from: chorion mechanics per stage, the deformation at
+    rupture and the stroke a puncture needs, against the mechanism's."""
+    from .plant.contact import resolve_embryos
+    from .puncture.stroke import stroke_budget
+
+    model = resolve_embryos(embryo_file)
+    if template:
+        sys.stdout.write(model.to_toml())
+        return
+    rows = [stroke_budget(model.embryo(name)) for name in model.stages]
+    obj = {"source": model.source, "rupture_cv": model.rupture_cv, "stiffness_cv": model.stiffness_cv,
+           "stages": rows}
+    if as_json:
+        _print_json(obj)
+        return
+    t = Table(title=f"embryos ({model.source}); lognormal spread {model.rupture_cv:.3g} (force), "
+                    f"{model.stiffness_cv:.3g} (stiffness)", show_edge=False)
+    cols = (("stage", "stage"), ("tears at [mN]", "rupture_force_mN"), ("k [N/mm]", "stiffness_n_per_mm"),
+            ("c [N s/m]", "damping_ns_per_m"), ("deforms [um]", "deformation_um"),
+            ("needs [um]", "stroke_needed_um"), ("of [um]", "stroke_um"), ("fits", "fits"))
+    for label, _ in cols:
+        t.add_column(escape(label), justify="left" if label == "stage" else "right", no_wrap=label == "stage")
+    for r in rows:
+        t.add_row(*[("yes" if r[k] else "no") if k == "fits" else
+                    (f"{r[k]:.4g}" if isinstance(r[k], float) else escape(str(r[k]))) for _, k in cols])
+    console.print(t)
+    console.print(escape("needs: the approach gap + the deformation at rupture + the mechanism's and the "
+                         "sensor's compliance at the rupture force + the target depth, against the stroke "
+                         "(d v_max less the hysteresis at 0 V); a puncture that needs more trips and retracts"))
 
 
 def _puncture_compare(spec, against: list[str], scheduler: Optional[str], out: Optional[str],
@@ -521,7 +561,7 @@ def _puncture_compare(spec, against: list[str], scheduler: Optional[str], out: O
     t.add_column("figure")
     for m in modes:
         t.add_column(escape(m), justify="right")
-    skip = ("embryos", "mode", "force_law", "needle_observer", "stage", "conditions")
+    skip = ("embryos", "mode", "force_law", "needle_observer", "stage", "conditions", "embryo_file")
     for k in res["summaries"][modes[0]]:
         if k in skip:
             continue

@@ -152,32 +152,176 @@ RUPTURE_CV = 0.08
 STIFFNESS_CV = 0.10
 
 
+@dataclass(frozen=True)
+class EmbryoModel:
+    """The embryos a campaign draws from: mean mechanics per stage and their variation (SI).
+
+    Attributes
+    ----------
+    stages : dict
+        Stage name -> ``(rupture_force_n, stiffness_n_per_m, damping_ns_per_m)``.
+    rupture_cv, stiffness_cv : float
+        Lognormal embryo-to-embryo variation (independent) of the rupture force and the stiffness.
+    drop_time_s, friction_ns_per_m, surface_m : float
+        As :class:`EmbryoParams`, common to every stage.
+    source : str
+        Where it came from (``built-in`` or the file).
+    """
+
+    stages: dict
+    rupture_cv: float = RUPTURE_CV
+    stiffness_cv: float = STIFFNESS_CV
+    drop_time_s: float = 0.5e-3
+    friction_ns_per_m: float = float(needle_drag_ns_per_m())
+    surface_m: float = 10e-6
+    source: str = "built-in"
+
+    def embryo(self, stage: str, **overrides) -> EmbryoParams:
+        """The mean embryo of a stage (keyword overrides for any field).
+
+        Raises
+        ------
+        ConfigError
+            For a stage this model does not have.
+        """
+        if stage not in self.stages:
+            raise ConfigError(f"stage {stage!r} is unknown (valid: {', '.join(self.stages)}, mixed)")
+        f, k, c = self.stages[stage]
+        return replace(EmbryoParams(stage, k, c, f, self.drop_time_s, self.friction_ns_per_m, self.surface_m),
+                       **overrides)
+
+    def draw(self, stage: str, n: int, rng: np.random.Generator) -> list[EmbryoParams]:
+        """``n`` embryos of a stage (``mixed``: stages drawn uniformly), varied embryo to embryo."""
+        if stage != "mixed":
+            self.embryo(stage)
+        out = []
+        names = list(self.stages)
+        for _ in range(n):
+            st = names[int(rng.integers(len(names)))] if stage == "mixed" else stage
+            base = self.embryo(st)
+            f = base.rupture_force_n * float(np.exp(self.rupture_cv * rng.standard_normal()))
+            k = base.stiffness_n_per_m * float(np.exp(self.stiffness_cv * rng.standard_normal()))
+            out.append(replace(base, rupture_force_n=f, stiffness_n_per_m=k))
+        return out
+
+    def to_toml(self) -> str:
+        """This model as an embryo file (:func:`load_embryo_model` reads it back exactly)."""
+        lines = ["# cellpuncture embryo file: chorion mechanics per developmental stage (units in the keys)",
+                 "", "[variation]", f"rupture_cv = {self.rupture_cv!r}", f"stiffness_cv = {self.stiffness_cv!r}",
+                 "", "[common]", f"drop_time_ms = {self.drop_time_s * 1e3!r}",
+                 f"friction_ns_per_m = {self.friction_ns_per_m!r}", f"surface_um = {self.surface_m * 1e6!r}"]
+        for name, (f, k, c) in self.stages.items():
+            lines += ["", f"[stage.{name}]", f"rupture_force_mN = {f * 1e3!r}",
+                      f"stiffness_n_per_mm = {k / 1e3!r}", f"damping_ns_per_m = {c!r}"]
+        return "\n".join(lines) + "\n"
+
+
+DEFAULT_EMBRYOS = EmbryoModel(dict(STAGES))
+"""The built-in embryos (:data:`STAGES`, :data:`RUPTURE_CV`, :data:`STIFFNESS_CV`)."""
+
+
+def _embryo_schema():
+    from ..core.config import Key
+
+    return {
+        "variation": {"rupture_cv": Key(float, 0.0, 1.0, False, "1", "lognormal spread of the rupture force"),
+                      "stiffness_cv": Key(float, 0.0, 1.0, False, "1", "lognormal spread of the stiffness")},
+        "common": {"drop_time_ms": Key(float, 0.0, 100.0, True, "ms", "time for the torn membrane's force to fall"),
+                   "friction_ns_per_m": Key(float, 0.0, 1e3, False, "N s/m", "viscous friction inside"),
+                   "surface_um": Key(float, 0.0, 100.0, True, "um", "chorion surface past the needle's start")},
+        "stage": {"rupture_force_mN": Key(float, 0.0, 190.0, True, "mN", "force at which the chorion tears"),
+                  "stiffness_n_per_mm": Key(float, 0.0, 100.0, True, "N/mm", "chorion contact stiffness"),
+                  "damping_ns_per_m": Key(float, 0.0, 1e4, False, "N s/m", "chorion contact damping")},
+    }
+
+
+def load_embryo_model(path) -> EmbryoModel:
+    """Read an embryo file (TOML; :meth:`EmbryoModel.to_toml` writes the built-in one).
+
+    ``[variation]`` and ``[common]`` keys left out keep the built-in values.  The ``[stage.NAME]``
+    tables, if any, replace the built-in stages; a built-in stage's keys left out keep its
+    built-in values, a new stage must give ``rupture_force_mN`` and ``stiffness_n_per_mm``
+    (``damping_ns_per_m`` defaults to 0.3).
+
+    Raises
+    ------
+    ConfigError
+        For an unreadable file, an unknown table or key, or a value of the wrong type or out of
+        range, naming the key, the value and the valid range.
+    """
+    from pathlib import Path
+
+    from ..core.config import check_key, load_toml
+
+    path = Path(path)
+    if not path.is_file():
+        raise ConfigError(f"embryo file {str(path)!r} does not exist")
+    data = load_toml(path)
+    schema = _embryo_schema()
+    src = str(path)
+    fields = {}
+    for table, content in data.items():
+        if table not in schema:
+            raise ConfigError(f"{src}: unknown table [{table}] (valid: [variation], [common], [stage.NAME])")
+        if not isinstance(content, dict):
+            raise ConfigError(f"{src}: {table} must be a table ([{table}]), got {content!r}")
+    for table in ("variation", "common"):
+        for key, value in data.get(table, {}).items():
+            if key not in schema[table]:
+                raise ConfigError(f"{src}: unknown key {key!r} in [{table}] (valid: {', '.join(schema[table])})")
+            fields[key] = check_key(schema[table][key], f"[{table}] {key}", value, source=src)
+    stages = dict(STAGES)
+    if "stage" in data:
+        stages = {}
+        for name, content in data["stage"].items():
+            label = f"[stage.{name}]"
+            if not isinstance(content, dict):
+                raise ConfigError(f"{src}: stage.{name} must be a table ({label}), got {content!r}")
+            if name == "mixed":
+                raise ConfigError(f"{src}: {label}: 'mixed' is reserved (it draws from every stage)")
+            vals = {}
+            for key, value in content.items():
+                if key not in schema["stage"]:
+                    raise ConfigError(f"{src}: unknown key {key!r} in {label} (valid: {', '.join(schema['stage'])})")
+                vals[key] = check_key(schema["stage"][key], f"{label} {key}", value, source=src)
+            base = STAGES.get(name)
+            for key in ("rupture_force_mN", "stiffness_n_per_mm"):
+                if key not in vals and base is None:
+                    raise ConfigError(f"{src}: {label} needs {key} (a stage not built in: "
+                                      f"{', '.join(STAGES)})")
+            f = vals["rupture_force_mN"] / 1e3 if "rupture_force_mN" in vals else base[0]
+            k = vals["stiffness_n_per_mm"] * 1e3 if "stiffness_n_per_mm" in vals else base[1]
+            c = vals.get("damping_ns_per_m", base[2] if base else 0.3)
+            stages[name] = (f, k, c)
+        if not stages:
+            raise ConfigError(f"{src}: [stage] has no stages (valid: one or more [stage.NAME] tables)")
+    # units at the edge: divided by the exact powers of ten, so that the template reads back exactly
+    conv = {"rupture_cv": ("rupture_cv", 1.0), "stiffness_cv": ("stiffness_cv", 1.0),
+            "drop_time_ms": ("drop_time_s", 1e3), "friction_ns_per_m": ("friction_ns_per_m", 1.0),
+            "surface_um": ("surface_m", 1e6)}
+    kw = {conv[k][0]: v / conv[k][1] for k, v in fields.items()}
+    return EmbryoModel(stages, source=src, **kw)
+
+
+def resolve_embryos(spec: str | None) -> EmbryoModel:
+    """The built-in embryos (``None``) or an embryo file's."""
+    return DEFAULT_EMBRYOS if spec is None else load_embryo_model(spec)
+
+
 def embryo(stage: str, **overrides) -> EmbryoParams:
-    """The mean embryo of a stage (keyword overrides for any field).
+    """The mean built-in embryo of a stage (keyword overrides for any field).
 
     Raises
     ------
     ConfigError
         For an unknown stage.
     """
-    if stage not in STAGES:
-        raise ConfigError(f"stage {stage!r} is unknown (valid: {', '.join(STAGES)}, mixed)")
-    f, k, c = STAGES[stage]
-    return replace(EmbryoParams(stage, k, c, f), **overrides)
+    return DEFAULT_EMBRYOS.embryo(stage, **overrides)
 
 
 def draw_embryos(stage: str, n: int, rng: np.random.Generator) -> list[EmbryoParams]:
-    """``n`` embryos of a stage (``mixed``: stages drawn uniformly), varied embryo to embryo."""
-    out = []
-    names = list(STAGES)
-    for _ in range(n):
-        st = names[int(rng.integers(len(names)))] if stage == "mixed" else stage
-        base = embryo(st)
-        f = base.rupture_force_n * float(np.exp(RUPTURE_CV * rng.standard_normal()))
-        k = base.stiffness_n_per_m * float(np.exp(STIFFNESS_CV * rng.standard_normal()))
-        out.append(EmbryoParams(st, k, base.damping_ns_per_m, f, base.drop_time_s, base.friction_ns_per_m,
-                                base.surface_m))
-    return out
+    """``n`` built-in embryos of a stage (``mixed``: stages drawn uniformly), varied embryo to embryo."""
+    return DEFAULT_EMBRYOS.draw(stage, n, rng)
 
 
 @nb.njit(cache=True, nogil=True, error_model="numpy", inline="always")

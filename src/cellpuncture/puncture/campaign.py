@@ -27,7 +27,7 @@ from ..core.config import resolve_plant
 from ..core.errors import ConfigError
 from ..estimation.needle import needle_observer_params
 from ..plant.catalogue import DEFAULT_PLANT
-from ..plant.contact import EmbryoParams, draw_embryos, embryo
+from ..plant.contact import EmbryoParams, resolve_embryos
 from ..plant.piezo_stage import rest_state, step_args
 from ..plant.sensors import ForceSensorParams, calibrate, force_counts
 from ..sim.conditions import get_conditions
@@ -198,6 +198,9 @@ class CampaignSpec:
     needle_observer : bool
         After the rupture, feed the position law the needle's ring predicted by the needle
         observer (:attr:`PunctureSettings.needle_observer`; used at 0.1 ms, not at 1 ms).
+    embryo_file : str or None
+        An embryo file (:func:`~cellpuncture.plant.contact.load_embryo_model`: chorion mechanics
+        per stage and their variation); ``None``: the built-in embryos.
     """
 
     embryos: int = 20
@@ -209,6 +212,7 @@ class CampaignSpec:
     plant: str = DEFAULT_PLANT
     force_law: str = "tde-pid-force"
     needle_observer: bool = False
+    embryo_file: str | None = None
 
     def settings(self) -> PunctureSettings:
         """The supervisor's settings for this campaign."""
@@ -218,8 +222,9 @@ class CampaignSpec:
         """Raise :class:`ConfigError` naming the first invalid field."""
         if not (1 <= int(self.embryos) <= 1_000_000):
             raise ConfigError(f"--embryos = {self.embryos!r} is out of range (valid: 1..1000000)")
+        model = resolve_embryos(self.embryo_file)
         if self.stage != "mixed":
-            embryo(self.stage)
+            model.embryo(self.stage)
         from .supervisor import MODES
         if self.mode not in MODES:
             raise ConfigError(f"--mode = {self.mode!r} is not valid (valid: {', '.join(MODES)})")
@@ -252,7 +257,7 @@ def run_campaign(spec: CampaignSpec, *, workers: int | None = None, scheduler: s
     """
     spec.validate()
     rng = np.random.default_rng(spec.seed)
-    embryos = draw_embryos(spec.stage, spec.embryos, rng)
+    embryos = resolve_embryos(spec.embryo_file).draw(spec.stage, spec.embryos, rng)
     move = stage_move_time(spec.pitch_m)
     if scheduler is not None:
         results = _run_on_dask(spec, embryos, move, scheduler)
@@ -333,7 +338,7 @@ def summarize(results: list[PunctureResult], spec: CampaignSpec) -> dict:
         return float(np.mean(v)) if v else None
 
     return {"embryos": len(rows), "mode": spec.mode, "force_law": spec.force_law,
-            "needle_observer": bool(spec.needle_observer), "stage": spec.stage,
+            "needle_observer": bool(spec.needle_observer), "stage": spec.stage, "embryo_file": spec.embryo_file,
             "conditions": spec.conditions,
             "success_rate": len(ok) / len(rows), "survival_rate": sum(r["survived"] for r in rows) / len(rows),
             "mean_cycle_s": float(cyc.mean()), "embryos_per_min": 60.0 / float(cyc.mean()),
