@@ -102,34 +102,48 @@ def check_key(spec: Key, label: str, value: object, *, source: str = "") -> floa
     return int(value) if spec.kind is int else v
 
 
-def check_value(table: str, key: str, value: object, *, source: str = "") -> float | int:
-    """Validate one value of a plant file against :data:`SCHEMA`; return it as the key's type."""
-    return check_key(SCHEMA[table][key], f"[{table}] {key}", value, source=source)
-
-
-def parse_tables(data: dict, *, source: str) -> dict[str, dict[str, float | int]]:
+def parse_tables(data: dict, *, source: str, schema: dict[str, dict[str, Key]] | None = None,
+                 extra_tables: tuple[str, ...] = ()) -> dict[str, dict[str, float | int]]:
     """Validate a parsed TOML document; return the checked values by table.
+
+    Parameters
+    ----------
+    data : dict
+        The parsed document.
+    source : str
+        Where it came from (in the messages).
+    schema : dict, optional
+        Table -> key -> :class:`Key` (default: the plant file's :data:`SCHEMA`).
+    extra_tables : tuple of str
+        Tables the caller validates itself (left out of the result, named in the message).
 
     Raises
     ------
     ConfigError
         On an unknown table or key, a wrong type or an out-of-range value.
     """
+    schema = SCHEMA if schema is None else schema
     out: dict[str, dict[str, float | int]] = {}
     for table, content in data.items():
-        if table not in SCHEMA:
+        if table in extra_tables:
+            continue
+        if table not in schema:
             raise ConfigError(f"{source}: unknown table [{table}] (valid: "
-                              f"{', '.join('[' + t + ']' for t in SCHEMA)})")
+                              f"{', '.join('[' + t + ']' for t in (*schema, *extra_tables))})")
         if not isinstance(content, dict):
             raise ConfigError(f"{source}: {table} must be a table ([{table}]), got {content!r}")
-        checked = {}
-        for key, value in content.items():
-            if key not in SCHEMA[table]:
-                raise ConfigError(f"{source}: unknown key {key!r} in [{table}] (valid: "
-                                  f"{', '.join(SCHEMA[table])})")
-            checked[key] = check_value(table, key, value, source=source)
-        out[table] = checked
+        out[table] = parse_table(content, schema[table], f"[{table}]", source=source)
     return out
+
+
+def parse_table(content: dict, keys: dict[str, Key], label: str, *, source: str) -> dict[str, float | int]:
+    """Validate one table's keys (``label``, e.g. ``[plant]``, names it in the messages)."""
+    checked = {}
+    for key, value in content.items():
+        if key not in keys:
+            raise ConfigError(f"{source}: unknown key {key!r} in {label} (valid: {', '.join(keys)})")
+        checked[key] = check_key(keys[key], f"{label} {key}", value, source=source)
+    return checked
 
 
 def load_toml(path: Path) -> dict:

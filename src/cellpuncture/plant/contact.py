@@ -251,7 +251,7 @@ def load_embryo_model(path) -> EmbryoModel:
     """
     from pathlib import Path
 
-    from ..core.config import check_key, load_toml
+    from ..core.config import load_toml, parse_table, parse_tables
 
     path = Path(path)
     if not path.is_file():
@@ -259,31 +259,21 @@ def load_embryo_model(path) -> EmbryoModel:
     data = load_toml(path)
     schema = _embryo_schema()
     src = str(path)
-    fields = {}
-    for table, content in data.items():
-        if table not in schema:
-            raise ConfigError(f"{src}: unknown table [{table}] (valid: [variation], [common], [stage.NAME])")
-        if not isinstance(content, dict):
-            raise ConfigError(f"{src}: {table} must be a table ([{table}]), got {content!r}")
-    for table in ("variation", "common"):
-        for key, value in data.get(table, {}).items():
-            if key not in schema[table]:
-                raise ConfigError(f"{src}: unknown key {key!r} in [{table}] (valid: {', '.join(schema[table])})")
-            fields[key] = check_key(schema[table][key], f"[{table}] {key}", value, source=src)
+    stage_keys = schema.pop("stage")
+    tables = parse_tables(data, source=src, schema=schema, extra_tables=("stage",))
+    fields = {**tables.get("variation", {}), **tables.get("common", {})}
     stages = dict(STAGES)
     if "stage" in data:
         stages = {}
+        if not isinstance(data["stage"], dict):
+            raise ConfigError(f"{src}: stage must hold tables ([stage.NAME]), got {data['stage']!r}")
         for name, content in data["stage"].items():
             label = f"[stage.{name}]"
             if not isinstance(content, dict):
                 raise ConfigError(f"{src}: stage.{name} must be a table ({label}), got {content!r}")
             if name == "mixed":
                 raise ConfigError(f"{src}: {label}: 'mixed' is reserved (it draws from every stage)")
-            vals = {}
-            for key, value in content.items():
-                if key not in schema["stage"]:
-                    raise ConfigError(f"{src}: unknown key {key!r} in {label} (valid: {', '.join(schema['stage'])})")
-                vals[key] = check_key(schema["stage"][key], f"{label} {key}", value, source=src)
+            vals = parse_table(content, stage_keys, label, source=src)
             base = STAGES.get(name)
             for key in ("rupture_force_mN", "stiffness_n_per_mm"):
                 if key not in vals and base is None:
