@@ -1,0 +1,228 @@
+"""The puncture commands: ``puncture`` (with ``--compare``), ``embryos``, ``reproduce force-tracking`` and
+``reproduce hybrid`` (chapters 7-8)."""
+
+from __future__ import annotations
+
+import sys
+from dataclasses import replace
+from typing import Optional
+
+import typer
+from rich.markup import escape
+from rich.table import Table
+
+from .cli_common import console, print_figures, print_json
+
+
+def puncture_cmd(
+    embryos: int = typer.Option(20, "--embryos", help="Embryos in the row."),
+    stage: str = typer.Option("gastrula", "--stage", help="blastula | gastrula | pharyngula | prehatching | mixed"),
+    mode: str = typer.Option("hybrid", "--mode", help="hybrid | position | force | hard-switch"),
+    force_law: str = typer.Option("tde-pid-force", "--force-law", help="tde-pid-force | pid-force"),
+    needle_observer: bool = typer.Option(False, "--needle-observer/--no-needle-observer",
+                                         help="After the rupture, feed the position law the needle's "
+                                              "predicted ring (0.1 ms steps only; README)."),
+    seed: int = typer.Option(0, "--seed", help="Seed of the embryos and every noise."),
+    conditions: str = typer.Option("sim", "--conditions", help="sim | hil"),
+    embryo_file: Optional[str] = typer.Option(None, "--embryo-file",
+                                              help="Embryo file (TOML): chorion mechanics per stage "
+                                                   "(`cellpuncture embryos --template` writes the built-in one)."),
+    scheduler: Optional[str] = typer.Option(None, "--scheduler",
+                                            help="Dask scheduler address (optional 'distributed' extra)."),
+    out: Optional[str] = typer.Option(None, "--out", help="Directory for embryos.csv, campaign.h5, puncture.png "
+                                                        "(with --compare: one folder per mode)."),
+    compare: Optional[str] = typer.Option(None, "--compare",
+                                          help="Also puncture the same seeded row in these modes (comma-separated, "
+                                               "e.g. position,hard-switch): summaries side by side and the "
+                                               "embryo-by-embryo differences with 95 % intervals."),
+    as_json: bool = typer.Option(False, "--json", help="Print one JSON object."),
+) -> None:
+    """Puncture a row of zebrafish embryos autonomously on the simulator; print the campaign summary."""
+    from .puncture.campaign import CampaignSpec, run_campaign, write_campaign
+
+    spec = CampaignSpec(embryos=embryos, stage=stage, mode=mode, conditions=conditions, seed=seed,
+                        force_law=force_law, needle_observer=needle_observer, embryo_file=embryo_file)
+    if compare is not None:
+        _puncture_compare(spec, [m.strip() for m in compare.split(",") if m.strip()], scheduler, out, as_json)
+        return
+    res = run_campaign(spec, scheduler=scheduler)
+    summary = res["summary"]
+    if out is not None:
+        summary = {**summary, "files": write_campaign(res, spec, out)}
+    if as_json:
+        print_json(summary)
+        return
+    print_figures(f"{embryos} {stage} embryos, {mode} mode, {conditions} conditions", summary, skip=("files",))
+    for p in summary.get("files", []):
+        console.print(f"wrote {p}")
+
+
+def embryos_cmd(
+    embryo_file: Optional[str] = typer.Option(None, "--embryo-file", help="Embryo file (TOML); default: built in."),
+    template: bool = typer.Option(False, "--template", help="Print the embryo file of these embryos (TOML)."),
+    as_json: bool = typer.Option(False, "--json", help="Print one JSON object."),
+) -> None:
+    """List the embryos a campaign draws from: chorion mechanics, deformation and stroke per stage."""
+    from .plant.contact import resolve_embryos
+    from .puncture.stroke import stroke_budget
+
+    model = resolve_embryos(embryo_file)
+    if template:
+        sys.stdout.write(model.to_toml())
+        return
+    rows = [stroke_budget(model.embryo(name)) for name in model.stages]
+    obj = {"source": model.source, "rupture_cv": model.rupture_cv, "stiffness_cv": model.stiffness_cv,
+           "stages": rows}
+    if as_json:
+        print_json(obj)
+        return
+    t = Table(title=f"embryos ({model.source}); lognormal spread {model.rupture_cv:.3g} (force), "
+                    f"{model.stiffness_cv:.3g} (stiffness)", show_edge=False)
+    cols = (("stage", "stage"), ("tears at [mN]", "rupture_force_mN"), ("k [N/mm]", "stiffness_n_per_mm"),
+            ("c [N s/m]", "damping_ns_per_m"), ("deforms [um]", "deformation_um"),
+            ("needs [um]", "stroke_needed_um"), ("of [um]", "stroke_um"), ("fits", "fits"))
+    for label, _ in cols:
+        t.add_column(escape(label), justify="left" if label == "stage" else "right", no_wrap=label == "stage")
+    for r in rows:
+        t.add_row(*[("yes" if r[k] else "no") if k == "fits" else
+                    (f"{r[k]:.4g}" if isinstance(r[k], float) else escape(str(r[k]))) for _, k in cols])
+    console.print(t)
+    console.print(escape("needs: the approach gap + the deformation at rupture + the mechanism's and the "
+                         "sensor's compliance at the rupture force + the target depth, against the stroke "
+                         "(d v_max less the hysteresis at 0 V); a puncture that needs more trips and retracts"))
+
+
+_PAIRED_LABELS = {"deformation_um": "deform. [um]", "speed_at_rupture_um_per_s": "tear speed [um/s]",
+                  "overshoot_um": "stage past [um]", "tip_overshoot_um": "tip past [um]",
+                  "peak_force_mN": "peak force [mN]", "max_voltage_step_v": "max dV [V]", "cycle_s": "cycle [s]"}
+
+
+def _puncture_compare(spec, against: list[str], scheduler: Optional[str], out: Optional[str],
+                      as_json: bool) -> None:
+    """``puncture --compare``: the same seeded row in several modes, paired embryo by embryo."""
+    from pathlib import Path
+
+    from .puncture.campaign import write_campaign
+    from .puncture.compare import compare_modes
+
+    res = compare_modes(spec, against, scheduler=scheduler)
+    files = []
+    if out is not None:
+        for m, c in res["campaigns"].items():
+            files += write_campaign(c, replace(spec, mode=m), Path(out) / m)
+    if as_json:
+        print_json({"mode": res["mode"], "summaries": res["summaries"], "paired": res["paired"],
+                     **({"files": files} if files else {})})
+        return
+    modes = list(res["summaries"])
+    t = Table(title=f"{spec.embryos} {spec.stage} embryos, seed {spec.seed}, {spec.conditions} conditions")
+    t.add_column("figure")
+    for m in modes:
+        t.add_column(escape(m), justify="right")
+    skip = ("embryos", "mode", "force_law", "needle_observer", "stage", "conditions", "embryo_file")
+    for k in res["summaries"][modes[0]]:
+        if k in skip:
+            continue
+        cells = []
+        for m in modes:
+            v = res["summaries"][m][k]
+            cells.append("-" if v is None else (f"{v:.4g}" if isinstance(v, float) else escape(str(v))))
+        t.add_row(escape(k), *cells)
+    console.print(t)
+    for other, figs in res["paired"].items():
+        n = max(d["n"] for d in figs.values())
+        p = Table(title=f"{res['mode']} minus {other}, {n} embryos paired: mean, 95 % interval", show_edge=False)
+        for col in ("figure", res["mode"], other, "diff.", "95 % CI", "verdict"):
+            p.add_column(escape(col), justify="left" if col in ("figure", "verdict") else "right", no_wrap=True)
+        for k, d in figs.items():
+            label = escape(_PAIRED_LABELS.get(k, k) + ("" if d["n"] == n else f" (n={d['n']})"))
+            if d["n"] == 0:
+                p.add_row(label, "-", "-", "-", "-", d["verdict"])
+                continue
+            ci = "-" if d["ci"] is None else f"{d['ci'][0]:.2g}..{d['ci'][1]:.2g}"
+            p.add_row(label, f"{d['mean_a']:.4g}", f"{d['mean_b']:.4g}", f"{d['mean_diff']:.2g}", ci,
+                      d["verdict"].replace("not resolved", "unresolved"))
+        console.print(p)
+        pred = figs["deformation_um"].get("predicted_from_speeds")
+        if pred is not None:
+            console.print(escape(f"deformation: (8.5) predicts {pred:.3g} um from the tip's speeds at the tear "
+                                 f"(d = (f_rupture - c v) / k); measured {figs['deformation_um']['mean_diff']:.3g} um"))
+    for f in files:
+        console.print(f"wrote {f}")
+
+
+def reproduce_force_tracking_cmd(
+    conditions: str = typer.Option("sim", "--conditions", help="sim | hil"),
+    out: Optional[str] = typer.Option(None, "--out", help="Directory for the figure."),
+    as_json: bool = typer.Option(False, "--json", help="Print one JSON object."),
+) -> None:
+    """Chapter 7: TDE-PID against PID on a sine and a triangle force reference."""
+    from .reproduce import force_tracking
+
+    res = force_tracking.reproduce(conditions=conditions, out=out)
+    if as_json:
+        print_json(res)
+        return
+    t = Table(title=f"force tracking ({res['conditions']})")
+    for col in ("ref.", "law", "force", "RMSE [mN]", "max [mN]", "RMS du/dt [V/s]", "mean |du| /dt [V/s]",
+                "ampl. [V]"):
+        t.add_column(escape(col), justify="right" if "[" in col else "left", no_wrap="[" not in col)
+    short = {"tde-pid-force": "TDE-PID", "pid-force": "PID"}
+    for r in res["rows"]:
+        t.add_row(r["reference"], short[r["controller"]] + ("" if r["baseline"] else "*"),
+                  r["force_between_conversions"], f"{r['rmse_mN']:.3g}", f"{r['max_error_mN']:.3g}",
+                  f"{r['effort_rms_v_per_s']:.4g}", f"{r['effort_mean_abs_v_per_s']:.4g}",
+                  f"{r['u_amplitude_v']:.4g}")
+    console.print(t)
+    console.print("* ablation: the law on the other force between conversions (predicted from the "
+                  "displacement, or the held reading)")
+    console.print(escape("note: " + res["note"]))
+    for ref in ("sine", "triangle"):
+        q = res[ref + "_ratios"]
+        console.print(f"{ref}, TDE-PID / PID: RMSE {q['rmse']:.2f}, effort {q['effort_rate']:.3f} (RMS rate), "
+                      f"{q['effort_mean_abs_rate']:.3f} (mean absolute rate), "
+                      f"{q['effort_amplitude']:.3f} (amplitude)")
+    for p in res.get("figures", []):
+        console.print(f"figure: {p}")
+
+
+def reproduce_hybrid_cmd(
+    conditions: str = typer.Option("sim", "--conditions", help="sim | hil"),
+    out: Optional[str] = typer.Option(None, "--out", help="Directory for the figure."),
+    as_json: bool = typer.Option(False, "--json", help="Print one JSON object."),
+) -> None:
+    """Chapter 8: the weight factor and the force through the switch, every mode on one embryo."""
+    from .reproduce import hybrid
+
+    res = hybrid.reproduce(conditions=conditions, out=out)
+    if as_json:
+        print_json(res)
+        return
+    figs = ("outcome", "detection_delay_ms", "switch_in_force_step_mN", "switch_out_force_step_mN",
+            "switch_in_voltage_step_v", "switch_out_voltage_step_v", "deformation_um", "overshoot_um",
+            "tip_overshoot_um", "puncture_time_s")
+    # one column per mode, one row per figure: legible at 80 columns
+    t = Table(title=f"hybrid switching ({res['conditions']}), gastrula embryo, rupture at 92 mN")
+    t.add_column("figure", no_wrap=True)
+    for r in res["rows"]:
+        t.add_column(escape(r["mode"]), justify="right")
+    for c in figs:
+        t.add_row(escape(c), *[("-" if r[c] is None else (f"{r[c]:.4g}" if isinstance(r[c], float) else str(r[c])))
+                               for r in res["rows"]])
+    console.print(t)
+    for st in res["weight_study"]:
+        w = Table(title=f"weight factor under a noisy contact force (Figs 8.4-8.5): {st['noise_mN']:.3g} mN noise, "
+                        f"threshold {st['threshold_mN']:.3g} mN crossed at {st['t_cross_s']:.4g} s")
+        w.add_column("figure", no_wrap=True)
+        for law, label in (("hybrid", "(8.4)"), ("hard-switch", "hard switch"), ("force", "fixed rate")):
+            w.add_column(escape(label), justify="right")
+        for key in ("max_rho_before_crossing", "false_engagements", "crossings_of_half", "engaged_after_s",
+                    "released_after_s", "max_rho_after_release", "max_step"):
+            cells = []
+            for law in ("hybrid", "hard-switch", "force"):
+                v = st["laws"][law][key]
+                cells.append("-" if v is None else (f"{v:.4g}" if isinstance(v, float) else str(v)))
+            w.add_row(escape(key), *cells)
+        console.print(w)
+    for p in res.get("figures", []):
+        console.print(f"figure: {p}")
