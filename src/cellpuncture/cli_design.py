@@ -3,23 +3,18 @@
 from __future__ import annotations
 
 import json
-import sys
 from pathlib import Path
 from typing import Optional
 
 import typer
-from rich.console import Console
 from rich.markup import escape
 from rich.table import Table
 
+from .cli_common import console, print_json
+
 design_app = typer.Typer(no_args_is_help=True, help="Design the bridge-type displacement amplifier (ch. 2).")
-console = Console()
 
 _GEOMETRY_HELP = "Geometry file (TOML, [geometry] table; see the README). Default: the book's hinge in our layout."
-
-
-def _json(obj: dict) -> None:
-    sys.stdout.write(json.dumps(obj) + "\n")
 
 
 @design_app.command("evaluate")
@@ -39,7 +34,7 @@ def evaluate_cmd(
     r = evaluate(g, model, design_input=design_input_um * 1e-6, root_compliance=not book_form, fem_refine=refine)
     out = r.to_json()
     if as_json:
-        _json(out)
+        print_json(out)
         return
     t = Table(title=f"PBDAM, model {r.model}")
     t.add_column("quantity")
@@ -77,7 +72,7 @@ def optimize_cmd(
         out_json["files"] = [str(d / "optimum.toml"), str(d / "optimize.json"),
                              *map(str, design_figures(res.geometry, d))]
     if as_json:
-        _json(out_json)
+        print_json(out_json)
         return
     t = Table(title=f"Optimum (model {res.model}; seed {seed}) beside the book's")
     for c in ("", "a [mm]", "b [mm]", "c [mm]", "t [mm]", "amplification", "k_in [N/m]", "fn [Hz]", "safety"):
@@ -133,7 +128,7 @@ def pareto_cmd(
         (d / "pareto.csv").write_text("\n".join(lines) + "\n", encoding="utf-8")
         res["files"] = [str(d / "pareto.csv"), str(plot_pareto(front, model, d / "pareto.png"))]
     if as_json:
-        _json(res)
+        print_json(res)
         return
     t = Table(title=f"Pareto front, model {model} (check: the other model)")
     for c in ("A floor", "A", "fn [Hz]", "safety", "a, b, c, t [mm]", "check A", "check fn [Hz]"):
@@ -162,7 +157,7 @@ def table_2_3_cmd(
     if out:
         res["files"] = [str(p) for p in design_figures(g, Path(out))]
     if as_json:
-        _json(res)
+        print_json(res)
         return
     t = Table(title="Table 2.3 (ours; book's FEA in the last row)")
     for c in ("model", "output [um] (5 um/side)", "amplification", "k_in [N/m]", "stress [MPa] (10 um/side)",
@@ -201,7 +196,7 @@ def table_2_4_cmd(
     if out:
         res["files"] = [str(p) for p in design_figures(g, Path(out), refine=refine)]
     if as_json:
-        _json(res)
+        print_json(res)
         return
     t = Table(title="Table 2.4: first six modes [Hz]")
     for c in ("mode", "FEM (ours)", "frame (ours)", "frame vs FEM", "book"):
