@@ -116,6 +116,15 @@ def test_reproduce_tde_table_json(capsys, tmp_path, table):
     assert obj["table"] == table.removeprefix("table-") and obj["conditions"] in ("sim", "hil")
     assert all(TDE_ROW_KEYS <= set(r) for r in obj["rows"]) and len(obj["rows"]) >= 8
     assert obj["checks"] and all((tmp_path / p.split("/")[-1]).exists() for p in obj["figures"])
+    if table == "table-6.2-hil":
+        # Jin's law at the full inertia is FPID-TDE (L = 1), and worsens as the inertia is reduced
+        sw = obj["inertia_sweep"]
+        fpid = next(r["rmse_um"] for r in obj["rows"] if r["controller"] == "fpid-tde" and r["derivatives"] == "red")
+        jin = [j["rmse_um"] for j in sw["jin"]]
+        assert [j["mb_scale"] for j in sw["jin"]] == [1.0, 0.5, 0.3, 0.2]
+        assert jin[0] == pytest.approx(fpid, rel=1e-6) and all(b > a for a, b in zip(jin, jin[1:]))
+        assert sw["jin_worse_than_fpd_below"] == max(j["mb_scale"] for j in sw["jin"]
+                                                     if j["rmse_um"] > sw["fpd_tde_rmse_um"])
 
 
 def test_reproduce_red_json(capsys):

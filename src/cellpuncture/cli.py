@@ -189,6 +189,14 @@ def _tde_table(table: str, plant: Optional[str], conditions: Optional[str], out:
         line += (f"; model-based beat model-free: {'yes' if c['model_based_beat_model_free_rmse'] else 'no'}")
         console.print(escape(line))
     console.print(escape(res["note"]))
+    sw = res.get("inertia_sweep")
+    if sw is not None:
+        jin = ", ".join(f"{j['mb_scale']:g}: {j['rmse_um']:.3g}" for j in sw["jin"])
+        at = sw["jin_worse_than_fpd_below"]
+        console.print(escape(f"Jin's RMSE [um] at each fraction of the nominal inertia ({sw['plant']}, red): {jin}; "
+                             f"FPD-TDE {sw['fpd_tde_rmse_um']:.3g}: the book's order of the two "
+                             + (f"from a fraction of {at:g} down" if at is not None else "at none of these")
+                             + " (the book reduces it without a value; ours: 0.5)"))
     for p in res.get("figures", []):
         console.print(f"figure: {p}")
 

@@ -122,10 +122,52 @@ def reproduce(table: str, *, plants: tuple[str, ...] = (DEFAULT_PLANT, "book-ch3
     result = {"table": table, "conditions": cond.name, "conditions_detail": cond.to_dict(),
               "reference": ref.name, "note": spec.note, "rows": rows,
               "checks": checks(spec, rows)}
+    if table == "6.2-hil":
+        result["inertia_sweep"] = inertia_sweep(plants[0], cond.name, seeds)
     if out is not None:
         from ..reports.plots import plot_tde_table
         result["figures"] = [str(p) for p in plot_tde_table(runs, spec, cond.name, Path(out))]
     return result
+
+
+INERTIA_SCALES = (1.0, 0.5, 0.3, 0.2)
+"""Fractions of the nominal inertia ``m/(k d)`` tried for Jin's law in :func:`inertia_sweep`."""
+
+
+def inertia_sweep(plant: str, conditions: str, seeds: tuple[int, ...],
+                  scales: tuple[float, ...] = INERTIA_SCALES) -> dict:
+    """Jin's law on the §6.4 triangle at each fraction of the nominal inertia, beside FPD-TDE.
+
+    The book reduces the model-free laws' inertia "to decrease the influence of noise" (§5.4)
+    and prints no value; at L = 1 and the full inertia Jin's law is FPID-TDE.  Returns
+    ``{"plant", "derivatives": "red", "fpd_tde_rmse_um", "jin": [{"mb_scale", "rmse_um"}],
+    "jin_worse_than_fpd_below"}``: the largest fraction tried at which Jin's law is the worse of
+    the two (``None`` if none), i.e. where the book's order of the two begins.
+    """
+    from dataclasses import replace
+
+    from ..control.fpid import make_fpid
+    from ..control.gains import TDE_TUNING
+    from ..control.tde import TDEOptions
+
+    cond = get_conditions(conditions)
+    model = resolve_plant(plant)
+    true_plant = cond.apply(model)
+    t = TDE_TUNING[cond.name]
+    opts = TDEOptions("red", t.fpid_lipschitz, 2, 1, t.measurement_delay)
+    ref = triangle_slow()
+    laws = [("fpd-tde", 1.0)] + [("jin", sc) for sc in scales]
+    jobs = [Job(make_fpid(name, model, replace(t.fpid, mb_scale=sc), opts), ref, true_plant,
+                {"dt": cond.dt_s, "model": model, "seed": sd}) for name, sc in laws for sd in seeds]
+    done = run_batch(jobs)
+    n = len(seeds)
+    rmse = [float(np.mean([r.summary()["rmse_m"] for r in done[i * n:(i + 1) * n]])) * 1e6
+            for i in range(len(laws))]
+    fpd = rmse[0]
+    jin = [{"mb_scale": sc, "rmse_um": e} for (_, sc), e in zip(laws[1:], rmse[1:])]
+    worse = [j["mb_scale"] for j in jin if j["rmse_um"] > fpd]
+    return {"plant": plant, "derivatives": "red", "fpd_tde_rmse_um": fpd, "jin": jin,
+            "jin_worse_than_fpd_below": max(worse) if worse else None}
 
 
 TIE = 0.05
