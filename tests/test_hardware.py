@@ -111,16 +111,25 @@ def test_one_controller_drives_sim_and_hil_alike():
 
 
 def test_emulator_killed_mid_run_ends_in_a_safe_ramp():
-    port = _free_port()
-    emu = _emulator(port)
-    rig = HilRig(port, HIL_PLANT)
+    import threading
+
     settings = LoopSettings(rate_hz=1000.0, duration_s=3.0, ramp_s=0.05)
     ctrl = make_controller("fpid-tde", LIGHT, conditions="hil")
-    import threading
-    threading.Timer(0.5, emu.kill).start()
-    res = run_loop(ctrl, rig, triangle_slow(), settings)
-    rig.close()
-    assert res.safe_stop and ("timeout" in res.stop_reason or "gone" in res.stop_reason), res.stop_reason
+    for attempt in range(3):
+        # up to two retries: on this shared 2-core machine a run can be stopped first by ten
+        # late periods in a row (also a safe stop, but not the fault under test); a loop that
+        # does not notice the emulator's death fails all three
+        port = _free_port()
+        emu = _emulator(port)
+        rig = HilRig(port, HIL_PLANT)
+        threading.Timer(0.5, emu.kill).start()
+        res = run_loop(ctrl, rig, triangle_slow(), settings)
+        rig.close()
+        emu.wait(timeout=5)
+        assert res.safe_stop, res.stop_reason
+        if "overruns" not in res.stop_reason:
+            break
+    assert "timeout" in res.stop_reason or "gone" in res.stop_reason, res.stop_reason
     assert 0.3 < res.t[-1] < 1.0
 
 
