@@ -546,6 +546,9 @@ def test_hybrid_deforms_less_than_position_by_what_its_speed_at_the_tear_predict
     assert d["mean_diff"] == pytest.approx(d["predicted_from_speeds"], rel=0.2)
     assert set(res["summaries"]) == {"hybrid", "position"}
     assert all(s["success_rate"] == 1.0 for s in res["summaries"].values())
+    # position mode has no switch, so no switch's share of the voltage; hybrid has some
+    share = p["switch_share_step_v"]
+    assert share["mean_b"] == 0.0 and share["mean_a"] > 0.0 and share["verdict"] == "more"
 
 
 def test_puncture_cli_compare(capsys, tmp_path):

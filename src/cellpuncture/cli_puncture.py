@@ -92,9 +92,10 @@ def embryos_cmd(
                          "(d v_max less the hysteresis at 0 V); a puncture that needs more trips and retracts"))
 
 
-_PAIRED_LABELS = {"deformation_um": "deform. [um]", "speed_at_rupture_um_per_s": "tear speed [um/s]",
+_PAIRED_LABELS = {"deformation_um": "deform. [um]", "speed_at_rupture_um_per_s": "tear v [um/s]",
                   "overshoot_um": "stage past [um]", "tip_overshoot_um": "tip past [um]",
-                  "peak_force_mN": "peak force [mN]", "max_voltage_step_v": "max dV [V]", "cycle_s": "cycle [s]"}
+                  "peak_force_mN": "peak F [mN]", "max_voltage_step_v": "max dV [V]",
+                  "switch_share_step_v": "switch dV [V]", "cycle_s": "cycle [s]"}
 
 
 def _puncture_compare(spec, against: list[str], scheduler: Optional[str], out: Optional[str],

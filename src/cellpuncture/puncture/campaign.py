@@ -62,6 +62,7 @@ class PunctureResult:
                 "tip_overshoot_um": _scaled(m["tip_overshoot_m"], 1e6),
                 "max_switch_force_step_mN": m["max_switch_force_step_n"] * 1e3,
                 "max_voltage_step_v": m["max_voltage_step_v"],
+                "switch_share_step_v": max(m["switch_in_blend_step_v"], m["switch_out_blend_step_v"]),
                 "puncture_time_s": m["puncture_time_s"], "cycle_s": m["cycle_s"]}
 
 

@@ -29,7 +29,7 @@ from ..core.errors import ConfigError
 from .campaign import CampaignSpec, run_campaign
 
 PAIRED = ("deformation_um", "speed_at_rupture_um_per_s", "overshoot_um", "tip_overshoot_um", "peak_force_mN",
-          "max_voltage_step_v", "cycle_s")
+          "max_voltage_step_v", "switch_share_step_v", "cycle_s")
 """Per-embryo figures (:meth:`~cellpuncture.puncture.campaign.PunctureResult.row`) compared in pairs."""
 
 
