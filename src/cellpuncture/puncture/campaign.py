@@ -27,7 +27,7 @@ from ..core.config import resolve_plant
 from ..core.errors import ConfigError
 from ..estimation.needle import needle_observer_params
 from ..plant.catalogue import DEFAULT_PLANT
-from ..plant.contact import EmbryoParams, resolve_embryos
+from ..plant.contact import EmbryoModel, EmbryoParams, resolve_embryos
 from ..plant.piezo_stage import rest_state, step_args
 from ..plant.sensors import ForceSensorParams, calibrate, force_counts
 from ..sim.conditions import get_conditions
@@ -219,8 +219,9 @@ class CampaignSpec:
         """The supervisor's settings for this campaign."""
         return PunctureSettings(mode=self.mode, force_law=self.force_law, needle_observer=bool(self.needle_observer))
 
-    def validate(self) -> None:
-        """Raise :class:`ConfigError` naming the first invalid field."""
+    def validate(self) -> EmbryoModel:
+        """Raise :class:`ConfigError` naming the first invalid field; return the embryos to draw
+        from (the built-in ones or the embryo file's, read once here)."""
         if not (1 <= int(self.embryos) <= 1_000_000):
             raise ConfigError(f"--embryos = {self.embryos!r} is out of range (valid: 1..1000000)")
         model = resolve_embryos(self.embryo_file)
@@ -235,6 +236,7 @@ class CampaignSpec:
         get_conditions(self.conditions)
         if not (0 < self.pitch_m <= 0.05):
             raise ConfigError(f"pitch = {self.pitch_m!r} m is out of range (valid: 0 < pitch <= 0.05 m)")
+        return model
 
 
 def _embryo_task(spec: CampaignSpec, emb: EmbryoParams, i: int, move: float) -> PunctureResult:
@@ -256,9 +258,8 @@ def run_campaign(spec: CampaignSpec, *, workers: int | None = None, scheduler: s
     ConfigError
         For an invalid spec, a missing ``distributed`` extra or an unreachable scheduler.
     """
-    spec.validate()
-    rng = np.random.default_rng(spec.seed)
-    embryos = resolve_embryos(spec.embryo_file).draw(spec.stage, spec.embryos, rng)
+    model = spec.validate()
+    embryos = model.draw(spec.stage, spec.embryos, np.random.default_rng(spec.seed))
     move = stage_move_time(spec.pitch_m)
     if scheduler is not None:
         results = _run_on_dask(spec, embryos, move, scheduler)

@@ -106,8 +106,8 @@ def compare_modes(spec: CampaignSpec, against: list[str], *, workers: int | None
     -------
     dict
         ``mode``, ``summaries`` (mode -> campaign summary), ``paired`` (other mode -> figure ->
-        :func:`paired_difference` of ``spec.mode`` minus the other, with
-        ``deformation_predicted_um``: the difference (8.5) predicts from the tip's speeds),
+        :func:`paired_difference` of ``spec.mode`` minus the other; the deformation's also carries
+        ``predicted_from_speeds``, the difference [um] (8.5) predicts from the tip's speeds),
         ``campaigns`` (mode -> :func:`run_campaign`'s result, for writing files).
 
     Raises

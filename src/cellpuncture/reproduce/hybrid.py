@@ -134,19 +134,17 @@ def reproduce(*, conditions: str = "sim", seed: int = 0, out: str | Path | None 
         t = r.run["t"]
         k_det = np.searchsorted(t, ev.get("rupture", t[-1]))
         back = np.nonzero(rho[k_det:] <= 1e-3)[0]
+        row = r.row()  # the campaign's per-embryo figures, in the units of the edge
         rows.append({"mode": mode, "outcome": r.outcome, "contact_s": ev.get("contact"),
                      "rupture_detected_s": ev.get("rupture"),
                      "weight_back_at_0_s": float(t[k_det + back[0]]) if back.size else None,
-                     "rupture_force_mN": emb.rupture_force_n * 1e3, "peak_force_mN": m["peak_force_n"] * 1e3,
-                     "detection_delay_ms": None if m["detection_delay_s"] is None else m["detection_delay_s"] * 1e3,
+                     **{k: row[k] for k in ("rupture_force_mN", "peak_force_mN", "detection_delay_ms")},
                      "switch_in_force_step_mN": m["switch_in_force_step_n"] * 1e3,
                      "switch_out_force_step_mN": m["switch_out_force_step_n"] * 1e3,
                      "switch_in_voltage_step_v": m["switch_in_voltage_step_v"],
                      "switch_out_voltage_step_v": m["switch_out_voltage_step_v"],
-                     "deformation_um": None if m["deformation_m"] is None else m["deformation_m"] * 1e6,
-                     "overshoot_um": None if m["overshoot_m"] is None else m["overshoot_m"] * 1e6,
-                     "tip_overshoot_um": None if m["tip_overshoot_m"] is None else m["tip_overshoot_m"] * 1e6,
-                     "puncture_time_s": m["puncture_time_s"]})
+                     **{k: row[k] for k in ("deformation_um", "overshoot_um", "tip_overshoot_um",
+                                            "puncture_time_s")}})
         if mode == "hybrid":
             hybrid_run = r
     # the weight laws at our sensor's own noise and at 2 mN (40 % of the threshold), as the book
