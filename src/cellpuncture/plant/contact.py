@@ -39,8 +39,9 @@ Per-stage defaults (``STAGES``) are ours, made self-consistent with the book:
   mixed embryos, seed 7: at 300 N s/m hybrid mode loses every puncture
   (``not_on_target``); at 30 N s/m hybrid deforms the chorion 3 % less than
   position mode in ``sim`` (32.6 against 33.7 um), and position mode detects
-  false ruptures in ``hil``; at 0.3 the two deform alike.  The chorion's damping
-  is not identified by anything we have.
+  false ruptures in ``hil``; at 0.3 hybrid deforms it 7 nm less (100 embryos; the
+  ``(f_rupture - c v) / k`` of the tear, :mod:`~cellpuncture.puncture.compare`).  The
+  chorion's damping is not identified by anything we have.
 """
 
 from __future__ import annotations
