@@ -75,6 +75,8 @@ BAD_ARGS = {
                             "lab"], "conditions 'lab' are unknown (valid: sim, hil)"),
     "unknown-derivatives": (["track", "--controller", "fpid-tde", "--reference", "sine", "--derivatives",
                              "magic"], "derivatives = 'magic' is not valid"),
+    "bad-tde-delay": (["track", "--controller", "fpid-tde", "--reference", "sine", "--tde-delay", "8"],
+                      "tde_delay = 8 is out of range (valid: integer 0..7)"),
     "reproduce-bad-conditions": (["reproduce", "table-5.1", "--conditions", "lab"], "conditions 'lab'"),
     "table-4.1-bad-conditions": (["reproduce", "table-4.1", "--conditions", "x"], "conditions 'x'"),
     "reproduce-bad-plant": (["reproduce", "table-6.2", "--plant", "book-ch9"], "not in the catalogue"),
@@ -117,7 +119,7 @@ def test_reproduce_tde_table_json(capsys, tmp_path, table):
     assert all(TDE_ROW_KEYS <= set(r) for r in obj["rows"]) and len(obj["rows"]) >= 8
     assert obj["checks"] and all((tmp_path / p.split("/")[-1]).exists() for p in obj["figures"])
     if table == "table-6.2-hil":
-        # Jin's law at the full inertia is FPID-TDE (L = 1), and worsens as the inertia is reduced
+        # Jin's law at the full inertia is FPID-TDE (our L = 0), and worsens as the inertia is reduced
         sw = obj["inertia_sweep"]
         fpid = next(r["rmse_um"] for r in obj["rows"] if r["controller"] == "fpid-tde" and r["derivatives"] == "red")
         jin = [j["rmse_um"] for j in sw["jin"]]

@@ -40,7 +40,7 @@ def test_controllers_zoh_matches_the_plants(name, dt, light, printed):
 
 
 def test_model_based_equals_model_free_at_the_nominal_inertia(light):
-    """With L = 1, the state of this sample and mb = m/(kd), (5.16) and (5.39) are the same law.
+    """With L = 0 (ours: the state of this sample) and mb = m/(kd), (5.16) and (5.39) are one law.
 
     Only rounding separates them, which the terminal term (not Lipschitz at e = 0) slowly
     amplifies: equal to 1 uV over the first 0.2 s, and the same accuracy over the run.
@@ -51,6 +51,34 @@ def test_model_based_equals_model_free_at_the_nominal_inertia(light):
                      light, duration_s=2.0) for n in ("fontsm-tde", "wang")]
     assert np.allclose(runs[0]["u"][:2000], runs[1]["u"][:2000], rtol=0, atol=1e-6)
     assert _rmse_um(runs[0]) == pytest.approx(_rmse_um(runs[1]), rel=0.1)
+
+
+def test_at_the_books_delay_model_free_misses_the_change_of_the_model_terms(light):
+    """At the book's L = 1 the model-free law's TDE error exceeds the model-based one's.
+
+    Same gains, mb = m/(kd), exact state: the laws then differ by the one-sample change of
+    ``(b x' + k x)/kd``, which the model-based law computes and the model-free one takes from
+    the sample before.  On the 0.5 Hz sine that change is about ``x' dt / d`` [V] (the
+    stiffness term dominates), so the extra error in quadrature is ``rms(x') dt / d``.
+    """
+    from cellpuncture.control.fpid import make_fpid
+    from cellpuncture.control.tde import P_MB, tde_error_v
+
+    ref, dt = sine_slow(), 1e-4
+    t = TDE_TUNING["sim"]
+    rms = {}
+    for lag in (0, 1):
+        for n in ("fpid-tde", "jin"):
+            c = make_fpid(n, light, t.fpid, TDEOptions("exact", tde_delay=lag))
+            run = simulate(c, ref, light, dt=dt)
+            te = tde_error_v(run.signals, light, light, model_free=n == "jin", mb=float(c.params[P_MB]))
+            rms[lag, n] = float(np.sqrt(np.nanmean(te[500:] ** 2)))
+            if lag == 1 and n == "jin":
+                v_rms = float(np.sqrt(np.mean(run["v"][500:] ** 2)))
+    assert rms[0, "jin"] == pytest.approx(rms[0, "fpid-tde"], rel=0.02)  # one law
+    extra = np.sqrt(rms[1, "jin"] ** 2 - rms[1, "fpid-tde"] ** 2)
+    assert extra == pytest.approx(v_rms * dt / light.stage.d_m_per_v, rel=0.3)
+    assert 2.0 < rms[1, "jin"] / rms[1, "fpid-tde"] < 5.0  # the book: 10 mV against 3 mV
 
 
 @pytest.mark.parametrize("name,derivatives,bound_um", [
@@ -147,7 +175,7 @@ def test_bad_tde_options_are_refused(light):
         make_controller("fpid-tde", light, derivatives="magic")
     with pytest.raises(ConfigError, match="conditions"):
         make_controller("fpid-tde", light, conditions="lab")
-    for bad in (dict(tde_delay=0), dict(tde_delay=9), dict(measurement_delay=5), dict(red_order=4),
+    for bad in (dict(tde_delay=-1), dict(tde_delay=8), dict(measurement_delay=5), dict(red_order=4),
                 dict(lipschitz=-1.0)):
         with pytest.raises(ConfigError):
             make_fpid("fpid-tde", light, TDE_TUNING["sim"].fpid, TDEOptions(**bad))

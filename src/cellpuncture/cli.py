@@ -67,7 +67,9 @@ def track_cmd(
     dt: Optional[float] = typer.Option(None, "--dt", help="Step [s] (default: the conditions', else 1e-4)."),
     conditions: Optional[str] = typer.Option(None, "--conditions", help="sim | hil (presets; README)."),
     derivatives: str = typer.Option("red", "--derivatives",
-                                    help="TDE state source: red | red-raw | exact (simulation only)."),
+                                    help="TDE state source: red | red-linear | red-raw | exact (simulation only)."),
+    tde_delay: int = typer.Option(0, "--tde-delay",
+                                  help="TDE delay L [samples], 0..7: 0 ours, 1 the book's (6.4)."),
     plant: str = typer.Option(DEFAULT_PLANT, "--plant", help="True plant: catalogue name or TOML file."),
     model: str = typer.Option(DEFAULT_PLANT, "--model", help="Nominal model: catalogue name or TOML file."),
     disturbance: Optional[str] = typer.Option(None, "--disturbance", help="none | shock"),
@@ -81,7 +83,7 @@ def track_cmd(
 
     res = track(controller, reference, plant=plant, model=model, dt=dt, duration_s=duration,
                 disturbance=disturbance, noise_um=noise_um, seed=seed, out=out,
-                conditions=conditions, derivatives=derivatives)
+                conditions=conditions, derivatives=derivatives, tde_delay=tde_delay)
     s = res.summary()
     if as_json:
         print_json(s)
@@ -169,24 +171,32 @@ def _tde_table(table: str, plant: Optional[str], conditions: Optional[str], out:
         return
     t = Table(title=f"Table {table}, conditions {res['conditions']}, reference {res['reference']} "
                     "(ours / book)")
-    for col in ("plant", "state", "controller", "RMSE [um]", "max error [um]", "TDE error [mV]",
-                "max u [V]"):
-        t.add_column(escape(col), justify="right" if "[" in col else "left")
+    for col in ("plant", "state", "L", "controller", "RMSE [um]", "max error [um]",
+                "TDE err. max [mV]", "TDE err. RMS [mV]", "max u [V]"):
+        t.add_column(escape(col), justify="right" if "[" in col or col == "L" else "left")
     for r in res["rows"]:
-        t.add_row(r["plant"], r["derivatives"], r["controller"],
+        bt = r.get("book_tde_error_mv")
+        t.add_row(r["plant"], r["derivatives"], str(r["tde_delay"]), r["controller"],
                   f"{r['rmse_um']:.3g} / {_fmt(r['book_rmse_um'])}",
                   f"{r['max_error_um']:.3g} / {_fmt(r['book_max_error_um'])}",
-                  f"{r['tde_error_max_mv']:.3g}", f"{r['u_max_v']:.1f}")
+                  f"{r['tde_error_max_mv']:.3g}",
+                  f"{r['tde_error_rms_mv']:.3g}" + ("" if bt is None else f" / {bt:g}"),
+                  f"{r['u_max_v']:.1f}")
     console.print(t)
+    console.print(escape(f"L: the TDE delay in samples; 0 is ours (the lumped term at this sample), "
+                         f"{res['book_tde_delay']} the book's (6.4) at one sampling period; same gains."))
     for c in res["checks"]:
-        line = (f"{c['plant']}, {c['derivatives']}: worst to best by RMSE {' > '.join(c['order_rmse'])}"
-                f"; by max error {' > '.join(c['order_max_error'])}")
+        line = (f"{c['plant']}, {c['derivatives']}, L = {c['tde_delay']}: worst to best by RMSE "
+                f"{' > '.join(c['order_rmse'])}; by max error {' > '.join(c['order_max_error'])}")
         if "book_order_rmse" in c:
             line += (f"; book {' > '.join(c['book_order_rmse'])} / {' > '.join(c['book_order_max_error'])}"
                      f" -> RMSE order agrees: {'yes' if c['rmse_order_matches'] else 'NO'}, "
                      f"max-error order agrees: {'yes' if c['max_error_order_matches'] else 'NO'}; "
                      f"proposed RMSE {c['proposed_rmse_ratio']:.2g}x the book's")
-        line += (f"; model-based beat model-free: {'yes' if c['model_based_beat_model_free_rmse'] else 'no'}")
+        line += (f"; model-based beat model-free: {'yes' if c['model_based_beat_model_free_rmse'] else 'no'}"
+                 f"; model-free / model-based TDE error {c['tde_error_ratio_mf_mb']:.2g}x"
+                 + ("" if c["book_tde_error_ratio_mf_mb"] is None
+                    else f" (book {c['book_tde_error_ratio_mf_mb']:.2g}x)"))
         console.print(escape(line))
     console.print(escape(res["note"]))
     sw = res.get("inertia_sweep")

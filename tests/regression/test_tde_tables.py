@@ -14,13 +14,14 @@ def tables():
     return {t: tde_tables.reproduce(t, plants=(LIGHT,)) for t in tde_tables.SPECS}
 
 
-def _check(tables, table, derivatives="red"):
-    return next(c for c in tables[table]["checks"] if c["derivatives"] == derivatives)
+def _check(tables, table, derivatives="red", tde_delay=0):
+    return next(c for c in tables[table]["checks"]
+                if c["derivatives"] == derivatives and c["tde_delay"] == tde_delay)
 
 
-def _row(tables, table, controller, derivatives="red"):
-    return next(r for r in tables[table]["rows"]
-                if r["controller"] == controller and r["derivatives"] == derivatives)
+def _row(tables, table, controller, derivatives="red", tde_delay=0):
+    return next(r for r in tables[table]["rows"] if r["controller"] == controller
+                and r["derivatives"] == derivatives and r["tde_delay"] == tde_delay)
 
 
 @pytest.mark.parametrize("table", ["5.1", "6.2"])
@@ -88,3 +89,25 @@ def test_red_reproduction_is_finite_and_accurate_with_our_lipschitz():
     ours = next(r for r in res["rows"] if r["lipschitz_source"] == "ours" and r["dt_s"] == 1e-4
                 and r["signal"] == "5.19" and r["noise_std"] > 0)
     assert book["rmse_v"] > 10 * ours["rmse_v"]  # the book's lambda is below |x'''|
+
+
+def test_table_6_2_tde_errors_at_the_books_delay(tables):
+    """The book's Remark 10 (TDE error "3 mV" for FPID-TDE, "10 mV" for Jin's) needs the book's
+    L = 1: at ours (L = 0) the two laws are one law and their TDE errors equal."""
+    ours = _check(tables, "6.2", tde_delay=0)
+    book_l = _check(tables, "6.2", tde_delay=tde_tables.BOOK_TDE_DELAY)
+    assert ours["tde_error_ratio_mf_mb"] == pytest.approx(1.0, rel=0.05), ours
+    assert ours["book_tde_error_ratio_mf_mb"] == pytest.approx(10 / 3)
+    assert 2.0 < book_l["tde_error_ratio_mf_mb"] < 5.0, book_l
+    # the ranking still agrees with the book's at its delay, and ours is the more accurate
+    assert book_l["rmse_order_matches"], book_l
+    assert ours["proposed_rmse_um"] < book_l["proposed_rmse_um"]
+
+
+def test_section_6_4_with_the_linear_model_estimator_has_the_books_order(tables):
+    """With the estimator on the simplified linear model only (``red-linear``), §6.4 comes out in
+    the book's order, FPID-TDE > FPD-TDE > Jin's > Hsia's best to worst; with the hysteresis
+    model (``red``, the default) Jin's passes FPD-TDE (README)."""
+    lin = _check(tables, "6.2-hil", "red-linear")
+    assert lin["order_rmse"] == ["hsia", "jin", "fpd-tde", "fpid-tde"], lin
+    assert lin["model_based_beat_model_free_rmse"], lin

@@ -229,7 +229,7 @@ def make_force_controller(name: str, model: PlantConfig, gains: ForceGains | Non
     if name not in FORCE_CONTROLLERS:
         raise ConfigError(f"force controller {name!r} is not registered (valid: {', '.join(FORCE_CONTROLLERS)})")
     g = gains or force_gains_for_bandwidth(model)
-    opts = TDEOptions("red", g.lipschitz, 2, 1, measurement_delay)
+    opts = TDEOptions("red", g.lipschitz, 2, 0, measurement_delay)
     params = np.concatenate([tde_params(model, opts, 0.0),
                              [g.ki, g.kd, g.derivative_filter_s, g.pid_kp, g.pid_ki, g.pid_kd, g.kp, g.kd,
                               g.env_stiffness_n_per_m]])

@@ -19,27 +19,27 @@ from .tde import DERIVATIVE_SOURCES, TDEOptions
 
 
 def _fontsm(name: str, model_free: bool):
-    def build(m: PlantConfig, conditions: str, derivatives: str) -> Controller:
+    def build(m: PlantConfig, conditions: str, derivatives: str, tde_delay: int) -> Controller:
         t = TDE_TUNING[conditions]
         g = replace(t.fontsm, mb_scale=t.fontsm_model_free_mb_scale) if model_free else t.fontsm
-        return make_fontsm(name, m, g, TDEOptions(derivatives, t.fontsm_lipschitz, 2, 1,
+        return make_fontsm(name, m, g, TDEOptions(derivatives, t.fontsm_lipschitz, 2, tde_delay,
                                                   t.measurement_delay))
     return build
 
 
 def _fpid(name: str, model_free: bool):
-    def build(m: PlantConfig, conditions: str, derivatives: str) -> Controller:
+    def build(m: PlantConfig, conditions: str, derivatives: str, tde_delay: int) -> Controller:
         t = TDE_TUNING[conditions]
         g = replace(t.fpid, mb_scale=t.fpid_model_free_mb_scale) if model_free else t.fpid
-        return make_fpid(name, m, g, TDEOptions(derivatives, t.fpid_lipschitz, 2, 1,
+        return make_fpid(name, m, g, TDEOptions(derivatives, t.fpid_lipschitz, 2, tde_delay,
                                                 t.measurement_delay))
     return build
 
 
 def _ch4(factory):
-    return lambda m, conditions, derivatives: factory(m)
+    return lambda m, conditions, derivatives, tde_delay: factory(m)
 
-_REGISTRY: dict[str, tuple[str, Callable[[PlantConfig, str, str], Controller]]] = {
+_REGISTRY: dict[str, tuple[str, Callable[[PlantConfig, str, str, int], Controller]]] = {
     "ff": ("inverse Bouc-Wen feedforward with hysteresis observer (4.4-4.6)", _ch4(make_ff)),
     "pid": ("PID feedback (4.8)", _ch4(lambda m: make_pid(m, PID_DEFAULT))),
     "pismc": ("PI-type sliding-mode feedback (4.10-4.16)", _ch4(lambda m: make_pismc(m, PISMC_DEFAULT))),
@@ -65,7 +65,7 @@ def available_controllers() -> dict[str, str]:
 
 
 def make_controller(name: str, model: PlantConfig, *, conditions: str = "sim",
-                    derivatives: str = "red") -> Controller:
+                    derivatives: str = "red", tde_delay: int = 0) -> Controller:
     """Build a registered controller on a nominal model with its documented default gains.
 
     Parameters
@@ -80,11 +80,16 @@ def make_controller(name: str, model: PlantConfig, *, conditions: str = "sim",
     derivatives : str
         State source of the TDE controllers: ``red`` (default), ``red-raw`` or
         ``exact`` (simulation only).
+    tde_delay : int
+        ``L`` of the TDE controllers in whole samples (0..7): 0 (default) the
+        lumped term at this sample, 1 the book's (6.4) at one sampling period
+        (:mod:`~cellpuncture.control.tde`).  The chapter-4 laws ignore it.
 
     Raises
     ------
     ConfigError
-        If the name, conditions or derivative source is not valid (the message lists the valid ones).
+        If the name, conditions, derivative source or TDE delay is not valid (the message lists the
+        valid ones).
     """
     if name not in _REGISTRY:
         raise ConfigError(f"controller {name!r} is not registered "
@@ -94,4 +99,6 @@ def make_controller(name: str, model: PlantConfig, *, conditions: str = "sim",
     if derivatives not in DERIVATIVE_SOURCES:
         raise ConfigError(f"derivatives = {derivatives!r} is not valid "
                           f"(valid: {', '.join(DERIVATIVE_SOURCES)})")
-    return _REGISTRY[name][1](model, conditions, derivatives)
+    if name in TDE_CONTROLLERS:
+        TDEOptions(derivatives, tde_delay=tde_delay).validate()
+    return _REGISTRY[name][1](model, conditions, derivatives, tde_delay)

@@ -12,7 +12,23 @@ at sample ``k`` is::
     dP_k = a_k - (kd/m) u_(k-1) + (b/m) v_k + (k/m) x_k          (model-based)
     N_k  = u_(k-1) - mb a_k                                       (model-free: mb x'' + N = u)
 
-and the estimate used is ``dP_(k-L+1)`` (``L = 1``: the freshest consistent pair).
+and the estimate used is ``dP_(k-L)``.  ``L`` counts as the book's (6.4)
+``dP_hat(t) = dP(t - L)`` does, in whole samples:
+
+* ``L = 1`` is the book's TDE at its minimum delay, one sampling period.  Both
+  ``dP`` and ``N`` are continuous across a sample (the jumps of ``x''`` and
+  ``u`` cancel, up to the hysteresis), so ``dP(t - L)`` is ``dP_(k-1)``.
+  Measured with it, the model-free laws' TDE error is about three times the
+  model-based ones' (Table 6.2, sim: 12.5 against 4.4 mV RMS), as the book's
+  "10 mV" against "3 mV": the model-free laws also miss the one-sample change
+  of the state terms ``b x' + k x``, which the model-based laws compute.
+* ``L = 0`` (our default) is the lumped term at this sample itself, from the
+  left limits at ``t_k``: the state now and the input held over the period
+  that ended now, both known when the step runs.  It is the ``L -> 0`` limit
+  of (6.4) that a zero-order-hold loop can still evaluate (``u(t)`` itself is
+  what the step computes).  Only the change over the coming period is left to
+  the TDE error, half the book's; and the model-based and model-free laws at
+  ``mb = m/(kd)`` are then one law (their model terms cancel).
 
 Where the state ``x, x', x''`` comes from (``derivatives``):
 
@@ -46,7 +62,7 @@ Parameter layout of every TDE kernel (after the shared model block of
     p[12]      derivative source: 0 RED on the model residual, 1 exact (simulation only),
                2 RED on the measurement, 3 RED on the linear model's residual
     p[13]      RED order n (2 or 3)
-    p[14]      TDE delay L [samples], 1..8
+    p[14]      TDE delay L [samples], 0..7 (the estimate used is dP_(k-L))
     p[15]      mb [V s^2/m], the inertia of the model-free variants
     p[16]      measurement delay D [samples], 0..4
     p[17:23]   RED gains (red_gains(n, Lipschitz))
@@ -106,7 +122,9 @@ class TDEOptions:
     red_order : int
         RED order (2 gives x, x', x''; 3 adds x''' and smooths x'').
     tde_delay : int
-        ``L`` of (5.15) in whole samples, 1..8.
+        ``L`` of (5.15)/(6.4) in whole samples, 0..7: 0 the lumped term at this
+        sample (ours, the default), 1 the book's minimum, one sampling period
+        (see the module docstring).
     measurement_delay : int
         Samples of delay between the stage and the measurement the controller
         receives (0..4); the state is carried forward by as many samples.
@@ -115,7 +133,7 @@ class TDEOptions:
     derivatives: str = "red"
     lipschitz: float = 0.05
     red_order: int = 2
-    tde_delay: int = 1
+    tde_delay: int = 0
     measurement_delay: int = 0
 
     def validate(self) -> None:
@@ -126,8 +144,9 @@ class TDEOptions:
         if self.red_order not in (2, 3):
             raise ConfigError(f"red_order = {self.red_order!r} is out of range (valid: 2, 3)")
         red_gains(self.red_order, self.lipschitz)
-        if not (1 <= int(self.tde_delay) <= MAX_L) or int(self.tde_delay) != self.tde_delay:
-            raise ConfigError(f"tde_delay = {self.tde_delay!r} is out of range (valid: integer 1..{MAX_L})")
+        if not (0 <= int(self.tde_delay) < MAX_L) or int(self.tde_delay) != self.tde_delay:
+            raise ConfigError(f"tde_delay = {self.tde_delay!r} is out of range "
+                              f"(valid: integer 0..{MAX_L - 1})")
         if (not (0 <= int(self.measurement_delay) <= MAX_DELAY)
                 or int(self.measurement_delay) != self.measurement_delay):
             raise ConfigError(f"measurement_delay = {self.measurement_delay!r} is out of range "
@@ -251,11 +270,11 @@ def tde_state(p, s, y, tr, dt):
 
 @nb.njit(cache=True, nogil=True, error_model="numpy", inline="always")
 def tde_push(p, s, inst):
-    """Store this sample's instant estimate; return the one of ``L - 1`` samples ago."""
+    """Store this sample's instant estimate; return the one of ``L`` samples ago."""
     for i in range(MAX_L - 1, 0, -1):
         s[S_TDE + i] = s[S_TDE + i - 1]
     s[S_TDE] = inst
-    return s[S_TDE + int(p[P_L]) - 1]
+    return s[S_TDE + int(p[P_L])]
 
 
 @nb.njit(cache=True, nogil=True, error_model="numpy", inline="always")

@@ -49,7 +49,7 @@ class TrackResult:
 def track(controller: str, reference: str, *, plant: str = DEFAULT_PLANT, model: str = DEFAULT_PLANT,
           dt: float | None = None, duration_s: float | None = None, disturbance: str | None = None,
           noise_um: float | None = None, seed: int = 0, out: str | Path | None = None,
-          conditions: str | None = None, derivatives: str = "red") -> TrackResult:
+          conditions: str | None = None, derivatives: str = "red", tde_delay: int = 0) -> TrackResult:
     """Run one tracking experiment on the simulator.
 
     Parameters
@@ -77,7 +77,10 @@ def track(controller: str, reference: str, *, plant: str = DEFAULT_PLANT, model:
         the true plant's sensor and DAC, and the TDE controllers' tuning.
         Without it the plant files are used as they are.
     derivatives : str
-        State source of the TDE controllers (``red``, ``red-raw`` or ``exact``).
+        State source of the TDE controllers (``red``, ``red-linear``, ``red-raw`` or ``exact``).
+    tde_delay : int
+        ``L`` of the TDE controllers in samples: 0 ours (default), 1 the book's (6.4)
+        (:mod:`~cellpuncture.control.tde`).
     """
     true_plant = resolve_plant(plant)
     nominal = resolve_plant(model)
@@ -91,12 +94,13 @@ def track(controller: str, reference: str, *, plant: str = DEFAULT_PLANT, model:
             raise ConfigError(f"--noise-um = {noise_um!r} is out of range (valid: 0 <= value <= 1000 um)")
         true_plant = replace(true_plant, sensor=replace(true_plant.sensor, noise_m=noise_um * 1e-6))
     ctrl = make_controller(controller, nominal, conditions=cond.name if cond is not None else "sim",
-                           derivatives=derivatives)
+                           derivatives=derivatives, tde_delay=tde_delay)
     ref = resolve_reference(reference, stroke_m=true_plant.stroke_m)
     sim = prepare(ctrl, ref, true_plant, dt=dt, duration_s=duration_s,
                   disturbance=resolve_disturbance(disturbance), seed=seed, model=nominal)
     sim.config["conditions"] = cond.to_dict() if cond is not None else None
     sim.config["derivatives"] = derivatives
+    sim.config["tde_delay"] = tde_delay
     if out is None:
         return TrackResult(sim.run())
     out = Path(out)

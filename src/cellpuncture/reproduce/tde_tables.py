@@ -43,6 +43,7 @@ class TableSpec:
     conditions: str
     book: dict  # controller -> (rmse um, max error um) or None where the book gives no number
     note: str
+    book_tde_mv: dict | None = None  # controller -> the book's TDE error [mV], where it prints one
 
 
 SPECS = {
@@ -57,7 +58,8 @@ SPECS = {
     "6.2": TableSpec("6.2", ("fpid-tde", "fpd-tde", "jin", "hsia"), "fpid-tde", "sine-slow",
                      "sim", {"fpid-tde": (2.2e-5, 0.031), "fpd-tde": (4.6e-5, 0.101),
                              "jin": (2.2e-5, 0.031), "hsia": (7.7e-5, 1.062)},
-                     "book: 100 um, 0.5 Hz sine; ours 55 + 45 sin(pi t - pi/2) um"),
+                     "book: 100 um, 0.5 Hz sine; ours 55 + 45 sin(pi t - pi/2) um",
+                     {"fpid-tde": 3.0, "jin": 10.0}),
     "6.2-hil": TableSpec("6.2-hil", ("fpid-tde", "fpd-tde", "jin", "hsia"), "fpid-tde", "triangle-slow",
                          "hil", {"fpid-tde": None, "fpd-tde": None, "jin": None, "hsia": None},
                          "book (§6.4, no table): FPID-TDE most accurate, Jin's and Hsia's worst, "
@@ -69,23 +71,31 @@ def _reference(name: str) -> Reference:
     return {"sine-slow": sine_slow, "triangle-slow": triangle_slow}[name]()
 
 
+BOOK_TDE_DELAY = 1
+"""The book's TDE delay: (6.4) at its minimum, one sampling period (:mod:`~cellpuncture.control.tde`)."""
+
+
 def reproduce(table: str, *, plants: tuple[str, ...] = (DEFAULT_PLANT, "book-ch3"),
               conditions: str | None = None, seeds: tuple[int, ...] | None = None,
               out: str | Path | None = None) -> dict:
     """Run one table; return ``{"table", "conditions", "reference", "rows", "checks"}``.
 
-    Each row: ``controller, plant, derivatives, rmse_um, max_error_um,
-    rmse_um_sd, tde_error_max_mv, u_max_v, completed, book_rmse_um,
-    book_max_error_um``, the figures the means over ``seeds`` (the sensor
-    noise; default one seed for ``sim``, which has none, and five for ``hil``)
-    and ``rmse_um_sd`` their spread.  ``conditions`` overrides the table's own
-    preset.  With ``out``, figures of the error, the TDE error and the parts
-    of the control law (first seed) are written as PNG, one per plant and
-    derivative source.
+    Each row: ``controller, plant, derivatives, tde_delay, rmse_um,
+    max_error_um, rmse_um_sd, tde_error_max_mv, tde_error_rms_mv, u_max_v,
+    completed, book_rmse_um, book_max_error_um, book_tde_error_mv``, the
+    figures the means over ``seeds`` (the sensor noise; default one seed for
+    ``sim``, which has none, and five for ``hil``) and ``rmse_um_sd`` their
+    spread.  Every state source runs at our TDE delay (``tde_delay`` 0, the
+    default); the ``red`` state also at the book's (:data:`BOOK_TDE_DELAY`),
+    with the same gains.  ``conditions`` overrides the table's own preset.
+    With ``out``, figures of the error, the TDE error and the parts of the
+    control law (first seed) are written as PNG, one per plant, derivative
+    source and delay.
     """
     spec = SPECS[table]
     cond = get_conditions(conditions or spec.conditions)
     derivs = ("red", "red-linear", "exact") if cond.name == "sim" else ("red", "red-linear")
+    variants = [(dv, 0) for dv in derivs] + [("red", BOOK_TDE_DELAY)]
     if seeds is None:
         seeds = (0,) if cond.noise_m == 0 else (0, 1, 2, 3, 4)
     ref = _reference(spec.reference)
@@ -93,34 +103,37 @@ def reproduce(table: str, *, plants: tuple[str, ...] = (DEFAULT_PLANT, "book-ch3
     for pname in plants:
         model = resolve_plant(pname)
         true_plant = cond.apply(model)
-        for dv in derivs:
+        for dv, lag in variants:
             for c in spec.controllers:
                 for sd in seeds:
-                    ctrl = make_controller(c, model, conditions=cond.name, derivatives=dv)
+                    ctrl = make_controller(c, model, conditions=cond.name, derivatives=dv, tde_delay=lag)
                     jobs.append(Job(ctrl, ref, true_plant, {"dt": cond.dt_s, "model": model, "seed": sd}))
-                    keys.append((pname, dv, c, ctrl, model, true_plant))
+                    keys.append((pname, dv, lag, c, ctrl, model, true_plant))
     done = run_batch(jobs)
     rows, runs = [], []
     skip = max(1, int(0.05 / cond.dt_s))  # the first 50 ms: the differentiator converging
     for i in range(0, len(jobs), len(seeds)):
-        pname, dv, c, ctrl, model, true_plant = keys[i]
+        pname, dv, lag, c, ctrl, model, true_plant = keys[i]
         group = done[i:i + len(seeds)]
         summ = [r.summary() for r in group]
         te = [tde_error_v(r.signals, true_plant, model, model_free=c in MODEL_FREE,
                           mb=float(ctrl.params[P_MB])) for r in group]
         rmse = np.array([x["rmse_m"] for x in summ]) * 1e6
         book = spec.book[c]
-        rows.append({"controller": c, "plant": pname, "derivatives": dv, "reference": ref.name,
+        rows.append({"controller": c, "plant": pname, "derivatives": dv, "tde_delay": lag,
+                     "reference": ref.name,
                      "rmse_um": float(rmse.mean()), "rmse_um_sd": float(rmse.std()),
                      "max_error_um": float(np.mean([x["max_error_m"] for x in summ])) * 1e6,
                      "tde_error_max_mv": float(np.mean([np.nanmax(np.abs(e[skip:])) for e in te])) * 1e3,
+                     "tde_error_rms_mv": float(np.mean([np.sqrt(np.nanmean(e[skip:] ** 2)) for e in te])) * 1e3,
                      "u_max_v": float(max(x["u_max_v"] for x in summ)),
                      "completed": all(r.completed for r in group), "seeds": list(seeds),
                      "book_rmse_um": None if book is None else book[0],
-                     "book_max_error_um": None if book is None else book[1]})
-        runs.append((pname, dv, c, group[0], te[0]))
+                     "book_max_error_um": None if book is None else book[1],
+                     "book_tde_error_mv": (spec.book_tde_mv or {}).get(c)})
+        runs.append((pname, dv if lag == 0 else f"{dv}-L{lag}", c, group[0], te[0]))
     result = {"table": table, "conditions": cond.name, "conditions_detail": cond.to_dict(),
-              "reference": ref.name, "note": spec.note, "rows": rows,
+              "reference": ref.name, "note": spec.note, "book_tde_delay": BOOK_TDE_DELAY, "rows": rows,
               "checks": checks(spec, rows)}
     if table == "6.2-hil":
         result["inertia_sweep"] = inertia_sweep(plants[0], cond.name, seeds)
@@ -139,7 +152,7 @@ def inertia_sweep(plant: str, conditions: str, seeds: tuple[int, ...],
     """Jin's law on the §6.4 triangle at each fraction of the nominal inertia, beside FPD-TDE.
 
     The book reduces the model-free laws' inertia "to decrease the influence of noise" (§5.4)
-    and prints no value; at L = 1 and the full inertia Jin's law is FPID-TDE.  Returns
+    and prints no value; at our L = 0 and the full inertia Jin's law is FPID-TDE.  Returns
     ``{"plant", "derivatives": "red", "fpd_tde_rmse_um", "jin": [{"mb_scale", "rmse_um"}],
     "jin_worse_than_fpd_below"}``: the largest fraction tried at which Jin's law is the worse of
     the two (``None`` if none), i.e. where the book's order of the two begins.
@@ -154,7 +167,7 @@ def inertia_sweep(plant: str, conditions: str, seeds: tuple[int, ...],
     model = resolve_plant(plant)
     true_plant = cond.apply(model)
     t = TDE_TUNING[cond.name]
-    opts = TDEOptions("red", t.fpid_lipschitz, 2, 1, t.measurement_delay)
+    opts = TDEOptions("red", t.fpid_lipschitz, 2, 0, t.measurement_delay)
     ref = triangle_slow()
     laws = [("fpd-tde", 1.0)] + [("jin", sc) for sc in scales]
     jobs = [Job(make_fpid(name, model, replace(t.fpid, mb_scale=sc), opts), ref, true_plant,
@@ -191,19 +204,22 @@ def orders_agree(rows: list[dict], ours: str, book: str) -> bool:
 
 
 def checks(spec: TableSpec, rows: list[dict]) -> list[dict]:
-    """Ranking and accuracy checks, per plant and derivative source.
+    """Ranking and accuracy checks, per plant, derivative source and TDE delay.
 
     For each group: our order worst to best by RMSE and by maximum error beside
     the book's (where it has numbers), whether they agree (:func:`orders_agree`:
     ties in the book, such as its equal FPID-TDE and Jin's, are not ranked),
-    and the proposed controller's RMSE against the book's (``ratio`` = ours / book).
+    the proposed controller's RMSE against the book's (``ratio`` = ours / book),
+    and the model-free laws' RMS TDE error over the model-based ones'
+    (``tde_error_ratio_mf_mb``; Table 6.2: Jin's over FPID-TDE's, the book's
+    "10 mV" over "3 mV").
     """
     out = []
-    groups = sorted({(r["plant"], r["derivatives"]) for r in rows})
-    for plant, dv in groups:
-        sel = [r for r in rows if r["plant"] == plant and r["derivatives"] == dv]
+    groups = sorted({(r["plant"], r["derivatives"], r["tde_delay"]) for r in rows})
+    for plant, dv, lag in groups:
+        sel = [r for r in rows if (r["plant"], r["derivatives"], r["tde_delay"]) == (plant, dv, lag)]
         prop = next(r for r in sel if r["controller"] == spec.proposed)
-        entry = {"plant": plant, "derivatives": dv,
+        entry = {"plant": plant, "derivatives": dv, "tde_delay": lag,
                  "order_rmse": _order(sel, "rmse_um"), "order_max_error": _order(sel, "max_error_um"),
                  "proposed_rmse_um": prop["rmse_um"]}
         if all(r["book_rmse_um"] is not None for r in sel):
@@ -217,5 +233,14 @@ def checks(spec: TableSpec, rows: list[dict]) -> list[dict]:
         entry["model_based_beat_model_free_rmse"] = (max(r["rmse_um"] for r in mb)
                                                      < min(r["rmse_um"] for r in mf))
         entry["proposed_best_max_error"] = entry["order_max_error"][-1] == spec.proposed
+        # the model-free laws' TDE error over the model-based ones' (RMS), over the controllers
+        # the book gives a TDE error for where it gives any, beside the book's own ratio
+        bk = spec.book_tde_mv or {}
+        pick = (lambda rs: [r for r in rs if r["controller"] in bk]) if bk else (lambda rs: rs)
+        entry["tde_error_ratio_mf_mb"] = (float(np.mean([r["tde_error_rms_mv"] for r in pick(mf)]))
+                                          / float(np.mean([r["tde_error_rms_mv"] for r in pick(mb)])))
+        entry["book_tde_error_ratio_mf_mb"] = (float(np.mean([bk[r["controller"]] for r in pick(mf)])
+                                                     / np.mean([bk[r["controller"]] for r in pick(mb)]))
+                                               if bk else None)
         out.append(entry)
     return out
