@@ -7,6 +7,7 @@ from typing import Optional
 
 import typer
 from typer.exceptions import Abort, Exit, TyperException
+from rich import box
 from rich.markup import escape
 from rich.table import Table
 
@@ -169,22 +170,22 @@ def _tde_table(table: str, plant: Optional[str], conditions: Optional[str], out:
     if as_json:
         print_json(res)
         return
-    t = Table(title=f"Table {table}, conditions {res['conditions']}, reference {res['reference']} "
-                    "(ours / book)")
-    for col in ("plant", "state", "L", "controller", "RMSE [um]", "max error [um]",
-                "TDE err. max [mV]", "TDE err. RMS [mV]", "max u [V]"):
-        t.add_column(escape(col), justify="right" if "[" in col or col == "L" else "left")
-    for r in res["rows"]:
-        bt = r.get("book_tde_error_mv")
-        t.add_row(r["plant"], r["derivatives"], str(r["tde_delay"]), r["controller"],
-                  f"{r['rmse_um']:.3g} / {_fmt(r['book_rmse_um'])}",
-                  f"{r['max_error_um']:.3g} / {_fmt(r['book_max_error_um'])}",
-                  f"{r['tde_error_max_mv']:.3g}",
-                  f"{r['tde_error_rms_mv']:.3g}" + ("" if bt is None else f" / {bt:g}"),
-                  f"{r['u_max_v']:.1f}")
-    console.print(t)
+    for plant_name in dict.fromkeys(r["plant"] for r in res["rows"]):
+        t = Table(title=f"Table {table} on {plant_name}, conditions {res['conditions']}, "
+                        f"reference {res['reference']}", box=box.SIMPLE_HEAD, pad_edge=False,
+                  collapse_padding=True)
+        for col in ("state", "L", "law", "RMSE um", "book", "max um", "book", "TDE mV", "book"):
+            t.add_column(escape(col), justify="left" if col in ("state", "law") else "right",
+                         no_wrap=True)
+        for r in (r for r in res["rows"] if r["plant"] == plant_name):
+            t.add_row(r["derivatives"], str(r["tde_delay"]), r["controller"],
+                      f"{r['rmse_um']:.3g}", _fmt(r["book_rmse_um"]),
+                      f"{r['max_error_um']:.2g}", _fmt(r["book_max_error_um"]),
+                      f"{r['tde_error_rms_mv']:.3g}", _fmt(r.get("book_tde_error_mv")))
+        console.print(t)
     console.print(escape(f"L: the TDE delay in samples; 0 is ours (the lumped term at this sample), "
-                         f"{res['book_tde_delay']} the book's (6.4) at one sampling period; same gains."))
+                         f"{res['book_tde_delay']} the book's (6.4) at one sampling period; same gains. "
+                         "TDE: the RMS TDE error (its maximum and the largest |u| are in --json)."))
     for c in res["checks"]:
         line = (f"{c['plant']}, {c['derivatives']}, L = {c['tde_delay']}: worst to best by RMSE "
                 f"{' > '.join(c['order_rmse'])}; by max error {' > '.join(c['order_max_error'])}")
