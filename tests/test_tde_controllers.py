@@ -179,3 +179,18 @@ def test_bad_tde_options_are_refused(light):
                 dict(lipschitz=-1.0)):
         with pytest.raises(ConfigError):
             make_fpid("fpid-tde", light, TDE_TUNING["sim"].fpid, TDEOptions(**bad))
+
+
+def test_corner_split_separates_the_corners_from_the_ramps():
+    from cellpuncture.reproduce.tde_tables import corner_split
+    from cellpuncture.sim.references import sine_slow, triangle_slow
+
+    ref = triangle_slow()
+    t = np.arange(0.0, ref.duration_s, 1e-3)
+    inner = np.asarray(ref.times_s[1:-1])
+    e = np.where(np.min(np.abs(t[:, None] - inner[None, :]), axis=1) < 0.05, 2e-7, 1e-8)
+    corner, ramp = corner_split(t, e, ref)
+    # half of each 0.2 s corner window carries 2e-7 m, the rest 1e-8 m; mid-ramp only 1e-8 m
+    assert corner == pytest.approx(np.sqrt(0.5 * (2e-7) ** 2 + 0.5 * (1e-8) ** 2), rel=0.02)
+    assert ramp == pytest.approx(1e-8)
+    assert corner_split(t, e, sine_slow()) is None

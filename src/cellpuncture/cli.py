@@ -198,6 +198,9 @@ def _tde_table(table: str, plant: Optional[str], conditions: Optional[str], out:
                  f"; model-free / model-based TDE error {c['tde_error_ratio_mf_mb']:.2g}x"
                  + ("" if c["book_tde_error_ratio_mf_mb"] is None
                     else f" (book {c['book_tde_error_ratio_mf_mb']:.2g}x)"))
+        if "corner_ramp_rmse_um" in c:
+            line += "; RMS error at the corners / mid-ramp [um]: " + ", ".join(
+                f"{k} {a:.2g} / {b:.2g}" for k, (a, b) in c["corner_ramp_rmse_um"].items())
         console.print(escape(line))
     console.print(escape(res["note"]))
     sw = res.get("inertia_sweep")

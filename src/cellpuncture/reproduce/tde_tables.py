@@ -27,7 +27,7 @@ from ..core.config import resolve_plant
 from ..plant.catalogue import DEFAULT_PLANT
 from ..sim.batch import Job, run_batch
 from ..sim.conditions import get_conditions
-from ..sim.references import Reference, sine_slow, triangle_slow
+from ..sim.references import PiecewiseLinear, Reference, sine_slow, triangle_slow
 
 MODEL_FREE = ("wang", "mf-fntsm", "jin", "hsia")
 
@@ -71,6 +71,31 @@ def _reference(name: str) -> Reference:
     return {"sine-slow": sine_slow, "triangle-slow": triangle_slow}[name]()
 
 
+CORNER_S = 0.1
+"""Half-width [s] of the window around each of a triangle's corners in :func:`corner_split`."""
+
+RAMP_S = 0.4
+"""Least distance [s] from every vertex of the samples :func:`corner_split` counts as mid-ramp."""
+
+
+def corner_split(t: np.ndarray, error: np.ndarray, ref: Reference) -> tuple[float, float] | None:
+    """RMS error [m] within :data:`CORNER_S` of a piecewise-linear reference's interior corners,
+    and more than :data:`RAMP_S` from every vertex (mid-ramp); ``None`` for other references.
+
+    §6.4 says Jin's and Hsia's errors "increase at the turning point" of the triangle while
+    FPID-TDE's and FPD-TDE's "do not fluctuate evidently"; these two figures measure that.
+    """
+    if not isinstance(ref, PiecewiseLinear):
+        return None
+    knots = np.asarray(ref.times_s, float)
+    inner = knots[1:-1]
+    if inner.size == 0:
+        return None
+    near = np.min(np.abs(t[:, None] - inner[None, :]), axis=1) < CORNER_S
+    mid = np.min(np.abs(t[:, None] - knots[None, :]), axis=1) > RAMP_S
+    return float(np.sqrt(np.mean(error[near] ** 2))), float(np.sqrt(np.mean(error[mid] ** 2)))
+
+
 BOOK_TDE_DELAY = 1
 """The book's TDE delay: (6.4) at its minimum, one sampling period (:mod:`~cellpuncture.control.tde`)."""
 
@@ -82,7 +107,8 @@ def reproduce(table: str, *, plants: tuple[str, ...] = (DEFAULT_PLANT, "book-ch3
 
     Each row: ``controller, plant, derivatives, tde_delay, rmse_um,
     max_error_um, rmse_um_sd, tde_error_max_mv, tde_error_rms_mv, u_max_v,
-    completed, book_rmse_um, book_max_error_um, book_tde_error_mv``, the
+    completed, book_rmse_um, book_max_error_um, book_tde_error_mv,
+    corner_rmse_um, ramp_rmse_um`` (:func:`corner_split`; ``None`` on the sine), the
     figures the means over ``seeds`` (the sensor noise; default one seed for
     ``sim``, which has none, and five for ``hil``) and ``rmse_um_sd`` their
     spread.  Every state source runs at our TDE delay (``tde_delay`` 0, the
@@ -119,6 +145,7 @@ def reproduce(table: str, *, plants: tuple[str, ...] = (DEFAULT_PLANT, "book-ch3
         te = [tde_error_v(r.signals, true_plant, model, model_free=c in MODEL_FREE,
                           mb=float(ctrl.params[P_MB])) for r in group]
         rmse = np.array([x["rmse_m"] for x in summ]) * 1e6
+        split = [corner_split(r.t, r.error, ref) for r in group]
         book = spec.book[c]
         rows.append({"controller": c, "plant": pname, "derivatives": dv, "tde_delay": lag,
                      "reference": ref.name,
@@ -130,7 +157,9 @@ def reproduce(table: str, *, plants: tuple[str, ...] = (DEFAULT_PLANT, "book-ch3
                      "completed": all(r.completed for r in group), "seeds": list(seeds),
                      "book_rmse_um": None if book is None else book[0],
                      "book_max_error_um": None if book is None else book[1],
-                     "book_tde_error_mv": (spec.book_tde_mv or {}).get(c)})
+                     "book_tde_error_mv": (spec.book_tde_mv or {}).get(c),
+                     "corner_rmse_um": None if split[0] is None else float(np.mean([x[0] for x in split])) * 1e6,
+                     "ramp_rmse_um": None if split[0] is None else float(np.mean([x[1] for x in split])) * 1e6})
         runs.append((pname, dv if lag == 0 else f"{dv}-L{lag}", c, group[0], te[0]))
     result = {"table": table, "conditions": cond.name, "conditions_detail": cond.to_dict(),
               "reference": ref.name, "note": spec.note, "book_tde_delay": BOOK_TDE_DELAY, "rows": rows,
@@ -233,6 +262,10 @@ def checks(spec: TableSpec, rows: list[dict]) -> list[dict]:
         entry["model_based_beat_model_free_rmse"] = (max(r["rmse_um"] for r in mb)
                                                      < min(r["rmse_um"] for r in mf))
         entry["proposed_best_max_error"] = entry["order_max_error"][-1] == spec.proposed
+        if all(r.get("corner_rmse_um") is not None for r in sel):
+            # RMS error at the corners and mid-ramp [um] per law (§6.4's "turning points")
+            entry["corner_ramp_rmse_um"] = {r["controller"]: [r["corner_rmse_um"], r["ramp_rmse_um"]]
+                                            for r in sel}
         # the model-free laws' TDE error over the model-based ones' (RMS), over the controllers
         # the book gives a TDE error for where it gives any, beside the book's own ratio
         bk = spec.book_tde_mv or {}
