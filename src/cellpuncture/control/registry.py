@@ -78,8 +78,8 @@ def make_controller(name: str, model: PlantConfig, *, conditions: str = "sim",
         ``sim`` or ``hil``: selects the TDE controllers' tuning and the
         measurement delay they compensate (the chapter-4 gains do not change).
     derivatives : str
-        State source of the TDE controllers: ``red`` (default), ``red-raw`` or
-        ``exact`` (simulation only).
+        State source of the TDE controllers: ``red`` (default), ``red-linear``,
+        ``red-raw`` or ``exact`` (simulation only).
     tde_delay : int
         ``L`` of the TDE controllers in whole samples (0..7): 0 (default) the
         lumped term at this sample, 1 the book's (6.4) at one sampling period
