@@ -41,10 +41,11 @@ def plot_tracking(run: Run, path: str | Path, *, title: str = "") -> Path:
 
 
 def plot_tde_table(runs: list, spec, conditions: str, out: Path) -> list[Path]:
-    """Figures of a TDE table (like Figs 5.4-5.6 and 6.4-6.6), one PNG per plant and state source.
+    """Figures of a TDE table (like Figs 5.4-5.6 and 6.4-6.6), one PNG per plant, state and delay.
 
     Rows: tracking error [um], TDE error [mV], control law and its sliding-mode
-    and TDE parts [V]; one column per controller.
+    and TDE parts [V]; one column per controller.  A state label ``red-L1`` is the
+    ``red`` state at the book's TDE delay L = 1.
     """
     paths = []
     groups = sorted({(p, d) for p, d, *_ in runs})
@@ -64,7 +65,9 @@ def plot_tde_table(runs: list, spec, conditions: str, out: Path) -> list[Path]:
         ax[1, 0].set_ylabel("TDE error [mV]")
         ax[2, 0].set_ylabel("u [V]")
         ax[2, 0].legend(loc="best", fontsize=7)
-        fig.suptitle(f"Table {spec.table} ({conditions}, {plant}, derivatives: {dv})")
+        state, _, lag = dv.partition("-L")
+        fig.suptitle(f"Table {spec.table} ({conditions}, {plant}, state: {state}, "
+                     f"TDE delay L = {lag or 0})")
         paths.append(save_figure(fig, out / f"table-{spec.table}-{plant}-{dv}.png"))
     return paths
 
