@@ -43,14 +43,14 @@ def plot_tracking(run: Run, path: str | Path, *, title: str = "") -> Path:
 def plot_tde_table(runs: list, spec, conditions: str, out: Path) -> list[Path]:
     """Figures of a TDE table (like Figs 5.4-5.6 and 6.4-6.6), one PNG per plant, state and delay.
 
-    Rows: tracking error [um], TDE error [mV], control law and its sliding-mode
-    and TDE parts [V]; one column per controller.  A state label ``red-L1`` is the
-    ``red`` state at the book's TDE delay L = 1.
+    ``runs``: ``(plant, state source, TDE delay, controller, run, TDE error [V])``.  Rows:
+    tracking error [um], TDE error [mV], control law and its sliding-mode and TDE parts [V];
+    one column per controller.  A delay other than 0 adds ``-L<delay>`` to the file name.
     """
     paths = []
-    groups = sorted({(p, d) for p, d, *_ in runs})
-    for plant, dv in groups:
-        sel = [(c, run, te) for p, d, c, run, te in runs if (p, d) == (plant, dv)]
+    groups = sorted({(p, d, lag) for p, d, lag, *_ in runs})
+    for plant, dv, lag in groups:
+        sel = [(c, run, te) for p, d, g, c, run, te in runs if (p, d, g) == (plant, dv, lag)]
         fig, ax = plt.subplots(3, len(sel), figsize=(3.2 * len(sel), 7), sharex=True, squeeze=False)
         for j, (c, run, te) in enumerate(sel):
             t = run.t
@@ -65,10 +65,9 @@ def plot_tde_table(runs: list, spec, conditions: str, out: Path) -> list[Path]:
         ax[1, 0].set_ylabel("TDE error [mV]")
         ax[2, 0].set_ylabel("u [V]")
         ax[2, 0].legend(loc="best", fontsize=7)
-        state, _, lag = dv.partition("-L")
-        fig.suptitle(f"Table {spec.table} ({conditions}, {plant}, state: {state}, "
-                     f"TDE delay L = {lag or 0})")
-        paths.append(save_figure(fig, out / f"table-{spec.table}-{plant}-{dv}.png"))
+        fig.suptitle(f"Table {spec.table} ({conditions}, {plant}, state: {dv}, TDE delay L = {lag})")
+        suffix = f"-L{lag}" if lag else ""
+        paths.append(save_figure(fig, out / f"table-{spec.table}-{plant}-{dv}{suffix}.png"))
     return paths
 
 

@@ -160,7 +160,7 @@ def reproduce(table: str, *, plants: tuple[str, ...] = (DEFAULT_PLANT, "book-ch3
                      "book_tde_error_mv": (spec.book_tde_mv or {}).get(c),
                      "corner_rmse_um": None if split[0] is None else float(np.mean([x[0] for x in split])) * 1e6,
                      "ramp_rmse_um": None if split[0] is None else float(np.mean([x[1] for x in split])) * 1e6})
-        runs.append((pname, dv if lag == 0 else f"{dv}-L{lag}", c, group[0], te[0]))
+        runs.append((pname, dv, lag, c, group[0], te[0]))
     result = {"table": table, "conditions": cond.name, "conditions_detail": cond.to_dict(),
               "reference": ref.name, "note": spec.note, "book_tde_delay": BOOK_TDE_DELAY, "rows": rows,
               "checks": checks(spec, rows)}
@@ -269,7 +269,10 @@ def checks(spec: TableSpec, rows: list[dict]) -> list[dict]:
         # the model-free laws' TDE error over the model-based ones' (RMS), over the controllers
         # the book gives a TDE error for where it gives any, beside the book's own ratio
         bk = spec.book_tde_mv or {}
-        pick = (lambda rs: [r for r in rs if r["controller"] in bk]) if bk else (lambda rs: rs)
+
+        def pick(rs):
+            return [r for r in rs if not bk or r["controller"] in bk]
+
         entry["tde_error_ratio_mf_mb"] = (float(np.mean([r["tde_error_rms_mv"] for r in pick(mf)]))
                                           / float(np.mean([r["tde_error_rms_mv"] for r in pick(mb)])))
         entry["book_tde_error_ratio_mf_mb"] = (float(np.mean([bk[r["controller"]] for r in pick(mf)])
