@@ -137,13 +137,14 @@ CORNERS = [dict(mass_kg=a, stiffness_n_per_m=b, d_m_per_v=c) for a in (0.7, 1.3)
 time-delay control tolerates in theory (0 < M_nominal (kd/m)_true / kd_nominal < 2)."""
 
 
-def _worst(name, conditions, light, cases):
+def _worst(name, conditions, light, cases, hysteresis_model=False):
     cond = get_conditions(conditions)
     ref = Sine(amplitude_m=25e-6, offset_m=40e-6, frequency_hz=0.5, duration_s=2.0)  # fits d x 0.7
     worst = 0.0
     for f in cases:
         plant = cond.apply(_scaled(light, **f))
-        run = simulate(make_controller(name, light, conditions=conditions), ref, plant, dt=cond.dt_s)
+        ctrl = make_controller(name, light, conditions=conditions, hysteresis_model=hysteresis_model)
+        run = simulate(ctrl, ref, plant, dt=cond.dt_s)
         assert run.completed, f
         assert np.all(np.isfinite(run["u"])) and run["u"].min() >= 0 and run["u"].max() <= 120, f
         worst = max(worst, _rmse_um(run))
@@ -170,6 +171,21 @@ def test_tde_controllers_stay_bounded_at_the_corners(name, conditions, light):
     assert _worst(name, conditions, light, CORNERS) < 10.0
 
 
+MODEL_BASED = ("fontsm-tde", "mb-fntsm", "fpid-tde", "fpd-tde")
+
+
+@pytest.mark.parametrize("conditions", ["sim", "hil"])
+@pytest.mark.parametrize("name", MODEL_BASED)
+def test_the_hysteresis_model_in_the_law_survives_30_percent_model_error(name, conditions, light):
+    """With the nominal hysteresis in the law (its share of each step counted from the nominal
+    model, which is now wrong by 30 % in each parameter, the hysteresis' included): the same
+    bounds as the book's laws, and nothing diverges at the corners of (M, ke, d)."""
+    nominal = _worst(name, conditions, light, [{}], hysteresis_model=True)
+    worst = _worst(name, conditions, light, SINGLE, hysteresis_model=True)
+    assert worst < max(0.5, 2 * nominal), (worst, nominal)
+    assert _worst(name, conditions, light, CORNERS, hysteresis_model=True) < 10.0
+
+
 def test_bad_tde_options_are_refused(light):
     with pytest.raises(ConfigError, match="derivatives"):
         make_controller("fpid-tde", light, derivatives="magic")
@@ -179,6 +195,53 @@ def test_bad_tde_options_are_refused(light):
                 dict(lipschitz=-1.0)):
         with pytest.raises(ConfigError):
             make_fpid("fpid-tde", light, TDE_TUNING["sim"].fpid, TDEOptions(**bad))
+
+
+@pytest.mark.parametrize("h_volts", [-7.4, -3.0, 0.0, 2.0, 7.4])
+@pytest.mark.parametrize("sign", [1.0, -1.0])
+def test_hysteresis_slope_is_the_bouc_wen_share_of_a_small_step(light, h_volts, sign):
+    """``(dh/du)/d`` from the closed form against the exact Bouc-Wen jump of a 1 mV step."""
+    from cellpuncture.control.tde import hysteresis_slope
+    from cellpuncture.plant.piezo_stage import bouc_wen_jump
+
+    st = light.stage
+    h = h_volts * st.d_m_per_v
+    du = sign * 1e-3
+    numeric = (bouc_wen_jump(h, du, st.d_m_per_v, st.xi1, st.xi2, st.xi3) - h) / (st.d_m_per_v * du)
+    g = hysteresis_slope(h, du, st.d_m_per_v, st.xi1, st.xi2, st.xi3)
+    assert g == pytest.approx(numeric, abs=1e-4)
+    # just after a reversal from saturation the hysteresis takes 88 % of a step; at saturation, none
+    h_sat = st.xi1 / (st.xi2 + st.xi3) * st.d_m_per_v
+    assert hysteresis_slope(-h_sat, 1e-3, st.d_m_per_v, st.xi1, st.xi2, st.xi3) == pytest.approx(
+        st.xi1 + (st.xi2 - st.xi3) * st.xi1 / (st.xi2 + st.xi3))
+    assert 0.87 < hysteresis_slope(-h_sat, 1e-3, st.d_m_per_v, st.xi1, st.xi2, st.xi3) < 0.89
+    assert hysteresis_slope(h_sat, 1e-3, st.d_m_per_v, st.xi1, st.xi2, st.xi3) == pytest.approx(0.0, abs=1e-12)
+
+
+@pytest.mark.parametrize("name", ["fpid-tde", "fontsm-tde"])
+def test_the_hysteresis_model_takes_the_hysteresis_out_of_the_tde_error(name, light):
+    """On the exact model (sim, the sine), the law with the nominal hysteresis out of the lumped
+    term leaves a TDE error several times smaller than the book's law, and tracks better
+    (measured: FPID-TDE 2.2 -> 0.10 mV RMS; FONTSM-TDE 2.3 -> 0.57 mV, whose reaching law's
+    small reverse steps, not counted, keep part of the hysteresis in the TDE error)."""
+    runs = {}
+    for hm in (False, True):
+        c = make_controller(name, light, hysteresis_model=hm)
+        run = simulate(c, sine_slow(), light, dt=1e-4)
+        te = tde_error_v(run.signals, light, light, model_free=False, mb=float(c.params[P_MB]))
+        runs[hm] = (float(np.sqrt(np.nanmean(te[500:] ** 2))), _rmse_um(run))
+    assert runs[True][0] < 0.3 * runs[False][0], runs
+    assert runs[True][1] < runs[False][1], runs
+
+
+def test_the_hysteresis_model_needs_the_model_state(light):
+    with pytest.raises(ConfigError, match="hysteresis_model needs derivatives"):
+        make_controller("fpid-tde", light, derivatives="exact", hysteresis_model=True)
+    # the model-free laws have no model to put it in: the same law
+    a = make_controller("jin", light, hysteresis_model=True)
+    b = make_controller("jin", light)
+    ra, rb = (simulate(c, sine_slow(), light, duration_s=0.5) for c in (a, b))
+    assert np.array_equal(ra["u"], rb["u"])
 
 
 def test_corner_split_separates_the_corners_from_the_ramps():

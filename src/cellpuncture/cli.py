@@ -71,6 +71,9 @@ def track_cmd(
                                     help="TDE state source: red | red-linear | red-raw | exact (simulation only)."),
     tde_delay: int = typer.Option(0, "--tde-delay",
                                   help="TDE delay L [samples], 0..7: 0 ours, 1 the book's (6.4)."),
+    hysteresis_model: bool = typer.Option(False, "--hysteresis-model",
+                                          help="Model-based TDE laws: the nominal hysteresis out of the "
+                                               "lumped term (ours; needs --derivatives red)."),
     plant: str = typer.Option(DEFAULT_PLANT, "--plant", help="True plant: catalogue name or TOML file."),
     model: str = typer.Option(DEFAULT_PLANT, "--model", help="Nominal model: catalogue name or TOML file."),
     disturbance: Optional[str] = typer.Option(None, "--disturbance", help="none | shock"),
@@ -84,7 +87,8 @@ def track_cmd(
 
     res = track(controller, reference, plant=plant, model=model, dt=dt, duration_s=duration,
                 disturbance=disturbance, noise_um=noise_um, seed=seed, out=out,
-                conditions=conditions, derivatives=derivatives, tde_delay=tde_delay)
+                conditions=conditions, derivatives=derivatives, tde_delay=tde_delay,
+                hysteresis_model=hysteresis_model)
     s = res.summary()
     if as_json:
         print_json(s)
@@ -178,16 +182,20 @@ def _tde_table(table: str, plant: Optional[str], conditions: Optional[str], out:
             t.add_column(escape(col), justify="left" if col in ("state", "law") else "right",
                          no_wrap=True)
         for r in (r for r in res["rows"] if r["plant"] == plant_name):
-            t.add_row(r["derivatives"], str(r["tde_delay"]), r["controller"],
+            t.add_row(r["derivatives"] + (" +hys" if r.get("hysteresis_model") else ""),
+                      str(r["tde_delay"]), r["controller"],
                       f"{r['rmse_um']:.3g}", _fmt(r["book_rmse_um"]),
                       f"{r['max_error_um']:.2g}", _fmt(r["book_max_error_um"]),
                       f"{r['tde_error_rms_mv']:.3g}", _fmt(r.get("book_tde_error_mv")))
         console.print(t)
     console.print(escape(f"L: the TDE delay in samples; 0 is ours (the lumped term at this sample), "
                          f"{res['book_tde_delay']} the book's (6.4) at one sampling period; same gains. "
-                         "TDE: the RMS TDE error (its maximum and the largest |u| are in --json)."))
+                         "TDE: the RMS TDE error (its maximum and the largest |u| are in --json). "
+                         "+hys: ours, the model-based laws with the nominal hysteresis taken out of the "
+                         "lumped term (the model-free laws are unchanged)."))
     for c in res["checks"]:
-        line = (f"{c['plant']}, {c['derivatives']}, L = {c['tde_delay']}: worst to best by RMSE "
+        hys = ", hysteresis model" if c.get("hysteresis_model") else ""
+        line = (f"{c['plant']}, {c['derivatives']}, L = {c['tde_delay']}{hys}: worst to best by RMSE "
                 f"{' > '.join(c['order_rmse'])}; by max error {' > '.join(c['order_max_error'])}")
         if "book_order_rmse" in c:
             line += (f"; book {' > '.join(c['book_order_rmse'])} / {' > '.join(c['book_order_max_error'])}"

@@ -14,14 +14,16 @@ def tables():
     return {t: tde_tables.reproduce(t, plants=(LIGHT,)) for t in tde_tables.SPECS}
 
 
-def _check(tables, table, derivatives="red", tde_delay=0):
+def _check(tables, table, derivatives="red", tde_delay=0, hysteresis_model=False):
     return next(c for c in tables[table]["checks"]
-                if c["derivatives"] == derivatives and c["tde_delay"] == tde_delay)
+                if c["derivatives"] == derivatives and c["tde_delay"] == tde_delay
+                and c["hysteresis_model"] == hysteresis_model)
 
 
-def _row(tables, table, controller, derivatives="red", tde_delay=0):
+def _row(tables, table, controller, derivatives="red", tde_delay=0, hysteresis_model=False):
     return next(r for r in tables[table]["rows"] if r["controller"] == controller
-                and r["derivatives"] == derivatives and r["tde_delay"] == tde_delay)
+                and r["derivatives"] == derivatives and r["tde_delay"] == tde_delay
+                and r["hysteresis_model"] == hysteresis_model)
 
 
 @pytest.mark.parametrize("table", ["5.1", "6.2"])
@@ -111,3 +113,32 @@ def test_section_6_4_with_the_linear_model_estimator_has_the_books_order(tables)
     lin = _check(tables, "6.2-hil", "red-linear")
     assert lin["order_rmse"] == ["hsia", "jin", "fpd-tde", "fpid-tde"], lin
     assert lin["model_based_beat_model_free_rmse"], lin
+
+
+def test_section_6_4_with_the_hysteresis_model_in_the_law_has_the_books_order(tables):
+    """With the nominal hysteresis out of the lumped term (ours), §6.4 comes out as the book
+    describes it: FPID-TDE best, then FPD-TDE, Jin's and Hsia's worst; the model-based laws'
+    errors do not grow at the corners (within 1.5x of mid-ramp), Jin's do (over 5x)."""
+    c = _check(tables, "6.2-hil", hysteresis_model=True)
+    assert c["order_rmse"] == ["hsia", "jin", "fpd-tde", "fpid-tde"], c
+    assert c["model_based_beat_model_free_rmse"], c
+    cr = c["corner_ramp_rmse_um"]
+    for law in ("fpid-tde", "fpd-tde"):
+        assert cr[law][0] < 1.5 * cr[law][1], cr
+    assert cr["jin"][0] > 5 * cr["jin"][1], cr
+    # the model-free laws have no model: the same rows as the book's laws'
+    for law in ("jin", "hsia"):
+        assert (_row(tables, "6.2-hil", law, hysteresis_model=True)["rmse_um"]
+                == _row(tables, "6.2-hil", law)["rmse_um"])
+
+
+@pytest.mark.parametrize("table", ["5.1", "5.2", "6.2", "6.2-hil"])
+def test_the_hysteresis_model_makes_the_proposed_law_more_accurate(tables, table):
+    """In every table the proposed law is more accurate with the hysteresis model than the book's,
+    and under hil conditions well within the 0.1 um (README: 0.011 um for both)."""
+    spec = tde_tables.SPECS[table]
+    ours = _row(tables, table, spec.proposed, hysteresis_model=True)["rmse_um"]
+    book_law = _row(tables, table, spec.proposed)["rmse_um"]
+    assert ours < 0.9 * book_law, (ours, book_law)
+    if spec.conditions == "hil":
+        assert ours < 0.02

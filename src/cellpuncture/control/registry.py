@@ -19,27 +19,27 @@ from .tde import DERIVATIVE_SOURCES, TDEOptions
 
 
 def _fontsm(name: str, model_free: bool):
-    def build(m: PlantConfig, conditions: str, derivatives: str, tde_delay: int) -> Controller:
+    def build(m: PlantConfig, conditions: str, derivatives: str, tde_delay: int, hysteresis_model: bool) -> Controller:
         t = TDE_TUNING[conditions]
         g = replace(t.fontsm, mb_scale=t.fontsm_model_free_mb_scale) if model_free else t.fontsm
         return make_fontsm(name, m, g, TDEOptions(derivatives, t.fontsm_lipschitz, 2, tde_delay,
-                                                  t.measurement_delay))
+                                                  t.measurement_delay, hysteresis_model))
     return build
 
 
 def _fpid(name: str, model_free: bool):
-    def build(m: PlantConfig, conditions: str, derivatives: str, tde_delay: int) -> Controller:
+    def build(m: PlantConfig, conditions: str, derivatives: str, tde_delay: int, hysteresis_model: bool) -> Controller:
         t = TDE_TUNING[conditions]
         g = replace(t.fpid, mb_scale=t.fpid_model_free_mb_scale) if model_free else t.fpid
         return make_fpid(name, m, g, TDEOptions(derivatives, t.fpid_lipschitz, 2, tde_delay,
-                                                t.measurement_delay))
+                                                t.measurement_delay, hysteresis_model))
     return build
 
 
 def _ch4(factory):
-    return lambda m, conditions, derivatives, tde_delay: factory(m)
+    return lambda m, conditions, derivatives, tde_delay, hysteresis_model: factory(m)
 
-_REGISTRY: dict[str, tuple[str, Callable[[PlantConfig, str, str, int], Controller]]] = {
+_REGISTRY: dict[str, tuple[str, Callable[[PlantConfig, str, str, int, bool], Controller]]] = {
     "ff": ("inverse Bouc-Wen feedforward with hysteresis observer (4.4-4.6)", _ch4(make_ff)),
     "pid": ("PID feedback (4.8)", _ch4(lambda m: make_pid(m, PID_DEFAULT))),
     "pismc": ("PI-type sliding-mode feedback (4.10-4.16)", _ch4(lambda m: make_pismc(m, PISMC_DEFAULT))),
@@ -65,7 +65,8 @@ def available_controllers() -> dict[str, str]:
 
 
 def make_controller(name: str, model: PlantConfig, *, conditions: str = "sim",
-                    derivatives: str = "red", tde_delay: int = 0) -> Controller:
+                    derivatives: str = "red", tde_delay: int = 0,
+                    hysteresis_model: bool = False) -> Controller:
     """Build a registered controller on a nominal model with its documented default gains.
 
     Parameters
@@ -84,12 +85,17 @@ def make_controller(name: str, model: PlantConfig, *, conditions: str = "sim",
         ``L`` of the TDE controllers in whole samples (0..7): 0 (default) the
         lumped term at this sample, 1 the book's (6.4) at one sampling period
         (:mod:`~cellpuncture.control.tde`).  The chapter-4 laws ignore it.
+    hysteresis_model : bool
+        The model-based TDE laws take the nominal model's hysteresis out of the
+        lumped term and count the share of each step it takes (ours; needs the
+        ``red`` state; :class:`~cellpuncture.control.tde.TDEOptions`).  Off
+        (default): the book's laws.  The model-free laws and chapter 4 ignore it.
 
     Raises
     ------
     ConfigError
         If the name, conditions, derivative source or TDE delay is not valid (the message lists the
-        valid ones).
+        valid ones), or the hysteresis model is asked for without the ``red`` state.
     """
     if name not in _REGISTRY:
         raise ConfigError(f"controller {name!r} is not registered "
@@ -100,5 +106,5 @@ def make_controller(name: str, model: PlantConfig, *, conditions: str = "sim",
         raise ConfigError(f"derivatives = {derivatives!r} is not valid "
                           f"(valid: {', '.join(DERIVATIVE_SOURCES)})")
     if name in TDE_CONTROLLERS:
-        TDEOptions(derivatives, tde_delay=tde_delay).validate()
-    return _REGISTRY[name][1](model, conditions, derivatives, tde_delay)
+        TDEOptions(derivatives, tde_delay=tde_delay, hysteresis_model=hysteresis_model).validate()
+    return _REGISTRY[name][1](model, conditions, derivatives, tde_delay, bool(hysteresis_model))

@@ -52,6 +52,27 @@ Where the state ``x, x', x''`` comes from (``derivatives``):
   (kept for comparison; it diverges in closed loop).
 * ``"exact"``: the simulator's true state (simulation only, clearly labelled).
 
+The hysteresis model in the law (``hysteresis_model``; ours, off by default).
+The book's model-based laws (5.16), (6.5) leave the hysteresis ``h`` in the
+lumped term ``dP = -(k/m) h + tau_d/m``, which the TDE takes from the past.
+But a Bouc-Wen hysteresis answers a voltage step at once: it takes the share
+``g = (dh/du)/d = xi1 - (xi2 sign(du) h + xi3 |h|)/d`` of it, from 0 at
+saturation to 0.88 just after a reversal (nominal model), so for a few hundred
+milliseconds after every turn of the reference the plant's input gain is a
+fraction of the ``kd`` the law divides by, and the TDE, one sample late, makes
+up the difference sample after sample.  With the option the lumped term is
+split, ``dP = -(k/m) h_model + R``: the TDE delays only the residual ``R``;
+the hysteresis is the model's at this sample plus the jump the new output
+causes, ``g d (u - u_(k-1))``, and solving the law for ``u`` divides its step
+by ``1 - g`` (``g`` at most :data:`HYSTERESIS_SHARE_MAX`).  The share is
+counted only for a step in the direction the reference moves (``du vd > 0``):
+for the law's own small reverse corrections the minor loop would take up to
+88 % and the division multiply them by up to 8, which destabilised MB-FNTSM,
+whose manifold runs at the sampling bound; left out, a step never gets more
+gain than the plant's nominal one.  The estimate logged as ``lumped_hat``
+includes the predicted jump, so :func:`tde_error_v` measures the whole
+estimate.
+
 With a measurement delay of ``D`` samples the RED's estimate refers to
 ``t_(k-D)``; it is carried to ``t_k`` by its Taylor terms (and the model part
 by the model), so the pairing above holds at the current sample.
@@ -66,7 +87,8 @@ Parameter layout of every TDE kernel (after the shared model block of
     p[15]      mb [V s^2/m], the inertia of the model-free variants
     p[16]      measurement delay D [samples], 0..4
     p[17:23]   RED gains (red_gains(n, Lipschitz))
-    p[23:]     the controller's own gains
+    p[23]      the hysteresis model in the law: the largest share g it counts, 0 for off
+    p[24:]     the controller's own gains
 
 State layout::
 
@@ -94,11 +116,17 @@ from ..plant.catalogue import PlantConfig
 from .base import N_MODEL, model_array
 
 P_DERIV, P_ORDER, P_L, P_MB, P_DELAY, P_RED = range(N_MODEL, N_MODEL + 6)
-P_OWN = P_RED + 6
+P_HYS = P_RED + 6
+P_OWN = P_HYS + 1
 S_RED, S_U, S_TDE, S_M, S_FEXT, S_OWN = 0, 12, 20, 28, 42, 43
 N_HIST = 8
 MAX_L = 8
 MAX_DELAY = 4
+
+HYSTERESIS_SHARE_MAX = 0.9
+"""With ``hysteresis_model``, the largest share of a voltage step the model-based laws let the
+hysteresis take (the nominal model's own largest, just after a reversal from saturation, is
+0.88); stored in ``p[P_HYS]``, 0 there for off."""
 
 TDE_SIGNALS = ("s", "lumped_hat", "u_tde", "u_smc", "x_hat", "v_hat", "a_hat")
 
@@ -128,6 +156,12 @@ class TDEOptions:
     measurement_delay : int
         Samples of delay between the stage and the measurement the controller
         receives (0..4); the state is carried forward by as many samples.
+    hysteresis_model : bool
+        Model-based laws with the ``red`` state only: take the nominal model's
+        hysteresis out of the lumped term, so that the TDE estimates only the
+        residual, and divide the output's step by the share the hysteresis leaves
+        of it (see "The hysteresis model in the law" in the module docstring).
+        Off (default): the book's laws, the hysteresis in the lumped term.
     """
 
     derivatives: str = "red"
@@ -135,6 +169,7 @@ class TDEOptions:
     red_order: int = 2
     tde_delay: int = 0
     measurement_delay: int = 0
+    hysteresis_model: bool = False
 
     def validate(self) -> None:
         """Raise :class:`ConfigError` naming the first invalid field."""
@@ -147,6 +182,9 @@ class TDEOptions:
         if not (0 <= int(self.tde_delay) < MAX_L) or int(self.tde_delay) != self.tde_delay:
             raise ConfigError(f"tde_delay = {self.tde_delay!r} is out of range "
                               f"(valid: integer 0..{MAX_L - 1})")
+        if self.hysteresis_model and self.derivatives != "red":
+            raise ConfigError(f"hysteresis_model needs derivatives = 'red' (the state from the nominal "
+                              f"model with hysteresis), not {self.derivatives!r}")
         if (not (0 <= int(self.measurement_delay) <= MAX_DELAY)
                 or int(self.measurement_delay) != self.measurement_delay):
             raise ConfigError(f"measurement_delay = {self.measurement_delay!r} is out of range "
@@ -161,7 +199,8 @@ def tde_params(model: PlantConfig, opts: TDEOptions, mb: float) -> np.ndarray:
     k[: g.size] = g
     return np.concatenate([model_array(model, velocity_filter_s=0.0),
                            [DERIVATIVE_SOURCES[opts.derivatives], float(opts.red_order),
-                            float(opts.tde_delay), float(mb), float(opts.measurement_delay)], k])
+                            float(opts.tde_delay), float(mb), float(opts.measurement_delay)], k,
+                           [HYSTERESIS_SHARE_MAX if opts.hysteresis_model else 0.0]])
 
 
 def tde_initial_state(p: np.ndarray, own: np.ndarray, x0: float, u0: float) -> np.ndarray:
@@ -182,8 +221,11 @@ def tde_initial_state(p: np.ndarray, own: np.ndarray, x0: float, u0: float) -> n
         s[S_RED] = s[S_RED + n + 1] = x0 - (d * u0 - h0)
     else:
         s[S_RED] = s[S_RED + n + 1] = x0
-    # the lumped term at rest: model-based dP = (k/m) x0 - (kd/m) u0; model-free N = u0
+    # the lumped term at rest: model-based dP = (k/m) x0 - (kd/m) u0; model-free N = u0;
+    # with the hysteresis taken out of the TDE, its residual R = dP + (k/m) h_model
     s[S_TDE:S_TDE + MAX_L] = (ke / m) * x0 - (ke * d / m) * u0
+    if p[P_HYS] > 0.0 and p[P_DERIV] == 0.0:
+        s[S_TDE:S_TDE + MAX_L] += (ke / m) * s[S_M + 13]
     s[S_OWN:] = own
     return s
 
@@ -284,7 +326,7 @@ def u_paired(p, s):
 
 
 @nb.njit(cache=True, nogil=True, error_model="numpy", inline="always")
-def tde_law(p, s, a_cmd, xh, vh, ah, model_free):
+def tde_law(p, s, a_cmd, xh, vh, ah, vd, model_free):
     """The delayed estimate and the two parts of the output for a commanded acceleration.
 
     Model-based (5.16)/(6.5): ``u = (m a_cmd + b x' + k x)/kd - (m/kd) dP_hat``;
@@ -297,8 +339,59 @@ def tde_law(p, s, a_cmd, xh, vh, ah, model_free):
         return est, est, mb * a_cmd
     m, b, k = p[0], p[1], p[2]
     kd = p[2] * p[3]
+    if p[P_HYS] > 0.0 and p[P_DERIV] == 0.0:
+        return _tde_law_hysteresis(p, s, a_cmd, xh, vh, ah, vd, up)
     est = tde_push(p, s, ah - (kd / m) * up + (b / m) * vh + (k / m) * xh)
     return est, -(m / kd) * est, (m * a_cmd + b * vh + k * xh) / kd
+
+
+@nb.njit(cache=True, nogil=True, error_model="numpy", inline="always")
+def _tde_law_hysteresis(p, s, a_cmd, xh, vh, ah, vd, up):
+    """The model-based law with the hysteresis model's part of the lumped term taken out of the TDE.
+
+    The lumped term is split into the model's hysteresis and a residual,
+    ``dP = -(k/m) h_model + R``.  The TDE delays only ``R``; the hysteresis is the
+    model's own at this sample plus the jump the new output causes, linearised,
+    ``g d (u - u_(k-1))`` with ``g = (dh/du)/d`` in the output's direction
+    (:func:`hysteresis_slope`).  Solving the law for ``u`` then divides the increment
+    by ``1 - g``: just after a reversal the hysteresis takes up to 88 % of a voltage
+    step (nominal model), and the law without this assumes it takes none.
+    """
+    m, b, k = p[0], p[1], p[2]
+    d = p[3]
+    kd = k * d
+    hm = s[S_M + 13]
+    r_hat = tde_push(p, s, ah - (kd / m) * up + (b / m) * vh + (k / m) * (xh + hm))
+    u_dag = (m * a_cmd + b * vh + k * xh - m * r_hat) / kd + hm / d
+    du = u_dag - up
+    g = 0.0
+    if du * vd > 0.0:
+        g = hysteresis_slope(hm, du, d, p[4], p[5], p[6])
+        if g > p[P_HYS]:
+            g = p[P_HYS]
+    inc = du / (1.0 - g)
+    est = r_hat - (k / m) * (hm + g * d * inc)
+    return est, -(m / kd) * est, (m * a_cmd + b * vh + k * xh) / kd
+
+
+@nb.njit(cache=True, nogil=True, error_model="numpy", inline="always")
+def hysteresis_slope(h, du, d, xi1, xi2, xi3):
+    """The share of a voltage step ``du`` that the Bouc-Wen hysteresis at ``h`` [m] takes up:
+    ``(dh/du) / d`` in the direction of ``du`` (0 at saturation in that direction, up to
+    ``xi1 + (xi2 - xi3) |h| / d`` just after a reversal)."""
+    sig = 1.0 if du >= 0.0 else -1.0
+    ah = h if h >= 0.0 else -h
+    return xi1 - (sig * xi2 * h + xi3 * ah) / d
+
+
+@nb.njit(cache=True, nogil=True, error_model="numpy", inline="always")
+def hysteresis_slope(h, du, d, xi1, xi2, xi3):
+    """The share of a voltage step ``du`` that the Bouc-Wen hysteresis at ``h`` [m] takes up,
+    ``(dh/du) / d`` in the direction of ``du`` (0 at saturation, up to ``xi1 + (xi2 - xi3) |h|/d``
+    just after a reversal)."""
+    sig = 1.0 if du > 0.0 else -1.0
+    ah = h if h >= 0.0 else -h
+    return xi1 - (sig * xi2 * h + xi3 * ah) / d
 
 
 @nb.njit(cache=True, nogil=True, error_model="numpy", inline="always")

@@ -49,7 +49,8 @@ class TrackResult:
 def track(controller: str, reference: str, *, plant: str = DEFAULT_PLANT, model: str = DEFAULT_PLANT,
           dt: float | None = None, duration_s: float | None = None, disturbance: str | None = None,
           noise_um: float | None = None, seed: int = 0, out: str | Path | None = None,
-          conditions: str | None = None, derivatives: str = "red", tde_delay: int = 0) -> TrackResult:
+          conditions: str | None = None, derivatives: str = "red", tde_delay: int = 0,
+          hysteresis_model: bool = False) -> TrackResult:
     """Run one tracking experiment on the simulator.
 
     Parameters
@@ -81,6 +82,9 @@ def track(controller: str, reference: str, *, plant: str = DEFAULT_PLANT, model:
     tde_delay : int
         ``L`` of the TDE controllers in samples: 0 ours (default), 1 the book's (6.4)
         (:mod:`~cellpuncture.control.tde`).
+    hysteresis_model : bool
+        The model-based TDE laws with the nominal hysteresis out of the lumped term (ours;
+        :func:`~cellpuncture.control.registry.make_controller`); off: the book's laws.
     """
     true_plant = resolve_plant(plant)
     nominal = resolve_plant(model)
@@ -94,13 +98,14 @@ def track(controller: str, reference: str, *, plant: str = DEFAULT_PLANT, model:
             raise ConfigError(f"--noise-um = {noise_um!r} is out of range (valid: 0 <= value <= 1000 um)")
         true_plant = replace(true_plant, sensor=replace(true_plant.sensor, noise_m=noise_um * 1e-6))
     ctrl = make_controller(controller, nominal, conditions=cond.name if cond is not None else "sim",
-                           derivatives=derivatives, tde_delay=tde_delay)
+                           derivatives=derivatives, tde_delay=tde_delay, hysteresis_model=hysteresis_model)
     ref = resolve_reference(reference, stroke_m=true_plant.stroke_m)
     sim = prepare(ctrl, ref, true_plant, dt=dt, duration_s=duration_s,
                   disturbance=resolve_disturbance(disturbance), seed=seed, model=nominal)
     sim.config["conditions"] = cond.to_dict() if cond is not None else None
     sim.config["derivatives"] = derivatives
     sim.config["tde_delay"] = tde_delay
+    sim.config["hysteresis_model"] = bool(hysteresis_model)
     if out is None:
         return TrackResult(sim.run())
     out = Path(out)

@@ -43,14 +43,15 @@ def plot_tracking(run: Run, path: str | Path, *, title: str = "") -> Path:
 def plot_tde_table(runs: list, spec, conditions: str, out: Path) -> list[Path]:
     """Figures of a TDE table (like Figs 5.4-5.6 and 6.4-6.6), one PNG per plant, state and delay.
 
-    ``runs``: ``(plant, state source, TDE delay, controller, run, TDE error [V])``.  Rows:
-    tracking error [um], TDE error [mV], control law and its sliding-mode and TDE parts [V];
-    one column per controller.  A delay other than 0 adds ``-L<delay>`` to the file name.
+    ``runs``: ``(plant, state source, TDE delay, hysteresis model in the law, controller, run,
+    TDE error [V])``.  Rows: tracking error [um], TDE error [mV], control law and its
+    sliding-mode and TDE parts [V]; one column per controller.  A delay other than 0 adds
+    ``-L<delay>`` to the file name, the hysteresis model ``-hysteresis``.
     """
     paths = []
-    groups = sorted({(p, d, lag) for p, d, lag, *_ in runs})
-    for plant, dv, lag in groups:
-        sel = [(c, run, te) for p, d, g, c, run, te in runs if (p, d, g) == (plant, dv, lag)]
+    groups = sorted({(p, d, lag, hm) for p, d, lag, hm, *_ in runs})
+    for plant, dv, lag, hm in groups:
+        sel = [(c, run, te) for p, d, g, h, c, run, te in runs if (p, d, g, h) == (plant, dv, lag, hm)]
         fig, ax = plt.subplots(3, len(sel), figsize=(3.2 * len(sel), 7), sharex=True, squeeze=False)
         for j, (c, run, te) in enumerate(sel):
             t = run.t
@@ -65,8 +66,9 @@ def plot_tde_table(runs: list, spec, conditions: str, out: Path) -> list[Path]:
         ax[1, 0].set_ylabel("TDE error [mV]")
         ax[2, 0].set_ylabel("u [V]")
         ax[2, 0].legend(loc="best", fontsize=7)
-        fig.suptitle(f"Table {spec.table} ({conditions}, {plant}, state: {dv}, TDE delay L = {lag})")
-        suffix = f"-L{lag}" if lag else ""
+        law = ", hysteresis model in the law" if hm else ""
+        fig.suptitle(f"Table {spec.table} ({conditions}, {plant}, state: {dv}, TDE delay L = {lag}{law})")
+        suffix = (f"-L{lag}" if lag else "") + ("-hysteresis" if hm else "")
         paths.append(save_figure(fig, out / f"table-{spec.table}-{plant}-{dv}{suffix}.png"))
     return paths
 

@@ -105,7 +105,7 @@ def reproduce(table: str, *, plants: tuple[str, ...] = (DEFAULT_PLANT, "book-ch3
               out: str | Path | None = None) -> dict:
     """Run one table; return ``{"table", "conditions", "reference", "rows", "checks"}``.
 
-    Each row: ``controller, plant, derivatives, tde_delay, rmse_um,
+    Each row: ``controller, plant, derivatives, tde_delay, hysteresis_model, rmse_um,
     max_error_um, rmse_um_sd, tde_error_max_mv, tde_error_rms_mv, u_max_v,
     completed, book_rmse_um, book_max_error_um, book_tde_error_mv,
     corner_rmse_um, ramp_rmse_um`` (:func:`corner_split`; ``None`` on the sine), the
@@ -113,15 +113,19 @@ def reproduce(table: str, *, plants: tuple[str, ...] = (DEFAULT_PLANT, "book-ch3
     ``sim``, which has none, and five for ``hil``) and ``rmse_um_sd`` their
     spread.  Every state source runs at our TDE delay (``tde_delay`` 0, the
     default); the ``red`` state also at the book's (:data:`BOOK_TDE_DELAY`),
-    with the same gains.  ``conditions`` overrides the table's own preset.
+    with the same gains, and with our hysteresis model in the model-based laws
+    (``hysteresis_model`` true; :mod:`~cellpuncture.control.tde`; the model-free
+    laws have no model and are the same as without it).  ``conditions``
+    overrides the table's own preset.
     With ``out``, figures of the error, the TDE error and the parts of the
     control law (first seed) are written as PNG, one per plant, derivative
-    source and delay.
+    source, delay and law.
     """
     spec = SPECS[table]
     cond = get_conditions(conditions or spec.conditions)
     derivs = ("red", "red-linear", "exact") if cond.name == "sim" else ("red", "red-linear")
-    variants = [(dv, 0) for dv in derivs] + [("red", BOOK_TDE_DELAY)]
+    # (state source, TDE delay, hysteresis model in the law)
+    variants = [(dv, 0, False) for dv in derivs] + [("red", BOOK_TDE_DELAY, False), ("red", 0, True)]
     if seeds is None:
         seeds = (0,) if cond.noise_m == 0 else (0, 1, 2, 3, 4)
     ref = _reference(spec.reference)
@@ -129,17 +133,18 @@ def reproduce(table: str, *, plants: tuple[str, ...] = (DEFAULT_PLANT, "book-ch3
     for pname in plants:
         model = resolve_plant(pname)
         true_plant = cond.apply(model)
-        for dv, lag in variants:
+        for dv, lag, hm in variants:
             for c in spec.controllers:
                 for sd in seeds:
-                    ctrl = make_controller(c, model, conditions=cond.name, derivatives=dv, tde_delay=lag)
+                    ctrl = make_controller(c, model, conditions=cond.name, derivatives=dv, tde_delay=lag,
+                                           hysteresis_model=hm)
                     jobs.append(Job(ctrl, ref, true_plant, {"dt": cond.dt_s, "model": model, "seed": sd}))
-                    keys.append((pname, dv, lag, c, ctrl, model, true_plant))
+                    keys.append((pname, dv, lag, hm, c, ctrl, model, true_plant))
     done = run_batch(jobs)
     rows, runs = [], []
     skip = max(1, int(0.05 / cond.dt_s))  # the first 50 ms: the differentiator converging
     for i in range(0, len(jobs), len(seeds)):
-        pname, dv, lag, c, ctrl, model, true_plant = keys[i]
+        pname, dv, lag, hm, c, ctrl, model, true_plant = keys[i]
         group = done[i:i + len(seeds)]
         summ = [r.summary() for r in group]
         te = [tde_error_v(r.signals, true_plant, model, model_free=c in MODEL_FREE,
@@ -148,7 +153,7 @@ def reproduce(table: str, *, plants: tuple[str, ...] = (DEFAULT_PLANT, "book-ch3
         split = [corner_split(r.t, r.error, ref) for r in group]
         book = spec.book[c]
         rows.append({"controller": c, "plant": pname, "derivatives": dv, "tde_delay": lag,
-                     "reference": ref.name,
+                     "hysteresis_model": hm, "reference": ref.name,
                      "rmse_um": float(rmse.mean()), "rmse_um_sd": float(rmse.std()),
                      "max_error_um": float(np.mean([x["max_error_m"] for x in summ])) * 1e6,
                      "tde_error_max_mv": float(np.mean([np.nanmax(np.abs(e[skip:])) for e in te])) * 1e3,
@@ -160,7 +165,7 @@ def reproduce(table: str, *, plants: tuple[str, ...] = (DEFAULT_PLANT, "book-ch3
                      "book_tde_error_mv": (spec.book_tde_mv or {}).get(c),
                      "corner_rmse_um": None if split[0] is None else float(np.mean([x[0] for x in split])) * 1e6,
                      "ramp_rmse_um": None if split[0] is None else float(np.mean([x[1] for x in split])) * 1e6})
-        runs.append((pname, dv, lag, c, group[0], te[0]))
+        runs.append((pname, dv, lag, hm, c, group[0], te[0]))
     result = {"table": table, "conditions": cond.name, "conditions_detail": cond.to_dict(),
               "reference": ref.name, "note": spec.note, "book_tde_delay": BOOK_TDE_DELAY, "rows": rows,
               "checks": checks(spec, rows)}
@@ -233,7 +238,8 @@ def orders_agree(rows: list[dict], ours: str, book: str) -> bool:
 
 
 def checks(spec: TableSpec, rows: list[dict]) -> list[dict]:
-    """Ranking and accuracy checks, per plant, derivative source and TDE delay.
+    """Ranking and accuracy checks, per plant, derivative source, TDE delay and law (the
+    book's, or with our hysteresis model: ``hysteresis_model``).
 
     For each group: our order worst to best by RMSE and by maximum error beside
     the book's (where it has numbers), whether they agree (:func:`orders_agree`:
@@ -244,11 +250,13 @@ def checks(spec: TableSpec, rows: list[dict]) -> list[dict]:
     "10 mV" over "3 mV").
     """
     out = []
-    groups = sorted({(r["plant"], r["derivatives"], r["tde_delay"]) for r in rows})
-    for plant, dv, lag in groups:
-        sel = [r for r in rows if (r["plant"], r["derivatives"], r["tde_delay"]) == (plant, dv, lag)]
+    def key(r):
+        return r["plant"], r["derivatives"], r["tde_delay"], r.get("hysteresis_model", False)
+
+    for plant, dv, lag, hm in sorted({key(r) for r in rows}):
+        sel = [r for r in rows if key(r) == (plant, dv, lag, hm)]
         prop = next(r for r in sel if r["controller"] == spec.proposed)
-        entry = {"plant": plant, "derivatives": dv, "tde_delay": lag,
+        entry = {"plant": plant, "derivatives": dv, "tde_delay": lag, "hysteresis_model": hm,
                  "order_rmse": _order(sel, "rmse_um"), "order_max_error": _order(sel, "max_error_um"),
                  "proposed_rmse_um": prop["rmse_um"]}
         if all(r["book_rmse_um"] is not None for r in sel):
