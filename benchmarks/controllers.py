@@ -43,14 +43,22 @@ def _loop(kernel, p, s, y, xd, vd, ad, dt, sig, tr):
     return acc
 
 
+HYSTERESIS = ("fontsm-tde", "mb-fntsm", "fpid-tde", "fpd-tde")
+"""The model-based laws, timed also with the hysteresis model in the law (``+hys``)."""
+
+
 def _build(name, plant):
+    hm = name.endswith(" +hys")
+    name = name.removesuffix(" +hys")
+    note = "hysteresis model in the law" if hm else ""
     if name in FONTSM_VARIANTS and FONTSM_VARIANTS[name][1]:
         t = TDE_TUNING["sim"]
         g = replace(t.fontsm, memory=MEMORY)
         if FONTSM_VARIANTS[name][0]:
             g = replace(g, mb_scale=t.fontsm_model_free_mb_scale)
-        return make_fontsm(name, plant, g, TDEOptions("red", t.fontsm_lipschitz)), f"{MEMORY}-sample memory"
-    return make_controller(name, plant), ""
+        opts = TDEOptions("red", t.fontsm_lipschitz, hysteresis_model=hm)
+        return make_fontsm(name, plant, g, opts), ", ".join(x for x in (f"{MEMORY}-sample memory", note) if x)
+    return make_controller(name, plant, hysteresis_model=hm), note
 
 
 def main() -> None:
@@ -63,9 +71,9 @@ def main() -> None:
     y = xd + 1e-9 * np.random.default_rng(0).standard_normal(t.size)
     tr = np.full(3, np.nan)
     print(f"one controller step, dt = {dt:g} s; budget of a 10 kHz loop: {BUDGET_S * 1e6:.0f} us")
-    print(f"{'controller':12s} {'compiled [ns]':>14s} {'% budget':>9s} {'Python [us]':>12s} "
+    print(f"{'controller':15s} {'compiled [ns]':>14s} {'% budget':>9s} {'Python [us]':>12s} "
           f"{'% budget':>9s} {'Python/compiled':>16s}  note")
-    for name in available_controllers():
+    for name in [*available_controllers(), *(f"{n} +hys" for n in HYSTERESIS)]:
         c, note = _build(name, plant)
         sig = np.zeros(max(len(c.signal_names), 1))
         s = c.initial_state(float(xd[0]), 14.6, (float(xd[0]), float(vd[0]), float(ad[0])))
@@ -80,7 +88,7 @@ def main() -> None:
         for k in range(N_PYTHON):
             step(s, float(y[k]), (float(xd[k]), float(vd[k]), float(ad[k])), dt, sig)
         py = (time.perf_counter() - t0) / N_PYTHON
-        print(f"{name:12s} {comp * 1e9:14.0f} {comp / BUDGET_S * 100:9.2f} {py * 1e6:12.2f} "
+        print(f"{name:15s} {comp * 1e9:14.0f} {comp / BUDGET_S * 100:9.2f} {py * 1e6:12.2f} "
               f"{py / BUDGET_S * 100:9.1f} {py / comp:16.0f}  {note}")
 
 

@@ -385,16 +385,6 @@ def hysteresis_slope(h, du, d, xi1, xi2, xi3):
 
 
 @nb.njit(cache=True, nogil=True, error_model="numpy", inline="always")
-def hysteresis_slope(h, du, d, xi1, xi2, xi3):
-    """The share of a voltage step ``du`` that the Bouc-Wen hysteresis at ``h`` [m] takes up,
-    ``(dh/du) / d`` in the direction of ``du`` (0 at saturation, up to ``xi1 + (xi2 - xi3) |h|/d``
-    just after a reversal)."""
-    sig = 1.0 if du > 0.0 else -1.0
-    ah = h if h >= 0.0 else -h
-    return xi1 - (sig * xi2 * h + xi3 * ah) / d
-
-
-@nb.njit(cache=True, nogil=True, error_model="numpy", inline="always")
 def tde_signals(sig, sl, est, u_tde, u_smc, xh, vh, ah):
     """Write :data:`TDE_SIGNALS` in order."""
     sig[0] = sl
