@@ -331,6 +331,8 @@ def tde_law(p, s, a_cmd, xh, vh, ah, vd, model_free):
 
     Model-based (5.16)/(6.5): ``u = (m a_cmd + b x' + k x)/kd - (m/kd) dP_hat``;
     model-free (5.39)/Jin's: ``u = mb a_cmd + N_hat``.  Returns ``(estimate, u_tde, u_smc)``.
+    ``vd`` [m/s], the reference's velocity, is used only with the hysteresis model in the
+    law (:func:`_tde_law_hysteresis`): the share of a step in its direction is counted.
     """
     up = u_paired(p, s)
     if model_free:
