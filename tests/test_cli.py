@@ -77,6 +77,9 @@ BAD_ARGS = {
                              "magic"], "derivatives = 'magic' is not valid"),
     "bad-tde-delay": (["track", "--controller", "fpid-tde", "--reference", "sine", "--tde-delay", "8"],
                       "tde_delay = 8 is out of range (valid: integer 0..7)"),
+    "hysteresis-model-without-its-state": (["track", "--controller", "fpd-tde", "--reference", "sine",
+                                            "--derivatives", "exact", "--hysteresis-model"],
+                                           "hysteresis_model needs derivatives = 'red'"),
     "reproduce-bad-conditions": (["reproduce", "table-5.1", "--conditions", "lab"], "conditions 'lab'"),
     "table-4.1-bad-conditions": (["reproduce", "table-4.1", "--conditions", "x"], "conditions 'x'"),
     "reproduce-bad-plant": (["reproduce", "table-6.2", "--plant", "book-ch9"], "not in the catalogue"),
@@ -141,3 +144,19 @@ def test_track_hil_conditions(capsys):
                       "--conditions", "hil", "--json")
     obj = json.loads(out)
     assert rc == 0 and obj["steps"] == 7201 and obj["rmse_um"] <= 0.1
+
+
+def test_track_and_run_with_the_hysteresis_model(capsys):
+    """``--hysteresis-model`` reaches the law from ``track`` and ``run``: FPD-TDE on the hil triangle
+    is several times more accurate with it (README: 0.097 -> 0.030 um in simulation)."""
+    rmse = {}
+    for flag in ((), ("--hysteresis-model",)):
+        rc, out, _ = _run(capsys, "track", "--controller", "fpd-tde", "--reference", "triangle-slow",
+                          "--conditions", "hil", "--json", *flag)
+        assert rc == 0
+        rmse[flag] = json.loads(out)["rmse_um"]
+    assert rmse[("--hysteresis-model",)] < 0.5 * rmse[()], rmse
+    rc, out, _ = _run(capsys, "run", "--controller", "fpd-tde", "--reference", "triangle-slow",
+                      "--duration", "2", "--hysteresis-model", "--json")
+    obj = json.loads(out)
+    assert rc == 0 and obj["stop_reason"] == "completed" and obj["rmse_um"] < 0.2, obj

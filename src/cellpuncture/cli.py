@@ -533,6 +533,9 @@ def run_cmd(
     model: str = typer.Option(DEFAULT_PLANT, "--model", help="Controller's nominal model."),
     port: int = typer.Option(47000, "--port", help="The emulator's UDP port (hil backend)."),
     rig: Optional[str] = typer.Option(None, "--rig", help="Rig file (TOML): backend, channels, limits."),
+    hysteresis_model: bool = typer.Option(False, "--hysteresis-model",
+                                          help="Model-based TDE laws: the nominal hysteresis out of the "
+                                               "lumped term (ours)."),
     out: Optional[str] = typer.Option(None, "--out", help="Directory for run.h5."),
     as_json: bool = typer.Option(False, "--json", help="Print one JSON object."),
 ) -> None:
@@ -548,7 +551,7 @@ def run_cmd(
     nominal = resolve_plant(model)
     cond = get_conditions("hil")
     true = cond.apply(resolve_plant(plant))
-    ctrl = make_controller(controller, nominal, conditions="hil")
+    ctrl = make_controller(controller, nominal, conditions="hil", hysteresis_model=hysteresis_model)
     ref = resolve_reference(reference, stroke_m=true.stroke_m)
     rig_cfg = None
     if rig is not None:
@@ -583,7 +586,8 @@ def run_cmd(
     s = res.summary()
     if out is not None:
         s["record"] = str(write_record(res, Path(out) / "run.h5", {"controller": controller, "backend": backend,
-                                                                  "rate_hz": rate, "reference": ref.to_dict()}))
+                                                                  "rate_hz": rate, "reference": ref.to_dict(),
+                                                                  "hysteresis_model": hysteresis_model}))
     if as_json:
         print_json(s)
         return
