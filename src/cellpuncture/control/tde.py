@@ -339,10 +339,10 @@ def tde_law(p, s, a_cmd, xh, vh, ah, vd, model_free):
         mb = p[P_MB]
         est = tde_push(p, s, up - mb * ah)
         return est, est, mb * a_cmd
-    m, b, k = p[0], p[1], p[2]
-    kd = p[2] * p[3]
     if p[P_HYS] > 0.0 and p[P_DERIV] == 0.0:
         return _tde_law_hysteresis(p, s, a_cmd, xh, vh, ah, vd, up)
+    m, b, k = p[0], p[1], p[2]
+    kd = p[2] * p[3]
     est = tde_push(p, s, ah - (kd / m) * up + (b / m) * vh + (k / m) * xh)
     return est, -(m / kd) * est, (m * a_cmd + b * vh + k * xh) / kd
 
