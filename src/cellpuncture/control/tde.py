@@ -62,15 +62,16 @@ milliseconds after every turn of the reference the plant's input gain is a
 fraction of the ``kd`` the law divides by, and the TDE, one sample late, makes
 up the difference sample after sample.  With the option the lumped term is
 split, ``dP = -(k/m) h_model + R``: the TDE delays only the residual ``R``;
-the hysteresis is the model's at this sample plus the jump the new output
-causes, ``g d (u - u_(k-1))``, and solving the law for ``u`` divides its step
-by ``1 - g`` (``g`` at most :data:`HYSTERESIS_SHARE_MAX`).  The share is
-counted only for a step in the direction the reference moves (``du vd > 0``):
-for the law's own small reverse corrections the minor loop would take up to
-88 % and the division multiply them by up to 8, which destabilised MB-FNTSM,
-whose manifold runs at the sampling bound; left out, a step never gets more
-gain than the plant's nominal one.  The estimate logged as ``lumped_hat``
-includes the predicted jump, so :func:`tde_error_v` measures the whole
+the hysteresis is the model's at this sample plus the exact jump the new
+output causes, and the law is solved for its step, to first order the book's
+step divided by ``1 - g`` (``g`` at most :data:`HYSTERESIS_SHARE_MAX`).  The
+share is counted only for a step in the direction the reference moves
+(``du vd > 0``): for the law's own small reverse corrections the minor loop
+would take up to 88 % and the law multiply them by up to 8, which sets
+MB-FNTSM, whose manifold runs at the sampling bound, chattering under one
+sample of delay; left out, a step never gets more gain than the plant's
+nominal one.  The estimate logged as ``lumped_hat`` is the lumped term the law
+used (with the jump of its step), so :func:`tde_error_v` measures the whole
 estimate.
 
 With a measurement delay of ``D`` samples the RED's estimate refers to
@@ -353,11 +354,14 @@ def _tde_law_hysteresis(p, s, a_cmd, xh, vh, ah, vd, up):
 
     The lumped term is split into the model's hysteresis and a residual,
     ``dP = -(k/m) h_model + R``.  The TDE delays only ``R``; the hysteresis is the
-    model's own at this sample plus the jump the new output causes, linearised,
-    ``g d (u - u_(k-1))`` with ``g = (dh/du)/d`` in the output's direction
-    (:func:`hysteresis_slope`).  Solving the law for ``u`` then divides the increment
-    by ``1 - g``: just after a reversal the hysteresis takes up to 88 % of a voltage
-    step (nominal model), and the law without this assumes it takes none.
+    model's own at this sample plus the exact jump the new output causes.  For a step
+    in the reference's direction the law is solved for that step, ``inc - (h(inc) -
+    h_model)/d = du`` (``du`` the book's step): to first order ``inc = du / (1 - g)``
+    with ``g = (dh/du)/d`` (:func:`hysteresis_slope`), up to 0.88 just after a reversal
+    (nominal model), where the book's law assumes the hysteresis takes none.  A step
+    against the reference's direction is the book's.  The estimate returned is the
+    lumped term the law used: with the jump of its step, or, against the reference's
+    direction, without (the TDE error then counts that jump).
     """
     m, b, k = p[0], p[1], p[2]
     d = p[3]
@@ -366,13 +370,23 @@ def _tde_law_hysteresis(p, s, a_cmd, xh, vh, ah, vd, up):
     r_hat = tde_push(p, s, ah - (kd / m) * up + (b / m) * vh + (k / m) * (xh + hm))
     u_dag = (m * a_cmd + b * vh + k * xh - m * r_hat) / kd + hm / d
     du = u_dag - up
-    g = 0.0
     if du * vd > 0.0:
+        # a step in the reference's direction: solve inc - (h(inc) - hm)/d = du with the exact
+        # Bouc-Wen jump h(inc) (Newton from the linearised share; the left side grows
+        # monotonically with inc, its slope 1 - g in [1 - HYSTERESIS_SHARE_MAX, 1])
         g = hysteresis_slope(hm, du, d, p[4], p[5], p[6])
         if g > p[P_HYS]:
             g = p[P_HYS]
-    inc = du / (1.0 - g)
-    est = r_hat - (k / m) * (hm + g * d * inc)
+        inc = du / (1.0 - g)
+        for _ in range(3):
+            hn = bouc_wen_jump(hm, inc, d, p[4], p[5], p[6])
+            g = hysteresis_slope(hn, inc, d, p[4], p[5], p[6])
+            if g > p[P_HYS]:
+                g = p[P_HYS]
+            inc -= (inc - (hn - hm) / d - du) / (1.0 - g)
+        est = r_hat - (k / m) * bouc_wen_jump(hm, inc, d, p[4], p[5], p[6])
+    else:
+        est = r_hat - (k / m) * hm  # the book's step; the hysteresis' share of it left to the TDE
     return est, -(m / kd) * est, (m * a_cmd + b * vh + k * xh) / kd
 
 
