@@ -68,9 +68,9 @@ step divided by ``1 - g`` (``g`` at most :data:`HYSTERESIS_SHARE_MAX`).  The
 share is counted only for a step in the direction the reference moves
 (``du vd > 0``): for the law's own small reverse corrections the minor loop
 would take up to 88 % and the law multiply them by up to 8, which sets
-MB-FNTSM, whose manifold runs at the sampling bound, chattering under one
-sample of delay; left out, a step never gets more gain than the plant's
-nominal one.  The estimate logged as ``lumped_hat`` is the lumped term the law
+MB-FNTSM, whose manifold runs at the sampling bound, chattering under the
+``hil`` conditions (40 V RMS steps); left out, a step never gets more gain
+than the plant's nominal one.  The estimate logged as ``lumped_hat`` is the lumped term the law
 used (with the jump of its step), so :func:`tde_error_v` measures the whole
 estimate.
 
