@@ -41,7 +41,7 @@ def plot_tracking(run: Run, path: str | Path, *, title: str = "") -> Path:
 
 
 def plot_tde_table(runs: list, spec, conditions: str, out: Path) -> list[Path]:
-    """Figures of a TDE table (like Figs 5.4-5.6 and 6.4-6.6), one PNG per plant, state and delay.
+    """Figures of a TDE table (like Figs 5.4-5.6 and 6.4-6.6), one PNG per plant, state, delay and law.
 
     ``runs``: ``(plant, state source, TDE delay, hysteresis model in the law, controller, run,
     TDE error [V])``.  Rows: tracking error [um], TDE error [mV], control law and its

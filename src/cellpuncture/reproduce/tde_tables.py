@@ -7,7 +7,8 @@ true plant as its nominal model.  Each is run with the state from the robust
 exact differentiator on the residual of the nominal model with hysteresis
 (``red``, the default) and of its linear part (``red-linear``), and, in the
 simulation tables (``sim``), with the simulator's exact derivatives
-(``exact``); see :mod:`~cellpuncture.control.tde`.
+(``exact``); see :mod:`~cellpuncture.control.tde`.  The ``red`` state also runs
+at the book's TDE delay and with our hysteresis model in the model-based laws.
 
 References (the book's do not fit the 0-120 V amplifier; see
 :func:`~cellpuncture.sim.references.sine_slow`): the 0.5 Hz sine 10-100 um
