@@ -115,11 +115,13 @@ def test_section_6_4_with_the_linear_model_estimator_has_the_books_order(tables)
     assert lin["model_based_beat_model_free_rmse"], lin
 
 
-def test_section_6_4_with_the_hysteresis_model_in_the_law_has_the_books_order(tables):
+@pytest.mark.parametrize("tde_delay", [0, tde_tables.BOOK_TDE_DELAY])
+def test_section_6_4_with_the_hysteresis_model_in_the_law_has_the_books_order(tables, tde_delay):
     """With the nominal hysteresis out of the lumped term (ours), §6.4 comes out as the book
-    describes it: FPID-TDE best, then FPD-TDE, Jin's and Hsia's worst; the model-based laws'
-    errors do not grow at the corners (within 1.5x of mid-ramp), Jin's do (over 5x)."""
-    c = _check(tables, "6.2-hil", hysteresis_model=True)
+    describes it, at our TDE delay and at the book's: FPID-TDE best, then FPD-TDE, Jin's and
+    Hsia's worst; the model-based laws' errors do not grow at the corners (within 1.5x of
+    mid-ramp), Jin's do (over 5x)."""
+    c = _check(tables, "6.2-hil", tde_delay=tde_delay, hysteresis_model=True)
     assert c["order_rmse"] == ["hsia", "jin", "fpd-tde", "fpid-tde"], c
     assert c["model_based_beat_model_free_rmse"], c
     cr = c["corner_ramp_rmse_um"]
@@ -128,8 +130,8 @@ def test_section_6_4_with_the_hysteresis_model_in_the_law_has_the_books_order(ta
     assert cr["jin"][0] > 5 * cr["jin"][1], cr
     # the model-free laws have no model: the same rows as the book's laws'
     for law in ("jin", "hsia"):
-        assert (_row(tables, "6.2-hil", law, hysteresis_model=True)["rmse_um"]
-                == _row(tables, "6.2-hil", law)["rmse_um"])
+        assert (_row(tables, "6.2-hil", law, tde_delay=tde_delay, hysteresis_model=True)["rmse_um"]
+                == _row(tables, "6.2-hil", law, tde_delay=tde_delay)["rmse_um"])
 
 
 @pytest.mark.parametrize("table", ["5.1", "5.2", "6.2", "6.2-hil"])
@@ -142,3 +144,18 @@ def test_the_hysteresis_model_makes_the_proposed_law_more_accurate(tables, table
     assert ours < 0.9 * book_law, (ours, book_law)
     if spec.conditions == "hil":
         assert ours < 0.02
+
+
+@pytest.mark.parametrize("table", ["5.1", "5.2", "6.2", "6.2-hil"])
+def test_with_the_hysteresis_model_the_proposed_law_hardly_depends_on_the_tde_delay(tables, table):
+    """What the TDE is left with changes slowly, so the book's L = 1 costs the proposed law little
+    (at most 15 %; the book's law loses 1.5-3x, README), and Table 6.2 stays within 3x of the book
+    at the book's L (the book's law: 5.9x)."""
+    spec = tde_tables.SPECS[table]
+    ours = _row(tables, table, spec.proposed, hysteresis_model=True)["rmse_um"]
+    book_l = _row(tables, table, spec.proposed, tde_delay=tde_tables.BOOK_TDE_DELAY,
+                  hysteresis_model=True)["rmse_um"]
+    assert book_l < 1.15 * ours, (book_l, ours)
+    if table == "6.2":
+        assert _check(tables, table, tde_delay=tde_tables.BOOK_TDE_DELAY,
+                      hysteresis_model=True)["proposed_rmse_ratio"] <= 3.0

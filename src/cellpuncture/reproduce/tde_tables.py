@@ -114,8 +114,8 @@ def reproduce(table: str, *, plants: tuple[str, ...] = (DEFAULT_PLANT, "book-ch3
     ``sim``, which has none, and five for ``hil``) and ``rmse_um_sd`` their
     spread.  Every state source runs at our TDE delay (``tde_delay`` 0, the
     default); the ``red`` state also at the book's (:data:`BOOK_TDE_DELAY`),
-    with the same gains, and with our hysteresis model in the model-based laws
-    (``hysteresis_model`` true; :mod:`~cellpuncture.control.tde`; the model-free
+    with the same gains, and at both delays with our hysteresis model in the
+    model-based laws (``hysteresis_model`` true; :mod:`~cellpuncture.control.tde`; the model-free
     laws have no model and are the same as without it).  ``conditions``
     overrides the table's own preset.
     With ``out``, figures of the error, the TDE error and the parts of the
@@ -126,7 +126,8 @@ def reproduce(table: str, *, plants: tuple[str, ...] = (DEFAULT_PLANT, "book-ch3
     cond = get_conditions(conditions or spec.conditions)
     derivs = ("red", "red-linear", "exact") if cond.name == "sim" else ("red", "red-linear")
     # (state source, TDE delay, hysteresis model in the law)
-    variants = [(dv, 0, False) for dv in derivs] + [("red", BOOK_TDE_DELAY, False), ("red", 0, True)]
+    variants = ([(dv, 0, False) for dv in derivs]
+                + [("red", BOOK_TDE_DELAY, False), ("red", 0, True), ("red", BOOK_TDE_DELAY, True)])
     if seeds is None:
         seeds = (0,) if cond.noise_m == 0 else (0, 1, 2, 3, 4)
     ref = _reference(spec.reference)
