@@ -182,7 +182,7 @@ def _tde_table(table: str, plant: Optional[str], conditions: Optional[str], out:
             t.add_column(escape(col), justify="left" if col in ("state", "law") else "right",
                          no_wrap=True)
         for r in (r for r in res["rows"] if r["plant"] == plant_name):
-            t.add_row(r["derivatives"] + (" +hys" if r.get("hysteresis_model") else ""),
+            t.add_row(r["derivatives"] + (" +hys" if r["hysteresis_model"] else ""),
                       str(r["tde_delay"]), r["controller"],
                       f"{r['rmse_um']:.3g}", _fmt(r["book_rmse_um"]),
                       f"{r['max_error_um']:.2g}", _fmt(r["book_max_error_um"]),
@@ -194,7 +194,7 @@ def _tde_table(table: str, plant: Optional[str], conditions: Optional[str], out:
                          "+hys: ours, the model-based laws with the nominal hysteresis taken out of the "
                          "lumped term (the model-free laws are unchanged)."))
     for c in res["checks"]:
-        hys = ", hysteresis model" if c.get("hysteresis_model") else ""
+        hys = ", hysteresis model" if c["hysteresis_model"] else ""
         line = (f"{c['plant']}, {c['derivatives']}, L = {c['tde_delay']}{hys}: worst to best by RMSE "
                 f"{' > '.join(c['order_rmse'])}; by max error {' > '.join(c['order_max_error'])}")
         if "book_order_rmse" in c:

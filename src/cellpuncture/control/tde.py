@@ -225,7 +225,7 @@ def tde_initial_state(p: np.ndarray, own: np.ndarray, x0: float, u0: float) -> n
     # the lumped term at rest: model-based dP = (k/m) x0 - (kd/m) u0; model-free N = u0;
     # with the hysteresis taken out of the TDE, its residual R = dP + (k/m) h_model
     s[S_TDE:S_TDE + MAX_L] = (ke / m) * x0 - (ke * d / m) * u0
-    if p[P_HYS] > 0.0 and p[P_DERIV] == 0.0:
+    if p[P_HYS] > 0.0:  # (only with the red state: TDEOptions.validate)
         s[S_TDE:S_TDE + MAX_L] += (ke / m) * s[S_M + 13]
     s[S_OWN:] = own
     return s
@@ -340,7 +340,7 @@ def tde_law(p, s, a_cmd, xh, vh, ah, vd, model_free):
         mb = p[P_MB]
         est = tde_push(p, s, up - mb * ah)
         return est, est, mb * a_cmd
-    if p[P_HYS] > 0.0 and p[P_DERIV] == 0.0:
+    if p[P_HYS] > 0.0:  # (only with the red state: TDEOptions.validate)
         return _tde_law_hysteresis(p, s, a_cmd, xh, vh, ah, vd, up)
     m, b, k = p[0], p[1], p[2]
     kd = p[2] * p[3]
@@ -374,20 +374,21 @@ def _tde_law_hysteresis(p, s, a_cmd, xh, vh, ah, vd, up):
         # a step in the reference's direction: solve inc - (h(inc) - hm)/d = du with the exact
         # Bouc-Wen jump h(inc) (Newton from the linearised share; the left side grows
         # monotonically with inc, its slope 1 - g in [1 - HYSTERESIS_SHARE_MAX, 1])
-        g = hysteresis_slope(hm, du, d, p[4], p[5], p[6])
-        if g > p[P_HYS]:
-            g = p[P_HYS]
-        inc = du / (1.0 - g)
+        inc = du / (1.0 - _capped_share(p, hm, du))
         for _ in range(3):
             hn = bouc_wen_jump(hm, inc, d, p[4], p[5], p[6])
-            g = hysteresis_slope(hn, inc, d, p[4], p[5], p[6])
-            if g > p[P_HYS]:
-                g = p[P_HYS]
-            inc -= (inc - (hn - hm) / d - du) / (1.0 - g)
+            inc -= (inc - (hn - hm) / d - du) / (1.0 - _capped_share(p, hn, inc))
         est = r_hat - (k / m) * bouc_wen_jump(hm, inc, d, p[4], p[5], p[6])
     else:
         est = r_hat - (k / m) * hm  # the book's step; the hysteresis' share of it left to the TDE
     return est, -(m / kd) * est, (m * a_cmd + b * vh + k * xh) / kd
+
+
+@nb.njit(cache=True, nogil=True, error_model="numpy", inline="always")
+def _capped_share(p, h, du):
+    """:func:`hysteresis_slope` of the controller's model, at most ``p[P_HYS]``."""
+    g = hysteresis_slope(h, du, p[3], p[4], p[5], p[6])
+    return p[P_HYS] if g > p[P_HYS] else g
 
 
 @nb.njit(cache=True, nogil=True, error_model="numpy", inline="always")

@@ -253,7 +253,7 @@ def checks(spec: TableSpec, rows: list[dict]) -> list[dict]:
     """
     out = []
     def key(r):
-        return r["plant"], r["derivatives"], r["tde_delay"], r.get("hysteresis_model", False)
+        return r["plant"], r["derivatives"], r["tde_delay"], r["hysteresis_model"]
 
     for plant, dv, lag, hm in sorted({key(r) for r in rows}):
         sel = [r for r in rows if key(r) == (plant, dv, lag, hm)]
