@@ -61,18 +61,23 @@ saturation to 0.88 just after a reversal (nominal model), so for a few hundred
 milliseconds after every turn of the reference the plant's input gain is a
 fraction of the ``kd`` the law divides by, and the TDE, one sample late, makes
 up the difference sample after sample.  With the option the lumped term is
-split, ``dP = -(k/m) h_model + R``: the TDE delays only the residual ``R``;
-the hysteresis is the model's at this sample plus the exact jump the new
-output causes, and the law is solved for its step, to first order the book's
-step divided by ``1 - g`` (``g`` at most :data:`HYSTERESIS_SHARE_MAX`).  The
-share is counted only for a step in the direction the reference moves
-(``du vd > 0``): for the law's own small reverse corrections the minor loop
-would take up to 88 % and the law multiply them by up to 8, which sets
-MB-FNTSM, whose manifold runs at the sampling bound, chattering under the
-``hil`` conditions (40 V RMS steps); left out, a step never gets more gain
-than the plant's nominal one.  The estimate logged as ``lumped_hat`` is the lumped term the law
-used (with the jump of its step), so :func:`tde_error_v` measures the whole
-estimate.
+split, ``dP = -(k/m) h_model + R``: the TDE delays only the residual ``R``,
+and the hysteresis is the model's at this sample plus the exact jump of the
+step the *reference's own* step needs: the law is solved for the step ``inc``
+that moves ``u - h/d`` by the reference's ``vd dt / d``, to first order
+``(vd dt / d) / (1 - g)`` (``g`` at most :data:`HYSTERESIS_SHARE_MAX`), and
+adds ``inc - vd dt / d`` to the book's output.  This is an inverse-hysteresis
+feedforward on the reference, as chapter 4's, with the book's TDE feedback on
+top: the feedback's own steps are the book's, and the hysteresis' share of
+them is left to the TDE.  It is symmetric in the sign of the law's steps, so
+it does not rectify a sliding-mode law's chatter: measured, the earlier form
+(the law's whole step solved for where it went the reference's way, the
+book's step otherwise) cost MB-FNTSM, whose manifold runs at the sampling
+bound, its lead in Table 5.1 (1.48e-5 against FONTSM-TDE's 1.22e-5 um), and
+counting the share of the law's steps of both signs set it chattering under
+``hil`` (40 V RMS steps).  The estimate logged as ``lumped_hat`` is the lumped
+term the law used (with the jump of the feedforward's step), so
+:func:`tde_error_v` measures the whole estimate.
 
 With a measurement delay of ``D`` samples the RED's estimate refers to
 ``t_(k-D)``; it is carried to ``t_k`` by its Taylor terms (and the model part
@@ -125,8 +130,8 @@ MAX_L = 8
 MAX_DELAY = 4
 
 HYSTERESIS_SHARE_MAX = 0.9
-"""With ``hysteresis_model``, the largest share of a voltage step the model-based laws let the
-hysteresis take (the nominal model's own largest, just after a reversal from saturation, is
+"""With ``hysteresis_model``, the largest share of the feedforward's voltage step the model-based
+laws let the hysteresis take (the nominal model's own largest, just after a reversal from saturation, is
 0.88); stored in ``p[P_HYS]``, 0 there for off."""
 
 TDE_SIGNALS = ("s", "lumped_hat", "u_tde", "u_smc", "x_hat", "v_hat", "a_hat")
@@ -160,8 +165,8 @@ class TDEOptions:
     hysteresis_model : bool
         Model-based laws with the ``red`` state only: take the nominal model's
         hysteresis out of the lumped term, so that the TDE estimates only the
-        residual, and divide the output's step by the share the hysteresis leaves
-        of it (see "The hysteresis model in the law" in the module docstring).
+        residual, and add an inverse-hysteresis feedforward of the reference's own
+        step (see "The hysteresis model in the law" in the module docstring).
         Off (default): the book's laws, the hysteresis in the lumped term.
     """
 
@@ -333,7 +338,8 @@ def tde_law(p, s, a_cmd, xh, vh, ah, vd, model_free):
     Model-based (5.16)/(6.5): ``u = (m a_cmd + b x' + k x)/kd - (m/kd) dP_hat``;
     model-free (5.39)/Jin's: ``u = mb a_cmd + N_hat``.  Returns ``(estimate, u_tde, u_smc)``.
     ``vd`` [m/s], the reference's velocity, is used only with the hysteresis model in the
-    law (:func:`_tde_law_hysteresis`): the share of a step in its direction is counted.
+    law (:func:`_tde_law_hysteresis`), whose inverse-hysteresis feedforward takes the
+    reference's own step of the input, ``vd dt / d``.
     """
     up = u_paired(p, s)
     if model_free:
@@ -354,33 +360,31 @@ def _tde_law_hysteresis(p, s, a_cmd, xh, vh, ah, vd, up):
 
     The lumped term is split into the model's hysteresis and a residual,
     ``dP = -(k/m) h_model + R``.  The TDE delays only ``R``; the hysteresis is the
-    model's own at this sample plus the exact jump the new output causes.  For a step
-    in the reference's direction the law is solved for that step, ``inc - (h(inc) -
-    h_model)/d = du`` (``du`` the book's step): to first order ``inc = du / (1 - g)``
-    with ``g = (dh/du)/d`` (:func:`hysteresis_slope`), up to 0.88 just after a reversal
-    (nominal model), where the book's law assumes the hysteresis takes none.  A step
-    against the reference's direction is the book's.  The estimate returned is the
-    lumped term the law used: with the jump of its step, or, against the reference's
-    direction, without (the TDE error then counts that jump).
+    model's own at this sample plus the exact jump of the step ``inc`` that the
+    reference's own step needs: ``inc - (h(inc) - h_model)/d = vd dt / d`` (the step of
+    the nominal input ``x_d / d`` over this period, the stiffness term of the inverse of
+    (5.5), which dominates the others at these speeds by orders of magnitude), solved
+    by Newton from ``inc = (vd dt / d) / (1 - g)`` with ``g = (dh/du)/d``
+    (:func:`hysteresis_slope`), up to 0.88 just after a reversal (nominal model).  The
+    output is the book's with the hysteresis at ``h(inc)`` instead of ``h_model``,
+    i.e. the book's step plus ``inc - vd dt / d``: an inverse-hysteresis feedforward on
+    the reference (as chapter 4's), the feedback's own steps left as the book's.  The
+    estimate returned is the lumped term the law used; the hysteresis' share of the
+    feedback's steps is left to the TDE, as in the book's law.
     """
     m, b, k = p[0], p[1], p[2]
     d = p[3]
     kd = k * d
     hm = s[S_M + 13]
     r_hat = tde_push(p, s, ah - (kd / m) * up + (b / m) * vh + (k / m) * (xh + hm))
-    u_dag = (m * a_cmd + b * vh + k * xh - m * r_hat) / kd + hm / d
-    du = u_dag - up
-    if du * vd > 0.0:
-        # a step in the reference's direction: solve inc - (h(inc) - hm)/d = du with the exact
-        # Bouc-Wen jump h(inc) (Newton from the linearised share; the left side grows
-        # monotonically with inc, its slope 1 - g in [1 - HYSTERESIS_SHARE_MAX, 1])
-        inc = du / (1.0 - _capped_share(p, hm, du))
-        for _ in range(3):
-            hn = bouc_wen_jump(hm, inc, d, p[4], p[5], p[6])
-            inc -= (inc - (hn - hm) / d - du) / (1.0 - _capped_share(p, hn, inc))
-        est = r_hat - (k / m) * bouc_wen_jump(hm, inc, d, p[4], p[5], p[6])
-    else:
-        est = r_hat - (k / m) * hm  # the book's step; the hysteresis' share of it left to the TDE
+    dur = vd * s[S_M] / d  # (s[S_M]: the step dt, cached by tde_state for the red state)
+    # solve inc - (h(inc) - hm)/d = dur with the exact Bouc-Wen jump h(inc); the left side
+    # grows monotonically with inc, its slope 1 - g in [1 - HYSTERESIS_SHARE_MAX, 1]
+    inc = dur / (1.0 - _capped_share(p, hm, dur))
+    for _ in range(3):
+        hn = bouc_wen_jump(hm, inc, d, p[4], p[5], p[6])
+        inc -= (inc - (hn - hm) / d - dur) / (1.0 - _capped_share(p, hn, inc))
+    est = r_hat - (k / m) * bouc_wen_jump(hm, inc, d, p[4], p[5], p[6])
     return est, -(m / kd) * est, (m * a_cmd + b * vh + k * xh) / kd
 
 
