@@ -177,8 +177,8 @@ MODEL_BASED = ("fontsm-tde", "mb-fntsm", "fpid-tde", "fpd-tde")
 @pytest.mark.parametrize("conditions", ["sim", "hil"])
 @pytest.mark.parametrize("name", MODEL_BASED)
 def test_the_hysteresis_model_in_the_law_survives_30_percent_model_error(name, conditions, light):
-    """With the nominal hysteresis in the law (its share of each step counted from the nominal
-    model, which is now wrong by 30 % in each parameter, the hysteresis' included): the same
+    """With the nominal hysteresis in the law (its feedforward inverted on the nominal model,
+    which is now wrong by 30 % in each parameter, the hysteresis' included): the same
     bounds as the book's laws, and nothing diverges at the corners of (M, ke, d)."""
     nominal = _worst(name, conditions, light, [{}], hysteresis_model=True)
     worst = _worst(name, conditions, light, SINGLE, hysteresis_model=True)

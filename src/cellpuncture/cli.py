@@ -192,7 +192,8 @@ def _tde_table(table: str, plant: Optional[str], conditions: Optional[str], out:
                          f"{res['book_tde_delay']} the book's (6.4) at one sampling period; same gains. "
                          "TDE: the RMS TDE error (its maximum and the largest |u| are in --json). "
                          "+hys: ours, the model-based laws with the nominal hysteresis taken out of the "
-                         "lumped term (the model-free laws are unchanged)."))
+                         "lumped term and an inverse-hysteresis feedforward of the reference's step "
+                         "(the model-free laws are unchanged)."))
     for c in res["checks"]:
         hys = ", hysteresis model" if c["hysteresis_model"] else ""
         line = (f"{c['plant']}, {c['derivatives']}, L = {c['tde_delay']}{hys}: worst to best by RMSE "
