@@ -145,8 +145,9 @@ def test_with_the_hysteresis_model_one_law_meets_every_target_of_the_tables(tabl
     for table in ("5.1", "6.2"):
         c = _check(tables, table, tde_delay=tde_delay, hysteresis_model=True)
         assert c["rmse_order_matches"] and c["proposed_rmse_ratio"] <= 3.0, c
-    assert _check(tables, "5.1", tde_delay=tde_delay, hysteresis_model=True)["order_rmse"] == [
-        "mf-fntsm", "wang", "fontsm-tde", "mb-fntsm"]
+    c51 = _check(tables, "5.1", tde_delay=tde_delay, hysteresis_model=True)
+    assert c51["order_rmse"] == ["mf-fntsm", "wang", "fontsm-tde", "mb-fntsm"], c51
+    assert c51["proposed_best_max_error"], c51  # the book's reading: FONTSM-TDE ahead by the maximum
     for table in ("5.2", "6.2-hil"):
         c = _check(tables, table, tde_delay=tde_delay, hysteresis_model=True)
         assert c["model_based_beat_model_free_rmse"], c
