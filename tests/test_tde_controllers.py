@@ -247,10 +247,9 @@ def test_the_hysteresis_feedforward_is_the_exact_inverse_of_the_references_step(
     h_sat = st.xi1 / (st.xi2 + st.xi3) * d
     for h0, vd in ((-h_sat, 50e-6), (h_sat, 50e-6), (h_sat, -50e-6), (0.0, -20e-6)):
         s = c.init(c.params, 40e-6, 40.0, 40e-6).copy()
-        s[S_M] = 1e-3
         s[S_M + 13] = h0
-        est, u_tde, u_smc = _tde_law_hysteresis(c.params, s, 0.0, 40e-6, 0.0, 0.0, vd, 40.0)
-        # the same call without the hysteresis' jump is the book's output with h at h0
+        est, u_tde, u_smc = _tde_law_hysteresis(c.params, s, 0.0, 40e-6, 0.0, 0.0, vd, 1e-3, 40.0)
+        # the law's output less the book's (the hysteresis held at h0) is inc - vd dt / d
         inc_extra = (u_tde + u_smc) - _book_output_with(c.params, s, h0)
         dur = vd * 1e-3 / d
         inc = dur + inc_extra

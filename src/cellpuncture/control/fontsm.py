@@ -77,7 +77,7 @@ def fontsm_kernel(p, s, y, tr, xd, vd, ad, dt, sig):
         d_lam1 = g_dot
     sl = de + pg * d_lam
     a_cmd = ad - pg * d_lam1 - k1 * sl - k2 * sig_power(sl, beta)
-    est, u_tde, u_smc = tde_law(p, s, a_cmd, xh, vh, ah, vd, model_free)
+    est, u_tde, u_smc = tde_law(p, s, a_cmd, xh, vh, ah, vd, dt, model_free)
     u = clamp(u_tde + u_smc, p[7], p[8])
     record_output(s, u)
     tde_signals(sig, sl, est, u_tde, u_smc, xh, vh, ah)

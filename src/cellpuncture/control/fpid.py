@@ -43,7 +43,7 @@ def fpid_kernel(p, s, y, tr, xd, vd, ad, dt, sig):
     i_new = s[S_OWN] + e * dt
     sl = de + kp * e + ki * i_new
     a_cmd = ad + kp * de + ki * e + beta * sig_power(sl, rho)
-    est, u_tde, u_smc = tde_law(p, s, a_cmd, xh, vh, ah, vd, model_free)
+    est, u_tde, u_smc = tde_law(p, s, a_cmd, xh, vh, ah, vd, dt, model_free)
     u = u_tde + u_smc
     if not ((u > p[8] and e > 0.0) or (u < p[7] and e < 0.0)):
         s[S_OWN] = i_new  # (held while saturated in the direction of the error)

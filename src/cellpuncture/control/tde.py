@@ -332,14 +332,14 @@ def u_paired(p, s):
 
 
 @nb.njit(cache=True, nogil=True, error_model="numpy", inline="always")
-def tde_law(p, s, a_cmd, xh, vh, ah, vd, model_free):
+def tde_law(p, s, a_cmd, xh, vh, ah, vd, dt, model_free):
     """The delayed estimate and the two parts of the output for a commanded acceleration.
 
     Model-based (5.16)/(6.5): ``u = (m a_cmd + b x' + k x)/kd - (m/kd) dP_hat``;
     model-free (5.39)/Jin's: ``u = mb a_cmd + N_hat``.  Returns ``(estimate, u_tde, u_smc)``.
-    ``vd`` [m/s], the reference's velocity, is used only with the hysteresis model in the
-    law (:func:`_tde_law_hysteresis`), whose inverse-hysteresis feedforward takes the
-    reference's own step of the input, ``vd dt / d``.
+    ``vd`` [m/s], the reference's velocity, and ``dt`` [s], the step, are used only with the
+    hysteresis model in the law (:func:`_tde_law_hysteresis`), whose inverse-hysteresis
+    feedforward takes the reference's own step of the input, ``vd dt / d``.
     """
     up = u_paired(p, s)
     if model_free:
@@ -347,7 +347,7 @@ def tde_law(p, s, a_cmd, xh, vh, ah, vd, model_free):
         est = tde_push(p, s, up - mb * ah)
         return est, est, mb * a_cmd
     if p[P_HYS] > 0.0:  # (only with the red state: TDEOptions.validate)
-        return _tde_law_hysteresis(p, s, a_cmd, xh, vh, ah, vd, up)
+        return _tde_law_hysteresis(p, s, a_cmd, xh, vh, ah, vd, dt, up)
     m, b, k = p[0], p[1], p[2]
     kd = p[2] * p[3]
     est = tde_push(p, s, ah - (kd / m) * up + (b / m) * vh + (k / m) * xh)
@@ -355,7 +355,7 @@ def tde_law(p, s, a_cmd, xh, vh, ah, vd, model_free):
 
 
 @nb.njit(cache=True, nogil=True, error_model="numpy", inline="always")
-def _tde_law_hysteresis(p, s, a_cmd, xh, vh, ah, vd, up):
+def _tde_law_hysteresis(p, s, a_cmd, xh, vh, ah, vd, dt, up):
     """The model-based law with the hysteresis model's part of the lumped term taken out of the TDE.
 
     The lumped term is split into the model's hysteresis and a residual,
@@ -377,7 +377,7 @@ def _tde_law_hysteresis(p, s, a_cmd, xh, vh, ah, vd, up):
     kd = k * d
     hm = s[S_M + 13]
     r_hat = tde_push(p, s, ah - (kd / m) * up + (b / m) * vh + (k / m) * (xh + hm))
-    dur = vd * s[S_M] / d  # (s[S_M]: the step dt, cached by tde_state for the red state)
+    dur = vd * dt / d
     # solve inc - (h(inc) - hm)/d = dur with the exact Bouc-Wen jump h(inc); the left side
     # grows monotonically with inc, its slope 1 - g in [1 - HYSTERESIS_SHARE_MAX, 1]
     inc = dur / (1.0 - _capped_share(p, hm, dur))
