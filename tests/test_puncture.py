@@ -606,6 +606,58 @@ def test_idle_tracking_keeps_the_idle_position_law_on_the_applied_voltage():
     assert on["hard-switch"].metrics["switch_out_blend_step_v"] < 0.1 * off_hard.metrics["switch_out_blend_step_v"]
 
 
+
+def test_unloading_the_held_force_output_lowers_it_by_the_released_load():
+    from cellpuncture.puncture.campaign import prepare_puncture
+
+    s = PunctureSettings(unload_held_force=True)
+    r = puncture_one(GASTRULA, settings=s)
+    assert r.outcome == "done"
+    run = r.run
+    k = int(np.searchsorted(run["t"], next(e["t_s"] for e in r.events if e["reason"] == "rupture")))
+    fp = prepare_puncture(GASTRULA, s).force.params
+    held = run["u_f"][k - 1]  # the force law's last output, held from the detection on
+    released = np.max(run["f_meas"][:k]) / (fp[2] * fp[3])  # the running peak's worth by its model
+    assert 8.0 < released < 11.0  # about 9 V at the gastrula's 92 mN
+    n_fade = int(round(s.force_feed_fade_s / run.dt))
+    ramp = held - np.minimum(np.arange(2 * n_fade) / n_fade, 1.0) * released
+    assert run["u_f"][k:k + 2 * n_fade] == pytest.approx(ramp, abs=1e-9)  # linear over the fade, then held
+    # before a rupture nothing changes: a force trip in force control retracts exactly as without
+    tough = embryo("gastrula", rupture_force_n=1.0)
+    trip = [puncture_one(tough, settings=PunctureSettings(force_limit_n=0.06, unload_held_force=on))
+            for on in (False, True)]
+    assert "force_limit" in [e["reason"] for e in trip[1].events]
+    assert np.array_equal(trip[0].run["u"], trip[1].run["u"])
+    # and position mode, whose weight is 0, is the same puncture
+    pos = [puncture_one(GASTRULA, settings=PunctureSettings(mode="position", unload_held_force=on))
+           for on in (False, True)]
+    assert np.array_equal(pos[0].run["u"], pos[1].run["u"])
+
+
+def test_unloading_the_held_force_output_keeps_the_tip_nearer_the_target_than_position_mode_at_1ms(capsys):
+    from cellpuncture.puncture.compare import paired_difference
+
+    def campaign(mode, unload):
+        spec = CampaignSpec(embryos=100, stage="mixed", mode=mode, conditions="hil", seed=7, unload_held_force=unload)
+        return run_campaign(spec)["embryos"]
+
+    held, unloaded, position = campaign("hybrid", False), campaign("hybrid", True), campaign("position", False)
+    tip = {k: np.array([e["tip_overshoot_um"] for e in v])
+           for k, v in (("held", held), ("unloaded", unloaded), ("position", position))}
+    # the held voltage that made the rupture force carries some needles past the target during the
+    # lurch (at 1 ms the weight hands back in five samples); unloaded, hybrid's tip stays nearer the
+    # target, and nearer than position mode's, resolved over the paired embryos
+    assert paired_difference(list(tip["unloaded"]), list(tip["held"]))["verdict"] == "less"
+    d = paired_difference(list(tip["unloaded"]), list(tip["position"]))
+    assert d["verdict"] == "less" and d["ci"][1] < -0.1
+    assert tip["unloaded"].max() < 0.5 * tip["held"].max()
+    # the price: the voltage moves more a sample on the way out (still far less than position mode's)
+    step = {k: max(e["max_voltage_step_v"] for e in v) for k, v in (("held", held), ("unloaded", unloaded),
+                                                                    ("position", position))}
+    assert step["held"] < step["unloaded"] < 0.5 * step["position"]
+    rc, out, _ = _run(capsys, "puncture", "--embryos", "2", "--conditions", "hil", "--unload-held-force", "--json")
+    assert rc == 0 and json.loads(out)["unload_held_force"] is True
+
 # --- the weight laws on their own (Figs 8.4-8.5) --------------------------------------------------
 
 @pytest.mark.parametrize("conditions", ["sim", "hil"])

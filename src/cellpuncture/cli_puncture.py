@@ -22,6 +22,9 @@ def puncture_cmd(
     needle_observer: bool = typer.Option(False, "--needle-observer/--no-needle-observer",
                                          help="After the rupture, feed the position law the needle's "
                                               "predicted ring (0.1 ms steps only; README)."),
+    unload_held_force: bool = typer.Option(False, "--unload-held-force/--no-unload-held-force",
+                                           help="After the rupture, unload the force law's held output by the "
+                                                "released load's worth (hybrid; README)."),
     seed: int = typer.Option(0, "--seed", help="Seed of the embryos and every noise."),
     conditions: str = typer.Option("sim", "--conditions", help="sim | hil"),
     embryo_file: Optional[str] = typer.Option(None, "--embryo-file",
@@ -41,7 +44,8 @@ def puncture_cmd(
     from .puncture.campaign import CampaignSpec, run_campaign, write_campaign
 
     spec = CampaignSpec(embryos=embryos, stage=stage, mode=mode, conditions=conditions, seed=seed,
-                        force_law=force_law, needle_observer=needle_observer, embryo_file=embryo_file)
+                        force_law=force_law, needle_observer=needle_observer, unload_held_force=unload_held_force,
+                        embryo_file=embryo_file)
     if compare is not None:
         _puncture_compare(spec, [m.strip() for m in compare.split(",") if m.strip()], scheduler, out, as_json)
         return
@@ -120,7 +124,8 @@ def _puncture_compare(spec, against: list[str], scheduler: Optional[str], out: O
     t.add_column("figure")
     for m in modes:
         t.add_column(escape(m), justify="right")
-    skip = ("embryos", "mode", "force_law", "needle_observer", "stage", "conditions", "embryo_file")
+    skip = ("embryos", "mode", "force_law", "needle_observer", "unload_held_force", "stage", "conditions",
+            "embryo_file")
     for k in res["summaries"][modes[0]]:
         if k in skip:
             continue

@@ -199,6 +199,9 @@ class CampaignSpec:
     needle_observer : bool
         After the rupture, feed the position law the needle's ring predicted by the needle
         observer (:attr:`PunctureSettings.needle_observer`; used at 0.1 ms, not at 1 ms).
+    unload_held_force : bool
+        After the rupture, unload the force law's held output by the released load's worth
+        (:attr:`PunctureSettings.unload_held_force`).
     embryo_file : str or None
         An embryo file (:func:`~cellpuncture.plant.contact.load_embryo_model`: chorion mechanics
         per stage and their variation); ``None``: the built-in embryos.
@@ -213,11 +216,13 @@ class CampaignSpec:
     plant: str = DEFAULT_PLANT
     force_law: str = "tde-pid-force"
     needle_observer: bool = False
+    unload_held_force: bool = False
     embryo_file: str | None = None
 
     def settings(self) -> PunctureSettings:
         """The supervisor's settings for this campaign."""
-        return PunctureSettings(mode=self.mode, force_law=self.force_law, needle_observer=bool(self.needle_observer))
+        return PunctureSettings(mode=self.mode, force_law=self.force_law, needle_observer=bool(self.needle_observer),
+                                unload_held_force=bool(self.unload_held_force))
 
     def validate(self) -> EmbryoModel:
         """Raise :class:`ConfigError` naming the first invalid field; return the embryos to draw
@@ -340,7 +345,8 @@ def summarize(results: list[PunctureResult], spec: CampaignSpec) -> dict:
         return float(np.mean(v)) if v else None
 
     return {"embryos": len(rows), "mode": spec.mode, "force_law": spec.force_law,
-            "needle_observer": bool(spec.needle_observer), "stage": spec.stage, "embryo_file": spec.embryo_file,
+            "needle_observer": bool(spec.needle_observer), "unload_held_force": bool(spec.unload_held_force),
+            "stage": spec.stage, "embryo_file": spec.embryo_file,
             "conditions": spec.conditions,
             "success_rate": len(ok) / len(rows), "survival_rate": sum(r["survived"] for r in rows) / len(rows),
             "mean_cycle_s": float(cyc.mean()), "embryos_per_min": 60.0 / float(cyc.mean()),

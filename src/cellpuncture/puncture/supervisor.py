@@ -20,7 +20,7 @@ Puncture is detected from the force drop: the reading falls below its running
 peak by ``max(drop_abs, drop_frac * peak)``.  After it the position reference
 is re-planned from where the stage is, with its velocity, to the target depth
 (a quintic that never passes the target), the force law holds its last output
-while the weight hands back (at most at the rate of a zero contact force), and
+(or, with ``unload_held_force``, that output less the released load's worth) while the weight hands back (at most at the rate of a zero contact force), and
 the position law's model fades the measured force out -- into the needle's
 ring on the flexure predicted by :mod:`~cellpuncture.estimation.needle`
 where the settings ask for it.  The approach starts from rest and reaches its
@@ -34,6 +34,7 @@ from dataclasses import asdict, dataclass
 import numba as nb
 import numpy as np
 
+from ..control.base import clamp
 from ..control.fontsm import fontsm_kernel
 from ..control.force import P_KENV, force_between_conversions, force_engage, pid_force_kernel, tde_pid_force_kernel
 from ..control.tde import S_FEXT, S_OWN, S_U
@@ -50,16 +51,17 @@ FORCE_LAWS = {"tde-pid-force": 0.0, "pid-force": 1.0}
  P_FLIM, P_XMAX, P_RANGE, P_CALOFF, P_CALSCALE, P_TPMAX, P_XCMAX, P_TOL, P_TSETTLE, P_TRET, P_LAW,
  P_FPERIOD, P_FADE, P_TRAMP, P_PREDICT, P_HBMIN) = range(28)
 P_TRACK = 28
-P_NOBS = 29
-P_NEEDLE = 30  # the needle observer's parameters (estimation.needle), N_NEEDLE of them
+P_UNLOAD = 29
+P_NOBS = 30
+P_NEEDLE = 31  # the needle observer's parameters (estimation.needle), N_NEEDLE of them
 P_TABLE = P_NEEDLE + N_NEEDLE
 N_PARAMS = P_TABLE + TRANSITIONS.size
 
 # state slots
 (S_STAGE, S_RHO, S_TSTAGE, S_FPEAK, S_FCONTACT, S_TCONTACT, S_MX0, S_MV0, S_MX1, S_MT, S_MT0, S_XRUP,
  S_FMEAS, S_SETTLE, S_ULAST, S_TDETECT, S_FD, S_XTARGET, S_RHORATE, S_UF, S_FDET, S_FANCH, S_YANCH,
- S_NQ, S_NQD, S_FLAST, S_FPREV, S_NSTEP, S_NCONV) = range(29)
-N_STATE = 29
+ S_NQ, S_NQD, S_FLAST, S_FPREV, S_NSTEP, S_NCONV, S_UNLOAD) = range(30)
+N_STATE = 30
 
 N_EVENTS = 64
 SIGNALS = ("stage", "rho", "f_meas", "fd", "xd_task", "u_p", "u_f")
@@ -152,6 +154,19 @@ class PunctureSettings:
         ``hil`` the needle's lurch after the tear goes further, since the stale error had the law
         pull the stage back: the tip passes the target by 1.00 um on average against 0.58 (position
         mode: 0.61), hence off.
+    unload_held_force : bool
+        After the rupture, the force law's held output unloads: it falls by the released load's
+        worth by the law's own model, ``f_peak / (k d)`` (about 9 V at 92 mN), linearly over
+        ``force_feed_fade_s``, the time over which the position law's model lets the same load go;
+        off (default), it holds the voltage that made ``f_peak`` against a chorion that has torn,
+        and while the weight hands back (5 ms) that voltage pulls the command back from the
+        position law's braking.  Measured (README; mixed embryos, hybrid, seeds 7 and 8): in
+        ``hil`` the needle's tip passes the target by 0.32 / 0.42 um on average instead of
+        0.58 / 0.71 (position mode 0.61 / 0.67), at most 1.5 / 3.2 um instead of 4.5 / 7.6 (100 embryos of seed 7 /
+        300 of seed 8), but
+        the voltage moves by up to 9.5 / 9.7 V a sample instead of 6.9 / 7.3; in ``sim`` the tip
+        and stage overshoots change by 0.05 um or less and no longer fall below position mode's
+        by a resolved amount.
     force_observer_gain : float
         Weight of a new conversion against the prediction when it arrives, in (0, 1]: 1
         re-anchors on every reading (its 0.05 mN of ADC noise steps the voltage at every
@@ -186,6 +201,7 @@ class PunctureSettings:
     needle_observer: bool = False
     handback_min_s: float = 0.0
     idle_tracking: bool = False
+    unload_held_force: bool = False
 
     def __post_init__(self) -> None:
         if self.mode not in MODES:
@@ -228,6 +244,7 @@ class PunctureSettings:
         p[P_TRAMP] = self.approach_ramp_s
         p[P_HBMIN] = self.handback_min_s
         p[P_TRACK] = 1.0 if self.idle_tracking else 0.0
+        p[P_UNLOAD] = 1.0 if self.unload_held_force else 0.0
         p[P_PREDICT] = self.force_observer_gain if self.predicts_force() else 0.0
         p[P_TABLE:] = TRANSITIONS.ravel()
         return p
@@ -451,6 +468,8 @@ def puncture_task(sp, ss, pp, ps, fp, fs, ym, counts, fresh, late, tr, t, dt, si
                 needle_observer_start(sp[P_NEEDLE:P_NEEDLE + N_NEEDLE], ss[S_NQ:S_NQ + 2], ss[S_FPREV], fe,
                                       int(ss[S_NCONV]))
             ss[S_XRUP] = ym
+            # the released load's worth of voltage by the force law's model (unload_held_force)
+            ss[S_UNLOAD] = ss[S_FPEAK] / (fp[2] * fp[3]) if sp[P_UNLOAD] != 0.0 else 0.0
             ss[S_XTARGET] = ym + sp[P_DEPTH]
             # from where the stage is, with the velocity the position law estimates (the stage
             # lurches forward as the load vanishes): a plan from rest would have the law brake
@@ -549,6 +568,10 @@ def puncture_task(sp, ss, pp, ps, fp, fs, ym, counts, fresh, late, tr, t, dt, si
     elif stage <= 1 and (fresh != 0.0 or (engaged and fs[S_OWN + 3] != 1.0)):
         _force_step(sp, ss, fp, fs, ym, fe, tr, fd, fd_dot, sp[P_FPERIOD], fsig, engaged)
     u_f = ss[S_UF]
+    if ss[S_UNLOAD] != 0.0:
+        # (only after a rupture) the held output unloads over the fade, within the law's range
+        w = (t - ss[S_TDETECT]) / sp[P_FADE]
+        u_f = clamp(u_f - (w if w < 1.0 else 1.0) * ss[S_UNLOAD], fp[7], fp[8])
     u = (1.0 - rho) * u_p + rho * u_f
     ps[S_U] = u
     ss[S_ULAST] = u
