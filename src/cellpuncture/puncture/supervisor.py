@@ -160,13 +160,12 @@ class PunctureSettings:
         ``force_feed_fade_s``, the time over which the position law's model lets the same load go;
         off (default), it holds the voltage that made ``f_peak`` against a chorion that has torn,
         and while the weight hands back (5 ms) that voltage pulls the command back from the
-        position law's braking.  Measured (README; mixed embryos, hybrid, seeds 7 and 8): in
-        ``hil`` the needle's tip passes the target by 0.32 / 0.42 um on average instead of
-        0.58 / 0.71 (position mode 0.61 / 0.67), at most 1.5 / 3.2 um instead of 4.5 / 7.6 (100 embryos of seed 7 /
-        300 of seed 8), but
-        the voltage moves by up to 9.5 / 9.7 V a sample instead of 6.9 / 7.3; in ``sim`` the tip
-        and stage overshoots change by 0.05 um or less and no longer fall below position mode's
-        by a resolved amount.
+        position law's braking.  Measured (README; mixed embryos, hybrid, 100 of seed 7 / 300 of
+        seed 8): in ``hil`` the needle's tip passes the target by 0.32 / 0.42 um on average
+        instead of 0.58 / 0.71 (position mode 0.61 / 0.67), at most 1.5 / 3.2 um instead of
+        4.5 / 7.6, but the voltage moves by up to 9.5 / 9.7 V a sample instead of 6.9 / 7.3; in
+        ``sim`` the tip and stage overshoots grow by 0.06 um or less and no longer fall below
+        position mode's by a resolved amount.
     force_observer_gain : float
         Weight of a new conversion against the prediction when it arrives, in (0, 1]: 1
         re-anchors on every reading (its 0.05 mN of ADC noise steps the voltage at every
