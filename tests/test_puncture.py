@@ -606,7 +606,6 @@ def test_idle_tracking_keeps_the_idle_position_law_on_the_applied_voltage():
     assert on["hard-switch"].metrics["switch_out_blend_step_v"] < 0.1 * off_hard.metrics["switch_out_blend_step_v"]
 
 
-
 def test_unloading_the_held_force_output_lowers_it_by_the_released_load():
     from cellpuncture.puncture.campaign import prepare_puncture
 
@@ -657,6 +656,7 @@ def test_unloading_the_held_force_output_keeps_the_tip_nearer_the_target_than_po
     assert step["held"] < step["unloaded"] < 0.5 * step["position"]
     rc, out, _ = _run(capsys, "puncture", "--embryos", "2", "--conditions", "hil", "--unload-held-force", "--json")
     assert rc == 0 and json.loads(out)["unload_held_force"] is True
+
 
 # --- the weight laws on their own (Figs 8.4-8.5) --------------------------------------------------
 

@@ -20,7 +20,8 @@ Puncture is detected from the force drop: the reading falls below its running
 peak by ``max(drop_abs, drop_frac * peak)``.  After it the position reference
 is re-planned from where the stage is, with its velocity, to the target depth
 (a quintic that never passes the target), the force law holds its last output
-(or, with ``unload_held_force``, that output less the released load's worth) while the weight hands back (at most at the rate of a zero contact force), and
+(with ``unload_held_force``, that output less the released load's worth) while
+the weight hands back (at most at the rate of a zero contact force), and
 the position law's model fades the measured force out -- into the needle's
 ring on the flexure predicted by :mod:`~cellpuncture.estimation.needle`
 where the settings ask for it.  The approach starts from rest and reaches its
@@ -569,8 +570,8 @@ def puncture_task(sp, ss, pp, ps, fp, fs, ym, counts, fresh, late, tr, t, dt, si
     u_f = ss[S_UF]
     if ss[S_UNLOAD] != 0.0:
         # (only after a rupture) the held output unloads over the fade, within the law's range
-        w = (t - ss[S_TDETECT]) / sp[P_FADE]
-        u_f = clamp(u_f - (w if w < 1.0 else 1.0) * ss[S_UNLOAD], fp[7], fp[8])
+        gone = (t - ss[S_TDETECT]) / sp[P_FADE]
+        u_f = clamp(u_f - (gone if gone < 1.0 else 1.0) * ss[S_UNLOAD], fp[7], fp[8])
     u = (1.0 - rho) * u_p + rho * u_f
     ps[S_U] = u
     ss[S_ULAST] = u
