@@ -87,9 +87,10 @@ def make_controller(name: str, model: PlantConfig, *, conditions: str = "sim",
         (:mod:`~cellpuncture.control.tde`).  The chapter-4 laws ignore it.
     hysteresis_model : bool
         The model-based TDE laws take the nominal model's hysteresis out of the
-        lumped term and count the share of each step it takes (ours; needs the
-        ``red`` state; :class:`~cellpuncture.control.tde.TDEOptions`).  Off
-        (default): the book's laws.  The model-free laws and chapter 4 ignore it.
+        lumped term and add an inverse-hysteresis feedforward of the reference's
+        own step (ours; needs the ``red`` state;
+        :class:`~cellpuncture.control.tde.TDEOptions`).  Off (default): the book's
+        laws.  The model-free laws and chapter 4 ignore it.
 
     Raises
     ------
@@ -105,6 +106,4 @@ def make_controller(name: str, model: PlantConfig, *, conditions: str = "sim",
     if derivatives not in DERIVATIVE_SOURCES:
         raise ConfigError(f"derivatives = {derivatives!r} is not valid "
                           f"(valid: {', '.join(DERIVATIVE_SOURCES)})")
-    if name in TDE_CONTROLLERS:
-        TDEOptions(derivatives, tde_delay=tde_delay, hysteresis_model=hysteresis_model).validate()
     return _REGISTRY[name][1](model, conditions, derivatives, tde_delay, bool(hysteresis_model))
