@@ -252,8 +252,15 @@ def checks(spec: TableSpec, rows: list[dict]) -> list[dict]:
     "10 mV" over "3 mV").
     """
     out = []
+    # the model-free laws' TDE error over the model-based ones' (RMS) is taken over the
+    # controllers the book gives a TDE error for, where it gives any
+    bk = spec.book_tde_mv or {}
+
     def key(r):
         return r["plant"], r["derivatives"], r["tde_delay"], r["hysteresis_model"]
+
+    def pick(rs):
+        return [r for r in rs if not bk or r["controller"] in bk]
 
     for plant, dv, lag, hm in sorted({key(r) for r in rows}):
         sel = [r for r in rows if key(r) == (plant, dv, lag, hm)]
@@ -276,13 +283,7 @@ def checks(spec: TableSpec, rows: list[dict]) -> list[dict]:
             # RMS error at the corners and mid-ramp [um] per law (§6.4's "turning points")
             entry["corner_ramp_rmse_um"] = {r["controller"]: [r["corner_rmse_um"], r["ramp_rmse_um"]]
                                             for r in sel}
-        # the model-free laws' TDE error over the model-based ones' (RMS), over the controllers
-        # the book gives a TDE error for where it gives any, beside the book's own ratio
-        bk = spec.book_tde_mv or {}
-
-        def pick(rs):
-            return [r for r in rs if not bk or r["controller"] in bk]
-
+        # beside the book's own ratio
         entry["tde_error_ratio_mf_mb"] = (float(np.mean([r["tde_error_rms_mv"] for r in pick(mf)]))
                                           / float(np.mean([r["tde_error_rms_mv"] for r in pick(mb)])))
         entry["book_tde_error_ratio_mf_mb"] = (float(np.mean([bk[r["controller"]] for r in pick(mf)])
