@@ -61,8 +61,8 @@ N_PARAMS = P_TABLE + TRANSITIONS.size
 # state slots
 (S_STAGE, S_RHO, S_TSTAGE, S_FPEAK, S_FCONTACT, S_TCONTACT, S_MX0, S_MV0, S_MX1, S_MT, S_MT0, S_XRUP,
  S_FMEAS, S_SETTLE, S_ULAST, S_TDETECT, S_FD, S_XTARGET, S_RHORATE, S_UF, S_FDET, S_FANCH, S_YANCH,
- S_NQ, S_NQD, S_FLAST, S_FPREV, S_NSTEP, S_NCONV, S_UNLOAD) = range(30)
-N_STATE = 30
+ S_NQ, S_NQD, S_FLAST, S_FPREV, S_NSTEP, S_NCONV) = range(29)
+N_STATE = 29
 
 N_EVENTS = 64
 SIGNALS = ("stage", "rho", "f_meas", "fd", "xd_task", "u_p", "u_f")
@@ -468,8 +468,6 @@ def puncture_task(sp, ss, pp, ps, fp, fs, ym, counts, fresh, late, tr, t, dt, si
                 needle_observer_start(sp[P_NEEDLE:P_NEEDLE + N_NEEDLE], ss[S_NQ:S_NQ + 2], ss[S_FPREV], fe,
                                       int(ss[S_NCONV]))
             ss[S_XRUP] = ym
-            # the released load's worth of voltage by the force law's model (unload_held_force)
-            ss[S_UNLOAD] = ss[S_FPEAK] / (fp[2] * fp[3]) if sp[P_UNLOAD] != 0.0 else 0.0
             ss[S_XTARGET] = ym + sp[P_DEPTH]
             # from where the stage is, with the velocity the position law estimates (the stage
             # lurches forward as the load vanishes): a plan from rest would have the law brake
@@ -568,10 +566,11 @@ def puncture_task(sp, ss, pp, ps, fp, fs, ym, counts, fresh, late, tr, t, dt, si
     elif stage <= 1 and (fresh != 0.0 or (engaged and fs[S_OWN + 3] != 1.0)):
         _force_step(sp, ss, fp, fs, ym, fe, tr, fd, fd_dot, sp[P_FPERIOD], fsig, engaged)
     u_f = ss[S_UF]
-    if ss[S_UNLOAD] != 0.0:
-        # (only after a rupture) the held output unloads over the fade, within the law's range
+    if sp[P_UNLOAD] != 0.0 and ss[S_TDETECT] > 0.0:
+        # after a rupture the held output unloads over the fade, within the law's range, by the
+        # released load's worth by the force law's model (the running peak, fixed from the rupture)
         gone = (t - ss[S_TDETECT]) / sp[P_FADE]
-        u_f = clamp(u_f - (gone if gone < 1.0 else 1.0) * ss[S_UNLOAD], fp[7], fp[8])
+        u_f = clamp(u_f - (gone if gone < 1.0 else 1.0) * ss[S_FPEAK] / (fp[2] * fp[3]), fp[7], fp[8])
     u = (1.0 - rho) * u_p + rho * u_f
     ps[S_U] = u
     ss[S_ULAST] = u
