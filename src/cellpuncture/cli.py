@@ -13,7 +13,8 @@ from rich.table import Table
 
 from .cli_common import console, print_figures, print_json
 from .cli_design import design_app, table_2_3_cmd, table_2_4_cmd
-from .cli_puncture import embryos_cmd, puncture_cmd, reproduce_force_tracking_cmd, reproduce_hybrid_cmd
+from .cli_puncture import (embryos_cmd, puncture_cmd, reproduce_force_tracking_cmd, reproduce_hybrid_cmd,
+                           way_out_cmd)
 from .core.errors import CellpunctureError
 from .plant.catalogue import DEFAULT_PLANT
 
@@ -34,6 +35,7 @@ reproduce_app.command("table-2.3")(table_2_3_cmd)
 reproduce_app.command("table-2.4")(table_2_4_cmd)
 app.command("puncture")(puncture_cmd)
 app.command("embryos")(embryos_cmd)
+app.command("way-out")(way_out_cmd)
 reproduce_app.command("force-tracking")(reproduce_force_tracking_cmd)
 reproduce_app.command("hybrid")(reproduce_hybrid_cmd)
 

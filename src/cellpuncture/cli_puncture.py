@@ -232,3 +232,65 @@ def reproduce_hybrid_cmd(
         console.print(w)
     for p in res.get("figures", []):
         console.print(f"figure: {p}")
+
+
+def way_out_cmd(
+    embryos: int = typer.Option(5, "--embryos", help="Embryos of the row to study (each takes seconds)."),
+    stage: str = typer.Option("mixed", "--stage", help="blastula | gastrula | pharyngula | prehatching | mixed"),
+    mode: str = typer.Option("hybrid", "--mode", help="The mode whose puncture the oracle takes over at the "
+                                                      "detection: hybrid | position | force | hard-switch"),
+    against: str = typer.Option("position", "--against", help="The mode whose tip the least step must match."),
+    step_v: float = typer.Option(0.5, "--step-v", help="Largest voltage change a sample for the least tip [V]."),
+    seed: int = typer.Option(0, "--seed", help="Seed of the embryos and every noise."),
+    conditions: str = typer.Option("hil", "--conditions", help="sim | hil"),
+    out: Optional[str] = typer.Option(None, "--out", help="Directory for way_out.csv and way_out.png."),
+    as_json: bool = typer.Option(False, "--json", help="Print one JSON object."),
+) -> None:
+    """The way out after the tear an oracle finds (knowing the plant and the embryo), beside the modes'."""
+    from pathlib import Path
+
+    import csv
+
+    from .puncture.campaign import CampaignSpec
+    from .puncture.oracle import plot_way_out, way_out_study
+    from .puncture.supervisor import MODES
+
+    if against not in MODES:
+        from .core.errors import ConfigError
+        raise ConfigError(f"--against = {against!r} is not valid (valid: {', '.join(MODES)})")
+    spec = CampaignSpec(embryos=embryos, stage=stage, mode=mode, conditions=conditions, seed=seed)
+    res = way_out_study(spec, step_bound_v=step_v, against=against)
+    files = []
+    if out is not None:
+        Path(out).mkdir(parents=True, exist_ok=True)
+        with open(Path(out) / "way_out.csv", "w", newline="", encoding="utf-8") as fh:
+            w = csv.DictWriter(fh, fieldnames=list(res["rows"][0]))
+            w.writeheader()
+            w.writerows(res["rows"])
+        files.append(str(Path(out) / "way_out.csv"))
+        if res["first"] is not None:
+            files.append(plot_way_out(res["first"], Path(out) / "way_out.png", against=against))
+    if as_json:
+        print_json({"summary": res["summary"], "rows": res["rows"], **({"files": files} if files else {})})
+        return
+    t = Table(title=f"the way out after the tear: {embryos} {stage} embryos, seed {seed}, {conditions}; "
+                    f"oracle from {mode}'s detection on")
+    cols = ("embryo", f"{mode}_tip_um", f"{mode}_step_v", f"{against}_tip_um", f"{against}_step_v",
+            "oracle_tip_um", "oracle_step_v")
+    heads = ("embryo", f"{mode} tip [um]", f"{mode} dV [V]", f"{against} tip [um]", f"{against} dV [V]",
+             f"oracle tip [um], dV <= {step_v:g} V", f"oracle dV [V], tip <= {against}'s")
+    for h in heads:
+        t.add_column(escape(h), justify="right")
+    for r in res["rows"]:
+        cells = []
+        for c in cols:
+            v = r[c]
+            s = "-" if v is None else (f"{v:.3g}" if isinstance(v, float) else str(v))
+            if c == "oracle_step_v" and v is not None and not r["oracle_step_feasible"]:
+                s += " (not met)"
+            cells.append(s)
+        t.add_row(*cells)
+    console.print(t)
+    print_figures("summary", res["summary"])
+    for f in files:
+        console.print(f"wrote {f}")

@@ -1,0 +1,394 @@
+"""The way out after the tear that an oracle finds: a witness of what a controller could do.
+
+After the chorion tears, the needle and stage, released from the load, lurch
+forward and ring.  How gently can any controller take them to the target?
+This module answers it for one simulated puncture by optimization with
+perfect knowledge: the plant, the needle, the embryo and the tear are the
+simulator's own, and the command is free from the sample of the rupture's
+detection on (before it, no controller can know of the tear, so the command is
+the puncture's own).  From there the command is found that
+
+* keeps the largest change between two samples as small as possible with the
+  needle's tip at most ``tip_bound_m`` past the target (``least_step``), or
+* keeps the tip as near the target as possible with changes of at most
+  ``step_bound_v`` a sample (``least_tip``),
+
+and in both brings the stage within the supervisor's tolerance of the target
+by the positioning time (``PunctureSettings.position_time_s`` after the
+detection) and keeps it there, the voltage then held, for twice the settling
+time, within the amplifier's range.  The step is measured from the last sample
+before the detection.
+
+Method: sequential linear programming.  Each iteration replays the puncture
+through the simulator's own loop (:func:`~cellpuncture.sim.puncture.run_loop`
+with :func:`replay_task`: exact, since in an open-loop replay no sensor's noise
+reaches the plant), takes the tip's and stage's sensitivities to each sample
+of the command by finite differences, and solves the linearized problem
+(scipy's HiGHS) within a trust region; a step is taken where the true replay
+improves the merit (the objective plus a penalty on any violated bound), the
+trust region grows, and shrinks otherwise.  The optimization runs without the
+DAC's quantization (its sensitivities would be steps); the command found is
+then replayed with the real amplifier, and the figures reported are that
+replay's.
+
+What it proves: the command found is a witness.  It exists and meets what it
+reports, so the least achievable step (or tip) is at most the one found.  It is
+a local optimum, not a bound from below: a smaller one may exist.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numba as nb
+import numpy as np
+from scipy.optimize import linprog
+
+from ..core.errors import ConfigError
+from .campaign import CampaignSpec, PunctureResult, prepare_puncture, puncture_one
+from ..sim.puncture import run_loop
+
+
+@nb.njit(cache=True, nogil=True)
+def replay_task(sp, ss, pp, ps, fp, fs, ym, counts, fresh, late, tr, t, dt, sig, psig, fsig, ev, fdp):
+    """The supervisor's place in the loop taken by a recorded command: sample ``k`` of ``fdp`` [V]
+    at step ``k``; ``ev[0]`` ends the run at the last sample."""
+    k = int(t / dt + 0.5)
+    if k >= fdp.size - 1:
+        ev[0] = 1.0
+        k = fdp.size - 1
+    return fdp[k]
+
+
+@dataclass
+class WayOut:
+    """The way out an oracle found for one puncture (SI; the command from the detection on).
+
+    Attributes
+    ----------
+    problem : str
+        ``least_step`` or ``least_tip``.
+    bound : float
+        The problem's bound: the tip's [m] for ``least_step``, the step's [V] for ``least_tip``.
+    largest_step_v : float
+        The largest change of the command between two samples from the detection on [V].
+    tip_overshoot_m : float
+        How far the needle's tip went past the target [m] (0 if it did not).
+    settle_error_m : float
+        The stage's largest distance from the target over the hold [m].
+    feasible : bool
+        Whether every bound holds in the final replay (the tip's within 1 nm, the step's within 1 mV).
+    command_v : numpy.ndarray
+        The command from the detection's sample on [V] (held after its end).
+    tip_m, stage_m : numpy.ndarray
+        The tip's and the stage's positions over the move and the hold, replayed [m].
+    target_m, dt : float
+        The target [m] and the control step [s].
+    own_step_v, own_tip_overshoot_m : float
+        The puncture's own figures over the same window (its controllers' way out).
+    iterations, replays : int
+        Work done.
+    """
+
+    problem: str
+    bound: float
+    largest_step_v: float
+    tip_overshoot_m: float
+    settle_error_m: float
+    feasible: bool
+    command_v: np.ndarray = field(repr=False)
+    tip_m: np.ndarray = field(repr=False)
+    stage_m: np.ndarray = field(repr=False)
+    target_m: float
+    dt: float
+    own_step_v: float
+    own_tip_overshoot_m: float
+    iterations: int
+    replays: int
+
+
+class _Replay:
+    """One puncture replayed with its own command up to the detection and a free one after."""
+
+    def __init__(self, spec: CampaignSpec, index: int, result: PunctureResult):
+        run = result.run
+        det = next((e["t_s"] for e in result.events if e["reason"] == "rupture"), None)
+        if det is None or result.metrics["target_m"] is None:
+            raise ConfigError(f"embryo {index}: no rupture was detected (outcome {result.outcome!r}): "
+                              "there is no way out to optimize")
+        self.setup = prepare_puncture(result.embryo, spec.settings(), plant=spec.plant, conditions=spec.conditions,
+                                      seed=spec.seed * 100_003 + index)
+        self.dt = run.dt
+        self.kd = int(np.searchsorted(run["t"], det))
+        self.target = float(result.metrics["target_m"])
+        self.u_before = run["u"][:self.kd].copy()
+        self.own = run["u"][self.kd:].copy()
+        self.own_y = run["y_tip"][self.kd:].copy()
+        self.own_x = run["x"][self.kd:].copy()
+        self.count = 0
+
+    def __call__(self, command: np.ndarray, n: int, quantize: bool = False) -> tuple[np.ndarray, np.ndarray]:
+        """The tip's and the stage's positions [m] over ``n`` samples from the detection on."""
+        su = self.setup
+        u = np.concatenate([self.u_before, command, np.full(max(1, n - command.size + 1), command[-1])])
+        ak = su.ak if quantize else su.ak[:3] + (0.0,)
+        r = run_loop(replay_task, su.sp, su.ss.copy(), su.position.params, su.ps.copy(), su.force.params,
+                     su.fs.copy(), su.xs.copy(), su.pk, ak, su.sk, su.fk, su.ek, n=u.size, dt=self.dt, seed=0,
+                     noise_m=0.0, delay=su.delay, force_profile=u)
+        self.count += 1
+        k = self.kd
+        return r["y_tip"][k:k + n], r["x"][k:k + n]
+
+
+def best_way_out(spec: CampaignSpec, index: int, *, step_bound_v: float | None = None,
+                 tip_bound_m: float | None = None, result: PunctureResult | None = None,
+                 max_iterations: int = 80) -> WayOut:
+    """The oracle's way out for embryo ``index`` of the campaign ``spec`` (its own mode up to the
+    detection).
+
+    Give exactly one of ``step_bound_v`` (find the least tip overshoot with steps of at most this
+    many volts a sample) and ``tip_bound_m`` (find the least largest step with the tip at most
+    this far past the target).
+
+    Parameters
+    ----------
+    spec : CampaignSpec
+        The campaign (embryos, seeds, mode, conditions) the puncture belongs to.
+    index : int
+        The embryo's place in the row.
+    step_bound_v : float, optional
+        Largest change of the command a sample [V], > 0.
+    tip_bound_m : float, optional
+        How far past the target the tip may go [m], >= 0.
+    result : PunctureResult, optional
+        The puncture, if already run (else it is run here).
+    max_iterations : int
+        Of the sequential linear programming.
+
+    Raises
+    ------
+    ConfigError
+        For a bad bound, or a puncture with no rupture detected.
+    """
+    if (step_bound_v is None) == (tip_bound_m is None):
+        raise ConfigError("give exactly one of step_bound_v and tip_bound_m")
+    if step_bound_v is not None and not (0.0 < step_bound_v <= 120.0):
+        raise ConfigError(f"step bound = {step_bound_v!r} V is out of range (valid: 0 < step <= 120 V)")
+    if tip_bound_m is not None and not (0.0 <= tip_bound_m <= 1e-4):
+        raise ConfigError(f"tip bound = {tip_bound_m!r} m is out of range (valid: 0..1e-4 m)")
+    settings = spec.settings()
+    if not (0 <= index < spec.embryos):
+        raise ConfigError(f"embryo index = {index!r} is out of range (valid: 0..{spec.embryos - 1})")
+    if result is None:
+        emb = spec.validate().draw(spec.stage, spec.embryos, np.random.default_rng(spec.seed))[index]
+        result = puncture_one(emb, settings=settings, plant=spec.plant, conditions=spec.conditions,
+                              seed=spec.seed * 100_003 + index)
+    rp = _Replay(spec, index, result)
+    n_move = int(round(settings.position_time_s / rp.dt))
+    n_hold = int(round(2 * settings.settle_time_s / rp.dt))
+    n = n_move + n_hold
+    # the search aims 5 % inside the tolerance, so that the DAC's quantization in the final replay
+    # does not carry the stage out of it
+    tol_report, target = settings.settle_tol_m, rp.target
+    tol = 0.95 * tol_report
+    v_lo, v_hi = rp.setup.ak[0], rp.setup.ak[1]
+    u_prev = float(rp.u_before[-1])
+    least_tip = step_bound_v is not None
+
+    def figures(cmd, y, x):
+        step = float(np.max(np.abs(np.diff(np.concatenate([[u_prev], cmd])))))
+        tip = max(0.0, float(np.max(y) - target))
+        settle = float(np.max(np.abs(x[n_move:] - target)))
+        return step, tip, settle
+
+    # the penalty on a violated position bound, per metre: 10 (V, or um of tip) per micrometre
+    w = 1e7
+
+    def merit(cmd, y, x):
+        step, tip, settle = figures(cmd, y, x)
+        miss = np.maximum(0.0, np.abs(x[n_move:] - target) - tol).sum()
+        if least_tip:
+            return tip * 1e6 + w * miss + 1e3 * max(0.0, step - step_bound_v)
+        return step + w * (np.maximum(0.0, y - target - tip_bound_m).sum() + miss)
+
+    # start: holding the voltage (no step at all; the puncture's own way out, with its large
+    # steps, was measured to lead the search to a worse local optimum)
+    cmd = np.full(n_move, u_prev)
+    y, x = rp(cmd, n)
+    m0 = merit(cmd, y, x)
+    radius, eps, it = 5.0, 0.01, 0
+    nh = n - n_move
+    nv = n_move + 1 + n + 2 * nh      # the change, the objective's variable, the slacks
+    for it in range(1, max_iterations + 1):
+        jy, jx = np.empty((n, n_move)), np.empty((n, n_move))
+        for j in range(n_move):
+            c2 = cmd.copy()
+            c2[j] += eps
+            y2, x2 = rp(c2, n)
+            jy[:, j], jx[:, j] = (y2 - y) / eps, (x2 - x) / eps
+        c = np.zeros(nv)
+        c[n_move] = 1.0  # the largest step [V], or the tip's overshoot [um]
+        a = np.zeros((2 * n_move + n + 2 * nh, nv))
+        b = np.zeros(a.shape[0])
+        prev = np.concatenate([[u_prev], cmd[:-1]])
+        for k in range(n_move):
+            a[2 * k, k], a[2 * k + 1, k] = 1.0, -1.0
+            if k > 0:
+                a[2 * k, k - 1], a[2 * k + 1, k - 1] = -1.0, 1.0
+            if least_tip:
+                b[2 * k], b[2 * k + 1] = step_bound_v - (cmd[k] - prev[k]), step_bound_v + (cmd[k] - prev[k])
+            else:
+                a[2 * k, n_move] = a[2 * k + 1, n_move] = -1.0
+                b[2 * k], b[2 * k + 1] = -(cmd[k] - prev[k]), cmd[k] - prev[k]
+        o = 2 * n_move
+        if least_tip:
+            # the tip's overshoot z [um] above every sample of the tip
+            a[o:o + n, :n_move] = jy * 1e6
+            a[o:o + n, n_move] = -1.0
+            b[o:o + n] = (target - y) * 1e6
+        else:
+            a[o:o + n, :n_move] = jy
+            a[o:o + n, n_move + 1:n_move + 1 + n] = -np.eye(n)
+            b[o:o + n] = target + tip_bound_m - y
+            c[n_move + 1:n_move + 1 + n] = w
+        o += n
+        s0 = n_move + 1 + n
+        a[o:o + nh, :n_move] = jx[n_move:]
+        a[o:o + nh, s0:s0 + nh] = -np.eye(nh)
+        b[o:o + nh] = target + tol - x[n_move:]
+        a[o + nh:o + 2 * nh, :n_move] = -jx[n_move:]
+        a[o + nh:o + 2 * nh, s0 + nh:] = -np.eye(nh)
+        b[o + nh:o + 2 * nh] = x[n_move:] - (target - tol)
+        c[s0:] = w
+        bounds = ([(max(-radius, v_lo - cmd[k]), min(radius, v_hi - cmd[k])) for k in range(n_move)]
+                  + [(0.0, None)] * (1 + n + 2 * nh))
+        sol = linprog(c, A_ub=a, b_ub=b, bounds=bounds, method="highs")
+        if sol.status == 0:
+            cand = np.clip(cmd + sol.x[:n_move], v_lo, v_hi)
+            yc, xc = rp(cand, n)
+            m1 = merit(cand, yc, xc)
+            if m1 < m0:
+                cmd, y, x, m0 = cand, yc, xc, m1
+                radius = min(1.5 * radius, 20.0)
+                continue
+        radius *= 0.5
+        if radius < 1e-3:
+            break
+    # the figures of the command found, replayed with the real amplifier (its DAC quantizes)
+    y, x = rp(cmd, n, quantize=True)
+    step, tip, settle = figures(cmd, y, x)
+    ok = settle <= tol_report and (step <= step_bound_v + 1e-3 if least_tip else tip <= tip_bound_m + 1e-9)
+    own_y = rp.own_y[:n]
+    own_step = float(np.max(np.abs(np.diff(np.concatenate([[u_prev], rp.own[:n]])))))
+    return WayOut("least_tip" if least_tip else "least_step",
+                  float(step_bound_v if least_tip else tip_bound_m), step, tip, settle, bool(ok), cmd, y, x,
+                  target, rp.dt, own_step, max(0.0, float(np.max(own_y) - target)), it, rp.count)
+
+
+
+
+def way_out_study(spec: CampaignSpec, *, step_bound_v: float = 0.5, embryos: int | None = None,
+                  against: str = "position") -> dict:
+    """The oracle's way out beside the modes' for the first ``embryos`` of a row.
+
+    For each embryo: the tip's overshoot and the largest step of ``spec``'s mode and of
+    ``against`` (the same embryo, the same seeds); the oracle's least tip with steps of at most
+    ``step_bound_v`` (from ``spec``'s mode's detection on); and the oracle's least step with the
+    tip no further past the target than ``against``'s.
+
+    Returns
+    -------
+    dict
+        ``rows`` (one per embryo, um and V) and ``summary``: mean tips (the mode, ``against``, the
+        oracle at the step bound), how many embryos the oracle at the bound puts at most as far as
+        ``against`` does, the least steps' median and largest, and for how many embryos a least
+        step was found that keeps the tip within ``against``'s (``oracle_step_feasible``);
+        ``first``: ``(index, result, against's result, WayOut)`` of the first embryo with a rupture
+        (for :func:`plot_way_out`), or ``None``.
+    """
+    from dataclasses import replace
+
+    from .campaign import run_campaign
+    if not (0.0 < step_bound_v <= 120.0):
+        raise ConfigError(f"--step-v = {step_bound_v!r} is out of range (valid: 0 < step <= 120 V)")
+    spec.validate()
+    n = spec.embryos if embryos is None else int(embryos)
+    if not (1 <= n <= spec.embryos):
+        raise ConfigError(f"embryos = {embryos!r} is out of range (valid: 1..{spec.embryos})")
+    mine = run_campaign(replace(spec, embryos=n))["results"]
+    theirs = run_campaign(replace(spec, embryos=n, mode=against))["results"]
+    rows, first = [], None
+    for i, (r, q) in enumerate(zip(mine, theirs)):
+        row = {"embryo": i, "stage": r.embryo.stage, "outcome": r.outcome,
+               f"{spec.mode}_tip_um": _um(r.metrics["tip_overshoot_m"]),
+               f"{spec.mode}_step_v": r.metrics["max_voltage_step_v"],
+               f"{against}_tip_um": _um(q.metrics["tip_overshoot_m"]),
+               f"{against}_step_v": q.metrics["max_voltage_step_v"],
+               "oracle_tip_um": None, "oracle_tip_feasible": None, "oracle_step_v": None,
+               "oracle_step_feasible": None}
+        if r.metrics["target_m"] is not None:
+            a = best_way_out(spec, i, step_bound_v=step_bound_v, result=r)
+            row["oracle_tip_um"], row["oracle_tip_feasible"] = a.tip_overshoot_m * 1e6, a.feasible
+            if first is None:
+                first = (i, r, q, a)
+            if q.metrics["tip_overshoot_m"] is not None:
+                b = best_way_out(spec, i, tip_bound_m=q.metrics["tip_overshoot_m"], result=r)
+                row["oracle_step_v"], row["oracle_step_feasible"] = b.largest_step_v, b.feasible
+        rows.append(row)
+
+    def col(key):
+        return np.array([r[key] for r in rows if r[key] is not None and r["oracle_tip_um"] is not None], float)
+
+    tips, theirs_tip = col("oracle_tip_um"), col(f"{against}_tip_um")
+    steps = col("oracle_step_v")
+    summary = {"embryos": n, "mode": spec.mode, "against": against, "conditions": spec.conditions,
+               "step_bound_v": step_bound_v,
+               f"mean_{spec.mode}_tip_um": float(np.mean(col(f"{spec.mode}_tip_um"))),
+               f"mean_{against}_tip_um": float(np.mean(theirs_tip)),
+               "mean_oracle_tip_um": float(np.mean(tips)),
+               "oracle_at_most_as_far": int(np.sum(tips <= theirs_tip + 1e-3)),
+               f"largest_{spec.mode}_step_v": float(np.max(col(f"{spec.mode}_step_v"))),
+               "median_oracle_step_v": float(np.median(steps)) if steps.size else None,
+               "largest_oracle_step_v": float(np.max(steps)) if steps.size else None,
+               "oracle_step_feasible": int(sum(bool(r["oracle_step_feasible"]) for r in rows))}
+    return {"summary": summary, "rows": rows, "first": first}
+
+
+def _um(v: float | None) -> float | None:
+    return None if v is None else v * 1e6
+
+
+def plot_way_out(first: tuple, path, *, against: str = "position") -> str:
+    """Write a PNG of one embryo's way out: the command and the tip past the target, the mode's,
+    ``against``'s and the oracle's, from 5 ms before the detection; return the path."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    i, r, q, w = first
+    fig, (ax1, ax2) = plt.subplots(2, 1, sharex=True, figsize=(7, 5.5))
+    for res, name in ((r, "own"), (q, against)):
+        run = res.run
+        det = next(e["t_s"] for e in res.events if e["reason"] == "rupture")
+        k = int(np.searchsorted(run["t"], det))
+        sl = slice(max(0, k - 5), k + w.tip_m.size)
+        t_ms = (run["t"][sl] - det) * 1e3
+        ax1.step(t_ms, run["u"][sl], where="post", label=f"{name} command")
+        ax2.plot(t_ms, (run["y_tip"][sl] - res.metrics["target_m"]) * 1e6, label=f"{name} tip")
+    t_ms = np.arange(w.tip_m.size) * w.dt * 1e3
+    ax1.step(t_ms[:w.command_v.size], w.command_v, where="post", label=f"oracle, steps <= {w.bound:.3g} V")
+    ax2.plot(t_ms, (w.tip_m - w.target_m) * 1e6, label="oracle tip")
+    ax2.axhline(0.0, color="k", lw=0.5)
+    ax1.set_ylabel("voltage [V]")
+    ax2.set_ylabel("tip past the target [um]")
+    ax2.set_xlabel("time from the rupture's detection [ms]")
+    ax1.set_title(f"embryo {i}: the way out after the tear")
+    ax1.legend(fontsize=8)
+    ax2.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return str(path)
+
+
+__all__ = ["WayOut", "best_way_out", "plot_way_out", "replay_task", "way_out_study"]
