@@ -66,11 +66,25 @@ def test_the_least_step_for_position_mode_tip_is_below_the_modes_own(row):
     assert w.largest_step_v < 0.1 * min(hyb.metrics["max_voltage_step_v"], pos.metrics["max_voltage_step_v"])
 
 
+def test_at_a_tenth_of_a_millisecond_the_oracle_way_out_is_piecewise_linear_and_removes_the_ring():
+    spec = CampaignSpec(embryos=1, stage="mixed", mode="hybrid", conditions="sim", seed=7)
+    hyb = run_campaign(spec)["results"][0]
+    w = best_way_out(spec, 0, step_bound_v=0.076, result=hyb)
+    # knots every 1 ms: ten equal steps a segment, each at most 0.076 V (0.76 V a millisecond)
+    seg = np.diff(np.concatenate([[w.command_v[0] - (w.command_v[1] - w.command_v[0])], w.command_v]))
+    assert np.allclose(seg.reshape(-1, 10)[:, 1:], seg.reshape(-1, 10)[:, 1:2], atol=1e-9)
+    assert w.feasible and w.largest_step_v <= 0.076 + 1e-9
+    # the stage's 105 Hz ring after the release is what carries hybrid's tip past the target in
+    # `sim` (README); the oracle's command leaves the tip within a tenth of it
+    assert hyb.metrics["tip_overshoot_m"] > 1e-6 and w.tip_overshoot_m < 0.1 * hyb.metrics["tip_overshoot_m"]
+
+
 @pytest.mark.parametrize("kwargs,needle", [
     ({}, "exactly one"),
     ({"step_bound_v": 0.5, "tip_bound_m": 1e-6}, "exactly one"),
     ({"step_bound_v": 0.0}, "step bound = 0.0 V is out of range"),
     ({"tip_bound_m": -1e-6}, "tip bound = -1e-06 m is out of range"),
+    ({"step_bound_v": 0.5, "knot_s": 0.0}, "knot spacing = 0.0 s is out of range"),
 ])
 def test_best_way_out_rejects_bad_bounds(kwargs, needle):
     with pytest.raises(ConfigError, match=needle):

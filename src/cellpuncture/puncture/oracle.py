@@ -142,7 +142,7 @@ class _Replay:
 
 def best_way_out(spec: CampaignSpec, index: int, *, step_bound_v: float | None = None,
                  tip_bound_m: float | None = None, result: PunctureResult | None = None,
-                 max_iterations: int = 80) -> WayOut:
+                 knot_s: float = 1e-3, max_iterations: int = 80) -> WayOut:
     """The oracle's way out for embryo ``index`` of the campaign ``spec`` (its own mode up to the
     detection).
 
@@ -162,6 +162,10 @@ def best_way_out(spec: CampaignSpec, index: int, *, step_bound_v: float | None =
         How far past the target the tip may go [m], >= 0.
     result : PunctureResult, optional
         The puncture, if already run (else it is run here).
+    knot_s : float
+        The command is piecewise linear between knots this far apart [s] (at a 1 ms step, a free
+        value every sample; at 0.1 ms, ten samples a segment: the witness is then a smoother
+        command than the loop could send).
     max_iterations : int
         Of the sequential linear programming.
 
@@ -176,6 +180,8 @@ def best_way_out(spec: CampaignSpec, index: int, *, step_bound_v: float | None =
         raise ConfigError(f"step bound = {step_bound_v!r} V is out of range (valid: 0 < step <= 120 V)")
     if tip_bound_m is not None and not (0.0 <= tip_bound_m <= 1e-4):
         raise ConfigError(f"tip bound = {tip_bound_m!r} m is out of range (valid: 0..1e-4 m)")
+    if not (0.0 < knot_s <= 0.05):
+        raise ConfigError(f"knot spacing = {knot_s!r} s is out of range (valid: 0 < knot_s <= 0.05 s)")
     settings = spec.settings()
     if not (0 <= index < spec.embryos):
         raise ConfigError(f"embryo index = {index!r} is out of range (valid: 0..{spec.embryos - 1})")
@@ -184,7 +190,12 @@ def best_way_out(spec: CampaignSpec, index: int, *, step_bound_v: float | None =
         result = puncture_one(emb, settings=settings, plant=spec.plant, conditions=spec.conditions,
                               seed=spec.seed * 100_003 + index)
     rp = _Replay(spec, index, result)
-    n_move = int(round(settings.position_time_s / rp.dt))
+    # the command is piecewise linear between knots every m samples (every sample at 1 ms), the
+    # first segment starting from the last command before the detection: its largest step is
+    # the largest knot-to-knot change over m
+    m = max(1, int(round(knot_s / rp.dt)))
+    n_knots = max(1, int(round(settings.position_time_s / (m * rp.dt))))
+    n_move = n_knots * m
     n_hold = int(round(2 * settings.settle_time_s / rp.dt))
     n = n_move + n_hold
     # the search aims 5 % inside the tolerance, so that the DAC's quantization in the final replay
@@ -194,6 +205,15 @@ def best_way_out(spec: CampaignSpec, index: int, *, step_bound_v: float | None =
     v_lo, v_hi = rp.setup.ak[0], rp.setup.ak[1]
     u_prev = float(rp.u_before[-1])
     least_tip = step_bound_v is not None
+    frac = (np.arange(n_move) % m + 1.0) / m
+    seg = np.arange(n_move) // m
+    interp = np.zeros((n_move, n_knots))
+    interp[np.arange(n_move), seg] = frac
+    interp[np.arange(n_move)[seg > 0], seg[seg > 0] - 1] = (1.0 - frac)[seg > 0]
+    offset = np.where(seg == 0, (1.0 - frac) * u_prev, 0.0)
+
+    def command(knots):
+        return interp @ knots + offset
 
     def figures(cmd, y, x):
         step = float(np.max(np.abs(np.diff(np.concatenate([[u_prev], cmd])))))
@@ -213,67 +233,70 @@ def best_way_out(spec: CampaignSpec, index: int, *, step_bound_v: float | None =
 
     # start: holding the voltage (no step at all; the puncture's own way out, with its large
     # steps, was measured to lead the search to a worse local optimum)
-    cmd = np.full(n_move, u_prev)
-    y, x = rp(cmd, n)
-    m0 = merit(cmd, y, x)
+    knots = np.full(n_knots, u_prev)
+    y, x = rp(command(knots), n)
+    m0 = merit(command(knots), y, x)
     radius, eps, it = 5.0, 0.01, 0
     nh = n - n_move
-    nv = n_move + 1 + n + 2 * nh      # the change, the objective's variable, the slacks
+    nk = n_knots
+    nv = nk + 1 + n + 2 * nh      # the knots' change, the objective's variable, the slacks
     for it in range(1, max_iterations + 1):
-        jy, jx = np.empty((n, n_move)), np.empty((n, n_move))
-        for j in range(n_move):
-            c2 = cmd.copy()
-            c2[j] += eps
-            y2, x2 = rp(c2, n)
+        jy, jx = np.empty((n, nk)), np.empty((n, nk))
+        for j in range(nk):
+            k2 = knots.copy()
+            k2[j] += eps
+            y2, x2 = rp(command(k2), n)
             jy[:, j], jx[:, j] = (y2 - y) / eps, (x2 - x) / eps
         c = np.zeros(nv)
-        c[n_move] = 1.0  # the largest step [V], or the tip's overshoot [um]
-        a = np.zeros((2 * n_move + n + 2 * nh, nv))
+        c[nk] = 1.0  # the largest step [V], or the tip's overshoot [um]
+        a = np.zeros((2 * nk + n + 2 * nh, nv))
         b = np.zeros(a.shape[0])
-        prev = np.concatenate([[u_prev], cmd[:-1]])
-        for k in range(n_move):
+        prev = np.concatenate([[u_prev], knots[:-1]])
+        for k in range(nk):
             a[2 * k, k], a[2 * k + 1, k] = 1.0, -1.0
             if k > 0:
                 a[2 * k, k - 1], a[2 * k + 1, k - 1] = -1.0, 1.0
             if least_tip:
-                b[2 * k], b[2 * k + 1] = step_bound_v - (cmd[k] - prev[k]), step_bound_v + (cmd[k] - prev[k])
+                b[2 * k] = m * step_bound_v - (knots[k] - prev[k])
+                b[2 * k + 1] = m * step_bound_v + (knots[k] - prev[k])
             else:
-                a[2 * k, n_move] = a[2 * k + 1, n_move] = -1.0
-                b[2 * k], b[2 * k + 1] = -(cmd[k] - prev[k]), cmd[k] - prev[k]
-        o = 2 * n_move
+                a[2 * k, nk] = a[2 * k + 1, nk] = -float(m)
+                b[2 * k], b[2 * k + 1] = -(knots[k] - prev[k]), knots[k] - prev[k]
+        o = 2 * nk
         if least_tip:
             # the tip's overshoot z [um] above every sample of the tip
-            a[o:o + n, :n_move] = jy * 1e6
-            a[o:o + n, n_move] = -1.0
+            a[o:o + n, :nk] = jy * 1e6
+            a[o:o + n, nk] = -1.0
             b[o:o + n] = (target - y) * 1e6
         else:
-            a[o:o + n, :n_move] = jy
-            a[o:o + n, n_move + 1:n_move + 1 + n] = -np.eye(n)
+            a[o:o + n, :nk] = jy
+            a[o:o + n, nk + 1:nk + 1 + n] = -np.eye(n)
             b[o:o + n] = target + tip_bound_m - y
-            c[n_move + 1:n_move + 1 + n] = w
+            c[nk + 1:nk + 1 + n] = w
         o += n
-        s0 = n_move + 1 + n
-        a[o:o + nh, :n_move] = jx[n_move:]
+        s0 = nk + 1 + n
+        a[o:o + nh, :nk] = jx[n_move:]
         a[o:o + nh, s0:s0 + nh] = -np.eye(nh)
         b[o:o + nh] = target + tol - x[n_move:]
-        a[o + nh:o + 2 * nh, :n_move] = -jx[n_move:]
+        a[o + nh:o + 2 * nh, :nk] = -jx[n_move:]
         a[o + nh:o + 2 * nh, s0 + nh:] = -np.eye(nh)
         b[o + nh:o + 2 * nh] = x[n_move:] - (target - tol)
         c[s0:] = w
-        bounds = ([(max(-radius, v_lo - cmd[k]), min(radius, v_hi - cmd[k])) for k in range(n_move)]
+        bounds = ([(max(-radius, v_lo - knots[k]), min(radius, v_hi - knots[k])) for k in range(nk)]
                   + [(0.0, None)] * (1 + n + 2 * nh))
         sol = linprog(c, A_ub=a, b_ub=b, bounds=bounds, method="highs")
         if sol.status == 0:
-            cand = np.clip(cmd + sol.x[:n_move], v_lo, v_hi)
-            yc, xc = rp(cand, n)
-            m1 = merit(cand, yc, xc)
+            cand = np.clip(knots + sol.x[:nk], v_lo, v_hi)
+            yc, xc = rp(command(cand), n)
+            m1 = merit(command(cand), yc, xc)
             if m1 < m0:
-                cmd, y, x, m0 = cand, yc, xc, m1
+                knots, y, x, m0 = cand, yc, xc, m1
                 radius = min(1.5 * radius, 20.0)
                 continue
         radius *= 0.5
         if radius < 1e-3:
             break
+    cmd = command(knots)
     # the figures of the command found, replayed with the real amplifier (its DAC quantizes)
     y, x = rp(cmd, n, quantize=True)
     step, tip, settle = figures(cmd, y, x)
