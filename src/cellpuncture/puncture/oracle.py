@@ -49,6 +49,11 @@ from .campaign import CampaignSpec, PunctureResult, prepare_puncture, puncture_o
 from ..sim.puncture import run_loop
 
 
+TIP_SLACK_M = 5e-9
+"""How far past its bound a replayed tip may go and still count as within it [m] (the search aims
+10 nm inside; the DAC's quantization, which the search leaves out, moves the stage by nanometres)."""
+
+
 @nb.njit(cache=True, nogil=True)
 def replay_task(sp, ss, pp, ps, fp, fs, ym, counts, fresh, late, tr, t, dt, sig, psig, fsig, ev, fdp):
     """The supervisor's place in the loop taken by a recorded command: sample ``k`` of ``fdp`` [V]
@@ -77,7 +82,8 @@ class WayOut:
     settle_error_m : float
         The stage's largest distance from the target over the hold [m].
     feasible : bool
-        Whether every bound holds in the final replay (the tip's within 1 nm, the step's within 1 mV).
+        Whether every bound holds in the final replay (the tip's within ``TIP_SLACK_M``, 5 nm,
+        about two of the DAC's steps; the step's within 1 mV).
     command_v : numpy.ndarray
         The command from the detection's sample on [V] (held after its end).
     tip_m, stage_m : numpy.ndarray
@@ -200,8 +206,10 @@ def best_way_out(spec: CampaignSpec, index: int, *, step_bound_v: float | None =
     n = n_move + n_hold
     # the search aims 5 % inside the tolerance, so that the DAC's quantization in the final replay
     # does not carry the stage out of it
+    # (and 10 nm inside the tip's bound: the DAC's step at the output moves the stage by about 2 nm)
     tol_report, target = settings.settle_tol_m, rp.target
     tol = 0.95 * tol_report
+    tip_aim = None if tip_bound_m is None else max(0.0, tip_bound_m - 10e-9)
     v_lo, v_hi = rp.setup.ak[0], rp.setup.ak[1]
     u_prev = float(rp.u_before[-1])
     least_tip = step_bound_v is not None
@@ -229,7 +237,7 @@ def best_way_out(spec: CampaignSpec, index: int, *, step_bound_v: float | None =
         miss = np.maximum(0.0, np.abs(x[n_move:] - target) - tol).sum()
         if least_tip:
             return tip * 1e6 + w * miss + 1e3 * max(0.0, step - step_bound_v)
-        return step + w * (np.maximum(0.0, y - target - tip_bound_m).sum() + miss)
+        return step + w * (np.maximum(0.0, y - target - tip_aim).sum() + miss)
 
     # start: holding the voltage (no step at all; the puncture's own way out, with its large
     # steps, was measured to lead the search to a worse local optimum)
@@ -271,7 +279,7 @@ def best_way_out(spec: CampaignSpec, index: int, *, step_bound_v: float | None =
         else:
             a[o:o + n, :nk] = jy
             a[o:o + n, nk + 1:nk + 1 + n] = -np.eye(n)
-            b[o:o + n] = target + tip_bound_m - y
+            b[o:o + n] = target + tip_aim - y
             c[nk + 1:nk + 1 + n] = w
         o += n
         s0 = nk + 1 + n
@@ -300,7 +308,7 @@ def best_way_out(spec: CampaignSpec, index: int, *, step_bound_v: float | None =
     # the figures of the command found, replayed with the real amplifier (its DAC quantizes)
     y, x = rp(cmd, n, quantize=True)
     step, tip, settle = figures(cmd, y, x)
-    ok = settle <= tol_report and (step <= step_bound_v + 1e-3 if least_tip else tip <= tip_bound_m + 1e-9)
+    ok = settle <= tol_report and (step <= step_bound_v + 1e-3 if least_tip else tip <= tip_bound_m + TIP_SLACK_M)
     own_y = rp.own_y[:n]
     own_step = float(np.max(np.abs(np.diff(np.concatenate([[u_prev], rp.own[:n]])))))
     return WayOut("least_tip" if least_tip else "least_step",
