@@ -38,6 +38,9 @@ a local optimum, not a bound from below: a smaller one may exist.
 
 from __future__ import annotations
 
+import os
+import threading
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 
 import numba as nb
@@ -132,6 +135,7 @@ class _Replay:
         self.own_y = run["y_tip"][self.kd:].copy()
         self.own_x = run["x"][self.kd:].copy()
         self.count = 0
+        self._lock = threading.Lock()
 
     def __call__(self, command: np.ndarray, n: int, quantize: bool = False) -> tuple[np.ndarray, np.ndarray]:
         """The tip's and the stage's positions [m] over ``n`` samples from the detection on."""
@@ -141,7 +145,8 @@ class _Replay:
         r = run_loop(replay_task, su.sp, su.ss.copy(), su.position.params, su.ps.copy(), su.force.params,
                      su.fs.copy(), su.xs.copy(), su.pk, ak, su.sk, su.fk, su.ek, n=u.size, dt=self.dt, seed=0,
                      noise_m=0.0, delay=su.delay, force_profile=u)
-        self.count += 1
+        with self._lock:
+            self.count += 1
         k = self.kd
         return r["y_tip"][k:k + n], r["x"][k:k + n]
 
@@ -250,11 +255,16 @@ def best_way_out(spec: CampaignSpec, index: int, *, step_bound_v: float | None =
     nv = nk + 1 + n + 2 * nh      # the knots' change, the objective's variable, the slacks
     for it in range(1, max_iterations + 1):
         jy, jx = np.empty((n, nk)), np.empty((n, nk))
-        for j in range(nk):
+
+        def nudged(j, knots=knots):
             k2 = knots.copy()
             k2[j] += eps
-            y2, x2 = rp(command(k2), n)
-            jy[:, j], jx[:, j] = (y2 - y) / eps, (x2 - x) / eps
+            return rp(command(k2), n)
+
+        # the replays release the GIL (the compiled loop): one column of the sensitivities a thread
+        with ThreadPoolExecutor(max_workers=os.cpu_count() or 1) as pool:
+            for j, (y2, x2) in enumerate(pool.map(nudged, range(nk))):
+                jy[:, j], jx[:, j] = (y2 - y) / eps, (x2 - x) / eps
         c = np.zeros(nv)
         c[nk] = 1.0  # the largest step [V], or the tip's overshoot [um]
         a = np.zeros((2 * nk + n + 2 * nh, nv))
