@@ -66,6 +66,17 @@ def test_the_least_step_for_position_mode_tip_is_below_the_modes_own(row):
     assert w.largest_step_v < 0.1 * min(hyb.metrics["max_voltage_step_v"], pos.metrics["max_voltage_step_v"])
 
 
+def test_from_the_tear_the_oracle_is_free_earlier_and_does_at_least_as_well(row):
+    hyb, _, w = row
+    t = best_way_out(SPEC, 0, step_bound_v=0.5, result=hyb, start="tear")
+    # free from the first sample at or after the tear: one or two samples before the detection
+    assert t.start == "tear" and hyb.run.torn_at_s <= t.start_s < w.start_s
+    assert hyb.run.torn_at_s > t.start_s - 1e-3
+    assert t.feasible and t.largest_step_v <= 0.5 + 1e-3
+    # a search with more freedom, started from the same hold: no worse here (a local optimum)
+    assert t.tip_overshoot_m <= w.tip_overshoot_m + 5e-9
+
+
 def test_at_a_tenth_of_a_millisecond_the_oracle_way_out_is_piecewise_linear_and_removes_the_ring():
     spec = CampaignSpec(embryos=1, stage="mixed", mode="hybrid", conditions="sim", seed=7)
     hyb = run_campaign(spec)["results"][0]
@@ -85,6 +96,7 @@ def test_at_a_tenth_of_a_millisecond_the_oracle_way_out_is_piecewise_linear_and_
     ({"step_bound_v": 0.0}, "step bound = 0.0 V is out of range"),
     ({"tip_bound_m": -1e-6}, "tip bound = -1e-06 m is out of range"),
     ({"step_bound_v": 0.5, "knot_s": 0.0}, "knot spacing = 0.0 s is out of range"),
+    ({"step_bound_v": 0.5, "start": "now"}, "--from = 'now' is not valid"),
 ])
 def test_best_way_out_rejects_bad_bounds(kwargs, needle):
     with pytest.raises(ConfigError, match=needle):
@@ -117,6 +129,7 @@ def test_way_out_cli(capsys, tmp_path, row):
     (["--against", "nope"], "--against = 'nope' is not valid"),
     (["--mode", "nope"], "--mode = 'nope' is not valid"),
     (["--embryos", "0"], "--embryos = 0 is out of range"),
+    (["--from", "now"], "--from = 'now' is not valid"),
 ])
 def test_way_out_cli_errors(capsys, argv, needle):
     assert main(["way-out", *argv]) != 0

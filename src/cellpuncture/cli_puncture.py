@@ -241,6 +241,8 @@ def way_out_cmd(
                                                       "detection: hybrid | position | force | hard-switch"),
     against: str = typer.Option("position", "--against", help="The mode whose tip the least step must match."),
     step_v: float = typer.Option(0.5, "--step-v", help="Largest voltage change a sample for the least tip [V]."),
+    free_from: str = typer.Option("detection", "--from", help="The command is free from the rupture's "
+                                                              "detection (what a law can know) or the tear."),
     seed: int = typer.Option(0, "--seed", help="Seed of the embryos and every noise."),
     conditions: str = typer.Option("hil", "--conditions", help="sim | hil"),
     out: Optional[str] = typer.Option(None, "--out", help="Directory for way_out.csv and way_out.png."),
@@ -259,7 +261,7 @@ def way_out_cmd(
         from .core.errors import ConfigError
         raise ConfigError(f"--against = {against!r} is not valid (valid: {', '.join(MODES)})")
     spec = CampaignSpec(embryos=embryos, stage=stage, mode=mode, conditions=conditions, seed=seed)
-    res = way_out_study(spec, step_bound_v=step_v, against=against)
+    res = way_out_study(spec, step_bound_v=step_v, against=against, start=free_from)
     files = []
     if out is not None:
         Path(out).mkdir(parents=True, exist_ok=True)
@@ -274,7 +276,7 @@ def way_out_cmd(
         print_json({"summary": res["summary"], "rows": res["rows"], **({"files": files} if files else {})})
         return
     t = Table(title=f"the way out after the tear: {embryos} {stage} embryos, seed {seed}, {conditions}; "
-                    f"oracle from {mode}'s detection on")
+                    f"oracle from {mode}'s {free_from} on")
     cols = ("embryo", f"{mode}_tip_um", f"{mode}_step_v", f"{against}_tip_um", f"{against}_step_v",
             "oracle_tip_um", "oracle_step_v")
     heads = ("embryo", f"{mode} tip [um]", f"{mode} dV [V]", f"{against} tip [um]", f"{against} dV [V]",

@@ -76,6 +76,8 @@ class WayOut:
     ----------
     problem : str
         ``least_step`` or ``least_tip``.
+    start : str
+        Where the command is free from (:data:`STARTS`).
     bound : float
         The problem's bound: the tip's [m] for ``least_step``, the step's [V] for ``least_tip``.
     largest_step_v : float
@@ -91,8 +93,8 @@ class WayOut:
         The command from the detection's sample on [V] (held after its end).
     tip_m, stage_m : numpy.ndarray
         The tip's and the stage's positions over the move and the hold, replayed [m].
-    target_m, dt : float
-        The target [m] and the control step [s].
+    target_m, dt, start_s : float
+        The target [m], the control step [s] and the time of the command's first sample [s].
     own_step_v, own_tip_overshoot_m : float
         The puncture's own figures over the same window (its controllers' way out).
     iterations, replays : int
@@ -100,6 +102,7 @@ class WayOut:
     """
 
     problem: str
+    start: str
     bound: float
     largest_step_v: float
     tip_overshoot_m: float
@@ -110,25 +113,41 @@ class WayOut:
     stage_m: np.ndarray = field(repr=False)
     target_m: float
     dt: float
+    start_s: float
     own_step_v: float
     own_tip_overshoot_m: float
     iterations: int
     replays: int
 
 
+STARTS = ("detection", "tear")
+"""Where the command is free from: the sample of the rupture's detection (what a law can know), or
+the first sample at or after the tear itself (a law with an instant detection)."""
+
+
+def free_from(result: PunctureResult, start: str) -> float | None:
+    """The time [s] from which the oracle's command is free (:data:`STARTS`), ``None`` where the
+    puncture detected no rupture (or, from the tear, where the chorion never tore)."""
+    det = next((e["t_s"] for e in result.events if e["reason"] == "rupture"), None)
+    if start == "tear" and det is not None:
+        return result.run.torn_at_s if result.run.torn_at_s >= 0 else None
+    return det
+
+
 class _Replay:
     """One puncture replayed with its own command up to the detection and a free one after."""
 
-    def __init__(self, spec: CampaignSpec, index: int, result: PunctureResult):
+    def __init__(self, spec: CampaignSpec, index: int, result: PunctureResult, start: str = "detection"):
         run = result.run
-        det = next((e["t_s"] for e in result.events if e["reason"] == "rupture"), None)
+        det = free_from(result, start)
         if det is None or result.metrics["target_m"] is None:
             raise ConfigError(f"embryo {index}: no rupture was detected (outcome {result.outcome!r}): "
                               "there is no way out to optimize")
         self.setup = prepare_puncture(result.embryo, spec.settings(), plant=spec.plant, conditions=spec.conditions,
                                       seed=spec.seed * 100_003 + index)
         self.dt = run.dt
-        self.kd = int(np.searchsorted(run["t"], det))
+        self.kd = int(np.searchsorted(run["t"], det - 1e-12))
+        self.t0 = float(run["t"][self.kd])
         self.target = float(result.metrics["target_m"])
         self.u_before = run["u"][:self.kd].copy()
         self.own = run["u"][self.kd:].copy()
@@ -153,7 +172,7 @@ class _Replay:
 
 def best_way_out(spec: CampaignSpec, index: int, *, step_bound_v: float | None = None,
                  tip_bound_m: float | None = None, result: PunctureResult | None = None,
-                 knot_s: float = 1e-3, max_iterations: int = 80) -> WayOut:
+                 knot_s: float = 1e-3, start: str = "detection", max_iterations: int = 80) -> WayOut:
     """The oracle's way out for embryo ``index`` of the campaign ``spec`` (its own mode up to the
     detection).
 
@@ -177,6 +196,10 @@ def best_way_out(spec: CampaignSpec, index: int, *, step_bound_v: float | None =
         The command is piecewise linear between knots this far apart [s] (at a 1 ms step, a free
         value every sample; at 0.1 ms, ten samples a segment: the witness is then a smoother
         command than the loop could send).
+    start : str
+        ``detection`` (the command is free from the rupture's detection on, the default: what a
+        law can know) or ``tear`` (from the first sample at or after the tear: a law with an
+        instant detection, which no sensor gives; it measures what the detection's delay costs).
     max_iterations : int
         Of the sequential linear programming.
 
@@ -191,6 +214,8 @@ def best_way_out(spec: CampaignSpec, index: int, *, step_bound_v: float | None =
         raise ConfigError(f"step bound = {step_bound_v!r} V is out of range (valid: 0 < step <= 120 V)")
     if tip_bound_m is not None and not (0.0 <= tip_bound_m <= 1e-4):
         raise ConfigError(f"tip bound = {tip_bound_m!r} m is out of range (valid: 0..1e-4 m)")
+    if start not in STARTS:
+        raise ConfigError(f"--from = {start!r} is not valid (valid: {', '.join(STARTS)})")
     if not (0.0 < knot_s <= 0.05):
         raise ConfigError(f"knot spacing = {knot_s!r} s is out of range (valid: 0 < knot_s <= 0.05 s)")
     settings = spec.settings()
@@ -200,7 +225,7 @@ def best_way_out(spec: CampaignSpec, index: int, *, step_bound_v: float | None =
         emb = spec.validate().draw(spec.stage, spec.embryos, np.random.default_rng(spec.seed))[index]
         result = puncture_one(emb, settings=settings, plant=spec.plant, conditions=spec.conditions,
                               seed=spec.seed * 100_003 + index)
-    rp = _Replay(spec, index, result)
+    rp = _Replay(spec, index, result, start)
     # the command is piecewise linear between knots every m samples (every sample at 1 ms), the
     # first segment starting from the last command before the detection: its largest step is
     # the largest knot-to-knot change over m
@@ -321,21 +346,21 @@ def best_way_out(spec: CampaignSpec, index: int, *, step_bound_v: float | None =
     ok = settle <= tol_report and (step <= step_bound_v + 1e-3 if least_tip else tip <= tip_bound_m + TIP_SLACK_M)
     own_y = rp.own_y[:n]
     own_step = float(np.max(np.abs(np.diff(np.concatenate([[u_prev], rp.own[:n]])))))
-    return WayOut("least_tip" if least_tip else "least_step",
+    return WayOut("least_tip" if least_tip else "least_step", start,
                   float(step_bound_v if least_tip else tip_bound_m), step, tip, settle, bool(ok), cmd, y, x,
-                  target, rp.dt, own_step, max(0.0, float(np.max(own_y) - target)), it, rp.count)
+                  target, rp.dt, rp.t0, own_step, max(0.0, float(np.max(own_y) - target)), it, rp.count)
 
 
 
 
 def way_out_study(spec: CampaignSpec, *, step_bound_v: float = 0.5, embryos: int | None = None,
-                  against: str = "position") -> dict:
+                  against: str = "position", start: str = "detection") -> dict:
     """The oracle's way out beside the modes' for the first ``embryos`` of a row.
 
     For each embryo: the tip's overshoot and the largest step of ``spec``'s mode and of
     ``against`` (the same embryo, the same seeds); the oracle's least tip with steps of at most
-    ``step_bound_v`` (from ``spec``'s mode's detection on); and the oracle's least step with the
-    tip no further past the target than ``against``'s.
+    ``step_bound_v`` (free from ``spec``'s mode's detection, or from the tear: ``start``); and the
+    oracle's least step with the tip no further past the target than ``against``'s.
 
     Returns
     -------
@@ -350,6 +375,8 @@ def way_out_study(spec: CampaignSpec, *, step_bound_v: float = 0.5, embryos: int
     from dataclasses import replace
 
     from .campaign import run_campaign
+    if start not in STARTS:
+        raise ConfigError(f"--from = {start!r} is not valid (valid: {', '.join(STARTS)})")
     if not (0.0 < step_bound_v <= 120.0):
         raise ConfigError(f"--step-v = {step_bound_v!r} is out of range (valid: 0 < step <= 120 V)")
     spec.validate()
@@ -368,12 +395,12 @@ def way_out_study(spec: CampaignSpec, *, step_bound_v: float = 0.5, embryos: int
                "oracle_tip_um": None, "oracle_tip_feasible": None, "oracle_step_v": None,
                "oracle_step_feasible": None}
         if r.metrics["target_m"] is not None:
-            a = best_way_out(spec, i, step_bound_v=step_bound_v, result=r)
+            a = best_way_out(spec, i, step_bound_v=step_bound_v, result=r, start=start)
             row["oracle_tip_um"], row["oracle_tip_feasible"] = a.tip_overshoot_m * 1e6, a.feasible
             if first is None:
                 first = (i, r, q, a)
             if q.metrics["tip_overshoot_m"] is not None:
-                b = best_way_out(spec, i, tip_bound_m=q.metrics["tip_overshoot_m"], result=r)
+                b = best_way_out(spec, i, tip_bound_m=q.metrics["tip_overshoot_m"], result=r, start=start)
                 row["oracle_step_v"], row["oracle_step_feasible"] = b.largest_step_v, b.feasible
         rows.append(row)
 
@@ -383,7 +410,7 @@ def way_out_study(spec: CampaignSpec, *, step_bound_v: float = 0.5, embryos: int
     tips, theirs_tip = col("oracle_tip_um"), col(f"{against}_tip_um")
     steps = col("oracle_step_v")
     summary = {"embryos": n, "mode": spec.mode, "against": against, "conditions": spec.conditions,
-               "step_bound_v": step_bound_v,
+               "step_bound_v": step_bound_v, "free_from": start,
                f"mean_{spec.mode}_tip_um": float(np.mean(col(f"{spec.mode}_tip_um"))),
                f"mean_{against}_tip_um": float(np.mean(theirs_tip)),
                "mean_oracle_tip_um": float(np.mean(tips)),
@@ -407,13 +434,14 @@ def plot_way_out(first: tuple, path, *, against: str = "position") -> str:
     import matplotlib.pyplot as plt
 
     i, r, q, w = first
+    start = w.start
     fig, (ax1, ax2) = plt.subplots(2, 1, sharex=True, figsize=(7, 5.5))
     for res, name in ((r, "own"), (q, against)):
         run = res.run
-        det = next(e["t_s"] for e in res.events if e["reason"] == "rupture")
-        k = int(np.searchsorted(run["t"], det))
+        t0 = free_from(res, start)
+        k = int(np.searchsorted(run["t"], t0 - 1e-12))
         sl = slice(max(0, k - 5), k + w.tip_m.size)
-        t_ms = (run["t"][sl] - det) * 1e3
+        t_ms = (run["t"][sl] - run["t"][k]) * 1e3
         ax1.step(t_ms, run["u"][sl], where="post", label=f"{name} command")
         ax2.plot(t_ms, (run["y_tip"][sl] - res.metrics["target_m"]) * 1e6, label=f"{name} tip")
     t_ms = np.arange(w.tip_m.size) * w.dt * 1e3
@@ -422,7 +450,7 @@ def plot_way_out(first: tuple, path, *, against: str = "position") -> str:
     ax2.axhline(0.0, color="k", lw=0.5)
     ax1.set_ylabel("voltage [V]")
     ax2.set_ylabel("tip past the target [um]")
-    ax2.set_xlabel("time from the rupture's detection [ms]")
+    ax2.set_xlabel(f"time from the {'rupture' + chr(39) + 's detection' if start == 'detection' else 'tear'} [ms]")
     ax1.set_title(f"embryo {i}: the way out after the tear")
     ax1.legend(fontsize=8)
     ax2.legend(fontsize=8)
@@ -432,4 +460,4 @@ def plot_way_out(first: tuple, path, *, against: str = "position") -> str:
     return str(path)
 
 
-__all__ = ["WayOut", "best_way_out", "plot_way_out", "replay_task", "way_out_study"]
+__all__ = ["STARTS", "WayOut", "best_way_out", "free_from", "plot_way_out", "replay_task", "way_out_study"]
