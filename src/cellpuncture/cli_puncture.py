@@ -25,6 +25,8 @@ def puncture_cmd(
     unload_held_force: bool = typer.Option(False, "--unload-held-force/--no-unload-held-force",
                                            help="After the rupture, unload the force law's held output by the "
                                                 "released load's worth (hybrid; README)."),
+    way_out: str = typer.Option("blend", "--way-out", help="After the rupture: blend (the book's hand-back) | "
+                                                           "lq (the LQ way out; README)."),
     seed: int = typer.Option(0, "--seed", help="Seed of the embryos and every noise."),
     conditions: str = typer.Option("sim", "--conditions", help="sim | hil"),
     embryo_file: Optional[str] = typer.Option(None, "--embryo-file",
@@ -45,7 +47,7 @@ def puncture_cmd(
 
     spec = CampaignSpec(embryos=embryos, stage=stage, mode=mode, conditions=conditions, seed=seed,
                         force_law=force_law, needle_observer=needle_observer, unload_held_force=unload_held_force,
-                        embryo_file=embryo_file)
+                        way_out=way_out, embryo_file=embryo_file)
     if compare is not None:
         _puncture_compare(spec, [m.strip() for m in compare.split(",") if m.strip()], scheduler, out, as_json)
         return
@@ -99,7 +101,8 @@ def embryos_cmd(
 _PAIRED_LABELS = {"deformation_um": "deform. [um]", "speed_at_rupture_um_per_s": "tear v [um/s]",
                   "overshoot_um": "stage past [um]", "tip_overshoot_um": "tip past [um]",
                   "peak_force_mN": "peak F [mN]", "max_voltage_step_v": "max dV [V]",
-                  "switch_share_step_v": "switch dV [V]", "cycle_s": "cycle [s]"}
+                  "switch_share_step_v": "switch dV [V]", "way_out_step_v": "way-out dV [V]",
+                  "cycle_s": "cycle [s]"}
 
 
 def _puncture_compare(spec, against: list[str], scheduler: Optional[str], out: Optional[str],
@@ -124,8 +127,8 @@ def _puncture_compare(spec, against: list[str], scheduler: Optional[str], out: O
     t.add_column("figure")
     for m in modes:
         t.add_column(escape(m), justify="right")
-    skip = ("embryos", "mode", "force_law", "needle_observer", "unload_held_force", "stage", "conditions",
-            "embryo_file")
+    skip = ("embryos", "mode", "force_law", "needle_observer", "unload_held_force", "way_out", "stage",
+            "conditions", "embryo_file")
     for k in res["summaries"][modes[0]]:
         if k in skip:
             continue

@@ -23,6 +23,7 @@ import numpy as np
 from ..control import make_controller
 from ..control.base import Controller
 from ..control.force import make_force_controller
+from ..control.way_out import lq_way_out_params
 from ..core.config import resolve_plant
 from ..core.errors import ConfigError
 from ..estimation.needle import needle_observer_params
@@ -63,6 +64,7 @@ class PunctureResult:
                 "max_switch_force_step_mN": m["max_switch_force_step_n"] * 1e3,
                 "max_voltage_step_v": m["max_voltage_step_v"],
                 "switch_share_step_v": max(m["switch_in_blend_step_v"], m["switch_out_blend_step_v"]),
+                "way_out_step_v": m["way_out_voltage_step_v"],
                 "puncture_time_s": m["puncture_time_s"], "cycle_s": m["cycle_s"]}
 
 
@@ -146,7 +148,15 @@ def prepare_puncture(emb: EmbryoParams, settings: PunctureSettings = PunctureSet
     resolves = np.sqrt(sensor.stiffness_n_per_m / sensor.needle_mass_kg) * dt < 1.0
     needle = (needle_observer_params(sensor.needle_mass_kg, sensor.damping_ns_per_m, sensor.stiffness_n_per_m,
                                      dt, period) if resolves else None)
-    return PunctureSetup(settings.params(cal, period, needle), ss, pos, ps, frc, fs, xs, pk,
+    way_out = None
+    if settings.way_out == "lq":
+        st = model.stage
+        way_out = lq_way_out_params(st.mass_kg, st.damping_ns_per_m, st.stiffness_n_per_m, st.d_m_per_v,
+                                    sensor.stiffness_n_per_m, sensor.damping_ns_per_m, sensor.needle_mass_kg, dt,
+                                    cond.delay_samples, position_scale_m=settings.way_out_position_scale_m,
+                                    step_scale_v=settings.way_out_rate_scale_v_per_s * dt,
+                                    laser_noise_m=true.sensor.noise_m)
+    return PunctureSetup(settings.params(cal, period, needle, way_out), ss, pos, ps, frc, fs, xs, pk,
                          true.amplifier.kernel_args(dt), true.sensor.kernel_args(), fk, ek, dt,
                          true.sensor.noise_m, true.sensor.delay_samples)
 
@@ -168,7 +178,7 @@ def puncture_one(emb: EmbryoParams, *, settings: PunctureSettings = PunctureSett
                    late=late, fault=force_fault, force_profile=force_profile)
     events = decode_events(run.events)
     outcome, metrics = measure(run, emb, events, x_start_m=settings.x_start_m,
-                               target_depth_m=settings.target_depth_m)
+                               target_depth_m=settings.target_depth_m, blend_out=settings.way_out == "blend")
     metrics["cycle_s"] = metrics["puncture_time_s"] + move_s
     return PunctureResult(emb, outcome, metrics, events, run)
 
@@ -202,6 +212,9 @@ class CampaignSpec:
     unload_held_force : bool
         After the rupture, unload the force law's held output by the released load's worth
         (:attr:`PunctureSettings.unload_held_force`).
+    way_out : str
+        After the rupture: ``blend`` (the book's hand-back, (8.1)) or ``lq`` (the LQ way out,
+        :attr:`PunctureSettings.way_out`).
     embryo_file : str or None
         An embryo file (:func:`~cellpuncture.plant.contact.load_embryo_model`: chorion mechanics
         per stage and their variation); ``None``: the built-in embryos.
@@ -217,12 +230,13 @@ class CampaignSpec:
     force_law: str = "tde-pid-force"
     needle_observer: bool = False
     unload_held_force: bool = False
+    way_out: str = "blend"
     embryo_file: str | None = None
 
     def settings(self) -> PunctureSettings:
         """The supervisor's settings for this campaign."""
         return PunctureSettings(mode=self.mode, force_law=self.force_law, needle_observer=bool(self.needle_observer),
-                                unload_held_force=bool(self.unload_held_force))
+                                unload_held_force=bool(self.unload_held_force), way_out=self.way_out)
 
     def validate(self) -> EmbryoModel:
         """Raise :class:`ConfigError` naming the first invalid field; return the embryos to draw
@@ -239,6 +253,9 @@ class CampaignSpec:
         if self.force_law not in FORCE_LAWS:
             raise ConfigError(f"--force-law = {self.force_law!r} is not valid (valid: {', '.join(FORCE_LAWS)})")
         get_conditions(self.conditions)
+        from .supervisor import WAY_OUTS
+        if self.way_out not in WAY_OUTS:
+            raise ConfigError(f"--way-out = {self.way_out!r} is not valid (valid: {', '.join(WAY_OUTS)})")
         if not (0 < self.pitch_m <= 0.05):
             raise ConfigError(f"pitch = {self.pitch_m!r} m is out of range (valid: 0 < pitch <= 0.05 m)")
         return model
@@ -346,6 +363,7 @@ def summarize(results: list[PunctureResult], spec: CampaignSpec) -> dict:
 
     return {"embryos": len(rows), "mode": spec.mode, "force_law": spec.force_law,
             "needle_observer": bool(spec.needle_observer), "unload_held_force": bool(spec.unload_held_force),
+            "way_out": spec.way_out,
             "stage": spec.stage, "embryo_file": spec.embryo_file,
             "conditions": spec.conditions,
             "success_rate": len(ok) / len(rows), "survival_rate": sum(r["survived"] for r in rows) / len(rows),
@@ -354,6 +372,8 @@ def summarize(results: list[PunctureResult], spec: CampaignSpec) -> dict:
             "mean_overshoot_um": mean("overshoot_um"), "mean_tip_overshoot_um": mean("tip_overshoot_um"),
             "max_switch_force_step_mN": float(max(r["max_switch_force_step_mN"] for r in rows)),
             "max_switch_voltage_step_V": float(max(r["max_voltage_step_v"] for r in rows)),
+            "max_way_out_voltage_step_V": max((r["way_out_step_v"] for r in rows if r["way_out_step_v"] is not None),
+                                              default=None),
             "detection_delay_ms_p95": float(np.percentile(delays, 95)) if delays.size else None,
             "outcomes": {o: sum(r["outcome"] == o for r in rows) for o in sorted({r["outcome"] for r in rows})}}
 

@@ -29,7 +29,7 @@ from ..core.errors import ConfigError
 from .campaign import CampaignSpec, run_campaign
 
 PAIRED = ("deformation_um", "speed_at_rupture_um_per_s", "overshoot_um", "tip_overshoot_um", "peak_force_mN",
-          "max_voltage_step_v", "switch_share_step_v", "cycle_s")
+          "max_voltage_step_v", "switch_share_step_v", "way_out_step_v", "cycle_s")
 """Per-embryo figures (:meth:`~cellpuncture.puncture.campaign.PunctureResult.row`) compared in pairs."""
 
 
@@ -96,7 +96,8 @@ def compare_modes(spec: CampaignSpec, against: list[str], *, workers: int | None
     Parameters
     ----------
     spec : CampaignSpec
-        The campaign; its ``mode`` is the one compared.
+        The campaign; its ``mode`` is the one compared (the other modes run with the same
+        settings, but the book's way out after the rupture: ``way_out="blend"``).
     against : list of str
         Modes to compare it with (each different from ``spec.mode``).
     workers, scheduler
@@ -127,7 +128,10 @@ def compare_modes(spec: CampaignSpec, against: list[str], *, workers: int | None
             raise ConfigError(f"--compare mode {m!r} is the campaign's own --mode (valid: another mode)")
     if len(set(against)) != len(against):
         raise ConfigError(f"--compare = {','.join(against)!r} repeats a mode (valid: each mode once)")
-    campaigns = {m: run_campaign(replace(spec, mode=m), workers=workers, scheduler=scheduler)
+    # the modes compared against take the book's way out after the rupture (a ``way_out`` of
+    # ``lq`` is the compared campaign's own law, not the other modes')
+    campaigns = {m: run_campaign(replace(spec, mode=m, way_out=spec.way_out if m == spec.mode else "blend"),
+                                 workers=workers, scheduler=scheduler)
                  for m in (spec.mode, *against)}
     base = campaigns[spec.mode]
     paired = {}

@@ -7,7 +7,8 @@ rupture and the tip's speed into it just before the tear, overshoot past the tar
 stage, which the laser measures, and of the needle's tip, which rings on the sensor's flexure
 after the tear), the largest force step between samples while the weight factor hands over
 in either direction (the membrane's own tear left out), the largest voltage step (the tear
-included) and the switch's own share of it, and the puncture's duration.
+included) and the switch's own share of it, the largest voltage step of the whole way out
+(from the detection until on target), and the puncture's duration.
 
 Survival criterion (ours, documented): an embryo survives a successful
 puncture if the chorion was deformed by at most ``SURVIVAL_DEFORMATION_M``
@@ -71,7 +72,7 @@ def largest_change(change: np.ndarray, window: np.ndarray) -> float:
 
 
 def measure(run: PunctureRun, emb: EmbryoParams, events: list, *, x_start_m: float,
-            target_depth_m: float) -> tuple[str, dict]:
+            target_depth_m: float, blend_out: bool = True) -> tuple[str, dict]:
     """The outcome and the figures of one puncture (SI).
 
     Parameters
@@ -86,6 +87,10 @@ def measure(run: PunctureRun, emb: EmbryoParams, events: list, *, x_start_m: flo
         The needle's start position [m].
     target_depth_m : float
         The depth past the rupture position the supervisor aims for [m].
+    blend_out : bool
+        Whether the weight's blend has the command after the detection (the book's way out);
+        ``False`` for the LQ way out, which has it alone: the switch then has no share on the way
+        out (0), whatever the idle laws' logged outputs.
     """
     t, fe, rho, x, y, u = run["t"], run["f_contact"], run["rho"], run["x"], run["y_tip"], run["u"]
     xe = x_start_m + emb.surface_m
@@ -118,6 +123,15 @@ def measure(run: PunctureRun, emb: EmbryoParams, events: list, *, x_start_m: flo
     # the switch's own share of a voltage change, d(rho) (u_f - u_p): the rest of it is the laws'
     # own motion, (1 - rho) du_p + rho du_f
     blend = np.abs(np.diff(rho) * (run["u_f"][:-1] - run["u_p"][:-1]))
+    # the whole way out, from the last sample before the detection to the one on target (or the
+    # run's end): the switch's window ends with the weight, position control's own answer to the
+    # tear goes on after it
+    way_out = None
+    if det is not None:
+        k0 = max(0, int(np.searchsorted(t, det - 1e-12)) - 1)
+        end = _event_time(events, "on_target")
+        k1 = t.size if end is None else int(np.searchsorted(t, end - 1e-12)) + 1
+        way_out = float(np.max(np.abs(np.diff(u[k0:k1])))) if k1 - k0 > 1 else 0.0
     # the peak contact force: the log's samples, or the force at the tear itself (between
     # samples at 1 ms, about 0.5 mN above the last sample before it at the puncture's rate)
     peak = float(np.max(fe))
@@ -132,7 +146,8 @@ def measure(run: PunctureRun, emb: EmbryoParams, events: list, *, x_start_m: flo
                      "switch_in_force_step_n": fin, "switch_out_force_step_n": fout,
                      "switch_in_voltage_step_v": vin, "switch_out_voltage_step_v": vout,
                      "switch_in_blend_step_v": largest_change(blend, win_in),
-                     "switch_out_blend_step_v": largest_change(blend, win_out),
+                     "switch_out_blend_step_v": largest_change(blend, win_out) if blend_out else 0.0,
+                     "way_out_voltage_step_v": way_out,
                      "puncture_time_s": float(t[-1] + run.dt), "survived": survived}
 
 

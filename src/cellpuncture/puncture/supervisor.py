@@ -42,10 +42,15 @@ from ..control.tde import S_FEXT, S_OWN, S_U
 from ..core.errors import ConfigError
 from ..estimation.needle import N_PARAMS as N_NEEDLE
 from ..estimation.needle import needle_observer_start, needle_observer_step
+from ..control.way_out import L_KE, lq_way_out_start, lq_way_out_step
+from ..control.way_out import N_PARAMS as N_LQ
+from ..control.way_out import N_STATE as N_LQS
 from .stages import TRANSITIONS
 
 MODES = {"hybrid": 0.0, "position": 1.0, "force": 2.0, "hard-switch": 3.0}
 FORCE_LAWS = {"tde-pid-force": 0.0, "pid-force": 1.0}
+WAY_OUTS = ("blend", "lq")
+"""After the rupture: the book's blend (8.1) handing back to the position law, or the LQ way out."""
 
 # parameter slots
 (P_MODE, P_X0, P_VAPP, P_FP2F, P_KF, P_BLEND, P_FDRATE, P_DROPABS, P_DROPFRAC, P_DEPTH, P_TPOS, P_TEXIT,
@@ -56,13 +61,16 @@ P_UNLOAD = 29
 P_NOBS = 30
 P_NEEDLE = 31  # the needle observer's parameters (estimation.needle), N_NEEDLE of them
 P_TABLE = P_NEEDLE + N_NEEDLE
-N_PARAMS = P_TABLE + TRANSITIONS.size
+P_WAYOUT = P_TABLE + TRANSITIONS.size  # 1: the LQ way out after the rupture (control.way_out)
+P_LQ = P_WAYOUT + 1  # its parameters, N_LQ of them
+N_PARAMS = P_LQ + N_LQ
 
 # state slots
 (S_STAGE, S_RHO, S_TSTAGE, S_FPEAK, S_FCONTACT, S_TCONTACT, S_MX0, S_MV0, S_MX1, S_MT, S_MT0, S_XRUP,
  S_FMEAS, S_SETTLE, S_ULAST, S_TDETECT, S_FD, S_XTARGET, S_RHORATE, S_UF, S_FDET, S_FANCH, S_YANCH,
  S_NQ, S_NQD, S_FLAST, S_FPREV, S_NSTEP, S_NCONV) = range(29)
-N_STATE = 29
+S_LQ = 29  # the LQ way out's observer and last command, N_LQS of them
+N_STATE = S_LQ + N_LQS
 
 N_EVENTS = 64
 SIGNALS = ("stage", "rho", "f_meas", "fd", "xd_task", "u_p", "u_f")
@@ -98,6 +106,14 @@ class PunctureSettings:
         tip passes the target by 1.88 / 1.04 um on average against 1.49 / 0.58.
     blend_rate_per_s : float
         Rate of the fixed-rate blend (mode ``force``) [1/s].
+    way_out : str
+        After the rupture: ``blend`` (the book's: the weight hands back to the position law,
+        (8.1)) or ``lq`` (:mod:`cellpuncture.control.way_out`: from the detection to the end of the
+        exit an observer of the released stage and needle and an LQ law on the voltage's changes
+        have the command, towards a quintic from where the released stage comes to rest; README).
+    way_out_position_scale_m, way_out_rate_scale_v_per_s : float
+        The LQ way out's cost: a position error of the first costs as much as a voltage change at
+        the second rate [m, V/s] (250 V/s: 25 mV a 0.1 ms sample, 0.25 V a 1 ms one).
     force_rate_n_per_s : float
         Slope of the desired force during the puncture (book: 0.48 N/s) [N/s].
     drop_abs_n, drop_frac : float
@@ -202,6 +218,9 @@ class PunctureSettings:
     handback_min_s: float = 0.0
     idle_tracking: bool = False
     unload_held_force: bool = False
+    way_out: str = "blend"
+    way_out_position_scale_m: float = 1e-6
+    way_out_rate_scale_v_per_s: float = 250.0
 
     def __post_init__(self) -> None:
         if self.mode not in MODES:
@@ -210,6 +229,11 @@ class PunctureSettings:
             raise ConfigError(f"force_law {self.force_law!r} is not one of {', '.join(FORCE_LAWS)}")
         if not 0.0 < self.force_observer_gain <= 1.0:
             raise ConfigError(f"force_observer_gain = {self.force_observer_gain!r} is outside (0, 1]")
+        if self.way_out not in WAY_OUTS:
+            raise ConfigError(f"way_out {self.way_out!r} is not one of {', '.join(WAY_OUTS)}")
+        if not (self.way_out_position_scale_m > 0.0 and self.way_out_rate_scale_v_per_s > 0.0):
+            raise ConfigError(f"way_out scales = {self.way_out_position_scale_m!r} m, "
+                              f"{self.way_out_rate_scale_v_per_s!r} V/s are out of range (valid: > 0)")
         if not 0.0 <= self.handback_min_s <= self.position_time_s:
             raise ConfigError(f"handback_min_s = {self.handback_min_s!r} is outside [0, position_time_s = "
                               f"{self.position_time_s!r}] s")
@@ -220,10 +244,18 @@ class PunctureSettings:
             return self.force_law == "tde-pid-force"
         return bool(self.force_prediction)
 
-    def params(self, calibration, force_period_s: float, needle: np.ndarray | None = None) -> np.ndarray:
+    def params(self, calibration, force_period_s: float, needle: np.ndarray | None = None,
+               way_out: np.ndarray | None = None) -> np.ndarray:
         """The parameter vector of :func:`puncture_task` (``force_period_s``: the force sensor's
-        period; ``needle``: the needle observer's parameters, ``None`` where it is not used)."""
+        period; ``needle``: the needle observer's parameters, ``None`` where it is not used;
+        ``way_out``: the LQ way out's, :func:`~cellpuncture.control.way_out.lq_way_out_params`,
+        used with ``way_out="lq"``)."""
         p = np.zeros(N_PARAMS)
+        if self.way_out == "lq":
+            if way_out is None:
+                raise ConfigError("way_out 'lq' needs its parameters (control.way_out.lq_way_out_params)")
+            p[P_WAYOUT] = 1.0
+            p[P_LQ:P_LQ + N_LQ] = way_out
         if needle is not None and self.needle_observer:
             p[P_NOBS] = 1.0
             p[P_NEEDLE:P_NEEDLE + N_NEEDLE] = needle
@@ -246,7 +278,7 @@ class PunctureSettings:
         p[P_TRACK] = 1.0 if self.idle_tracking else 0.0
         p[P_UNLOAD] = 1.0 if self.unload_held_force else 0.0
         p[P_PREDICT] = self.force_observer_gain if self.predicts_force() else 0.0
-        p[P_TABLE:] = TRANSITIONS.ravel()
+        p[P_TABLE:P_WAYOUT] = TRANSITIONS.ravel()
         return p
 
     def to_dict(self) -> dict:
@@ -473,8 +505,20 @@ def puncture_task(sp, ss, pp, ps, fp, fs, ym, counts, fresh, late, tr, t, dt, si
             # lurches forward as the load vanishes): a plan from rest would have the law brake
             # the lurch, then push on to the target, and the voltage would step
             # (limited so that the plan never passes the target, whatever the estimate)
-            v0 = monotone_start_velocity(psig[5], ym, ss[S_XTARGET], sp[P_TPOS])
-            _plan(ss, ym, v0, ss[S_XTARGET], sp[P_TPOS], t)
+            if sp[P_WAYOUT] != 0.0:
+                # the LQ way out: its observer starts from the readings, the plan from where the
+                # released stage comes to rest (the load's worth on the mechanism further on, at
+                # most the target), the blend is over (the weight falls no further than 0)
+                lq_way_out_start(sp[P_LQ:P_LQ + N_LQ], ss[S_LQ:S_LQ + N_LQS], ym, psig[5], fe, ss[S_FPEAK],
+                                 ss[S_ULAST])
+                x_free = ym + ss[S_FPEAK] / sp[P_LQ + L_KE]
+                if x_free > ss[S_XTARGET]:
+                    x_free = ss[S_XTARGET]
+                _plan(ss, x_free, 0.0, ss[S_XTARGET], sp[P_TPOS], t)
+                ss[S_RHO] = 0.0
+            else:
+                v0 = monotone_start_velocity(psig[5], ym, ss[S_XTARGET], sp[P_TPOS])
+                _plan(ss, ym, v0, ss[S_XTARGET], sp[P_TPOS], t)
     elif stage == 2:
         if t - ss[S_MT0] >= ss[S_MT] and abs(ym - ss[S_XTARGET]) < sp[P_TOL]:
             ss[S_SETTLE] += dt
@@ -572,6 +616,10 @@ def puncture_task(sp, ss, pp, ps, fp, fs, ym, counts, fresh, late, tr, t, dt, si
         gone = (t - ss[S_TDETECT]) / sp[P_FADE]
         u_f = clamp(u_f - (gone if gone < 1.0 else 1.0) * ss[S_FPEAK] / (fp[2] * fp[3]), fp[7], fp[8])
     u = (1.0 - rho) * u_p + rho * u_f
+    if 2 <= stage <= 4 and sp[P_WAYOUT] != 0.0:
+        # the LQ way out has the command to the target and on the exit (the position law runs
+        # beside it on the applied voltage, and takes over a retract after a trip)
+        u = lq_way_out_step(sp[P_LQ:P_LQ + N_LQ], ss[S_LQ:S_LQ + N_LQS], ym, xd, vd, pp[7], pp[8])
     ps[S_U] = u
     ss[S_ULAST] = u
     sig[0] = stage
