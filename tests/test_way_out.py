@@ -1,5 +1,6 @@
 """The oracle's way out after the tear (puncture/oracle.py): exact replays and witnessed bounds."""
 
+import dataclasses
 import json
 
 import numpy as np
@@ -135,3 +136,112 @@ def test_way_out_cli_errors(capsys, argv, needle):
     assert main(["way-out", *argv]) != 0
     err = capsys.readouterr().err
     assert needle in err and "Traceback" not in err
+
+
+# --- the LQ way out (control/way_out.py) --------------------------------------------------------
+
+def _lq(dt=1e-4, delay=0):
+    from cellpuncture.control import way_out as W
+    from cellpuncture.plant.catalogue import DEFAULT_PLANT, get_plant
+    from cellpuncture.plant.sensors import ForceSensorParams
+    st, sn = get_plant(DEFAULT_PLANT).stage, ForceSensorParams()
+    return W, W.lq_way_out_params(st.mass_kg, st.damping_ns_per_m, st.stiffness_n_per_m, st.d_m_per_v,
+                                  sn.stiffness_n_per_m, sn.damping_ns_per_m, sn.needle_mass_kg, dt, delay,
+                                  step_scale_v=250.0 * dt)
+
+
+@pytest.mark.parametrize("dt,delay", [(1e-4, 0), (1e-3, 1)])
+def test_lq_way_out_observer_and_regulator_are_stable(dt, delay):
+    W, lp = _lq(dt, delay)
+    a = lp[W.L_A:W.L_B].reshape(W.NX, W.NX)
+    b, gain, k = lp[W.L_B:W.L_L], lp[W.L_L:W.L_K], lp[W.L_K:]
+    c = np.zeros(W.NX)
+    c[int(lp[W.L_H])] = 1.0
+    assert int(lp[W.L_H]) == (5 if delay else 0)
+    # the observer's error, corrected then predicted: e <- A (I - L c) e
+    assert np.max(np.abs(np.linalg.eigvals(a @ (np.eye(W.NX) - np.outer(gain, c))))) < 1.0
+    # the regulator on (x, x', q, q', u) with du = -K z: the open loop has the flexure's lightly damped pair
+    az = np.zeros((5, 5))
+    az[:4, :4], az[:4, 4], az[4, 4] = a[:4, :4], b[:4], 1.0
+    bz = np.concatenate([b[:4], [1.0]])
+    assert np.max(np.abs(np.linalg.eigvals(az))) >= 1.0 - 1e-9
+    assert np.max(np.abs(np.linalg.eigvals(az - np.outer(bz, k)))) < 1.0
+
+
+def test_lq_way_out_kernels_are_the_observer_and_the_law_they_describe():
+    W, lp = _lq()
+    ls = np.zeros(W.N_STATE)
+    st_d, st_ke, ks = lp[W.L_D], lp[W.L_KE], lp[W.L_KS]
+    W.lq_way_out_start(lp, ls, 60e-6, 1e-3, 0.02, 0.09, 80.0)
+    # the needle's deflection from the flexure's reading; the offset balances the released load
+    assert ls[2] == pytest.approx(60e-6 - 0.02 / ks) and ls[6] == 80.0
+    assert st_ke * (st_d * (80.0 + ls[4]) - 60e-6) == pytest.approx(0.09)
+    a = lp[W.L_A:W.L_B].reshape(W.NX, W.NX)
+    xi = ls[:W.NX].copy()
+    xi += lp[W.L_L:W.L_K] * (60.2e-6 - xi[0])
+    z = np.array([xi[0] - 70e-6, xi[1] - 1e-4, xi[2] - 70e-6, xi[3] - 1e-4, 80.0 - (70e-6 / st_d - xi[4])])
+    u = 80.0 - lp[W.L_K:] @ z
+    u_k = W.lq_way_out_step(lp, ls, 60.2e-6, 70e-6, 1e-4, 0.0, 120.0)
+    assert u_k == pytest.approx(u, rel=1e-12)
+    assert np.allclose(ls[:W.NX], a @ xi + lp[W.L_B:W.L_L] * u, rtol=1e-12, atol=1e-18)
+    # within the amplifier's range whatever the error
+    assert W.lq_way_out_step(lp, ls, 0.0, 110e-6, 0.0, 0.0, 120.0) <= 120.0
+
+
+def test_lq_way_out_rejects_what_it_cannot_model():
+    from cellpuncture.control import way_out as W
+    with pytest.raises(ConfigError, match="delay = 2 samples is not supported"):
+        W.lq_way_out_params(0.02, 1.0, 1e7, 1e-6, 1e4, 0.1, 2e-3, 1e-3, 2)
+    with pytest.raises(ConfigError, match="step_scale_v = 0.0 is out of range"):
+        W.lq_way_out_params(0.02, 1.0, 1e7, 1e-6, 1e4, 0.1, 2e-3, 1e-3, 1, step_scale_v=0.0)
+    with pytest.raises(ConfigError, match="way_out 'nope' is not one of blend, lq"):
+        PunctureSettings(way_out="nope")
+
+
+@pytest.fixture(scope="module")
+def lq_rows():
+    out = {}
+    for cond in ("sim", "hil"):
+        spec = CampaignSpec(embryos=100, stage="mixed", mode="hybrid", conditions=cond, seed=7)
+        out[cond] = {w: run_campaign(dataclasses.replace(spec, way_out=w)) for w in ("lq", "blend")}
+        out[cond]["position"] = run_campaign(dataclasses.replace(spec, mode="position"))
+    return out
+
+
+@pytest.mark.parametrize("cond", ["sim", "hil"])
+def test_the_lq_way_out_steps_less_and_overshoots_no_more_than_position_mode(lq_rows, cond):
+    from cellpuncture.puncture.compare import paired_difference
+    r = lq_rows[cond]
+    col = {k: [e for e in v["embryos"]] for k, v in r.items()}
+
+    def figs(k, key):
+        return [e[key] for e in col[k]]
+
+    lq, blend, pos = r["lq"]["summary"], r["blend"]["summary"], r["position"]["summary"]
+    # no embryo lost that another way out keeps, every puncture on target, the same tear
+    assert lq["success_rate"] == 1.0 and lq["survival_rate"] >= pos["survival_rate"]
+    assert lq["mean_deformation_um"] == pytest.approx(blend["mean_deformation_um"], abs=1e-9)
+    # the whole way out, from the detection until on target: a fraction of the book's hand-back's
+    # and of position mode's steps (sim: 0.94 against 4.4 and 24 V a 0.1 ms sample; hil: 4.5
+    # against 6.9 and 31 V a 1 ms sample)
+    assert lq["max_way_out_voltage_step_V"] < (0.25 if cond == "sim" else 0.7) * blend["max_way_out_voltage_step_V"]
+    assert lq["max_way_out_voltage_step_V"] < 0.2 * pos["max_way_out_voltage_step_V"]
+    # the stage's overshoot resolved below position mode's; the tip's resolved below in sim, not
+    # resolved either way in hil
+    st = paired_difference(figs("lq", "overshoot_um"), figs("position", "overshoot_um"))
+    tip = paired_difference(figs("lq", "tip_overshoot_um"), figs("position", "tip_overshoot_um"))
+    assert st["verdict"] == "less"
+    assert tip["verdict"] == ("less" if cond == "sim" else "not resolved")
+    # and the cycle shorter: on target sooner
+    assert lq["mean_cycle_s"] < min(blend["mean_cycle_s"], pos["mean_cycle_s"])
+    # the switch in is the book's, unchanged
+    assert lq["max_switch_force_step_mN"] == pytest.approx(blend["max_switch_force_step_mN"], abs=1e-9)
+
+
+def test_puncture_cli_way_out_reaches_the_supervisor(capsys):
+    assert main(["puncture", "--embryos", "2", "--way-out", "lq", "--conditions", "hil", "--json"]) == 0
+    s = json.loads(capsys.readouterr().out)
+    assert s["way_out"] == "lq" and s["max_way_out_voltage_step_V"] < 5.0
+    assert main(["puncture", "--embryos", "2", "--way-out", "nope"]) != 0
+    err = capsys.readouterr().err
+    assert "--way-out = 'nope' is not valid (valid: blend, lq)" in err and "Traceback" not in err
