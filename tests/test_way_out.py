@@ -245,3 +245,21 @@ def test_puncture_cli_way_out_reaches_the_supervisor(capsys):
     assert main(["puncture", "--embryos", "2", "--way-out", "nope"]) != 0
     err = capsys.readouterr().err
     assert "--way-out = 'nope' is not valid (valid: blend, lq)" in err and "Traceback" not in err
+
+
+@pytest.mark.parametrize("fault", ["sensor_fault", "watchdog"])
+def test_a_trip_while_the_lq_way_out_has_the_command_retracts_home(fault):
+    s = PunctureSettings(way_out="lq")
+    g = embryo("gastrula")
+    ok = puncture_one(g, settings=s)
+    det = next(e["t_s"] for e in ok.events if e["reason"] == "rupture")
+    k = int(round((det + 0.01) / 1e-4))  # 10 ms into the LQ's positioning
+    arr = np.zeros(20000)
+    arr[k:] = 1.0
+    r = puncture_one(g, settings=s, **({"force_fault": arr} if fault == "sensor_fault" else {"late": arr}))
+    kinds = [e["reason"] for e in r.events]
+    i = kinds.index(fault)
+    assert r.events[i]["from"] == "positioning" and r.events[i]["to"] == "retract"
+    assert r.events[i]["t_s"] == pytest.approx(k * 1e-4, abs=1e-9) and r.events[-1]["to"] == "tripped"
+    assert r.run["x"][-1] == pytest.approx(s.x_start_m, abs=1e-6)
+    assert np.all(r.run["u"] <= 120) and np.all(r.run["u"] >= 0)
