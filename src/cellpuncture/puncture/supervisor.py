@@ -39,12 +39,12 @@ from ..control.base import clamp
 from ..control.fontsm import fontsm_kernel
 from ..control.force import P_KENV, force_between_conversions, force_engage, pid_force_kernel, tde_pid_force_kernel
 from ..control.tde import S_FEXT, S_OWN, S_U
-from ..core.errors import ConfigError
-from ..estimation.needle import N_PARAMS as N_NEEDLE
-from ..estimation.needle import needle_observer_start, needle_observer_step
 from ..control.way_out import L_KE, lq_way_out_start, lq_way_out_step
 from ..control.way_out import N_PARAMS as N_LQ
 from ..control.way_out import N_STATE as N_LQS
+from ..core.errors import ConfigError
+from ..estimation.needle import N_PARAMS as N_NEEDLE
+from ..estimation.needle import needle_observer_start, needle_observer_step
 from .stages import TRANSITIONS
 
 MODES = {"hybrid": 0.0, "position": 1.0, "force": 2.0, "hard-switch": 3.0}
@@ -106,14 +106,6 @@ class PunctureSettings:
         tip passes the target by 1.88 / 1.04 um on average against 1.49 / 0.58.
     blend_rate_per_s : float
         Rate of the fixed-rate blend (mode ``force``) [1/s].
-    way_out : str
-        After the rupture: ``blend`` (the book's: the weight hands back to the position law,
-        (8.1)) or ``lq`` (:mod:`cellpuncture.control.way_out`: from the detection to the end of the
-        exit an observer of the released stage and needle and an LQ law on the voltage's changes
-        have the command, towards a quintic from where the released stage comes to rest; README).
-    way_out_position_scale_m, way_out_rate_scale_v_per_s : float
-        The LQ way out's cost: a position error of the first costs as much as a voltage change at
-        the second rate [m, V/s] (250 V/s: 25 mV a 0.1 ms sample, 0.25 V a 1 ms one).
     force_rate_n_per_s : float
         Slope of the desired force during the puncture (book: 0.48 N/s) [N/s].
     drop_abs_n, drop_frac : float
@@ -188,6 +180,14 @@ class PunctureSettings:
         re-anchors on every reading (its 0.05 mN of ADC noise steps the voltage at every
         conversion); 0.5 averages the noise over about two conversions, and a wrong ``K_env``
         leaves a bias of one conversion's prediction error (about 0.1 mN at the puncture's rate).
+    way_out : str
+        After the rupture: ``blend`` (the book's: the weight hands back to the position law,
+        (8.1)) or ``lq`` (:mod:`cellpuncture.control.way_out`: from the detection to the end of the
+        exit an observer of the released stage and needle and an LQ law on the voltage's changes
+        have the command, towards a quintic from where the released stage comes to rest; README).
+    way_out_position_scale_m, way_out_rate_scale_v_per_s : float
+        The LQ way out's cost: a position error of the first costs as much as a voltage change at
+        the second rate [m, V/s] (250 V/s: 25 mV a 0.1 ms sample, 0.25 V a 1 ms one).
     """
 
     mode: str = "hybrid"
@@ -501,10 +501,6 @@ def puncture_task(sp, ss, pp, ps, fp, fs, ym, counts, fresh, late, tr, t, dt, si
                                       int(ss[S_NCONV]))
             ss[S_XRUP] = ym
             ss[S_XTARGET] = ym + sp[P_DEPTH]
-            # from where the stage is, with the velocity the position law estimates (the stage
-            # lurches forward as the load vanishes): a plan from rest would have the law brake
-            # the lurch, then push on to the target, and the voltage would step
-            # (limited so that the plan never passes the target, whatever the estimate)
             if sp[P_WAYOUT] != 0.0:
                 # the LQ way out: its observer starts from the readings, the plan from where the
                 # released stage comes to rest (the load's worth on the mechanism further on, at
@@ -517,6 +513,10 @@ def puncture_task(sp, ss, pp, ps, fp, fs, ym, counts, fresh, late, tr, t, dt, si
                 _plan(ss, x_free, 0.0, ss[S_XTARGET], sp[P_TPOS], t)
                 ss[S_RHO] = 0.0
             else:
+                # from where the stage is, with the velocity the position law estimates (the stage
+                # lurches forward as the load vanishes): a plan from rest would have the law brake
+                # the lurch, then push on to the target, and the voltage would step
+                # (limited so that the plan never passes the target, whatever the estimate)
                 v0 = monotone_start_velocity(psig[5], ym, ss[S_XTARGET], sp[P_TPOS])
                 _plan(ss, ym, v0, ss[S_XTARGET], sp[P_TPOS], t)
     elif stage == 2:
