@@ -152,12 +152,12 @@ class _Replay:
         self.u_before = run["u"][:self.kd].copy()
         self.own = run["u"][self.kd:].copy()
         self.own_y = run["y_tip"][self.kd:].copy()
-        self.own_x = run["x"][self.kd:].copy()
         self.count = 0
         self._lock = threading.Lock()
 
     def __call__(self, command: np.ndarray, n: int, quantize: bool = False) -> tuple[np.ndarray, np.ndarray]:
-        """The tip's and the stage's positions [m] over ``n`` samples from the detection on."""
+        """The tip's and the stage's positions [m] over ``n`` samples from the first free one on
+        (``command`` from there, its last value held)."""
         su = self.setup
         u = np.concatenate([self.u_before, command, np.full(max(1, n - command.size + 1), command[-1])])
         ak = su.ak if quantize else su.ak[:3] + (0.0,)
@@ -202,6 +202,11 @@ def best_way_out(spec: CampaignSpec, index: int, *, step_bound_v: float | None =
         instant detection, which no sensor gives; it measures what the detection's delay costs).
     max_iterations : int
         Of the sequential linear programming.
+
+    Returns
+    -------
+    WayOut
+        The command found and the figures of its replay.
 
     Raises
     ------
