@@ -258,11 +258,7 @@ def way_out_cmd(
 
     from .puncture.campaign import CampaignSpec
     from .puncture.oracle import plot_way_out, way_out_study
-    from .puncture.supervisor import MODES
 
-    if against not in MODES:
-        from .core.errors import ConfigError
-        raise ConfigError(f"--against = {against!r} is not valid (valid: {', '.join(MODES)})")
     spec = CampaignSpec(embryos=embryos, stage=stage, mode=mode, conditions=conditions, seed=seed)
     res = way_out_study(spec, step_bound_v=step_v, against=against, start=free_from)
     files = []

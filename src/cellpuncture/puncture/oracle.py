@@ -125,6 +125,11 @@ STARTS = ("detection", "tear")
 the first sample at or after the tear itself (a law with an instant detection)."""
 
 
+def _check_start(start: str) -> None:
+    if start not in STARTS:
+        raise ConfigError(f"--from = {start!r} is not valid (valid: {', '.join(STARTS)})")
+
+
 def free_from(result: PunctureResult, start: str) -> float | None:
     """The time [s] from which the oracle's command is free (:data:`STARTS`), ``None`` where the
     puncture detected no rupture (or, from the tear, where the chorion never tore)."""
@@ -219,8 +224,7 @@ def best_way_out(spec: CampaignSpec, index: int, *, step_bound_v: float | None =
         raise ConfigError(f"step bound = {step_bound_v!r} V is out of range (valid: 0 < step <= 120 V)")
     if tip_bound_m is not None and not (0.0 <= tip_bound_m <= 1e-4):
         raise ConfigError(f"tip bound = {tip_bound_m!r} m is out of range (valid: 0..1e-4 m)")
-    if start not in STARTS:
-        raise ConfigError(f"--from = {start!r} is not valid (valid: {', '.join(STARTS)})")
+    _check_start(start)
     if not (0.0 < knot_s <= 0.05):
         raise ConfigError(f"knot spacing = {knot_s!r} s is out of range (valid: 0 < knot_s <= 0.05 s)")
     settings = spec.settings()
@@ -349,11 +353,10 @@ def best_way_out(spec: CampaignSpec, index: int, *, step_bound_v: float | None =
     y, x = rp(cmd, n, quantize=True)
     step, tip, settle = figures(cmd, y, x)
     ok = settle <= tol_report and (step <= step_bound_v + 1e-3 if least_tip else tip <= tip_bound_m + TIP_SLACK_M)
-    own_y = rp.own_y[:n]
     own_step = float(np.max(np.abs(np.diff(np.concatenate([[u_prev], rp.own[:n]])))))
     return WayOut("least_tip" if least_tip else "least_step", start,
                   float(step_bound_v if least_tip else tip_bound_m), step, tip, settle, bool(ok), cmd, y, x,
-                  target, rp.dt, rp.t0, own_step, max(0.0, float(np.max(own_y) - target)), it, rp.count)
+                  target, rp.dt, rp.t0, own_step, max(0.0, float(np.max(rp.own_y[:n]) - target)), it, rp.count)
 
 
 
@@ -380,8 +383,10 @@ def way_out_study(spec: CampaignSpec, *, step_bound_v: float = 0.5, embryos: int
     from dataclasses import replace
 
     from .campaign import run_campaign
-    if start not in STARTS:
-        raise ConfigError(f"--from = {start!r} is not valid (valid: {', '.join(STARTS)})")
+    from .supervisor import MODES
+    _check_start(start)
+    if against not in MODES:
+        raise ConfigError(f"--against = {against!r} is not valid (valid: {', '.join(MODES)})")
     if not (0.0 < step_bound_v <= 120.0):
         raise ConfigError(f"--step-v = {step_bound_v!r} is out of range (valid: 0 < step <= 120 V)")
     spec.validate()
