@@ -23,6 +23,8 @@ tear: ``delta = (x + f_peak / ke) / d - u``.  Parameters are arguments of the co
 
 from __future__ import annotations
 
+import functools
+
 import numba as nb
 import numpy as np
 from scipy.linalg import solve_discrete_are
@@ -46,7 +48,8 @@ def lq_way_out_params(mass_kg: float, damping_ns_per_m: float, stiffness_n_per_m
                       flexure_n_per_m: float, flexure_ns_per_m: float, needle_kg: float, dt: float,
                       delay: int, *, position_scale_m: float = 1e-6, step_scale_v: float = 0.018,
                       laser_noise_m: float = 1e-9, offset_rate_v: float = 10.0) -> np.ndarray:
-    """The law's parameter vector (SI).
+    """The law's parameter vector (SI): a copy of the design, solved once for each set of arguments
+    (every embryo of a campaign shares one).
 
     Parameters
     ----------
@@ -71,6 +74,15 @@ def lq_way_out_params(mass_kg: float, damping_ns_per_m: float, stiffness_n_per_m
     ConfigError
         For a delay other than 0 or 1, or a non-positive scale.
     """
+    return _design(float(mass_kg), float(damping_ns_per_m), float(stiffness_n_per_m), float(d_m_per_v),
+                   float(flexure_n_per_m), float(flexure_ns_per_m), float(needle_kg), float(dt), delay,
+                   float(position_scale_m), float(step_scale_v), float(laser_noise_m), float(offset_rate_v)).copy()
+
+
+@functools.lru_cache(maxsize=32)
+def _design(mass_kg, damping_ns_per_m, stiffness_n_per_m, d_m_per_v, flexure_n_per_m, flexure_ns_per_m, needle_kg,
+            dt, delay, position_scale_m, step_scale_v, laser_noise_m, offset_rate_v):
+    """The two Riccati solutions and the packed parameters (:func:`lq_way_out_params`)."""
     if delay not in (0, 1):
         raise ConfigError(f"LQ way out: I/O delay = {delay!r} samples is not supported (valid: 0, 1)")
     for name, v in (("position_scale_m", position_scale_m), ("step_scale_v", step_scale_v), ("dt", dt)):
@@ -101,14 +113,10 @@ def lq_way_out_params(mass_kg: float, damping_ns_per_m: float, stiffness_n_per_m
     r = max(laser_noise_m, 1e-9) ** 2
     p = solve_discrete_are(a.T, c.T, w, np.array([[r]]))
     gain = (p @ c.T / (c @ p @ c.T + r))[:, 0]
-    # the regulator on (x - x_r, x', q - x_r, q', u - u_r) with du as its input
-    az = np.zeros((5, 5))
-    az[:4, :4] = ad
-    az[:4, 4] = bd[:, 0]
-    az[4, 4] = 1.0
-    bz = np.zeros((5, 1))
-    bz[:4, 0] = bd[:, 0]
-    bz[4, 0] = 1.0
+    # the regulator on (x - x_r, x', q - x_r, q', u - u_r) with du as its input: the observer's
+    # first five states, the offset's place taken by the last command
+    az = a[:5, :5]
+    bz = np.append(bvec[:4], 1.0)[:, None]
     q = np.diag([1.0, 0.0, 1.0, 0.0, 0.0]) / position_scale_m ** 2
     rr = np.array([[1.0 / step_scale_v ** 2]])
     pz = solve_discrete_are(az, bz, q, rr)
