@@ -140,21 +140,21 @@ def test_way_out_cli_errors(capsys, argv, needle):
 
 # --- the LQ way out (control/way_out.py) --------------------------------------------------------
 
-def _lq(dt=1e-4, delay=0):
+def _lq(dt=1e-4, delay=0, **kw):
     from cellpuncture.control import way_out as W
     from cellpuncture.plant.catalogue import DEFAULT_PLANT, get_plant
     from cellpuncture.plant.sensors import ForceSensorParams
     st, sn = get_plant(DEFAULT_PLANT).stage, ForceSensorParams()
     return W, W.lq_way_out_params(st.mass_kg, st.damping_ns_per_m, st.stiffness_n_per_m, st.d_m_per_v,
                                   sn.stiffness_n_per_m, sn.damping_ns_per_m, sn.needle_mass_kg, dt, delay,
-                                  step_scale_v=250.0 * dt)
+                                  step_scale_v=250.0 * dt, **kw)
 
 
 @pytest.mark.parametrize("dt,delay", [(1e-4, 0), (1e-3, 1)])
 def test_lq_way_out_observer_and_regulator_are_stable(dt, delay):
     W, lp = _lq(dt, delay)
     a = lp[W.L_A:W.L_B].reshape(W.NX, W.NX)
-    b, gain, k = lp[W.L_B:W.L_L], lp[W.L_L:W.L_K], lp[W.L_K:]
+    b, gain, k = lp[W.L_B:W.L_L], lp[W.L_L:W.L_K], lp[W.L_K:W.L_DUMAX]
     c = np.zeros(W.NX)
     c[int(lp[W.L_H])] = 1.0
     assert int(lp[W.L_H]) == (5 if delay else 0)
@@ -180,12 +180,39 @@ def test_lq_way_out_kernels_are_the_observer_and_the_law_they_describe():
     xi = ls[:W.NX].copy()
     xi += lp[W.L_L:W.L_K] * (60.2e-6 - xi[0])
     z = np.array([xi[0] - 70e-6, xi[1] - 1e-4, xi[2] - 70e-6, xi[3] - 1e-4, 80.0 - (70e-6 / st_d - xi[4])])
-    u = 80.0 - lp[W.L_K:] @ z
+    u = 80.0 - lp[W.L_K:W.L_DUMAX] @ z
     u_k = W.lq_way_out_step(lp, ls, 60.2e-6, 70e-6, 1e-4, 0.0, 120.0)
     assert u_k == pytest.approx(u, rel=1e-12)
     assert np.allclose(ls[:W.NX], a @ xi + lp[W.L_B:W.L_L] * u, rtol=1e-12, atol=1e-18)
     # within the amplifier's range whatever the error
     assert W.lq_way_out_step(lp, ls, 0.0, 110e-6, 0.0, 0.0, 120.0) <= 120.0
+    assert lp[W.L_DUMAX] == np.inf  # no slew limit unless asked for
+
+
+def test_the_lq_way_out_slew_limit_bounds_each_change_and_the_observer_predicts_with_it():
+    W, free = _lq()
+    _, lp = _lq(max_step_v=0.05)
+    assert lp[W.L_DUMAX] == 0.05 and np.array_equal(lp[:W.L_DUMAX], free[:W.L_DUMAX])
+    a, b = lp[W.L_A:W.L_B].reshape(W.NX, W.NX), lp[W.L_B:W.L_L]
+    ls, ls_free = np.zeros(W.N_STATE), np.zeros(W.N_STATE)
+    for s in (ls, ls_free):
+        W.lq_way_out_start(lp, s, 60e-6, 1e-3, 0.02, 0.09, 80.0)
+    # far from its reference the free law moves by ten times the limit; the limited one by exactly its step,
+    # either way, and its observer predicts with the command it gave
+    for xr, sign in ((90e-6, 1.0), (30e-6, -1.0)):
+        u0 = ls[6]
+        xi = ls[:W.NX] + lp[W.L_L:W.L_K] * (60e-6 - ls[0])
+        u = W.lq_way_out_step(lp, ls, 60e-6, xr, 0.0, 0.0, 120.0)
+        assert u == pytest.approx(u0 + sign * 0.05, abs=1e-12)
+        assert np.allclose(ls[:W.NX], a @ xi + b * u, rtol=1e-12, atol=1e-18)
+    u_free = W.lq_way_out_step(free, ls_free, 60e-6, 90e-6, 0.0, 0.0, 120.0)
+    assert abs(u_free - 80.0) > 10 * 0.05
+    with pytest.raises(ConfigError, match="max_step_v = 0.0 is out of range"):
+        _lq(max_step_v=0.0)
+    with pytest.raises(ConfigError, match=r"way_out_slew_v_per_s = -1.0 V/s is out of range"):
+        PunctureSettings(way_out="lq", way_out_slew_v_per_s=-1.0)
+    with pytest.raises(ConfigError, match="limits the LQ way out, not way_out 'blend'"):
+        PunctureSettings(way_out_slew_v_per_s=1000.0)
 
 
 def test_lq_way_out_rejects_what_it_cannot_model():
@@ -205,7 +232,12 @@ def lq_rows():
         spec = CampaignSpec(embryos=100, stage="mixed", mode="hybrid", conditions=cond, seed=7)
         out[cond] = {w: run_campaign(dataclasses.replace(spec, way_out=w)) for w in ("lq", "blend")}
         out[cond]["position"] = run_campaign(dataclasses.replace(spec, mode="position"))
+        out[cond]["slew"] = run_campaign(dataclasses.replace(spec, way_out="lq", way_out_slew_v_per_s=SLEW[cond]))
     return out
+
+
+# the slew limits measured (README): 0.7 V a 0.1 ms sample, 2 V a 1 ms one
+SLEW = {"sim": 7000.0, "hil": 2000.0}
 
 
 @pytest.mark.parametrize("cond", ["sim", "hil"])
@@ -238,6 +270,34 @@ def test_the_lq_way_out_steps_less_and_overshoots_no_more_than_position_mode(lq_
     assert lq["max_switch_force_step_mN"] == pytest.approx(blend["max_switch_force_step_mN"], abs=1e-9)
 
 
+@pytest.mark.parametrize("cond", ["sim", "hil"])
+def test_the_slew_limited_lq_way_out_keeps_its_overshoots_within_its_limit(lq_rows, cond):
+    from cellpuncture.puncture.compare import paired_difference
+    r = lq_rows[cond]
+    slew, free, pos = (r[k]["summary"] for k in ("slew", "lq", "position"))
+    limit = SLEW[cond] * (1e-4 if cond == "sim" else 1e-3)
+    lsb = 0.0 if cond == "sim" else 10.0 / 2 ** 16 * 12.0  # the DAC's step at the amplifier
+    # the whole way out within the limit (the DAC rounds), where the free law steps by 0.94 / 4.5 V
+    assert slew["max_way_out_voltage_step_V"] <= limit + lsb + 1e-12
+    assert free["max_way_out_voltage_step_V"] > 1.3 * limit
+    assert slew["way_out_slew_V_per_s"] == SLEW[cond] and free["way_out_slew_V_per_s"] is None
+    # in sim below the way in's largest change over the row (embryo by embryo, below its own on about
+    # half of them: the medians are 0.53 and 0.51 V a sample)
+    if cond == "sim":
+        way_in = max(x.metrics["switch_in_voltage_step_v"] for x in r["slew"]["results"])
+        assert slew["max_way_out_voltage_step_V"] < way_in
+    # at that price no embryo more lost, the stage's overshoot below position mode's, the tip's
+    # below it in sim and not resolved from it in hil (as the free law's)
+    assert slew["success_rate"] == 1.0 and slew["survival_rate"] >= pos["survival_rate"]
+
+    def figs(k, key):
+        return [e[key] for e in r[k]["embryos"]]
+    st = paired_difference(figs("slew", "overshoot_um"), figs("position", "overshoot_um"))
+    tip = paired_difference(figs("slew", "tip_overshoot_um"), figs("position", "tip_overshoot_um"))
+    assert st["verdict"] == "less"
+    assert tip["verdict"] == ("less" if cond == "sim" else "not resolved")
+
+
 def test_puncture_cli_way_out_reaches_the_supervisor(capsys):
     assert main(["puncture", "--embryos", "2", "--way-out", "lq", "--conditions", "hil", "--json"]) == 0
     s = json.loads(capsys.readouterr().out)
@@ -245,6 +305,17 @@ def test_puncture_cli_way_out_reaches_the_supervisor(capsys):
     assert main(["puncture", "--embryos", "2", "--way-out", "nope"]) != 0
     err = capsys.readouterr().err
     assert "--way-out = 'nope' is not valid (valid: blend, lq)" in err and "Traceback" not in err
+    assert main(["puncture", "--embryos", "2", "--way-out", "lq", "--way-out-slew", "1000", "--conditions", "hil",
+                 "--json"]) == 0
+    s = json.loads(capsys.readouterr().out)
+    assert s["way_out_slew_V_per_s"] == 1000.0 and s["max_way_out_voltage_step_V"] <= 1.0 + 0.002
+    for argv, msg in ((["--way-out-slew", "1000"], "--way-out-slew = 1000.0 V/s limits the LQ way out (valid: "
+                                                   "with --way-out lq, not 'blend')"),
+                      (["--way-out", "lq", "--way-out-slew", "-5"], "--way-out-slew = -5.0 V/s is out of range "
+                                                                    "(valid: 0 < slew < inf)")):
+        assert main(["puncture", "--embryos", "2", *argv]) != 0
+        err = capsys.readouterr().err
+        assert msg in err and "Traceback" not in err
 
 
 @pytest.mark.parametrize("fault", ["sensor_fault", "watchdog"])

@@ -27,6 +27,9 @@ def puncture_cmd(
                                                 "released load's worth (hybrid; README)."),
     way_out: str = typer.Option("blend", "--way-out", help="After the rupture: blend (the book's hand-back) | "
                                                            "lq (the LQ way out; README)."),
+    way_out_slew: Optional[float] = typer.Option(None, "--way-out-slew",
+                                                 help="The LQ way out's slew limit [V/s] (its command changes by at "
+                                                      "most this times the step a sample; default: none)."),
     seed: int = typer.Option(0, "--seed", help="Seed of the embryos and every noise."),
     conditions: str = typer.Option("sim", "--conditions", help="sim | hil"),
     embryo_file: Optional[str] = typer.Option(None, "--embryo-file",
@@ -47,7 +50,7 @@ def puncture_cmd(
 
     spec = CampaignSpec(embryos=embryos, stage=stage, mode=mode, conditions=conditions, seed=seed,
                         force_law=force_law, needle_observer=needle_observer, unload_held_force=unload_held_force,
-                        way_out=way_out, embryo_file=embryo_file)
+                        way_out=way_out, way_out_slew_v_per_s=way_out_slew, embryo_file=embryo_file)
     if compare is not None:
         _puncture_compare(spec, [m.strip() for m in compare.split(",") if m.strip()], scheduler, out, as_json)
         return
@@ -127,8 +130,8 @@ def _puncture_compare(spec, against: list[str], scheduler: Optional[str], out: O
     t.add_column("figure")
     for m in modes:
         t.add_column(escape(m), justify="right")
-    skip = ("embryos", "mode", "force_law", "needle_observer", "unload_held_force", "way_out", "stage",
-            "conditions", "embryo_file")
+    skip = ("embryos", "mode", "force_law", "needle_observer", "unload_held_force", "way_out", "way_out_slew_V_per_s",
+            "stage", "conditions", "embryo_file")
     for k in res["summaries"][modes[0]]:
         if k in skip:
             continue

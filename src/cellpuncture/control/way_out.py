@@ -14,7 +14,8 @@ release.  This law does that with the nominal model:
 * an LQ law on ``du`` (the state augmented with the last command) for the cost
   ``sum ((x - x_r)^2 + (q - x_r)^2) / s_x^2 + du^2 / s_u^2`` (Bryson's scales ``s_x``, ``s_u``),
   about the steady state of a reference ``x_r`` (the supervisor's quintic), whose voltage is
-  ``x_r / d - delta``.
+  ``x_r / d - delta``; optionally with ``du`` limited to a largest change a sample (a slew
+  limit: the observer predicts with the command applied, so the limit winds nothing up).
 
 It starts at the detection from the stage's reading and velocity estimate, the flexure's force
 reading (the needle's deflection) and the offset that balances the load just released before the
@@ -39,7 +40,8 @@ L_A = 4
 L_B = L_A + NX * NX
 L_L = L_B + NX
 L_K = L_L + NX
-N_PARAMS = L_K + 5
+L_DUMAX = L_K + 5
+N_PARAMS = L_DUMAX + 1
 N_STATE = NX + 1
 """The observer's states and the last command."""
 
@@ -47,7 +49,8 @@ N_STATE = NX + 1
 def lq_way_out_params(mass_kg: float, damping_ns_per_m: float, stiffness_n_per_m: float, d_m_per_v: float,
                       flexure_n_per_m: float, flexure_ns_per_m: float, needle_kg: float, dt: float,
                       delay: int, *, position_scale_m: float = 1e-6, step_scale_v: float = 0.018,
-                      laser_noise_m: float = 1e-9, offset_rate_v: float = 10.0) -> np.ndarray:
+                      laser_noise_m: float = 1e-9, offset_rate_v: float = 10.0,
+                      max_step_v: float = float("inf")) -> np.ndarray:
     """The law's parameter vector (SI): a copy of the design, solved once for each set of arguments
     (every embryo of a campaign shares one).
 
@@ -68,24 +71,28 @@ def lq_way_out_params(mass_kg: float, damping_ns_per_m: float, stiffness_n_per_m
         The laser's noise for the observer (a floor of 1 nm: an ideal sensor still quantizes).
     offset_rate_v : float
         How fast the offset may wander, per square root of a second [V/sqrt(s)].
+    max_step_v : float
+        The largest change of the command a sample [V] (``inf``: none).
 
     Raises
     ------
     ConfigError
-        For a delay other than 0 or 1, or a non-positive scale.
+        For a delay other than 0 or 1, or a non-positive scale or step.
     """
     return _design(float(mass_kg), float(damping_ns_per_m), float(stiffness_n_per_m), float(d_m_per_v),
                    float(flexure_n_per_m), float(flexure_ns_per_m), float(needle_kg), float(dt), delay,
-                   float(position_scale_m), float(step_scale_v), float(laser_noise_m), float(offset_rate_v)).copy()
+                   float(position_scale_m), float(step_scale_v), float(laser_noise_m), float(offset_rate_v),
+                   float(max_step_v)).copy()
 
 
 @functools.lru_cache(maxsize=32)
 def _design(mass_kg, damping_ns_per_m, stiffness_n_per_m, d_m_per_v, flexure_n_per_m, flexure_ns_per_m, needle_kg,
-            dt, delay, position_scale_m, step_scale_v, laser_noise_m, offset_rate_v):
+            dt, delay, position_scale_m, step_scale_v, laser_noise_m, offset_rate_v, max_step_v):
     """The two Riccati solutions and the packed parameters (:func:`lq_way_out_params`)."""
     if delay not in (0, 1):
         raise ConfigError(f"LQ way out: I/O delay = {delay!r} samples is not supported (valid: 0, 1)")
-    for name, v in (("position_scale_m", position_scale_m), ("step_scale_v", step_scale_v), ("dt", dt)):
+    for name, v in (("position_scale_m", position_scale_m), ("step_scale_v", step_scale_v), ("dt", dt),
+                    ("max_step_v", max_step_v)):
         if not v > 0.0:
             raise ConfigError(f"LQ way out: {name} = {v!r} is out of range (valid: > 0)")
     m, b, ke, d = mass_kg, damping_ns_per_m, stiffness_n_per_m, d_m_per_v
@@ -126,7 +133,8 @@ def _design(mass_kg, damping_ns_per_m, stiffness_n_per_m, d_m_per_v, flexure_n_p
     out[L_A:L_B] = a.ravel()
     out[L_B:L_L] = bvec
     out[L_L:L_K] = gain
-    out[L_K:] = k
+    out[L_K:L_DUMAX] = k
+    out[L_DUMAX] = max_step_v
     return out
 
 
@@ -146,7 +154,8 @@ def lq_way_out_start(lp, ls, x, v, f_flexure, f_load, u_prev):
 @nb.njit(cache=True, nogil=True, error_model="numpy", inline="always")
 def lq_way_out_step(lp, ls, ym, xr, vr, v_min, v_max):
     """One step: correct the observer with the laser's ``ym`` [m], the command towards the reference
-    ``(xr, vr)`` [m, m/s] within ``[v_min, v_max]`` [V], then predict with it; returns it."""
+    ``(xr, vr)`` [m, m/s], changed by at most the largest step and within ``[v_min, v_max]`` [V],
+    then predict with it; returns it."""
     h = int(lp[L_H])
     innov = ym - ls[h]
     for i in range(NX):
@@ -154,6 +163,11 @@ def lq_way_out_step(lp, ls, ym, xr, vr, v_min, v_max):
     u_ref = xr / lp[L_D] - ls[4]
     du = -(lp[L_K] * (ls[0] - xr) + lp[L_K + 1] * (ls[1] - vr) + lp[L_K + 2] * (ls[2] - xr)
            + lp[L_K + 3] * (ls[3] - vr) + lp[L_K + 4] * (ls[6] - u_ref))
+    du_max = lp[L_DUMAX]
+    if du > du_max:
+        du = du_max
+    elif du < -du_max:
+        du = -du_max
     u = ls[6] + du
     if u < v_min:
         u = v_min

@@ -155,7 +155,9 @@ def prepare_puncture(emb: EmbryoParams, settings: PunctureSettings = PunctureSet
                                     sensor.stiffness_n_per_m, sensor.damping_ns_per_m, sensor.needle_mass_kg, dt,
                                     cond.delay_samples, position_scale_m=settings.way_out_position_scale_m,
                                     step_scale_v=settings.way_out_rate_scale_v_per_s * dt,
-                                    laser_noise_m=true.sensor.noise_m)
+                                    laser_noise_m=true.sensor.noise_m,
+                                    max_step_v=(float("inf") if settings.way_out_slew_v_per_s is None
+                                                else settings.way_out_slew_v_per_s * dt))
     return PunctureSetup(settings.params(cal, period, needle, way_out), ss, pos, ps, frc, fs, xs, pk,
                          true.amplifier.kernel_args(dt), true.sensor.kernel_args(), fk, ek, dt,
                          true.sensor.noise_m, true.sensor.delay_samples)
@@ -215,6 +217,9 @@ class CampaignSpec:
     way_out : str
         After the rupture: ``blend`` (the book's hand-back, (8.1)) or ``lq`` (the LQ way out,
         :attr:`PunctureSettings.way_out`).
+    way_out_slew_v_per_s : float or None
+        The LQ way out's slew limit [V/s] (:attr:`PunctureSettings.way_out_slew_v_per_s`);
+        ``None``: none.
     embryo_file : str or None
         An embryo file (:func:`~cellpuncture.plant.contact.load_embryo_model`: chorion mechanics
         per stage and their variation); ``None``: the built-in embryos.
@@ -231,12 +236,14 @@ class CampaignSpec:
     needle_observer: bool = False
     unload_held_force: bool = False
     way_out: str = "blend"
+    way_out_slew_v_per_s: float | None = None
     embryo_file: str | None = None
 
     def settings(self) -> PunctureSettings:
         """The supervisor's settings for this campaign."""
         return PunctureSettings(mode=self.mode, force_law=self.force_law, needle_observer=bool(self.needle_observer),
-                                unload_held_force=bool(self.unload_held_force), way_out=self.way_out)
+                                unload_held_force=bool(self.unload_held_force), way_out=self.way_out,
+                                way_out_slew_v_per_s=self.way_out_slew_v_per_s)
 
     def validate(self) -> EmbryoModel:
         """Raise :class:`ConfigError` naming the first invalid field; return the embryos to draw
@@ -256,6 +263,13 @@ class CampaignSpec:
         from .supervisor import WAY_OUTS
         if self.way_out not in WAY_OUTS:
             raise ConfigError(f"--way-out = {self.way_out!r} is not valid (valid: {', '.join(WAY_OUTS)})")
+        slew = self.way_out_slew_v_per_s
+        if slew is not None:
+            if not 0.0 < slew < float("inf"):
+                raise ConfigError(f"--way-out-slew = {slew!r} V/s is out of range (valid: 0 < slew < inf)")
+            if self.way_out != "lq":
+                raise ConfigError(f"--way-out-slew = {slew!r} V/s limits the LQ way out (valid: with --way-out lq, "
+                                  f"not {self.way_out!r})")
         if not (0 < self.pitch_m <= 0.05):
             raise ConfigError(f"pitch = {self.pitch_m!r} m is out of range (valid: 0 < pitch <= 0.05 m)")
         return model
@@ -363,7 +377,7 @@ def summarize(results: list[PunctureResult], spec: CampaignSpec) -> dict:
 
     return {"embryos": len(rows), "mode": spec.mode, "force_law": spec.force_law,
             "needle_observer": bool(spec.needle_observer), "unload_held_force": bool(spec.unload_held_force),
-            "way_out": spec.way_out,
+            "way_out": spec.way_out, "way_out_slew_V_per_s": spec.way_out_slew_v_per_s,
             "stage": spec.stage, "embryo_file": spec.embryo_file,
             "conditions": spec.conditions,
             "success_rate": len(ok) / len(rows), "survival_rate": sum(r["survived"] for r in rows) / len(rows),

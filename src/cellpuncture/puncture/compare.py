@@ -130,7 +130,8 @@ def compare_modes(spec: CampaignSpec, against: list[str], *, workers: int | None
         raise ConfigError(f"--compare = {','.join(against)!r} repeats a mode (valid: each mode once)")
     # the modes compared against take the book's way out after the rupture (a ``way_out`` of
     # ``lq`` is the compared campaign's own law, not the other modes')
-    campaigns = {m: run_campaign(replace(spec, mode=m, way_out=spec.way_out if m == spec.mode else "blend"),
+    campaigns = {m: run_campaign(spec if m == spec.mode else
+                                 replace(spec, mode=m, way_out="blend", way_out_slew_v_per_s=None),
                                  workers=workers, scheduler=scheduler)
                  for m in (spec.mode, *against)}
     base = campaigns[spec.mode]

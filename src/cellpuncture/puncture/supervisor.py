@@ -188,6 +188,9 @@ class PunctureSettings:
     way_out_position_scale_m, way_out_rate_scale_v_per_s : float
         The LQ way out's cost: a position error of the first costs as much as a voltage change at
         the second rate [m, V/s] (250 V/s: 25 mV a 0.1 ms sample, 0.25 V a 1 ms one).
+    way_out_slew_v_per_s : float or None
+        The LQ way out's slew limit: its command changes by at most this rate times the step a
+        sample [V/s] (7000 V/s: 0.7 V a 0.1 ms sample, 7 V a 1 ms one); ``None``: no limit.
     """
 
     mode: str = "hybrid"
@@ -221,6 +224,7 @@ class PunctureSettings:
     way_out: str = "blend"
     way_out_position_scale_m: float = 1e-6
     way_out_rate_scale_v_per_s: float = 250.0
+    way_out_slew_v_per_s: float | None = None
 
     def __post_init__(self) -> None:
         if self.mode not in MODES:
@@ -234,6 +238,13 @@ class PunctureSettings:
         if not (self.way_out_position_scale_m > 0.0 and self.way_out_rate_scale_v_per_s > 0.0):
             raise ConfigError(f"way_out scales = {self.way_out_position_scale_m!r} m, "
                               f"{self.way_out_rate_scale_v_per_s!r} V/s are out of range (valid: > 0)")
+        if self.way_out_slew_v_per_s is not None:
+            if not 0.0 < self.way_out_slew_v_per_s < float("inf"):
+                raise ConfigError(f"way_out_slew_v_per_s = {self.way_out_slew_v_per_s!r} V/s is out of range "
+                                  "(valid: 0 < slew < inf, or None for no limit)")
+            if self.way_out != "lq":
+                raise ConfigError(f"way_out_slew_v_per_s = {self.way_out_slew_v_per_s!r} V/s limits the LQ way "
+                                  f"out, not way_out {self.way_out!r} (valid: with way_out 'lq')")
         if not 0.0 <= self.handback_min_s <= self.position_time_s:
             raise ConfigError(f"handback_min_s = {self.handback_min_s!r} is outside [0, position_time_s = "
                               f"{self.position_time_s!r}] s")
