@@ -251,10 +251,15 @@ def way_out_cmd(
                                                               "detection (what a law can know) or the tear."),
     seed: int = typer.Option(0, "--seed", help="Seed of the embryos and every noise."),
     conditions: str = typer.Option("hil", "--conditions", help="sim | hil"),
-    out: Optional[str] = typer.Option(None, "--out", help="Directory for way_out.csv and way_out.png."),
+    lower_bound: bool = typer.Option(False, "--lower-bound", help="Instead of the oracle's witnesses, bound from "
+                                                                  "below what any command from the detection on "
+                                                                  "can do (seconds for 100 embryos; README)."),
+    out: Optional[str] = typer.Option(None, "--out", help="Directory for way_out.csv and way_out.png "
+                                                        "(with --lower-bound: way_out_bound.csv)."),
     as_json: bool = typer.Option(False, "--json", help="Print one JSON object."),
 ) -> None:
-    """The way out after the tear an oracle finds (knowing the plant and the embryo), beside the modes'."""
+    """The way out after the tear an oracle finds (knowing the plant and the embryo), beside the modes';
+    with --lower-bound, what no command can do."""
     from pathlib import Path
 
     import csv
@@ -263,6 +268,9 @@ def way_out_cmd(
     from .puncture.oracle import plot_way_out, way_out_study
 
     spec = CampaignSpec(embryos=embryos, stage=stage, mode=mode, conditions=conditions, seed=seed)
+    if lower_bound:
+        _way_out_bound(spec, step_v, against, free_from, out, as_json)
+        return
     res = way_out_study(spec, step_bound_v=step_v, against=against, start=free_from)
     files = []
     if out is not None:
@@ -296,5 +304,52 @@ def way_out_cmd(
         t.add_row(*cells)
     console.print(t)
     print_figures("summary", res["summary"])
+    for f in files:
+        console.print(f"wrote {f}")
+
+
+def _way_out_bound(spec, step_v: float, against: str, free_from: str, out: Optional[str], as_json: bool) -> None:
+    """``way-out --lower-bound``: the bounds from below beside the modes' own way out."""
+    import csv
+    from pathlib import Path
+
+    from .core.errors import ConfigError
+    from .puncture.bound import bound_study
+
+    if free_from != "detection":
+        raise ConfigError(f"--from = {free_from!r} is not valid with --lower-bound (valid: detection: the bound "
+                          "needs the torn membrane's force gone)")
+    res = bound_study(spec, step_bound_v=step_v, against=against)
+    files = []
+    if out is not None:
+        Path(out).mkdir(parents=True, exist_ok=True)
+        with open(Path(out) / "way_out_bound.csv", "w", newline="", encoding="utf-8") as fh:
+            w = csv.DictWriter(fh, fieldnames=list(res["rows"][0]))
+            w.writeheader()
+            w.writerows(res["rows"])
+        files.append(str(Path(out) / "way_out_bound.csv"))
+    if as_json:
+        print_json({"summary": res["summary"], "rows": res["rows"], **({"files": files} if files else {})})
+        return
+    mode = spec.mode
+    t = Table(title=f"what no command can do after the tear: {spec.embryos} {spec.stage} embryos, seed {spec.seed}, "
+                    f"{spec.conditions}; free from {mode}'s detection on")
+    cols = ("embryo", f"{mode}_tip_um", f"{mode}_step_v", f"{against}_tip_um", f"{against}_step_v",
+            "tip_lower_bound_um", "step_lower_bound_v")
+    heads = ("embryo", f"{mode} tip [um]", f"{mode} dV [V]", f"{against} tip [um]", f"{against} dV [V]",
+             f"tip >= [um] with dV <= {step_v:g} V", f"dV >= [V] for tip <= {against}'s")
+    for h in heads:
+        t.add_column(escape(h), justify="right")
+    for r in res["rows"]:
+        if r["not_bounded"] is not None:
+            t.add_row(str(r["embryo"]), *["-"] * (len(cols) - 1))
+            continue
+        t.add_row(*[f"{r[c]:.3g}" if isinstance(r[c], float) else str(r[c]) for c in cols])
+    console.print(t)
+    print_figures("summary", res["summary"])
+    skipped = [r for r in res["rows"] if r["not_bounded"] is not None]
+    if skipped:
+        console.print(escape(f"not bounded ({len(skipped)}): " + "; ".join(
+            f"{r['embryo']}: {r['not_bounded']}" for r in skipped[:3]) + ("; ..." if len(skipped) > 3 else "")))
     for f in files:
         console.print(f"wrote {f}")

@@ -1,0 +1,382 @@
+"""What no controller can do after the tear: a lower bound on the tip's overshoot under a bound on
+the voltage's steps.
+
+The oracle (:mod:`cellpuncture.puncture.oracle`) finds commands that exist (witnesses: an upper
+bound on the least achievable step or tip).  This module bounds from below, for one simulated
+puncture, what *any* command from the rupture's detection on can do, on the simulator's own plant.
+
+From the detection on (the chorion torn, its force gone: the detection comes after the tear's
+0.5 ms drop, checked) the plant is linear but for two parts:
+
+* the Bouc-Wen hysteresis, which makes the stage's drive ``w = d u - h`` (``m x'' + b x' + ke x =
+  ke w - f``) respond to a voltage change ``du`` by ``dw = g(h, sign du) du`` with
+  ``g = d (1 - xi1) + xi2 sign(du) h + xi3 |h|`` (from (3.2));  ``g <= d`` for any ``|h| <= h_max``,
+  and for a fall of the voltage ``g`` decreases with ``h``: after the approach ``h`` is saturated
+  upwards and a fall moves the drive by about 12 % of ``d``;
+* the yolk's drag ``c max(y', 0)`` on the tip (``c`` about 1e-4 N s/m, 1-Lipschitz in the tip's
+  speed).
+
+So the tip's position is ``y(t) = y_free(t) + sum_k G(t - t_k) dw_k / d + (the drag's share)``, with
+``y_free`` the exact replay of the command held at its last value before the detection and ``G``
+the linear plant's tip response to a one-volt step (a replay with the hysteresis and the embryo
+taken out; the loop is time-invariant, so one response serves every sample).  With every change at
+most ``s`` (plus one DAC step), after ``j`` changes the voltage has fallen by at most ``j s``, so
+(the Bouc-Wen flow being monotone in ``h``, a rise only raising ``h``) ``h`` is at least the value
+``h_j`` a fall of ``j s`` from the detection's ``h`` reaches, and every fall so far moved the drive
+by at most ``g(h_j, -) s``, every rise by at most ``d s``.  The most any command can pull the tip
+back at sample ``j`` is then
+
+    R_j(s) = s (g(h_j, -) / d sum_{i <= j} max(G_i, 0) + sum_{i <= j} max(-G_i, 0)) + D(s),
+
+``D`` the drag's share bounded by a small-gain argument on the continuous model's responses
+(about 2e-4 of the rest where the bound is decided), and ``y(t_j) >= y_free(t_j) - R_j(s)``.  Hence
+
+* the least tip overshoot with steps of at most ``s`` is at least
+  ``max_j (y_free(t_j) - R_j(s)) - target``, and
+* the least largest step that keeps the tip within ``b`` of the target is at least the least ``s``
+  with ``max_j (y_free(t_j) - R_j(s)) - target <= b`` (``R`` grows with ``s``: bisection).
+
+The bound leaves out the positioning's own constraint (on target by the positioning time), which
+can only raise what is needed, and holds for every sample up to the oracle's horizon (the
+positioning time and twice the settling time).  It is exact arithmetic on the simulator's own loop
+but for the drag's small-gain term, which uses the continuous model of the same plant.
+"""
+
+from __future__ import annotations
+
+import functools
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from ..core.errors import ConfigError
+from .campaign import CampaignSpec, PunctureResult, puncture_one
+from .oracle import _Replay, replay_task
+from ..sim.puncture import run_loop
+from ..plant.piezo_stage import bouc_wen_jump
+
+# the plant kernel's arguments (plant.piezo_stage.step_args, then mass and damping)
+_PK_KE, _PK_D, _PK_XI = 6, 7, slice(8, 11)
+# the embryo kernel's (plant.contact.EmbryoParams.kernel_args)
+_EK_DROP, _EK_DRAG, _EK_SURFACE = 3, 4, 5
+
+
+@dataclass
+class WayOutBound:
+    """What no command from the detection on can do for one puncture (SI).
+
+    Attributes
+    ----------
+    step_bound_v : float or None
+        The step bound asked about [V a sample].
+    tip_lower_bound_m : float or None
+        With steps of at most ``step_bound_v``, the tip goes at least this far past the target [m].
+    tip_bound_m : float or None
+        The tip bound asked about [m].
+    step_lower_bound_v : float or None
+        Keeping the tip within ``tip_bound_m`` takes a largest step of at least this [V].
+    free_peak_m : float
+        How far past the target the tip goes with the command held from the detection on [m].
+    h_m : float
+        The hysteresis at the detection [m] (``h_max`` is ``xi1 d / (xi2 + xi3)``).
+    fall_gain : float
+        ``g(h, -) / d`` at the detection: the drive's share of a first fall of the voltage.
+    drag_share : float
+        The drag's term against the rest of the pull-back at the step bound (or the step found).
+    target_m, dt, start_s : float
+        The target [m], the control step [s], the detection's sample [s].
+    """
+
+    step_bound_v: float | None
+    tip_lower_bound_m: float | None
+    tip_bound_m: float | None
+    step_lower_bound_v: float | None
+    free_peak_m: float
+    h_m: float
+    fall_gain: float
+    drag_share: float
+    target_m: float
+    dt: float
+    start_s: float
+
+
+class _Bound:
+    """The free tip, the linear response and the hysteresis of one puncture from its detection."""
+
+    def __init__(self, spec: CampaignSpec, index: int, result: PunctureResult, n: int):
+        rp = _Replay(spec, index, result)
+        su = rp.setup
+        self.dt, self.target, self.t0 = rp.dt, rp.target, rp.t0
+        u_prev = float(rp.u_before[-1])
+        # the chorion's force must be gone: from the detection on only the drag acts on the tip
+        drop, torn = su.ek[_EK_DROP], result.run.torn_at_s
+        if torn < 0.0:
+            raise ConfigError(f"embryo {index}: the rupture was detected but the chorion never tore: "
+                              "its force still acts, and the bound does not apply")
+        if not torn + drop <= rp.t0 + 1e-12:
+            raise ConfigError(f"embryo {index}: the detection ({rp.t0 * 1e3:.3f} ms) comes before the torn "
+                              "membrane's force has fallen: the bound needs it gone")
+        # the hysteresis at the detection: the puncture's own command up to it, replayed
+        xs = su.xs.copy()
+        run_loop(replay_task, su.sp, su.ss.copy(), su.position.params, su.ps.copy(), su.force.params,
+                 su.fs.copy(), xs, su.pk, su.ak, su.sk, su.fk, su.ek, n=rp.u_before.size, dt=self.dt, seed=0,
+                 noise_m=0.0, delay=su.delay, force_profile=rp.u_before.copy())
+        self.h = float(xs[2])
+        self.d = float(su.pk[_PK_D])
+        self.xi = tuple(float(v) for v in su.pk[_PK_XI])
+        self.lsb = float(su.ak[3])
+        self.y_free, _ = rp(np.array([u_prev]), n, quantize=True)
+        # the linear plant's response: the hysteresis and the embryo taken out, a one-volt step at
+        # the first free sample (down where a rise would pass the amplifier's range)
+        pk = list(su.pk)
+        pk[_PK_XI] = (0.0, 0.0, 0.0)
+        ek = list(su.ek)
+        ek[_EK_DRAG], ek[_EK_SURFACE] = 0.0, 1.0
+        rp.setup = replace(su, pk=tuple(pk), ek=tuple(ek))
+        du = 1.0 if u_prev + 1.0 <= su.ak[1] else -1.0
+        ya, _ = rp(np.array([u_prev]), n)
+        yb, _ = rp(np.array([u_prev + du]), n)
+        rp.setup = su
+        self.g = (yb - ya) / du
+        self.pos = np.cumsum(np.maximum(self.g, 0.0))
+        self.neg = np.cumsum(np.maximum(-self.g, 0.0))
+        self.surface = su.ek[_EK_SURFACE]
+        self.drag = float(su.ek[_EK_DRAG])
+        ks, mn, cs = su.fk[5], su.fk[6], su.fk[7]
+        self.drag_gain = _drag_gain(float(su.pk[-2]), float(su.pk[-1]), float(su.pk[_PK_KE]), self.d,
+                                    float(ks), float(cs), float(mn), self.dt, n)
+
+    def fall_gain(self, h: np.ndarray | float) -> np.ndarray | float:
+        """``g(h, -) / d``: the drive's change per volt of a fall at hysteresis ``h``."""
+        xi1, xi2, xi3 = self.xi
+        return (self.d * (1.0 - xi1) - xi2 * h + xi3 * np.abs(h)) / self.d
+
+    def pull_back(self, s: float) -> tuple[np.ndarray, np.ndarray]:
+        """``R_j(s)`` for every sample [m] and the drag's term in it (the module's docstring)."""
+        s = s + self.lsb
+        n = self.g.size
+        # the m-th change (m = 0, 1, ...) comes after at most m falls of s and falls by at most s
+        # itself: the hysteresis over it is at least h after m + 1 falls, and its gain at most
+        # the fall gain there
+        h = np.empty(n)
+        hm = self.h
+        for m in range(n):
+            hm = bouc_wen_jump(hm, -s, self.d, *self.xi)
+            h[m] = hm
+        gain = self.fall_gain(h)
+        # sample j: changes m < j act through G_(j - m); sum_m G+_(j-m) gain_m + G-_(j-m)
+        gp, gn = np.maximum(self.g, 0.0), np.maximum(-self.g, 0.0)
+        r = np.convolve(gp[1:], gain)[:n - 1] + np.cumsum(gn[1:])
+        drag = s * self.drag_gain(self.drag)
+        return s * np.concatenate([[0.0], r]) + drag, drag
+
+    def inside(self, s: float) -> int:
+        """How many samples from the detection the tip stays inside the embryo whatever the
+        command with steps of at most ``s`` (the drag's law holds there; the bound looks no further)."""
+        most = (s + self.lsb) * (self.pos + self.neg + self.drag_gain(self.drag))
+        out = np.nonzero(self.y_free - most <= self.surface)[0]
+        return int(out[0]) if out.size else self.g.size
+
+    def lowest_tip(self, s: float, horizon: int) -> tuple[float, float]:
+        """The least the tip's largest excursion past the target over the first ``horizon``
+        samples can be with steps of at most ``s`` [m], and the drag's share of the pull-back where
+        it is decided (valid where ``horizon <= inside(s)``)."""
+        r, drag = self.pull_back(s)
+        worst = (self.y_free - r)[:horizon]
+        j = int(np.argmax(worst))
+        return float(worst[j] - self.target), float(drag[j] / max(r[j] - drag[j], 1e-30))
+
+    def tip_lower_bound(self, s: float) -> tuple[float, float]:
+        """The least tip overshoot with steps of at most ``s`` [m] (at least 0) and the drag's share."""
+        horizon = self.inside(s)
+        if horizon < 1:
+            raise ConfigError("the tip could leave the embryo at once: the bound does not apply")
+        tip, share = self.lowest_tip(s, horizon)
+        return max(0.0, tip), share
+
+    def step_lower_bound(self, tip_bound_m: float) -> tuple[float, float]:
+        """The least largest step [V] that can keep the tip within ``tip_bound_m`` of the target,
+        and the drag's share there.  The horizon is fixed by the bracket's top (every smaller step
+        keeps the tip inside at least that long), so that the bisection is on a bound that falls
+        with the step: first an estimate, then the bracket twice it (or the amplifier's range)."""
+        def search(top: float, horizon: int) -> float:
+            if self.lowest_tip(0.0, horizon)[0] <= tip_bound_m:
+                return 0.0
+            if self.lowest_tip(top, horizon)[0] > tip_bound_m:
+                return top
+            lo, hi = 0.0, top
+            while hi - lo > 1e-4:
+                mid = 0.5 * (lo + hi)
+                if self.lowest_tip(mid, horizon)[0] <= tip_bound_m:
+                    hi = mid
+                else:
+                    lo = mid
+            return lo
+
+        estimate = search(120.0, max(1, self.inside(1.0)))
+        top = min(120.0, max(2.0 * estimate, 0.01))
+        horizon = self.inside(top)
+        if horizon < 1:
+            raise ConfigError("the tip could leave the embryo at once: the bound does not apply")
+        s = search(top, horizon)
+        return s, self.lowest_tip(s, horizon)[1]
+
+
+@functools.lru_cache(maxsize=8)
+def _drag_gain(mass, damping, ke, d, ks, cs, mn, dt, n):
+    """The drag's share of the pull-back at each sample per volt of step, by a small-gain argument on
+    the continuous model of the stage, the flexure and the needle over the time up to the sample
+    (the loop is causal): returns ``c -> c Hq_j Sv_j / (1 - c Hv_j)`` [m/V] (``Hq_j``, ``Hv_j``:
+    the L1 norms up to sample ``j`` of the tip's position and speed responses to a force impulse on
+    it; ``Sv_j``: the sum over the samples before ``j`` of the largest tip speed of a one-volt
+    step's response within each)."""
+    a = np.array([[0.0, 1.0, 0.0, 0.0],
+                  [-(ke + ks) / mass, -(damping + cs) / mass, ks / mass, cs / mass],
+                  [0.0, 0.0, 0.0, 1.0],
+                  [ks / mn, cs / mn, -ks / mn, -cs / mn]])
+    lam, vec = np.linalg.eig(a)
+    inv = np.linalg.inv(vec)
+    fine = 200
+    t = np.arange(n * fine) * (dt / fine)
+    e = np.exp(np.outer(t, lam))  # (time, mode)
+    imp = np.real((e * (inv @ np.array([0.0, 0.0, 0.0, -1.0 / mn]))) @ vec.T)  # a unit force impulse
+    c_step = inv @ np.array([0.0, ke * d / mass, 0.0, 0.0])
+    stp = np.real(((e - 1.0) * (c_step / lam)) @ vec.T)  # a one-volt step: A^-1 (e^{At} - I) b
+    per_cell = lambda v: np.abs(v).reshape(n, fine)  # noqa: E731
+    hq = np.concatenate([[0.0], np.cumsum(per_cell(imp[:, 2]).sum(axis=1))[:-1]]) * dt / fine
+    hv = np.concatenate([[0.0], np.cumsum(per_cell(imp[:, 3]).sum(axis=1))[:-1]]) * dt / fine
+    sv = np.concatenate([[0.0], np.cumsum(per_cell(stp[:, 3]).max(axis=1))[:-1]])
+
+    def gain(c: float) -> np.ndarray:
+        if np.any(c * hv >= 1.0):
+            raise ConfigError(f"the drag {c!r} N s/m is too large for the bound's small-gain term")
+        return c * hq * sv / (1.0 - c * hv)
+
+    return gain
+
+
+def way_out_bound(spec: CampaignSpec, index: int, *, step_bound_v: float | None = None,
+                  tip_bound_m: float | None = None, result: PunctureResult | None = None) -> WayOutBound:
+    """What no command from the detection on can do for embryo ``index`` of ``spec`` (its own mode
+    up to the detection), on the simulator's plant: give exactly one of ``step_bound_v`` (then the
+    least tip overshoot with steps of at most that [V] is bounded from below) and ``tip_bound_m``
+    (then the least largest step that keeps the tip within that of the target [m]).
+
+    Raises
+    ------
+    ConfigError
+        For a bad bound, a puncture with no rupture detected, a detection before the torn
+        membrane's force has fallen, or a tip that could leave the embryo within the horizon.
+    """
+    if (step_bound_v is None) == (tip_bound_m is None):
+        raise ConfigError("give exactly one of step_bound_v and tip_bound_m")
+    if step_bound_v is not None and not (0.0 < step_bound_v <= 120.0):
+        raise ConfigError(f"step bound = {step_bound_v!r} V is out of range (valid: 0 < step <= 120 V)")
+    if tip_bound_m is not None and not (0.0 <= tip_bound_m <= 1e-4):
+        raise ConfigError(f"tip bound = {tip_bound_m!r} m is out of range (valid: 0..1e-4 m)")
+    settings = spec.settings()
+    if not (0 <= index < spec.embryos):
+        raise ConfigError(f"embryo index = {index!r} is out of range (valid: 0..{spec.embryos - 1})")
+    if result is None:
+        emb = spec.validate().draw(spec.stage, spec.embryos, np.random.default_rng(spec.seed))[index]
+        result = puncture_one(emb, settings=settings, plant=spec.plant, conditions=spec.conditions,
+                              seed=spec.seed * 100_003 + index)
+    b = _bound_for(spec, index, result)
+    tip_lb = step_lb = None
+    if step_bound_v is not None:
+        tip_lb, share = b.tip_lower_bound(step_bound_v)
+    else:
+        step_lb, share = b.step_lower_bound(tip_bound_m)
+    return WayOutBound(step_bound_v, tip_lb, tip_bound_m, step_lb, float(np.max(b.y_free) - b.target), b.h,
+                       float(b.fall_gain(b.h)), share, b.target, b.dt, b.t0)
+
+
+def _bound_for(spec: CampaignSpec, index: int, result: PunctureResult) -> _Bound:
+    """The bound's parts for one puncture, over the oracle's horizon (the positioning time and twice
+    the settling time)."""
+    settings = spec.settings()
+    dt = result.run.dt
+    n = int(round(settings.position_time_s / dt)) + int(round(2 * settings.settle_time_s / dt))
+    return _Bound(spec, index, result, n)
+
+
+def bound_study(spec: CampaignSpec, *, step_bound_v: float = 0.5, embryos: int | None = None,
+                against: str = "position") -> dict:
+    """The lower bounds beside the modes' own way out for the first ``embryos`` of a row.
+
+    For each embryo: ``spec``'s mode's and ``against``'s tip overshoot and largest way-out step;
+    the least tip any command with steps of at most ``step_bound_v`` can reach (a bound from
+    below); and the least largest step any command needs to keep the tip within ``against``'s.
+
+    Returns
+    -------
+    dict
+        ``rows`` (um, V; ``not_bounded`` says why where the bound's assumptions do not hold:
+        no rupture detected, a detection before the torn membrane's force has fallen) and
+        ``summary``, over the bounded embryos: the mean tips (the mode, ``against``, the bound at
+        the step bound) and whether the bound's mean exceeds ``against``'s (``against_unbeatable``: then no command
+        with such steps overshoots less on average than ``against``), how many embryos' bounds
+        exceed ``against``'s own tip, and the least steps' median, largest and counts above 0.5, 1
+        and 2 V.
+    """
+    from .campaign import run_campaign
+    from .supervisor import MODES
+    if against not in MODES:
+        raise ConfigError(f"--against = {against!r} is not valid (valid: {', '.join(MODES)})")
+    if not (0.0 < step_bound_v <= 120.0):
+        raise ConfigError(f"--step-v = {step_bound_v!r} is out of range (valid: 0 < step <= 120 V)")
+    spec.validate()
+    n = spec.embryos if embryos is None else int(embryos)
+    if not (1 <= n <= spec.embryos):
+        raise ConfigError(f"embryos = {embryos!r} is out of range (valid: 1..{spec.embryos})")
+    mine = run_campaign(replace(spec, embryos=n))["results"]
+    theirs = run_campaign(replace(spec, embryos=n, mode=against))["results"]
+    rows = []
+    for i, (r, q) in enumerate(zip(mine, theirs)):
+        row = {"embryo": i, "stage": r.embryo.stage, "outcome": r.outcome,
+               f"{spec.mode}_tip_um": _um(r.metrics["tip_overshoot_m"]),
+               f"{spec.mode}_step_v": r.metrics["way_out_voltage_step_v"],
+               f"{against}_tip_um": _um(q.metrics["tip_overshoot_m"]),
+               f"{against}_step_v": q.metrics["way_out_voltage_step_v"],
+               "tip_lower_bound_um": None, "step_lower_bound_v": None, "free_peak_um": None, "not_bounded": None}
+        if r.metrics["target_m"] is None or q.metrics["tip_overshoot_m"] is None:
+            row["not_bounded"] = "no rupture detected"
+        else:
+            try:
+                b = _bound_for(spec, i, r)
+                tip_lb, _ = b.tip_lower_bound(step_bound_v)
+                step_lb, _ = b.step_lower_bound(q.metrics["tip_overshoot_m"])
+            except ConfigError as e:  # the bound's assumptions do not hold for this puncture
+                row["not_bounded"] = str(e)
+            else:
+                row.update(tip_lower_bound_um=tip_lb * 1e6, step_lower_bound_v=step_lb,
+                           free_peak_um=(float(np.max(b.y_free)) - b.target) * 1e6)
+        rows.append(row)
+    done = [r for r in rows if r["tip_lower_bound_um"] is not None]
+
+    def col(key):
+        return np.array([r[key] for r in done], float)
+
+    if not done:
+        raise ConfigError(f"none of the {n} punctures can be bounded: {rows[0]['not_bounded']}")
+    lb, theirs_tip, steps = col("tip_lower_bound_um"), col(f"{against}_tip_um"), col("step_lower_bound_v")
+    summary = {"embryos": n, "bounded": len(done), "mode": spec.mode, "against": against,
+               "conditions": spec.conditions, "step_bound_v": step_bound_v,
+               f"mean_{spec.mode}_tip_um": float(np.mean(col(f"{spec.mode}_tip_um"))),
+               f"mean_{against}_tip_um": float(np.mean(theirs_tip)),
+               "mean_tip_lower_bound_um": float(np.mean(lb)),
+               "against_unbeatable": bool(np.mean(lb) > np.mean(theirs_tip)),
+               "embryos_bound_past_against": int(np.sum(lb > theirs_tip)),
+               "median_step_lower_bound_v": float(np.median(steps)),
+               "largest_step_lower_bound_v": float(np.max(steps)),
+               "step_lower_bound_over_0_5_v": int(np.sum(steps > 0.5)),
+               "step_lower_bound_over_1_v": int(np.sum(steps > 1.0)),
+               "step_lower_bound_over_2_v": int(np.sum(steps > 2.0))}
+    return {"summary": summary, "rows": rows}
+
+
+def _um(v: float | None) -> float | None:
+    return None if v is None else v * 1e6
+
+
+__all__ = ["WayOutBound", "bound_study", "way_out_bound"]

@@ -1,0 +1,168 @@
+"""What no command can do after the tear (puncture/bound.py): a bound from below, checked against
+the loop, the Bouc-Wen jumps, the laws' own punctures and the oracle's witnesses."""
+
+import json
+
+import numpy as np
+import pytest
+from scipy.signal import StateSpace, dstep
+
+from cellpuncture.cli import main
+from cellpuncture.core.errors import ConfigError
+from cellpuncture.plant.piezo_stage import bouc_wen_jump
+from cellpuncture.puncture.bound import _bound_for, bound_study, way_out_bound
+from cellpuncture.puncture.campaign import CampaignSpec, run_campaign
+from cellpuncture.puncture.oracle import TIP_SLACK_M, _Replay, best_way_out
+
+HIL = CampaignSpec(embryos=13, stage="mixed", mode="hybrid", conditions="hil", seed=7)
+SIM = CampaignSpec(embryos=3, stage="mixed", mode="hybrid", conditions="sim", seed=7)
+
+
+@pytest.fixture(scope="module")
+def hil_rows():
+    return run_campaign(HIL)["results"]
+
+
+def test_the_linear_response_is_the_loops_own_and_time_invariant(hil_rows):
+    r = hil_rows[9]
+    b = _bound_for(HIL, 9, r)
+    # a change at the detection's sample acts from the next one on
+    assert b.g[0] == 0.0 and b.g[1] > 0.0
+    # a step three samples later is the same response three samples later (the loop is time-invariant)
+    rp = _Replay(HIL, 9, r)
+    su = rp.setup
+    pk, ek = list(su.pk), list(su.ek)
+    pk[8:11] = (0.0, 0.0, 0.0)
+    ek[4], ek[5] = 0.0, 1.0
+    import dataclasses
+    rp.setup = dataclasses.replace(su, pk=tuple(pk), ek=tuple(ek))
+    u0 = float(rp.u_before[-1])
+    ya, _ = rp(np.array([u0]), b.g.size)
+    yb, _ = rp(np.array([u0, u0, u0, u0 + 1.0]), b.g.size)
+    assert np.allclose((yb - ya)[3:], b.g[:-3], rtol=0, atol=1e-6 * np.max(np.abs(b.g)))
+    # and it is the continuous model's (the drag's term uses it): stage, flexure, needle, ZOH at 1 ms
+    from cellpuncture.plant.catalogue import DEFAULT_PLANT, get_plant
+    from cellpuncture.plant.sensors import ForceSensorParams
+    st, sn = get_plant(DEFAULT_PLANT).stage, ForceSensorParams()
+    m, c, ke, d = st.mass_kg, st.damping_ns_per_m, st.stiffness_n_per_m, st.d_m_per_v
+    ks, cs, mn = sn.stiffness_n_per_m, sn.damping_ns_per_m, sn.needle_mass_kg
+    a = np.array([[0, 1, 0, 0], [-(ke + ks) / m, -(c + cs) / m, ks / m, cs / m], [0, 0, 0, 1],
+                  [ks / mn, cs / mn, -ks / mn, -cs / mn]])
+    sys_d = StateSpace(a, [[0], [ke * d / m], [0], [0]], [[0, 0, 1, 0]], [[0]]).to_discrete(b.dt)
+    _, (step,) = dstep(sys_d, n=b.g.size)
+    assert np.max(np.abs(step[:, 0] - b.g)) < 0.02 * np.max(np.abs(b.g))
+
+
+def test_the_fall_gain_bounds_every_bouc_wen_jump(hil_rows):
+    b = _bound_for(HIL, 9, hil_rows[9])
+    d, (xi1, xi2, xi3) = b.d, b.xi
+    hmax = xi1 * d / (xi2 + xi3)
+    rng = np.random.default_rng(3)
+    for h, du in zip(rng.uniform(-hmax, hmax, 2000), rng.uniform(-3.0, 3.0, 2000)):
+        hn = bouc_wen_jump(h, du, d, xi1, xi2, xi3)
+        dw = d * du - (hn - h)
+        # the drive moves the voltage's way, by at most d a volt
+        assert dw * du >= 0.0 and abs(dw) <= d * abs(du) * (1 + 1e-12)
+        if du < 0.0:
+            # a fall by at most the fall gain where the jump ends (the lowest h along it)
+            assert abs(dw) <= b.fall_gain(hn) * d * abs(du) * (1 + 1e-12)
+    # saturated upwards after the approach: a first fall moves the drive by about 12 % of d
+    assert b.h > 0.98 * hmax and 0.11 < b.fall_gain(b.h) < 0.13
+
+
+@pytest.mark.parametrize("spec,i,s,tight", [(HIL, 9, 0.5, 0.88), (HIL, 12, 2.0, 0.78), (SIM, 1, 0.05, 0.95)])
+def test_no_command_pulls_the_tip_back_further_than_the_bound_and_one_comes_near(spec, i, s, tight):
+    r = run_campaign(spec)["results"][i] if spec is SIM else run_campaign(HIL)["results"][i]
+    b = _bound_for(spec, i, r)
+    rp = _Replay(spec, i, r)
+    pull, _ = b.pull_back(s)
+    j = int(np.argmax((b.y_free - pull)[:b.inside(s)]))
+    # the command that pulls hardest at sample j: down where the response is positive, up where not
+    du = np.where(b.g[j - np.arange(j)] > 0.0, -s, s)
+    y, _ = rp(float(rp.u_before[-1]) + np.cumsum(du), b.g.size, quantize=True)
+    pulled = b.y_free[j] - y[j]
+    assert pulled <= pull[j]
+    assert pulled >= tight * pull[j]
+
+
+@pytest.mark.parametrize("cond,kw", [("hil", {"way_out": "lq", "way_out_slew_v_per_s": 2000.0}),
+                                     ("hil", {}), ("sim", {"way_out": "lq", "way_out_slew_v_per_s": 7000.0})])
+def test_every_puncture_goes_at_least_as_deep_as_the_bound_at_its_own_steps(cond, kw):
+    spec = CampaignSpec(embryos=30, stage="mixed", conditions=cond, seed=7, **kw)
+    res = run_campaign(spec)["results"]
+    checked = 0
+    for i, r in enumerate(res):
+        try:
+            b = _bound_for(spec, i, r)
+        except ConfigError:
+            continue
+        k = int(np.searchsorted(r.run["t"], b.t0 - 1e-12))
+        n = b.g.size
+        s = float(np.max(np.abs(np.diff(r.run["u"][k - 1:k + n]))))
+        own = float(np.max(r.run["y_tip"][k:k + n]) - b.target)
+        assert own >= b.lowest_tip(s, b.inside(s))[0]
+        checked += 1
+    assert checked >= 25  # the rest detected inside the tear's drop: not bounded
+
+
+def test_the_bound_is_below_the_oracles_witness_and_near_it_where_the_lurch_passes_the_target(hil_rows):
+    for i, gap in ((9, 0.05e-6), (12, 0.2e-6), (8, 0.4e-6)):
+        bd = way_out_bound(HIL, i, step_bound_v=0.5, result=hil_rows[i])
+        w = best_way_out(HIL, i, step_bound_v=0.5, result=hil_rows[i])
+        assert w.feasible and bd.tip_lower_bound_m <= w.tip_overshoot_m + TIP_SLACK_M
+        assert w.tip_overshoot_m - bd.tip_lower_bound_m < gap
+        assert bd.free_peak_m > 1e-6 and bd.drag_share < 1e-3
+    # the least step that keeps embryo 9's tip within position mode's: the bound below the witness
+    pos = run_campaign(CampaignSpec(embryos=10, stage="mixed", mode="position", conditions="hil", seed=7))
+    tip = pos["results"][9].metrics["tip_overshoot_m"]
+    bd = way_out_bound(HIL, 9, tip_bound_m=tip, result=hil_rows[9])
+    w = best_way_out(HIL, 9, tip_bound_m=tip, result=hil_rows[9])
+    assert 1.0 < bd.step_lower_bound_v <= w.largest_step_v + 1e-3
+
+
+@pytest.fixture(scope="module")
+def hil_study():
+    spec = CampaignSpec(embryos=100, stage="mixed", conditions="hil", seed=7)
+    return {s: bound_study(spec, step_bound_v=s) for s in (1.0, 2.0)}
+
+
+def test_under_hil_no_command_with_steps_of_1_v_beats_position_modes_mean_tip(hil_study):
+    one, two = hil_study[1.0]["summary"], hil_study[2.0]["summary"]
+    # six detections come inside the tear's 0.5 ms drop: not bounded, said why
+    assert one["bounded"] == 94
+    rows = hil_study[1.0]["rows"]
+    assert sum("before the torn membrane's force has fallen" in (r["not_bounded"] or "") for r in rows) == 6
+    # with steps of at most 1 V a sample every command's mean tip is past position mode's (0.71 >
+    # 0.61 um); at 2 V the bound no longer says so (0.49 um)
+    assert one["against_unbeatable"] and one["mean_tip_lower_bound_um"] > one["mean_position_tip_um"]
+    assert not two["against_unbeatable"]
+    assert one["mean_tip_lower_bound_um"] > two["mean_tip_lower_bound_um"]
+    # the hard quarter: keeping the tip within position mode's takes more than 1 V on 24 embryos
+    assert one["step_lower_bound_over_1_v"] >= 20 and one["median_step_lower_bound_v"] == 0.0
+
+
+def test_way_out_bound_rejects_what_it_cannot_bound(hil_rows):
+    with pytest.raises(ConfigError, match="give exactly one of step_bound_v and tip_bound_m"):
+        way_out_bound(HIL, 0, result=hil_rows[0])
+    with pytest.raises(ConfigError, match=r"step bound = 0.0 V is out of range \(valid: 0 < step <= 120 V\)"):
+        way_out_bound(HIL, 0, step_bound_v=0.0, result=hil_rows[0])
+    with pytest.raises(ConfigError, match="embryo 3: the detection .* comes before the torn membrane's force"):
+        way_out_bound(HIL, 3, step_bound_v=0.5, result=hil_rows[3])
+    with pytest.raises(ConfigError, match="--against = 'nope' is not valid"):
+        bound_study(HIL, against="nope")
+
+
+def test_way_out_lower_bound_cli(capsys, tmp_path):
+    argv = ["way-out", "--lower-bound", "--embryos", "13", "--seed", "7", "--step-v", "0.5"]
+    assert main([*argv, "--json", "--out", str(tmp_path)]) == 0
+    obj = json.loads(capsys.readouterr().out)
+    s = obj["summary"]
+    assert s["bounded"] == 12 and s["conditions"] == "hil" and s["step_bound_v"] == 0.5
+    assert obj["rows"][9]["tip_lower_bound_um"] == pytest.approx(3.54, abs=0.02)
+    assert (tmp_path / "way_out_bound.csv").exists()
+    assert main([*argv]) == 0
+    text = capsys.readouterr().out
+    assert "against_unbeatable" in text and "not bounded (1): 3: embryo 3: the detection" in text
+    assert main([*argv, "--from", "tear"]) != 0
+    err = capsys.readouterr().err
+    assert "--from = 'tear' is not valid with --lower-bound" in err and "Traceback" not in err
