@@ -70,13 +70,17 @@ def test_the_fall_gain_bounds_every_bouc_wen_jump(hil_rows):
     assert b.h > 0.98 * hmax and 0.11 < b.fall_gain(b.h) < 0.13
 
 
-@pytest.mark.parametrize("spec,i,s,tight", [(HIL, 9, 0.5, 0.88), (HIL, 12, 2.0, 0.78), (SIM, 1, 0.05, 0.95)])
-def test_no_command_pulls_the_tip_back_further_than_the_bound_and_one_comes_near(spec, i, s, tight):
+@pytest.mark.parametrize("spec,i,s,j,tight", [(HIL, 9, 0.5, None, 0.88), (HIL, 12, 2.0, None, 0.78),
+                                             (SIM, 1, 0.05, None, 0.95),
+                                             # detected 0.45 ms after the tear, inside its 0.5 ms drop
+                                             (HIL, 3, 0.5, 4, 0.85)])
+def test_no_command_pulls_the_tip_back_further_than_the_bound_and_one_comes_near(spec, i, s, j, tight):
     r = run_campaign(spec)["results"][i] if spec is SIM else run_campaign(HIL)["results"][i]
     b = _bound_for(spec, i, r)
     rp = _Replay(spec, i, r)
     pull, _ = b.pull_back(s)
-    j = int(np.argmax((b.y_free - pull)[:b.inside(s)]))
+    if j is None:  # where the bound is decided
+        j = int(np.argmax((b.y_free - pull)[:b.inside(s)]))
     # the command that pulls hardest at sample j: down where the response is positive, up where not
     du = np.where(b.g[j - np.arange(j)] > 0.0, -s, s)
     y, _ = rp(float(rp.u_before[-1]) + np.cumsum(du), b.g.size, quantize=True)
@@ -90,19 +94,13 @@ def test_no_command_pulls_the_tip_back_further_than_the_bound_and_one_comes_near
 def test_every_puncture_goes_at_least_as_deep_as_the_bound_at_its_own_steps(cond, kw):
     spec = CampaignSpec(embryos=30, stage="mixed", conditions=cond, seed=7, **kw)
     res = run_campaign(spec)["results"]
-    checked = 0
     for i, r in enumerate(res):
-        try:
-            b = _bound_for(spec, i, r)
-        except ConfigError:
-            continue
+        b = _bound_for(spec, i, r)
         k = int(np.searchsorted(r.run["t"], b.t0 - 1e-12))
         n = b.g.size
         s = float(np.max(np.abs(np.diff(r.run["u"][k - 1:k + n]))))
         own = float(np.max(r.run["y_tip"][k:k + n]) - b.target)
         assert own >= b.lowest_tip(s, b.inside(s))[0]
-        checked += 1
-    assert checked >= 25  # the rest detected inside the tear's drop: not bounded
 
 
 def test_the_bound_is_below_the_oracles_witness_and_near_it_where_the_lurch_passes_the_target(hil_rows):
@@ -111,7 +109,7 @@ def test_the_bound_is_below_the_oracles_witness_and_near_it_where_the_lurch_pass
         w = best_way_out(HIL, i, step_bound_v=0.5, result=hil_rows[i])
         assert w.feasible and bd.tip_lower_bound_m <= w.tip_overshoot_m + TIP_SLACK_M
         assert w.tip_overshoot_m - bd.tip_lower_bound_m < gap
-        assert bd.free_peak_m > 1e-6 and bd.drag_share < 1e-3
+        assert bd.free_peak_m > 1e-6 and bd.force_share < 1e-3
     # the least step that keeps embryo 9's tip within position mode's: the bound below the witness
     pos = run_campaign(CampaignSpec(embryos=10, stage="mixed", mode="position", conditions="hil", seed=7))
     tip = pos["results"][9].metrics["tip_overshoot_m"]
@@ -123,22 +121,20 @@ def test_the_bound_is_below_the_oracles_witness_and_near_it_where_the_lurch_pass
 @pytest.fixture(scope="module")
 def hil_study():
     spec = CampaignSpec(embryos=100, stage="mixed", conditions="hil", seed=7)
-    return {s: bound_study(spec, step_bound_v=s) for s in (1.0, 2.0)}
+    return {s: bound_study(spec, step_bound_v=s) for s in (1.5, 2.0)}
 
 
-def test_under_hil_no_command_with_steps_of_1_v_beats_position_modes_mean_tip(hil_study):
-    one, two = hil_study[1.0]["summary"], hil_study[2.0]["summary"]
-    # six detections come inside the tear's 0.5 ms drop: not bounded, said why
-    assert one["bounded"] == 94
-    rows = hil_study[1.0]["rows"]
-    assert sum("before the torn membrane's force has fallen" in (r["not_bounded"] or "") for r in rows) == 6
-    # with steps of at most 1 V a sample every command's mean tip is past position mode's (0.71 >
-    # 0.61 um); at 2 V the bound no longer says so (0.49 um)
+def test_under_hil_no_command_with_steps_of_1_5_v_beats_position_modes_mean_tip(hil_study):
+    one, two = hil_study[1.5]["summary"], hil_study[2.0]["summary"]
+    # every embryo bounded, the six detected inside the tear's drop included
+    assert one["bounded"] == 100
+    # with steps of at most 1.5 V a sample every command's mean tip is past position mode's (0.62 >
+    # 0.61 um); at 2 V the bound no longer says so (0.50 um)
     assert one["against_unbeatable"] and one["mean_tip_lower_bound_um"] > one["mean_position_tip_um"]
     assert not two["against_unbeatable"]
     assert one["mean_tip_lower_bound_um"] > two["mean_tip_lower_bound_um"]
-    # the hard quarter: keeping the tip within position mode's takes more than 1 V on 24 embryos
-    assert one["step_lower_bound_over_1_v"] >= 20 and one["median_step_lower_bound_v"] == 0.0
+    # the hard quarter: keeping the tip within position mode's takes more than 1 V on 27 embryos
+    assert one["step_lower_bound_over_1_v"] >= 25 and one["median_step_lower_bound_v"] == 0.0
 
 
 def test_way_out_bound_rejects_what_it_cannot_bound(hil_rows):
@@ -146,8 +142,8 @@ def test_way_out_bound_rejects_what_it_cannot_bound(hil_rows):
         way_out_bound(HIL, 0, result=hil_rows[0])
     with pytest.raises(ConfigError, match=r"step bound = 0.0 V is out of range \(valid: 0 < step <= 120 V\)"):
         way_out_bound(HIL, 0, step_bound_v=0.0, result=hil_rows[0])
-    with pytest.raises(ConfigError, match="embryo 3: the detection .* comes before the torn membrane's force"):
-        way_out_bound(HIL, 3, step_bound_v=0.5, result=hil_rows[3])
+    with pytest.raises(ConfigError, match=r"tip bound = -1e-06 m is out of range \(valid: 0..1e-4 m\)"):
+        way_out_bound(HIL, 0, tip_bound_m=-1e-6, result=hil_rows[0])
     with pytest.raises(ConfigError, match="--against = 'nope' is not valid"):
         bound_study(HIL, against="nope")
 
@@ -157,12 +153,12 @@ def test_way_out_lower_bound_cli(capsys, tmp_path):
     assert main([*argv, "--json", "--out", str(tmp_path)]) == 0
     obj = json.loads(capsys.readouterr().out)
     s = obj["summary"]
-    assert s["bounded"] == 12 and s["conditions"] == "hil" and s["step_bound_v"] == 0.5
+    assert s["bounded"] == 13 and s["conditions"] == "hil" and s["step_bound_v"] == 0.5
     assert obj["rows"][9]["tip_lower_bound_um"] == pytest.approx(3.54, abs=0.02)
     assert (tmp_path / "way_out_bound.csv").exists()
     assert main([*argv]) == 0
     text = capsys.readouterr().out
-    assert "against_unbeatable" in text and "not bounded (1): 3: embryo 3: the detection" in text
+    assert "against_unbeatable" in text and "not bounded" not in text
     assert main([*argv, "--from", "tear"]) != 0
     err = capsys.readouterr().err
     assert "--from = 'tear' is not valid with --lower-bound" in err and "Traceback" not in err

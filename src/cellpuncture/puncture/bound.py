@@ -5,8 +5,7 @@ The oracle (:mod:`cellpuncture.puncture.oracle`) finds commands that exist (witn
 bound on the least achievable step or tip).  This module bounds from below, for one simulated
 puncture, what *any* command from the rupture's detection on can do, on the simulator's own plant.
 
-From the detection on (the chorion torn, its force gone: the detection comes after the tear's
-0.5 ms drop, checked) the plant is linear but for two parts:
+From the detection on (the chorion torn) the plant is linear but for three parts:
 
 * the Bouc-Wen hysteresis, which makes the stage's drive ``w = d u - h`` (``m x'' + b x' + ke x =
   ke w - f``) respond to a voltage change ``du`` by ``dw = g(h, sign du) du`` with
@@ -14,22 +13,26 @@ From the detection on (the chorion torn, its force gone: the detection comes aft
   and for a fall of the voltage ``g`` decreases with ``h``: after the approach ``h`` is saturated
   upwards and a fall moves the drive by about 12 % of ``d``;
 * the yolk's drag ``c max(y', 0)`` on the tip (``c`` about 1e-4 N s/m, 1-Lipschitz in the tip's
-  speed).
+  speed);
+* where the detection comes inside the tear's 0.5 ms drop (6 of 100 `hil` embryos, 0.45 ms after
+  it), what is left of the membrane's force, a falling fraction of (8.5), for the rest of the drop.
 
-So the tip's position is ``y(t) = y_free(t) + sum_k G(t - t_k) dw_k / d + (the drag's share)``, with
+So the tip's position is ``y(t) = y_free(t) + sum_k G(t - t_k) dw_k / d + (the forces' share)``, with
 ``y_free`` the exact replay of the command held at its last value before the detection and ``G``
 the linear plant's tip response to a one-volt step (a replay with the hysteresis and the embryo
 taken out; the loop is time-invariant, so one response serves every sample).  With every change at
-most ``s`` (plus one DAC step), after ``j`` changes the voltage has fallen by at most ``j s``, so
-(the Bouc-Wen flow being monotone in ``h``, a rise only raising ``h``) ``h`` is at least the value
-``h_j`` a fall of ``j s`` from the detection's ``h`` reaches, and every fall so far moved the drive
-by at most ``g(h_j, -) s``, every rise by at most ``d s``.  The most any command can pull the tip
-back at sample ``j`` is then
+most ``s`` (plus one DAC step), by the end of the ``m``-th change (``m = 0, 1, ...``) the voltage has
+fallen by at most ``(m + 1) s``, so (the Bouc-Wen flow being monotone in ``h``, a rise only raising
+``h``) ``h`` is at least the value ``h_(m+1)`` a fall of ``(m + 1) s`` from the detection's ``h``
+reaches: the ``m``-th change, if a fall, moved the drive by at most ``g(h_(m+1), -) s``, and any
+rise by at most ``d s``.  The most any command can pull the tip back at sample ``j`` is then
 
-    R_j(s) = s (g(h_j, -) / d sum_{i <= j} max(G_i, 0) + sum_{i <= j} max(-G_i, 0)) + D(s),
+    R_j(s) = s sum_{m < j} (max(G_(j-m), 0) g(h_(m+1), -) / d + max(-G_(j-m), 0)) + D_j(s),
 
-``D`` the drag's share bounded by a small-gain argument on the continuous model's responses
-(about 2e-4 of the rest where the bound is decided), and ``y(t_j) >= y_free(t_j) - R_j(s)``.  Hence
+``D`` the share of the forces on the tip that depend on the command (the drag, the membrane's
+rest), bounded by a small-gain argument on the continuous model's responses (about 2e-4 of the
+rest where the bound is decided; about 1 % where the membrane's rest acts), and
+``y(t_j) >= y_free(t_j) - R_j(s)``.  Hence
 
 * the least tip overshoot with steps of at most ``s`` is at least
   ``max_j (y_free(t_j) - R_j(s)) - target``, and
@@ -38,8 +41,10 @@ back at sample ``j`` is then
 
 The bound leaves out the positioning's own constraint (on target by the positioning time), which
 can only raise what is needed, and holds for every sample up to the oracle's horizon (the
-positioning time and twice the settling time).  It is exact arithmetic on the simulator's own loop
-but for the drag's small-gain term, which uses the continuous model of the same plant.
+positioning time and twice the settling time) while the tip stays inside the embryo whatever the
+command.  It is exact arithmetic on the simulator's own loop but for the forces' small-gain term,
+which uses the continuous model of the same plant (its step response within 2 % of the loop's,
+tested).
 """
 
 from __future__ import annotations
@@ -81,8 +86,9 @@ class WayOutBound:
         The hysteresis at the detection [m] (``h_max`` is ``xi1 d / (xi2 + xi3)``).
     fall_gain : float
         ``g(h, -) / d`` at the detection: the drive's share of a first fall of the voltage.
-    drag_share : float
-        The drag's term against the rest of the pull-back at the step bound (or the step found).
+    force_share : float
+        The forces' term (the drag, the membrane's rest) against the rest of the pull-back where the
+        bound is decided, at the step bound (or the step found).
     target_m, dt, start_s : float
         The target [m], the control step [s], the detection's sample [s].
     """
@@ -94,7 +100,7 @@ class WayOutBound:
     free_peak_m: float
     h_m: float
     fall_gain: float
-    drag_share: float
+    force_share: float
     target_m: float
     dt: float
     start_s: float
@@ -108,14 +114,15 @@ class _Bound:
         su = rp.setup
         self.dt, self.target, self.t0 = rp.dt, rp.target, rp.t0
         u_prev = float(rp.u_before[-1])
-        # the chorion's force must be gone: from the detection on only the drag acts on the tip
+        # the chorion torn: from the detection on what acts on the tip is the drag and, where the
+        # detection comes inside the tear's drop, what is left of the membrane's force
         drop, torn = su.ek[_EK_DROP], result.run.torn_at_s
         if torn < 0.0:
             raise ConfigError(f"embryo {index}: the rupture was detected but the chorion never tore: "
                               "its force still acts, and the bound does not apply")
-        if not torn + drop <= rp.t0 + 1e-12:
-            raise ConfigError(f"embryo {index}: the detection ({rp.t0 * 1e3:.3f} ms) comes before the torn "
-                              "membrane's force has fallen: the bound needs it gone")
+        # what is left of it from the detection on: a fraction at most frac0 of (8.5) for delta
+        delta = max(0.0, torn + drop - rp.t0)
+        frac0 = delta / drop if drop > 0.0 else 0.0
         # the hysteresis at the detection: the puncture's own command up to it, replayed
         xs = su.xs.copy()
         run_loop(replay_task, su.sp, su.ss.copy(), su.position.params, su.ps.copy(), su.force.params,
@@ -141,10 +148,10 @@ class _Bound:
         self.pos = np.cumsum(np.maximum(self.g, 0.0))
         self.neg = np.cumsum(np.maximum(-self.g, 0.0))
         self.surface = su.ek[_EK_SURFACE]
-        self.drag = float(su.ek[_EK_DRAG])
         ks, mn, cs = su.fk[5], su.fk[6], su.fk[7]
-        self.drag_gain = _drag_gain(float(su.pk[-2]), float(su.pk[-1]), float(su.pk[_PK_KE]), self.d,
-                                    float(ks), float(cs), float(mn), self.dt, n)
+        resp = _responses(float(su.pk[-2]), float(su.pk[-1]), float(su.pk[_PK_KE]), self.d, float(ks), float(cs),
+                          float(mn), self.dt, n)
+        self.force_term = _force_term(resp, float(su.ek[_EK_DRAG]), float(su.ek[0]), float(su.ek[1]), frac0, delta)
 
     def fall_gain(self, h: np.ndarray | float) -> np.ndarray | float:
         """``g(h, -) / d``: the drive's change per volt of a fall at hysteresis ``h``."""
@@ -167,13 +174,13 @@ class _Bound:
         # sample j: changes m < j act through G_(j - m); sum_m G+_(j-m) gain_m + G-_(j-m)
         gp, gn = np.maximum(self.g, 0.0), np.maximum(-self.g, 0.0)
         r = np.convolve(gp[1:], gain)[:n - 1] + np.cumsum(gn[1:])
-        drag = s * self.drag_gain(self.drag)
+        drag = s * self.force_term
         return s * np.concatenate([[0.0], r]) + drag, drag
 
     def inside(self, s: float) -> int:
         """How many samples from the detection the tip stays inside the embryo whatever the
         command with steps of at most ``s`` (the drag's law holds there; the bound looks no further)."""
-        most = (s + self.lsb) * (self.pos + self.neg + self.drag_gain(self.drag))
+        most = (s + self.lsb) * (self.pos + self.neg + self.force_term)
         out = np.nonzero(self.y_free - most <= self.surface)[0]
         return int(out[0]) if out.size else self.g.size
 
@@ -223,13 +230,12 @@ class _Bound:
 
 
 @functools.lru_cache(maxsize=8)
-def _drag_gain(mass, damping, ke, d, ks, cs, mn, dt, n):
-    """The drag's share of the pull-back at each sample per volt of step, by a small-gain argument on
-    the continuous model of the stage, the flexure and the needle over the time up to the sample
-    (the loop is causal): returns ``c -> c Hq_j Sv_j / (1 - c Hv_j)`` [m/V] (``Hq_j``, ``Hv_j``:
-    the L1 norms up to sample ``j`` of the tip's position and speed responses to a force impulse on
-    it; ``Sv_j``: the sum over the samples before ``j`` of the largest tip speed of a one-volt
-    step's response within each)."""
+def _responses(mass, damping, ke, d, ks, cs, mn, dt, n):
+    """The continuous model of the stage, the flexure and the needle, at each sample ``j`` from the
+    detection (200 points a step): the L1 norms up to ``t_j`` of the tip's position and speed
+    responses to a unit force impulse on it (``hq1``, ``hv1``) and their largest values
+    (``hqs``, ``hvs``), and the sums over the steps before ``j`` of the largest tip position and
+    speed of a one-volt step's response within each (``sy``, ``sv``)."""
     a = np.array([[0.0, 1.0, 0.0, 0.0],
                   [-(ke + ks) / mass, -(damping + cs) / mass, ks / mass, cs / mass],
                   [0.0, 0.0, 0.0, 1.0],
@@ -242,17 +248,34 @@ def _drag_gain(mass, damping, ke, d, ks, cs, mn, dt, n):
     imp = np.real((e * (inv @ np.array([0.0, 0.0, 0.0, -1.0 / mn]))) @ vec.T)  # a unit force impulse
     c_step = inv @ np.array([0.0, ke * d / mass, 0.0, 0.0])
     stp = np.real(((e - 1.0) * (c_step / lam)) @ vec.T)  # a one-volt step: A^-1 (e^{At} - I) b
-    per_cell = lambda v: np.abs(v).reshape(n, fine)  # noqa: E731
-    hq = np.concatenate([[0.0], np.cumsum(per_cell(imp[:, 2]).sum(axis=1))[:-1]]) * dt / fine
-    hv = np.concatenate([[0.0], np.cumsum(per_cell(imp[:, 3]).sum(axis=1))[:-1]]) * dt / fine
-    sv = np.concatenate([[0.0], np.cumsum(per_cell(stp[:, 3]).max(axis=1))[:-1]])
 
-    def gain(c: float) -> np.ndarray:
-        if np.any(c * hv >= 1.0):
-            raise ConfigError(f"the drag {c!r} N s/m is too large for the bound's small-gain term")
-        return c * hq * sv / (1.0 - c * hv)
+    def before(v):  # per step: [0, v_0, v_0 + v_1, ...]
+        return np.concatenate([[0.0], np.cumsum(v)[:-1]])
 
-    return gain
+    cells = {k: np.abs(v).reshape(n, fine) for k, v in
+             (("q", imp[:, 2]), ("v", imp[:, 3]), ("sq", stp[:, 2]), ("sv", stp[:, 3]))}
+    return {"hq1": before(cells["q"].sum(axis=1)) * dt / fine, "hv1": before(cells["v"].sum(axis=1)) * dt / fine,
+            "hqs": np.maximum.accumulate(cells["q"].max(axis=1)), "hvs": np.maximum.accumulate(cells["v"].max(axis=1)),
+            "sy": before(cells["sq"].max(axis=1)), "sv": before(cells["sv"].max(axis=1))}
+
+
+def _force_term(resp: dict, drag: float, k_m: float, c_m: float, frac0: float, delta: float) -> np.ndarray:
+    """The share of the pull-back [m per volt of step] of the forces on the tip that depend on the
+    command: the drag ``c max(y', 0)`` and, for ``delta`` [s] after the detection, at most
+    ``frac0`` of the torn membrane's ``k (y - xe) + c y'``.  Their difference between any command's
+    trajectory and the free one is at most ``a(t) |dy| + b(t) |dy'|``, so with ``Y``, ``V`` the
+    largest ``|dy|``, ``|dy'|`` up to ``t_j`` (a small-gain argument, componentwise):
+    ``[Y, V] <= [sy, sv] + M [Y, V]``, ``M = [[Aq, Bq], [Av, Bv]]``, and the term is
+    ``Aq Y + Bq V``."""
+    a_w, b_w = k_m * frac0 * delta, c_m * frac0 * delta
+    aq, bq = a_w * resp["hqs"], drag * resp["hq1"] + b_w * resp["hqs"]
+    av, bv = a_w * resp["hvs"], drag * resp["hv1"] + b_w * resp["hvs"]
+    det = (1.0 - aq) * (1.0 - bv) - bq * av
+    if np.any(aq >= 1.0) or np.any(bv >= 1.0) or np.any(det <= 0.0):
+        raise ConfigError("the forces left on the tip are too large for the bound's small-gain term")
+    y = ((1.0 - bv) * resp["sy"] + bq * resp["sv"]) / det
+    v = (av * resp["sy"] + (1.0 - aq) * resp["sv"]) / det
+    return aq * y + bq * v
 
 
 def way_out_bound(spec: CampaignSpec, index: int, *, step_bound_v: float | None = None,
@@ -265,8 +288,8 @@ def way_out_bound(spec: CampaignSpec, index: int, *, step_bound_v: float | None 
     Raises
     ------
     ConfigError
-        For a bad bound, a puncture with no rupture detected, a detection before the torn
-        membrane's force has fallen, or a tip that could leave the embryo within the horizon.
+        For a bad bound, a puncture with no rupture detected or none torn, or a tip that could
+        leave the embryo at once.
     """
     if (step_bound_v is None) == (tip_bound_m is None):
         raise ConfigError("give exactly one of step_bound_v and tip_bound_m")
@@ -312,7 +335,7 @@ def bound_study(spec: CampaignSpec, *, step_bound_v: float = 0.5, embryos: int |
     -------
     dict
         ``rows`` (um, V; ``not_bounded`` says why where the bound's assumptions do not hold:
-        no rupture detected, a detection before the torn membrane's force has fallen) and
+        no rupture detected, or none torn) and
         ``summary``, over the bounded embryos: the mean tips (the mode, ``against``, the bound at
         the step bound) and whether the bound's mean exceeds ``against``'s (``against_unbeatable``: then no command
         with such steps overshoots less on average than ``against``), how many embryos' bounds
