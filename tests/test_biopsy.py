@@ -116,3 +116,17 @@ def test_abort_after_the_approach_retracts_the_tip():
     r = extract(mic, cal, BiopsySettings(), rng)
     assert r["events"][-1]["to"] == "aborted" and r["reason"] == "store not found"
     assert r["retracted"] and mic.q[0] == pytest.approx(q0[0], abs=0.01)
+
+
+def test_cells_are_their_own_seeds_so_threads_change_nothing():
+    one = run_biopsy(cells=6, seed=2, workers=1)
+    two = run_biopsy(cells=6, seed=2, workers=2)
+    assert one == two
+    # cell i is the same cell in a longer campaign and at another tip (paired campaigns)
+    longer = run_biopsy(cells=8, seed=2, workers=2)["cells"]
+    assert longer[:6] == one["cells"]
+    other_tip = run_biopsy(cells=6, seed=2, tip_um=3.0)["cells"]
+    assert [c["pixel_um_calibrated"] for c in other_tip] == [c["pixel_um_calibrated"] for c in one["cells"]]
+    assert run_biopsy(cells=6, seed=3)["cells"] != one["cells"]
+    with pytest.raises(ConfigError, match=r"workers = 0 is out of range \(valid: 1\.\.1024\)"):
+        run_biopsy(cells=2, workers=0)

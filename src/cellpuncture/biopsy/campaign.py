@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import os
+from concurrent.futures import ThreadPoolExecutor
+
 import numpy as np
 
 from ..core.errors import ConfigError
@@ -13,9 +16,27 @@ BOOK_TABLE_9_1 = {("nb4", "mitochondria"): (125, 78), ("nb4", "nucleus"): (125, 
 """Table 9.1: (cells, successes)."""
 
 
+def _one_cell(seed: int, i: int, cell: str, settings: BiopsySettings, keep_frames: bool) -> dict:
+    """Cell ``i`` of a campaign, from its own generator (so any number of threads gives the same rows)."""
+    rng = np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(i,)))
+    mic = new_cell(rng, cell)
+    cal = calibrate(mic)
+    r = extract(mic, cal, settings, rng)
+    row = {k: v for k, v in r.items() if k != "frames" or keep_frames}
+    row.update({"pixel_um_calibrated": cal.pixel_um, "rotation_rad_calibrated": cal.rotation_rad})
+    return row
+
+
 def run_biopsy(*, cells: int = 20, cell: str = "nb4", organelle: str = "mitochondria", tip_um: float | None = None,
-               volume: str = "p1", seed: int = 0, keep_frames: bool = False) -> dict:
+               volume: str = "p1", seed: int = 0, keep_frames: bool = False, workers: int | None = None) -> dict:
     """Extract from ``cells`` cells; return ``{"summary": ..., "cells": [per-cell rows]}``.
+
+    Each cell draws from its own generator, spawned from ``seed`` by its
+    index (``SeedSequence(seed, spawn_key=(i,))``): the cell, its images and
+    its outcome.  Cells run across this machine's cores (threads: OpenCV and
+    NumPy's random draws release the GIL), with the same rows for any
+    ``workers``; the same seed and index give the same cell at any tip or
+    volume, so campaigns that differ only in those are paired.
 
     Raises
     ------
@@ -30,16 +51,15 @@ def run_biopsy(*, cells: int = 20, cell: str = "nb4", organelle: str = "mitochon
         raise ConfigError(f"--organelle = {organelle!r} is not valid (valid: mitochondria, nucleus)")
     if volume not in VOLUMES:
         raise ConfigError(f"--volume = {volume!r} is not valid (valid: {', '.join(VOLUMES)})")
-    rng = np.random.default_rng(seed)
+    if workers is not None and not (1 <= workers <= 1024):
+        raise ConfigError(f"workers = {workers!r} is out of range (valid: 1..1024)")
     settings = BiopsySettings(organelle=organelle, cell=cell, tip_um=tip_um, volume=volume)
-    rows = []
-    for i in range(cells):
-        mic = new_cell(rng, cell)
-        cal = calibrate(mic)
-        r = extract(mic, cal, settings, rng)
-        row = {k: v for k, v in r.items() if k != "frames" or keep_frames}
-        row.update({"pixel_um_calibrated": cal.pixel_um, "rotation_rad_calibrated": cal.rotation_rad})
-        rows.append(row)
+    n = min(workers or os.cpu_count() or 1, cells)
+    if n == 1:
+        rows = [_one_cell(seed, i, cell, settings, keep_frames) for i in range(cells)]
+    else:
+        with ThreadPoolExecutor(max_workers=n) as pool:
+            rows = list(pool.map(lambda i: _one_cell(seed, i, cell, settings, keep_frames), range(cells)))
     done = [r for r in rows if r["events"] and r["events"][-1]["to"] == "done"]
     ax = np.array([r["align_error_x_um"] for r in rows if r["align_error_x_um"] is not None])
     ay = np.array([r["align_error_y_um"] for r in rows if r["align_error_y_um"] is not None])

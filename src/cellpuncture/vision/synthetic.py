@@ -17,6 +17,7 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass, field
 
 import cv2
+import numba as nb
 import numpy as np
 
 
@@ -79,63 +80,105 @@ class Rendered:
     truth: dict = field(default_factory=dict)
 
 
-def _grid(cam: CameraParams):
-    y, x = np.mgrid[0:cam.height_px, 0:cam.width_px].astype(float)
-    return (x + 0.5) * cam.pixel_um, (y + 0.5) * cam.pixel_um
+@nb.njit(cache=True, nogil=True, error_model="numpy")
+def _scene_bgr(h_px, w_px, pixel_um, channel_y, cell, show_cell, tip, store, show_store, nucleus, show_nucleus,
+               mito, show_mito, brightness):  # pragma: no cover - compiled
+    """The noiseless BGR intensities [grey levels] of the scene, before the PSF.
+
+    ``cell`` is (x, y, diameter), ``store`` (x, y, width, height), ``nucleus``
+    (x, y, rx, ry) and ``mito`` rows (x, y, sigma, peak), all in um.
+    """
+    out = np.empty((h_px, w_px, 3))
+    y0, y1 = channel_y[0], channel_y[1]
+    r = cell[2] / 2
+    nm = mito.shape[0]
+    gx = np.empty((nm, w_px))  # the Gaussian blobs are separable: exp(-dx^2/2s^2) exp(-dy^2/2s^2)
+    gy = np.empty((nm, h_px))
+    for k in range(nm):
+        s2 = 2.0 * mito[k, 2] * mito[k, 2]
+        for j in range(w_px):
+            gx[k, j] = mito[k, 3] * np.exp(-((j + 0.5) * pixel_um - mito[k, 0]) ** 2 / s2)
+        for i in range(h_px):
+            gy[k, i] = np.exp(-((i + 0.5) * pixel_um - mito[k, 1]) ** 2 / s2)
+    for i in range(h_px):
+        yy = (i + 0.5) * pixel_um
+        for j in range(w_px):
+            xx = (j + 0.5) * pixel_um
+            bf = 70.0
+            if abs(yy - y0) < 0.6 or abs(yy - y1) < 0.6:
+                bf -= 25.0
+            if show_cell:
+                d = np.hypot(xx - cell[0], yy - cell[1])
+                bf -= 12.0 * (d < r) - 20.0 * (abs(d - r) < 0.5)
+            if xx < tip[0] and abs(yy - tip[1]) < 0.4 + 0.15 * (tip[0] - xx):
+                bf -= 35.0
+            if show_store:
+                ex, ey = abs(xx - store[0]), abs(yy - store[1])
+                if ex < store[2] / 2 and ey < store[3] / 2 and not (ex < store[2] / 2 - 0.8 and ey < store[3] / 2 - 0.8):
+                    bf -= 45.0
+            b, g, rr = bf, bf, bf
+            if show_nucleus:
+                nuc = 1.0 / (1.0 + np.exp(8.0 * (np.hypot((xx - nucleus[0]) / nucleus[2],
+                                                          (yy - nucleus[1]) / nucleus[3]) - 1.0)))
+                b += 150.0 * nuc
+                g += 20.0 * nuc
+                rr -= 30.0 * nuc
+            if show_mito:
+                m = 0.0
+                for k in range(nm):
+                    m += gx[k, j] * gy[k, i]
+                rr += m
+                g -= 0.25 * m
+                b -= 0.25 * m
+            out[i, j, 0] = b * brightness
+            out[i, j, 1] = g * brightness
+            out[i, j, 2] = rr * brightness
+    return out
 
 
-def _blob(X, Y, xy, r):
-    return np.exp(-((X - xy[0]) ** 2 + (Y - xy[1]) ** 2) / (2 * r * r))
+@nb.njit(cache=True, nogil=True, error_model="numpy")
+def _to_8bit(counts, photons_per_level, read):  # pragma: no cover - compiled
+    """Photon counts and read noise [grey levels] to the camera's rounded, clipped 8-bit image."""
+    out = np.empty(counts.shape, np.uint8)
+    c = counts.ravel()
+    n = read.ravel()
+    o = out.ravel()
+    for k in range(c.size):
+        v = np.rint(c[k] / photons_per_level + n[k])
+        o[k] = 0 if v < 0 else (255 if v > 255 else np.uint8(v))
+    return out
 
 
 def render(scene: Scene, cam: CameraParams = CameraParams(), *, seed: int = 0) -> Rendered:
-    """The 8-bit BGR image of the scene, and the true positions [um] of what is visible."""
+    """The 8-bit BGR image of the scene, and the true positions [um] of what is visible.
+
+    The noiseless scene is compiled (one pass over the pixels); the PSF is
+    OpenCV's Gaussian blur; shot and read noise are NumPy's Poisson and
+    normal draws from ``seed``.
+    """
     rng = np.random.default_rng(seed)
-    X, Y = _grid(cam)
-    # bright field: background, channel walls, cell, pipette, store (grey, dim under fluorescence)
-    bf = np.full(X.shape, 70.0)
-    y0, y1 = scene.channel_y_um
-    bf -= 25.0 * ((np.abs(Y - y0) < 0.6) | (np.abs(Y - y1) < 0.6))
-    if scene.show_cell:
-        r = scene.cell_diameter_um / 2
-        d = np.hypot(X - scene.cell_xy_um[0], Y - scene.cell_xy_um[1])
-        bf -= 12.0 * (d < r) - 20.0 * (np.abs(d - r) < 0.5)
-    tx, ty = scene.pipette_tip_xy_um
-    bf -= 35.0 * ((X < tx) & (np.abs(Y - ty) < 0.4 + 0.15 * (tx - X)))
     truth = {"cell_xy_um": scene.cell_xy_um, "pipette_tip_xy_um": scene.pipette_tip_xy_um}
-    if scene.store_xy_um is not None:
-        sx, sy = scene.store_xy_um
-        w, h = scene.store_size_um
-        inside = (np.abs(X - sx) < w / 2) & (np.abs(Y - sy) < h / 2)
-        edge = inside & ~((np.abs(X - sx) < w / 2 - 0.8) & (np.abs(Y - sy) < h / 2 - 0.8))
-        bf -= 45.0 * edge
+    show_store = scene.store_xy_um is not None
+    if show_store:
         truth["store_xy_um"] = scene.store_xy_um
-    b = bf.copy()
-    g = bf.copy()
-    rr = bf.copy()
-    if scene.show_nucleus and scene.show_cell:
-        nx, ny = scene.nucleus_xy_um
-        ax, ay = scene.nucleus_radii_um
-        nuc = 1.0 / (1.0 + np.exp(8.0 * (np.hypot((X - nx) / ax, (Y - ny) / ay) - 1.0)))
-        b += 150.0 * nuc
-        g += 20.0 * nuc
-        rr -= 30.0 * nuc
+    show_nucleus = scene.show_nucleus and scene.show_cell
+    if show_nucleus:
         truth["nucleus_xy_um"] = scene.nucleus_xy_um
-    if scene.show_mitochondria and scene.show_cell:
-        m = 170.0 * _blob(X, Y, scene.mito_target_xy_um, 0.9)
-        for xy in scene.mito_others_xy_um:
-            m += 90.0 * _blob(X, Y, xy, 0.5)
-        rr += m
-        g -= 0.25 * m
-        b -= 0.25 * m
+    show_mito = scene.show_mitochondria and scene.show_cell
+    if show_mito:
         truth["mitochondria_xy_um"] = scene.mito_target_xy_um
-    img = np.stack([b, g, rr], axis=-1) * cam.brightness
-    s = cam.psf_sigma_um / cam.pixel_um
-    img = cv2.GaussianBlur(img, (0, 0), s)
-    img = np.clip(img, 0, None)
-    img = rng.poisson(img * cam.photons_per_level) / cam.photons_per_level
-    img = img + rng.normal(0.0, cam.read_noise, img.shape)
-    return Rendered(np.clip(np.round(img), 0, 255).astype(np.uint8), truth)
+    mito = np.array([(*scene.mito_target_xy_um, 0.9, 170.0)] + [(*xy, 0.5, 90.0) for xy in scene.mito_others_xy_um],
+                    float)
+    img = _scene_bgr(cam.height_px, cam.width_px, cam.pixel_um, np.asarray(scene.channel_y_um, float),
+                     np.array([*scene.cell_xy_um, scene.cell_diameter_um], float), scene.show_cell,
+                     np.asarray(scene.pipette_tip_xy_um, float),
+                     np.array([*(scene.store_xy_um or (0.0, 0.0)), *scene.store_size_um], float), show_store,
+                     np.array([*scene.nucleus_xy_um, *scene.nucleus_radii_um], float), show_nucleus,
+                     mito, show_mito, float(cam.brightness))
+    img = cv2.GaussianBlur(img, (0, 0), cam.psf_sigma_um / cam.pixel_um)
+    counts = rng.poisson(np.clip(img, 0, None) * cam.photons_per_level)
+    read = rng.normal(0.0, cam.read_noise, img.shape)
+    return Rendered(_to_8bit(counts, cam.photons_per_level, read), truth)
 
 
 def random_scene(rng: np.random.Generator, *, cell_um: float = 18.0, organelle: str = "mitochondria",
