@@ -10,7 +10,7 @@ from cellpuncture.cli import main
 from cellpuncture.core.errors import ConfigError
 from cellpuncture.plant.contact import embryo
 from cellpuncture.puncture.campaign import CampaignSpec, puncture_one, run_campaign
-from cellpuncture.puncture.oracle import _Replay, best_way_out
+from cellpuncture.puncture.oracle import Replay, best_way_out
 from cellpuncture.puncture.supervisor import PunctureSettings
 
 # embryo 0 of the mixed row of seed 7 under `hil`: hybrid steps the voltage by 5.9 V a 1 ms sample
@@ -33,7 +33,7 @@ def _figures(rp, command, n_move, n):
 
 def test_a_replay_of_the_puncture_own_command_is_the_puncture(row):
     hyb, _, _ = row
-    rp = _Replay(SPEC, 0, hyb)
+    rp = Replay(SPEC, 0, hyb)
     n = rp.own.size - 1
     y, x = rp(rp.own, n, quantize=True)
     # open loop, the sensors' noise never reaches the plant: the same plant, to the last bit
@@ -47,7 +47,7 @@ def test_the_oracle_way_out_meets_its_step_bound_nearer_the_target_than_position
     n_move, n = w.command_v.size, w.tip_m.size
     assert n_move == round(s.position_time_s / 1e-3) and n == n_move + round(2 * s.settle_time_s / 1e-3)
     # the figures are the replay's: a fresh replay of the command found gives them again
-    step, tip, settle = _figures(_Replay(SPEC, 0, hyb), w.command_v, n_move, n)
+    step, tip, settle = _figures(Replay(SPEC, 0, hyb), w.command_v, n_move, n)
     assert (step, tip, settle) == pytest.approx((w.largest_step_v, w.tip_overshoot_m, w.settle_error_m), abs=1e-12)
     assert w.feasible and step <= 0.5 + 1e-3 and settle <= s.settle_tol_m
     assert np.all((w.command_v >= 0.0) & (w.command_v <= 120.0))

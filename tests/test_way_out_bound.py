@@ -12,7 +12,7 @@ from cellpuncture.core.errors import ConfigError
 from cellpuncture.plant.piezo_stage import bouc_wen_jump
 from cellpuncture.puncture.bound import _bound_for, bound_study, way_out_bound
 from cellpuncture.puncture.campaign import CampaignSpec, run_campaign
-from cellpuncture.puncture.oracle import TIP_SLACK_M, _Replay, best_way_out
+from cellpuncture.puncture.oracle import TIP_SLACK_M, Replay, best_way_out
 
 HIL = CampaignSpec(embryos=13, stage="mixed", mode="hybrid", conditions="hil", seed=7)
 SIM = CampaignSpec(embryos=3, stage="mixed", mode="hybrid", conditions="sim", seed=7)
@@ -29,7 +29,7 @@ def test_the_linear_response_is_the_loops_own_and_time_invariant(hil_rows):
     # a change at the detection's sample acts from the next one on
     assert b.g[0] == 0.0 and b.g[1] > 0.0
     # a step three samples later is the same response three samples later (the loop is time-invariant)
-    rp = _Replay(HIL, 9, r)
+    rp = Replay(HIL, 9, r)
     su = rp.setup
     pk, ek = list(su.pk), list(su.ek)
     pk[8:11] = (0.0, 0.0, 0.0)
@@ -77,7 +77,7 @@ def test_the_fall_gain_bounds_every_bouc_wen_jump(hil_rows):
 def test_no_command_pulls_the_tip_back_further_than_the_bound_and_one_comes_near(spec, i, s, j, tight):
     r = run_campaign(spec)["results"][i] if spec is SIM else run_campaign(HIL)["results"][i]
     b = _bound_for(spec, i, r)
-    rp = _Replay(spec, i, r)
+    rp = Replay(spec, i, r)
     pull, _ = b.pull_back(s)
     if j is None:  # where the bound is decided
         j = int(np.argmax((b.y_free - pull)[:b.inside(s)]))

@@ -56,7 +56,7 @@ import numpy as np
 
 from ..core.errors import ConfigError
 from .campaign import CampaignSpec, PunctureResult, puncture_one
-from .oracle import _Replay, replay_task
+from .oracle import Replay, replay_task
 from ..sim.puncture import run_loop
 from ..plant.piezo_stage import bouc_wen_jump
 
@@ -110,7 +110,7 @@ class _Bound:
     """The free tip, the linear response and the hysteresis of one puncture from its detection."""
 
     def __init__(self, spec: CampaignSpec, index: int, result: PunctureResult, n: int):
-        rp = _Replay(spec, index, result)
+        rp = Replay(spec, index, result)
         su = rp.setup
         self.dt, self.target, self.t0 = rp.dt, rp.target, rp.t0
         u_prev = float(rp.u_before[-1])

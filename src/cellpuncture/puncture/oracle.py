@@ -139,8 +139,31 @@ def free_from(result: PunctureResult, start: str) -> float | None:
     return det
 
 
-class _Replay:
-    """One puncture replayed with its own command up to the detection and a free one after."""
+class Replay:
+    """One puncture replayed with its own command up to the detection and a free one after.
+
+    The oracle (:func:`best_way_out`) and the bound from below
+    (:mod:`cellpuncture.puncture.bound`) both evaluate commands through it: the
+    same compiled loop, plant, seeds and noise as the puncture, with the
+    command from the first free sample on given instead of computed.  Calls
+    are thread-safe (``count`` is the number of replays run).
+
+    Parameters
+    ----------
+    spec : CampaignSpec
+        The campaign the puncture belongs to.
+    index : int
+        The embryo's place in the row.
+    result : PunctureResult
+        The puncture (its record holds the command up to the detection).
+    start : {"detection", "tear"}
+        Where the command becomes free.
+
+    Raises
+    ------
+    ConfigError
+        Where no rupture was detected (or, from the tear, the chorion never tore).
+    """
 
     def __init__(self, spec: CampaignSpec, index: int, result: PunctureResult, start: str = "detection"):
         run = result.run
@@ -234,7 +257,7 @@ def best_way_out(spec: CampaignSpec, index: int, *, step_bound_v: float | None =
         emb = spec.validate().draw(spec.stage, spec.embryos, np.random.default_rng(spec.seed))[index]
         result = puncture_one(emb, settings=settings, plant=spec.plant, conditions=spec.conditions,
                               seed=spec.seed * 100_003 + index)
-    rp = _Replay(spec, index, result, start)
+    rp = Replay(spec, index, result, start)
     # the command is piecewise linear between knots every m samples (every sample at 1 ms), the
     # first segment starting from the last command before the detection: its largest step is
     # the largest knot-to-knot change over m
@@ -470,4 +493,4 @@ def plot_way_out(first: tuple, path, *, against: str = "position") -> str:
     return str(path)
 
 
-__all__ = ["STARTS", "WayOut", "best_way_out", "free_from", "plot_way_out", "replay_task", "way_out_study"]
+__all__ = ["STARTS", "Replay", "WayOut", "best_way_out", "free_from", "plot_way_out", "replay_task", "way_out_study"]
