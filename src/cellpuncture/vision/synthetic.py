@@ -114,7 +114,8 @@ def _scene_bgr(h_px, w_px, pixel_um, channel_y, cell, show_cell, tip, store, sho
                 bf -= 35.0
             if show_store:
                 ex, ey = abs(xx - store[0]), abs(yy - store[1])
-                if ex < store[2] / 2 and ey < store[3] / 2 and not (ex < store[2] / 2 - 0.8 and ey < store[3] / 2 - 0.8):
+                hw, hh = store[2] / 2, store[3] / 2
+                if ex < hw and ey < hh and not (ex < hw - 0.8 and ey < hh - 0.8):  # the pocket's 0.8 um rim
                     bf -= 45.0
             b, g, rr = bf, bf, bf
             if show_nucleus:
