@@ -100,7 +100,7 @@ def test_biopsy_cli(capsys, tmp_path):
     assert rc == 0 and keys <= set(obj) and (tmp_path / "cells.csv").exists()
     for argv, needle in ((["biopsy", "--cell", "hela"], "--cell = 'hela'"),
                          (["biopsy", "--organelle", "golgi"], "--organelle = 'golgi'"),
-                         (["biopsy", "--cells", "1", "--tip-um", "50"], "--tip-um = 50.0")):
+                         (["biopsy", "--cells", "4", "--tip-um", "50"], "--tip-um = 50.0")):
         rc = main(argv)
         err = capsys.readouterr().err
         assert rc == 2 and needle in err and err.count("\n") == 1
@@ -130,3 +130,13 @@ def test_cells_are_their_own_seeds_so_threads_change_nothing():
     assert run_biopsy(cells=6, seed=3)["cells"] != one["cells"]
     with pytest.raises(ConfigError, match=r"workers = 0 is out of range \(valid: 1\.\.1024\)"):
         run_biopsy(cells=2, workers=0)
+
+
+def test_a_bad_tip_is_refused_before_any_cell(monkeypatch):
+    from cellpuncture.biopsy import campaign
+
+    calls = []
+    monkeypatch.setattr(campaign, "_one_cell", lambda *a: calls.append(a))
+    with pytest.raises(ConfigError, match=r"--tip-um = 50\.0 is out of range \(valid: 0\.2 <= value <= 20 um\)"):
+        campaign.run_biopsy(cells=50, tip_um=50.0)
+    assert calls == []

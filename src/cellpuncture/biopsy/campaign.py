@@ -8,7 +8,7 @@ from concurrent.futures import ThreadPoolExecutor
 import numpy as np
 
 from ..core.errors import ConfigError
-from .injector import BOOK_RATES, VOLUMES
+from .injector import BOOK_RATES, VOLUMES, check_tip_um
 from .workflow import CELLS, BiopsySettings, calibrate, extract, new_cell
 
 BOOK_TABLE_9_1 = {("nb4", "mitochondria"): (125, 78), ("nb4", "nucleus"): (125, 86),
@@ -51,6 +51,8 @@ def run_biopsy(*, cells: int = 20, cell: str = "nb4", organelle: str = "mitochon
         raise ConfigError(f"--organelle = {organelle!r} is not valid (valid: mitochondria, nucleus)")
     if volume not in VOLUMES:
         raise ConfigError(f"--volume = {volume!r} is not valid (valid: {', '.join(VOLUMES)})")
+    if tip_um is not None:
+        check_tip_um(tip_um)  # before any cell, not at the first aspiration
     if workers is not None and not (1 <= workers <= 1024):
         raise ConfigError(f"workers = {workers!r} is out of range (valid: 1..1024)")
     settings = BiopsySettings(organelle=organelle, cell=cell, tip_um=tip_um, volume=volume)

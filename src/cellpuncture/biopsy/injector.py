@@ -39,6 +39,12 @@ def _logit(p):
     return float(np.log(p / (1 - p)))
 
 
+def check_tip_um(tip_um: float) -> None:
+    """Raise :class:`ConfigError` for a pipette tip outside the model's 0.2-20 um."""
+    if not (0.2 <= tip_um <= 20):
+        raise ConfigError(f"--tip-um = {tip_um!r} is out of range (valid: 0.2 <= value <= 20 um)")
+
+
 @dataclass(frozen=True)
 class InjectorModel:
     """Coefficients of the aspiration model (see the module docstring)."""
@@ -56,8 +62,7 @@ class InjectorModel:
         key = (cell, organelle)
         if key not in BOOK_RATES:
             raise ConfigError(f"cell/organelle {cell}/{organelle} unknown (valid: nb4, hdf x mitochondria, nucleus)")
-        if not (0.2 <= tip_um <= 20):
-            raise ConfigError(f"--tip-um = {tip_um!r} is out of range (valid: 0.2 <= value <= 20 um)")
+        check_tip_um(tip_um)
         dtip = tip_um - TIP_REF_UM[organelle]
         dv = (volume_m3 - P1_M3) / (P2_M3 - P1_M3)
         # e0 so that a perfectly aligned aspiration at the reference tip and P1 gives the book's rate
