@@ -93,14 +93,15 @@ def test_tip_trade_off_in_campaigns():
 
 
 def test_biopsy_cli(capsys, tmp_path):
-    rc = main(["biopsy", "--cells", "3", "--json", "--out", str(tmp_path)])
+    rc = main(["biopsy", "--cells", "3", "--workers", "1", "--json", "--out", str(tmp_path)])
     obj = json.loads(capsys.readouterr().out)
     keys = {"cells", "extraction_rate", "survival_rate", "mean_time_s", "align_error_x_um_p95",
             "align_error_y_um_p95"}
     assert rc == 0 and keys <= set(obj) and (tmp_path / "cells.csv").exists()
     for argv, needle in ((["biopsy", "--cell", "hela"], "--cell = 'hela'"),
                          (["biopsy", "--organelle", "golgi"], "--organelle = 'golgi'"),
-                         (["biopsy", "--cells", "4", "--tip-um", "50"], "--tip-um = 50.0")):
+                         (["biopsy", "--cells", "4", "--tip-um", "50"], "--tip-um = 50.0"),
+                         (["biopsy", "--workers", "0"], "--workers = 0 is out of range (valid: 1..1024)")):
         rc = main(argv)
         err = capsys.readouterr().err
         assert rc == 2 and needle in err and err.count("\n") == 1
@@ -128,7 +129,7 @@ def test_cells_are_their_own_seeds_so_threads_change_nothing():
     other_tip = run_biopsy(cells=6, seed=2, tip_um=3.0)["cells"]
     assert [c["pixel_um_calibrated"] for c in other_tip] == [c["pixel_um_calibrated"] for c in one["cells"]]
     assert run_biopsy(cells=6, seed=3)["cells"] != one["cells"]
-    with pytest.raises(ConfigError, match=r"workers = 0 is out of range \(valid: 1\.\.1024\)"):
+    with pytest.raises(ConfigError, match=r"--workers = 0 is out of range \(valid: 1\.\.1024\)"):
         run_biopsy(cells=2, workers=0)
 
 

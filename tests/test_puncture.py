@@ -397,9 +397,11 @@ def test_campaign_speed_and_throughput(campaigns):
 
 
 def test_campaigns_are_seeded():
-    a = run_campaign(CampaignSpec(embryos=4, seed=11))["summary"]
-    b = run_campaign(CampaignSpec(embryos=4, seed=11))["summary"]
-    assert a == b
+    a = run_campaign(CampaignSpec(embryos=4, seed=11))
+    b = run_campaign(CampaignSpec(embryos=4, seed=11), workers=1)
+    assert a["summary"] == b["summary"] and a["embryos"] == b["embryos"]  # any number of threads
+    with pytest.raises(ConfigError, match=r"--workers = 0 is out of range \(valid: 1\.\.1024\)"):
+        run_campaign(CampaignSpec(embryos=4, seed=11), workers=0)
 
 
 # --- CLI ----------------------------------------------------------------------------------------
@@ -447,6 +449,7 @@ def test_puncture_cli_needle_observer_reaches_the_supervisor(capsys):
     (["puncture", "--force-law", "pd"], "--force-law = 'pd' is not valid (valid: tde-pid-force, pid-force)"),
     (["puncture", "--conditions", "lab"], "conditions 'lab'"),
     (["puncture", "--embryos", "2", "--scheduler", "tcp://127.0.0.1:1"], "cannot connect"),
+    (["puncture", "--embryos", "2", "--workers", "0"], "--workers = 0 is out of range (valid: 1..1024)"),
 ])
 def test_puncture_cli_errors(capsys, argv, needle):
     rc, out, err = _run(capsys, *argv)

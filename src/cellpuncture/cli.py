@@ -629,13 +629,16 @@ def biopsy_cmd(
     tip_um: Optional[float] = typer.Option(None, "--tip-um", help="Pipette tip [um] (default 2 / 6.5)."),
     volume: str = typer.Option("p1", "--volume", help="p1 | p2 (aspiration volume)."),
     seed: int = typer.Option(0, "--seed", help="Seed of the cells, the images and the outcomes."),
+    workers: Optional[int] = typer.Option(None, "--workers",
+                                          help="Threads (default: one per core). Any number gives the same cells."),
     out: Optional[str] = typer.Option(None, "--out", help="Directory for cells.csv."),
     as_json: bool = typer.Option(False, "--json", help="Print one JSON object."),
 ) -> None:
     """Automated organelle extraction on the simulated microscope; print the summary."""
     from .biopsy.campaign import run_biopsy
 
-    res = run_biopsy(cells=cells, cell=cell, organelle=organelle, tip_um=tip_um, volume=volume, seed=seed)
+    res = run_biopsy(cells=cells, cell=cell, organelle=organelle, tip_um=tip_um, volume=volume, seed=seed,
+                     workers=workers)
     s = res["summary"]
     if out is not None:
         import csv

@@ -37,6 +37,9 @@ def puncture_cmd(
                                                    "(`cellpuncture embryos --template` writes the built-in one)."),
     scheduler: Optional[str] = typer.Option(None, "--scheduler",
                                             help="Dask scheduler address (optional 'distributed' extra)."),
+    workers: Optional[int] = typer.Option(None, "--workers",
+                                          help="Threads on this machine (default: one per core; not with "
+                                               "--scheduler). Any number gives the same results."),
     out: Optional[str] = typer.Option(None, "--out", help="Directory for embryos.csv, campaign.h5, puncture.png "
                                                         "(with --compare: one folder per mode)."),
     compare: Optional[str] = typer.Option(None, "--compare",
@@ -52,9 +55,10 @@ def puncture_cmd(
                         force_law=force_law, needle_observer=needle_observer, unload_held_force=unload_held_force,
                         way_out=way_out, way_out_slew_v_per_s=way_out_slew, embryo_file=embryo_file)
     if compare is not None:
-        _puncture_compare(spec, [m.strip() for m in compare.split(",") if m.strip()], scheduler, out, as_json)
+        _puncture_compare(spec, [m.strip() for m in compare.split(",") if m.strip()], scheduler, workers, out,
+                          as_json)
         return
-    res = run_campaign(spec, scheduler=scheduler)
+    res = run_campaign(spec, scheduler=scheduler, workers=workers)
     summary = res["summary"]
     if out is not None:
         summary = {**summary, "files": write_campaign(res, spec, out)}
@@ -108,15 +112,15 @@ _PAIRED_LABELS = {"deformation_um": "deform. [um]", "speed_at_rupture_um_per_s":
                   "cycle_s": "cycle [s]"}
 
 
-def _puncture_compare(spec, against: list[str], scheduler: Optional[str], out: Optional[str],
-                      as_json: bool) -> None:
+def _puncture_compare(spec, against: list[str], scheduler: Optional[str], workers: Optional[int],
+                      out: Optional[str], as_json: bool) -> None:
     """``puncture --compare``: the same seeded row in several modes, paired embryo by embryo."""
     from pathlib import Path
 
     from .puncture.campaign import write_campaign
     from .puncture.compare import compare_modes
 
-    res = compare_modes(spec, against, scheduler=scheduler)
+    res = compare_modes(spec, against, scheduler=scheduler, workers=workers)
     files = []
     if out is not None:
         for m, c in res["campaigns"].items():

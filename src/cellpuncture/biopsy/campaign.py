@@ -2,12 +2,12 @@
 
 from __future__ import annotations
 
-import os
 from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 
 from ..core.errors import ConfigError
+from ..core.parallel import thread_count
 from .injector import BOOK_RATES, VOLUMES, check_tip_um
 from .workflow import CELLS, BiopsySettings, calibrate, extract, new_cell
 
@@ -53,10 +53,8 @@ def run_biopsy(*, cells: int = 20, cell: str = "nb4", organelle: str = "mitochon
         raise ConfigError(f"--volume = {volume!r} is not valid (valid: {', '.join(VOLUMES)})")
     if tip_um is not None:
         check_tip_um(tip_um)  # before any cell, not at the first aspiration
-    if workers is not None and not (1 <= workers <= 1024):
-        raise ConfigError(f"workers = {workers!r} is out of range (valid: 1..1024)")
+    n = thread_count(workers, cells)
     settings = BiopsySettings(organelle=organelle, cell=cell, tip_um=tip_um, volume=volume)
-    n = min(workers or os.cpu_count() or 1, cells)
     if n == 1:
         rows = [_one_cell(seed, i, cell, settings, keep_frames) for i in range(cells)]
     else:

@@ -14,7 +14,6 @@ modes and pairs the embryos.
 
 from __future__ import annotations
 
-import os
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import asdict, dataclass, field, replace
 
@@ -26,6 +25,7 @@ from ..control.force import make_force_controller
 from ..control.way_out import lq_way_out_params
 from ..core.config import resolve_plant
 from ..core.errors import ConfigError
+from ..core.parallel import thread_count
 from ..estimation.needle import needle_observer_params
 from ..plant.catalogue import DEFAULT_PLANT
 from ..plant.contact import EmbryoModel, EmbryoParams, resolve_embryos
@@ -295,6 +295,7 @@ def run_campaign(spec: CampaignSpec, *, workers: int | None = None, scheduler: s
         For an invalid spec, a missing ``distributed`` extra or an unreachable scheduler.
     """
     model = spec.validate()
+    thread_count(workers, spec.embryos)  # checked before any embryo, whichever runs them
     embryos = model.draw(spec.stage, spec.embryos, np.random.default_rng(spec.seed))
     move = stage_move_time(spec.pitch_m)
     if scheduler is not None:
@@ -302,8 +303,7 @@ def run_campaign(spec: CampaignSpec, *, workers: int | None = None, scheduler: s
     else:
         puncture_one(embryos[0], settings=spec.settings(), plant=spec.plant,
                      conditions=spec.conditions, seed=0, max_s=0.01)  # compile once, outside the threads
-        n = workers or os.cpu_count() or 1
-        with ThreadPoolExecutor(max_workers=n) as pool:
+        with ThreadPoolExecutor(max_workers=thread_count(workers, spec.embryos)) as pool:
             results = list(pool.map(lambda i: _embryo_task(spec, embryos[i], i, move), range(spec.embryos)))
     return {"summary": summarize(results, spec), "embryos": [r.row() for r in results], "results": results}
 
