@@ -88,6 +88,8 @@ def test_batch_equals_serial(light):
     ser = [simulate(j.controller, j.reference, j.plant, **j.options) for j in jobs]
     for a, b in zip(par, ser):
         assert np.array_equal(a["x"], b["x"])
+    with pytest.raises(ConfigError, match=r"--workers = -1 is out of range"):
+        run_batch(jobs, workers=-1)
 
 
 def test_chunks_equal_one_pass(light):

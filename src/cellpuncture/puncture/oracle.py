@@ -38,7 +38,6 @@ a local optimum, not a bound from below: a smaller one may exist.
 
 from __future__ import annotations
 
-import os
 import threading
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
@@ -48,6 +47,7 @@ import numpy as np
 from scipy.optimize import linprog
 
 from ..core.errors import ConfigError
+from ..core.parallel import thread_count
 from .campaign import CampaignSpec, PunctureResult, prepare_puncture, puncture_one
 from ..sim.puncture import run_loop
 
@@ -319,7 +319,7 @@ def best_way_out(spec: CampaignSpec, index: int, *, step_bound_v: float | None =
             return rp(command(k2), n)
 
         # the replays release the GIL (the compiled loop): one column of the sensitivities a thread
-        with ThreadPoolExecutor(max_workers=os.cpu_count() or 1) as pool:
+        with ThreadPoolExecutor(max_workers=thread_count(None, nk)) as pool:
             for j, (y2, x2) in enumerate(pool.map(nudged, range(nk))):
                 jy[:, j], jx[:, j] = (y2 - y) / eps, (x2 - x) / eps
         c = np.zeros(nv)

@@ -6,11 +6,11 @@ loops in parallel without copying arrays between processes.
 
 from __future__ import annotations
 
-import os
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 
 from ..control.base import Controller
+from ..core.parallel import thread_count
 from ..core.results import Run
 from ..plant.catalogue import PlantConfig
 from .engine import prepare
@@ -35,11 +35,16 @@ def run_batch(jobs: list[Job], *, workers: int | None = None) -> list[Run]:
     jobs : list of Job
         The closed loops.
     workers : int, optional
-        Threads; default the number of cores.
+        Threads (1..1024); default the number of cores.
+
+    Raises
+    ------
+    ConfigError
+        For ``workers`` out of range.
     """
+    n = thread_count(workers, len(jobs))
     sims = [prepare(j.controller, j.reference, j.plant, **j.options) for j in jobs]
-    n = workers or os.cpu_count() or 1
-    if n == 1 or len(sims) == 1:
+    if n == 1:
         return [s.run() for s in sims]
     with ThreadPoolExecutor(max_workers=n) as pool:
         return list(pool.map(lambda s: s.run(), sims))
