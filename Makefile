@@ -21,6 +21,7 @@ test: $(VENV)/.installed
 bench: $(VENV)/.installed
 	$(PY) benchmarks/engine.py
 	$(PY) benchmarks/controllers.py
+	$(PY) benchmarks/biopsy.py
 
 clean:
 	rm -rf $(VENV) out build src/*.egg-info

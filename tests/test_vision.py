@@ -82,35 +82,6 @@ def test_detect_cli_on_png_and_tiff(tmp_path, capsys):
     assert rc == 2 and "organelle 'golgi' is unknown" in capsys.readouterr().err
 
 
-def _scene_by_array_algebra(sc: Scene, cam: CameraParams) -> np.ndarray:
-    """The noiseless scene written the direct way (whole-image NumPy), as the compiled pass's reference."""
-    y, x = np.mgrid[0:cam.height_px, 0:cam.width_px].astype(float)
-    X, Y = (x + 0.5) * cam.pixel_um, (y + 0.5) * cam.pixel_um
-    bf = np.full(X.shape, 70.0)
-    bf -= 25.0 * ((np.abs(Y - sc.channel_y_um[0]) < 0.6) | (np.abs(Y - sc.channel_y_um[1]) < 0.6))
-    if sc.show_cell:
-        r = sc.cell_diameter_um / 2
-        d = np.hypot(X - sc.cell_xy_um[0], Y - sc.cell_xy_um[1])
-        bf -= 12.0 * (d < r) - 20.0 * (np.abs(d - r) < 0.5)
-    tx, ty = sc.pipette_tip_xy_um
-    bf -= 35.0 * ((X < tx) & (np.abs(Y - ty) < 0.4 + 0.15 * (tx - X)))
-    if sc.store_xy_um is not None:
-        (sx, sy), (w, h) = sc.store_xy_um, sc.store_size_um
-        inside = (np.abs(X - sx) < w / 2) & (np.abs(Y - sy) < h / 2)
-        bf -= 45.0 * (inside & ~((np.abs(X - sx) < w / 2 - 0.8) & (np.abs(Y - sy) < h / 2 - 0.8)))
-    b, g, rr = bf.copy(), bf.copy(), bf.copy()
-    if sc.show_nucleus and sc.show_cell:
-        (nx, ny), (ax, ay) = sc.nucleus_xy_um, sc.nucleus_radii_um
-        nuc = 1.0 / (1.0 + np.exp(8.0 * (np.hypot((X - nx) / ax, (Y - ny) / ay) - 1.0)))
-        b, g, rr = b + 150.0 * nuc, g + 20.0 * nuc, rr - 30.0 * nuc
-    if sc.show_mitochondria and sc.show_cell:
-        def blob(xy, s):
-            return np.exp(-((X - xy[0]) ** 2 + (Y - xy[1]) ** 2) / (2 * s * s))
-        m = 170.0 * blob(sc.mito_target_xy_um, 0.9) + sum(90.0 * blob(xy, 0.5) for xy in sc.mito_others_xy_um)
-        b, g, rr = b - 0.25 * m, g - 0.25 * m, rr + m
-    return np.stack([b, g, rr], axis=-1) * cam.brightness
-
-
 def test_the_compiled_scene_is_the_scene_and_the_noise_is_poisson_plus_read_noise():
     from cellpuncture.vision import synthetic
 
@@ -118,16 +89,11 @@ def test_the_compiled_scene_is_the_scene_and_the_noise_is_poisson_plus_read_nois
     for k, org in enumerate(("mitochondria", "nucleus", "store") * 2):
         sc = random_scene(rng, organelle=org, present=bool(k % 2), with_store=k == 0)
         cam = CameraParams(brightness=rng.uniform(0.7, 1.3))
-        ref = _scene_by_array_algebra(sc, cam)
-        mito = np.array([(*sc.mito_target_xy_um, 0.9, 170.0)] + [(*xy, 0.5, 90.0) for xy in sc.mito_others_xy_um])
-        got = synthetic._scene_bgr(cam.height_px, cam.width_px, cam.pixel_um, np.array(sc.channel_y_um),
-                                   np.array([*sc.cell_xy_um, sc.cell_diameter_um]), sc.show_cell,
-                                   np.array(sc.pipette_tip_xy_um),
-                                   np.array([*(sc.store_xy_um or (0.0, 0.0)), *sc.store_size_um]),
-                                   sc.store_xy_um is not None, np.array([*sc.nucleus_xy_um, *sc.nucleus_radii_um]),
-                                   sc.show_nucleus and sc.show_cell, mito, sc.show_mitochondria and sc.show_cell,
-                                   cam.brightness)
-        np.testing.assert_allclose(got, ref, rtol=0, atol=1e-9)
+        np.testing.assert_allclose(synthetic.scene_bgr(sc, cam), synthetic.scene_bgr_reference(sc, cam),
+                                   rtol=0, atol=1e-9)
+        # the frame from the reference scene, the same blur and the same noise, is the frame to the bit
+        assert np.array_equal(synthetic.render(sc, cam, seed=k).image,
+                              synthetic.render(sc, cam, seed=k, reference=True).image)
     # the noise: on a flat grey scene, mean = the level, variance = level / photons + read^2 (+ 1/12 rounding)
     cam = CameraParams(photons_per_level=4.0, read_noise=2.0, brightness=1.0)
     sc = Scene(show_cell=False, channel_y_um=(-10.0, -10.0), pipette_tip_xy_um=(-10.0, 0.0))

@@ -150,32 +150,70 @@ def _to_8bit(counts, photons_per_level, read):  # pragma: no cover - compiled
     return out
 
 
-def render(scene: Scene, cam: CameraParams = CameraParams(), *, seed: int = 0) -> Rendered:
+def scene_bgr(scene: Scene, cam: CameraParams = CameraParams()) -> np.ndarray:
+    """The noiseless BGR intensities [grey levels] of the scene before the PSF (the compiled pass)."""
+    mito = np.array([(*scene.mito_target_xy_um, 0.9, 170.0)] + [(*xy, 0.5, 90.0) for xy in scene.mito_others_xy_um],
+                    float)
+    return _scene_bgr(cam.height_px, cam.width_px, cam.pixel_um, np.asarray(scene.channel_y_um, float),
+                      np.array([*scene.cell_xy_um, scene.cell_diameter_um], float), scene.show_cell,
+                      np.asarray(scene.pipette_tip_xy_um, float),
+                      np.array([*(scene.store_xy_um or (0.0, 0.0)), *scene.store_size_um], float),
+                      scene.store_xy_um is not None,
+                      np.array([*scene.nucleus_xy_um, *scene.nucleus_radii_um], float),
+                      scene.show_nucleus and scene.show_cell, mito, scene.show_mitochondria and scene.show_cell,
+                      float(cam.brightness))
+
+
+def scene_bgr_reference(scene: Scene, cam: CameraParams = CameraParams()) -> np.ndarray:
+    """:func:`scene_bgr` written the direct way, as whole-image NumPy algebra.
+
+    The reference the compiled pass is tested against, and the baseline of
+    ``benchmarks/biopsy.py``; not used to render.
+    """
+    y, x = np.mgrid[0:cam.height_px, 0:cam.width_px].astype(float)
+    X, Y = (x + 0.5) * cam.pixel_um, (y + 0.5) * cam.pixel_um
+    bf = np.full(X.shape, 70.0)
+    bf -= 25.0 * ((np.abs(Y - scene.channel_y_um[0]) < 0.6) | (np.abs(Y - scene.channel_y_um[1]) < 0.6))
+    if scene.show_cell:
+        r = scene.cell_diameter_um / 2
+        d = np.hypot(X - scene.cell_xy_um[0], Y - scene.cell_xy_um[1])
+        bf -= 12.0 * (d < r) - 20.0 * (np.abs(d - r) < 0.5)
+    tx, ty = scene.pipette_tip_xy_um
+    bf -= 35.0 * ((X < tx) & (np.abs(Y - ty) < 0.4 + 0.15 * (tx - X)))
+    if scene.store_xy_um is not None:
+        (sx, sy), (w, h) = scene.store_xy_um, scene.store_size_um
+        inside = (np.abs(X - sx) < w / 2) & (np.abs(Y - sy) < h / 2)
+        bf -= 45.0 * (inside & ~((np.abs(X - sx) < w / 2 - 0.8) & (np.abs(Y - sy) < h / 2 - 0.8)))
+    b, g, rr = bf.copy(), bf.copy(), bf.copy()
+    if scene.show_nucleus and scene.show_cell:
+        (nx, ny), (ax, ay) = scene.nucleus_xy_um, scene.nucleus_radii_um
+        nuc = 1.0 / (1.0 + np.exp(8.0 * (np.hypot((X - nx) / ax, (Y - ny) / ay) - 1.0)))
+        b, g, rr = b + 150.0 * nuc, g + 20.0 * nuc, rr - 30.0 * nuc
+    if scene.show_mitochondria and scene.show_cell:
+        def blob(xy, s):
+            return np.exp(-((X - xy[0]) ** 2 + (Y - xy[1]) ** 2) / (2 * s * s))
+        m = 170.0 * blob(scene.mito_target_xy_um, 0.9) + sum(90.0 * blob(xy, 0.5) for xy in scene.mito_others_xy_um)
+        b, g, rr = b - 0.25 * m, g - 0.25 * m, rr + m
+    return np.stack([b, g, rr], axis=-1) * cam.brightness
+
+
+def render(scene: Scene, cam: CameraParams = CameraParams(), *, seed: int = 0, reference: bool = False) -> Rendered:
     """The 8-bit BGR image of the scene, and the true positions [um] of what is visible.
 
-    The noiseless scene is compiled (one pass over the pixels); the PSF is
-    OpenCV's Gaussian blur; shot and read noise are NumPy's Poisson and
+    The noiseless scene is compiled (:func:`scene_bgr`; ``reference``: from
+    :func:`scene_bgr_reference` instead, for tests and benchmarks); the PSF
+    is OpenCV's Gaussian blur; shot and read noise are NumPy's Poisson and
     normal draws from ``seed``.
     """
     rng = np.random.default_rng(seed)
     truth = {"cell_xy_um": scene.cell_xy_um, "pipette_tip_xy_um": scene.pipette_tip_xy_um}
-    show_store = scene.store_xy_um is not None
-    if show_store:
+    if scene.store_xy_um is not None:
         truth["store_xy_um"] = scene.store_xy_um
-    show_nucleus = scene.show_nucleus and scene.show_cell
-    if show_nucleus:
+    if scene.show_nucleus and scene.show_cell:
         truth["nucleus_xy_um"] = scene.nucleus_xy_um
-    show_mito = scene.show_mitochondria and scene.show_cell
-    if show_mito:
+    if scene.show_mitochondria and scene.show_cell:
         truth["mitochondria_xy_um"] = scene.mito_target_xy_um
-    mito = np.array([(*scene.mito_target_xy_um, 0.9, 170.0)] + [(*xy, 0.5, 90.0) for xy in scene.mito_others_xy_um],
-                    float)
-    img = _scene_bgr(cam.height_px, cam.width_px, cam.pixel_um, np.asarray(scene.channel_y_um, float),
-                     np.array([*scene.cell_xy_um, scene.cell_diameter_um], float), scene.show_cell,
-                     np.asarray(scene.pipette_tip_xy_um, float),
-                     np.array([*(scene.store_xy_um or (0.0, 0.0)), *scene.store_size_um], float), show_store,
-                     np.array([*scene.nucleus_xy_um, *scene.nucleus_radii_um], float), show_nucleus,
-                     mito, show_mito, float(cam.brightness))
+    img = (scene_bgr_reference if reference else scene_bgr)(scene, cam)
     img = cv2.GaussianBlur(img, (0, 0), cam.psf_sigma_um / cam.pixel_um)
     counts = rng.poisson(np.clip(img, 0, None) * cam.photons_per_level)
     read = rng.normal(0.0, cam.read_noise, img.shape)
