@@ -92,6 +92,15 @@ def test_batch_equals_serial(light):
         run_batch(jobs, workers=-1)
 
 
+def test_thread_count():
+    from cellpuncture.core.parallel import thread_count
+
+    assert thread_count(np.int64(2), 10) == 2 and thread_count(8, 3) == 3 and thread_count(None, 1) == 1
+    for bad in (0, 2.5, 1025):
+        with pytest.raises(ConfigError, match=r"\(valid: 1\.\.1024\)"):
+            thread_count(bad, 4)
+
+
 def test_chunks_equal_one_pass(light):
     s1 = prepare(make_controller("ff-pid", light), Sine(duration_s=0.5), light)
     s2 = prepare(make_controller("ff-pid", light), Sine(duration_s=0.5), light)

@@ -38,8 +38,9 @@ def puncture_cmd(
     scheduler: Optional[str] = typer.Option(None, "--scheduler",
                                             help="Dask scheduler address (optional 'distributed' extra)."),
     workers: Optional[int] = typer.Option(None, "--workers",
-                                          help="Threads on this machine (default: one per core; not with "
-                                               "--scheduler). Any number gives the same results."),
+                                          help="Threads on this machine (default: one per core; a Dask cluster "
+                                               "given by --scheduler sets its own). Any number gives the same "
+                                               "results."),
     out: Optional[str] = typer.Option(None, "--out", help="Directory for embryos.csv, campaign.h5, puncture.png "
                                                         "(with --compare: one folder per mode)."),
     compare: Optional[str] = typer.Option(None, "--compare",

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+from numbers import Integral
 
 from .errors import ConfigError
 
@@ -24,6 +25,6 @@ def thread_count(workers: int | None, jobs: int) -> int:
     ConfigError
         For ``workers`` outside 1..1024.
     """
-    if workers is not None and not (isinstance(workers, int) and 1 <= workers <= MAX_WORKERS):
+    if workers is not None and not (isinstance(workers, Integral) and 1 <= workers <= MAX_WORKERS):
         raise ConfigError(f"--workers = {workers!r} is out of range (valid: 1..{MAX_WORKERS})")
-    return max(1, min(workers or os.cpu_count() or 1, jobs))
+    return max(1, min(int(workers or os.cpu_count() or 1), jobs))

@@ -292,7 +292,8 @@ def run_campaign(spec: CampaignSpec, *, workers: int | None = None, scheduler: s
     Raises
     ------
     ConfigError
-        For an invalid spec, a missing ``distributed`` extra or an unreachable scheduler.
+        For an invalid spec, ``workers`` outside 1..1024, a missing ``distributed`` extra or an
+        unreachable scheduler.
     """
     model = spec.validate()
     thread_count(workers, spec.embryos)  # checked before any embryo, whichever runs them
