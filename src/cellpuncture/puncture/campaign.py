@@ -296,7 +296,7 @@ def run_campaign(spec: CampaignSpec, *, workers: int | None = None, scheduler: s
         unreachable scheduler.
     """
     model = spec.validate()
-    thread_count(workers, spec.embryos)  # checked before any embryo, whichever runs them
+    n = thread_count(workers, spec.embryos)  # checked before any embryo, whichever runs them
     embryos = model.draw(spec.stage, spec.embryos, np.random.default_rng(spec.seed))
     move = stage_move_time(spec.pitch_m)
     if scheduler is not None:
@@ -304,7 +304,7 @@ def run_campaign(spec: CampaignSpec, *, workers: int | None = None, scheduler: s
     else:
         puncture_one(embryos[0], settings=spec.settings(), plant=spec.plant,
                      conditions=spec.conditions, seed=0, max_s=0.01)  # compile once, outside the threads
-        with ThreadPoolExecutor(max_workers=thread_count(workers, spec.embryos)) as pool:
+        with ThreadPoolExecutor(max_workers=n) as pool:
             results = list(pool.map(lambda i: _embryo_task(spec, embryos[i], i, move), range(spec.embryos)))
     return {"summary": summarize(results, spec), "embryos": [r.row() for r in results], "results": results}
 
