@@ -80,6 +80,12 @@ class Rendered:
     truth: dict = field(default_factory=dict)
 
 
+MITO_TARGET_BLOB = (0.9, 170.0)
+"""The target mitochondria cluster: Gaussian sigma [um] and peak [grey levels, red]."""
+MITO_OTHER_BLOB = (0.5, 90.0)
+"""The dimmer mitochondria: sigma [um] and peak."""
+
+
 @nb.njit(cache=True, nogil=True, error_model="numpy")
 def _scene_bgr(h_px, w_px, pixel_um, channel_y, cell, show_cell, tip, store, show_store, nucleus, show_nucleus,
                mito, show_mito, brightness):  # pragma: no cover - compiled
@@ -152,8 +158,8 @@ def _to_8bit(counts, photons_per_level, read):  # pragma: no cover - compiled
 
 def scene_bgr(scene: Scene, cam: CameraParams = CameraParams()) -> np.ndarray:
     """The noiseless BGR intensities [grey levels] of the scene before the PSF (the compiled pass)."""
-    mito = np.array([(*scene.mito_target_xy_um, 0.9, 170.0)] + [(*xy, 0.5, 90.0) for xy in scene.mito_others_xy_um],
-                    float)
+    mito = np.array([(*scene.mito_target_xy_um, *MITO_TARGET_BLOB)]
+                    + [(*xy, *MITO_OTHER_BLOB) for xy in scene.mito_others_xy_um], float)
     return _scene_bgr(cam.height_px, cam.width_px, cam.pixel_um, np.asarray(scene.channel_y_um, float),
                       np.array([*scene.cell_xy_um, scene.cell_diameter_um], float), scene.show_cell,
                       np.asarray(scene.pipette_tip_xy_um, float),
@@ -190,9 +196,11 @@ def scene_bgr_reference(scene: Scene, cam: CameraParams = CameraParams()) -> np.
         nuc = 1.0 / (1.0 + np.exp(8.0 * (np.hypot((X - nx) / ax, (Y - ny) / ay) - 1.0)))
         b, g, rr = b + 150.0 * nuc, g + 20.0 * nuc, rr - 30.0 * nuc
     if scene.show_mitochondria and scene.show_cell:
-        def blob(xy, s):
-            return np.exp(-((X - xy[0]) ** 2 + (Y - xy[1]) ** 2) / (2 * s * s))
-        m = 170.0 * blob(scene.mito_target_xy_um, 0.9) + sum(90.0 * blob(xy, 0.5) for xy in scene.mito_others_xy_um)
+        def blob(xy, sigma_peak):
+            s, peak = sigma_peak
+            return peak * np.exp(-((X - xy[0]) ** 2 + (Y - xy[1]) ** 2) / (2 * s * s))
+        m = blob(scene.mito_target_xy_um, MITO_TARGET_BLOB) + sum(blob(xy, MITO_OTHER_BLOB)
+                                                                   for xy in scene.mito_others_xy_um)
         b, g, rr = b - 0.25 * m, g - 0.25 * m, rr + m
     return np.stack([b, g, rr], axis=-1) * cam.brightness
 
