@@ -83,7 +83,23 @@ BAD_ARGS = {
     "reproduce-bad-conditions": (["reproduce", "table-5.1", "--conditions", "lab"], "conditions 'lab'"),
     "table-4.1-bad-conditions": (["reproduce", "table-4.1", "--conditions", "x"], "conditions 'x'"),
     "reproduce-bad-plant": (["reproduce", "table-6.2", "--plant", "book-ch9"], "not in the catalogue"),
+    "tde-delay-on-a-chapter-4-law": (["track", "--controller", "pid", "--reference", "sine", "--tde-delay", "9"],
+                                     "tde_delay = 9 is out of range (valid: integer 0..7)"),
+    "run-rate-zero": (["run", "--controller", "pid", "--reference", "sine", "--rate", "0"],
+                      "--rate = 0.0 is out of range (valid: 10 <= rate <= 20000 Hz)"),
+    "run-hil-port-zero": (["run", "--controller", "pid", "--reference", "sine", "--backend", "hil", "--port", "0"],
+                          "--port = 0 is out of range (valid: 1..65535)"),
+    "run-hil-port-too-big": (["run", "--controller", "pid", "--reference", "sine", "--backend", "hil", "--port",
+                              "70000"], "--port = 70000 is out of range"),
+    "hil-serve-rate-zero": (["hil", "serve", "--rate", "0"], "--rate = 0.0 is out of range"),
+    "hil-serve-port": (["hil", "serve", "--port", "0"], "--port = 0 is out of range (valid: 1..65535)"),
 }
+for _argv in (["track", "--controller", "pid", "--reference", "sine"], ["puncture", "--embryos", "1"],
+              ["way-out", "--embryos", "1"], ["biopsy", "--cells", "1"], ["reproduce", "table-9.1"],
+              ["reproduce", "red"], ["experiment", "sweep", "--out", "x.csv"], ["reproduce", "identification"],
+              ["design", "optimize"], ["hil", "serve"]):
+    BAD_ARGS[f"negative-seed-{'-'.join(_argv[:2])}"] = ([*_argv, "--seed", "-1"],
+                                                         "--seed = -1 is out of range (valid: a whole number >= 0)")
 
 
 @pytest.mark.parametrize("case", sorted(BAD_ARGS))
@@ -93,6 +109,41 @@ def test_bad_cli_input_is_one_line(capsys, case):
     assert rc == 2
     assert err.count("\n") == 1 and err.startswith("error: ") and needle in err, err
     assert "Traceback" not in err and out == ""
+
+
+OUT_COMMANDS = {
+    "puncture": ["puncture", "--embryos", "1"],
+    "way-out": ["way-out", "--embryos", "1"],
+    "biopsy": ["biopsy", "--cells", "1"],
+    "track": ["track", "--controller", "pid", "--reference", "sine"],
+    "design-optimize": ["design", "optimize"],
+    "reproduce-hybrid": ["reproduce", "hybrid"],
+}
+
+
+@pytest.mark.parametrize("cmd", sorted(OUT_COMMANDS))
+def test_unwritable_out_dir_is_refused_before_the_work(capsys, tmp_path, cmd):
+    """An --out under a file (or at one) is refused in one line as it is parsed: nothing is computed and then
+    lost to a directory that cannot be written; the work would fail this test if it started."""
+    blocker = tmp_path / "a_file"
+    blocker.write_text("not a directory\n")
+    for out, needle in ((blocker / "sub", "cannot write there (Not a directory)"),
+                        (blocker, "is a file (valid: a directory, existing or not)")):
+        rc, stdout, err = _run(capsys, *OUT_COMMANDS[cmd], "--out", str(out))
+        assert rc == 2 and err.count("\n") == 1 and f"--out = '{out}'" in err and needle in err, err
+        assert stdout == "" and "Traceback" not in err
+
+
+def test_out_file_is_checked_before_the_experiment(capsys, tmp_path):
+    rc, _, err = _run(capsys, "experiment", "sweep", "--out", str(tmp_path))
+    assert rc == 2 and f"--out = '{tmp_path}' is a directory (valid: a file to write)" in err
+    (tmp_path / "f.toml").write_text("")
+    rc, _, err = _run(capsys, "identify", "all", "--sweep", "a.csv", "--sine", "b.csv", "--out",
+                      str(tmp_path / "f.toml" / "x.toml"))
+    assert rc == 2 and "is under a file" in err, err
+    target = tmp_path / "new" / "deeper" / "sweep.csv"
+    rc, _, _ = _run(capsys, "experiment", "sweep", "--out", str(target), "--duration", "0.05")
+    assert rc == 0 and target.stat().st_size > 0 and list(target.parent.iterdir()) == [target]
 
 
 def test_bad_toml_through_the_cli(capsys, tmp_path):

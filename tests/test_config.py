@@ -65,3 +65,43 @@ def test_missing_file_and_unknown_name(tmp_path):
         resolve_plant(str(tmp_path / "nope.toml"))
     with pytest.raises(ConfigError, match="not in the catalogue"):
         resolve_plant("book-ch9")
+
+
+def test_seeds_and_output_paths_are_checked_in_the_api(tmp_path):
+    """The checks the CLI's --seed and --out use, and the campaigns and the emulator that call them."""
+    import numpy as np
+
+    from cellpuncture.biopsy.campaign import run_biopsy
+    from cellpuncture.core.errors import check_seed
+    from cellpuncture.core.files import writable_dir, writable_file
+    from cellpuncture.hardware.backends.hil import HilRig, check_port, serve
+    from cellpuncture.puncture.campaign import CampaignSpec
+
+    assert check_seed(0) == 0 and check_seed(np.int64(7)) == 7 and check_seed(2**80) == 2**80
+    for bad in (-1, 1.5, True, "3"):
+        with pytest.raises(ConfigError, match=r"--seed = .* is out of range \(valid: a whole number >= 0\)"):
+            check_seed(bad)
+    with pytest.raises(ConfigError, match="--seed = -2"):
+        CampaignSpec(embryos=1, seed=-2).validate()
+    with pytest.raises(ConfigError, match="--seed = -3"):
+        run_biopsy(cells=1, seed=-3)
+    d = writable_dir(tmp_path / "a" / "b")
+    assert d.is_dir() and list(d.iterdir()) == []  # the probe leaves nothing behind
+    assert writable_file(tmp_path / "c" / "f.csv") == tmp_path / "c" / "f.csv" and (tmp_path / "c").is_dir()
+    (tmp_path / "file").write_text("x")
+    with pytest.raises(ConfigError, match="is a file"):
+        writable_dir(tmp_path / "file", "out")
+    with pytest.raises(ConfigError, match="is a directory"):
+        writable_file(tmp_path / "a")
+    assert check_port(np.int32(47000)) == 47000
+    for bad in (0, 65536, -1, 4.7e4):
+        with pytest.raises(ConfigError, match=r"--port = .* is out of range \(valid: 1..65535\)"):
+            check_port(bad)
+    from cellpuncture.plant.catalogue import DEFAULT_PLANT
+    cfg = resolve_plant(DEFAULT_PLANT)
+    with pytest.raises(ConfigError, match="--port = 0"):
+        HilRig(0, cfg)
+    with pytest.raises(ConfigError, match="--rate = 0"):
+        serve(47001, cfg, rate_hz=0.0)
+    with pytest.raises(ConfigError, match="--seed = -1"):
+        serve(47001, cfg, seed=-1)

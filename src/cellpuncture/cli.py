@@ -11,7 +11,7 @@ from rich import box
 from rich.markup import escape
 from rich.table import Table
 
-from .cli_common import console, print_figures, print_json
+from .cli_common import console, out_dir_option, out_file_option, print_figures, print_json, seed_option
 from .cli_design import design_app, table_2_3_cmd, table_2_4_cmd
 from .cli_puncture import (embryos_cmd, puncture_cmd, reproduce_force_tracking_cmd, reproduce_hybrid_cmd,
                            way_out_cmd)
@@ -80,8 +80,8 @@ def track_cmd(
     model: str = typer.Option(DEFAULT_PLANT, "--model", help="Nominal model: catalogue name or TOML file."),
     disturbance: Optional[str] = typer.Option(None, "--disturbance", help="none | shock"),
     noise_um: Optional[float] = typer.Option(None, "--noise-um", help="Sensor noise std [um]."),
-    seed: int = typer.Option(0, "--seed", help="Seed of every random draw."),
-    out: Optional[str] = typer.Option(None, "--out", help="Directory for run.h5 and run.png."),
+    seed: int = seed_option(help="Seed of every random draw."),
+    out: Optional[str] = out_dir_option(help="Directory for run.h5 and run.png."),
     as_json: bool = typer.Option(False, "--json", help="Print one JSON object."),
 ) -> None:
     """Track a reference with a controller on the simulator; print RMSE, max error, theta, max |u|."""
@@ -233,7 +233,7 @@ _COND_HELP = "Override the table's conditions: sim | hil."
 @reproduce_app.command("table-5.1")
 def table_5_1_cmd(plant: Optional[str] = typer.Option(None, "--plant", help=_PLANT_HELP),
                   conditions: Optional[str] = typer.Option(None, "--conditions", help=_COND_HELP),
-                  out: Optional[str] = typer.Option(None, "--out", help="Directory for the figures (PNG)."),
+                  out: Optional[str] = out_dir_option(help="Directory for the figures (PNG)."),
                   as_json: bool = typer.Option(False, "--json", help="Print one JSON object.")) -> None:
     """Table 5.1 (simulation): FONTSM-TDE, Wang's, MB-FNTSM, MF-FNTSM on the 0.5 Hz sine."""
     _tde_table("5.1", plant, conditions, out, as_json)
@@ -242,7 +242,7 @@ def table_5_1_cmd(plant: Optional[str] = typer.Option(None, "--plant", help=_PLA
 @reproduce_app.command("table-5.2")
 def table_5_2_cmd(plant: Optional[str] = typer.Option(None, "--plant", help=_PLANT_HELP),
                   conditions: Optional[str] = typer.Option(None, "--conditions", help=_COND_HELP),
-                  out: Optional[str] = typer.Option(None, "--out", help="Directory for the figures (PNG)."),
+                  out: Optional[str] = out_dir_option(help="Directory for the figures (PNG)."),
                   as_json: bool = typer.Option(False, "--json", help="Print one JSON object.")) -> None:
     """Table 5.2 (semi-physical, hil): the chapter-5 controllers on the triangle."""
     _tde_table("5.2", plant, conditions, out, as_json)
@@ -251,7 +251,7 @@ def table_5_2_cmd(plant: Optional[str] = typer.Option(None, "--plant", help=_PLA
 @reproduce_app.command("table-6.2")
 def table_6_2_cmd(plant: Optional[str] = typer.Option(None, "--plant", help=_PLANT_HELP),
                   conditions: Optional[str] = typer.Option(None, "--conditions", help=_COND_HELP),
-                  out: Optional[str] = typer.Option(None, "--out", help="Directory for the figures (PNG)."),
+                  out: Optional[str] = out_dir_option(help="Directory for the figures (PNG)."),
                   as_json: bool = typer.Option(False, "--json", help="Print one JSON object.")) -> None:
     """Table 6.2 (simulation): FPID-TDE, FPD-TDE, Jin's, Hsia's on the 0.5 Hz sine."""
     _tde_table("6.2", plant, conditions, out, as_json)
@@ -260,15 +260,15 @@ def table_6_2_cmd(plant: Optional[str] = typer.Option(None, "--plant", help=_PLA
 @reproduce_app.command("table-6.2-hil")
 def table_6_2_hil_cmd(plant: Optional[str] = typer.Option(None, "--plant", help=_PLANT_HELP),
                       conditions: Optional[str] = typer.Option(None, "--conditions", help=_COND_HELP),
-                      out: Optional[str] = typer.Option(None, "--out", help="Directory for the figures (PNG)."),
+                      out: Optional[str] = out_dir_option(help="Directory for the figures (PNG)."),
                       as_json: bool = typer.Option(False, "--json", help="Print one JSON object.")) -> None:
     """Section 6.4 (semi-physical, hil): the chapter-6 controllers on the triangle."""
     _tde_table("6.2-hil", plant, conditions, out, as_json)
 
 
 @reproduce_app.command("red")
-def red_cmd(out: Optional[str] = typer.Option(None, "--out", help="Directory for the figures (PNG)."),
-            seed: int = typer.Option(0, "--seed", help="Seed of the noise."),
+def red_cmd(out: Optional[str] = out_dir_option(help="Directory for the figures (PNG)."),
+            seed: int = seed_option(help="Seed of the noise."),
             as_json: bool = typer.Option(False, "--json", help="Print one JSON object.")) -> None:
     """The robust exact differentiator on the book's test signals (Figs 5.2, 6.1)."""
     from .reproduce import red
@@ -295,7 +295,7 @@ _NOISE_HELP = "Sensor noise std [um] (default 0.02)."
 
 @experiment_app.command("sweep")
 def experiment_sweep_cmd(
-    out: str = typer.Option(..., "--out", help="CSV file to write (t,u_v,x_um)."),
+    out: str = out_file_option(help="CSV file to write (t,u_v,x_um)."),
     plant: str = typer.Option(DEFAULT_PLANT, "--plant", help="Simulated rig: catalogue name or TOML file."),
     amplitude_v: float = typer.Option(5.0, "--amplitude-v", help="Sweep amplitude [V]."),
     offset_v: float = typer.Option(60.0, "--offset-v", help="Operating point [V]."),
@@ -304,7 +304,7 @@ def experiment_sweep_cmd(
     duration: float = typer.Option(10.0, "--duration", help="Length [s]."),
     dt: float = typer.Option(1e-4, "--dt", help="Sampling step [s]."),
     noise_um: Optional[float] = typer.Option(None, "--noise-um", help=_NOISE_HELP),
-    seed: int = typer.Option(0, "--seed", help="Seed of the sensor noise."),
+    seed: int = seed_option(help="Seed of the sensor noise."),
 ) -> None:
     """Small-amplitude exponential swept sine (linear identification)."""
     from .experiments.identification import sweep_experiment
@@ -316,7 +316,7 @@ def experiment_sweep_cmd(
 
 @experiment_app.command("sine")
 def experiment_sine_cmd(
-    out: str = typer.Option(..., "--out", help="CSV file to write (t,u_v,x_um)."),
+    out: str = out_file_option(help="CSV file to write (t,u_v,x_um)."),
     plant: str = typer.Option(DEFAULT_PLANT, "--plant", help="Simulated rig: catalogue name or TOML file."),
     low_v: float = typer.Option(0.0, "--low-v", help="Lowest voltage [V]."),
     high_v: float = typer.Option(80.0, "--high-v", help="Highest voltage [V]."),
@@ -324,7 +324,7 @@ def experiment_sine_cmd(
     duration: float = typer.Option(5.0, "--duration", help="Length [s]."),
     dt: float = typer.Option(1e-4, "--dt", help="Sampling step [s]."),
     noise_um: Optional[float] = typer.Option(None, "--noise-um", help=_NOISE_HELP),
-    seed: int = typer.Option(0, "--seed", help="Seed of the sensor noise."),
+    seed: int = seed_option(help="Seed of the sensor noise."),
 ) -> None:
     """Large sine (hysteresis identification; book: 0-80 V, 1 Hz)."""
     from .experiments.identification import sine_experiment
@@ -362,7 +362,7 @@ def _print_identification(title: str, res, as_json: bool) -> None:
 def identify_linear_cmd(
     data: str = typer.Option(..., "--data", help="Swept-sine record: t,u_v,x_um CSV or track HDF5."),
     mass: Optional[float] = typer.Option(None, "--mass", help="Weighed moving mass [kg] (else fitted)."),
-    out: Optional[str] = typer.Option(None, "--out", help="Directory for bode.png and linear.toml."),
+    out: Optional[str] = out_dir_option(help="Directory for bode.png and linear.toml."),
     as_json: bool = typer.Option(False, "--json", help="Print one JSON object."),
 ) -> None:
     """Linear part from a swept sine: frequency response, coherence, fit of ke d/(M s^2 + C s + ke)."""
@@ -393,8 +393,8 @@ def identify_linear_cmd(
 def identify_hysteresis_cmd(
     data: str = typer.Option(..., "--data", help="Large-sine record: t,u_v,x_um CSV or track HDF5."),
     linear: str = typer.Option(..., "--linear", help="Plant file (or catalogue name) with the linear part."),
-    seed: int = typer.Option(0, "--seed", help="Seed of the swarm."),
-    out: Optional[str] = typer.Option(None, "--out", help="Directory for the figures (Figs 3.2-3.4)."),
+    seed: int = seed_option(help="Seed of the swarm."),
+    out: Optional[str] = out_dir_option(help="Directory for the figures (Figs 3.2-3.4)."),
     as_json: bool = typer.Option(False, "--json", help="Print one JSON object."),
 ) -> None:
     """Bouc-Wen d, xi1, xi2, xi3 by particle swarm (the book's RMSE cost), then least squares."""
@@ -418,10 +418,10 @@ def identify_hysteresis_cmd(
 def identify_all_cmd(
     sweep: str = typer.Option(..., "--sweep", help="Swept-sine record (CSV or HDF5)."),
     sine: str = typer.Option(..., "--sine", help="Large-sine record (CSV or HDF5)."),
-    out: str = typer.Option(..., "--out", help="Plant file to write (TOML), accepted by track --model."),
+    out: str = out_file_option(help="Plant file to write (TOML), accepted by track --model."),
     mass: Optional[float] = typer.Option(None, "--mass",
                                          help="Weighed moving mass [kg] (without it M, C, ke are not determined)."),
-    seed: int = typer.Option(0, "--seed", help="Seed of the swarm."),
+    seed: int = seed_option(help="Seed of the swarm."),
     as_json: bool = typer.Option(False, "--json", help="Print one JSON object."),
 ) -> None:
     """The whole procedure: linear fit, swarm, joint refinement; writes the plant file."""
@@ -442,8 +442,8 @@ def identify_all_cmd(
 
 @reproduce_app.command("identification")
 def reproduce_identification_cmd(
-    seed: int = typer.Option(0, "--seed", help="Seed of the noise and the swarm."),
-    out: Optional[str] = typer.Option(None, "--out", help="Directory for the figures."),
+    seed: int = seed_option(help="Seed of the noise and the swarm."),
+    out: Optional[str] = out_dir_option(help="Directory for the figures."),
     as_json: bool = typer.Option(False, "--json", help="Print one JSON object."),
 ) -> None:
     """Chapter 3: the identification procedure on both simulated rigs, beside the true and the book's values."""
@@ -478,7 +478,7 @@ def hil_serve_cmd(
     plant: str = typer.Option(DEFAULT_PLANT, "--plant", help="Emulated rig: catalogue name or TOML file."),
     conditions: str = typer.Option("hil", "--conditions", help="Sensor and DAC preset applied to the plant."),
     rate: float = typer.Option(1000.0, "--rate", help="Emulator rate [Hz]."),
-    seed: int = typer.Option(0, "--seed", help="Seed of the sensor noise."),
+    seed: int = seed_option(help="Seed of the sensor noise."),
 ) -> None:
     """Run the plant in real time behind UDP; stops when its client goes away."""
     from .core.config import resolve_plant
@@ -486,8 +486,6 @@ def hil_serve_cmd(
     from .sim.conditions import get_conditions
 
     cfg = get_conditions(conditions).apply(resolve_plant(plant))
-    if not (1 <= port <= 65535):
-        raise CellpunctureError(f"--port = {port!r} is out of range (valid: 1..65535)")
     res = serve(port, cfg, rate_hz=rate, seed=seed, ready=lambda: print(f"ready on 127.0.0.1:{port}", flush=True))
     print(f"stopped: {res['reason']} after {res['ticks']} ticks, {res['received']} commands", flush=True)
 
@@ -539,7 +537,7 @@ def run_cmd(
     hysteresis_model: bool = typer.Option(False, "--hysteresis-model",
                                           help="Model-based TDE laws: the nominal hysteresis out of the "
                                                "lumped term (ours)."),
-    out: Optional[str] = typer.Option(None, "--out", help="Directory for run.h5."),
+    out: Optional[str] = out_dir_option(help="Directory for run.h5."),
     as_json: bool = typer.Option(False, "--json", help="Print one JSON object."),
 ) -> None:
     """Run a controller in the real-time loop against a backend, with safe stop and timing statistics."""
@@ -563,25 +561,24 @@ def run_cmd(
         rig_cfg = load_rig(rig)
         backend, rate = rig_cfg.backend, rig_cfg.rate_hz
         port = rig_cfg.hil_port
+    if backend not in ("sim", "hil", "daqmx"):
+        raise CellpunctureError(f"--backend = {backend!r} is not valid (valid: sim, hil, daqmx)")
+    settings = LoopSettings(rate_hz=rate, duration_s=duration, realtime=backend != "sim")
+    settings.validate()  # before any rig is opened
     if backend == "sim":
         from .hardware.backends.sim import SimRig
 
         the_rig = SimRig(true, 1.0 / rate)
-        settings = LoopSettings(rate_hz=rate, duration_s=duration, realtime=False)
     elif backend == "hil":
         from .hardware.backends.hil import HilRig
 
         the_rig = HilRig(port, true)
-        settings = LoopSettings(rate_hz=rate, duration_s=duration, realtime=True)
-    elif backend == "daqmx":
+    else:
         if rig_cfg is None:
             raise CellpunctureError("--backend daqmx needs --rig FILE.toml (channels and limits)")
         from .hardware.backends.daqmx import DaqmxRig
 
         the_rig = DaqmxRig(rig_cfg)
-        settings = LoopSettings(rate_hz=rate, duration_s=duration, realtime=True)
-    else:
-        raise CellpunctureError(f"--backend = {backend!r} is not valid (valid: sim, hil, daqmx)")
     try:
         res = run_loop(ctrl, the_rig, ref, settings)
     finally:
@@ -628,10 +625,10 @@ def biopsy_cmd(
     organelle: str = typer.Option("mitochondria", "--organelle", help="mitochondria | nucleus"),
     tip_um: Optional[float] = typer.Option(None, "--tip-um", help="Pipette tip [um] (default 2 / 6.5)."),
     volume: str = typer.Option("p1", "--volume", help="p1 | p2 (aspiration volume)."),
-    seed: int = typer.Option(0, "--seed", help="Seed of the cells, the images and the outcomes."),
+    seed: int = seed_option(help="Seed of the cells, the images and the outcomes."),
     workers: Optional[int] = typer.Option(None, "--workers",
                                           help="Threads (default: one per core). Any number gives the same cells."),
-    out: Optional[str] = typer.Option(None, "--out", help="Directory for cells.csv."),
+    out: Optional[str] = out_dir_option(help="Directory for cells.csv."),
     as_json: bool = typer.Option(False, "--json", help="Print one JSON object."),
 ) -> None:
     """Automated organelle extraction on the simulated microscope; print the summary."""
@@ -662,7 +659,7 @@ def biopsy_cmd(
 
 @reproduce_app.command("table-9.1")
 def reproduce_table_9_1_cmd(
-    seed: int = typer.Option(0, "--seed", help="Seed."),
+    seed: int = seed_option(help="Seed."),
     as_json: bool = typer.Option(False, "--json", help="Print one JSON object."),
 ) -> None:
     """Table 9.1: extraction rates for NB4 and HDF cells, mitochondria and nuclei, ours beside the book's."""

@@ -10,7 +10,7 @@ import typer
 from rich.markup import escape
 from rich.table import Table
 
-from .cli_common import console, print_json
+from .cli_common import console, out_dir_option, print_json, seed_option
 
 design_app = typer.Typer(no_args_is_help=True, help="Design the bridge-type displacement amplifier (ch. 2).")
 
@@ -49,10 +49,10 @@ def evaluate_cmd(
 
 @design_app.command("optimize")
 def optimize_cmd(
-    seed: int = typer.Option(0, "--seed", help="Seed of the differential evolution."),
+    seed: int = seed_option(help="Seed of the differential evolution."),
     model: str = typer.Option("frame", "--model", help="frame (default) or 3 (the book's model 3, faster)."),
     geometry: Optional[str] = typer.Option(None, "--geometry", help=_GEOMETRY_HELP + " (a, b, c, t are searched)"),
-    out: Optional[str] = typer.Option(None, "--out", help="Directory: optimum.toml, optimize.json, figures."),
+    out: Optional[str] = out_dir_option(help="Directory: optimum.toml, optimize.json, figures."),
     check_fem: bool = typer.Option(False, "--check-fem", help="Also check the optimum with the FEM (~1 s)."),
     as_json: bool = typer.Option(False, "--json", help="Print one JSON object."),
 ) -> None:
@@ -107,9 +107,9 @@ def optimize_cmd(
 def pareto_cmd(
     points: int = typer.Option(6, "--points", help="Amplification floors from 8 to 0.97 cot(alpha)."),
     model: str = typer.Option("3", "--model", help="3 (default, ~2 s a point) or frame (~30 s a point)."),
-    seed: int = typer.Option(0, "--seed", help="Seed of each search."),
+    seed: int = seed_option(help="Seed of each search."),
     geometry: Optional[str] = typer.Option(None, "--geometry", help=_GEOMETRY_HELP),
-    out: Optional[str] = typer.Option(None, "--out", help="Directory: pareto.csv and pareto.png."),
+    out: Optional[str] = out_dir_option(help="Directory: pareto.csv and pareto.png."),
     as_json: bool = typer.Option(False, "--json", help="Print one JSON object."),
 ) -> None:
     """Amplification against natural frequency: the optimum under a rising amplification floor."""
@@ -145,7 +145,7 @@ def pareto_cmd(
 
 def table_2_3_cmd(
     geometry: Optional[str] = typer.Option(None, "--geometry", help=_GEOMETRY_HELP),
-    out: Optional[str] = typer.Option(None, "--out", help="Directory for the figures (deformed shape, modes)."),
+    out: Optional[str] = out_dir_option(help="Directory for the figures (deformed shape, modes)."),
     as_json: bool = typer.Option(False, "--json", help="Print one JSON object."),
 ) -> None:
     """Table 2.3: amplification, input stiffness, stress and safety of every model beside the book's FEA."""
@@ -184,7 +184,7 @@ def table_2_3_cmd(
 def table_2_4_cmd(
     geometry: Optional[str] = typer.Option(None, "--geometry", help=_GEOMETRY_HELP),
     refine: int = typer.Option(2, "--refine", min=1, max=6, help="FEM mesh refinement."),
-    out: Optional[str] = typer.Option(None, "--out", help="Directory for the figures (deformed shape, modes)."),
+    out: Optional[str] = out_dir_option(help="Directory for the figures (deformed shape, modes)."),
     as_json: bool = typer.Option(False, "--json", help="Print one JSON object."),
 ) -> None:
     """Table 2.4: the first six modes, FEM and frame, beside the book's."""

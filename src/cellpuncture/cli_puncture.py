@@ -11,7 +11,7 @@ import typer
 from rich.markup import escape
 from rich.table import Table
 
-from .cli_common import console, print_figures, print_json
+from .cli_common import console, out_dir_option, print_figures, print_json, seed_option
 
 
 def puncture_cmd(
@@ -30,7 +30,7 @@ def puncture_cmd(
     way_out_slew: Optional[float] = typer.Option(None, "--way-out-slew",
                                                  help="The LQ way out's slew limit [V/s] (its command changes by at "
                                                       "most this times the step a sample; default: none)."),
-    seed: int = typer.Option(0, "--seed", help="Seed of the embryos and every noise."),
+    seed: int = seed_option(help="Seed of the embryos and every noise."),
     conditions: str = typer.Option("sim", "--conditions", help="sim | hil"),
     embryo_file: Optional[str] = typer.Option(None, "--embryo-file",
                                               help="Embryo file (TOML): chorion mechanics per stage "
@@ -41,7 +41,7 @@ def puncture_cmd(
                                           help="Threads on this machine (default: one per core; a Dask cluster "
                                                "given by --scheduler sets its own). Any number gives the same "
                                                "results."),
-    out: Optional[str] = typer.Option(None, "--out", help="Directory for embryos.csv, campaign.h5, puncture.png "
+    out: Optional[str] = out_dir_option(help="Directory for embryos.csv, campaign.h5, puncture.png "
                                                         "(with --compare: one folder per mode)."),
     compare: Optional[str] = typer.Option(None, "--compare",
                                           help="Also puncture the same seeded row in these modes (comma-separated, "
@@ -170,7 +170,7 @@ def _puncture_compare(spec, against: list[str], scheduler: Optional[str], worker
 
 def reproduce_force_tracking_cmd(
     conditions: str = typer.Option("sim", "--conditions", help="sim | hil"),
-    out: Optional[str] = typer.Option(None, "--out", help="Directory for the figure."),
+    out: Optional[str] = out_dir_option(help="Directory for the figure."),
     as_json: bool = typer.Option(False, "--json", help="Print one JSON object."),
 ) -> None:
     """Chapter 7: TDE-PID against PID on a sine and a triangle force reference."""
@@ -205,7 +205,7 @@ def reproduce_force_tracking_cmd(
 
 def reproduce_hybrid_cmd(
     conditions: str = typer.Option("sim", "--conditions", help="sim | hil"),
-    out: Optional[str] = typer.Option(None, "--out", help="Directory for the figure."),
+    out: Optional[str] = out_dir_option(help="Directory for the figure."),
     as_json: bool = typer.Option(False, "--json", help="Print one JSON object."),
 ) -> None:
     """Chapter 8: the weight factor and the force through the switch, every mode on one embryo."""
@@ -254,12 +254,12 @@ def way_out_cmd(
     step_v: float = typer.Option(0.5, "--step-v", help="Largest voltage change a sample for the least tip [V]."),
     free_from: str = typer.Option("detection", "--from", help="The command is free from the rupture's "
                                                               "detection (what a law can know) or the tear."),
-    seed: int = typer.Option(0, "--seed", help="Seed of the embryos and every noise."),
+    seed: int = seed_option(help="Seed of the embryos and every noise."),
     conditions: str = typer.Option("hil", "--conditions", help="sim | hil"),
     lower_bound: bool = typer.Option(False, "--lower-bound", help="Instead of the oracle's witnesses, bound from "
                                                                   "below what any command from the detection on "
                                                                   "can do (seconds for 100 embryos; README)."),
-    out: Optional[str] = typer.Option(None, "--out", help="Directory for way_out.csv and way_out.png "
+    out: Optional[str] = out_dir_option(help="Directory for way_out.csv and way_out.png "
                                                         "(with --lower-bound: way_out_bound.csv)."),
     as_json: bool = typer.Option(False, "--json", help="Print one JSON object."),
 ) -> None:

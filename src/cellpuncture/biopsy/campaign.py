@@ -6,7 +6,7 @@ from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 
-from ..core.errors import ConfigError
+from ..core.errors import ConfigError, check_seed
 from ..core.parallel import thread_count
 from .injector import BOOK_RATES, VOLUMES, check_tip_um
 from .workflow import CELLS, BiopsySettings, calibrate, extract, new_cell
@@ -41,7 +41,7 @@ def run_biopsy(*, cells: int = 20, cell: str = "nb4", organelle: str = "mitochon
     Raises
     ------
     ConfigError
-        For an unknown cell type, organelle or volume, or counts out of range.
+        For an unknown cell type, organelle or volume, or counts or the seed out of range.
     """
     if not (1 <= cells <= 100_000):
         raise ConfigError(f"--cells = {cells!r} is out of range (valid: 1..100000)")
@@ -53,6 +53,7 @@ def run_biopsy(*, cells: int = 20, cell: str = "nb4", organelle: str = "mitochon
         raise ConfigError(f"--volume = {volume!r} is not valid (valid: {', '.join(VOLUMES)})")
     if tip_um is not None:
         check_tip_um(tip_um)  # before any cell, not at the first aspiration
+    seed = check_seed(seed)
     n = thread_count(workers, cells)
     settings = BiopsySettings(organelle=organelle, cell=cell, tip_um=tip_um, volume=volume)
     if n == 1:

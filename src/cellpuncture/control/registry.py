@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from numbers import Integral
 from typing import Callable
 
 from ..core.errors import ConfigError
@@ -15,7 +16,7 @@ from .fpid import make_fpid
 from .gains import PID_DEFAULT, PISMC_DEFAULT, TDE_TUNING
 from .pid import make_ff_pid, make_pid
 from .pismc import make_ff_pismc, make_pismc
-from .tde import DERIVATIVE_SOURCES, TDEOptions
+from .tde import DERIVATIVE_SOURCES, MAX_L, TDEOptions
 
 
 def _fontsm(name: str, model_free: bool):
@@ -106,4 +107,6 @@ def make_controller(name: str, model: PlantConfig, *, conditions: str = "sim",
     if derivatives not in DERIVATIVE_SOURCES:
         raise ConfigError(f"derivatives = {derivatives!r} is not valid "
                           f"(valid: {', '.join(DERIVATIVE_SOURCES)})")
+    if isinstance(tde_delay, bool) or not isinstance(tde_delay, Integral) or not 0 <= tde_delay < MAX_L:
+        raise ConfigError(f"tde_delay = {tde_delay!r} is out of range (valid: integer 0..{MAX_L - 1})")
     return _REGISTRY[name][1](model, conditions, derivatives, tde_delay, bool(hysteresis_model))

@@ -24,3 +24,30 @@ def out_of_range(field: str, value: object, valid: str) -> ConfigError:
         Human-readable valid range, e.g. ``"0 < value <= 10"``.
     """
     return ConfigError(f"{field} = {value!r} is out of range (valid: {valid})")
+
+
+def check_seed(seed: object, field: str = "--seed") -> int:
+    """A seed as the random generators take it: a whole number, zero or more (any size).
+
+    Parameters
+    ----------
+    seed : object
+        The seed received.
+    field : str
+        The option or field that named it, for the error.
+
+    Returns
+    -------
+    int
+        The seed.
+
+    Raises
+    ------
+    ConfigError
+        If it is negative or not a whole number.
+    """
+    from numbers import Integral
+
+    if isinstance(seed, bool) or not isinstance(seed, Integral) or seed < 0:
+        raise out_of_range(field, seed, "a whole number >= 0")
+    return int(seed)

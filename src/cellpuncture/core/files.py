@@ -1,9 +1,11 @@
-"""Reading user files (text, CSV columns) with one-line errors that name the file and the line."""
+"""User files: reading text and CSV columns, and checking where outputs go, with one-line errors
+that name the file (and the line, or the option)."""
 
 from __future__ import annotations
 
 import csv
 import math
+import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -63,3 +65,70 @@ def read_csv_columns(path: str | Path, columns: tuple[str, ...], *, min_rows: in
         if not all(math.isfinite(v) for v in arr[n - 2]):
             raise ConfigError(f"{p}: line {n}: NaN or infinite value: {','.join(row)!r}")
     return arr
+
+
+def writable_dir(path: str | Path, field: str = "--out") -> Path:
+    """Create the output directory ``path`` (and its parents) and check that files can be written
+    in it; call it before the work whose results go there, so that none is computed and then lost.
+
+    Parameters
+    ----------
+    path : str or Path
+        The directory.
+    field : str
+        The option or field that named it, for the error.
+
+    Returns
+    -------
+    Path
+        The directory.
+
+    Raises
+    ------
+    ConfigError
+        If it cannot be created, is a file, or cannot be written in, with the system's reason.
+    """
+    p = Path(path)
+    _probe(p, field, p)
+    return p
+
+
+def writable_file(path: str | Path, field: str = "--out") -> Path:
+    """Check that the output file ``path`` can be written (creating its directory), before the work.
+
+    Parameters
+    ----------
+    path : str or Path
+        The file; an existing file is overwritten later, by the writer.
+    field : str
+        The option or field that named it, for the error.
+
+    Returns
+    -------
+    Path
+        The file.
+
+    Raises
+    ------
+    ConfigError
+        If it is a directory, or its directory cannot be created or written in.
+    """
+    p = Path(path)
+    if p.is_dir():
+        raise ConfigError(f"{field} = '{p}' is a directory (valid: a file to write)")
+    _probe(p.parent, field, p)
+    return p
+
+
+def _probe(d: Path, field: str, shown: Path) -> None:
+    """Create the directory ``d`` and write (and remove) a scratch file in it; ``shown`` is the path
+    the error names."""
+    try:
+        d.mkdir(parents=True, exist_ok=True)
+        with tempfile.TemporaryFile(dir=d):
+            pass
+    except FileExistsError:
+        what = "is a file" if d == shown else f"is under a file, '{d}'"
+        raise ConfigError(f"{field} = '{shown}' {what} (valid: a directory, existing or not)") from None
+    except OSError as exc:
+        raise ConfigError(f"{field} = '{shown}': cannot write there ({exc.strerror or exc})") from None

@@ -24,7 +24,7 @@ from ..control.base import Controller
 from ..control.force import make_force_controller
 from ..control.way_out import lq_way_out_params
 from ..core.config import resolve_plant
-from ..core.errors import ConfigError
+from ..core.errors import ConfigError, check_seed
 from ..core.parallel import thread_count
 from ..estimation.needle import needle_observer_params
 from ..plant.catalogue import DEFAULT_PLANT
@@ -250,6 +250,7 @@ class CampaignSpec:
         from (the built-in ones or the embryo file's, read once here)."""
         if not (1 <= int(self.embryos) <= 1_000_000):
             raise ConfigError(f"--embryos = {self.embryos!r} is out of range (valid: 1..1000000)")
+        check_seed(self.seed)
         model = resolve_embryos(self.embryo_file)
         if self.stage != "mixed":
             model.embryo(self.stage)

@@ -17,9 +17,11 @@ from __future__ import annotations
 import socket
 import struct
 import time
+from numbers import Integral
 
 import numpy as np
 
+from ...core.errors import ConfigError, check_seed
 from ...plant.amplifier import amplifier_output
 from ...plant.catalogue import PlantConfig
 from ...plant.piezo_stage import plant_step, rest_state, step_args
@@ -45,9 +47,26 @@ def wait_until(t_target: float, spin_s: float = 1e-3) -> None:
             time.sleep(rest - spin_s)
 
 
+def check_port(port: int) -> int:
+    """The emulator's UDP port, checked: ``--port = 0 is out of range (valid: 1..65535)``."""
+    if isinstance(port, bool) or not isinstance(port, Integral) or not 1 <= port <= 65535:
+        raise ConfigError(f"--port = {port!r} is out of range (valid: 1..65535)")
+    return port
+
+
 def serve(port: int, plant: PlantConfig, *, rate_hz: float = 1000.0, x0: float = 10e-6, seed: int = 0,
           idle_timeout_s: float = 1.0, max_s: float = 3600.0, ready=None) -> dict:
-    """Run the emulator until the client goes away; return counts of what happened."""
+    """Run the emulator until the client goes away; return counts of what happened.
+
+    Raises
+    ------
+    ConfigError
+        For a port, rate or seed out of range (before the socket is opened).
+    """
+    check_port(port)
+    if not 10.0 <= rate_hz <= 20000.0:
+        raise ConfigError(f"--rate = {rate_hz!r} is out of range (valid: 10 <= rate <= 20000 Hz)")
+    seed = check_seed(seed)
     dt = 1.0 / rate_hz
     args = step_args(plant.stage, dt)
     ak = plant.amplifier.kernel_args(dt)
@@ -111,7 +130,7 @@ class HilRig:
     """The client of :func:`serve`, behind the capability interfaces."""
 
     def __init__(self, port: int, plant: PlantConfig, *, x0: float = 10e-6):
-        self.addr = ("127.0.0.1", port)
+        self.addr = ("127.0.0.1", check_port(port))
         self.u0 = rest_state(plant.stage, x0)[0]  # the emulator starts at rest there
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.connect(self.addr)
