@@ -115,6 +115,9 @@ def test_emulator_killed_mid_run_ends_in_a_safe_ramp():
 
     settings = LoopSettings(rate_hz=1000.0, duration_s=3.0, ramp_s=0.05)
     ctrl = make_controller("fpid-tde", LIGHT, conditions="hil")
+    # compile the law first: on a cold numba cache that takes longer than the 0.5 s to the kill,
+    # which would then come before the loop's first period
+    run_loop(ctrl, SimRig(HIL_PLANT, 1e-3), triangle_slow(), LoopSettings(duration_s=0.01, realtime=False))
     for attempt in range(3):
         # up to two retries: on this shared 2-core machine a run can be stopped first by ten
         # late periods in a row (also a safe stop, but not the fault under test); a loop that
@@ -192,7 +195,7 @@ def test_run_cli_without_an_emulator_stops_safely(capsys):
     rc, out, err = _run(capsys, "run", "--controller", "pid", "--reference", "sine", "--backend", "hil",
                         "--port", str(_free_port()), "--duration", "0.2", "--json")
     obj = json.loads(out)
-    assert rc == 0 and obj["safe_stop"] and ("gone" in obj["stop_reason"] or "timeout" in obj["stop_reason"])
+    assert rc == 3 and obj["safe_stop"] and ("gone" in obj["stop_reason"] or "timeout" in obj["stop_reason"])
     assert "Traceback" not in err
 
 

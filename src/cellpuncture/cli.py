@@ -523,6 +523,10 @@ def rig_check_cmd(
         console.print(f"readings: {out['readings']}")
 
 
+RUN_SAFE_STOP_EXIT = 3
+"""``run``'s exit status when the loop ended in a safe stop (a fault) rather than completing."""
+
+
 @app.command("run")
 def run_cmd(
     controller: str = typer.Option(..., "--controller", help="Registered controller name."),
@@ -540,7 +544,11 @@ def run_cmd(
     out: Optional[str] = out_dir_option(help="Directory for run.h5."),
     as_json: bool = typer.Option(False, "--json", help="Print one JSON object."),
 ) -> None:
-    """Run a controller in the real-time loop against a backend, with safe stop and timing statistics."""
+    """Run a controller in the real-time loop against a backend, with safe stop and timing statistics.
+
+    Exit status 0 when the run completed, 3 when it ended in a safe stop (its reason printed, the
+    record written), 2 for bad input.
+    """
     from pathlib import Path
 
     from .control import make_controller
@@ -590,8 +598,10 @@ def run_cmd(
                                                                   "hysteresis_model": hysteresis_model}))
     if as_json:
         print_json(s)
-        return
-    print_figures(f"{controller} on {backend} at {rate:g} Hz", s)
+    else:
+        print_figures(f"{controller} on {backend} at {rate:g} Hz", s)
+    if res.safe_stop:  # the summary and the record are out; the exit status tells a script it was cut short
+        raise Exit(RUN_SAFE_STOP_EXIT)
 
 
 @app.command("detect")
@@ -686,7 +696,7 @@ def reproduce_table_9_1_cmd(
 def main(argv: list[str] | None = None) -> int:
     """Entry point: run the app; bad input prints one line on stderr and exits with 2."""
     try:
-        app(args=argv, standalone_mode=False, prog_name="cellpuncture")
+        rc = app(args=argv, standalone_mode=False, prog_name="cellpuncture")
     except CellpunctureError as exc:
         sys.stderr.write(f"error: {exc}\n")
         return 2
@@ -701,7 +711,7 @@ def main(argv: list[str] | None = None) -> int:
             return 0
         sys.stderr.write(f"error: {msg}\n")
         return 2
-    return 0
+    return rc if isinstance(rc, int) else 0  # a command's typer.Exit(code) comes back as its value
 
 
 if __name__ == "__main__":

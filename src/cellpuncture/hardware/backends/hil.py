@@ -74,6 +74,10 @@ def serve(port: int, plant: PlantConfig, *, rate_hz: float = 1000.0, x0: float =
     u0, h0 = rest_state(plant.stage, x0)
     x, v, h, up, u_new = x0, 0.0, h0, u0, u0
     rng = np.random.default_rng(seed)
+    # load (or compile) the kernels before announcing ready: their first call costs tens of
+    # milliseconds, which the client's first read would see as a sensor timeout
+    plant_step(x, v, h, up, float(amplifier_output(u_new, up, *ak)), 0.0, *args)
+    sensor_reading(x, 0.0, *sk)
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     sock.bind(("127.0.0.1", port))
     sock.setblocking(False)
