@@ -98,6 +98,21 @@ def make_controller(name: str, model: PlantConfig, *, conditions: str = "sim",
     ConfigError
         If the name, conditions, derivative source or TDE delay is not valid (the message lists the
         valid ones), or the hysteresis model is asked for without the ``red`` state.
+
+    Examples
+    --------
+    >>> from cellpuncture.plant.catalogue import get_plant
+    >>> ctrl = make_controller("fontsm-tde", get_plant("book-ch3"), conditions="hil")
+    >>> ctrl.name, ctrl.signal_names[:4]
+    ('fontsm-tde', ('s', 'lumped_hat', 'u_tde', 'u_smc'))
+    >>> state = ctrl.initial_state(10e-6, 0.0, (10e-6, 0.0, 0.0))  # at 10 um, holding 0 V
+    >>> u = ctrl.step(state, 10e-6, (12e-6, 0.0, 0.0), 1e-3)       # asked for 12 um [V]
+    >>> 0.0 < u < 120.0
+    True
+    >>> make_controller("lqr", get_plant("book-ch3"))
+    Traceback (most recent call last):
+    ...
+    cellpuncture.core.errors.ConfigError: controller 'lqr' is not registered (valid: ff, pid, pismc, ff-pid, ff-pismc, fontsm-tde, wang, mb-fntsm, mf-fntsm, fpid-tde, fpd-tde, jin, hsia)
     """
     if name not in _REGISTRY:
         raise ConfigError(f"controller {name!r} is not registered "

@@ -22,6 +22,11 @@ def out_of_range(field: str, value: object, valid: str) -> ConfigError:
         The value received.
     valid : str
         Human-readable valid range, e.g. ``"0 < value <= 10"``.
+
+    Examples
+    --------
+    >>> print(out_of_range("[plant] mass_kg", -2.0, "0 < value <= 10"))
+    [plant] mass_kg = -2.0 is out of range (valid: 0 < value <= 10)
     """
     return ConfigError(f"{field} = {value!r} is out of range (valid: {valid})")
 
@@ -45,6 +50,15 @@ def check_seed(seed: object, field: str = "--seed") -> int:
     ------
     ConfigError
         If it is negative or not a whole number.
+
+    Examples
+    --------
+    >>> check_seed(7)
+    7
+    >>> check_seed(-1)
+    Traceback (most recent call last):
+    ...
+    cellpuncture.core.errors.ConfigError: --seed = -1 is out of range (valid: a whole number >= 0)
     """
     from numbers import Integral
 

@@ -6,13 +6,25 @@ import numpy as np
 
 
 def rmse(xd: np.ndarray, x: np.ndarray) -> float:
-    """Root-mean-square error sqrt(mean((xd - x)^2)) [m]."""
+    """Root-mean-square error sqrt(mean((xd - x)^2)) [m].
+
+    Examples
+    --------
+    >>> rmse([0.0, 0.0, 0.0, 0.0], [1e-6, -1e-6, 1e-6, -1e-6]) == 1e-6
+    True
+    """
     e = np.asarray(xd) - np.asarray(x)
     return float(np.sqrt(np.mean(e * e)))
 
 
 def max_error(xd: np.ndarray, x: np.ndarray) -> float:
-    """Maximum absolute error max|xd - x| [m]."""
+    """Maximum absolute error max|xd - x| [m].
+
+    Examples
+    --------
+    >>> max_error([0.0, 1e-6], [0.5e-6, 1e-6])
+    5e-07
+    """
     return float(np.max(np.abs(np.asarray(xd) - np.asarray(x))))
 
 
@@ -21,7 +33,18 @@ def nonlinearity(xd: np.ndarray, x: np.ndarray) -> float:
 
     ``Delta_max`` is the largest deviation of the output from its
     least-squares straight line against the reference, and ``y_FS`` the full
-    scale (range) of the reference.
+    scale (range) of the reference.  An output that is any straight line of the
+    reference has none:
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> xd = np.linspace(0.0, 50e-6, 101)
+    >>> nonlinearity(xd, 0.9 * xd + 2e-6) < 1e-12
+    True
+    >>> bow = 1e-6 * np.sin(np.pi * xd / 50e-6)  # a 1 um bow over 50 um, 0.65 um off its best line
+    >>> round(nonlinearity(xd, xd + bow), 3)
+    0.013
     """
     xd = np.asarray(xd, float)
     x = np.asarray(x, float)

@@ -24,6 +24,13 @@ def thread_count(workers: int | None, jobs: int) -> int:
     ------
     ConfigError
         For ``workers`` outside 1..1024.
+
+    Examples
+    --------
+    >>> thread_count(8, 3)  # no more threads than jobs
+    3
+    >>> thread_count(1, 100)
+    1
     """
     if workers is not None and not (isinstance(workers, Integral) and 1 <= workers <= MAX_WORKERS):
         raise ConfigError(f"--workers = {workers!r} is out of range (valid: 1..{MAX_WORKERS})")

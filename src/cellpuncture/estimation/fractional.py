@@ -24,7 +24,18 @@ from ..core.errors import ConfigError
 
 
 def gl_weights(order: float, n: int) -> np.ndarray:
-    """The first ``n`` Grünwald–Letnikov weights ``w_0 .. w_(n-1)`` of order ``order``."""
+    """The first ``n`` Grünwald–Letnikov weights ``w_0 .. w_(n-1)`` of order ``order``.
+
+    ``w_j = (-1)^j C(order, j)``: order 1 is the backward difference, order 0.5
+    has the half-derivative's slowly decaying memory.
+
+    Examples
+    --------
+    >>> gl_weights(1.0, 4).tolist()
+    [1.0, -1.0, -0.0, -0.0]
+    >>> gl_weights(0.5, 3).tolist()
+    [1.0, -0.5, -0.125]
+    """
     if not np.isfinite(order):
         raise ConfigError(f"order = {order!r} is out of range (valid: finite)")
     if n < 1:

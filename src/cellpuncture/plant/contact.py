@@ -306,6 +306,17 @@ def embryo(stage: str, **overrides) -> EmbryoParams:
     ------
     ConfigError
         For an unknown stage.
+
+    Examples
+    --------
+    The book's embryos tear near 92 mN; the blastula chorion needs 1.3 times
+    the pre-hatching one's force:
+
+    >>> e = embryo("gastrula")
+    >>> round(e.rupture_force_n * 1e3, 1), round(e.rupture_force_n / e.stiffness_n_per_m * 1e6, 1)  # mN, um
+    (92.0, 36.8)
+    >>> round(embryo("blastula").rupture_force_n / embryo("prehatching").rupture_force_n, 2)
+    1.3
     """
     return DEFAULT_EMBRYOS.embryo(stage, **overrides)
 

@@ -56,7 +56,15 @@ _LEGAL = [
 ]
 
 TRANSITIONS = np.zeros((len(Stage), len(Stage)), dtype=np.float64)
-"""``TRANSITIONS[a, b] == 1``: the supervisor may go from stage ``a`` to ``b``."""
+"""``TRANSITIONS[a, b] == 1``: the supervisor may go from stage ``a`` to ``b``.
+
+Examples
+--------
+>>> [Stage(b).name for b in np.flatnonzero(TRANSITIONS[Stage.PUNCTURE])]
+['POSITIONING', 'RETRACT']
+>>> bool(TRANSITIONS[Stage.DONE].any())  # done is final
+False
+"""
 for _a, _b in _LEGAL:
     TRANSITIONS[_a, _b] = 1.0
 

@@ -335,5 +335,19 @@ def prepare(controller: Controller, reference: Reference, plant: PlantConfig, *,
 
 
 def simulate(controller: Controller, reference: Reference, plant: PlantConfig, **options) -> Run:
-    """Prepare and run a closed loop to the end (keyword options as :func:`prepare`)."""
+    """Prepare and run a closed loop to the end (keyword options as :func:`prepare`).
+
+    Examples
+    --------
+    FF+PISMC on the book's 1 Hz sine at 0.1 ms (Table 4.1's setting):
+
+    >>> from cellpuncture.control import make_controller
+    >>> from cellpuncture.plant.catalogue import get_plant
+    >>> from cellpuncture.sim.references import Sine
+    >>> plant = get_plant("book-ch3-lightly-damped")
+    >>> run = simulate(make_controller("ff-pismc", plant), Sine(), plant, dt=1e-4, seed=0)
+    >>> s = run.summary()
+    >>> bool(s["rmse_m"] < 0.05e-6), bool(0.0 <= run["u"].min() and run["u"].max() <= 120.0)
+    (True, True)
+    """
     return prepare(controller, reference, plant, **options).run()

@@ -53,6 +53,15 @@ class Sine(Reference):
         [rad].
     duration_s : float
         Natural length [s].
+
+    Examples
+    --------
+    The book's 1 Hz sine, 10 to 100 um:
+
+    >>> import numpy as np
+    >>> x, v, a = Sine().sample(np.array([0.0, 0.5]))
+    >>> np.round(x * 1e6, 6).tolist()
+    [10.0, 100.0]
     """
 
     amplitude_m: float = 45 * UM
