@@ -7,13 +7,18 @@ import sys
 from cellpuncture._numba_cache import source_hash
 
 
-def test_cache_dir_is_keyed_on_the_sources():
+def test_cache_dir_is_keyed_on_the_sources(tmp_path):
+    """Where the user has not chosen one (run in a fresh process, so that a NUMBA_CACHE_DIR of the
+    shell running the tests does not decide it)."""
     h = source_hash()
     assert h == source_hash() and len(h) == 16
-    assert os.environ["NUMBA_CACHE_DIR"].endswith(h)
-    import numba
-
-    assert numba.config.CACHE_DIR == os.environ["NUMBA_CACHE_DIR"]
+    env = {k: v for k, v in os.environ.items() if k != "NUMBA_CACHE_DIR"}
+    env["XDG_CACHE_HOME"] = str(tmp_path)
+    code = "import cellpuncture, os, numba; print(os.environ['NUMBA_CACHE_DIR']); print(numba.config.CACHE_DIR)"
+    env_dir, numba_dir = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True,
+                                        check=True).stdout.split()
+    assert env_dir == numba_dir and env_dir.startswith(str(tmp_path / "cellpuncture" / "numba"))
+    assert env_dir.endswith(h)
 
 
 def test_a_users_cache_dir_is_respected(tmp_path):

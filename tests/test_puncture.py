@@ -498,6 +498,51 @@ def test_puncture_settings_reject_bad_values():
     assert PunctureSettings().predicts_force() and not PunctureSettings(force_law="pid-force").predicts_force()
 
 
+NUMERIC_SETTINGS = ("x_start_m", "approach_speed_m_per_s", "switch_force_n", "weight_gain", "blend_rate_per_s",
+                    "force_rate_n_per_s", "drop_abs_n", "drop_frac", "target_depth_m", "position_time_s",
+                    "exit_time_s", "retract_time_s", "force_limit_n", "travel_limit_m", "max_puncture_s",
+                    "max_contact_travel_m", "settle_tol_m", "settle_time_s", "force_feed_fade_s", "approach_ramp_s")
+
+
+@pytest.mark.parametrize("name", NUMERIC_SETTINGS)
+def test_no_setting_can_switch_a_check_off(name):
+    """A NaN limit would never trip (every comparison with it is false), an infinite or negative one
+    neither: each numeric setting is refused NaN, infinite and negative, naming itself, its value
+    and its range with the unit of its name."""
+    for bad in (float("nan"), float("inf"), -1.0):
+        with pytest.raises(ConfigError, match=rf"^{name} = {bad!r} is out of range \(valid: 0 <=? value <= "):
+            PunctureSettings(**{name: bad})
+    unit = {"_m": " m)", "_s": " s)", "_n": " N)", "_m_per_s": " m/s)", "_n_per_s": " N/s)", "_per_s": " 1/s)"}
+    suffix = max((k for k in unit if name.endswith(k)), key=len, default=None)
+    with pytest.raises(ConfigError) as e:
+        PunctureSettings(**{name: -1.0})
+    assert str(e.value).endswith(unit[suffix] if suffix else ")"), str(e.value)
+
+
+def test_limits_that_could_never_trip_are_refused():
+    """A force limit beyond the sensor's rated range, or a travel limit beyond the stroke, is never
+    reached by a reading: refused before the run, as are a switch threshold at or above the force limit and
+    a start at or beyond the travel limit; a limit inside them runs."""
+    gastrula = embryo("gastrula")
+    with pytest.raises(ConfigError, match=r"force_limit_n = 0.5 N is beyond the force sensor's rated range "
+                                          r"\(valid: <= range_n = 0.2 N\)"):
+        puncture_one(gastrula, settings=PunctureSettings(force_limit_n=0.5))
+    with pytest.raises(ConfigError, match=r"travel_limit_m = 0.0002 m is beyond the stage's stroke"):
+        puncture_one(gastrula, settings=PunctureSettings(travel_limit_m=200e-6))
+    with pytest.raises(ConfigError, match=r"switch_force_n = 0.2 N is not below force_limit_n = 0.15 N"):
+        PunctureSettings(switch_force_n=0.2)
+    with pytest.raises(ConfigError, match=r"x_start_m = 0.00012 m is not below travel_limit_m"):
+        PunctureSettings(x_start_m=120e-6)
+    assert puncture_one(gastrula, settings=PunctureSettings(force_limit_n=0.2, travel_limit_m=115e-6)).outcome == "done"
+
+
+def test_an_embryo_out_of_physics_is_refused():
+    for name, bad in (("rupture_force_n", -1.0), ("stiffness_n_per_m", float("nan")), ("stiffness_n_per_m", 0.0),
+                      ("drop_time_s", 0.0), ("surface_m", -1e-6), ("damping_ns_per_m", float("inf"))):
+        with pytest.raises(ConfigError, match=rf"^embryo {name} = {bad!r} is out of range \(valid: "):
+            embryo("gastrula", **{name: bad})
+
+
 # --- one seeded row in several modes ---------------------------------------------------------------
 
 def test_paired_difference_against_closed_forms():

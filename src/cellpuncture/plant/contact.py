@@ -47,6 +47,7 @@ Per-stage defaults (``STAGES``) are ours, made self-consistent with the book:
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass, replace
+from numbers import Real
 
 import numba as nb
 import numpy as np
@@ -94,6 +95,16 @@ def needle_drag_ns_per_m(viscosity_pa_s: float = YOLK_VISCOSITY_PA_S, length_m: 
     return 2.0 * np.pi * viscosity_pa_s * length_m / (np.log(2.0 * length_m / radius_m) - 0.5)
 
 
+_EMBRYO_RANGES = {  # field: (low, low included, high) [SI]: finite and physical, wide enough for any object
+    "stiffness_n_per_m": (0.0, False, 1e7),
+    "damping_ns_per_m": (0.0, True, 1e3),
+    "rupture_force_n": (0.0, False, 1e3),
+    "drop_time_s": (0.0, False, 1.0),
+    "friction_ns_per_m": (0.0, True, 1e3),
+    "surface_m": (0.0, True, 1e-3),
+}
+
+
 @dataclass(frozen=True)
 class EmbryoParams:
     """One embryo's mechanics.
@@ -124,6 +135,13 @@ class EmbryoParams:
     drop_time_s: float = 0.5e-3
     friction_ns_per_m: float = float(needle_drag_ns_per_m())
     surface_m: float = 10e-6
+
+    def __post_init__(self) -> None:
+        for name, (lo, lo_incl, hi) in _EMBRYO_RANGES.items():
+            v = getattr(self, name)
+            if not (isinstance(v, Real) and not isinstance(v, bool) and (lo <= v if lo_incl else lo < v) and v <= hi):
+                raise ConfigError(f"embryo {name} = {v!r} is out of range "
+                                  f"(valid: {lo:g} {'<=' if lo_incl else '<'} value <= {hi:g})")
 
     @property
     def deformation_at_rupture_m(self) -> float:

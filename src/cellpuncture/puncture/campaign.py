@@ -115,6 +115,12 @@ def prepare_puncture(emb: EmbryoParams, settings: PunctureSettings = PunctureSet
     seed : int
         Seed of the calibration's noise.
 
+    Raises
+    ------
+    ConfigError
+        For a force limit beyond the sensor's rated range or a travel limit beyond the stroke
+        (neither could trip), an unknown plant or conditions.
+
     Returns
     -------
     PunctureSetup
@@ -125,6 +131,12 @@ def prepare_puncture(emb: EmbryoParams, settings: PunctureSettings = PunctureSet
     cond = get_conditions(conditions)
     model = resolve_plant(plant)
     true = cond.apply(model)
+    if settings.force_limit_n > sensor.range_n:
+        raise ConfigError(f"force_limit_n = {settings.force_limit_n!r} N is beyond the force sensor's rated range "
+                          f"(valid: <= range_n = {sensor.range_n!r} N)")
+    if settings.travel_limit_m > true.stroke_m:
+        raise ConfigError(f"travel_limit_m = {settings.travel_limit_m!r} m is beyond the stage's stroke, where it "
+                          f"could never trip (valid: <= {true.stroke_m!r} m)")
     dt = cond.dt_s
     cal = calibrate(sensor, seed=seed)
     x0 = settings.x_start_m

@@ -31,6 +31,7 @@ speed smoothly.
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass
+from numbers import Real
 
 import numba as nb
 import numpy as np
@@ -75,6 +76,32 @@ N_STATE = S_LQ + N_LQS
 N_EVENTS = 64
 SIGNALS = ("stage", "rho", "f_meas", "fd", "xd_task", "u_p", "u_f")
 UNITS = ("1", "1", "N", "N", "m", "V", "V")
+
+
+_SETTING_RANGES = {  # field: (low, low included, high) [SI]; finite, so that no check or trip is ever disabled
+    "x_start_m": (0.0, True, 1e-3),
+    "approach_speed_m_per_s": (0.0, False, 0.01),
+    "switch_force_n": (0.0, False, 1.0),
+    "weight_gain": (0.0, False, 1e9),
+    "blend_rate_per_s": (0.0, False, 1e6),
+    "force_rate_n_per_s": (0.0, False, 100.0),
+    "drop_abs_n": (0.0, False, 1e3),
+    "drop_frac": (0.0, False, 1.0),
+    "target_depth_m": (0.0, False, 1e-3),
+    "position_time_s": (0.0, False, 10.0),
+    "exit_time_s": (0.0, False, 10.0),
+    "retract_time_s": (0.0, False, 10.0),
+    "force_limit_n": (0.0, False, 1.0),
+    "travel_limit_m": (0.0, False, 1e-3),
+    "max_puncture_s": (0.0, False, 3600.0),
+    "max_contact_travel_m": (0.0, False, 1e-3),
+    "settle_tol_m": (0.0, False, 1e-4),
+    "settle_time_s": (0.0, False, 10.0),
+    "force_feed_fade_s": (0.0, False, 1.0),
+    "approach_ramp_s": (0.0, True, 1.0),
+}
+
+_UNITS = (("_m_per_s", " m/s"), ("_n_per_s", " N/s"), ("_per_s", " 1/s"), ("_m", " m"), ("_s", " s"), ("_n", " N"))
 
 
 @dataclass(frozen=True)
@@ -227,6 +254,20 @@ class PunctureSettings:
     way_out_slew_v_per_s: float | None = None
 
     def __post_init__(self) -> None:
+        for name, (lo, lo_incl, hi) in _SETTING_RANGES.items():
+            v = getattr(self, name)
+            ok = isinstance(v, Real) and not isinstance(v, bool) and (lo <= v if lo_incl else lo < v) and v <= hi
+            if not ok:  # a NaN fails too: every comparison with it is False, and a trip with it would never fire
+                unit = next((u for suffix, u in _UNITS if name.endswith(suffix)), "")
+                raise ConfigError(f"{name} = {v!r} is out of range (valid: {lo:g} {'<=' if lo_incl else '<'} "
+                                  f"value <= {hi:g}{unit})")
+        if not self.switch_force_n < self.force_limit_n:
+            raise ConfigError(f"switch_force_n = {self.switch_force_n!r} N is not below force_limit_n = "
+                              f"{self.force_limit_n!r} N (valid: switch < limit: the force law must take over "
+                              f"before the trip)")
+        if not self.x_start_m < self.travel_limit_m:
+            raise ConfigError(f"x_start_m = {self.x_start_m!r} m is not below travel_limit_m = "
+                              f"{self.travel_limit_m!r} m (valid: start < limit)")
         if self.mode not in MODES:
             raise ConfigError(f"mode {self.mode!r} is not one of {', '.join(MODES)}")
         if self.force_law not in FORCE_LAWS:
