@@ -208,3 +208,18 @@ def test_emulator_stops_by_itself_when_its_client_goes_away():
     out, _ = emu.communicate(timeout=10)
     assert "client gone" in out and time.perf_counter() - t0 < 3.0
     rig.sock.close()
+
+
+def test_loop_settings_that_would_disable_a_stop_are_refused():
+    """A NaN timeout would never fire and zero overruns would stop at once: refused before any rig is touched."""
+    from cellpuncture.core.errors import ConfigError
+
+    for kw, needle in ((dict(sensor_timeout_s=float("nan")), "sensor_timeout_s = nan is out of range"),
+                       (dict(sensor_timeout_s=0.0), "sensor_timeout_s = 0.0 is out of range"),
+                       (dict(max_consecutive_overruns=0), "max_consecutive_overruns = 0 is out of range"),
+                       (dict(max_consecutive_overruns=2.5), "max_consecutive_overruns = 2.5 is out of range"),
+                       (dict(ramp_s=float("nan")), "ramp_s = nan is out of range")):
+        with pytest.raises(ConfigError, match=needle):
+            run_loop(make_controller("pid", LIGHT), SimRig(LIGHT, 1e-3), Sine(duration_s=0.01),
+                     LoopSettings(duration_s=0.01, realtime=False, **kw))
+    LoopSettings(sensor_timeout_s=0.5, max_consecutive_overruns=3).validate()

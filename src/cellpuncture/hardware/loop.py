@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field
+from numbers import Integral
 from pathlib import Path
 
 import numpy as np
@@ -61,6 +62,12 @@ class LoopSettings:
             raise ConfigError(f"--duration = {self.duration_s!r} is out of range (valid: 0 < duration <= 3600 s)")
         if not (0 < self.ramp_s <= 5):
             raise ConfigError(f"ramp_s = {self.ramp_s!r} is out of range (valid: 0 < ramp <= 5 s)")
+        n = self.max_consecutive_overruns
+        if isinstance(n, bool) or not isinstance(n, Integral) or not 1 <= n <= 100_000:
+            raise ConfigError(f"max_consecutive_overruns = {n!r} is out of range (valid: integer 1..100000)")
+        if self.sensor_timeout_s is not None and not (0 < self.sensor_timeout_s <= 10):
+            raise ConfigError(f"sensor_timeout_s = {self.sensor_timeout_s!r} is out of range "
+                              f"(valid: 0 < timeout <= 10 s, or None for the default)")
 
 
 @dataclass
