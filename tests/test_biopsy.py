@@ -141,3 +141,18 @@ def test_a_bad_tip_is_refused_before_any_cell(monkeypatch):
     with pytest.raises(ConfigError, match=r"--tip-um = 50\.0 is out of range \(valid: 0\.2 <= value <= 20 um\)"):
         campaign.run_biopsy(cells=50, tip_um=50.0)
     assert calls == []
+
+
+def test_biopsy_settings_refuse_what_would_disable_a_watchdog():
+    """A NaN move timeout would never fire; a negative retry count, a bad tip or an unknown cell is refused too."""
+    for kw, needle in ((dict(move_timeout_s=float("nan")), r"move_timeout_s = nan is out of range \(valid: 0 < value"),
+                       (dict(move_timeout_s=0.0), "move_timeout_s = 0.0 is out of range"),
+                       (dict(detection_retries=-1), r"detection_retries = -1 is out of range \(valid: integer 0\.\.100\)"),
+                       (dict(tip_um=0.1), r"--tip-um = 0\.1 is out of range"),
+                       (dict(cell="hela"), "cell = 'hela' is not valid"),
+                       (dict(organelle="golgi"), "organelle = 'golgi' is not valid"),
+                       (dict(theta_rad=float("inf")), "theta_rad = inf is out of range"),
+                       (dict(store_offset_um=-5.0), "store_offset_um = -5.0 is out of range")):
+        with pytest.raises(ConfigError, match=needle):
+            BiopsySettings(**kw)
+    assert BiopsySettings(organelle="nucleus", cell="hdf", tip_um=6.5, detection_retries=0).cell == "hdf"

@@ -19,14 +19,16 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
 from enum import IntEnum
+from numbers import Integral
 
 import numpy as np
 
 from ..control.stage import move_axis
+from ..core.errors import ConfigError
 from ..vision.calibrate import CameraCalibration, calibrate_camera
 from ..vision.detect import detect
 from ..vision.synthetic import CameraParams, Scene, render
-from .injector import VOLUMES, Injector, InjectorModel
+from .injector import VOLUMES, Injector, InjectorModel, check_tip_um
 
 
 class Step(IntEnum):
@@ -112,6 +114,26 @@ class BiopsySettings:
     move_timeout_s: float = 5.0
     store_offset_um: float = 15.0
     theta_rad: float = 0.03              # the camera's rotation against the stage (ours)
+
+    def __post_init__(self) -> None:
+        if self.organelle not in ("mitochondria", "nucleus"):
+            raise ConfigError(f"organelle = {self.organelle!r} is not valid (valid: mitochondria, nucleus)")
+        if self.cell not in CELLS:
+            raise ConfigError(f"cell = {self.cell!r} is not valid (valid: {', '.join(CELLS)})")
+        if self.volume not in VOLUMES:
+            raise ConfigError(f"volume = {self.volume!r} is not valid (valid: {', '.join(VOLUMES)})")
+        if self.tip_um is not None:
+            check_tip_um(self.tip_um)
+        n = self.detection_retries
+        if isinstance(n, bool) or not isinstance(n, Integral) or not 0 <= n <= 100:
+            raise ConfigError(f"detection_retries = {n!r} is out of range (valid: integer 0..100)")
+        if not 0.0 < self.move_timeout_s <= 600.0:  # NaN too: a watchdog that never fires
+            raise ConfigError(f"move_timeout_s = {self.move_timeout_s!r} is out of range (valid: 0 < value <= 600 s)")
+        if not 0.0 < self.store_offset_um <= 1000.0:
+            raise ConfigError(f"store_offset_um = {self.store_offset_um!r} is out of range "
+                              f"(valid: 0 < value <= 1000 um)")
+        if not -0.5 <= self.theta_rad <= 0.5:
+            raise ConfigError(f"theta_rad = {self.theta_rad!r} is out of range (valid: -0.5 <= value <= 0.5 rad)")
 
 
 def calibrate(mic: Microscope, *, moves=((10.0, 0.0), (0.0, 10.0), (-10.0, -10.0))) -> CameraCalibration:
