@@ -67,7 +67,7 @@ def test_missing_file_and_unknown_name(tmp_path):
         resolve_plant("book-ch9")
 
 
-def test_seeds_and_output_paths_are_checked_in_the_api(tmp_path):
+def test_seeds_and_output_paths_are_checked_in_the_api(tmp_path, monkeypatch):
     """The checks the CLI's --seed and --out use, and the campaigns and the emulator that call them."""
     import numpy as np
 
@@ -93,6 +93,13 @@ def test_seeds_and_output_paths_are_checked_in_the_api(tmp_path):
         writable_dir(tmp_path / "file", "out")
     with pytest.raises(ConfigError, match="is a directory"):
         writable_file(tmp_path / "a")
+    import os
+
+    real_access = os.access  # root may write anything, so the read-only answer is the system's, patched
+    monkeypatch.setattr(os, "access", lambda p, mode: False if str(p).endswith("file") else real_access(p, mode))
+    with pytest.raises(ConfigError, match=r"cannot write there \(the file is read-only\)"):
+        writable_file(tmp_path / "file")
+    monkeypatch.undo()
     assert check_port(np.int32(47000)) == 47000
     for bad in (0, 65536, -1, 4.7e4):
         with pytest.raises(ConfigError, match=r"--port = .* is out of range \(valid: 1..65535\)"):

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import csv
 import math
+import os
 import tempfile
 from pathlib import Path
 
@@ -111,12 +112,14 @@ def writable_file(path: str | Path, field: str = "--out") -> Path:
     Raises
     ------
     ConfigError
-        If it is a directory, or its directory cannot be created or written in.
+        If it is a directory, a read-only file, or its directory cannot be created or written in.
     """
     p = Path(path)
     if p.is_dir():
         raise ConfigError(f"{field} = '{p}' is a directory (valid: a file to write)")
     _probe(p.parent, field, p)
+    if p.exists() and not os.access(p, os.W_OK):
+        raise ConfigError(f"{field} = '{p}': cannot write there (the file is read-only)")
     return p
 
 
