@@ -47,12 +47,11 @@ Per-stage defaults (``STAGES``) are ours, made self-consistent with the book:
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass, replace
-from numbers import Real
 
 import numba as nb
 import numpy as np
 
-from ..core.errors import ConfigError
+from ..core.errors import ConfigError, check_ranges
 
 YOLK_VISCOSITY_PA_S = 1.0
 """Dynamic viscosity of the yolk [Pa s] (early-embryo cytoplasm, about 1000x water's)."""
@@ -137,11 +136,7 @@ class EmbryoParams:
     surface_m: float = 10e-6
 
     def __post_init__(self) -> None:
-        for name, (lo, lo_incl, hi) in _EMBRYO_RANGES.items():
-            v = getattr(self, name)
-            if not (isinstance(v, Real) and not isinstance(v, bool) and (lo <= v if lo_incl else lo < v) and v <= hi):
-                raise ConfigError(f"embryo {name} = {v!r} is out of range "
-                                  f"(valid: {lo:g} {'<=' if lo_incl else '<'} value <= {hi:g})")
+        check_ranges(self, _EMBRYO_RANGES, prefix="embryo ")
 
     @property
     def deformation_at_rupture_m(self) -> float:

@@ -31,7 +31,6 @@ speed smoothly.
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass
-from numbers import Real
 
 import numba as nb
 import numpy as np
@@ -43,7 +42,7 @@ from ..control.tde import S_FEXT, S_OWN, S_U
 from ..control.way_out import L_KE, lq_way_out_start, lq_way_out_step
 from ..control.way_out import N_PARAMS as N_LQ
 from ..control.way_out import N_STATE as N_LQS
-from ..core.errors import ConfigError
+from ..core.errors import ConfigError, check_ranges
 from ..estimation.needle import N_PARAMS as N_NEEDLE
 from ..estimation.needle import needle_observer_start, needle_observer_step
 from .stages import TRANSITIONS
@@ -100,8 +99,6 @@ _SETTING_RANGES = {  # field: (low, low included, high) [SI]; finite, so that no
     "force_feed_fade_s": (0.0, False, 1.0),
     "approach_ramp_s": (0.0, True, 1.0),
 }
-
-_UNITS = (("_m_per_s", " m/s"), ("_n_per_s", " N/s"), ("_per_s", " 1/s"), ("_m", " m"), ("_s", " s"), ("_n", " N"))
 
 
 @dataclass(frozen=True)
@@ -254,13 +251,7 @@ class PunctureSettings:
     way_out_slew_v_per_s: float | None = None
 
     def __post_init__(self) -> None:
-        for name, (lo, lo_incl, hi) in _SETTING_RANGES.items():
-            v = getattr(self, name)
-            ok = isinstance(v, Real) and not isinstance(v, bool) and (lo <= v if lo_incl else lo < v) and v <= hi
-            if not ok:  # a NaN fails too: every comparison with it is False, and a trip with it would never fire
-                unit = next((u for suffix, u in _UNITS if name.endswith(suffix)), "")
-                raise ConfigError(f"{name} = {v!r} is out of range (valid: {lo:g} {'<=' if lo_incl else '<'} "
-                                  f"value <= {hi:g}{unit})")
+        check_ranges(self, _SETTING_RANGES)
         if not self.switch_force_n < self.force_limit_n:
             raise ConfigError(f"switch_force_n = {self.switch_force_n!r} N is not below force_limit_n = "
                               f"{self.force_limit_n!r} N (valid: switch < limit: the force law must take over "
