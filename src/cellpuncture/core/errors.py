@@ -68,7 +68,8 @@ def check_seed(seed: object, field: str = "--seed") -> int:
 
 
 UNIT_SUFFIXES = (("_ns_per_m", " N s/m"), ("_n_per_m", " N/m"), ("_m_per_s", " m/s"), ("_n_per_s", " N/s"),
-                 ("_per_s", " 1/s"), ("_m", " m"), ("_s", " s"), ("_n", " N"))
+                 ("_per_s", " 1/s"), ("_m", " m"), ("_s", " s"), ("_n", " N"), ("_kg", " kg"), ("_v", " V"),
+                 ("_hz", " Hz"), ("_ohm", " ohm"))
 """Field-name endings and the SI unit each names, longest first."""
 
 

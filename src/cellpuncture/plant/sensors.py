@@ -1,11 +1,15 @@
-"""Measurement models: the laser displacement sensor (resolution, noise, range, delay)."""
+"""Measurement models: the laser displacement sensor (resolution, noise, range, delay) and the strain-gauge
+force sensor (flexure, full bridge, CS1237 ADC, calibration with standard weights)."""
 
 from __future__ import annotations
 
 from dataclasses import dataclass, asdict
+from numbers import Integral
 
 import numba as nb
 import numpy as np
+
+from ..core.errors import ConfigError, check_ranges
 
 
 @dataclass(frozen=True)
@@ -65,6 +69,23 @@ def sensor_reading(x: float, noise_sample: float, resolution: float, noise: floa
 
 # --- the strain-gauge force sensor (ch. 7) --------------------------------------------------
 
+_FORCE_SENSOR_RANGES = {  # field: (low, low included, high) [SI]: finite, so that the range check stays on
+    "stiffness_n_per_m": (0.0, False, 1e8),
+    "needle_mass_kg": (0.0, False, 1.0),
+    "damping_ns_per_m": (0.0, True, 1e3),
+    "strain_per_n": (0.0, False, 1.0),
+    "gauge_factor": (0.0, False, 1e3),
+    "gauge_ohm": (0.0, False, 1e6),
+    "excitation_v": (0.0, False, 50.0),
+    "imbalance_v": (-1.0, True, 1.0),
+    "adc_gain": (0.0, False, 1e4),
+    "adc_vref_v": (0.0, False, 50.0),
+    "adc_rate_hz": (0.0, False, 1e6),
+    "noise_v": (0.0, True, 1.0),
+    "range_n": (0.0, False, 10.0),
+}
+
+
 @dataclass(frozen=True)
 class ForceSensorParams:
     """Parallelogram flexure with four semiconductor gauges in a full bridge, read by a CS1237.
@@ -120,6 +141,12 @@ class ForceSensorParams:
     adc_rate_hz: float = 1280.0
     noise_v: float = 4.0e-6
     range_n: float = 0.2
+
+    def __post_init__(self) -> None:
+        check_ranges(self, _FORCE_SENSOR_RANGES, prefix="force sensor ")
+        b = self.adc_bits
+        if isinstance(b, bool) or not isinstance(b, Integral) or not 8 <= b <= 32:
+            raise ConfigError(f"force sensor adc_bits = {b!r} is out of range (valid: integer 8..32)")
 
     @property
     def volts_per_n(self) -> float:
