@@ -855,3 +855,18 @@ def test_a_force_sensor_out_of_range_is_refused():
         with pytest.raises(ConfigError, match=needle):
             ForceSensorParams(**kw)
     assert ForceSensorParams(imbalance_v=-2e-4, adc_rate_hz=640.0).adc_rate_hz == 640.0
+
+
+def test_fault_arrays_shorter_than_the_run_inject_nothing_after_their_end():
+    """The compiled loop reads one flag a step: a short array is padded (no fault after it) rather than read
+    past its end, a 2-D one refused; the trip still comes where the array puts it."""
+    late = np.zeros(1000)
+    late[900] = 1.0  # 1000 steps of a 20000-step run
+    assert _trip(puncture_one(GASTRULA, late=late), "watchdog") == pytest.approx(0.09, abs=1e-4)
+    assert puncture_one(GASTRULA, late=np.zeros(10), force_fault=np.zeros(10)).outcome == "done"
+    with pytest.raises(ConfigError, match=r"force_fault has shape \(2, 5\) \(valid: one value per step"):
+        puncture_one(GASTRULA, force_fault=np.zeros((2, 5)))
+    for kw, needle in ((dict(max_s=0.0), "max_s = 0.0 s is out of range"), (dict(max_s=float("nan")), "max_s = nan"),
+                       (dict(move_s=-1.0), "move_s = -1.0 s is out of range"), (dict(seed=-1), "--seed = -1")):
+        with pytest.raises(ConfigError, match=needle):
+            puncture_one(GASTRULA, **kw)

@@ -181,10 +181,48 @@ def puncture_one(emb: EmbryoParams, *, settings: PunctureSettings = PunctureSett
                  max_s: float = MAX_TASK_S, force_profile=None) -> PunctureResult:
     """Puncture one embryo on the simulator.
 
-    ``late`` / ``force_fault`` inject faults (arrays of one value per step);
-    ``force_profile`` replaces the puncture's force ramp by a desired force per
-    step from the contact on [N] (force-tracking studies).
+    Parameters
+    ----------
+    emb : EmbryoParams
+        The embryo.
+    settings : PunctureSettings
+        The supervisor's settings.
+    plant : str
+        Catalogue entry or plant file of the piezo stage.
+    conditions : str
+        ``sim`` or ``hil``.
+    sensor : ForceSensorParams
+        The force sensor.
+    seed : int
+        Seed of the calibration and of every noise.
+    late, force_fault : array_like or None
+        Fault injection, one value per control step from the start: a non-zero ``late[k]``
+        says step ``k`` overran its deadline, a non-zero ``force_fault[k]`` makes that step's
+        force reading NaN.  A shorter array injects nothing after its end.
+    move_s : float
+        The XYZ stage's move before this embryo [s], added to the cycle time.
+    max_s : float
+        The longest the task may run [s] (0 < max_s <= 600).
+    force_profile : array_like or None
+        Replaces the puncture's force ramp by a desired force per step from the contact on
+        [N] (force-tracking studies).
+
+    Returns
+    -------
+    PunctureResult
+        Outcome, metrics (SI), the recorded transitions and the run's log.
+
+    Raises
+    ------
+    ConfigError
+        For bad settings, sensor, plant or conditions, a seed below 0, ``max_s`` or ``move_s`` out
+        of range, or a fault array that is not one-dimensional.
     """
+    check_seed(seed)
+    if not 0.0 < max_s <= 600.0:
+        raise ConfigError(f"max_s = {max_s!r} s is out of range (valid: 0 < max_s <= 600 s)")
+    if not 0.0 <= move_s <= 3600.0:
+        raise ConfigError(f"move_s = {move_s!r} s is out of range (valid: 0 <= move_s <= 3600 s)")
     su = prepare_puncture(emb, settings, plant=plant, conditions=conditions, sensor=sensor, seed=seed)
     n = int(round(max_s / su.dt))
     run = run_loop(puncture_task, su.sp, su.ss, su.position.params, su.ps, su.force.params, su.fs, su.xs, su.pk,

@@ -21,6 +21,7 @@ from dataclasses import dataclass
 import numba as nb
 import numpy as np
 
+from ..core.errors import ConfigError
 from ..plant.amplifier import amplifier_output
 from ..plant.contact import contact_force
 from ..plant.piezo_stage import plant_step
@@ -124,6 +125,27 @@ class PunctureRun:
         return self.log[:, LOG.index(name)]
 
 
+def per_step(flags, n: int, name: str) -> np.ndarray:
+    """A fault-injection array as the compiled loop reads it: one value per step for all ``n`` steps
+    (``None``: no fault; a shorter array has none after its end, a longer one is cut), so that the
+    loop never reads past its end.
+
+    Raises
+    ------
+    ConfigError
+        If ``flags`` is not one-dimensional.
+    """
+    out = np.zeros(n)
+    if flags is None:
+        return out
+    a = np.asarray(flags, float)
+    if a.ndim != 1:
+        raise ConfigError(f"{name} has shape {a.shape} (valid: one value per step, a 1-D array)")
+    m = min(n, a.size)
+    out[:m] = a[:m]
+    return out
+
+
 def run_loop(task, sp, ss, pp, ps, fp, fs, xs, pk, ak, sk, fk, ek, *, n: int, dt: float, seed: int,
              noise_m: float, delay: int = 0, late=None, fault=None, sub_step_s: float = 1e-5,
              force_profile=None) -> PunctureRun:
@@ -131,8 +153,7 @@ def run_loop(task, sp, ss, pp, ps, fp, fs, xs, pk, ak, sk, fk, ek, *, n: int, dt
     rng = np.random.default_rng(seed)
     noise_y = rng.standard_normal(n) if noise_m > 0 else np.zeros(n)
     noise_f = rng.standard_normal(n)
-    late = np.zeros(n) if late is None else np.asarray(late, float)
-    fault = np.zeros(n) if fault is None else np.asarray(fault, float)
+    late, fault = per_step(late, n, "late"), per_step(fault, n, "force_fault")
     nsub = max(1, int(np.ceil(dt / sub_step_s - 1e-9)))
     log = np.full((n, len(LOG)), np.nan)
     psig, fsig = np.zeros(7), np.zeros(7)
