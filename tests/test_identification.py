@@ -249,3 +249,15 @@ def test_track_records_are_accepted_as_data(capsys, tmp_path):
     d = load_data(tmp_path / "run.h5")
     assert rc == 0 and d.n == 5001 and d.dt == pytest.approx(1e-4)
     assert 0 < d.u.max() <= 120 and d.x.max() == pytest.approx(100e-6, rel=0.01)
+
+
+def test_a_record_of_unequal_columns_is_refused_before_any_fit():
+    """The fits' compiled loops read t, u and x side by side: arrays of different lengths are refused,
+    through the API's validate and the record's own constructor."""
+    from cellpuncture.identification.data import IdentificationData, validate
+
+    t = np.arange(300) * 1e-3
+    with pytest.raises(ConfigError, match=r"mine: t, u_v and x_um have shapes \(300,\), \(299,\), \(300,\)"):
+        validate(t, np.sin(t[:-1]), np.zeros(300), "mine")
+    with pytest.raises(ConfigError, match="valid: three 1-D arrays of one length"):
+        IdentificationData(t, np.sin(t), np.zeros((300, 1)))

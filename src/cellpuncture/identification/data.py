@@ -44,6 +44,13 @@ class IdentificationData:
     x: np.ndarray
     source: str = "simulated"
 
+    def __post_init__(self) -> None:
+        shapes = [np.shape(a) for a in (self.t, self.u, self.x)]
+        if any(len(sh) != 1 for sh in shapes) or len({sh[0] for sh in shapes}) != 1:
+            raise ConfigError(f"{self.source}: t, u_v and x_um have shapes {shapes[0]}, {shapes[1]}, {shapes[2]} "
+                              f"(valid: three 1-D arrays of one length; the fits' compiled loops read them "
+                              f"side by side)")
+
     @property
     def dt(self) -> float:
         """Sampling interval [s]."""
@@ -73,6 +80,8 @@ def validate(t: np.ndarray, u: np.ndarray, x: np.ndarray, source: str, *,
         Too few samples, non-finite values, non-increasing time, gaps in the
         sampling, a constant input, or an input saturated at its extremes.
     """
+    t, u, x = np.asarray(t, float), np.asarray(u, float), np.asarray(x, float)
+    IdentificationData(t, u, x, source)  # the shapes, before anything is read from them
     if t.size < MIN_SAMPLES:
         raise ConfigError(f"{source}: {t.size} samples; at least {MIN_SAMPLES} are needed")
     for name, a in (("t", t), ("u_v", u), ("x_um", x)):
