@@ -9,7 +9,8 @@ memory, four times the default) it measures, in this run:
   20 000 calls), the path a Python-level hardware loop would take;
 
 and prints both against the 100 us budget of a 10 kHz loop, and their ratio.
-Then the puncture supervisor's step (``puncture_task``: the trips, the stage
+Then what ``Controller.step``'s array checks cost (the same loop through the bare kernel call),
+and the puncture supervisor's step (``puncture_task``: the trips, the stage
 machine, the references, the weight factor and both laws), in contact, where
 both laws run every step, for each force law, compiled.
 Usage: ``python benchmarks/controllers.py``.
@@ -92,6 +93,35 @@ def main() -> None:
               f"{py / BUDGET_S * 100:9.1f} {py / comp:16.0f}  {note}")
 
 
+def checked_step() -> None:
+    """What ``Controller.step``'s array checks cost: the same Python loop through ``step`` and
+    through the bare kernel call it guards, interleaved, best of five rounds each."""
+    from cellpuncture.control.base import _NO_TRUTH
+
+    plant = get_plant("book-ch3-lightly-damped")
+    y = np.linspace(10e-6, 20e-6, N_PYTHON)
+    print("\nController.step's array checks (the kernels have no bounds checks), from Python, dt = 1e-4 s")
+    print(f"{'controller':15s} {'checked [us]':>13s} {'bare [us]':>10s} {'checks [us]':>12s}")
+    for name in ("pid", "fpid-tde"):
+        c = make_controller(name, plant)
+        k, p = c.kernel, c.params
+        sig = np.zeros(max(len(c.signal_names), 1))
+
+        def bare(state, yk, ref, dt, signals):
+            return k(p, state, yk, _NO_TRUTH, ref[0], ref[1], ref[2], dt, signals)
+
+        best = {"checked": np.inf, "bare": np.inf}
+        for _ in range(5):
+            for label, f in (("checked", c.step), ("bare", bare)):
+                s = c.initial_state(10e-6, 0.0, (10e-6, 0.0, 0.0))
+                t0 = time.perf_counter()
+                for i in range(N_PYTHON):
+                    f(s, float(y[i]), (float(y[i]), 0.0, 0.0), 1e-4, sig)
+                best[label] = min(best[label], (time.perf_counter() - t0) / N_PYTHON)
+        print(f"{name:15s} {best['checked'] * 1e6:13.2f} {best['bare'] * 1e6:10.2f} "
+              f"{(best['checked'] - best['bare']) * 1e6:12.2f}")
+
+
 @nb.njit(cache=False)
 def _supervisor_loop(task, sp, ss, pp, ps, fp, fs, y, counts, fresh, dt, sig, psig, fsig, ev, fdp):
     tr = np.full(3, np.nan)
@@ -142,4 +172,5 @@ def supervisor() -> None:
 
 if __name__ == "__main__":
     main()
+    checked_step()
     supervisor()

@@ -119,3 +119,23 @@ def test_pismc_kernel_is_the_textbook_law_rearranged(light, filter_s):
         assert np.allclose(s, s_ref, rtol=1e-9, atol=1e-18)
         assert sig[0] == pytest.approx(sl, rel=1e-9, abs=1e-12) and sig[1] == pytest.approx(tau_m, rel=1e-9)
     assert 0 < saturated < 400  # both the linear and the anti-windup branches were exercised
+
+
+def test_a_state_of_the_wrong_size_or_type_is_refused_not_read_past_its_end():
+    """The compiled kernels have no bounds checks; Controller.step refuses what they would overrun."""
+    from cellpuncture.control import make_controller
+    from cellpuncture.core.errors import ConfigError
+    from cellpuncture.plant.catalogue import get_plant
+
+    c = make_controller("fpid-tde", get_plant("book-ch3"), conditions="hil")
+    st = c.initial_state(10e-6, 0.0, (10e-6, 0.0, 0.0))
+    ref = (10e-6, 0.0, 0.0)
+    for bad in (np.zeros(3), st.astype(np.float32), list(st), st.astype(">f8")):
+        with pytest.raises(ConfigError, match=rf"fpid-tde: the state must be a float64 array of {c.state_size} values"):
+            c.step(bad, 10e-6, ref, 1e-3)
+    with pytest.raises(ConfigError, match=r"signals must be a float64 array of at least 7 values, not float64 array "
+                                          r"of shape \(2,\)"):
+        c.step(st, 10e-6, ref, 1e-3, np.zeros(2))
+    with pytest.raises(ConfigError, match="truth must be a float64 array of 3 values, not list"):
+        c.step(st, 10e-6, ref, 1e-3, None, [0.0, 0.0, 0.0])
+    assert 0.0 <= c.step(st, 10e-6, ref, 1e-3, np.zeros(7), np.full(3, np.nan)) <= 120.0

@@ -31,6 +31,7 @@ from typing import Callable
 import numba as nb
 import numpy as np
 
+from ..core.errors import ConfigError
 from ..plant.catalogue import PlantConfig
 from ..plant.piezo_stage import bouc_wen_jump
 
@@ -115,15 +116,34 @@ class Controller:
         float
             Voltage command [V], within the nominal model's amplifier limits.
         """
+        # the compiled kernel has no bounds checks: arrays of the wrong size or type would be read
+        # and written past their ends, so they are refused here
+        if type(state) is not np.ndarray or state.dtype is not _F64 or state.size != self.state_size:
+            raise ConfigError(f"{self.name}: the state must be a float64 array of {self.state_size} values "
+                              f"(from initial_state), not {_describe(state)}")
         if signals is None:
             signals = np.zeros(max(len(self.signal_names), 1))
+        elif type(signals) is not np.ndarray or signals.dtype is not _F64 or signals.size < len(self.signal_names):
+            raise ConfigError(f"{self.name}: signals must be a float64 array of at least "
+                              f"{len(self.signal_names)} values, not {_describe(signals)}")
         if truth is None:
             truth = _NO_TRUTH
+        elif type(truth) is not np.ndarray or truth.dtype is not _F64 or truth.size < 3:
+            raise ConfigError(f"{self.name}: truth must be a float64 array of 3 values, not {_describe(truth)}")
         return self.kernel(self.params, state, y, truth, ref[0], ref[1], ref[2], dt, signals)
 
 
 _NO_TRUTH = np.full(3, np.nan)
 """What a controller sees as the true state outside the simulator."""
+
+_F64 = np.dtype(np.float64)
+"""The one float64 dtype NumPy hands out (native byte order), compared by identity: fast, and it
+refuses a byte-swapped array too."""
+
+
+def _describe(a: object) -> str:
+    """``float32 array of shape (3,)`` or the type's name, for an error."""
+    return f"{a.dtype} array of shape {a.shape}" if isinstance(a, np.ndarray) else type(a).__name__
 
 
 # --- shared compiled pieces -------------------------------------------------------------
