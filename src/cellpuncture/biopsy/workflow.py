@@ -9,7 +9,7 @@ time), and any failure aborts safely (retract in x, nothing ejected).  Every
 transition is recorded with its time, reason and the frame that decided it.
 
 The stage is the XYZ stage of (9.1) under the sliding controller (9.5-9.8)
-(:func:`~cellpuncture.control.stage.move_axis`); the camera is the synthetic
+(:func:`~cellpuncture.sim.xyz.move_axis`); the camera is the synthetic
 microscope looking at the chip through a camera rotated by ``theta`` with the
 stage carrying the chip; the workflow works in stage coordinates through the
 camera calibration (:mod:`~cellpuncture.vision.calibrate`).
@@ -23,8 +23,8 @@ from numbers import Integral
 
 import numpy as np
 
-from ..control.stage import move_axis
 from ..core.errors import ConfigError
+from ..sim.xyz import move_axis
 from ..vision.calibrate import CameraCalibration, calibrate_camera
 from ..vision.detect import detect
 from ..vision.synthetic import CameraParams, Scene, render

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from functools import lru_cache
 
-from ..control.stage import simulate_move
+from ..sim.xyz import simulate_move
 
 
 @lru_cache(maxsize=64)

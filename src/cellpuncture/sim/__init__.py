@@ -1,1 +1,2 @@
-"""Simulation: the one fixed-step closed loop, references, disturbances, metrics, batch runs."""
+"""Simulation: the one fixed-step closed loop, references, disturbances, metrics, batch runs, the
+puncture loop and the XYZ stage's moves."""
