@@ -121,10 +121,11 @@ def run_loop(controller: Controller, rig, reference: Reference, settings: LoopSe
     reason, safe = "completed", False
     k = 0
     try:
-        # before the clock starts: a first reading (it may take a while) and a warm kernel
-        y0, _ = rig.displacement.read(max(timeout, 0.5))
+        # before the clock starts: a warm kernel (compiling on a cold cache takes seconds, longer
+        # than a device waits for a silent client), then a first reading (it may take a while)
         ref0 = (float(xd[0]), float(vd[0]), float(ad[0]))
-        controller.step(controller.initial_state(y0, u_last, ref0), y0, ref0, T, sig)
+        controller.step(controller.initial_state(ref0[0], u_last, ref0), ref0[0], ref0, T, sig)
+        y0, _ = rig.displacement.read(max(timeout, 0.5))
         state = controller.initial_state(y0, u_last, ref0)
         t_start = rig.clock.now()
         for k in range(n):

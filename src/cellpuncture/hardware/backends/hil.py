@@ -130,15 +130,43 @@ class _Clock:
         return time.perf_counter()
 
 
-class HilRig:
-    """The client of :func:`serve`, behind the capability interfaces."""
+FRESH_WAIT_S = 0.2e-3
+"""How long a read waits (spinning) for a reading that is just due, when none has come since the
+last read [s].  The emulator and the loop run at one rate on two clocks of one machine, so their
+ticks often coincide: without the wait the loop, at random, sees a reading twice and then skips
+one.  Measured (fontsm-tde on the slow triangle, 1 kHz, 2000 periods, nine runs each on one
+jittery day): without it 170-510 readings repeated and RMSE 0.11-0.33 um; with 0.2 ms, 35-400
+and 0.065-0.20 um (in-process simulation: 0.059 um)."""
 
-    def __init__(self, port: int, plant: PlantConfig, *, x0: float = 10e-6):
+
+class HilRig:
+    """The client of :func:`serve`, behind the capability interfaces.
+
+    Parameters
+    ----------
+    port : int
+        The emulator's UDP port on 127.0.0.1.
+    plant : PlantConfig
+        The emulated rig (its rest voltage, sent as the hello, and the amplifier's range).
+    x0 : float
+        Where the emulator starts at rest [m].
+    fresh_wait_s : float
+        :data:`FRESH_WAIT_S`; 0: return the newest reading at once.
+
+    The hello (the rest voltage, after which the emulator streams) goes with the first read, so
+    that compiling a controller between opening the rig and the loop's start cannot make the
+    emulator give up on a silent client.
+    """
+
+    def __init__(self, port: int, plant: PlantConfig, *, x0: float = 10e-6, fresh_wait_s: float = FRESH_WAIT_S):
         self.addr = ("127.0.0.1", check_port(port))
         self.u0 = rest_state(plant.stage, x0)[0]  # the emulator starts at rest there
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.connect(self.addr)
         self.seq = 0
+        if not 0.0 <= fresh_wait_s <= 0.01:
+            raise ConfigError(f"fresh_wait_s = {fresh_wait_s!r} is out of range (valid: 0 <= value <= 0.01 s)")
+        self.fresh_wait_s = float(fresh_wait_s)
         self.v_min, self.v_max = plant.amplifier.v_min, plant.amplifier.v_max
         self.actuator = self
         self.displacement = self
@@ -148,7 +176,7 @@ class HilRig:
         self._latest = None
         self._fresh_at = 0.0
         self._last_tick = -1
-        self.write(self.u0)  # hello: the emulator starts streaming to whoever commanded it
+        self._said_hello = False  # at the first read: the emulator gives up on a client silent for 1 s
 
     def write(self, volts: float) -> None:
         """Send a voltage command (not acknowledged: UDP)."""
@@ -166,6 +194,9 @@ class HilRig:
         newest is older than ``timeout_s``, :class:`DeviceGone` when the
         emulator's port is closed.
         """
+        if not self._said_hello:
+            self.write(self.u0)  # hello: the emulator starts streaming to whoever commanded it
+            self._said_hello = True
         data = None
         self.sock.setblocking(False)
         while True:  # drain to the newest
@@ -175,6 +206,18 @@ class HilRig:
                 break
             except OSError as exc:  # connection refused: the emulator is gone
                 raise DeviceGone(f"the emulator at port {self.addr[1]} is gone ({exc})") from None
+        if data is None and self._latest is not None and self.fresh_wait_s > 0.0:
+            # nothing new since the last read: the emulator's tick may be just due (its clock and
+            # the loop's run at one rate, so they often coincide); wait a little for it rather
+            # than take the same reading twice and the next two at once
+            end = time.perf_counter() + self.fresh_wait_s  # spun: a socket timeout waits whole milliseconds
+            while data is None and time.perf_counter() < end:
+                try:
+                    data = self.sock.recv(64)
+                except BlockingIOError:
+                    pass
+                except OSError as exc:
+                    raise DeviceGone(f"the emulator at port {self.addr[1]} is gone ({exc})") from None
         now = time.perf_counter()
         if data is None and self._latest is None:
             self.sock.settimeout(timeout_s)
