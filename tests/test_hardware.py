@@ -244,24 +244,36 @@ def test_a_slow_start_between_opening_the_rig_and_the_loop_does_not_lose_the_emu
 
 
 def test_a_read_waits_briefly_for_a_reading_just_due():
-    """With nothing new since the last read, HilRig spins up to fresh_wait_s for the next tick instead of
-    returning the same reading twice; 0 returns at once; out of range is refused."""
-    from cellpuncture.core.errors import ConfigError
-    from cellpuncture.hardware.backends.hil import FRESH_WAIT_S
+    """With nothing new since the last read, HilRig spins up to a fraction of the emulator's period (learned
+    from its packets' tick and time) for the next tick instead of returning the same reading twice; with 0
+    it returns at once; out of range is refused. The test plays the emulator: a 10 ms period, the next
+    reading sent 2 ms into the read."""
+    import threading
 
-    assert 0.0 < FRESH_WAIT_S < 1e-3
-    with pytest.raises(ConfigError, match=r"fresh_wait_s = -1.0 is out of range \(valid: 0 <= value <= 0.01 s\)"):
-        HilRig(_free_port(), HIL_PLANT, fresh_wait_s=-1.0)
-    port = _free_port()
-    emu = _emulator(port)
-    try:
-        rig = HilRig(port, HIL_PLANT, fresh_wait_s=5e-3)  # longer than the emulator's 1 ms period
-        rig.read(0.5)
-        ticks = []
-        for _ in range(50):
-            rig.read(0.5)
-            ticks.append(rig._last_tick)  # read back to back: each one waits for the next tick
-        rig.close()
-    finally:
-        emu.wait(timeout=5)
-    assert rig.stale <= 2 and len(set(ticks)) >= 48, (rig.stale, ticks)
+    from cellpuncture.core.errors import ConfigError
+    from cellpuncture.hardware.backends.hil import CMD, FRESH_WAIT, MEAS
+
+    assert 0.0 < FRESH_WAIT < 0.5
+    with pytest.raises(ConfigError, match=r"fresh_wait = 1.0 is out of range \(valid: 0 <= fraction of the period < 1\)"):
+        HilRig(_free_port(), HIL_PLANT, fresh_wait=1.0)
+    for wait, expected in ((0.9, 3), (0.0, 2)):
+        emu = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        emu.bind(("127.0.0.1", 0))
+        rig = HilRig(emu.getsockname()[1], HIL_PLANT, fresh_wait=wait)
+        t = threading.Thread(target=lambda: (time.sleep(0.05), [emu.sendto(MEAS.pack(k, k * 10e-3, k * 1e-6), client)
+                                                                 for k in (1, 2)]))
+        client = None
+        t.start()
+        rig_read = threading.Thread(target=lambda: rig.read(1.0))
+        rig_read.start()  # the hello
+        _, client = emu.recvfrom(CMD.size)
+        t.join()
+        rig_read.join()
+        assert rig.read(1.0)[0] == pytest.approx(2e-6) and rig._period == pytest.approx(10e-3)
+        late = threading.Timer(2e-3, lambda: emu.sendto(MEAS.pack(3, 30e-3, 3e-6), client))
+        late.start()
+        y, _ = rig.read(1.0)
+        late.join()
+        assert y == pytest.approx(expected * 1e-6), (wait, y)
+        rig.sock.close()
+        emu.close()

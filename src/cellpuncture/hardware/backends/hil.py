@@ -130,13 +130,14 @@ class _Clock:
         return time.perf_counter()
 
 
-FRESH_WAIT_S = 0.2e-3
-"""How long a read waits (spinning) for a reading that is just due, when none has come since the
-last read [s].  The emulator and the loop run at one rate on two clocks of one machine, so their
-ticks often coincide: without the wait the loop, at random, sees a reading twice and then skips
-one.  Measured (fontsm-tde on the slow triangle, 1 kHz, 2000 periods, nine runs each on one
-jittery day): without it 170-510 readings repeated and RMSE 0.11-0.33 um; with 0.2 ms, 35-400
-and 0.065-0.20 um (in-process simulation: 0.059 um)."""
+FRESH_WAIT = 0.45
+"""How long a read waits (spinning), as a fraction of the emulator's period, for a reading that is
+just due when none has come since the last read.  The emulator and the loop run at one rate on
+two clocks of one machine, so their ticks often coincide: without the wait the loop, at random,
+sees a reading twice and then skips one.  Measured (fontsm-tde on the slow triangle, 1 kHz, 2000
+periods, on one jittery day; in-process simulation 0.059 um): without it 170-510 readings repeated
+and RMSE 0.11-0.33 um over nine runs; waiting 0.2 ms, 35-400 and 0.065-0.20 um over nine; 0.45 of
+the period, 65-255 and 0.072-0.146 um over twelve."""
 
 
 class HilRig:
@@ -150,23 +151,25 @@ class HilRig:
         The emulated rig (its rest voltage, sent as the hello, and the amplifier's range).
     x0 : float
         Where the emulator starts at rest [m].
-    fresh_wait_s : float
-        :data:`FRESH_WAIT_S`; 0: return the newest reading at once.
+    fresh_wait : float
+        :data:`FRESH_WAIT`, a fraction of the emulator's period (learned from its packets' tick and
+        time); 0: return the newest reading at once.
 
     The hello (the rest voltage, after which the emulator streams) goes with the first read, so
     that compiling a controller between opening the rig and the loop's start cannot make the
     emulator give up on a silent client.
     """
 
-    def __init__(self, port: int, plant: PlantConfig, *, x0: float = 10e-6, fresh_wait_s: float = FRESH_WAIT_S):
+    def __init__(self, port: int, plant: PlantConfig, *, x0: float = 10e-6, fresh_wait: float = FRESH_WAIT):
         self.addr = ("127.0.0.1", check_port(port))
         self.u0 = rest_state(plant.stage, x0)[0]  # the emulator starts at rest there
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.connect(self.addr)
         self.seq = 0
-        if not 0.0 <= fresh_wait_s <= 0.01:
-            raise ConfigError(f"fresh_wait_s = {fresh_wait_s!r} is out of range (valid: 0 <= value <= 0.01 s)")
-        self.fresh_wait_s = float(fresh_wait_s)
+        if not 0.0 <= fresh_wait < 1.0:
+            raise ConfigError(f"fresh_wait = {fresh_wait!r} is out of range (valid: 0 <= fraction of the period < 1)")
+        self.fresh_wait = float(fresh_wait)
+        self._period = 0.0  # the emulator's, from its packets (0: not known yet)
         self.v_min, self.v_max = plant.amplifier.v_min, plant.amplifier.v_max
         self.actuator = self
         self.displacement = self
@@ -206,11 +209,11 @@ class HilRig:
                 break
             except OSError as exc:  # connection refused: the emulator is gone
                 raise DeviceGone(f"the emulator at port {self.addr[1]} is gone ({exc})") from None
-        if data is None and self._latest is not None and self.fresh_wait_s > 0.0:
+        if data is None and self._latest is not None and self.fresh_wait * self._period > 0.0:
             # nothing new since the last read: the emulator's tick may be just due (its clock and
             # the loop's run at one rate, so they often coincide); wait a little for it rather
             # than take the same reading twice and the next two at once
-            end = time.perf_counter() + self.fresh_wait_s  # spun: a socket timeout waits whole milliseconds
+            end = time.perf_counter() + self.fresh_wait * self._period  # spun: a socket timeout waits whole ms
             while data is None and time.perf_counter() < end:
                 try:
                     data = self.sock.recv(64)
@@ -229,6 +232,8 @@ class HilRig:
                 raise DeviceGone(f"the emulator at port {self.addr[1]} is gone ({exc})") from None
         if data is not None:
             tick, t, y = MEAS.unpack(data[:MEAS.size])
+            if tick > 0:
+                self._period = t / tick
             if self._last_tick >= 0 and tick > self._last_tick + 1:
                 self.lost += tick - self._last_tick - 1
             self._last_tick = tick
