@@ -161,14 +161,14 @@ class HilRig:
     """
 
     def __init__(self, port: int, plant: PlantConfig, *, x0: float = 10e-6, fresh_wait: float = FRESH_WAIT):
+        if not 0.0 <= fresh_wait < 1.0:  # checked before the socket is opened
+            raise ConfigError(f"fresh_wait = {fresh_wait!r} is out of range (valid: 0 <= fraction of the period < 1)")
+        self.fresh_wait = float(fresh_wait)
         self.addr = ("127.0.0.1", check_port(port))
         self.u0 = rest_state(plant.stage, x0)[0]  # the emulator starts at rest there
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.connect(self.addr)
         self.seq = 0
-        if not 0.0 <= fresh_wait < 1.0:
-            raise ConfigError(f"fresh_wait = {fresh_wait!r} is out of range (valid: 0 <= fraction of the period < 1)")
-        self.fresh_wait = float(fresh_wait)
         self._period = 0.0  # the emulator's, from its packets (0: not known yet)
         self.v_min, self.v_max = plant.amplifier.v_min, plant.amplifier.v_max
         self.actuator = self
@@ -192,10 +192,13 @@ class HilRig:
     def read(self, timeout_s: float) -> tuple[float, float]:
         """The newest reading the emulator has sent (the sensor runs on its own clock).
 
-        Returns at once with the newest packet received so far; waits only
-        when none has ever arrived.  Raises :class:`SensorTimeout` when the
-        newest is older than ``timeout_s``, :class:`DeviceGone` when the
-        emulator's port is closed.
+        The first read says hello and waits for the first packet.  After that it
+        returns the newest packet received so far, or, when none has come since
+        the last read, waits up to ``fresh_wait`` of the emulator's period for
+        one that is just due before returning the last again.
+
+        Raises :class:`SensorTimeout` when the newest is older than
+        ``timeout_s``, :class:`DeviceGone` when the emulator's port is closed.
         """
         if not self._said_hello:
             self.write(self.u0)  # hello: the emulator starts streaming to whoever commanded it
