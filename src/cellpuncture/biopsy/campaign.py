@@ -8,8 +8,8 @@ import numpy as np
 
 from ..core.errors import ConfigError, check_seed
 from ..core.parallel import thread_count
-from .injector import BOOK_RATES, VOLUMES, check_tip_um
-from .workflow import CELLS, BiopsySettings, calibrate, extract, new_cell
+from .injector import BOOK_RATES
+from .workflow import BiopsySettings, calibrate, extract, new_cell
 
 BOOK_TABLE_9_1 = {("nb4", "mitochondria"): (125, 78), ("nb4", "nucleus"): (125, 86),
                   ("hdf", "mitochondria"): (50, 29), ("hdf", "nucleus"): (50, 36)}
@@ -45,17 +45,10 @@ def run_biopsy(*, cells: int = 20, cell: str = "nb4", organelle: str = "mitochon
     """
     if not (1 <= cells <= 100_000):
         raise ConfigError(f"--cells = {cells!r} is out of range (valid: 1..100000)")
-    if cell not in CELLS:
-        raise ConfigError(f"--cell = {cell!r} is not valid (valid: {', '.join(CELLS)})")
-    if organelle not in ("mitochondria", "nucleus"):
-        raise ConfigError(f"--organelle = {organelle!r} is not valid (valid: mitochondria, nucleus)")
-    if volume not in VOLUMES:
-        raise ConfigError(f"--volume = {volume!r} is not valid (valid: {', '.join(VOLUMES)})")
-    if tip_um is not None:
-        check_tip_um(tip_um)  # before any cell, not at the first aspiration
+    # the cell, organelle, volume and tip checked by the settings, before any cell (not at the first aspiration)
+    settings = BiopsySettings(organelle=organelle, cell=cell, tip_um=tip_um, volume=volume)
     seed = check_seed(seed)
     n = thread_count(workers, cells)
-    settings = BiopsySettings(organelle=organelle, cell=cell, tip_um=tip_um, volume=volume)
     if n == 1:
         rows = [_one_cell(seed, i, cell, settings, keep_frames) for i in range(cells)]
     else:

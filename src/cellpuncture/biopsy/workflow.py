@@ -116,12 +116,13 @@ class BiopsySettings:
     theta_rad: float = 0.03              # the camera's rotation against the stage (ours)
 
     def __post_init__(self) -> None:
-        if self.organelle not in ("mitochondria", "nucleus"):
-            raise ConfigError(f"organelle = {self.organelle!r} is not valid (valid: mitochondria, nucleus)")
+        # named as the CLI's options, as run_biopsy (which checks through here) reports them
         if self.cell not in CELLS:
-            raise ConfigError(f"cell = {self.cell!r} is not valid (valid: {', '.join(CELLS)})")
+            raise ConfigError(f"--cell = {self.cell!r} is not valid (valid: {', '.join(CELLS)})")
+        if self.organelle not in ("mitochondria", "nucleus"):
+            raise ConfigError(f"--organelle = {self.organelle!r} is not valid (valid: mitochondria, nucleus)")
         if self.volume not in VOLUMES:
-            raise ConfigError(f"volume = {self.volume!r} is not valid (valid: {', '.join(VOLUMES)})")
+            raise ConfigError(f"--volume = {self.volume!r} is not valid (valid: {', '.join(VOLUMES)})")
         if self.tip_um is not None:
             check_tip_um(self.tip_um)
         n = self.detection_retries

@@ -22,7 +22,7 @@ import numpy as np
 from ..control.base import Controller
 from ..core.errors import ConfigError
 from ..sim.references import Reference
-from .backends.hil import wait_until
+from .backends.hil import check_rate_hz, wait_until
 from .interfaces import DeviceGone, SensorTimeout
 
 
@@ -56,8 +56,7 @@ class LoopSettings:
 
     def validate(self) -> None:
         """Raise :class:`ConfigError` naming the first bad field."""
-        if not (10.0 <= self.rate_hz <= 20000.0):
-            raise ConfigError(f"--rate = {self.rate_hz!r} is out of range (valid: 10 <= rate <= 20000 Hz)")
+        check_rate_hz(self.rate_hz)
         if not (0 < self.duration_s <= 3600):
             raise ConfigError(f"--duration = {self.duration_s!r} is out of range (valid: 0 < duration <= 3600 s)")
         if not (0 < self.ramp_s <= 5):

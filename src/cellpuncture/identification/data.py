@@ -45,11 +45,7 @@ class IdentificationData:
     source: str = "simulated"
 
     def __post_init__(self) -> None:
-        shapes = [np.shape(a) for a in (self.t, self.u, self.x)]
-        if any(len(sh) != 1 for sh in shapes) or len({sh[0] for sh in shapes}) != 1:
-            raise ConfigError(f"{self.source}: t, u_v and x_um have shapes {shapes[0]}, {shapes[1]}, {shapes[2]} "
-                              f"(valid: three 1-D arrays of one length; the fits' compiled loops read them "
-                              f"side by side)")
+        _check_columns(self.t, self.u, self.x, self.source)
 
     @property
     def dt(self) -> float:
@@ -81,7 +77,7 @@ def validate(t: np.ndarray, u: np.ndarray, x: np.ndarray, source: str, *,
         sampling, a constant input, or an input saturated at its extremes.
     """
     t, u, x = np.asarray(t, float), np.asarray(u, float), np.asarray(x, float)
-    IdentificationData(t, u, x, source)  # the shapes, before anything is read from them
+    _check_columns(t, u, x, source)  # before anything is read from them
     if t.size < MIN_SAMPLES:
         raise ConfigError(f"{source}: {t.size} samples; at least {MIN_SAMPLES} are needed")
     for name, a in (("t", t), ("u_v", u), ("x_um", x)):
@@ -112,6 +108,16 @@ def validate(t: np.ndarray, u: np.ndarray, x: np.ndarray, source: str, *,
         raise ConfigError(f"{source}: u_v spans {u.min():g}..{u.max():g} V, beyond the amplifier "
                           f"(valid: {v_range[0]:g} <= u_v <= {v_range[1]:g} V)")
     return IdentificationData(t - t[0], u.astype(float), x.astype(float), source)
+
+
+def _check_columns(t, u, x, source: str) -> None:
+    """Refuse columns that are not three 1-D arrays of one length (the fits' compiled loops read
+    them side by side)."""
+    shapes = [np.shape(a) for a in (t, u, x)]
+    if any(len(sh) != 1 for sh in shapes) or len({sh[0] for sh in shapes}) != 1:
+        raise ConfigError(f"{source}: t, u_v and x_um have shapes {shapes[0]}, {shapes[1]}, {shapes[2]} "
+                          f"(valid: three 1-D arrays of one length; the fits' compiled loops read them "
+                          f"side by side)")
 
 
 def _longest_run(mask: np.ndarray) -> int:

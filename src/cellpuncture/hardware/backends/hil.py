@@ -54,6 +54,14 @@ def check_port(port: int) -> int:
     return port
 
 
+def check_rate_hz(rate_hz: float) -> float:
+    """A real-time rate, checked (the loop runner's and the emulator's):
+    ``--rate = 0.0 is out of range (valid: 10 <= rate <= 20000 Hz)``."""
+    if not 10.0 <= rate_hz <= 20000.0:
+        raise ConfigError(f"--rate = {rate_hz!r} is out of range (valid: 10 <= rate <= 20000 Hz)")
+    return rate_hz
+
+
 def serve(port: int, plant: PlantConfig, *, rate_hz: float = 1000.0, x0: float = 10e-6, seed: int = 0,
           idle_timeout_s: float = 1.0, max_s: float = 3600.0, ready=None) -> dict:
     """Run the emulator until the client goes away; return counts of what happened.
@@ -64,8 +72,7 @@ def serve(port: int, plant: PlantConfig, *, rate_hz: float = 1000.0, x0: float =
         For a port, rate or seed out of range (before the socket is opened).
     """
     check_port(port)
-    if not 10.0 <= rate_hz <= 20000.0:
-        raise ConfigError(f"--rate = {rate_hz!r} is out of range (valid: 10 <= rate <= 20000 Hz)")
+    check_rate_hz(rate_hz)
     seed = check_seed(seed)
     dt = 1.0 / rate_hz
     args = step_args(plant.stage, dt)
