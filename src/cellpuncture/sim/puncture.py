@@ -2,10 +2,9 @@
 
 The same plant kernels as the tracking engine (exact-ZOH stage with the
 event-wise Bouc-Wen, amplifier, laser sensor), plus the needle: a mass on the
-flexure, pushed by the stage and pushed back by the embryo.  Stage and needle
-advance together in sub-steps of at most 10 us with the voltage held (the
-hysteresis jumps once per control step), so the stiff flexure and contact are
-resolved at any control step.  The force sensor converts at its own rate and
+flexure, pushed by the stage and pushed back by the embryo, advanced with the
+stage by :func:`~cellpuncture.plant.puncture_plant.puncture_plant_period` (the
+kernel the rigs that emulate a puncture advance too).  The force sensor converts at its own rate and
 holds its reading between conversions.
 
 Fault injection for tests and studies: ``late[k] != 0`` tells the supervisor
@@ -24,7 +23,7 @@ import numpy as np
 from ..core.errors import ConfigError
 from ..plant.amplifier import amplifier_output
 from ..plant.contact import contact_force
-from ..plant.piezo_stage import plant_step
+from ..plant.puncture_plant import flexure_force, puncture_plant_period
 from ..plant.sensors import force_counts, sensor_reading
 
 LOG = ("t", "x", "y_tip", "y_meas", "f_meas", "f_flexure", "f_contact", "u", "rho", "stage", "xd", "fd",
@@ -58,7 +57,7 @@ def puncture_loop(task, sp, ss, pp, ps, fp, fs, xs, pk, ak, sk, fk, ek, dbuf, no
             dbuf[i] = dbuf[i + 1]
         dbuf[dbuf.size - 1] = sensor_reading(x, noise_y[k], res, sd, rng_)
         y = dbuf[0]
-        f_flex = ks * (x - yt) + cs * (v - ytv)
+        f_flex = flexure_force(x, v, yt, ytv, ks, cs)
         fresh = 0.0
         if t >= t_next - 1e-12:
             counts = force_counts(f_flex, noise_f[k], vpn, imb, lsbf, noisev, fs_counts)
@@ -87,17 +86,10 @@ def puncture_loop(task, sp, ss, pp, ps, fp, fs, xs, pk, ak, sk, fk, ek, dbuf, no
         log[k, 11] = sig[3]
         log[k, 12] = sig[5]
         log[k, 13] = sig[6]
-        ulast = up
-        for j in range(nsub):
-            f_flex = ks * (x - yt) + cs * (v - ytv)
-            x, v, h = plant_step(x, v, h, ulast, u, -f_flex, p00, p01, p10, p11, g0, g1, ke, d, xi1, xi2, xi3)
-            ulast = u
-            was_torn = torn >= 0.0
-            fe, torn = contact_force(yt, ytv, torn, t + (j + 1) * hsub, kc, cc, frup, tdrop, cin, xe)
-            if torn >= 0.0 and not was_torn:
-                xs[9], xs[10] = yt, ytv  # the tip where, and how fast, the chorion tore
-            ytv += (f_flex - fe) / mn * hsub
-            yt += ytv * hsub
+        x, v, h, yt, ytv, torn, tear_y, tear_v = puncture_plant_period(x, v, h, up, u, yt, ytv, torn, t, hsub, nsub,
+                                                                       pk, ek, ks, cs, mn)
+        if np.isfinite(tear_y):
+            xs[9], xs[10] = tear_y, tear_v  # the tip where, and how fast, the chorion tore
         up = u
         if not np.isfinite(x):
             done = k + 1
