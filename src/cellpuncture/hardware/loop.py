@@ -163,14 +163,14 @@ def run_loop(controller: Controller, rig, reference: Reference, settings: LoopSe
         reason, safe = f"device gone: {exc}", True
     except KeyboardInterrupt:
         reason, safe = "interrupted (Ctrl-C)", True
-    ramp = _ramp_down(rig, u_last, settings, T) if safe else np.zeros(0)
+    ramp = ramp_down(rig, u_last, settings, T) if safe else np.zeros(0)
     m = k
     res = LoopResult(tk[:m], ys[:m], xd[:m], us[:m], lat[:m], comp[:m], overruns, safe, reason, ramp,
                      settings.rate_hz)
     return res
 
 
-def _ramp_down(rig, u_from: float, settings: LoopSettings, T: float) -> np.ndarray:
+def ramp_down(rig, u_from: float, settings: LoopSettings, T: float) -> np.ndarray:
     """Write a linear ramp from ``u_from`` to 0 V over ``ramp_s`` (best effort: the device may be gone)."""
     steps = max(1, int(np.ceil(settings.ramp_s / T)))
     vals = u_from * (1.0 - np.arange(1, steps + 1) / steps)

@@ -4,6 +4,11 @@ Each ``read`` returns the sensor reading of the current state; each ``write``
 holds the voltage and advances the plant by one period (the loop's rate is the
 simulator's step), so the same loop runner and controller run against it as
 against a rig, without waiting for wall-clock time unless ``realtime``.
+
+:class:`SimRig` is the stage alone (tracking); :class:`PunctureSimRig` adds the needle on the
+force sensor's flexure, an embryo and the force sensor (the puncture), advanced by the same
+kernel as the simulator's puncture loop (:class:`PuncturePlant`, which the real-time emulator
+runs too).
 """
 
 from __future__ import annotations
@@ -12,10 +17,14 @@ import time
 
 import numpy as np
 
+from dataclasses import replace
+
 from ...plant.amplifier import amplifier_output
 from ...plant.catalogue import PlantConfig
+from ...plant.contact import EmbryoParams
 from ...plant.piezo_stage import plant_step, rest_state, step_args
-from ...plant.sensors import sensor_reading
+from ...plant.puncture_plant import flexure_force, puncture_plant_period
+from ...plant.sensors import ForceCalibration, ForceSensorParams, calibrate, force_counts, sensor_reading
 
 
 class SimClock:
@@ -48,7 +57,6 @@ class SimRig:
         self.actuator = self
         self.displacement = self
         self.v_min, self.v_max = plant.amplifier.v_min, plant.amplifier.v_max
-        self.faults: dict = {}
 
     def read(self, timeout_s: float) -> tuple[float, float]:
         """The laser reading now [m] and the time [s]."""
@@ -61,6 +69,129 @@ class SimRig:
         self.x, self.v, self.h = plant_step(self.x, self.v, self.h, self.up, u, 0.0, *self.args)
         self.up = u
         self.clock.t += self.dt
+
+    def close(self) -> None:
+        pass
+
+
+class PuncturePlant:
+    """The puncture's plant, period by period: the stage under the conditions, the needle on the
+    force sensor's flexure and an embryo (:func:`~cellpuncture.plant.puncture_plant.puncture_plant_period`),
+    the laser (with the conditions' delay) and the force sensor's ADC at its own rate.
+
+    Parameters
+    ----------
+    plant : PlantConfig
+        The stage, amplifier and laser under the conditions.
+    dt : float
+        The period [s] (the loop's, or the emulator's).
+    embryo : EmbryoParams
+        The embryo, its surface relative to the start ``x0``.
+    sensor : ForceSensorParams
+        The force sensor (flexure, needle, bridge, ADC).
+    x0 : float
+        The stage at rest there at the start [m].
+    seed : int
+        Seed of the laser's and the ADC's noise.
+
+    Attributes (SI): ``x``, ``tip`` (stage and needle tip), ``torn_at_s`` (the chorion's tear,
+    -1 while intact; the simulator's truth, which a rig cannot know), ``t``.
+    """
+
+    def __init__(self, plant: PlantConfig, dt: float, embryo: EmbryoParams, *,
+                 sensor: ForceSensorParams = ForceSensorParams(), x0: float = 10e-6, seed: int = 0):
+        self.dt = float(dt)
+        self.nsub = max(1, int(np.ceil(dt / 1e-5 - 1e-9)))
+        self.hsub = self.dt / self.nsub
+        st = plant.stage
+        self.pk = step_args(st, self.hsub) + (st.mass_kg, st.damping_ns_per_m)
+        self.ek = replace(embryo, surface_m=x0 + embryo.surface_m).kernel_args()
+        self.ak = plant.amplifier.kernel_args(dt)
+        self.sk = plant.sensor.kernel_args()
+        self.fk = sensor.kernel_args()
+        self.ks, self.cs, self.mn = sensor.stiffness_n_per_m, sensor.damping_ns_per_m, sensor.needle_mass_kg
+        self.conv_period = 1.0 / min(sensor.adc_rate_hz, 1.0 / dt)
+        u0, h0 = rest_state(st, x0)
+        self.u0 = u0
+        self.x, self.v, self.h, self.up = x0, 0.0, h0, u0
+        self.tip, self.tip_v, self.torn_at_s = x0, 0.0, -1.0
+        self.t = 0.0
+        self.rng = np.random.default_rng(seed)
+        self.delayed = [x0] * (plant.sensor.delay_samples + 1)
+        self.counts = float(force_counts(0.0, 0.0, *self.fk))
+        self.conv_t = 0.0
+        self._next_conv = 0.0
+
+    def sample(self) -> tuple[float, float, float]:
+        """The readings at the start of this period: the laser [m] (delayed), the ADC's counts held
+        since its last conversion, and that conversion's time [s]."""
+        self.delayed.pop(0)
+        self.delayed.append(float(sensor_reading(self.x, self.rng.standard_normal(), *self.sk)))
+        if self.t >= self._next_conv - 1e-12:
+            f = float(flexure_force(self.x, self.v, self.tip, self.tip_v, self.ks, self.cs))
+            self.counts = float(force_counts(f, self.rng.standard_normal(), *self.fk))
+            self.conv_t = self.t
+            self._next_conv += self.conv_period
+        return self.delayed[0], self.counts, self.conv_t
+
+    def advance(self, volts: float) -> None:
+        """Hold the command ``volts`` [V] through the amplifier over one period."""
+        u = float(amplifier_output(volts, self.up, *self.ak))
+        self.x, self.v, self.h, self.tip, self.tip_v, self.torn_at_s, _, _ = puncture_plant_period(
+            self.x, self.v, self.h, self.up, u, self.tip, self.tip_v, self.torn_at_s, self.t, self.hsub,
+            self.nsub, self.pk, self.ek, self.ks, self.cs, self.mn)
+        self.up = u
+        self.t += self.dt
+
+
+class _Reading:
+    """One of a rig's sensors: ``read`` returns what the rig sampled this period."""
+
+    def __init__(self, rig, index: int):
+        self.rig, self.index = rig, index
+
+    def read(self, timeout_s: float) -> tuple[float, float]:
+        return self.rig._sampled()[self.index]
+
+
+class PunctureSimRig:
+    """A simulated puncture rig: actuator, laser and force sensor on :class:`PuncturePlant`.
+
+    ``force.read`` returns newtons through the rig's own calibration with standard weights
+    (``calibration``, by default :func:`~cellpuncture.plant.sensors.calibrate` of the sensor with
+    ``seed``) and the time of the ADC's last conversion, so a reader sees when it is new.  Read
+    the displacement, then the force, once a period, then write: each write advances one period.
+
+    Parameters are those of :class:`PuncturePlant`, and ``realtime`` (the clock: wall time, or
+    simulated time advanced by each write).
+    """
+
+    def __init__(self, plant: PlantConfig, dt: float, embryo: EmbryoParams, *,
+                 sensor: ForceSensorParams = ForceSensorParams(), x0: float = 10e-6, seed: int = 0,
+                 calibration: ForceCalibration | None = None, realtime: bool = False):
+        self.plant = PuncturePlant(plant, dt, embryo, sensor=sensor, x0=x0, seed=seed)
+        self.calibration = calibration if calibration is not None else calibrate(sensor, seed=seed)
+        self.u0 = self.plant.u0
+        self.v_min, self.v_max = plant.amplifier.v_min, plant.amplifier.v_max
+        self.clock = SimClock(realtime)
+        self.actuator = self
+        self.displacement = _Reading(self, 0)
+        self.force = _Reading(self, 1)
+        self._sample = None
+
+    def _sampled(self):
+        if self._sample is None:
+            y, counts, conv_t = self.plant.sample()
+            t = self.clock.now()
+            self._sample = ((y, t), (float(self.calibration.force(counts)), conv_t))
+        return self._sample
+
+    def write(self, volts: float) -> None:
+        """Apply ``volts`` over the next period and advance the plant (sampled first if not yet)."""
+        self._sampled()
+        self.plant.advance(volts)
+        self.clock.t += self.plant.dt
+        self._sample = None
 
     def close(self) -> None:
         pass

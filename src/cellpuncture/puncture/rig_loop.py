@@ -1,0 +1,215 @@
+"""One puncture in the real-time loop against a rig: the compiled supervisor on the rig's laser and force readings.
+
+The supervisor, the two laws and their settings are those of the simulator
+(:func:`~cellpuncture.puncture.campaign.prepare_puncture` builds them for the
+conditions whose step is the loop's period); only the readings come from a rig
+(:mod:`~cellpuncture.hardware.backends`: the in-process ``PunctureSimRig``, the
+real-time emulator with an embryo, or a DAQ with a force bridge).  Each period:
+wait for its start, read the laser and the force (newtons, with the time of the
+sensor's conversion, so the supervisor knows a new one), step
+:func:`~cellpuncture.puncture.supervisor.puncture_task`, clamp to the actuator's
+range, write.
+
+Faults end the same two ways as in the simulator, or the loop runner's way:
+
+* a NaN or out-of-range force, force above its limit, travel beyond its limit, no
+  contact, no rupture, not on target: the supervisor's own trip, its safe retract
+  under position control, recorded with its reason;
+* ``max_consecutive_overruns`` late periods in a row: the supervisor is told its loop
+  overran (its ``watchdog`` trip, the same safe retract);
+* a NaN laser reading, a sensor timeout, the device gone, Ctrl-C, or a task that has
+  not ended by ``max_s``: the loop's safe stop, the output ramped to 0 V over
+  ``ramp_s`` (without the laser there is nothing to retract under control).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from ..core.errors import ConfigError
+from ..hardware.backends.hil import wait_until
+from ..hardware.interfaces import DeviceGone, SensorTimeout
+from ..hardware.loop import LoopSettings, ramp_down
+from .campaign import MAX_TASK_S, PunctureSetup
+from .stages import decode_events
+from .supervisor import N_EVENTS, P_CALOFF, P_CALSCALE, P_X0, S_UF, S_ULAST, puncture_task
+
+LOG = ("t", "y", "f", "u", "stage", "rho", "xd", "fd", "lateness", "compute")
+LOG_UNITS = ("s", "m", "N", "V", "1", "1", "m", "N", "s", "s")
+
+
+@dataclass
+class RigPuncture:
+    """What one puncture on a rig did: the log (SI), the recorded transitions, how it ended.
+
+    ``outcome`` is ``done`` (on target and home), the reason of the supervisor's trip
+    (``force_limit``, ``sensor_fault``, ``watchdog``, ...), or ``safe_stop`` when the loop
+    itself stopped (``stop_reason`` says why).  Whether the chorion truly tore only a
+    simulator knows; a rig reports what the supervisor saw.
+    """
+
+    log: np.ndarray
+    events: list
+    outcome: str
+    safe_stop: bool
+    stop_reason: str
+    overruns: int
+    rate_hz: float
+    target_depth_m: float
+    ramp_u: np.ndarray = field(default_factory=lambda: np.zeros(0))
+
+    def __getitem__(self, name: str) -> np.ndarray:
+        return self.log[:, LOG.index(name)]
+
+    def _time_of(self, reason: str) -> float | None:
+        return next((e["t_s"] for e in self.events if e["reason"] == reason), None)
+
+    def summary(self) -> dict:
+        """The ``--json`` object of ``cellpuncture rig puncture`` (um, mN, ms, us)."""
+        t, y, f, u = self["t"], self["y"], self["f"], self["u"]
+        t_rup = self._time_of("rupture")
+        out = {"outcome": self.outcome, "safe_stop": self.safe_stop, "stop_reason": self.stop_reason,
+               "periods": int(t.size), "rate_hz": self.rate_hz, "overruns": self.overruns,
+               "contact_s": self._time_of("contact"), "rupture_detected_s": t_rup,
+               "peak_force_mN": float(np.nanmax(f)) * 1e3 if np.isfinite(f).any() else None,
+               "max_voltage_step_v": float(np.max(np.abs(np.diff(u)))) if u.size > 1 else 0.0,
+               "target_error_um": None, "transitions": len(self.events)}
+        on = self._time_of("on_target")
+        if t_rup is not None and on is not None:
+            k_rup, k_on = np.searchsorted(t, [t_rup - 1e-12, on - 1e-12])
+            target = y[k_rup] + self.target_depth_m
+            out["target_error_um"] = float(y[k_on] - target) * 1e6
+            out["stage_past_target_um"] = float(max(0.0, np.max(y[k_rup:k_on + 1]) - target)) * 1e6
+        lat = self["lateness"] * 1e6
+        out["lateness_p99_us"] = float(np.percentile(lat, 99)) if lat.size else 0.0
+        out["compute_p99_us"] = float(np.percentile(self["compute"] * 1e6, 99)) if lat.size else 0.0
+        return out
+
+
+def puncture_on_rig(rig, setup: PunctureSetup, *, realtime: bool, target_depth_m: float,
+                    max_s: float = MAX_TASK_S, max_consecutive_overruns: int = 10,
+                    sensor_timeout_s: float | None = None, ramp_s: float = 0.05) -> RigPuncture:
+    """Puncture once against ``rig`` with the supervisor and laws of ``setup``; never raises on a device fault.
+
+    Parameters
+    ----------
+    rig
+        ``actuator`` (``write``, ``v_min``, ``v_max``), ``displacement`` and ``force`` (``read``:
+        metres and newtons, each with a timestamp; the force's is its conversion's time), ``clock``,
+        and optionally ``u0``, the voltage it holds now [V].
+    setup : PunctureSetup
+        From :func:`~cellpuncture.puncture.campaign.prepare_puncture`; its step is the loop's period.
+    realtime : bool
+        Wait for each period's start on the wall clock (False: as fast as an in-process rig allows).
+    target_depth_m : float
+        The settings' target depth [m] (for the summary's target error).
+    max_s : float
+        The longest the task may run [s] before the loop's safe stop (0 < max_s <= 600).
+    max_consecutive_overruns, sensor_timeout_s, ramp_s
+        As :class:`~cellpuncture.hardware.loop.LoopSettings`.
+
+    Raises
+    ------
+    ConfigError
+        For settings out of range, or a rig without a force sensor.
+    """
+    if not 0.0 < max_s <= 600.0:
+        raise ConfigError(f"max_s = {max_s!r} s is out of range (valid: 0 < max_s <= 600 s)")
+    T = setup.dt
+    loop = LoopSettings(rate_hz=1.0 / T, duration_s=max_s, max_consecutive_overruns=max_consecutive_overruns,
+                        sensor_timeout_s=sensor_timeout_s, ramp_s=ramp_s, realtime=realtime)
+    loop.validate()
+    if getattr(rig, "force", None) is None:
+        raise ConfigError("this rig has no force sensor (a puncture needs one: the rig file's [force] table)")
+    timeout = loop.sensor_timeout_s or max(10 * T, 20e-3)
+    v_lo, v_hi = rig.actuator.v_min, rig.actuator.v_max
+    sp = setup.sp.copy()
+    sp[P_CALOFF], sp[P_CALSCALE] = 0.0, 1.0  # the rig reads newtons (its own calibration)
+    pp, fp = setup.position.params, setup.force.params
+    tr = np.full(3, np.nan)  # a rig has no true state
+    sig, psig, fsig = np.zeros(7), np.zeros(7), np.zeros(7)
+    ev = np.zeros(2 + 4 * N_EVENTS)
+    fdp = np.zeros(1)
+    n = int(round(max_s / T))
+    log = np.full((n, len(LOG)), np.nan)
+    u_last = float(getattr(rig, "u0", setup.ss[S_ULAST]))
+    x0 = float(sp[P_X0])
+    overruns = in_a_row = 0
+    reason, safe = "completed", False
+    k = 0
+    try:
+        # a warm kernel before the clock starts (compiling on a cold cache takes seconds)
+        puncture_task(sp.copy(), setup.ss.copy(), pp, setup.ps.copy(), fp, setup.fs.copy(), x0, 0.0, 1.0, 0.0,
+                      tr, 0.0, T, sig, psig.copy(), fsig.copy(), ev.copy(), fdp)
+        y0, _ = rig.displacement.read(max(timeout, 0.5))
+        # bumpless from where the rig is and what it holds
+        ss = setup.ss.copy()
+        ss[S_ULAST] = ss[S_UF] = u_last
+        ps = setup.position.initial_state(y0, u_last, (x0, 0.0, 0.0))
+        fs = setup.force.initial_state(y0, u_last, (x0, 0.0, 0.0))
+        t_conv_last = None
+        t_start = rig.clock.now()
+        compute = 0.0
+        for k in range(n):
+            target = t_start + k * T
+            if realtime:
+                wait_until(target)
+            t0 = time.perf_counter()
+            late = max(0.0, rig.clock.now() - target) if realtime else 0.0
+            y, _ = rig.displacement.read(timeout)
+            if not np.isfinite(y):
+                reason, safe = "the laser returned NaN", True
+                break
+            f, t_conv = rig.force.read(timeout)
+            fresh = 1.0 if t_conv != t_conv_last else 0.0
+            t_conv_last = t_conv
+            if realtime and (late > T or compute > T):
+                overruns += 1
+                in_a_row += 1
+            else:
+                in_a_row = 0
+            watchdog = 1.0 if in_a_row >= max_consecutive_overruns else 0.0
+            u = puncture_task(sp, ss, pp, ps, fp, fs, y, f, fresh, watchdog, tr, k * T, T, sig, psig, fsig, ev,
+                              fdp)
+            if not np.isfinite(u):
+                u = u_last
+            u = min(max(u, v_lo), v_hi)
+            rig.actuator.write(u)
+            u_last = u
+            compute = time.perf_counter() - t0
+            log[k] = (k * T, y, f, u, sig[0], sig[1], sig[4], sig[3], late, compute)
+            if ev[0] == 1.0:
+                k += 1
+                break
+        else:
+            k = n
+            reason, safe = f"the task had not ended after {max_s:g} s", True
+    except SensorTimeout as exc:
+        reason, safe = f"sensor timeout: {exc}", True
+    except DeviceGone as exc:
+        reason, safe = f"device gone: {exc}", True
+    except KeyboardInterrupt:
+        reason, safe = "interrupted (Ctrl-C)", True
+    ramp = ramp_down(rig, u_last, loop, T) if safe else np.zeros(0)
+    events = decode_events(ev)
+    if safe:
+        outcome = "safe_stop"
+    elif events and events[-1]["to"] == "done":
+        outcome = "done"
+    else:
+        outcome = next((e["reason"] for e in events if e["to"] == "retract"), "unfinished")
+    return RigPuncture(log[:k], events, outcome, safe, reason, overruns, 1.0 / T, target_depth_m, ramp)
+
+
+def write_rig_record(res: RigPuncture, path: str | Path, config: dict) -> Path:
+    """The HDF5 record of a puncture on a rig: the log with units, the transitions and the summary."""
+    from ..records import Recorder
+
+    rec = Recorder(path, LOG[1:], LOG_UNITS[1:], {**config, "events": res.events})
+    rec.append({name: res[name] for name in LOG})
+    rec.close(summary=res.summary())
+    return Path(path)
