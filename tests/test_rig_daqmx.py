@@ -148,6 +148,47 @@ def test_run_cli_with_a_rig_file(script, rig_file, capsys):
     assert rc == 0 and json.loads(out)["periods"] == 20
 
 
+FORCE = """
+[force]
+channel = "Dev1/ai1"
+input_v_min = -10.0
+input_v_max = 10.0
+scale_mn_per_v = 20.0
+"""
+
+
+def test_daqmx_force_bridge_and_a_puncture_on_the_stand_in(script, tmp_path):
+    """The force channel reads newtons through its scale, with each sample's time; the supervisor runs
+    on the stand-in (a laser stuck at 50 um: no contact ever comes) and trips, writing only the range."""
+    from cellpuncture.hardware.backends.daqmx import DaqmxRig
+    from cellpuncture.plant.contact import embryo
+    from cellpuncture.puncture.campaign import prepare_puncture
+    from cellpuncture.puncture.rig_loop import puncture_on_rig
+    from cellpuncture.puncture.supervisor import PunctureSettings
+
+    p = tmp_path / "rig.toml"
+    p.write_text(RIG + FORCE)
+    rig = DaqmxRig(load_rig(p))
+    rig.ai.read = lambda timeout: [1.0, 0.05]  # 10 um, 1 mN
+    x, t = rig.read(0.01)
+    f, tf = rig.force.read(0.01)
+    assert x == pytest.approx(10e-6) and f == pytest.approx(1e-3) and tf == t
+    rig.ai.read = lambda timeout: [5.0, 0.0]
+    st = PunctureSettings()
+    res = puncture_on_rig(rig, prepare_puncture(embryo("gastrula"), st, conditions="hil"), realtime=False,
+                          target_depth_m=st.target_depth_m)
+    rig.close()
+    assert res.outcome == "no_contact" and res.events[-1]["to"] == "tripped"
+    writes = [(c[2] + 5.0) * 12 for c in script.calls if c[1] == "write"]
+    assert len(writes) > 300 and min(writes) >= 0 and max(writes) <= 120
+
+
+def test_a_daqmx_rig_without_a_force_bridge_cannot_puncture(script, rig_file, capsys):
+    rc = main(["rig", "puncture", "--rig", str(rig_file)])
+    err = capsys.readouterr().err
+    assert rc == 2 and "no force sensor" in err and "Traceback" not in err, err
+
+
 BAD_RIGS = {
     "unknown-key": ("[actuator]\ngains = 12.0", "unknown key [actuator] gains"),
     "unknown-table": ("[laser]\nchannel = 'x'", "unknown table [laser]"),

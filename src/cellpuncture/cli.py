@@ -15,6 +15,7 @@ from .cli_common import console, out_dir_option, out_file_option, print_figures,
 from .cli_design import design_app, table_2_3_cmd, table_2_4_cmd
 from .cli_puncture import (embryos_cmd, puncture_cmd, reproduce_force_tracking_cmd, reproduce_hybrid_cmd,
                            way_out_cmd)
+from .cli_rig import one_embryo, rig_puncture_cmd
 from .core.errors import CellpunctureError
 from .plant.catalogue import DEFAULT_PLANT
 
@@ -28,7 +29,8 @@ identify_app = typer.Typer(no_args_is_help=True, help="Identify the plant from e
 app.add_typer(identify_app, name="identify")
 hil_app = typer.Typer(no_args_is_help=True, help="The real-time hardware-in-the-loop emulator.")
 app.add_typer(hil_app, name="hil")
-rig_app = typer.Typer(no_args_is_help=True, help="Rig files: validate, and read each sensor once.")
+rig_app = typer.Typer(no_args_is_help=True, help="Rigs: check a rig file (reading each sensor once), puncture "
+                                                  "on a rig.")
 app.add_typer(rig_app, name="rig")
 app.add_typer(design_app, name="design")
 reproduce_app.command("table-2.3")(table_2_3_cmd)
@@ -479,6 +481,10 @@ def hil_serve_cmd(
     conditions: str = typer.Option("hil", "--conditions", help="Sensor and DAC preset applied to the plant."),
     rate: float = typer.Option(1000.0, "--rate", help="Emulator rate [Hz]."),
     seed: int = seed_option(help="Seed of the sensor noise."),
+    embryo: Optional[str] = typer.Option(None, "--embryo",
+                                         help="Emulate a puncture rig: the needle on the force sensor and an embryo "
+                                              "of this stage (blastula | gastrula | pharyngula | prehatching)."),
+    embryo_file: Optional[str] = typer.Option(None, "--embryo-file", help="Embryo file (TOML) for --embryo."),
 ) -> None:
     """Run the plant in real time behind UDP; stops when its client goes away."""
     from .core.config import resolve_plant
@@ -486,8 +492,16 @@ def hil_serve_cmd(
     from .sim.conditions import get_conditions
 
     cfg = get_conditions(conditions).apply(resolve_plant(plant))
-    res = serve(port, cfg, rate_hz=rate, seed=seed, ready=lambda: print(f"ready on 127.0.0.1:{port}", flush=True))
-    print(f"stopped: {res['reason']} after {res['ticks']} ticks, {res['received']} commands", flush=True)
+    emb = None if embryo is None else one_embryo(embryo, embryo_file, "--embryo")
+    res = serve(port, cfg, rate_hz=rate, seed=seed, embryo=emb,
+                ready=lambda: print(f"ready on 127.0.0.1:{port}", flush=True))
+    torn = res.get("torn_at_s")
+    tail = "" if torn is None else (f"; the chorion tore at {torn * 1e3:.1f} ms" if torn >= 0 else
+                                    "; the chorion did not tear")
+    print(f"stopped: {res['reason']} after {res['ticks']} ticks, {res['received']} commands{tail}", flush=True)
+
+
+rig_app.command("puncture")(rig_puncture_cmd)
 
 
 @rig_app.command("check")

@@ -77,7 +77,7 @@ class RigPuncture:
                "contact_s": self._time_of("contact"), "rupture_detected_s": t_rup,
                "peak_force_mN": float(np.nanmax(f)) * 1e3 if np.isfinite(f).any() else None,
                "max_voltage_step_v": float(np.max(np.abs(np.diff(u)))) if u.size > 1 else 0.0,
-               "target_error_um": None, "transitions": len(self.events)}
+               "target_error_um": None, "stage_past_target_um": None}
         on = self._time_of("on_target")
         if t_rup is not None and on is not None:
             k_rup, k_on = np.searchsorted(t, [t_rup - 1e-12, on - 1e-12])
@@ -87,6 +87,7 @@ class RigPuncture:
         lat = self["lateness"] * 1e6
         out["lateness_p99_us"] = float(np.percentile(lat, 99)) if lat.size else 0.0
         out["compute_p99_us"] = float(np.percentile(self["compute"] * 1e6, 99)) if lat.size else 0.0
+        out["transitions"] = len(self.events)
         return out
 
 

@@ -62,6 +62,8 @@ class DaqmxRig:
             self.close()
             raise ConfigError(f"daqmx: cannot set up the tasks ({exc})") from None
         self.force_n = float("nan")
+        self._t_force = float("nan")
+        self.force = _DaqForce(self) if cfg.force_channel else None
 
     def write(self, volts: float) -> None:
         """Command the amplifier: ``volts / gain - input_offset`` at the DAQ output."""
@@ -81,7 +83,8 @@ class DaqmxRig:
         else:
             volts, force_v = float(val), float("nan")
         self.force_n = force_v * self.cfg.n_per_v
-        return volts * self.cfg.m_per_v + self.cfg.offset_m, self.clock.now()
+        self._t_force = self.clock.now()
+        return volts * self.cfg.m_per_v + self.cfg.offset_m, self._t_force
 
     def close(self) -> None:
         """Output to 0 V, stop and release both tasks (safe to call twice)."""
@@ -99,3 +102,13 @@ class DaqmxRig:
             except Exception:
                 pass
         self.ao = self.ai = None
+
+
+class _DaqForce:
+    """The force bridge's channel: the force [N] of the sample the displacement's read took, and its time."""
+
+    def __init__(self, rig: DaqmxRig):
+        self.rig = rig
+
+    def read(self, timeout_s: float) -> tuple[float, float]:
+        return self.rig.force_n, self.rig._t_force

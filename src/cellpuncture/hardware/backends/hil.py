@@ -7,7 +7,12 @@ timing, one-way latency, and lost or late packets.  It stops by itself when
 its client has sent nothing for ``idle_timeout_s`` (or says goodbye).
 
 Packets (little-endian): command ``<qd`` = (sequence, volts), with sequence
--1 for goodbye; reading ``<qdd`` = (tick, time [s], displacement [m]).
+-1 for goodbye; reading ``<qdd`` = (tick, time [s], displacement [m]).  With an
+embryo (``serve(..., embryo=...)``, ``hil serve --embryo STAGE``) the emulator is
+a puncture rig: the needle on the force sensor's flexure and the embryo advance
+with the stage (:class:`~cellpuncture.hardware.backends.sim.PuncturePlant`, the
+simulator's kernel), and each reading is ``<qdddd`` = (tick, time [s],
+displacement [m], the force ADC's counts, the time of its last conversion [s]).
 
 :class:`HilRig` is the client side behind the capability interfaces.
 """
@@ -24,12 +29,14 @@ import numpy as np
 from ...core.errors import ConfigError, check_seed
 from ...plant.amplifier import amplifier_output
 from ...plant.catalogue import PlantConfig
+from ...plant.contact import EmbryoParams
 from ...plant.piezo_stage import plant_step, rest_state, step_args
-from ...plant.sensors import sensor_reading
+from ...plant.sensors import ForceCalibration, ForceSensorParams, sensor_reading
 from ..interfaces import DeviceGone, SensorTimeout
 
 CMD = struct.Struct("<qd")
 MEAS = struct.Struct("<qdd")
+MEAS_FORCE = struct.Struct("<qdddd")
 
 
 def wait_until(t_target: float, spin_s: float = 1e-3) -> None:
@@ -63,8 +70,15 @@ def check_rate_hz(rate_hz: float) -> float:
 
 
 def serve(port: int, plant: PlantConfig, *, rate_hz: float = 1000.0, x0: float = 10e-6, seed: int = 0,
-          idle_timeout_s: float = 1.0, max_s: float = 3600.0, ready=None) -> dict:
+          idle_timeout_s: float = 1.0, max_s: float = 3600.0, ready=None, embryo: EmbryoParams | None = None,
+          sensor: ForceSensorParams = ForceSensorParams()) -> dict:
     """Run the emulator until the client goes away; return counts of what happened.
+
+    With ``embryo`` (its surface relative to ``x0``) the emulator is a puncture rig: the needle on
+    the force sensor's flexure (``sensor``) and the embryo advance with the stage, and each
+    reading carries the force ADC's counts (:data:`MEAS_FORCE`); the returned counts then include
+    ``torn_at_s``, when the chorion tore after the first command [s] (-1: it did not), which only
+    the emulator knows.
 
     Raises
     ------
@@ -85,6 +99,13 @@ def serve(port: int, plant: PlantConfig, *, rate_hz: float = 1000.0, x0: float =
     # milliseconds, which the client's first read would see as a sensor timeout
     plant_step(x, v, h, up, float(amplifier_output(u_new, up, *ak)), 0.0, *args)
     sensor_reading(x, 0.0, *sk)
+    needle = None
+    if embryo is not None:
+        from .sim import PuncturePlant
+
+        needle = PuncturePlant(plant, dt, embryo, sensor=sensor, x0=x0, seed=seed)
+        PuncturePlant(plant, dt, embryo, sensor=sensor, x0=x0, seed=seed).advance(u0)  # warm
+        needle.sample()  # the readings of the first period
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     sock.bind(("127.0.0.1", port))
     sock.setblocking(False)
@@ -96,6 +117,14 @@ def serve(port: int, plant: PlantConfig, *, rate_hz: float = 1000.0, x0: float =
     tick = 0
     received = stale = 0
     last_seq = -1
+    t_first = 0.0  # the emulator's time at the first command
+
+    def counts(reason):
+        out = {"ticks": tick, "received": received, "stale": stale, "reason": reason}
+        if needle is not None:
+            out["torn_at_s"] = needle.torn_at_s - t_first if needle.torn_at_s >= 0 else -1.0
+        return out
+
     try:
         while True:
             wait_until(t0 + tick * dt, 0.3e-3)
@@ -106,7 +135,9 @@ def serve(port: int, plant: PlantConfig, *, rate_hz: float = 1000.0, x0: float =
                     break
                 seq, volts = CMD.unpack(data[:CMD.size])
                 if seq < 0:
-                    return {"ticks": tick, "received": received, "stale": stale, "reason": "goodbye"}
+                    return counts("goodbye")
+                if client is None:
+                    t_first = tick * dt
                 client, last_heard = addr, time.perf_counter()
                 received += 1
                 if seq > last_seq:
@@ -115,16 +146,21 @@ def serve(port: int, plant: PlantConfig, *, rate_hz: float = 1000.0, x0: float =
                     stale += 1
             now = time.perf_counter()
             if client is not None and now - last_heard > idle_timeout_s:
-                return {"ticks": tick, "received": received, "stale": stale, "reason": "client gone"}
+                return counts("client gone")
             if now - t0 > max_s:
-                return {"ticks": tick, "received": received, "stale": stale, "reason": "time limit"}
-            u = float(amplifier_output(u_new, up, *ak))
-            x, v, h = plant_step(x, v, h, up, u, 0.0, *args)
-            up = u
-            y = float(sensor_reading(x, rng.standard_normal(), *sk))
+                return counts("time limit")
+            if needle is None:
+                u = float(amplifier_output(u_new, up, *ak))
+                x, v, h = plant_step(x, v, h, up, u, 0.0, *args)
+                up = u
+                packet = MEAS.pack(tick, tick * dt, float(sensor_reading(x, rng.standard_normal(), *sk)))
+            else:
+                needle.advance(u_new)
+                y, c, t_conv = needle.sample()
+                packet = MEAS_FORCE.pack(tick, tick * dt, y, c, t_conv)
             if client is not None:
                 try:
-                    sock.sendto(MEAS.pack(tick, tick * dt, y), client)
+                    sock.sendto(packet, client)
                 except OSError:
                     pass
             tick += 1
@@ -161,13 +197,18 @@ class HilRig:
     fresh_wait : float
         :data:`FRESH_WAIT`, a fraction of the emulator's period (learned from its packets' tick and
         time); 0: return the newest reading at once.
+    force_calibration : ForceCalibration, optional
+        The counts-to-newtons map of the emulator's force sensor (an emulator serving an embryo);
+        with it the rig has a ``force`` sensor, whose ``read`` gives the newest packet's force [N]
+        and the time of its conversion (read the displacement first: both come in one packet).
 
     The hello (the rest voltage, after which the emulator streams) goes with the first read, so
     that compiling a controller between opening the rig and the loop's start cannot make the
     emulator give up on a silent client.
     """
 
-    def __init__(self, port: int, plant: PlantConfig, *, x0: float = 10e-6, fresh_wait: float = FRESH_WAIT):
+    def __init__(self, port: int, plant: PlantConfig, *, x0: float = 10e-6, fresh_wait: float = FRESH_WAIT,
+                 force_calibration: ForceCalibration | None = None):
         if not 0.0 <= fresh_wait < 1.0:  # checked before the socket is opened
             raise ConfigError(f"fresh_wait = {fresh_wait!r} is out of range (valid: 0 <= fraction of the period < 1)")
         self.fresh_wait = float(fresh_wait)
@@ -187,6 +228,9 @@ class HilRig:
         self._fresh_at = 0.0
         self._last_tick = -1
         self._said_hello = False  # at the first read: the emulator gives up on a client silent for 1 s
+        self._force = None  # (counts, conversion time) of the newest packet that had them
+        self.calibration = force_calibration
+        self.force = None if force_calibration is None else _HilForce(self)
 
     def write(self, volts: float) -> None:
         """Send a voltage command (not acknowledged: UDP)."""
@@ -242,6 +286,8 @@ class HilRig:
                 raise DeviceGone(f"the emulator at port {self.addr[1]} is gone ({exc})") from None
         if data is not None:
             tick, t, y = MEAS.unpack(data[:MEAS.size])
+            if len(data) >= MEAS_FORCE.size:
+                self._force = MEAS_FORCE.unpack(data[:MEAS_FORCE.size])[3:]
             if tick > 0:
                 self._period = t / tick
             if self._last_tick >= 0 and tick > self._last_tick + 1:
@@ -255,9 +301,27 @@ class HilRig:
             self.stale += 1
         return self._latest
 
+    def force_reading(self) -> tuple[float, float]:
+        """The newest packet's force [N] and the time of its conversion [s]."""
+        if self._force is None:
+            raise SensorTimeout("the emulator sends no force reading (start it with an embryo: "
+                                "hil serve --embryo STAGE)")
+        c, t_conv = self._force
+        return float(self.calibration.force(c)), t_conv
+
     def close(self) -> None:
         try:
             self.sock.send(CMD.pack(-1, 0.0))
         except OSError:
             pass
         self.sock.close()
+
+
+class _HilForce:
+    """The emulator's force sensor, from the packet the displacement's read took."""
+
+    def __init__(self, rig: HilRig):
+        self.rig = rig
+
+    def read(self, timeout_s: float) -> tuple[float, float]:
+        return self.rig.force_reading()

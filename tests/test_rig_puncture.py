@@ -1,0 +1,246 @@
+"""The puncture on a rig: the supervisor in the real-time loop against the puncture rigs (in process,
+the emulator with an embryo, a DAQ's force bridge), the same physics as the simulator's, and each fault
+ending in the safe retract or the safe stop."""
+
+import json
+import socket
+import subprocess
+import sys
+import time
+
+import h5py
+import numpy as np
+import pytest
+
+from cellpuncture.cli import main
+from cellpuncture.core.errors import ConfigError
+from cellpuncture.hardware.backends.hil import HilRig
+from cellpuncture.hardware.backends.sim import PuncturePlant, PunctureSimRig
+from cellpuncture.hardware.interfaces import DeviceGone
+from cellpuncture.plant.catalogue import get_plant
+from cellpuncture.plant.contact import embryo
+from cellpuncture.plant.sensors import ForceSensorParams, calibrate
+from cellpuncture.puncture.campaign import prepare_puncture, puncture_one
+from cellpuncture.puncture.rig_loop import LOG, puncture_on_rig
+from cellpuncture.puncture.supervisor import PunctureSettings
+from cellpuncture.sim.conditions import get_conditions
+
+HIL = get_conditions("hil")
+PLANT = HIL.apply(get_plant("book-ch3-lightly-damped"))
+EMB = embryo("gastrula")
+X0 = PunctureSettings().x_start_m
+
+
+def _setup(mode="hybrid", seed=1):
+    st = PunctureSettings(mode=mode)
+    return st, prepare_puncture(EMB, st, conditions="hil", seed=seed)
+
+
+def _sim_rig(seed=1):
+    return PunctureSimRig(PLANT, HIL.dt_s, EMB, x0=X0, seed=seed)
+
+
+def test_the_puncture_plant_is_the_simulators_to_the_last_bit():
+    """Driven with the commands a simulated puncture applied, the rig's plant retraces its stage, tip and tear."""
+    r = puncture_one(EMB, settings=PunctureSettings(mode="hybrid"), conditions="hil", seed=3)
+    plant = PuncturePlant(PLANT, HIL.dt_s, EMB, x0=X0, seed=3)
+    x, tip = np.empty(r.run.log.shape[0]), np.empty(r.run.log.shape[0])
+    for k, u in enumerate(r.run["u"]):
+        x[k], tip[k] = plant.x, plant.tip
+        plant.advance(u)
+    assert np.array_equal(x, r.run["x"]) and np.array_equal(tip, r.run["y_tip"])
+    assert plant.torn_at_s == pytest.approx(r.run.torn_at_s, abs=1e-12) and plant.torn_at_s > 0
+
+
+@pytest.mark.parametrize("mode", ["hybrid", "position"])
+def test_on_the_in_process_rig_a_puncture_is_the_simulators(mode):
+    """Same embryo, laws and settings; only the noise draws differ: the same outcome, the tear within a
+    millisecond of the simulator's, detected within 5 ms after it, on target within the settling band."""
+    st, su = _setup(mode)
+    rig = _sim_rig()
+    res = puncture_on_rig(rig, su, realtime=False, target_depth_m=st.target_depth_m)
+    ref = puncture_one(EMB, settings=st, conditions="hil", seed=1)
+    s = res.summary()
+    assert res.outcome == ref.outcome == "done", res.events
+    assert [e["reason"] for e in res.events] == [e["reason"] for e in ref.events]
+    assert abs(rig.plant.torn_at_s - ref.run.torn_at_s) < 1e-3, (rig.plant.torn_at_s, ref.run.torn_at_s)
+    assert 0 < s["rupture_detected_s"] - rig.plant.torn_at_s <= 5e-3
+    assert abs(s["target_error_um"]) <= st.settle_tol_m * 1e6
+    assert s["peak_force_mN"] == pytest.approx(EMB.rupture_force_n * 1e3, abs=1.0)
+    assert np.all((res["u"] >= PLANT.amplifier.v_min) & (res["u"] <= PLANT.amplifier.v_max))
+    assert abs(res["y"][-1] - X0) < 1e-6  # home
+
+
+class Faulty:
+    """Wraps a puncture rig; from period ``at`` on, injects one fault."""
+
+    def __init__(self, rig, kind, at):
+        self.rig, self.kind, self.at, self.k = rig, kind, at, 0
+        self.actuator, self.clock = self, rig.clock
+        self.displacement, self.force = _Laser(self), _Gauge(self)
+        self.v_min, self.v_max, self.u0 = rig.v_min, rig.v_max, rig.u0
+        self.writes = []
+
+    def write(self, volts):
+        self.k += 1
+        self.writes.append(volts)
+        if self.kind == "gone" and self.k > self.at:
+            raise DeviceGone("unplugged")
+        if self.kind == "slow" and self.at < self.k <= self.at + 15:
+            time.sleep(2e-3)  # the loop's compute overruns its 1 ms period
+        self.rig.write(volts)
+
+
+class _Laser:
+    def __init__(self, f):
+        self.f = f
+
+    def read(self, timeout):
+        y, t = self.f.rig.displacement.read(timeout)
+        return (float("nan"), t) if self.f.kind == "laser-nan" and self.f.k > self.f.at else (y, t)
+
+
+class _Gauge:
+    def __init__(self, f):
+        self.f = f
+
+    def read(self, timeout):
+        v, t = self.f.rig.force.read(timeout)
+        return (float("nan"), t) if self.f.kind == "force-nan" and self.f.k > self.f.at else (v, t)
+
+
+def test_a_nan_force_reading_is_the_sensor_fault_trip_and_a_retract_home():
+    st, su = _setup()
+    f = Faulty(_sim_rig(), "force-nan", 150)  # in contact, before the rupture
+    res = puncture_on_rig(f, su, realtime=False, target_depth_m=st.target_depth_m)
+    assert res.outcome == "sensor_fault" and not res.safe_stop
+    assert [e["to"] for e in res.events][-2:] == ["retract", "tripped"]
+    assert res.events[-2]["t_s"] == pytest.approx(0.150, abs=1.5e-3)
+    assert abs(res["y"][-1] - X0) < 1e-6 and f.rig.plant.torn_at_s < 0  # home, the chorion spared
+    assert np.max(np.abs(np.diff(res["u"]))) < 10.0  # a controlled retract, not a jump
+
+
+def test_an_overrun_burst_is_the_watchdog_trip_and_a_retract():
+    st, su = _setup()
+    f = Faulty(_sim_rig(), "slow", 100)
+    f.rig.clock.realtime = True
+    res = puncture_on_rig(f, su, realtime=True, target_depth_m=st.target_depth_m, max_consecutive_overruns=10)
+    retract = [e for e in res.events if e["to"] == "retract"]
+    assert res.outcome == "watchdog" and retract, res.events
+    assert res.overruns >= 10 and not res.safe_stop
+    assert res.events[-1]["to"] == "tripped"
+
+
+@pytest.mark.parametrize("kind, reason", [("laser-nan", "the laser returned NaN"), ("gone", "device gone")])
+def test_losing_the_laser_or_the_device_is_the_loops_safe_stop(kind, reason):
+    st, su = _setup()
+    f = Faulty(_sim_rig(), kind, 120)
+    res = puncture_on_rig(f, su, realtime=False, target_depth_m=st.target_depth_m)
+    assert res.outcome == "safe_stop" and res.safe_stop and res.stop_reason.startswith(reason)
+    if kind == "laser-nan":  # the ramp to 0 V, written to the end
+        assert res.ramp_u.size == 50 and res.ramp_u[-1] == 0.0
+        assert np.all(np.diff(f.writes[-50:]) <= 0)
+
+
+def test_a_rig_without_a_force_sensor_or_a_bad_limit_is_refused():
+    st, su = _setup()
+    rig = _sim_rig()
+    rig.force = None
+    with pytest.raises(ConfigError, match="no force sensor"):
+        puncture_on_rig(rig, su, realtime=False, target_depth_m=st.target_depth_m)
+    with pytest.raises(ConfigError, match="max_s"):
+        puncture_on_rig(_sim_rig(), su, realtime=False, target_depth_m=st.target_depth_m, max_s=0.0)
+
+
+def _free_port() -> int:
+    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    s.bind(("127.0.0.1", 0))
+    port = s.getsockname()[1]
+    s.close()
+    return port
+
+
+def test_on_the_emulator_with_an_embryo_a_puncture_ends_on_target_and_home():
+    """In real time over UDP: done, the emulator's tear detected within 5 ms after it.
+
+    Up to three tries: the emulator shares this 2-core machine with the suite; a fault of ours fails all three.
+    """
+    st, su = _setup()
+    cal = calibrate(ForceSensorParams(), seed=1)
+    for attempt in range(3):
+        port = _free_port()
+        emu = subprocess.Popen([sys.executable, "-m", "cellpuncture.cli", "hil", "serve", "--port", str(port),
+                                "--embryo", "gastrula"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        assert "ready" in emu.stdout.readline()
+        rig = HilRig(port, PLANT, x0=X0, force_calibration=cal)
+        try:
+            res = puncture_on_rig(rig, su, realtime=True, target_depth_m=st.target_depth_m)
+        finally:
+            rig.close()
+        tail = emu.communicate(timeout=5)[0]
+        torn_ms = float(tail.split("tore at ")[1].split(" ms")[0]) if "tore at" in tail else None
+        s = res.summary()
+        if res.outcome == "done":
+            break
+    assert res.outcome == "done", (res.events, res.stop_reason, tail)
+    assert torn_ms is not None, tail
+    # the loop's clock starts a few periods after the first command (the hello)
+    assert -2e-3 < s["rupture_detected_s"] - torn_ms * 1e-3 <= 7e-3, (s["rupture_detected_s"], torn_ms)
+    assert abs(s["target_error_um"]) <= st.settle_tol_m * 1e6
+
+
+def test_a_hil_rig_with_no_force_in_its_packets_stops_safely():
+    """A position-only emulator: the first force read is a sensor timeout, the loop's safe stop."""
+    port = _free_port()
+    emu = subprocess.Popen([sys.executable, "-m", "cellpuncture.cli", "hil", "serve", "--port", str(port)],
+                           stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    assert "ready" in emu.stdout.readline()
+    st, su = _setup()
+    rig = HilRig(port, PLANT, x0=X0, force_calibration=calibrate(ForceSensorParams(), seed=1))
+    try:
+        res = puncture_on_rig(rig, su, realtime=True, target_depth_m=st.target_depth_m)
+    finally:
+        rig.close()
+    emu.wait(timeout=5)
+    assert res.outcome == "safe_stop" and "no force reading" in res.stop_reason
+
+
+def _cli(capsys, *argv):
+    rc = main(list(argv))
+    return rc, capsys.readouterr()
+
+
+def test_rig_puncture_cli_on_the_sim_backend(capsys, tmp_path):
+    rc, cap = _cli(capsys, "rig", "puncture", "--json", "--out", str(tmp_path))
+    s = json.loads(cap.out)
+    assert rc == 0 and s["outcome"] == "done" and s["backend"] == "sim"
+    assert 0 < s["rupture_detected_s"] - s["simulated_tear_s"] <= 5e-3
+    with h5py.File(s["record"]) as f:
+        assert set(LOG[1:]) <= set(f["signals"]) and f["signals/f"].attrs["unit"] == "N"
+        assert f.attrs["complete"]
+
+
+@pytest.mark.parametrize("argv, needle", [
+    (("--backend", "usb"), "--backend = 'usb' is not valid"),
+    (("--backend", "daqmx"), "needs --rig"),
+    (("--stage", "mixed"), "--stage = 'mixed' is not a stage (valid: blastula, gastrula"),
+    (("--mode", "gentle"), "mode 'gentle' is not one of hybrid"),
+    (("--max-s", "0"), "max_s = 0.0"),
+    (("--seed", "-1"), "--seed = -1"),
+])
+def test_rig_puncture_cli_errors(capsys, argv, needle):
+    rc, cap = _cli(capsys, "rig", "puncture", *argv)
+    assert rc == 2 and needle in cap.err and "Traceback" not in cap.err, cap.err
+    assert cap.out == ""
+
+
+def test_hil_serve_refuses_a_bad_embryo(capsys):
+    rc, cap = _cli(capsys, "hil", "serve", "--embryo", "mixed", "--port", "47999")
+    assert rc == 2 and "--embryo = 'mixed' is not a stage" in cap.err and cap.out == ""
+
+
+def test_a_rig_file_at_another_rate_is_refused(capsys, tmp_path):
+    p = tmp_path / "rig.toml"
+    p.write_text('[rig]\nbackend = "hil"\nrate_hz = 2000.0\n')
+    rc, cap = _cli(capsys, "rig", "puncture", "--rig", str(p))
+    assert rc == 2 and "rate_hz = 2000.0" in cap.err and "valid: 1000" in cap.err, cap.err
