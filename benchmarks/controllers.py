@@ -149,8 +149,10 @@ def supervisor() -> None:
     force = 6e-3 + 0.1 * t / t[-1]
     counts = cal.offset_counts + force / cal.newtons_per_count
     fresh = (np.arange(n) % 8 == 0).astype(float)
-    print(f"\npuncture supervisor step in contact (both laws), dt = {dt:g} s")
-    print(f"{'force law':14s} {'compiled [ns]':>14s} {'% budget':>9s}")
+    print(f"\npuncture supervisor step in contact (both laws), dt = {dt:g} s: in a compiled loop, and called")
+    print("from Python once a step as the rig loop (puncture/rig_loop.py) calls it")
+    print(f"{'force law':14s} {'compiled [ns]':>14s} {'% budget':>9s} {'from Python [ns]':>17s} {'% budget':>9s} "
+          f"{'ratio':>6s}")
     for law in ("tde-pid-force", "pid-force"):
         su = prepare_puncture(embryo("gastrula"), PunctureSettings(force_law=law, max_puncture_s=1e3), sensor=sensor)
 
@@ -167,7 +169,20 @@ def supervisor() -> None:
         comp = (time.perf_counter() - t0) / n
         stage = int(args[1][0])
         assert stage == 1, f"the benchmark left contact (stage {stage})"
-        print(f"{law:14s} {comp * 1e9:14.0f} {comp / BUDGET_S * 100:9.2f}")
+        m = min(n, N_PYTHON)
+        tr = np.full(3, np.nan)
+        best = np.inf
+        for _ in range(5):
+            args, bufs = at_rest()
+            sig, psig, fsig, ev, fdp = bufs
+            t0 = time.perf_counter()
+            for k in range(m):
+                puncture_task(*args, float(y[k]), float(counts[k]), float(fresh[k]), 0.0, tr, k * dt, dt, sig, psig,
+                              fsig, ev, fdp)
+            best = min(best, (time.perf_counter() - t0) / m)
+        assert int(args[1][0]) == 1, "the benchmark left contact"
+        print(f"{law:14s} {comp * 1e9:14.0f} {comp / BUDGET_S * 100:9.2f} {best * 1e9:17.0f} "
+              f"{best / BUDGET_S * 100:9.2f} {best / comp:6.1f}")
 
 
 if __name__ == "__main__":

@@ -161,7 +161,8 @@ def _free_port() -> int:
 
 
 def test_on_the_emulator_with_an_embryo_a_puncture_ends_on_target_and_home():
-    """In real time over UDP: done, the emulator's tear detected within 5 ms after it.
+    """In real time over UDP: done, the emulator's tear detected within 5 ms after it (on the emulator's
+    clock: the time of the reading at the detection, whose state is one period on from its tick).
 
     Up to three tries: the emulator shares this 2-core machine with the suite; a fault of ours fails all three.
     """
@@ -184,8 +185,7 @@ def test_on_the_emulator_with_an_embryo_a_puncture_ends_on_target_and_home():
             break
     assert res.outcome == "done", (res.events, res.stop_reason, tail)
     assert torn_ms is not None, tail
-    # the loop's clock starts a few periods after the first command (the hello)
-    assert -2e-3 < s["rupture_detected_s"] - torn_ms * 1e-3 <= 7e-3, (s["rupture_detected_s"], torn_ms)
+    assert -1e-3 <= s["rupture_reading_rig_clock_s"] - torn_ms * 1e-3 <= 5e-3, (s, torn_ms)
     assert abs(s["target_error_um"]) <= st.settle_tol_m * 1e6
 
 

@@ -496,8 +496,8 @@ def hil_serve_cmd(
     res = serve(port, cfg, rate_hz=rate, seed=seed, embryo=emb,
                 ready=lambda: print(f"ready on 127.0.0.1:{port}", flush=True))
     torn = res.get("torn_at_s")
-    tail = "" if torn is None else (f"; the chorion tore at {torn * 1e3:.1f} ms" if torn >= 0 else
-                                    "; the chorion did not tear")
+    tail = "" if torn is None else (f"; the chorion tore at {torn * 1e3:.1f} ms (the emulator's clock)" if torn >= 0
+                                    else "; the chorion did not tear")
     print(f"stopped: {res['reason']} after {res['ticks']} ticks, {res['received']} commands{tail}", flush=True)
 
 

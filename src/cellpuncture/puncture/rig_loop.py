@@ -38,8 +38,12 @@ from .campaign import MAX_TASK_S, PunctureSetup
 from .stages import decode_events
 from .supervisor import N_EVENTS, P_CALOFF, P_CALSCALE, P_X0, S_UF, S_ULAST, puncture_task
 
-LOG = ("t", "y", "f", "u", "stage", "rho", "xd", "fd", "lateness", "compute")
-LOG_UNITS = ("s", "m", "N", "V", "1", "1", "m", "N", "s", "s")
+LOG = ("t", "y", "f", "u", "stage", "rho", "xd", "fd", "lateness", "compute", "step", "t_reading")
+LOG_UNITS = ("s", "m", "N", "V", "1", "1", "m", "N", "s", "s", "s", "s")
+"""The log's columns: ``t_reading`` is the laser reading's timestamp on the rig's clock (the
+emulator's own time for ``hil``), ``compute`` is the period's work from its start (the reads included: the
+emulator's client waits up to 0.45 of a period for a reading just due), ``step`` the supervisor's
+step and the write alone."""
 
 
 @dataclass
@@ -75,9 +79,12 @@ class RigPuncture:
         out = {"outcome": self.outcome, "safe_stop": self.safe_stop, "stop_reason": self.stop_reason,
                "periods": int(t.size), "rate_hz": self.rate_hz, "overruns": self.overruns,
                "contact_s": self._time_of("contact"), "rupture_detected_s": t_rup,
+               "rupture_reading_rig_clock_s": None,
                "peak_force_mN": float(np.nanmax(f)) * 1e3 if np.isfinite(f).any() else None,
                "max_voltage_step_v": float(np.max(np.abs(np.diff(u)))) if u.size > 1 else 0.0,
                "target_error_um": None, "stage_past_target_um": None}
+        if t_rup is not None:
+            out["rupture_reading_rig_clock_s"] = float(self["t_reading"][np.searchsorted(t, t_rup - 1e-12)])
         on = self._time_of("on_target")
         if t_rup is not None and on is not None:
             k_rup, k_on = np.searchsorted(t, [t_rup - 1e-12, on - 1e-12])
@@ -87,6 +94,7 @@ class RigPuncture:
         lat = self["lateness"] * 1e6
         out["lateness_p99_us"] = float(np.percentile(lat, 99)) if lat.size else 0.0
         out["compute_p99_us"] = float(np.percentile(self["compute"] * 1e6, 99)) if lat.size else 0.0
+        out["step_p99_us"] = float(np.percentile(self["step"] * 1e6, 99)) if lat.size else 0.0
         out["transitions"] = len(self.events)
         return out
 
@@ -161,11 +169,12 @@ def puncture_on_rig(rig, setup: PunctureSetup, *, realtime: bool, target_depth_m
                 wait_until(target)
             t0 = time.perf_counter()
             late = max(0.0, rig.clock.now() - target) if realtime else 0.0
-            y, _ = rig.displacement.read(timeout)
+            y, t_read = rig.displacement.read(timeout)
             if not np.isfinite(y):
                 reason, safe = "the laser returned NaN", True
                 break
             f, t_conv = rig.force.read(timeout)
+            t1 = time.perf_counter()
             fresh = 1.0 if t_conv != t_conv_last else 0.0
             t_conv_last = t_conv
             if realtime and (late > T or compute > T):
@@ -181,8 +190,9 @@ def puncture_on_rig(rig, setup: PunctureSetup, *, realtime: bool, target_depth_m
             u = min(max(u, v_lo), v_hi)
             rig.actuator.write(u)
             u_last = u
-            compute = time.perf_counter() - t0
-            log[k] = (k * T, y, f, u, sig[0], sig[1], sig[4], sig[3], late, compute)
+            t2 = time.perf_counter()
+            compute = t2 - t0
+            log[k] = (k * T, y, f, u, sig[0], sig[1], sig[4], sig[3], late, compute, t2 - t1, t_read)
             if ev[0] == 1.0:
                 k += 1
                 break

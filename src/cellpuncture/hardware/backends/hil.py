@@ -77,8 +77,8 @@ def serve(port: int, plant: PlantConfig, *, rate_hz: float = 1000.0, x0: float =
     With ``embryo`` (its surface relative to ``x0``) the emulator is a puncture rig: the needle on
     the force sensor's flexure (``sensor``) and the embryo advance with the stage, and each
     reading carries the force ADC's counts (:data:`MEAS_FORCE`); the returned counts then include
-    ``torn_at_s``, when the chorion tore after the first command [s] (-1: it did not), which only
-    the emulator knows.
+    ``torn_at_s``, when the chorion tore on the emulator's clock, the clock of its packets' times [s]
+    (-1: it did not), which only the emulator knows.
 
     Raises
     ------
@@ -117,12 +117,11 @@ def serve(port: int, plant: PlantConfig, *, rate_hz: float = 1000.0, x0: float =
     tick = 0
     received = stale = 0
     last_seq = -1
-    t_first = 0.0  # the emulator's time at the first command
 
     def counts(reason):
         out = {"ticks": tick, "received": received, "stale": stale, "reason": reason}
         if needle is not None:
-            out["torn_at_s"] = needle.torn_at_s - t_first if needle.torn_at_s >= 0 else -1.0
+            out["torn_at_s"] = needle.torn_at_s
         return out
 
     try:
@@ -136,8 +135,6 @@ def serve(port: int, plant: PlantConfig, *, rate_hz: float = 1000.0, x0: float =
                 seq, volts = CMD.unpack(data[:CMD.size])
                 if seq < 0:
                     return counts("goodbye")
-                if client is None:
-                    t_first = tick * dt
                 client, last_heard = addr, time.perf_counter()
                 received += 1
                 if seq > last_seq:
