@@ -19,14 +19,13 @@ from ..rig import RigConfig
 
 
 def _nidaqmx():
+    """The ``nidaqmx`` module and its ``AcquisitionType``, imported on first use."""
     try:
-        import nidaqmx  # noqa: F401
-        from nidaqmx.constants import AcquisitionType  # noqa: F401
+        import nidaqmx
+        from nidaqmx.constants import AcquisitionType
     except ImportError:
         raise ConfigError("the daqmx backend needs the optional 'hardware' extra "
                           "(pip install 'cellpuncture[hardware]') and NI-DAQmx") from None
-    import nidaqmx
-    from nidaqmx.constants import AcquisitionType
     return nidaqmx, AcquisitionType
 
 
