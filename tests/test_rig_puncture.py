@@ -71,6 +71,19 @@ def test_on_the_in_process_rig_a_puncture_is_the_simulators(mode):
     assert abs(res["y"][-1] - X0) < 1e-6  # home
 
 
+def test_a_rig_away_from_the_start_approaches_from_where_it_is_or_not_at_all():
+    st, su = _setup()
+    # 5 um past the settings' start (below it, the way down's hysteresis needs less than 0 V to get home)
+    rig = PunctureSimRig(PLANT, HIL.dt_s, EMB, x0=15e-6, seed=1)
+    res = puncture_on_rig(rig, su, realtime=False, target_depth_m=st.target_depth_m)
+    assert res.outcome == "done" and abs(res["xd"][0] - 15e-6) < 0.1e-6 and abs(res["y"][-1] - 15e-6) < 1e-6
+    assert np.max(np.abs(np.diff(res["u"][:20]))) < 1.0  # no kick at the start
+    far = Faulty(PunctureSimRig(PLANT, HIL.dt_s, EMB, x0=80e-6, seed=1), "none", 0)
+    res = puncture_on_rig(far, su, realtime=False, target_depth_m=st.target_depth_m)
+    assert res.outcome == "safe_stop" and "where no approach may start" in res.stop_reason
+    assert far.writes == [] and res.ramp_u.size == 0  # nothing written
+
+
 class Faulty:
     """Wraps a puncture rig; from period ``at`` on, injects one fault."""
 

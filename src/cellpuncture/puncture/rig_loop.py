@@ -8,7 +8,8 @@ real-time emulator with an embryo, or a DAQ with a force bridge).  Each period:
 wait for its start, read the laser and the force (newtons, with the time of the
 sensor's conversion, so the supervisor knows a new one), step
 :func:`~cellpuncture.puncture.supervisor.puncture_task`, clamp to the actuator's
-range, write.
+range, write.  A rig more than the settling tolerance from the settings' start
+starts its approach where it is (and comes home there), if an approach may start there.
 
 Faults end the same two ways as in the simulator, or the loop runner's way:
 
@@ -19,7 +20,8 @@ Faults end the same two ways as in the simulator, or the loop runner's way:
   overran (its ``watchdog`` trip, the same safe retract);
 * a NaN laser reading, a sensor timeout, the device gone, Ctrl-C, or a task that has
   not ended by ``max_s``: the loop's safe stop, the output ramped to 0 V over
-  ``ramp_s`` (without the laser there is nothing to retract under control).
+  ``ramp_s`` (without the laser there is nothing to retract under control); a stage
+  beyond where an approach may start: the same stop before anything is written.
 """
 
 from __future__ import annotations
@@ -36,7 +38,7 @@ from ..hardware.interfaces import DeviceGone, SensorTimeout
 from ..hardware.loop import LoopSettings, ramp_down
 from .campaign import MAX_TASK_S, PunctureSetup
 from .stages import decode_events
-from .supervisor import N_EVENTS, P_CALOFF, P_CALSCALE, P_X0, S_UF, S_ULAST, puncture_task
+from .supervisor import N_EVENTS, P_CALOFF, P_CALSCALE, P_TOL, P_X0, P_XCMAX, S_UF, S_ULAST, puncture_task
 
 LOG = ("t", "y", "f", "u", "stage", "rho", "xd", "fd", "lateness", "compute", "step", "t_reading")
 LOG_UNITS = ("s", "m", "N", "V", "1", "1", "m", "N", "s", "s", "s", "s")
@@ -99,6 +101,10 @@ class RigPuncture:
         return out
 
 
+class _NoStart(Exception):
+    """The rig's stage is where no approach may start."""
+
+
 def puncture_on_rig(rig, setup: PunctureSetup, *, realtime: bool, target_depth_m: float,
                     max_s: float = MAX_TASK_S, max_consecutive_overruns: int = 10,
                     sensor_timeout_s: float | None = None, ramp_s: float = 0.05) -> RigPuncture:
@@ -155,6 +161,13 @@ def puncture_on_rig(rig, setup: PunctureSetup, *, realtime: bool, target_depth_m
         puncture_task(sp.copy(), setup.ss.copy(), pp, setup.ps.copy(), fp, setup.fs.copy(), x0, 0.0, 1.0, 0.0,
                       tr, 0.0, T, sig, psig.copy(), fsig.copy(), ev.copy(), fdp)
         y0, _ = rig.displacement.read(max(timeout, 0.5))
+        if abs(y0 - x0) > sp[P_TOL]:
+            # the rig is not at the settings' start: the approach starts (and the retract ends)
+            # where it is, if an approach may start there
+            if not 0.0 <= y0 < sp[P_XCMAX]:
+                raise _NoStart(f"the stage is at {y0 * 1e6:.3f} um, where no approach may start (valid: 0 <= x < "
+                               f"{sp[P_XCMAX] * 1e6:g} um, the contact's travel limit)")
+            sp[P_X0] = x0 = y0
         # bumpless from where the rig is and what it holds
         ss = setup.ss.copy()
         ss[S_ULAST] = ss[S_UF] = u_last
@@ -199,13 +212,15 @@ def puncture_on_rig(rig, setup: PunctureSetup, *, realtime: bool, target_depth_m
         else:
             k = n
             reason, safe = f"the task had not ended after {max_s:g} s", True
+    except _NoStart as exc:
+        reason, safe = str(exc), True
     except SensorTimeout as exc:
         reason, safe = f"sensor timeout: {exc}", True
     except DeviceGone as exc:
         reason, safe = f"device gone: {exc}", True
     except KeyboardInterrupt:
         reason, safe = "interrupted (Ctrl-C)", True
-    ramp = ramp_down(rig, u_last, loop, T) if safe else np.zeros(0)
+    ramp = ramp_down(rig, u_last, loop, T) if safe and k > 0 else np.zeros(0)  # nothing written: nothing to ramp
     events = decode_events(ev)
     if safe:
         outcome = "safe_stop"
