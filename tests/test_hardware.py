@@ -25,12 +25,6 @@ LIGHT = get_plant("book-ch3-lightly-damped")
 HIL_PLANT = get_conditions("hil").apply(LIGHT)
 
 
-def _free_port() -> int:
-    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    s.bind(("127.0.0.1", 0))
-    port = s.getsockname()[1]
-    s.close()
-    return port
 
 
 def _emulator(port):
@@ -76,7 +70,7 @@ def test_backends_implement_the_interfaces():
     assert isinstance(rig.actuator, Actuator) and isinstance(rig.displacement, DisplacementSensor)
 
 
-def test_one_controller_drives_sim_and_hil_alike():
+def test_one_controller_drives_sim_and_hil_alike(free_port):
     """At 1 kHz against the emulator the RMSE is within 2x of the in-process simulation.
 
     The sensor timeout is relaxed to 0.2 s here: this test compares tracking, and the
@@ -92,7 +86,7 @@ def test_one_controller_drives_sim_and_hil_alike():
         # with whatever else runs), and a real-time run disturbed by the machine stops safely or
         # tracks worse (on a jittery day about half the single runs missed 2x, with the code before
         # this stop's changes too); a fault of ours fails all five
-        port = _free_port()
+        port = free_port()
         emu = _emulator(port)
         try:
             rig = HilRig(port, HIL_PLANT)
@@ -111,7 +105,7 @@ def test_one_controller_drives_sim_and_hil_alike():
     assert {"lateness_p50_us", "lateness_max_us", "overruns", "compute_p99_us"} <= set(h)
 
 
-def test_emulator_killed_mid_run_ends_in_a_safe_ramp():
+def test_emulator_killed_mid_run_ends_in_a_safe_ramp(free_port):
     import threading
 
     settings = LoopSettings(rate_hz=1000.0, duration_s=3.0, ramp_s=0.05)
@@ -123,7 +117,7 @@ def test_emulator_killed_mid_run_ends_in_a_safe_ramp():
         # up to two retries: on this shared 2-core machine a run can be stopped first by ten
         # late periods in a row (also a safe stop, but not the fault under test); a loop that
         # does not notice the emulator's death fails all three
-        port = _free_port()
+        port = free_port()
         emu = _emulator(port)
         rig = HilRig(port, HIL_PLANT)
         threading.Timer(0.5, emu.kill).start()
@@ -192,16 +186,16 @@ def test_run_cli_errors(capsys, argv, needle):
     assert rc == 2 and needle in err and err.count("\n") == 1
 
 
-def test_run_cli_without_an_emulator_stops_safely(capsys):
+def test_run_cli_without_an_emulator_stops_safely(capsys, free_port):
     rc, out, err = _run(capsys, "run", "--controller", "pid", "--reference", "sine", "--backend", "hil",
-                        "--port", str(_free_port()), "--duration", "0.2", "--json")
+                        "--port", str(free_port()), "--duration", "0.2", "--json")
     obj = json.loads(out)
     assert rc == 3 and obj["safe_stop"] and ("gone" in obj["stop_reason"] or "timeout" in obj["stop_reason"])
     assert "Traceback" not in err
 
 
-def test_emulator_stops_by_itself_when_its_client_goes_away():
-    port = _free_port()
+def test_emulator_stops_by_itself_when_its_client_goes_away(free_port):
+    port = free_port()
     emu = _emulator(port)
     rig = HilRig(port, HIL_PLANT)  # says hello at its first read, then falls silent without a goodbye
     rig.read(0.5)
@@ -226,11 +220,11 @@ def test_loop_settings_that_would_disable_a_stop_are_refused():
     LoopSettings(sensor_timeout_s=0.5, max_consecutive_overruns=3).validate()
 
 
-def test_a_slow_start_between_opening_the_rig_and_the_loop_does_not_lose_the_emulator():
+def test_a_slow_start_between_opening_the_rig_and_the_loop_does_not_lose_the_emulator(free_port):
     """The emulator gives up on a client silent for 1 s. The hello goes with the first read and the loop
     compiles its law before that read, so 1.5 s between opening the rig and the loop (a cold numba cache
     compiling the law in `cellpuncture run`) is harmless; before, the run ended 'device gone' at once."""
-    port = _free_port()
+    port = free_port()
     emu = _emulator(port)
     try:
         rig = HilRig(port, HIL_PLANT)
@@ -243,7 +237,7 @@ def test_a_slow_start_between_opening_the_rig_and_the_loop_does_not_lose_the_emu
     assert not res.safe_stop and res.stop_reason == "completed" and res.t.size == 200, res.stop_reason
 
 
-def test_a_read_waits_briefly_for_a_reading_just_due():
+def test_a_read_waits_briefly_for_a_reading_just_due(free_port):
     """With nothing new since the last read, HilRig spins up to a fraction of the emulator's period (learned
     from its packets' tick and time) for the next tick instead of returning the same reading twice; with 0
     it returns at once; out of range is refused. The test plays the emulator: a 10 ms period, the next
@@ -255,7 +249,7 @@ def test_a_read_waits_briefly_for_a_reading_just_due():
 
     assert 0.0 < FRESH_WAIT < 0.5
     with pytest.raises(ConfigError, match=r"fresh_wait = 1.0 is out of range \(valid: 0 <= fraction of the period < 1\)"):
-        HilRig(_free_port(), HIL_PLANT, fresh_wait=1.0)
+        HilRig(free_port(), HIL_PLANT, fresh_wait=1.0)
     for wait, expected in ((0.9, 3), (0.0, 2)):
         emu = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         emu.bind(("127.0.0.1", 0))

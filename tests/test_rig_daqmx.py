@@ -159,7 +159,8 @@ scale_mn_per_v = 20.0
 
 def test_daqmx_force_bridge_and_a_puncture_on_the_stand_in(script, tmp_path):
     """The force channel reads newtons through its scale, with each sample's time; the supervisor runs
-    on the stand-in (a laser stuck at 50 um: no contact ever comes) and trips, writing only the range."""
+    on the stand-in (a laser stuck at 50 um, where the approach then starts: no contact ever comes)
+    and trips, writing only the range."""
     from cellpuncture.hardware.backends.daqmx import DaqmxRig
     from cellpuncture.plant.contact import embryo
     from cellpuncture.puncture.campaign import prepare_puncture
@@ -180,7 +181,8 @@ def test_daqmx_force_bridge_and_a_puncture_on_the_stand_in(script, tmp_path):
     rig.close()
     assert res.outcome == "no_contact" and res.events[-1]["to"] == "tripped"
     writes = [(c[2] + 5.0) * 12 for c in script.calls if c[1] == "write"]
-    assert len(writes) > 300 and min(writes) >= 0 and max(writes) <= 120
+    assert res.events[-2]["t_s"] == pytest.approx((65e-6 - 50e-6) / st.approach_speed_m_per_s, abs=5e-3)
+    assert len(writes) > 100 and min(writes) >= 0 and max(writes) <= 120
 
 
 def test_a_daqmx_rig_without_a_force_bridge_cannot_puncture(script, rig_file, capsys):

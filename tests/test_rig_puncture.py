@@ -3,7 +3,6 @@ the emulator with an embryo, a DAQ's force bridge), the same physics as the simu
 ending in the safe retract or the safe stop."""
 
 import json
-import socket
 import subprocess
 import sys
 import time
@@ -165,15 +164,9 @@ def test_a_rig_without_a_force_sensor_or_a_bad_limit_is_refused():
         puncture_on_rig(_sim_rig(), su, realtime=False, target_depth_m=st.target_depth_m, max_s=0.0)
 
 
-def _free_port() -> int:
-    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    s.bind(("127.0.0.1", 0))
-    port = s.getsockname()[1]
-    s.close()
-    return port
 
 
-def test_on_the_emulator_with_an_embryo_a_puncture_ends_on_target_and_home():
+def test_on_the_emulator_with_an_embryo_a_puncture_ends_on_target_and_home(free_port):
     """In real time over UDP: done, the emulator's tear detected within 5 ms after it (on the emulator's
     clock: the time of the reading at the detection, whose state is one period on from its tick).
 
@@ -182,7 +175,7 @@ def test_on_the_emulator_with_an_embryo_a_puncture_ends_on_target_and_home():
     st, su = _setup()
     cal = calibrate(ForceSensorParams(), seed=1)
     for attempt in range(3):
-        port = _free_port()
+        port = free_port()
         emu = subprocess.Popen([sys.executable, "-m", "cellpuncture.cli", "hil", "serve", "--port", str(port),
                                 "--embryo", "gastrula"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         assert "ready" in emu.stdout.readline()
@@ -202,9 +195,9 @@ def test_on_the_emulator_with_an_embryo_a_puncture_ends_on_target_and_home():
     assert abs(s["target_error_um"]) <= st.settle_tol_m * 1e6
 
 
-def test_a_hil_rig_with_no_force_in_its_packets_stops_safely():
+def test_a_hil_rig_with_no_force_in_its_packets_stops_safely(free_port):
     """A position-only emulator: the first force read is a sensor timeout, the loop's safe stop."""
-    port = _free_port()
+    port = free_port()
     emu = subprocess.Popen([sys.executable, "-m", "cellpuncture.cli", "hil", "serve", "--port", str(port)],
                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     assert "ready" in emu.stdout.readline()

@@ -157,17 +157,24 @@ def run_loop(controller: Controller, rig, reference: Reference, settings: LoopSe
                 in_a_row = 0
         else:
             k = n
-    except SensorTimeout as exc:
-        reason, safe = f"sensor timeout: {exc}", True
-    except DeviceGone as exc:
-        reason, safe = f"device gone: {exc}", True
-    except KeyboardInterrupt:
-        reason, safe = "interrupted (Ctrl-C)", True
+    except LOOP_FAULTS as exc:
+        reason, safe = fault_reason(exc), True
     ramp = ramp_down(rig, u_last, settings, T) if safe else np.zeros(0)
     m = k
     res = LoopResult(tk[:m], ys[:m], xd[:m], us[:m], lat[:m], comp[:m], overruns, safe, reason, ramp,
                      settings.rate_hz)
     return res
+
+
+LOOP_FAULTS = (SensorTimeout, DeviceGone, KeyboardInterrupt)
+"""What a real-time loop catches and ends in its safe stop: a rig's fault or the operator's Ctrl-C."""
+
+
+def fault_reason(exc: BaseException) -> str:
+    """The recorded reason of a safe stop for one of :data:`LOOP_FAULTS`."""
+    if isinstance(exc, KeyboardInterrupt):
+        return "interrupted (Ctrl-C)"
+    return f"{'sensor timeout' if isinstance(exc, SensorTimeout) else 'device gone'}: {exc}"
 
 
 def ramp_down(rig, u_from: float, settings: LoopSettings, T: float) -> np.ndarray:

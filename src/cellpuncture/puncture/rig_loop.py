@@ -34,8 +34,7 @@ import numpy as np
 
 from ..core.errors import ConfigError
 from ..hardware.backends.hil import wait_until
-from ..hardware.interfaces import DeviceGone, SensorTimeout
-from ..hardware.loop import LoopSettings, ramp_down
+from ..hardware.loop import LOOP_FAULTS, LoopSettings, fault_reason, ramp_down
 from .campaign import MAX_TASK_S, PunctureSetup
 from .stages import decode_events
 from .supervisor import N_EVENTS, P_CALOFF, P_CALSCALE, P_TOL, P_X0, P_XCMAX, S_UF, S_ULAST, puncture_task
@@ -214,12 +213,8 @@ def puncture_on_rig(rig, setup: PunctureSetup, *, realtime: bool, target_depth_m
             reason, safe = f"the task had not ended after {max_s:g} s", True
     except _NoStart as exc:
         reason, safe = str(exc), True
-    except SensorTimeout as exc:
-        reason, safe = f"sensor timeout: {exc}", True
-    except DeviceGone as exc:
-        reason, safe = f"device gone: {exc}", True
-    except KeyboardInterrupt:
-        reason, safe = "interrupted (Ctrl-C)", True
+    except LOOP_FAULTS as exc:
+        reason, safe = fault_reason(exc), True
     ramp = ramp_down(rig, u_last, loop, T) if safe and k > 0 else np.zeros(0)  # nothing written: nothing to ramp
     events = decode_events(ev)
     if safe:
