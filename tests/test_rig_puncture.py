@@ -67,7 +67,7 @@ def test_on_the_in_process_rig_a_puncture_is_the_simulators(mode):
     assert abs(s["target_error_um"]) <= st.settle_tol_m * 1e6
     assert s["peak_force_mN"] == pytest.approx(EMB.rupture_force_n * 1e3, abs=1.0)
     assert np.all((res["u"] >= PLANT.amplifier.v_min) & (res["u"] <= PLANT.amplifier.v_max))
-    assert abs(res["y"][-1] - X0) < 1e-6  # home
+    assert abs(res["y"][-1] - X0) < 1e-6 and abs(s["home_error_um"]) < 1.0  # home
 
 
 def test_a_rig_away_from_the_start_approaches_from_where_it_is_or_not_at_all():

@@ -51,6 +51,7 @@ step and the write alone."""
 class RigPuncture:
     """What one puncture on a rig did: the log (SI), the recorded transitions, how it ended.
 
+    ``start_m`` is where the approach started (the settings' start, or where the rig was).
     ``outcome`` is ``done`` (on target and home), the reason of the supervisor's trip
     (``force_limit``, ``sensor_fault``, ``watchdog``, ...), or ``safe_stop`` when the loop
     itself stopped (``stop_reason`` says why).  Whether the chorion truly tore only a
@@ -65,6 +66,7 @@ class RigPuncture:
     overruns: int
     rate_hz: float
     target_depth_m: float
+    start_m: float = float("nan")
     ramp_u: np.ndarray = field(default_factory=lambda: np.zeros(0))
 
     def __getitem__(self, name: str) -> np.ndarray:
@@ -92,6 +94,7 @@ class RigPuncture:
             target = y[k_rup] + self.target_depth_m
             out["target_error_um"] = float(y[k_on] - target) * 1e6
             out["stage_past_target_um"] = float(max(0.0, np.max(y[k_rup:k_on + 1]) - target)) * 1e6
+        out["home_error_um"] = float(y[-1] - self.start_m) * 1e6 if y.size else None
         lat = self["lateness"] * 1e6
         out["lateness_p99_us"] = float(np.percentile(lat, 99)) if lat.size else 0.0
         out["compute_p99_us"] = float(np.percentile(self["compute"] * 1e6, 99)) if lat.size else 0.0
@@ -223,7 +226,7 @@ def puncture_on_rig(rig, setup: PunctureSetup, *, realtime: bool, target_depth_m
         outcome = "done"
     else:
         outcome = next((e["reason"] for e in events if e["to"] == "retract"), "unfinished")
-    return RigPuncture(log[:k], events, outcome, safe, reason, overruns, 1.0 / T, target_depth_m, ramp)
+    return RigPuncture(log[:k], events, outcome, safe, reason, overruns, 1.0 / T, target_depth_m, x0, ramp)
 
 
 def write_rig_record(res: RigPuncture, path: str | Path, config: dict) -> Path:
