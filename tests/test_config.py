@@ -1,9 +1,13 @@
 """Plant/model TOML files: defaults, round trip, and one-line errors naming key, value and range."""
 
+from dataclasses import replace
+
 import pytest
 
 from cellpuncture.core.config import plant_to_toml, resolve_plant
 from cellpuncture.core.errors import ConfigError
+from cellpuncture.plant.catalogue import get_plant
+from cellpuncture.plant.sensors import DisplacementSensorParams
 
 
 def _toml(tmp_path, text, name="p.toml"):
@@ -112,3 +116,20 @@ def test_seeds_and_output_paths_are_checked_in_the_api(tmp_path, monkeypatch):
         serve(47001, cfg, rate_hz=0.0)
     with pytest.raises(ConfigError, match="--seed = -1"):
         serve(47001, cfg, seed=-1)
+
+
+@pytest.mark.parametrize("make, needle", [
+    (lambda st, amp: replace(st, mass_kg=-0.023), "mass_kg = -0.023 is out of range (valid: 0 < value <= 100 kg)"),
+    (lambda st, amp: replace(st, stiffness_n_per_m=float("nan")), "stiffness_n_per_m = nan is out of range"),
+    (lambda st, amp: replace(st, xi2=float("inf")), "xi2 = inf is out of range (valid: 0 <= value <= 10 1/V)"),
+    (lambda st, amp: replace(amp, v_min=130.0), "v_min = 130.0 V must be below v_max = 120.0 V"),
+    (lambda st, amp: replace(amp, dac_bits=2.5), "dac_bits = 2.5 must be an integer"),
+    (lambda st, amp: DisplacementSensorParams(noise_m=-1e-9), "noise_m = -1e-09 is out of range"),
+    (lambda st, amp: DisplacementSensorParams(delay_samples=-1), "delay_samples = -1 is out of range"),
+])
+def test_plant_parameters_are_checked_in_the_python_api_too(make, needle):
+    """What a plant file is refused, a parameter set built in Python is refused too (same ranges)."""
+    p = get_plant("book-ch3")
+    with pytest.raises(ConfigError) as e:
+        make(p.stage, p.amplifier)
+    assert needle in str(e.value)

@@ -164,10 +164,11 @@ def plant_from_tables(tables: dict[str, dict[str, float | int]], base, *, name: 
         If the result is inconsistent (``v_min >= v_max``).
     """
     stage = replace(base.stage, **tables.get("plant", {}))
-    amp = replace(base.amplifier, **tables.get("amplifier", {}))
-    if amp.v_min >= amp.v_max:
-        raise ConfigError(f"{source}: [amplifier] v_min = {amp.v_min:g} must be below "
-                          f"v_max = {amp.v_max:g}")
+    a = tables.get("amplifier", {})
+    v_min, v_max = a.get("v_min", base.amplifier.v_min), a.get("v_max", base.amplifier.v_max)
+    if v_min >= v_max:  # the file's message, before the parameters' own check
+        raise ConfigError(f"{source}: [amplifier] v_min = {v_min:g} must be below v_max = {v_max:g}")
+    amp = replace(base.amplifier, **a)
     s = tables.get("sensor", {})
     sensor = base.sensor
     if "resolution_um" in s:

@@ -35,6 +35,16 @@ class AmplifierParams:
     dac_range_v: float = 5.0
     gain: float = 12.0
 
+    def __post_init__(self) -> None:
+        """Refuse a field out of the plant file's ``[amplifier]`` range, and ``v_min >= v_max``."""
+        from ..core.config import SCHEMA, check_key
+        from ..core.errors import ConfigError
+
+        for name, key in SCHEMA["amplifier"].items():
+            check_key(key, name, getattr(self, name))
+        if not self.v_min < self.v_max:
+            raise ConfigError(f"v_min = {self.v_min!r} V must be below v_max = {self.v_max!r} V")
+
     def kernel_args(self, dt: float) -> tuple[float, float, float, float]:
         """``(v_min, v_max, du_max, lsb)`` for :func:`amplifier_output` at step ``dt`` [s].
 

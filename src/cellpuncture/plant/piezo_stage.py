@@ -57,6 +57,14 @@ class PiezoStageParams:
     xi2: float
     xi3: float
 
+    def __post_init__(self) -> None:
+        """Refuse a field that is not a finite number in the plant file's range (``[plant]``, the
+        same ranges and messages: ``mass_kg = -1.0 is out of range (valid: 0 < value <= 100 kg)``)."""
+        from ..core.config import SCHEMA, check_key
+
+        for name, key in SCHEMA["plant"].items():
+            check_key(key, name, getattr(self, name))
+
     def as_array(self) -> np.ndarray:
         """Parameters as ``[M, C, ke, d, xi1, xi2, xi3]`` (SI), for compiled kernels."""
         return np.array(

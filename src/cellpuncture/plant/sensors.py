@@ -33,6 +33,14 @@ class DisplacementSensorParams:
     range_m: float = 3e-3
     delay_samples: int = 0
 
+    def __post_init__(self) -> None:
+        """Refuse a field out of the plant file's ``[sensor]`` range (in SI here)."""
+        check_ranges(self, {"resolution_m": (0.0, True, 1e-3), "noise_m": (0.0, True, 1e-3),
+                            "range_m": (0.0, False, 1.0)})
+        n = self.delay_samples
+        if isinstance(n, bool) or not isinstance(n, Integral) or not 0 <= n <= 1000:
+            raise ConfigError(f"delay_samples = {n!r} is out of range (valid: integer 0..1000)")
+
     def kernel_args(self) -> tuple[float, float, float]:
         """``(resolution, noise, range)`` [m] for :func:`sensor_reading`."""
         return float(self.resolution_m), float(self.noise_m), float(self.range_m)
