@@ -146,6 +146,22 @@ def test_out_file_is_checked_before_the_experiment(capsys, tmp_path):
     assert rc == 0 and target.stat().st_size > 0 and list(target.parent.iterdir()) == [target]
 
 
+def test_a_refused_command_leaves_no_out_directory_it_made(capsys, tmp_path):
+    """--out is created as it is parsed; when a later option is refused (exit 2) the directories it
+    made are removed while empty, and one that was there before stays."""
+    made = tmp_path / "new" / "deeper"
+    rc, _, err = _run(capsys, "puncture", "--embryos", "0", "--out", str(made))
+    assert rc == 2 and "--embryos = 0" in err and list(tmp_path.iterdir()) == []
+    rc, _, err = _run(capsys, "experiment", "sweep", "--out", str(made / "sweep.csv"), "--duration", "-1")
+    assert rc == 2 and list(tmp_path.iterdir()) == [], err
+    rc, _, err = _run(capsys, "rig", "puncture", "--out", str(tmp_path), "--mode", "gentle")
+    assert rc == 2 and tmp_path.is_dir()  # it was there before
+    (tmp_path / "keep").mkdir()
+    (tmp_path / "keep" / "old.txt").write_text("x")
+    rc, _, _ = _run(capsys, "rig", "puncture", "--out", str(tmp_path / "keep" / "sub"), "--stage", "x")
+    assert rc == 2 and [p.name for p in (tmp_path / "keep").iterdir()] == ["old.txt"]
+
+
 def test_bad_toml_through_the_cli(capsys, tmp_path):
     p = tmp_path / "bad.toml"
     p.write_text("[plant]\nmass_kg = -2\n")

@@ -11,7 +11,8 @@ from rich import box
 from rich.markup import escape
 from rich.table import Table
 
-from .cli_common import console, out_dir_option, out_file_option, print_figures, print_json, seed_option
+from .cli_common import (console, created_dirs, out_dir_option, out_file_option, print_figures, print_json,
+                         seed_option)
 from .cli_design import design_app, table_2_3_cmd, table_2_4_cmd
 from .cli_puncture import (embryos_cmd, puncture_cmd, reproduce_force_tracking_cmd, reproduce_hybrid_cmd,
                            way_out_cmd)
@@ -708,10 +709,13 @@ def reproduce_table_9_1_cmd(
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Entry point: run the app; bad input prints one line on stderr and exits with 2."""
+    """Entry point: run the app; bad input prints one line on stderr and exits with 2 (and an
+    ``--out`` directory the command created, still empty, is removed)."""
+    created_dirs.chains.clear()
     try:
         rc = app(args=argv, standalone_mode=False, prog_name="cellpuncture")
     except CellpunctureError as exc:
+        created_dirs.discard_empty()
         sys.stderr.write(f"error: {exc}\n")
         return 2
     except Exit as exc:
@@ -723,6 +727,7 @@ def main(argv: list[str] | None = None) -> int:
         msg = " ".join(exc.format_message().split())
         if not msg:  # no arguments: the help was printed
             return 0
+        created_dirs.discard_empty()
         sys.stderr.write(f"error: {msg}\n")
         return 2
     return rc if isinstance(rc, int) else 0  # a command's typer.Exit(code) comes back as its value

@@ -4,7 +4,9 @@
 from __future__ import annotations
 
 import json
+import os
 import sys
+from pathlib import Path
 from typing import Any, Optional
 
 import typer
@@ -40,14 +42,52 @@ def _seed(value: int) -> int:
     return check_seed(value, "--seed")
 
 
+class CreatedDirs:
+    """The directories an ``--out`` option created as it was parsed, so that a command refused
+    afterwards (bad input, exit 2) leaves none of them behind empty."""
+
+    def __init__(self) -> None:
+        self.chains: list[tuple[Path, Path]] = []  # (the deepest, the topmost created)
+
+    def before(self, directory: Path) -> None:
+        """Note which of ``directory`` and its parents do not exist yet (call before creating it)."""
+        top = None
+        d = directory.absolute()
+        while not d.exists() and d != d.parent:
+            top, d = d, d.parent
+        if top is not None:
+            self.chains.append((directory.absolute(), top))
+
+    def discard_empty(self) -> None:
+        """Remove the directories created since the last call, deepest first, while they are empty."""
+        for deepest, top in reversed(self.chains):
+            d = deepest
+            while True:
+                try:
+                    os.rmdir(d)
+                except OSError:  # not empty (a result was written), or gone
+                    break
+                if d == top:
+                    break
+                d = d.parent
+        self.chains.clear()
+
+
+created_dirs = CreatedDirs()
+"""What this process's ``--out`` options created (the CLI's :func:`~cellpuncture.cli.main` discards
+them when the command is refused)."""
+
+
 def _out_dir(value: Optional[str]) -> Optional[str]:
     if value is not None:
+        created_dirs.before(Path(value))
         writable_dir(value, "--out")
     return value
 
 
 def _out_file(value: Optional[str]) -> Optional[str]:
     if value is not None:
+        created_dirs.before(Path(value).parent)
         writable_file(value, "--out")
     return value
 
