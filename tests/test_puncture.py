@@ -749,6 +749,8 @@ def test_measure_helpers_on_synthetic_records():
     done = [{"t_s": 0.1, "from": "approach", "to": "puncture", "reason": "contact"},
             {"t_s": 0.3, "from": "exit", "to": "done", "reason": "exited"}]
     assert outcome_of(done, 0.2) == "done" and outcome_of(done, -1.0) == "not_torn"
+    astray = done[:1] + [{"t_s": 0.6, "from": "exit", "to": "done", "reason": "not_home"}]
+    assert outcome_of(astray, 0.2) == "not_home"
     tripped = [{"t_s": 0.1, "from": "puncture", "to": "retract", "reason": "force_limit"},
                {"t_s": 0.2, "from": "retract", "to": "tripped", "reason": "home"}]
     assert outcome_of(tripped, -1.0) == "force_limit" and outcome_of([], -1.0) == "unfinished"

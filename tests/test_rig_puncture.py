@@ -77,6 +77,12 @@ def test_a_rig_away_from_the_start_approaches_from_where_it_is_or_not_at_all():
     res = puncture_on_rig(rig, su, realtime=False, target_depth_m=st.target_depth_m)
     assert res.outcome == "done" and abs(res["xd"][0] - 15e-6) < 0.1e-6 and abs(res["y"][-1] - 15e-6) < 1e-6
     assert np.max(np.abs(np.diff(res["u"][:20]))) < 1.0  # no kick at the start
+    # from 4 um the way back cannot come home (the way down's hysteresis would need less than 0 V):
+    # on target, but recorded as not home, 0.3 s after the move out's settling time
+    low = PunctureSimRig(PLANT, HIL.dt_s, EMB, x0=4e-6, seed=1)
+    res = puncture_on_rig(low, su, realtime=False, target_depth_m=st.target_depth_m)
+    assert res.outcome == "not_home" and [e["reason"] for e in res.events][-2:] == ["on_target", "not_home"]
+    assert res.summary()["home_error_um"] > 1.0 and res["u"][-1] == PLANT.amplifier.v_min
     far = Faulty(PunctureSimRig(PLANT, HIL.dt_s, EMB, x0=80e-6, seed=1), "none", 0)
     res = puncture_on_rig(far, su, realtime=False, target_depth_m=st.target_depth_m)
     assert res.outcome == "safe_stop" and "where no approach may start" in res.stop_reason

@@ -36,11 +36,14 @@ def _event_time(events: list, reason: str) -> float | None:
 
 
 def outcome_of(events: list, torn_at_s: float) -> str:
-    """``done``, the reason of the trip that retracted, ``unfinished``, or ``not_torn``: the cycle
-    ran to its end on a false rupture detection while the chorion never tore (which only the
+    """``done``, the reason of the trip that retracted, ``unfinished``, ``not_home`` (the cycle ran
+    to its end but the needle did not come back within 1 um of the start), or ``not_torn``: the
+    cycle ran to its end on a false rupture detection while the chorion never tore (which only the
     simulator knows), a failed puncture."""
     last = events[-1] if events else None
     if last and last["to"] == "done":
+        if last["reason"] == "not_home":
+            return "not_home"
         return "done" if torn_at_s >= 0 else "not_torn"
     return next((e["reason"] for e in events if e["to"] == "retract"), "unfinished")
 

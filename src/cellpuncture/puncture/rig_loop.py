@@ -52,7 +52,8 @@ class RigPuncture:
     """What one puncture on a rig did: the log (SI), the recorded transitions, how it ended.
 
     ``start_m`` is where the approach started (the settings' start, or where the rig was).
-    ``outcome`` is ``done`` (on target and home), the reason of the supervisor's trip
+    ``outcome`` is ``done`` (on target and home), ``not_home`` (on target, but the way back ended
+    more than 1 um from the start), the reason of the supervisor's trip
     (``force_limit``, ``sensor_fault``, ``watchdog``, ...), or ``safe_stop`` when the loop
     itself stopped (``stop_reason`` says why).  Whether the chorion truly tore only a
     simulator knows; a rig reports what the supervisor saw.
@@ -223,7 +224,7 @@ def puncture_on_rig(rig, setup: PunctureSetup, *, realtime: bool, target_depth_m
     if safe:
         outcome = "safe_stop"
     elif events and events[-1]["to"] == "done":
-        outcome = "done"
+        outcome = "done" if events[-1]["reason"] == "home" else events[-1]["reason"]
     else:
         outcome = next((e["reason"] for e in events if e["to"] == "retract"), "unfinished")
     return RigPuncture(log[:k], events, outcome, safe, reason, overruns, 1.0 / T, target_depth_m, x0, ramp)

@@ -43,6 +43,7 @@ class Reason(IntEnum):
     NO_CONTACT = 9       # no contact within the allowed travel
     ILLEGAL = 10         # a transition not in the table was requested
     NOT_ON_TARGET = 11   # the positioning did not settle in time (e.g. the chorion is still intact)
+    NOT_HOME = 12        # the move back ended more than 1 um from the start (0.3 s after its plan)
 
 
 TRIPS = (Reason.FORCE_LIMIT, Reason.TRAVEL_LIMIT, Reason.SENSOR_FAULT, Reason.WATCHDOG, Reason.NO_RUPTURE,

@@ -571,16 +571,26 @@ def puncture_task(sp, ss, pp, ps, fp, fs, ym, counts, fresh, late, tr, t, dt, si
             stage = _go(sp, ss, ev, t, 3, 2)
             _plan(ss, ym, 0.0, sp[P_X0], sp[P_TEXIT], t)
     elif stage == 3 and t - ss[S_MT0] >= ss[S_MT] + sp[P_TSETTLE]:
-        stage = _go(sp, ss, ev, t, 4, 3)
-        ev[0] = 1.0
+        # done once the move out has had its settling time, home within 1 um (or, failing that,
+        # 0.3 s later, recorded as not home)
+        if abs(ym - sp[P_X0]) < 1e-6:
+            stage = _go(sp, ss, ev, t, 4, 3)
+            ev[0] = 1.0
+        elif t - ss[S_MT0] >= ss[S_MT] + sp[P_TSETTLE] + 0.3:
+            stage = _go(sp, ss, ev, t, 4, 12)
+            ev[0] = 1.0
     elif stage == 5 and t - ss[S_MT0] >= ss[S_MT]:
-        # home when within 1 um for the settling time (or, failing that, 0.3 s after the move)
+        # home when within 1 um for the settling time (or, failing that, 0.3 s after the move,
+        # recorded as not home)
         if abs(ym - sp[P_X0]) < 1e-6:
             ss[S_SETTLE] += dt
         else:
             ss[S_SETTLE] = 0.0
-        if ss[S_SETTLE] >= sp[P_TSETTLE] or t - ss[S_MT0] >= ss[S_MT] + 0.3:
+        if ss[S_SETTLE] >= sp[P_TSETTLE]:
             stage = _go(sp, ss, ev, t, 6, 3)
+            ev[0] = 1.0
+        elif t - ss[S_MT0] >= ss[S_MT] + 0.3:
+            stage = _go(sp, ss, ev, t, 6, 12)
             ev[0] = 1.0
     # --- references -------------------------------------------------------------------------
     if stage == 0:
