@@ -15,7 +15,7 @@ from cellpuncture.cli import main
 from cellpuncture.core.errors import ConfigError
 from cellpuncture.hardware.backends.hil import HilRig
 from cellpuncture.hardware.backends.sim import PuncturePlant, PunctureSimRig
-from cellpuncture.hardware.interfaces import DeviceGone
+from cellpuncture.hardware.interfaces import Actuator, DeviceGone, DisplacementSensor, ForceSensor
 from cellpuncture.plant.catalogue import get_plant
 from cellpuncture.plant.contact import embryo
 from cellpuncture.plant.sensors import ForceSensorParams, calibrate
@@ -49,6 +49,23 @@ def test_the_puncture_plant_is_the_simulators_to_the_last_bit():
         plant.advance(u)
     assert np.array_equal(x, r.run["x"]) and np.array_equal(tip, r.run["y_tip"])
     assert plant.torn_at_s == pytest.approx(r.run.torn_at_s, abs=1e-12) and plant.torn_at_s > 0
+
+
+def test_the_puncture_rigs_implement_the_interfaces():
+    rig = _sim_rig()
+    hil = HilRig(47998, PLANT, force_calibration=calibrate(ForceSensorParams()))
+    try:
+        for r in (rig, hil):
+            assert isinstance(r.actuator, Actuator) and isinstance(r.displacement, DisplacementSensor)
+            assert isinstance(r.force, ForceSensor)
+    finally:
+        hil.close()
+    plain = HilRig(47998, PLANT)
+    assert plain.force is None  # no calibration, no force sensor
+    plain.close()
+    f0, t0 = rig.force.read(0.1)
+    rig.write(rig.u0)
+    assert rig.force.read(0.1)[1] > t0 and abs(f0) < 1e-3  # a new conversion, about 0 N at rest
 
 
 @pytest.mark.parametrize("mode", ["hybrid", "position"])

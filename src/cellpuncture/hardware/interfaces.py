@@ -82,3 +82,9 @@ class Rig(Protocol):
     clock: Clock
 
     def close(self) -> None: ...
+
+
+class PunctureRig(Rig, Protocol):
+    """What a puncture on a rig needs besides: a force sensor (newtons, stamped with its conversion's time)."""
+
+    force: ForceSensor

@@ -34,6 +34,7 @@ import numpy as np
 
 from ..core.errors import ConfigError
 from ..hardware.backends.hil import wait_until
+from ..hardware.interfaces import PunctureRig
 from ..hardware.loop import LOOP_FAULTS, LoopSettings, fault_reason, ramp_down
 from .campaign import MAX_TASK_S, PunctureSetup
 from .stages import decode_events
@@ -108,14 +109,14 @@ class _NoStart(Exception):
     """The rig's stage is where no approach may start."""
 
 
-def puncture_on_rig(rig, setup: PunctureSetup, *, realtime: bool, target_depth_m: float,
+def puncture_on_rig(rig: PunctureRig, setup: PunctureSetup, *, realtime: bool, target_depth_m: float,
                     max_s: float = MAX_TASK_S, max_consecutive_overruns: int = 10,
                     sensor_timeout_s: float | None = None, ramp_s: float = 0.05) -> RigPuncture:
     """Puncture once against ``rig`` with the supervisor and laws of ``setup``; never raises on a device fault.
 
     Parameters
     ----------
-    rig
+    rig : PunctureRig
         ``actuator`` (``write``, ``v_min``, ``v_max``), ``displacement`` and ``force`` (``read``:
         metres and newtons, each with a timestamp; the force's is its conversion's time), ``clock``,
         and optionally ``u0``, the voltage it holds now [V].
