@@ -14,12 +14,14 @@ import pytest
 from cellpuncture.cli import main
 from cellpuncture.core.errors import ConfigError
 from cellpuncture.hardware.backends.hil import HilRig
-from cellpuncture.hardware.backends.sim import PuncturePlant, PunctureSimRig
+from cellpuncture.hardware.backends.sim import (EmbryoRow, PuncturePlant, PunctureSimRig, check_row_target,
+                                                row_move_time)
 from cellpuncture.hardware.interfaces import Actuator, DeviceGone, DisplacementSensor, ForceSensor
 from cellpuncture.plant.catalogue import get_plant
-from cellpuncture.plant.contact import embryo
+from cellpuncture.plant.contact import embryo, resolve_embryos
 from cellpuncture.plant.sensors import ForceSensorParams, calibrate
-from cellpuncture.puncture.campaign import prepare_puncture, puncture_one
+from cellpuncture.puncture.campaign import CampaignSpec, prepare_puncture, puncture_one, run_campaign
+from cellpuncture.puncture.rig_campaign import row_on_rig
 from cellpuncture.puncture.rig_loop import LOG, puncture_on_rig
 from cellpuncture.puncture.supervisor import PunctureSettings
 from cellpuncture.sim.conditions import get_conditions
@@ -208,7 +210,7 @@ def test_on_the_emulator_with_an_embryo_a_puncture_ends_on_target_and_home(free_
         finally:
             rig.close()
         tail = emu.communicate(timeout=5)[0]
-        torn_ms = float(tail.split("tore at ")[1].split(" ms")[0]) if "tore at" in tail else None
+        torn_ms = _tears_ms(tail)[0] if "torn at" in tail else None
         s = res.summary()
         if res.outcome == "done":
             break
@@ -234,6 +236,101 @@ def test_a_hil_rig_with_no_force_in_its_packets_stops_safely(free_port):
     assert res.outcome == "safe_stop" and "no force reading" in res.stop_reason
 
 
+def _tears_ms(tail: str) -> list[float]:
+    """The emulator's closing line: when each chorion tore [ms] (-1 for '-')."""
+    part = tail.split("torn at ")[1].split(" ms")[0]
+    return [float(v) if v.strip() != "-" else -1.0 for v in part.split(",")]
+
+
+def _emulate_row(port, *extra):
+    emu = subprocess.Popen([sys.executable, "-m", "cellpuncture.cli", "hil", "serve", "--port", str(port),
+                            "--embryo", "mixed", "--seed", "7", *extra],
+                           stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    assert "ready" in emu.stdout.readline()
+    return emu
+
+
+def test_a_row_on_the_in_process_rig_is_the_campaigns_row():
+    """The row's embryos are those `puncture --seed 7` draws; each is punctured, the stage moving one pitch
+    (the sliding controller's settling time) between them."""
+    row = EmbryoRow(resolve_embryos(None), "mixed", seed=7)
+    st, su = _setup()
+    rig = PunctureSimRig(PLANT, HIL.dt_s, x0=X0, seed=7, row=row)
+    res = row_on_rig(rig, su, embryos=5, pitch_m=1.5e-3, realtime=False, target_depth_m=st.target_depth_m)
+    camp = run_campaign(CampaignSpec(embryos=5, stage="mixed", conditions="hil", seed=7))
+    drawn = [row.at(i * 1.5e-3) for i in range(5)]
+    assert [e.rupture_force_n for e in drawn] == [r.embryo.rupture_force_n for r in camp["results"]]
+    s = res.summary()
+    assert s["success_rate"] == 1.0 and s["punctured"] == 5 and s["stop_reason"] == "completed"
+    move = row_move_time(1.5e-3)
+    assert all(abs(m - move) <= HIL.dt_s for m in res.moves_s[1:]) and res.moves_s[0] == 0.0
+    for p, e in zip(res.punctures, drawn):  # each embryo's own chorion: the peak force is its rupture force
+        assert p.summary()["peak_force_mN"] == pytest.approx(e.rupture_force_n * 1e3, abs=1.0)
+    assert s["embryos_per_min"] == pytest.approx(60 * 5 / sum(r["cycle_s"] for r in res.rows()))
+    assert row.at(0.75e-3) is None and row.at(-1.5e-3) is None  # between two places, before the first
+
+
+def test_a_fault_during_the_stage_move_ends_the_row_and_says_why():
+    class Stuck:
+        def move_to(self, xyz):
+            raise DeviceGone("the stage's controller is not answering")
+
+    st, su = _setup()
+    rig = PunctureSimRig(PLANT, HIL.dt_s, x0=X0, seed=7, row=EmbryoRow(resolve_embryos(None), "gastrula"))
+    rig.stage = Stuck()
+    res = row_on_rig(rig, su, embryos=3, pitch_m=1.5e-3, realtime=False, target_depth_m=st.target_depth_m)
+    s = res.summary()
+    assert s["punctured"] == 1 and s["success_rate"] == pytest.approx(1 / 3)
+    assert s["stop_reason"] == "the stage's move to embryo 1: device gone: the stage's controller is not answering"
+    rig.stage = None
+    with pytest.raises(ConfigError, match="no XYZ stage"):
+        row_on_rig(rig, su, embryos=2, pitch_m=1.5e-3, realtime=False, target_depth_m=st.target_depth_m)
+    with pytest.raises(ConfigError, match="this stage moves along the row"):
+        check_row_target((1e-3, 0.0, 0.0))
+
+
+def test_no_embryo_under_the_needle_is_the_no_contact_trip():
+    st, su = _setup()
+    rig = PunctureSimRig(PLANT, HIL.dt_s, x0=X0, seed=7, row=EmbryoRow(resolve_embryos(None), "gastrula"))
+    rig.stage.move_to((0.0, 0.75e-3, 0.0))  # half a pitch: between two embryos
+    res = puncture_on_rig(rig, su, realtime=False, target_depth_m=st.target_depth_m)
+    assert res.outcome == "no_contact" and np.nanmax(np.abs(res["f"])) < 1e-3
+
+
+def test_a_row_on_the_emulator_in_real_time(free_port):
+    """Three embryos over UDP, the emulator's stage moving on command: all done, each tear detected within
+    5 ms after it on the emulator's clock. Up to three tries (the machine is shared)."""
+    st, su = _setup()
+    cal = calibrate(ForceSensorParams(), seed=1)
+    for attempt in range(3):
+        port = free_port()
+        emu = _emulate_row(port)
+        rig = HilRig(port, PLANT, x0=X0, force_calibration=cal)
+        try:
+            res = row_on_rig(rig, su, embryos=3, pitch_m=1.5e-3, realtime=True, target_depth_m=st.target_depth_m)
+        finally:
+            rig.close()
+        tail = emu.communicate(timeout=5)[0]
+        if res.summary()["success_rate"] == 1.0:
+            break
+    assert res.summary()["success_rate"] == 1.0, (res.summary(), tail)
+    tears = _tears_ms(tail)
+    assert len(tears) == 3 and min(tears) > 0, tail
+    for p, torn in zip(res.punctures, tears):
+        assert -1e-3 <= p.summary()["rupture_reading_rig_clock_s"] - torn * 1e-3 <= 5e-3
+    assert all(0.2 < m < 0.4 for m in res.moves_s[1:]), res.moves_s  # the move's 0.27 s, in real time
+
+
+def test_rig_puncture_cli_row(capsys, tmp_path):
+    rc, cap = _cli(capsys, "rig", "puncture", "--embryos", "3", "--stage", "mixed", "--seed", "7", "--json",
+                   "--out", str(tmp_path))
+    s = json.loads(cap.out)
+    assert rc == 0 and s["punctured"] == 3 and s["success_rate"] == 1.0 and s["outcomes"] == {"done": 3}
+    lines = (tmp_path / "embryos.csv").read_text().splitlines()
+    assert len(lines) == 4 and lines[0].startswith("embryo,move_s,puncture_s,cycle_s,outcome")
+    assert sorted(p.name for p in tmp_path.glob("*.h5")) == [f"rig_puncture_00{i}.h5" for i in range(3)]
+
+
 def _cli(capsys, *argv):
     rc = main(list(argv))
     return rc, capsys.readouterr()
@@ -252,7 +349,10 @@ def test_rig_puncture_cli_on_the_sim_backend(capsys, tmp_path):
 @pytest.mark.parametrize("argv, needle", [
     (("--backend", "usb"), "--backend = 'usb' is not valid"),
     (("--backend", "daqmx"), "needs --rig"),
-    (("--stage", "mixed"), "--stage = 'mixed' is not a stage (valid: blastula, gastrula"),
+    (("--stage", "late"), "--stage = 'late' is not a stage (valid: blastula, gastrula, pharyngula, prehatching, "
+                          "mixed)"),
+    (("--embryos", "0"), "--embryos = 0 is out of range"),
+    (("--pitch-mm", "0"), "pitch = 0.0 m is out of range"),
     (("--mode", "gentle"), "mode 'gentle' is not one of hybrid"),
     (("--max-s", "0"), "max_s = 0.0"),
     (("--seed", "-1"), "--seed = -1"),
@@ -264,8 +364,8 @@ def test_rig_puncture_cli_errors(capsys, argv, needle):
 
 
 def test_hil_serve_refuses_a_bad_embryo(capsys):
-    rc, cap = _cli(capsys, "hil", "serve", "--embryo", "mixed", "--port", "47999")
-    assert rc == 2 and "--embryo = 'mixed' is not a stage" in cap.err and cap.out == ""
+    rc, cap = _cli(capsys, "hil", "serve", "--embryo", "late", "--port", "47999")
+    assert rc == 2 and "--embryo = 'late' is not a stage" in cap.err and cap.out == ""
 
 
 def test_a_rig_file_at_another_rate_is_refused(capsys, tmp_path):

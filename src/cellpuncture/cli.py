@@ -16,7 +16,7 @@ from .cli_common import (console, created_dirs, out_dir_option, out_file_option,
 from .cli_design import design_app, table_2_3_cmd, table_2_4_cmd
 from .cli_puncture import (embryos_cmd, puncture_cmd, reproduce_force_tracking_cmd, reproduce_hybrid_cmd,
                            way_out_cmd)
-from .cli_rig import one_embryo, rig_puncture_cmd
+from .cli_rig import embryo_row, rig_puncture_cmd
 from .core.errors import CellpunctureError
 from .plant.catalogue import DEFAULT_PLANT
 
@@ -483,9 +483,12 @@ def hil_serve_cmd(
     rate: float = typer.Option(1000.0, "--rate", help="Emulator rate [Hz]."),
     seed: int = seed_option(help="Seed of the sensor noise."),
     embryo: Optional[str] = typer.Option(None, "--embryo",
-                                         help="Emulate a puncture rig: the needle on the force sensor and an embryo "
-                                              "of this stage (blastula | gastrula | pharyngula | prehatching)."),
+                                         help="Emulate a puncture rig: the needle on the force sensor and a row of "
+                                              "embryos of this stage (blastula | gastrula | pharyngula | prehatching "
+                                              "| mixed; drawn with --seed as 'puncture --seed' draws them), its XYZ "
+                                              "stage moving along the row on command."),
     embryo_file: Optional[str] = typer.Option(None, "--embryo-file", help="Embryo file (TOML) for --embryo."),
+    pitch_mm: float = typer.Option(1.5, "--pitch-mm", help="The row's pitch [mm] (with --embryo)."),
 ) -> None:
     """Run the plant in real time behind UDP; stops when its client goes away."""
     from .core.config import resolve_plant
@@ -493,12 +496,14 @@ def hil_serve_cmd(
     from .sim.conditions import get_conditions
 
     cfg = get_conditions(conditions).apply(resolve_plant(plant))
-    emb = None if embryo is None else one_embryo(embryo, embryo_file, "--embryo")
-    res = serve(port, cfg, rate_hz=rate, seed=seed, embryo=emb,
+    row = None if embryo is None else embryo_row(embryo, embryo_file, seed, pitch_mm, "--embryo")
+    res = serve(port, cfg, rate_hz=rate, seed=seed, embryo=row,
                 ready=lambda: print(f"ready on 127.0.0.1:{port}", flush=True))
-    torn = res.get("torn_at_s")
-    tail = "" if torn is None else (f"; the chorion tore at {torn * 1e3:.1f} ms (the emulator's clock)" if torn >= 0
-                                    else "; the chorion did not tear")
+    tears = res.get("tears_s")
+    tail = ""
+    if tears is not None:
+        tail = "; chorions torn at " + (", ".join(f"{t * 1e3:.1f}" if t >= 0 else "-" for t in tears) or "-") + \
+            " ms (the emulator's clock; - where one did not tear)"
     print(f"stopped: {res['reason']} after {res['ticks']} ticks, {res['received']} commands{tail}", flush=True)
 
 

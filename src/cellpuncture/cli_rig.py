@@ -1,4 +1,5 @@
-"""The puncture on a rig: ``rig puncture`` (the supervisor in the real-time loop against the sim, hil or daqmx backend)."""
+"""The puncture on a rig: ``rig puncture`` (the supervisor in the real-time loop against the sim, hil or daqmx
+backend, one embryo or a row)."""
 
 from __future__ import annotations
 
@@ -18,14 +19,15 @@ NOT_DONE_EXIT = 3
 """``rig puncture``'s exit status when the puncture did not end on target and home (a trip, a safe stop)."""
 
 
-def one_embryo(stage: str, embryo_file: str | None, option: str = "--stage"):
-    """The mean embryo of one stage (a rig punctures one embryo: ``mixed``, a row's draw, is refused)."""
+def embryo_row(stage: str, embryo_file: str | None, seed: int, pitch_mm: float, option: str = "--stage"):
+    """The seeded row of embryos a simulated rig puts under the needle (a campaign's own draw)."""
+    from .hardware.backends.sim import EmbryoRow
     from .plant.contact import resolve_embryos
 
     model = resolve_embryos(embryo_file)
-    if stage not in model.stages:
-        raise CellpunctureError(f"{option} = {stage!r} is not a stage (valid: {', '.join(model.stages)})")
-    return model.embryo(stage)
+    if stage != "mixed" and stage not in model.stages:
+        raise CellpunctureError(f"{option} = {stage!r} is not a stage (valid: {', '.join(model.stages)}, mixed)")
+    return EmbryoRow(model, stage, seed=seed, pitch_m=pitch_mm * 1e-3)
 
 
 def rig_puncture_cmd(
@@ -33,28 +35,34 @@ def rig_puncture_cmd(
     rig: Optional[str] = typer.Option(None, "--rig", help="Rig file (TOML): backend, channels, limits, force bridge."),
     port: int = typer.Option(47000, "--port", help="The emulator's UDP port (hil backend: start it with "
                                                    "'cellpuncture hil serve --embryo STAGE')."),
-    stage: str = typer.Option("gastrula", "--stage", help="The simulated embryo (sim backend): blastula | gastrula | "
-                                                          "pharyngula | prehatching."),
+    embryos: int = typer.Option(1, "--embryos", help="Embryos in the row (the rig's XYZ stage moves one pitch "
+                                                     "between them)."),
+    pitch_mm: float = typer.Option(1.5, "--pitch-mm", help="Between two embryos of the row [mm]."),
+    stage: str = typer.Option("gastrula", "--stage", help="The simulated row (sim backend): blastula | gastrula | "
+                                                          "pharyngula | prehatching | mixed, drawn as "
+                                                          "'puncture --seed' draws it."),
     embryo_file: Optional[str] = typer.Option(None, "--embryo-file", help="Embryo file (TOML) for the sim backend."),
     mode: str = typer.Option("hybrid", "--mode", help="hybrid | position | force | hard-switch"),
     force_law: str = typer.Option("tde-pid-force", "--force-law", help="tde-pid-force | pid-force"),
     plant: str = typer.Option(DEFAULT_PLANT, "--plant", help="The laws' nominal model (and the sim backend's rig)."),
-    seed: int = seed_option(help="Seed of the force sensor's calibration and the simulated rig's noise."),
-    max_s: float = typer.Option(2.0, "--max-s", help="Longest the task may run before the loop's safe stop [s]."),
-    out: Optional[str] = out_dir_option(help="Directory for rig_puncture.h5."),
+    seed: int = seed_option(help="Seed of the force sensor's calibration, the simulated rig's row and noise."),
+    max_s: float = typer.Option(2.0, "--max-s", help="Longest one puncture may run before the loop's safe stop [s]."),
+    out: Optional[str] = out_dir_option(help="Directory for rig_puncture.h5 (a row: embryos.csv and "
+                                             "rig_puncture_NNN.h5)."),
     as_json: bool = typer.Option(False, "--json", help="Print one JSON object."),
 ) -> None:
-    """Puncture one embryo on a rig: the supervisor in the real-time loop at 1 kHz; print what it did.
+    """Puncture one embryo, or a row, on a rig: the supervisor in the real-time loop at 1 kHz; print what it did.
 
-    Exit status 0 when the puncture ended on target and back home, 3 when it tripped (safe retract)
-    or the loop stopped safely (ramp to 0 V), 2 for bad input.
+    Exit status 0 when every puncture ended on target and back home, 3 when one tripped (safe
+    retract) or the loop stopped safely (ramp to 0 V), 2 for bad input.
     """
     from pathlib import Path
 
     from .core.config import resolve_plant
     from .plant.sensors import ForceSensorParams, calibrate
     from .puncture.campaign import prepare_puncture
-    from .puncture.rig_loop import puncture_on_rig, write_rig_record
+    from .puncture.rig_campaign import row_on_rig
+    from .puncture.rig_loop import write_rig_record
     from .puncture.supervisor import PunctureSettings
     from .sim.conditions import get_conditions
 
@@ -72,15 +80,17 @@ def rig_puncture_cmd(
                                 f"{1.0 / cond.dt_s:g} Hz (valid: {1.0 / cond.dt_s:g})")
     if backend == "daqmx" and rig_cfg is None:
         raise CellpunctureError("--backend daqmx needs --rig FILE.toml (channels, limits and the force bridge)")
+    if not 1 <= embryos <= 100_000:
+        raise CellpunctureError(f"--embryos = {embryos!r} is out of range (valid: 1..100000)")
     settings = PunctureSettings(mode=mode, force_law=force_law)
-    emb = one_embryo(stage, embryo_file)
+    row = embryo_row(stage, embryo_file, seed, pitch_mm)
     sensor = ForceSensorParams()
-    setup = prepare_puncture(emb, settings, plant=plant, conditions=cond.name, sensor=sensor, seed=seed)
+    setup = prepare_puncture(row.at(0.0), settings, plant=plant, conditions=cond.name, sensor=sensor, seed=seed)
     true = cond.apply(resolve_plant(plant))
     if backend == "sim":
         from .hardware.backends.sim import PunctureSimRig
 
-        the_rig = PunctureSimRig(true, cond.dt_s, emb, sensor=sensor, x0=settings.x_start_m, seed=seed)
+        the_rig = PunctureSimRig(true, cond.dt_s, sensor=sensor, x0=settings.x_start_m, seed=seed, row=row)
     elif backend == "hil":
         from .hardware.backends.hil import HilRig
 
@@ -90,22 +100,52 @@ def rig_puncture_cmd(
 
         the_rig = DaqmxRig(rig_cfg)
     try:
-        res = puncture_on_rig(the_rig, setup, realtime=backend != "sim", target_depth_m=settings.target_depth_m,
-                              max_s=max_s)
+        res = row_on_rig(the_rig, setup, embryos=embryos, pitch_m=pitch_mm * 1e-3, realtime=backend != "sim",
+                         target_depth_m=settings.target_depth_m, max_s=max_s)
     finally:
         the_rig.close()
-    s = {"backend": backend, **res.summary()}
-    if backend == "sim":  # what only a simulator knows
-        s["simulated_tear_s"] = the_rig.plant.torn_at_s if the_rig.plant.torn_at_s >= 0 else None
-    if out is not None:
-        s["record"] = str(write_rig_record(res, Path(out) / "rig_puncture.h5",
-                                           {"backend": backend, "mode": mode, "force_law": force_law, "seed": seed,
-                                            "plant": plant, "embryo": emb.to_dict() if backend == "sim" else None}))
+    config = {"backend": backend, "mode": mode, "force_law": force_law, "seed": seed, "plant": plant,
+              "stage": stage if backend == "sim" else None, "pitch_mm": pitch_mm}
+    if embryos == 1:
+        one = res.punctures[0]
+        s = {"backend": backend, **one.summary()}
+        if backend == "sim":  # what only a simulator knows
+            s["simulated_tear_s"] = the_rig.plant.torn_at_s if the_rig.plant.torn_at_s >= 0 else None
+        if out is not None:
+            s["record"] = str(write_rig_record(one, Path(out) / "rig_puncture.h5", config))
+        title = f"one puncture on the {backend} rig, {mode} mode (um, mN, ms, us)"
+    else:
+        s = {"backend": backend, "mode": mode, **res.summary()}
+        if out is not None:
+            s["files"] = _write_row(res, Path(out), config)
+        title = f"{embryos} embryos in a row on the {backend} rig, {mode} mode"
     if as_json:
         print_json(s)
     else:
-        print_figures(f"one puncture on the {backend} rig, {mode} mode (um, mN, ms, us)", s)
-        for e in res.events:
-            print(f"  {e['t_s'] * 1e3:8.1f} ms  {e['from']} -> {e['to']}  ({e['reason']})")
-    if res.outcome != "done":
+        print_figures(title, s, skip=("files",))
+        if embryos == 1:
+            for e in res.punctures[0].events:
+                print(f"  {e['t_s'] * 1e3:8.1f} ms  {e['from']} -> {e['to']}  ({e['reason']})")
+        for f in s.get("files", []):
+            print(f"wrote {f}")
+    if len(res.punctures) < embryos or any(p.outcome != "done" for p in res.punctures):
         raise Exit(NOT_DONE_EXIT)
+
+
+def _write_row(res, out, config: dict) -> list[str]:
+    """``embryos.csv`` (one row per embryo punctured: um, mN, s) and each puncture's record."""
+    import csv
+
+    from .puncture.rig_loop import write_rig_record
+
+    rows = res.rows()
+    path = out / "embryos.csv"
+    keys = [k for k in rows[0] if not isinstance(rows[0][k], (dict, list))]
+    with open(path, "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=keys, extrasaction="ignore")
+        w.writeheader()
+        w.writerows(rows)
+    files = [str(path)]
+    for i, p in enumerate(res.punctures):
+        files.append(str(write_rig_record(p, out / f"rig_puncture_{i:03d}.h5", {**config, "embryo": i})))
+    return files

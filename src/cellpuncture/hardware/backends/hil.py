@@ -8,11 +8,14 @@ its client has sent nothing for ``idle_timeout_s`` (or says goodbye).
 
 Packets (little-endian): command ``<qd`` = (sequence, volts), with sequence
 -1 for goodbye; reading ``<qdd`` = (tick, time [s], displacement [m]).  With an
-embryo (``serve(..., embryo=...)``, ``hil serve --embryo STAGE``) the emulator is
-a puncture rig: the needle on the force sensor's flexure and the embryo advance
-with the stage (:class:`~cellpuncture.hardware.backends.sim.PuncturePlant`, the
-simulator's kernel), and each reading is ``<qdddd`` = (tick, time [s],
-displacement [m], the force ADC's counts, the time of its last conversion [s]).
+embryo or a row of them (``serve(..., embryo=...)``, ``hil serve --embryo STAGE``)
+the emulator is a puncture rig: the needle on the force sensor's flexure and the
+embryo advance with the stage (:class:`~cellpuncture.hardware.backends.sim.PuncturePlant`,
+the simulator's kernel), and each reading is ``<qddddd`` = (tick, time [s],
+displacement [m], the force ADC's counts, the time of its last conversion [s], the
+XYZ stage's place along the row [m], NaN while it moves).  A command with sequence
+-2 moves the XYZ stage along the row to its value [m]: after the sliding
+controller's settling time the embryo there is under the needle.
 
 :class:`HilRig` is the client side behind the capability interfaces.
 """
@@ -30,13 +33,16 @@ from ...core.errors import ConfigError, check_seed
 from ...plant.amplifier import amplifier_output
 from ...plant.catalogue import PlantConfig
 from ...plant.contact import EmbryoParams
+from .sim import EmbryoRow
 from ...plant.piezo_stage import plant_step, rest_state, step_args
 from ...plant.sensors import ForceCalibration, ForceSensorParams, sensor_reading
 from ..interfaces import DeviceGone, SensorTimeout
 
 CMD = struct.Struct("<qd")
 MEAS = struct.Struct("<qdd")
-MEAS_FORCE = struct.Struct("<qdddd")
+MEAS_FORCE = struct.Struct("<qddddd")
+MOVE_SEQ = -2
+"""The sequence number of a command that moves the XYZ stage (its value: the place along the row [m])."""
 
 
 def wait_until(t_target: float, spin_s: float = 1e-3) -> None:
@@ -70,15 +76,17 @@ def check_rate_hz(rate_hz: float) -> float:
 
 
 def serve(port: int, plant: PlantConfig, *, rate_hz: float = 1000.0, x0: float = 10e-6, seed: int = 0,
-          idle_timeout_s: float = 1.0, max_s: float = 3600.0, ready=None, embryo: EmbryoParams | None = None,
-          sensor: ForceSensorParams = ForceSensorParams()) -> dict:
+          idle_timeout_s: float = 1.0, max_s: float = 3600.0, ready=None,
+          embryo: EmbryoParams | EmbryoRow | None = None, sensor: ForceSensorParams = ForceSensorParams()) -> dict:
     """Run the emulator until the client goes away; return counts of what happened.
 
-    With ``embryo`` (its surface relative to ``x0``) the emulator is a puncture rig: the needle on
-    the force sensor's flexure (``sensor``) and the embryo advance with the stage, and each
-    reading carries the force ADC's counts (:data:`MEAS_FORCE`); the returned counts then include
-    ``torn_at_s``, when the chorion tore on the emulator's clock, the clock of its packets' times [s]
-    (-1: it did not), which only the emulator knows.
+    With ``embryo`` (one, at the row's place 0, or an :class:`~cellpuncture.hardware.backends.sim.EmbryoRow`;
+    surfaces relative to ``x0``) the emulator is a puncture rig: the needle on the force sensor's
+    flexure (``sensor``) and the embryo advance with the stage, each reading carries the force
+    ADC's counts (:data:`MEAS_FORCE`), and the XYZ stage moves along the row on command
+    (:data:`MOVE_SEQ`).  The returned counts then include ``tears_s``: when each embryo's chorion
+    tore, in the order they were under the needle, on the emulator's clock (the clock of its
+    packets' times) [s], -1 where it did not; which only the emulator knows.
 
     Raises
     ------
@@ -101,11 +109,18 @@ def serve(port: int, plant: PlantConfig, *, rate_hz: float = 1000.0, x0: float =
     sensor_reading(x, 0.0, *sk)
     needle = None
     if embryo is not None:
-        from .sim import PuncturePlant
+        from .sim import EmbryoRow, PuncturePlant, row_move_time
 
-        needle = PuncturePlant(plant, dt, embryo, sensor=sensor, x0=x0, seed=seed)
-        PuncturePlant(plant, dt, embryo, sensor=sensor, x0=x0, seed=seed).advance(u0)  # warm
+        def at(y):
+            return embryo.at(y) if isinstance(embryo, EmbryoRow) else (embryo if abs(y) <= 1e-6 else None)
+
+        needle = PuncturePlant(plant, dt, at(0.0), sensor=sensor, x0=x0, seed=seed)
+        PuncturePlant(plant, dt, at(0.0), sensor=sensor, x0=x0, seed=seed).advance(u0)  # warm
+        if isinstance(embryo, EmbryoRow):
+            row_move_time(embryo.pitch_m)  # warm too: compiling the stage's move mid-run would stall the ticks
         needle.sample()  # the readings of the first period
+    stage_y, target_y, arrive = 0.0, 0.0, -1  # the XYZ stage along the row; arrive: its tick (-1: not moving)
+    tears: list[float] = []
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     sock.bind(("127.0.0.1", port))
     sock.setblocking(False)
@@ -121,7 +136,7 @@ def serve(port: int, plant: PlantConfig, *, rate_hz: float = 1000.0, x0: float =
     def counts(reason):
         out = {"ticks": tick, "received": received, "stale": stale, "reason": reason}
         if needle is not None:
-            out["torn_at_s"] = needle.torn_at_s
+            out["tears_s"] = tears + ([needle.torn_at_s] if needle.embryo is not None else [])
         return out
 
     try:
@@ -133,6 +148,15 @@ def serve(port: int, plant: PlantConfig, *, rate_hz: float = 1000.0, x0: float =
                 except BlockingIOError:
                     break
                 seq, volts = CMD.unpack(data[:CMD.size])
+                if seq == MOVE_SEQ and needle is not None:
+                    client, last_heard = addr, time.perf_counter()
+                    if arrive < 0 and volts != stage_y:
+                        if needle.embryo is not None:
+                            tears.append(needle.torn_at_s)
+                        needle.load(None)  # the dish moves away from under the needle
+                        target_y, arrive = volts, tick + int(round(row_move_time(volts - stage_y) / dt))
+                        stage_y = float("nan")
+                    continue
                 if seq < 0:
                     return counts("goodbye")
                 client, last_heard = addr, time.perf_counter()
@@ -152,9 +176,12 @@ def serve(port: int, plant: PlantConfig, *, rate_hz: float = 1000.0, x0: float =
                 up = u
                 packet = MEAS.pack(tick, tick * dt, float(sensor_reading(x, rng.standard_normal(), *sk)))
             else:
+                if arrive >= 0 and tick >= arrive:  # the stage has settled: this embryo is under the needle
+                    stage_y, arrive = target_y, -1
+                    needle.load(at(stage_y))
                 needle.advance(u_new)
                 y, c, t_conv = needle.sample()
-                packet = MEAS_FORCE.pack(tick, tick * dt, y, c, t_conv)
+                packet = MEAS_FORCE.pack(tick, tick * dt, y, c, t_conv, stage_y)
             if client is not None:
                 try:
                     sock.sendto(packet, client)
@@ -197,7 +224,9 @@ class HilRig:
     force_calibration : ForceCalibration, optional
         The counts-to-newtons map of the emulator's force sensor (an emulator serving an embryo);
         with it the rig has a ``force`` sensor, whose ``read`` gives the newest packet's force [N]
-        and the time of its conversion (read the displacement first: both come in one packet).
+        and the time of its conversion (read the displacement first: both come in one packet),
+        and a ``stage``, the emulator's XYZ stage along the row
+        (:class:`~cellpuncture.hardware.interfaces.Stage`).
 
     The hello (the rest voltage, after which the emulator streams) goes with the first read, so
     that compiling a controller between opening the rig and the loop's start cannot make the
@@ -226,16 +255,20 @@ class HilRig:
         self._last_tick = -1
         self._said_hello = False  # at the first read: the emulator gives up on a client silent for 1 s
         self._force = None  # (counts, conversion time) of the newest packet that had them
+        self._stage_y = float("nan")  # the XYZ stage's place along the row in the newest packet
         self.calibration = force_calibration
         self.force = None if force_calibration is None else _HilForce(self)
+        self.stage = None if force_calibration is None else _HilStage(self)
 
     def write(self, volts: float) -> None:
-        """Send a voltage command (not acknowledged: UDP)."""
+        """Send a voltage command (not acknowledged: UDP); ``u0`` is then the voltage the rig holds."""
         try:
             self.sock.send(CMD.pack(self.seq, float(volts)))
         except OSError as exc:
             raise DeviceGone(f"the emulator at {self.addr[1]} is gone ({exc})") from None
         self.seq += 1
+        if self._said_hello:
+            self.u0 = float(volts)
 
     def read(self, timeout_s: float) -> tuple[float, float]:
         """The newest reading the emulator has sent (the sensor runs on its own clock).
@@ -284,7 +317,7 @@ class HilRig:
         if data is not None:
             tick, t, y = MEAS.unpack(data[:MEAS.size])
             if len(data) >= MEAS_FORCE.size:
-                self._force = MEAS_FORCE.unpack(data[:MEAS_FORCE.size])[3:]
+                *self._force, self._stage_y = MEAS_FORCE.unpack(data[:MEAS_FORCE.size])[3:]
             if tick > 0:
                 self._period = t / tick
             if self._last_tick >= 0 and tick > self._last_tick + 1:
@@ -322,3 +355,36 @@ class _HilForce:
 
     def read(self, timeout_s: float) -> tuple[float, float]:
         return self.rig.force_reading()
+
+
+class _HilStage:
+    """The emulator's XYZ stage along the row: ``move_to`` commands the move and waits (reading,
+    re-sending the held voltage so that the emulator keeps its client) until the packets say it
+    has settled there."""
+
+    def __init__(self, rig: HilRig, timeout_s: float = 10.0):
+        self.rig, self.timeout_s = rig, timeout_s
+
+    def move_to(self, xyz_m) -> None:
+        from .sim import check_row_target
+
+        y = check_row_target(xyz_m)
+        rig = self.rig
+        try:
+            rig.sock.send(CMD.pack(MOVE_SEQ, y))
+        except OSError as exc:
+            raise DeviceGone(f"the emulator at {rig.addr[1]} is gone ({exc})") from None
+        end = time.perf_counter() + self.timeout_s
+        next_hold = time.perf_counter() + 0.1
+        rig.read(1.0)
+        while not rig._stage_y == y:
+            if time.perf_counter() > end:
+                raise DeviceGone(f"the emulator's stage did not reach y = {y * 1e3:g} mm within {self.timeout_s:g} s")
+            if time.perf_counter() > next_hold:
+                rig.write(rig.u0)
+                next_hold += 0.1
+            time.sleep(1e-4)
+            rig.read(1.0)
+
+    def position(self) -> tuple[float, float, float]:
+        return 0.0, self.rig._stage_y, 0.0

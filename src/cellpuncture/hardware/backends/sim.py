@@ -14,14 +14,16 @@ runs too).
 from __future__ import annotations
 
 import time
+from functools import lru_cache
 
 import numpy as np
 
 from dataclasses import replace
 
+from ...core.errors import ConfigError
 from ...plant.amplifier import amplifier_output
 from ...plant.catalogue import PlantConfig
-from ...plant.contact import EmbryoParams
+from ...plant.contact import EmbryoModel, EmbryoParams
 from ...plant.piezo_stage import plant_step, rest_state, step_args
 from ...plant.puncture_plant import flexure_force, puncture_plant_period
 from ...plant.sensors import ForceCalibration, ForceSensorParams, calibrate, force_counts, sensor_reading
@@ -68,6 +70,7 @@ class SimRig:
         u = float(amplifier_output(volts, self.up, *self.ak))
         self.x, self.v, self.h = plant_step(self.x, self.v, self.h, self.up, u, 0.0, *self.args)
         self.up = u
+        self.u0 = float(volts)  # the voltage it holds now
         self.clock.t += self.dt
 
     def close(self) -> None:
@@ -105,7 +108,8 @@ class PuncturePlant:
         self.hsub = self.dt / self.nsub
         st = plant.stage
         self.pk = step_args(st, self.hsub) + (st.mass_kg, st.damping_ns_per_m)
-        self.ek = replace(embryo, surface_m=x0 + embryo.surface_m).kernel_args()
+        self.x_start = x0
+        self.load(embryo)
         self.ak = plant.amplifier.kernel_args(dt)
         self.sk = plant.sensor.kernel_args()
         self.fk = sensor.kernel_args()
@@ -114,13 +118,22 @@ class PuncturePlant:
         u0, h0 = rest_state(st, x0)
         self.u0 = u0
         self.x, self.v, self.h, self.up = x0, 0.0, h0, u0
-        self.tip, self.tip_v, self.torn_at_s = x0, 0.0, -1.0
+        self.tip, self.tip_v = x0, 0.0
         self.t = 0.0
         self.rng = np.random.default_rng(seed)
         self.delayed = [x0] * (plant.sensor.delay_samples + 1)
         self.counts = float(force_counts(0.0, 0.0, *self.fk))
         self.conv_t = 0.0
         self._next_conv = 0.0
+
+    def load(self, embryo: EmbryoParams | None) -> None:
+        """Put ``embryo`` (its surface relative to the start) under the needle, intact; ``None``: no embryo."""
+        self.embryo = embryo
+        if embryo is None:  # nothing to touch: the contact's surface at infinity
+            self.ek = (1.0, 0.0, 1.0, 1e-3, 0.0, float("inf"))
+        else:
+            self.ek = replace(embryo, surface_m=self.x_start + embryo.surface_m).kernel_args()
+        self.torn_at_s = -1.0
 
     def sample(self) -> tuple[float, float, float]:
         """The readings at the start of this period: the laser [m] (delayed), the ADC's counts held
@@ -144,6 +157,83 @@ class PuncturePlant:
         self.t += self.dt
 
 
+class EmbryoRow:
+    """A row of embryos at a pitch along y, drawn as a campaign draws them (the same embryos as
+    ``cellpuncture puncture --stage STAGE --seed SEED``), one at a time as the stage reaches them.
+
+    Parameters
+    ----------
+    model : EmbryoModel
+        The embryos to draw from (:func:`~cellpuncture.plant.contact.resolve_embryos`).
+    stage : str
+        A stage of the model, or ``mixed``.
+    seed : int
+        The row's seed.
+    pitch_m : float
+        Between two embryos [m].
+    """
+
+    def __init__(self, model: EmbryoModel, stage: str, *, seed: int = 0, pitch_m: float = 1.5e-3):
+        if stage != "mixed":
+            model.embryo(stage)  # refused here if unknown
+        if not 0.0 < pitch_m <= 0.05:
+            raise ConfigError(f"pitch = {pitch_m!r} m is out of range (valid: 0 < pitch <= 0.05 m)")
+        self.model, self.stage, self.pitch_m = model, stage, float(pitch_m)
+        self._rng = np.random.default_rng(seed)
+        self._drawn: list[EmbryoParams] = []
+
+    def at(self, y_m: float) -> EmbryoParams | None:
+        """The embryo under the needle with the stage at ``y_m`` [m]: the row's ``round(y / pitch)``-th,
+        or ``None`` between two (more than 1 um off a place of the row) or before the first."""
+        i = int(round(y_m / self.pitch_m))
+        if i < 0 or abs(y_m - i * self.pitch_m) > 1e-6:
+            return None
+        while len(self._drawn) <= i:
+            self._drawn += self.model.draw(self.stage, 1, self._rng)
+        return self._drawn[i]
+
+
+@lru_cache(maxsize=64)
+def row_move_time(distance_m: float) -> float:
+    """The XYZ stage's settling time for a move of ``distance_m`` along the row [s] (ch. 9's sliding
+    controller, :func:`~cellpuncture.sim.xyz.simulate_move`); 0 for no move."""
+    from ...sim.xyz import simulate_move
+
+    return 0.0 if distance_m == 0.0 else simulate_move(abs(distance_m))
+
+
+def check_row_target(xyz_m) -> float:
+    """The y of a row stage's target, refusing a move off the row's axis (x and z must be 0)."""
+    try:
+        x, y, z = (float(v) for v in xyz_m)
+    except (TypeError, ValueError):
+        raise ConfigError(f"stage target = {xyz_m!r} is not valid (valid: (x, y, z) in metres)") from None
+    if x != 0.0 or z != 0.0 or not np.isfinite(y) or not -0.1 <= y <= 0.1:
+        raise ConfigError(f"stage target = {xyz_m!r} is not valid (valid: (0, y, 0) with |y| <= 0.1 m: "
+                          f"this stage moves along the row)")
+    return y
+
+
+class _RowStage:
+    """The simulated XYZ stage under a puncture rig: moves along the row, taking the sliding
+    controller's settling time, during which the piezo holds its last command; then the embryo
+    there is under the needle."""
+
+    def __init__(self, rig: "PunctureSimRig", row: EmbryoRow | None):
+        self.rig, self.row, self.y = rig, row, 0.0
+
+    def move_to(self, xyz_m) -> None:
+        y = check_row_target(xyz_m)
+        periods = int(round(row_move_time(y - self.y) / self.rig.plant.dt))
+        for _ in range(periods):
+            self.rig.write(self.rig.u0)
+        self.y = y
+        self.rig.plant.load(None if self.row is None else self.row.at(y))
+
+    def position(self) -> tuple[float, float, float]:
+        return 0.0, self.y, 0.0
+
+
 class _Reading:
     """One of a rig's sensors: ``read`` returns what the rig sampled this period."""
 
@@ -162,14 +252,22 @@ class PunctureSimRig:
     ``seed``) and the time of the ADC's last conversion, so a reader sees when it is new.  Read
     the displacement, then the force, once a period, then write: each write advances one period.
 
-    Parameters are those of :class:`PuncturePlant`, and ``realtime`` (the clock: wall time, or
-    simulated time advanced by each write).
+    Parameters are those of :class:`PuncturePlant`, ``realtime`` (the clock: wall time, or
+    simulated time advanced by each write), and ``row``: with an :class:`EmbryoRow` (``embryo``
+    then ``None``, the row's first is under the needle) the rig's ``stage`` (the XYZ stage,
+    :class:`~cellpuncture.hardware.interfaces.Stage`) moves along the row to the next.
+    ``u0`` is the voltage the rig holds (the rest voltage at ``x0``, then the last written).
     """
 
-    def __init__(self, plant: PlantConfig, dt: float, embryo: EmbryoParams, *,
+    def __init__(self, plant: PlantConfig, dt: float, embryo: EmbryoParams | None = None, *,
                  sensor: ForceSensorParams = ForceSensorParams(), x0: float = 10e-6, seed: int = 0,
-                 calibration: ForceCalibration | None = None, realtime: bool = False):
-        self.plant = PuncturePlant(plant, dt, embryo, sensor=sensor, x0=x0, seed=seed)
+                 calibration: ForceCalibration | None = None, realtime: bool = False,
+                 row: EmbryoRow | None = None):
+        if (embryo is None) == (row is None):
+            raise ConfigError("a puncture rig takes an embryo or a row of them (one of the two)")
+        self.plant = PuncturePlant(plant, dt, embryo if row is None else row.at(0.0), sensor=sensor, x0=x0,
+                                   seed=seed)
+        self.stage = _RowStage(self, row)
         self.calibration = calibration if calibration is not None else calibrate(sensor, seed=seed)
         self.u0 = self.plant.u0
         self.v_min, self.v_max = plant.amplifier.v_min, plant.amplifier.v_max
@@ -190,6 +288,7 @@ class PunctureSimRig:
         """Apply ``volts`` over the next period and advance the plant (sampled first if not yet)."""
         self._sampled()
         self.plant.advance(volts)
+        self.u0 = float(volts)
         self.clock.t += self.plant.dt
         self._sample = None
 

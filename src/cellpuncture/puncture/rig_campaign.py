@@ -1,0 +1,101 @@
+"""A row of embryos on a rig: the XYZ stage to each in turn, one puncture each in the real-time loop, the row's summary.
+
+The rig's ``stage`` (:class:`~cellpuncture.hardware.interfaces.Stage`) moves along the row by
+the pitch; :func:`~cellpuncture.puncture.rig_loop.puncture_on_rig` punctures the embryo there
+with the supervisor and laws of one :func:`~cellpuncture.puncture.campaign.prepare_puncture`
+(their states start afresh each time, bumpless from the voltage the rig holds).  A trip ends
+that embryo's cycle and the row goes on, as a campaign does; the loop's safe stop (a device
+fault), or a fault during the stage's move (the needle home, the piezo holding), ends the row,
+the rest of it not punctured, and says why.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from numbers import Integral
+
+import numpy as np
+
+from ..core.errors import ConfigError
+from ..hardware.loop import LOOP_FAULTS, fault_reason
+from .campaign import MAX_TASK_S, PunctureSetup
+from .rig_loop import RigPuncture, puncture_on_rig
+
+
+@dataclass
+class RigRow:
+    """What a row on a rig did: each embryo's puncture and the stage's move before it [s]."""
+
+    punctures: list[RigPuncture]
+    moves_s: list[float]
+    embryos: int
+    pitch_m: float
+    stop_reason: str = "completed"
+
+    def rows(self) -> list[dict]:
+        """One row per embryo punctured (um, mN, s): the puncture's summary, the move and the cycle."""
+        out = []
+        for i, (p, m) in enumerate(zip(self.punctures, self.moves_s)):
+            s = p.summary()
+            out.append({"embryo": i, "move_s": m, "puncture_s": s["periods"] / p.rate_hz,
+                        "cycle_s": m + s["periods"] / p.rate_hz, **s})
+        return out
+
+    def summary(self) -> dict:
+        """The row's figures (the campaign's names where they mean the same)."""
+        rows = self.rows()
+        done = [r for r in rows if r["outcome"] == "done"]
+        cyc = np.array([r["cycle_s"] for r in rows])
+        outcomes: dict[str, int] = {}
+        for r in rows:
+            outcomes[r["outcome"]] = outcomes.get(r["outcome"], 0) + 1
+        total = float(cyc.sum()) if cyc.size else 0.0
+        return {"embryos": self.embryos, "punctured": len(rows), "success_rate": len(done) / self.embryos,
+                "outcomes": outcomes, "mean_cycle_s": float(cyc.mean()) if cyc.size else None,
+                "embryos_per_min": 60.0 * len(rows) / total if total > 0 else None,
+                "mean_move_s": float(np.mean(self.moves_s[1:])) if len(self.moves_s) > 1 else 0.0,
+                "mean_peak_force_mN": float(np.mean([r["peak_force_mN"] for r in done])) if done else None,
+                "max_abs_target_error_um": (float(max(abs(r["target_error_um"]) for r in done)) if done
+                                            else None),
+                "max_voltage_step_v": float(max(r["max_voltage_step_v"] for r in rows)) if rows else None,
+                "overruns": int(sum(r["overruns"] for r in rows)), "pitch_mm": self.pitch_m * 1e3,
+                "stop_reason": self.stop_reason}
+
+
+def row_on_rig(rig, setup: PunctureSetup, *, embryos: int, pitch_m: float, realtime: bool,
+               target_depth_m: float, max_s: float = MAX_TASK_S) -> RigRow:
+    """Puncture ``embryos`` in a row on ``rig``, moving its ``stage`` one ``pitch_m`` along y before
+    each but the first (the first is under the needle at y = 0).
+
+    Raises
+    ------
+    ConfigError
+        For a count or pitch out of range, or a rig without a stage (and as
+        :func:`~cellpuncture.puncture.rig_loop.puncture_on_rig`).
+    """
+    if isinstance(embryos, bool) or not isinstance(embryos, Integral) or not 1 <= embryos <= 100_000:
+        raise ConfigError(f"--embryos = {embryos!r} is out of range (valid: 1..100000)")
+    if not 0.0 < pitch_m <= 0.05:
+        raise ConfigError(f"pitch = {pitch_m!r} m is out of range (valid: 0 < pitch <= 0.05 m)")
+    if embryos > 1 and getattr(rig, "stage", None) is None:
+        raise ConfigError("this rig has no XYZ stage to move along a row (valid: --embryos 1)")
+    punctures: list[RigPuncture] = []
+    moves: list[float] = []
+    reason = "completed"
+    for i in range(embryos):
+        move = 0.0
+        if i:
+            t0 = rig.clock.now()
+            try:
+                rig.stage.move_to((0.0, i * pitch_m, 0.0))
+            except LOOP_FAULTS as exc:  # the needle is home, the piezo holds: the row stops here
+                reason = f"the stage's move to embryo {i}: {fault_reason(exc)}"
+                break
+            move = rig.clock.now() - t0
+        res = puncture_on_rig(rig, setup, realtime=realtime, target_depth_m=target_depth_m, max_s=max_s)
+        punctures.append(res)
+        moves.append(move)
+        if res.safe_stop:  # the rig itself failed: the rest of the row waits for an operator
+            reason = f"embryo {i}: {res.stop_reason}"
+            break
+    return RigRow(punctures, moves, embryos, pitch_m, reason)
