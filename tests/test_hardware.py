@@ -73,10 +73,12 @@ def test_backends_implement_the_interfaces():
 def test_one_controller_drives_sim_and_hil_alike(free_port):
     """At 1 kHz against the emulator the RMSE is within 2x of the in-process simulation.
 
-    The sensor timeout is relaxed to 0.2 s here: this test compares tracking, and the
-    emulator shares two cores with the whole suite (the timeout faults have their own tests).
+    The sensor timeout is relaxed to 0.2 s here, and the run stops on 50 late periods in a row
+    rather than 10: this test compares tracking, and the emulator shares two cores with the whole
+    suite (the timeout and overrun faults have their own tests; one CI run on 2026-12-17 lost all
+    five tries to ten late periods in a row).
     """
-    settings = LoopSettings(rate_hz=1000.0, duration_s=2.0, sensor_timeout_s=0.2)
+    settings = LoopSettings(rate_hz=1000.0, duration_s=2.0, sensor_timeout_s=0.2, max_consecutive_overruns=50)
     ctrl = make_controller("fontsm-tde", LIGHT, conditions="hil")
     sim = run_loop(ctrl, SimRig(HIL_PLANT, 1e-3), triangle_slow(),
                    LoopSettings(rate_hz=1000.0, duration_s=2.0, realtime=False))

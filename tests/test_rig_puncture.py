@@ -179,6 +179,13 @@ def test_losing_the_laser_or_the_device_is_the_loops_safe_stop(kind, reason):
         assert np.all(np.diff(f.writes[-50:]) <= 0)
 
 
+def test_a_nan_laser_before_the_start_writes_nothing():
+    st, su = _setup()
+    f = Faulty(_sim_rig(), "laser-nan", -1)
+    res = puncture_on_rig(f, su, realtime=False, target_depth_m=st.target_depth_m)
+    assert res.outcome == "safe_stop" and "before the start" in res.stop_reason and f.writes == []
+
+
 def test_a_rig_without_a_force_sensor_or_a_bad_limit_is_refused():
     st, su = _setup()
     rig = _sim_rig()

@@ -12,7 +12,9 @@ record with ``out``), timing statistics included.
 
 from __future__ import annotations
 
+import gc
 import time
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from numbers import Integral
 from pathlib import Path
@@ -119,51 +121,69 @@ def run_loop(controller: Controller, rig, reference: Reference, settings: LoopSe
     overruns = in_a_row = 0
     reason, safe = "completed", False
     k = 0
-    try:
-        # before the clock starts: a warm kernel (compiling on a cold cache takes seconds, longer
-        # than a device waits for a silent client), then a first reading (it may take a while)
-        ref0 = (float(xd[0]), float(vd[0]), float(ad[0]))
-        controller.step(controller.initial_state(ref0[0], u_last, ref0), ref0[0], ref0, T, sig)
-        y0, _ = rig.displacement.read(max(timeout, 0.5))
-        state = controller.initial_state(y0, u_last, ref0)
-        t_start = rig.clock.now()
-        for k in range(n):
-            target = t_start + k * T
-            if settings.realtime:
-                wait_until(target)
-            t0 = time.perf_counter()
-            now = rig.clock.now()
-            late = max(0.0, now - target) if settings.realtime else 0.0
-            y, _ = rig.displacement.read(timeout)
-            if not np.isfinite(y):
-                reason, safe = "sensor returned NaN", True
-                break
-            u = controller.step(state, y, (float(xd[k]), float(vd[k]), float(ad[k])), T, sig)
-            if not np.isfinite(u):
-                u = v_lo
-            u = min(max(u, v_lo), v_hi)
-            rig.actuator.write(u)
-            u_last = u
-            c = time.perf_counter() - t0
-            ys[k], us[k], lat[k], comp[k] = y, u, late, c
-            if settings.realtime and (late > T or c > T):
-                overruns += 1
-                in_a_row += 1
-                if in_a_row >= settings.max_consecutive_overruns:
-                    reason, safe = f"{in_a_row} overruns in a row", True
-                    k += 1
+    with collector_paused(settings.realtime):  # no collection pauses inside the loop
+        try:
+            # before the clock starts: a warm kernel (compiling on a cold cache takes seconds, longer
+            # than a device waits for a silent client), then a first reading (it may take a while)
+            ref0 = (float(xd[0]), float(vd[0]), float(ad[0]))
+            controller.step(controller.initial_state(ref0[0], u_last, ref0), ref0[0], ref0, T, sig)
+            y0, _ = rig.displacement.read(max(timeout, 0.5))
+            state = controller.initial_state(y0, u_last, ref0)
+            t_start = time.perf_counter()  # the schedule is the wall clock's (the rig's clock stamps readings)
+            for k in range(n):
+                target = t_start + k * T
+                if settings.realtime:
+                    wait_until(target)
+                t0 = time.perf_counter()
+                late = max(0.0, t0 - target) if settings.realtime else 0.0
+                y, _ = rig.displacement.read(timeout)
+                if not np.isfinite(y):
+                    reason, safe = "sensor returned NaN", True
                     break
+                u = controller.step(state, y, (float(xd[k]), float(vd[k]), float(ad[k])), T, sig)
+                if not np.isfinite(u):
+                    u = v_lo
+                u = min(max(u, v_lo), v_hi)
+                rig.actuator.write(u)
+                u_last = u
+                c = time.perf_counter() - t0
+                ys[k], us[k], lat[k], comp[k] = y, u, late, c
+                if settings.realtime and (late > T or c > T):
+                    overruns += 1
+                    in_a_row += 1
+                    if in_a_row >= settings.max_consecutive_overruns:
+                        reason, safe = f"{in_a_row} overruns in a row", True
+                        k += 1
+                        break
+                else:
+                    in_a_row = 0
             else:
-                in_a_row = 0
-        else:
-            k = n
-    except LOOP_FAULTS as exc:
-        reason, safe = fault_reason(exc), True
+                k = n
+        except LOOP_FAULTS as exc:
+            reason, safe = fault_reason(exc), True
     ramp = ramp_down(rig, u_last, settings, T) if safe else np.zeros(0)
     m = k
     res = LoopResult(tk[:m], ys[:m], xd[:m], us[:m], lat[:m], comp[:m], overruns, safe, reason, ramp,
                      settings.rate_hz)
     return res
+
+
+@contextmanager
+def collector_paused(active: bool = True):
+    """Python's cyclic garbage collector off while a real-time loop runs (on again after): a
+    collection of a large heap stops the loop for milliseconds, and ten periods late in a row are
+    a fault.  The loops allocate nothing that forms cycles, so nothing piles up; nothing is
+    collected before either (that would delay the loop's start by as long)."""
+    if not active:
+        yield
+        return
+    was = gc.isenabled()
+    gc.disable()
+    try:
+        yield
+    finally:
+        if was:
+            gc.enable()
 
 
 LOOP_FAULTS = (SensorTimeout, DeviceGone, KeyboardInterrupt)

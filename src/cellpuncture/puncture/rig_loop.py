@@ -35,7 +35,7 @@ import numpy as np
 from ..core.errors import ConfigError
 from ..hardware.backends.hil import wait_until
 from ..hardware.interfaces import PunctureRig
-from ..hardware.loop import LOOP_FAULTS, LoopSettings, fault_reason, ramp_down
+from ..hardware.loop import LOOP_FAULTS, LoopSettings, collector_paused, fault_reason, ramp_down
 from .campaign import MAX_TASK_S, PunctureSetup
 from .stages import decode_events
 from .supervisor import N_EVENTS, P_CALOFF, P_CALSCALE, P_TOL, P_X0, P_XCMAX, S_UF, S_ULAST, puncture_task
@@ -160,66 +160,69 @@ def puncture_on_rig(rig: PunctureRig, setup: PunctureSetup, *, realtime: bool, t
     overruns = in_a_row = 0
     reason, safe = "completed", False
     k = 0
-    try:
-        # a warm kernel before the clock starts (compiling on a cold cache takes seconds)
-        puncture_task(sp.copy(), setup.ss.copy(), pp, setup.ps.copy(), fp, setup.fs.copy(), x0, 0.0, 1.0, 0.0,
-                      tr, 0.0, T, sig, psig.copy(), fsig.copy(), ev.copy(), fdp)
-        y0, _ = rig.displacement.read(max(timeout, 0.5))
-        if abs(y0 - x0) > sp[P_TOL]:
-            # the rig is not at the settings' start: the approach starts (and the retract ends)
-            # where it is, if an approach may start there
-            if not 0.0 <= y0 < sp[P_XCMAX]:
-                raise _NoStart(f"the stage is at {y0 * 1e6:.3f} um, where no approach may start (valid: 0 <= x < "
-                               f"{sp[P_XCMAX] * 1e6:g} um, the contact's travel limit)")
-            sp[P_X0] = x0 = y0
-        # bumpless from where the rig is and what it holds
-        ss = setup.ss.copy()
-        ss[S_ULAST] = ss[S_UF] = u_last
-        ps = setup.position.initial_state(y0, u_last, (x0, 0.0, 0.0))
-        fs = setup.force.initial_state(y0, u_last, (x0, 0.0, 0.0))
-        t_conv_last = None
-        t_start = rig.clock.now()
-        compute = 0.0
-        for k in range(n):
-            target = t_start + k * T
-            if realtime:
-                wait_until(target)
-            t0 = time.perf_counter()
-            late = max(0.0, rig.clock.now() - target) if realtime else 0.0
-            y, t_read = rig.displacement.read(timeout)
-            if not np.isfinite(y):
-                reason, safe = "the laser returned NaN", True
-                break
-            f, t_conv = rig.force.read(timeout)
-            t1 = time.perf_counter()
-            fresh = 1.0 if t_conv != t_conv_last else 0.0
-            t_conv_last = t_conv
-            if realtime and (late > T or compute > T):
-                overruns += 1
-                in_a_row += 1
+    with collector_paused(realtime):  # no collection pauses inside the loop
+        try:
+            # a warm kernel before the clock starts (compiling on a cold cache takes seconds)
+            puncture_task(sp.copy(), setup.ss.copy(), pp, setup.ps.copy(), fp, setup.fs.copy(), x0, 0.0, 1.0, 0.0,
+                          tr, 0.0, T, sig, psig.copy(), fsig.copy(), ev.copy(), fdp)
+            y0, _ = rig.displacement.read(max(timeout, 0.5))
+            if not np.isfinite(y0):
+                raise _NoStart("the laser returned NaN before the start")
+            if abs(y0 - x0) > sp[P_TOL]:
+                # the rig is not at the settings' start: the approach starts (and the retract ends)
+                # where it is, if an approach may start there
+                if not 0.0 <= y0 < sp[P_XCMAX]:
+                    raise _NoStart(f"the stage is at {y0 * 1e6:.3f} um, where no approach may start (valid: 0 <= x < "
+                                   f"{sp[P_XCMAX] * 1e6:g} um, the contact's travel limit)")
+                sp[P_X0] = x0 = y0
+            # bumpless from where the rig is and what it holds
+            ss = setup.ss.copy()
+            ss[S_ULAST] = ss[S_UF] = u_last
+            ps = setup.position.initial_state(y0, u_last, (x0, 0.0, 0.0))
+            fs = setup.force.initial_state(y0, u_last, (x0, 0.0, 0.0))
+            t_conv_last = None
+            t_start = time.perf_counter()  # the schedule is the wall clock's (the rig's clock stamps readings)
+            compute = 0.0
+            for k in range(n):
+                target = t_start + k * T
+                if realtime:
+                    wait_until(target)
+                t0 = time.perf_counter()
+                late = max(0.0, t0 - target) if realtime else 0.0
+                y, t_read = rig.displacement.read(timeout)
+                if not np.isfinite(y):
+                    reason, safe = "the laser returned NaN", True
+                    break
+                f, t_conv = rig.force.read(timeout)
+                t1 = time.perf_counter()
+                fresh = 1.0 if t_conv != t_conv_last else 0.0
+                t_conv_last = t_conv
+                if realtime and (late > T or compute > T):
+                    overruns += 1
+                    in_a_row += 1
+                else:
+                    in_a_row = 0
+                watchdog = 1.0 if in_a_row >= max_consecutive_overruns else 0.0
+                u = puncture_task(sp, ss, pp, ps, fp, fs, y, f, fresh, watchdog, tr, k * T, T, sig, psig, fsig, ev,
+                                  fdp)
+                if not np.isfinite(u):
+                    u = u_last
+                u = min(max(u, v_lo), v_hi)
+                rig.actuator.write(u)
+                u_last = u
+                t2 = time.perf_counter()
+                compute = t2 - t0
+                log[k] = (k * T, y, f, u, sig[0], sig[1], sig[4], sig[3], late, compute, t2 - t1, t_read)
+                if ev[0] == 1.0:
+                    k += 1
+                    break
             else:
-                in_a_row = 0
-            watchdog = 1.0 if in_a_row >= max_consecutive_overruns else 0.0
-            u = puncture_task(sp, ss, pp, ps, fp, fs, y, f, fresh, watchdog, tr, k * T, T, sig, psig, fsig, ev,
-                              fdp)
-            if not np.isfinite(u):
-                u = u_last
-            u = min(max(u, v_lo), v_hi)
-            rig.actuator.write(u)
-            u_last = u
-            t2 = time.perf_counter()
-            compute = t2 - t0
-            log[k] = (k * T, y, f, u, sig[0], sig[1], sig[4], sig[3], late, compute, t2 - t1, t_read)
-            if ev[0] == 1.0:
-                k += 1
-                break
-        else:
-            k = n
-            reason, safe = f"the task had not ended after {max_s:g} s", True
-    except _NoStart as exc:
-        reason, safe = str(exc), True
-    except LOOP_FAULTS as exc:
-        reason, safe = fault_reason(exc), True
+                k = n
+                reason, safe = f"the task had not ended after {max_s:g} s", True
+        except _NoStart as exc:
+            reason, safe = str(exc), True
+        except LOOP_FAULTS as exc:
+            reason, safe = fault_reason(exc), True
     ramp = ramp_down(rig, u_last, loop, T) if safe and k > 0 else np.zeros(0)  # nothing written: nothing to ramp
     events = decode_events(ev)
     if safe:
