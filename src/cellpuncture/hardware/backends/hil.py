@@ -33,10 +33,10 @@ from ...core.errors import ConfigError, check_seed
 from ...plant.amplifier import amplifier_output
 from ...plant.catalogue import PlantConfig
 from ...plant.contact import EmbryoParams
-from .sim import EmbryoRow
 from ...plant.piezo_stage import plant_step, rest_state, step_args
 from ...plant.sensors import ForceCalibration, ForceSensorParams, sensor_reading
 from ..interfaces import DeviceGone, SensorTimeout
+from .sim import EmbryoRow, PuncturePlant, check_row_target, row_move_time
 
 CMD = struct.Struct("<qd")
 MEAS = struct.Struct("<qdd")
@@ -109,8 +109,6 @@ def serve(port: int, plant: PlantConfig, *, rate_hz: float = 1000.0, x0: float =
     sensor_reading(x, 0.0, *sk)
     needle = None
     if embryo is not None:
-        from .sim import EmbryoRow, PuncturePlant, row_move_time
-
         def at(y):
             return embryo.at(y) if isinstance(embryo, EmbryoRow) else (embryo if abs(y) <= 1e-6 else None)
 
@@ -150,7 +148,7 @@ def serve(port: int, plant: PlantConfig, *, rate_hz: float = 1000.0, x0: float =
                 seq, volts = CMD.unpack(data[:CMD.size])
                 if seq == MOVE_SEQ and needle is not None:
                     client, last_heard = addr, time.perf_counter()
-                    if arrive < 0 and volts != stage_y:
+                    if arrive < 0 and volts != stage_y:  # (a move commanded during a move is not taken)
                         if needle.embryo is not None:
                             tears.append(needle.torn_at_s)
                         needle.load(None)  # the dish moves away from under the needle
@@ -366,8 +364,6 @@ class _HilStage:
         self.rig, self.timeout_s = rig, timeout_s
 
     def move_to(self, xyz_m) -> None:
-        from .sim import check_row_target
-
         y = check_row_target(xyz_m)
         rig = self.rig
         try:
