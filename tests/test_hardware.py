@@ -273,3 +273,31 @@ def test_a_read_waits_briefly_for_a_reading_just_due(free_port):
         assert y == pytest.approx(expected * 1e-6), (wait, y)
         rig.sock.close()
         emu.close()
+
+
+def test_the_real_time_loop_runs_with_the_collector_paused():
+    """No collection pause inside a real-time run (a full one of a large heap takes hundreds of
+    periods); the collector is back on after it, and left off if it was off."""
+    import gc
+
+    seen = []
+
+    class Watching(SimRig):
+        def read(self, timeout_s):
+            seen.append(gc.isenabled())
+            return super().read(timeout_s)
+
+    ctrl = make_controller("pid", LIGHT)
+    assert gc.isenabled()
+    run_loop(ctrl, Watching(HIL_PLANT, 1e-3), Sine(duration_s=0.02), LoopSettings(duration_s=0.02))
+    assert seen and not any(seen) and gc.isenabled()
+    seen.clear()
+    run_loop(ctrl, Watching(HIL_PLANT, 1e-3), Sine(duration_s=0.02),
+             LoopSettings(duration_s=0.02, realtime=False))  # as fast as it can: nothing to protect
+    assert all(seen)
+    gc.disable()
+    try:
+        run_loop(ctrl, Watching(HIL_PLANT, 1e-3), Sine(duration_s=0.02), LoopSettings(duration_s=0.02))
+        assert not gc.isenabled()
+    finally:
+        gc.enable()
