@@ -66,6 +66,18 @@ def _check_move(distance_m: float, move_time_s: float | None, tol_m: float, dt: 
         raise ConfigError(f"axis = {axis!r} is not valid (valid: 0, 1, 2 for x, y, z)")
 
 
+def _settle(distance_m: float, T: float, tol_m: float, dt: float, axis: int, params: XYZStageParams,
+            gains: StageGains, *, model_mass: float = 1.0, model_damping: float = 1.0, encoder_m: float = 0.0,
+            friction_n: float = 0.0) -> tuple[float, float]:
+    """One checked quintic move of ``T`` [s] on ``axis``: ``(settling time [s] or inf, final error [m])``;
+    the controller's model is the stage's mass and damping scaled by ``model_mass``, ``model_damping``."""
+    m, b = params.mass_kg[axis], params.damping_ns_per_m[axis]
+    g = params.gravity()[axis]
+    settled, q = _move(distance_m, T, dt, m, b, g, model_mass * m, model_damping * b, g, gains.alpha, gains.k,
+                       gains.phi, params.force_limit_n, tol_m, int(5.0 / dt), encoder_m, friction_n)
+    return (float(settled) if settled >= 0 else float("inf")), float(q - distance_m)
+
+
 def move_axis(distance_m: float, *, params: XYZStageParams = XYZStageParams(), gains: StageGains = StageGains(),
               move_time_s: float | None = None, tol_m: float = 0.02e-6, dt: float = 1e-4,
               axis: int = 1) -> tuple[float, float]:
@@ -81,14 +93,11 @@ def move_axis(distance_m: float, *, params: XYZStageParams = XYZStageParams(), g
         For a distance, move time, tolerance, step or axis out of range.
     """
     _check_move(distance_m, move_time_s, tol_m, dt, axis)
-    m, b = params.mass_kg[axis], params.damping_ns_per_m[axis]
-    g = params.gravity()[axis]
     T = move_time_s if move_time_s is not None else 0.1 + 2.0 * float(np.sqrt(abs(distance_m)))
     # the controller's model is 10 % light and 20 % over-damped; the carriage has 0.05 N of
     # Coulomb friction; the encoder resolves 5 nm
-    settled, q = _move(distance_m, T, dt, m, b, g, 0.9 * m, 1.2 * b, g, gains.alpha, gains.k, gains.phi,
-                       params.force_limit_n, tol_m, int(5.0 / dt), ENCODER_RESOLUTION_M, FRICTION_N)
-    return (float(settled) if settled >= 0 else float("inf")), float(q - distance_m)
+    return _settle(distance_m, T, tol_m, dt, axis, params, gains, model_mass=0.9, model_damping=1.2,
+                   encoder_m=ENCODER_RESOLUTION_M, friction_n=FRICTION_N)
 
 
 def simulate_move(distance_m: float, *, params: XYZStageParams = XYZStageParams(), gains: StageGains = StageGains(),
@@ -104,8 +113,4 @@ def simulate_move(distance_m: float, *, params: XYZStageParams = XYZStageParams(
         For a distance, move time, tolerance, step or axis out of range.
     """
     _check_move(distance_m, move_time_s, tol_m, dt, axis)
-    m, b = params.mass_kg[axis], params.damping_ns_per_m[axis]
-    g = params.gravity()[axis]
-    settled, _ = _move(distance_m, move_time_s, dt, m, b, g, m, b, g, gains.alpha, gains.k, gains.phi,
-                       params.force_limit_n, tol_m, int(5.0 / dt))
-    return float(settled) if settled >= 0 else float("inf")
+    return _settle(distance_m, move_time_s, tol_m, dt, axis, params, gains)[0]
