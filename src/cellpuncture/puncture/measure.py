@@ -30,21 +30,22 @@ WINDOW_MARGIN = 5
 """Samples either side of a hand-over that its step measures include."""
 
 
-def _event_time(events: list, reason: str) -> float | None:
+def event_time(events: list, reason: str) -> float | None:
     """The time of the first transition recorded with ``reason`` [s], ``None`` if none."""
     return next((e["t_s"] for e in events if e["reason"] == reason), None)
 
 
-def outcome_of(events: list, torn_at_s: float) -> str:
+def outcome_of(events: list, torn_at_s: float | None = None) -> str:
     """``done``, the reason of the trip that retracted, ``unfinished``, ``not_home`` (the cycle ran
     to its end but the needle did not come back within 1 um of the start), or ``not_torn``: the
     cycle ran to its end on a false rupture detection while the chorion never tore (which only the
-    simulator knows), a failed puncture."""
+    simulator knows: ``torn_at_s``, -1 for never; ``None`` on a rig, where nobody knows), a failed
+    puncture."""
     last = events[-1] if events else None
     if last and last["to"] == "done":
         if last["reason"] == "not_home":
             return "not_home"
-        return "done" if torn_at_s >= 0 else "not_torn"
+        return "not_torn" if torn_at_s is not None and torn_at_s < 0 else "done"
     return next((e["reason"] for e in events if e["to"] == "retract"), "unfinished")
 
 
@@ -99,7 +100,7 @@ def measure(run: PunctureRun, emb: EmbryoParams, events: list, *, x_start_m: flo
     xe = x_start_m + emb.surface_m
     outcome = outcome_of(events, run.torn_at_s)
     rupture_t = run.torn_at_s if run.torn_at_s >= 0 else None
-    det = _event_time(events, "rupture")
+    det = event_time(events, "rupture")
     delay = (det - rupture_t) if (det is not None and rupture_t is not None) else None
     # the tip where and how fast it went into the chorion at the tear (recorded by the plant's
     # sub-steps, not interpolated from the log, whose sample may straddle the lurch after the
@@ -116,7 +117,7 @@ def measure(run: PunctureRun, emb: EmbryoParams, events: list, *, x_start_m: flo
     # the force's steps leave out the membrane's own tear (its force falls by itself over
     # drop_time_s), which no controller causes; the voltage's are measured through it, since
     # only the controllers make the voltage
-    win_in, win_out = switch_windows(t, rho, _event_time(events, "contact"), det)
+    win_in, win_out = switch_windows(t, rho, event_time(events, "contact"), det)
     tear = np.zeros(t.size, bool)
     if rupture_t is not None:
         tear = (t >= rupture_t - run.dt) & (t <= rupture_t + emb.drop_time_s + 1e-3)
@@ -132,7 +133,7 @@ def measure(run: PunctureRun, emb: EmbryoParams, events: list, *, x_start_m: flo
     way_out = None
     if det is not None:
         k0 = max(0, int(np.searchsorted(t, det - 1e-12)) - 1)
-        end = _event_time(events, "on_target")
+        end = event_time(events, "on_target")
         k1 = t.size if end is None else int(np.searchsorted(t, end - 1e-12)) + 1
         way_out = float(np.max(np.abs(np.diff(u[k0:k1])))) if k1 - k0 > 1 else 0.0
     # the peak contact force: the log's samples, or the force at the tear itself (between
@@ -154,5 +155,5 @@ def measure(run: PunctureRun, emb: EmbryoParams, events: list, *, x_start_m: flo
                      "puncture_time_s": float(t[-1] + run.dt), "survived": survived}
 
 
-__all__ = ["measure", "outcome_of", "switch_windows", "largest_change", "SURVIVAL_DEFORMATION_M",
+__all__ = ["measure", "outcome_of", "event_time", "switch_windows", "largest_change", "SURVIVAL_DEFORMATION_M",
            "SURVIVAL_OVERSHOOT_M"]

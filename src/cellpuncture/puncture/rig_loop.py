@@ -37,6 +37,7 @@ from ..hardware.backends.hil import wait_until
 from ..hardware.interfaces import PunctureRig
 from ..hardware.loop import LOOP_FAULTS, LoopSettings, collector_paused, fault_reason, ramp_down
 from .campaign import MAX_TASK_S, PunctureSetup
+from .measure import event_time, outcome_of
 from .stages import decode_events
 from .supervisor import N_EVENTS, P_CALOFF, P_CALSCALE, P_TOL, P_X0, P_XCMAX, S_UF, S_ULAST, puncture_task
 
@@ -74,23 +75,20 @@ class RigPuncture:
     def __getitem__(self, name: str) -> np.ndarray:
         return self.log[:, LOG.index(name)]
 
-    def _time_of(self, reason: str) -> float | None:
-        return next((e["t_s"] for e in self.events if e["reason"] == reason), None)
-
     def summary(self) -> dict:
         """The ``--json`` object of ``cellpuncture rig puncture`` (um, mN, ms, us)."""
         t, y, f, u = self["t"], self["y"], self["f"], self["u"]
-        t_rup = self._time_of("rupture")
+        t_rup = event_time(self.events, "rupture")
         out = {"outcome": self.outcome, "safe_stop": self.safe_stop, "stop_reason": self.stop_reason,
                "periods": int(t.size), "rate_hz": self.rate_hz, "overruns": self.overruns,
-               "contact_s": self._time_of("contact"), "rupture_detected_s": t_rup,
+               "contact_s": event_time(self.events, "contact"), "rupture_detected_s": t_rup,
                "rupture_reading_rig_clock_s": None,
                "peak_force_mN": float(np.nanmax(f)) * 1e3 if np.isfinite(f).any() else None,
                "max_voltage_step_v": float(np.max(np.abs(np.diff(u)))) if u.size > 1 else 0.0,
                "target_error_um": None, "stage_past_target_um": None}
         if t_rup is not None:
             out["rupture_reading_rig_clock_s"] = float(self["t_reading"][np.searchsorted(t, t_rup - 1e-12)])
-        on = self._time_of("on_target")
+        on = event_time(self.events, "on_target")
         if t_rup is not None and on is not None:
             k_rup, k_on = np.searchsorted(t, [t_rup - 1e-12, on - 1e-12])
             target = y[k_rup] + self.target_depth_m
@@ -225,12 +223,7 @@ def puncture_on_rig(rig: PunctureRig, setup: PunctureSetup, *, realtime: bool, t
             reason, safe = fault_reason(exc), True
     ramp = ramp_down(rig, u_last, loop, T) if safe and k > 0 else np.zeros(0)  # nothing written: nothing to ramp
     events = decode_events(ev)
-    if safe:
-        outcome = "safe_stop"
-    elif events and events[-1]["to"] == "done":
-        outcome = "done" if events[-1]["reason"] == "home" else events[-1]["reason"]
-    else:
-        outcome = next((e["reason"] for e in events if e["to"] == "retract"), "unfinished")
+    outcome = "safe_stop" if safe else outcome_of(events)  # whether a chorion tore, a rig cannot know
     return RigPuncture(log[:k], events, outcome, safe, reason, overruns, 1.0 / T, target_depth_m, x0, ramp)
 
 
