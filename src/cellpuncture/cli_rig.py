@@ -24,10 +24,7 @@ def embryo_row(stage: str, embryo_file: str | None, seed: int, pitch_mm: float, 
     from .hardware.backends.sim import EmbryoRow
     from .plant.contact import resolve_embryos
 
-    model = resolve_embryos(embryo_file)
-    if stage != "mixed" and stage not in model.stages:
-        raise CellpunctureError(f"{option} = {stage!r} is not a stage (valid: {', '.join(model.stages)}, mixed)")
-    return EmbryoRow(model, stage, seed=seed, pitch_m=pitch_mm * 1e-3)
+    return EmbryoRow(resolve_embryos(embryo_file), stage, seed=seed, pitch_m=pitch_mm * 1e-3, field=option)
 
 
 def rig_puncture_cmd(
@@ -61,7 +58,7 @@ def rig_puncture_cmd(
     from .core.config import resolve_plant
     from .plant.sensors import ForceSensorParams, calibrate
     from .puncture.campaign import prepare_puncture
-    from .puncture.rig_campaign import row_on_rig
+    from .puncture.rig_campaign import check_row, row_on_rig
     from .puncture.rig_loop import write_rig_record
     from .puncture.supervisor import PunctureSettings
     from .sim.conditions import get_conditions
@@ -80,8 +77,7 @@ def rig_puncture_cmd(
                                 f"{1.0 / cond.dt_s:g} Hz (valid: {1.0 / cond.dt_s:g})")
     if backend == "daqmx" and rig_cfg is None:
         raise CellpunctureError("--backend daqmx needs --rig FILE.toml (channels, limits and the force bridge)")
-    if not 1 <= embryos <= 100_000:
-        raise CellpunctureError(f"--embryos = {embryos!r} is out of range (valid: 1..100000)")
+    check_row(embryos, pitch_mm * 1e-3)  # before any rig is opened
     settings = PunctureSettings(mode=mode, force_law=force_law)
     row = embryo_row(stage, embryo_file, seed, pitch_mm)
     sensor = ForceSensorParams()

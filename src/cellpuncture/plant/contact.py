@@ -307,6 +307,13 @@ def load_embryo_model(path) -> EmbryoModel:
     return EmbryoModel(stages, source=src, **kw)
 
 
+def check_pitch(pitch_m: float) -> float:
+    """The pitch between two embryos of a row [m], checked: ``pitch = 0.0 m is out of range (valid: 0 < pitch <= 0.05 m)``."""
+    if not 0.0 < pitch_m <= 0.05:
+        raise ConfigError(f"pitch = {pitch_m!r} m is out of range (valid: 0 < pitch <= 0.05 m)")
+    return pitch_m
+
+
 def resolve_embryos(spec: str | None) -> EmbryoModel:
     """The built-in embryos (``None``) or an embryo file's."""
     return DEFAULT_EMBRYOS if spec is None else load_embryo_model(spec)

@@ -28,7 +28,7 @@ from ..core.errors import ConfigError, check_seed
 from ..core.parallel import thread_count
 from ..estimation.needle import needle_observer_params
 from ..plant.catalogue import DEFAULT_PLANT
-from ..plant.contact import EmbryoModel, EmbryoParams, resolve_embryos
+from ..plant.contact import EmbryoModel, EmbryoParams, check_pitch, resolve_embryos
 from ..plant.piezo_stage import rest_state, step_args
 from ..plant.sensors import ForceSensorParams, calibrate, force_counts
 from ..sim.conditions import get_conditions
@@ -321,8 +321,7 @@ class CampaignSpec:
             if self.way_out != "lq":
                 raise ConfigError(f"--way-out-slew = {slew!r} V/s limits the LQ way out (valid: with --way-out lq, "
                                   f"not {self.way_out!r})")
-        if not (0 < self.pitch_m <= 0.05):
-            raise ConfigError(f"pitch = {self.pitch_m!r} m is out of range (valid: 0 < pitch <= 0.05 m)")
+        check_pitch(self.pitch_m)
         return model
 
 

@@ -18,6 +18,7 @@ import numpy as np
 
 from ..core.errors import ConfigError
 from ..hardware.loop import LOOP_FAULTS, fault_reason
+from ..plant.contact import check_pitch
 from .campaign import MAX_TASK_S, PunctureSetup
 from .rig_loop import RigPuncture, puncture_on_rig
 
@@ -62,6 +63,19 @@ class RigRow:
                 "stop_reason": self.stop_reason}
 
 
+def check_row(embryos: int, pitch_m: float) -> None:
+    """A row's count (1..100000) and pitch, checked (before any rig is opened, where a caller can).
+
+    Raises
+    ------
+    ConfigError
+        Naming the bad one: ``--embryos = 0 is out of range (valid: 1..100000)``.
+    """
+    if isinstance(embryos, bool) or not isinstance(embryos, Integral) or not 1 <= embryos <= 100_000:
+        raise ConfigError(f"--embryos = {embryos!r} is out of range (valid: 1..100000)")
+    check_pitch(pitch_m)
+
+
 def row_on_rig(rig, setup: PunctureSetup, *, embryos: int, pitch_m: float, realtime: bool,
                target_depth_m: float, max_s: float = MAX_TASK_S) -> RigRow:
     """Puncture ``embryos`` in a row on ``rig``, moving its ``stage`` one ``pitch_m`` along y before
@@ -73,10 +87,7 @@ def row_on_rig(rig, setup: PunctureSetup, *, embryos: int, pitch_m: float, realt
         For a count or pitch out of range, or a rig without a stage (and as
         :func:`~cellpuncture.puncture.rig_loop.puncture_on_rig`).
     """
-    if isinstance(embryos, bool) or not isinstance(embryos, Integral) or not 1 <= embryos <= 100_000:
-        raise ConfigError(f"--embryos = {embryos!r} is out of range (valid: 1..100000)")
-    if not 0.0 < pitch_m <= 0.05:
-        raise ConfigError(f"pitch = {pitch_m!r} m is out of range (valid: 0 < pitch <= 0.05 m)")
+    check_row(embryos, pitch_m)
     if embryos > 1 and getattr(rig, "stage", None) is None:
         raise ConfigError("this rig has no XYZ stage to move along a row (valid: --embryos 1)")
     punctures: list[RigPuncture] = []

@@ -23,7 +23,7 @@ from dataclasses import replace
 from ...core.errors import ConfigError
 from ...plant.amplifier import amplifier_output
 from ...plant.catalogue import PlantConfig
-from ...plant.contact import EmbryoModel, EmbryoParams
+from ...plant.contact import EmbryoModel, EmbryoParams, check_pitch
 from ...plant.piezo_stage import plant_step, rest_state, step_args
 from ...plant.puncture_plant import flexure_force, puncture_plant_period
 from ...plant.sensors import ForceCalibration, ForceSensorParams, calibrate, force_counts, sensor_reading
@@ -171,14 +171,20 @@ class EmbryoRow:
         The row's seed.
     pitch_m : float
         Between two embryos [m].
+    field : str
+        What named the stage, for the error (an option such as ``--stage``).
+
+    Raises
+    ------
+    ConfigError
+        For a stage the model does not have, or a pitch out of range.
     """
 
-    def __init__(self, model: EmbryoModel, stage: str, *, seed: int = 0, pitch_m: float = 1.5e-3):
-        if stage != "mixed":
-            model.embryo(stage)  # refused here if unknown
-        if not 0.0 < pitch_m <= 0.05:
-            raise ConfigError(f"pitch = {pitch_m!r} m is out of range (valid: 0 < pitch <= 0.05 m)")
-        self.model, self.stage, self.pitch_m = model, stage, float(pitch_m)
+    def __init__(self, model: EmbryoModel, stage: str, *, seed: int = 0, pitch_m: float = 1.5e-3,
+                 field: str = "stage"):
+        if stage != "mixed" and stage not in model.stages:
+            raise ConfigError(f"{field} = {stage!r} is not a stage (valid: {', '.join(model.stages)}, mixed)")
+        self.model, self.stage, self.pitch_m = model, stage, float(check_pitch(pitch_m))
         self._rng = np.random.default_rng(seed)
         self._drawn: list[EmbryoParams] = []
 
