@@ -497,7 +497,7 @@ def hil_serve_cmd(
 
     cfg = get_conditions(conditions).apply(resolve_plant(plant))
     row = None if embryo is None else embryo_row(embryo, embryo_file, seed, pitch_mm, "--embryo")
-    res = serve(port, cfg, rate_hz=rate, seed=seed, embryo=row,
+    res = serve(port, cfg, rate_hz=rate, seed=seed, row=row,
                 ready=lambda: print(f"ready on 127.0.0.1:{port}", flush=True))
     tears = res.get("tears_s")
     tail = ""

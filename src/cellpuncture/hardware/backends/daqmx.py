@@ -65,11 +65,13 @@ class DaqmxRig:
         self.force = _DaqForce(self) if cfg.force_channel else None
 
     def write(self, volts: float) -> None:
-        """Command the amplifier: ``volts / gain - input_offset`` at the DAQ output."""
+        """Command the amplifier: ``volts / gain - input_offset`` at the DAQ output; ``u0`` is then the
+        voltage the rig holds."""
         try:
             self.ao.write(float(volts) / self.cfg.gain - self.cfg.input_offset_v)
         except Exception as exc:
             raise DeviceGone(f"daqmx write failed ({exc})") from None
+        self.u0 = float(volts)
 
     def read(self, timeout_s: float) -> tuple[float, float]:
         """One sample of the inputs: the displacement [m] (the force, if wired, kept in ``force_n``)."""

@@ -7,8 +7,8 @@ timing, one-way latency, and lost or late packets.  It stops by itself when
 its client has sent nothing for ``idle_timeout_s`` (or says goodbye).
 
 Packets (little-endian): command ``<qd`` = (sequence, volts), with sequence
--1 for goodbye; reading ``<qdd`` = (tick, time [s], displacement [m]).  With an
-embryo or a row of them (``serve(..., embryo=...)``, ``hil serve --embryo STAGE``)
+-1 for goodbye; reading ``<qdd`` = (tick, time [s], displacement [m]).  With a
+row of embryos (``serve(..., row=...)``, ``hil serve --embryo STAGE``)
 the emulator is a puncture rig: the needle on the force sensor's flexure and the
 embryo advance with the stage (:class:`~cellpuncture.hardware.backends.sim.PuncturePlant`,
 the simulator's kernel), and each reading is ``<qddddd`` = (tick, time [s],
@@ -32,7 +32,6 @@ import numpy as np
 from ...core.errors import ConfigError, check_seed
 from ...plant.amplifier import amplifier_output
 from ...plant.catalogue import PlantConfig
-from ...plant.contact import EmbryoParams
 from ...plant.piezo_stage import plant_step, rest_state, step_args
 from ...plant.sensors import ForceCalibration, ForceSensorParams, sensor_reading
 from ..interfaces import DeviceGone, SensorTimeout
@@ -77,11 +76,11 @@ def check_rate_hz(rate_hz: float) -> float:
 
 def serve(port: int, plant: PlantConfig, *, rate_hz: float = 1000.0, x0: float = 10e-6, seed: int = 0,
           idle_timeout_s: float = 1.0, max_s: float = 3600.0, ready=None,
-          embryo: EmbryoParams | EmbryoRow | None = None, sensor: ForceSensorParams = ForceSensorParams()) -> dict:
+          row: EmbryoRow | None = None, sensor: ForceSensorParams = ForceSensorParams()) -> dict:
     """Run the emulator until the client goes away; return counts of what happened.
 
-    With ``embryo`` (one, at the row's place 0, or an :class:`~cellpuncture.hardware.backends.sim.EmbryoRow`;
-    surfaces relative to ``x0``) the emulator is a puncture rig: the needle on the force sensor's
+    With ``row`` (an :class:`~cellpuncture.hardware.backends.sim.EmbryoRow`, its first embryo under the
+    needle; surfaces relative to ``x0``) the emulator is a puncture rig: the needle on the force sensor's
     flexure (``sensor``) and the embryo advance with the stage, each reading carries the force
     ADC's counts (:data:`MEAS_FORCE`), and the XYZ stage moves along the row on command
     (:data:`MOVE_SEQ`).  The returned counts then include ``tears_s``: when each embryo's chorion
@@ -108,14 +107,10 @@ def serve(port: int, plant: PlantConfig, *, rate_hz: float = 1000.0, x0: float =
     plant_step(x, v, h, up, float(amplifier_output(u_new, up, *ak)), 0.0, *args)
     sensor_reading(x, 0.0, *sk)
     needle = None
-    if embryo is not None:
-        def at(y):
-            return embryo.at(y) if isinstance(embryo, EmbryoRow) else (embryo if abs(y) <= 1e-6 else None)
-
-        needle = PuncturePlant(plant, dt, at(0.0), sensor=sensor, x0=x0, seed=seed)
-        PuncturePlant(plant, dt, at(0.0), sensor=sensor, x0=x0, seed=seed).advance(u0)  # warm
-        if isinstance(embryo, EmbryoRow):
-            row_move_time(embryo.pitch_m)  # warm too: compiling the stage's move mid-run would stall the ticks
+    if row is not None:
+        needle = PuncturePlant(plant, dt, row.at(0.0), sensor=sensor, x0=x0, seed=seed)
+        PuncturePlant(plant, dt, row.at(0.0), sensor=sensor, x0=x0, seed=seed).advance(u0)  # warm
+        row_move_time(row.pitch_m)  # warm too: compiling the stage's move mid-run would stall the ticks
         needle.sample()  # the readings of the first period
     stage_y, target_y, arrive = 0.0, 0.0, -1  # the XYZ stage along the row; arrive: its tick (-1: not moving)
     tears: list[float] = []
@@ -176,7 +171,7 @@ def serve(port: int, plant: PlantConfig, *, rate_hz: float = 1000.0, x0: float =
             else:
                 if arrive >= 0 and tick >= arrive:  # the stage has settled: this embryo is under the needle
                     stage_y, arrive = target_y, -1
-                    needle.load(at(stage_y))
+                    needle.load(row.at(stage_y))
                 needle.advance(u_new)
                 y, c, t_conv = needle.sample()
                 packet = MEAS_FORCE.pack(tick, tick * dt, y, c, t_conv, stage_y)
