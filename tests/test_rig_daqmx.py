@@ -37,11 +37,41 @@ scale_um_per_v = 10.0
 """
 
 
-class Script:
-    """A stand-in for ``nidaqmx``: records every call; the input reads a fixed 5 V (50 um)."""
+class Carriage:
+    """The stage's row axis behind the stand-in's channels: ``M q'' + B q' + friction = F``, with ``F``
+    the drive's DAQ voltage times the amplifier's N/V, integrated over each period of the output
+    (the same carriage as :mod:`cellpuncture.sim.xyz`'s: 0.8 kg, 30 N s/m, 0.05 N Coulomb), each write
+    taking effect one period later, at the next sample clock."""
 
-    def __init__(self):
+    def __init__(self, n_per_v=4.0, dt=1e-3, m=0.8, b=30.0, fric=0.05, m_per_count=5e-9, delay=1):
+        self.n_per_v, self.dt, self.m, self.b, self.fric, self.res = n_per_v, dt, m, b, fric, m_per_count
+        self.q = self.v = 0.0
+        self.jammed = False
+        self.drives = []
+        self.delay = delay  # periods from a write to the output's update (HWTSP: the next sample clock)
+
+    def apply(self, drive_v):
+        self.drives.append(drive_v)
+        if self.jammed:
+            return
+        drive_v = self.drives[-1 - self.delay] if len(self.drives) > self.delay else 0.0
+        h = self.dt / 20
+        for _ in range(20):
+            f = drive_v * self.n_per_v - self.b * self.v - self.fric * np.sign(self.v)
+            self.v += f / self.m * h
+            self.q += self.v * h
+
+    def encoder(self):
+        return round(self.q / self.res) * self.res
+
+
+class Script:
+    """A stand-in for ``nidaqmx``: records every call; the input reads a fixed 5 V (50 um); with a
+    ``carriage``, the output's second channel drives it and a counter reads it."""
+
+    def __init__(self, carriage=None):
         self.calls = []
+        self.carriage = carriage
         script = self
 
         class Chans:
@@ -54,12 +84,18 @@ class Script:
             def add_ai_voltage_chan(self, ch, min_val, max_val):
                 script.calls.append((self.name, "add_ai_voltage_chan", ch, min_val, max_val))
 
+            def add_ci_lin_encoder_chan(self, ch, decoding_type, units, dist_per_pulse, initial_pos):
+                script.calls.append((self.name, "add_ci_lin_encoder_chan", ch, decoding_type, units,
+                                     dist_per_pulse, initial_pos))
+                script.counter_task = self.name
+
         class Timing:
             def __init__(self, name):
                 self.name = name
 
-            def cfg_samp_clk_timing(self, rate, sample_mode):
-                script.calls.append((self.name, "cfg_samp_clk_timing", rate, sample_mode))
+            def cfg_samp_clk_timing(self, rate, sample_mode, source=None):
+                script.calls.append((self.name, "cfg_samp_clk_timing", rate, sample_mode)
+                                    + ((source,) if source is not None else ()))
 
         class Task:
             count = 0
@@ -68,18 +104,25 @@ class Script:
                 self.name = f"task{Task.count}"
                 Task.count += 1
                 script.calls.append((self.name, "Task"))
-                self.ao_channels = self.ai_channels = Chans(self.name)
+                self.ao_channels = self.ai_channels = self.ci_channels = Chans(self.name)
                 self.timing = Timing(self.name)
 
             def start(self):
                 script.calls.append((self.name, "start"))
 
             def write(self, v):
-                script.calls.append((self.name, "write", round(v, 9)))
+                if isinstance(v, list):
+                    script.calls.append((self.name, "write", round(v[0], 9), round(v[1], 9)))
+                    if script.carriage is not None:
+                        script.carriage.apply(v[1])
+                else:
+                    script.calls.append((self.name, "write", round(v, 9)))
 
             def read(self, timeout):
                 script.calls.append((self.name, "read"))
-                return 5.0
+                if self.name == script.counter_task:
+                    return script.carriage.encoder()
+                return script.ai_value
 
             def stop(self):
                 script.calls.append((self.name, "stop"))
@@ -87,10 +130,14 @@ class Script:
             def close(self):
                 script.calls.append((self.name, "close"))
 
+        self.counter_task = None  # the task with the encoder's channel
+        self.ai_value = 5.0
         mod = types.ModuleType("nidaqmx")
         mod.Task = Task
         consts = types.ModuleType("nidaqmx.constants")
         consts.AcquisitionType = types.SimpleNamespace(HW_TIMED_SINGLE_POINT="HWTSP")
+        consts.EncoderType = types.SimpleNamespace(X_4="X4")
+        consts.LengthUnits = types.SimpleNamespace(METERS="M")
         mod.constants = consts
         self.modules = {"nidaqmx": mod, "nidaqmx.constants": consts}
 
@@ -249,3 +296,208 @@ def test_real_device(request, tmp_path):
         assert np.isfinite(x)
     finally:
         rig.close()
+
+
+STAGE = """
+[stage]
+drive_channel = "Dev1/ao1"
+drive_n_per_v = 4.0
+encoder_channel = "Dev1/ctr0"
+encoder_um_per_pulse = 0.02
+"""
+
+
+def stage_rig(script, tmp_path, extra="", carriage=None):
+    """A DAQ rig with the force bridge and the stage, on the stand-in with a carriage behind it."""
+    from cellpuncture.hardware.backends.daqmx import DaqmxRig
+
+    script.carriage = carriage or Carriage()
+    script.ai_value = [5.0, 0.0]  # the needle at 50 um, no force
+    p = tmp_path / "rig.toml"
+    p.write_text(RIG + FORCE + STAGE + extra)
+    return DaqmxRig(load_rig(p), realtime=False), p
+
+
+def test_daqmx_stage_call_sequence(script, tmp_path):
+    """The drive shares the piezo's output task, the encoder's counter samples on the inputs' clock
+    and starts before them; every write carries both outputs; closing zeroes both."""
+    rig, _ = stage_rig(script, tmp_path)
+    rig.read(0.01)
+    rig.write(60.0)
+    rig.close()
+    calls = [c for c in script.calls if c[1] not in ("read",)]
+    assert calls[:3] == [("task0", "Task"), ("task1", "Task"), ("task2", "Task")]
+    assert ("task0", "add_ao_voltage_chan", "Dev1/ao1", -5.0, 5.0) in calls
+    assert ("task2", "add_ci_lin_encoder_chan", "Dev1/ctr0", "X4", "M", 2e-8, 0.0) in calls
+    assert ("task2", "cfg_samp_clk_timing", 1000.0, "HWTSP", "/Dev1/ai/SampleClock") in calls
+    starts = [c[0] for c in calls if c[1] == "start"]
+    assert starts == ["task0", "task2", "task1"]
+    writes = [c for c in calls if c[1] == "write"]
+    assert writes[0][2] == 0.0 and abs(writes[0][3]) < 1e-3  # 60 V; the stage at rest holds with ~0 N
+    assert writes[-1] == ("task0", "write", -5.0, 0.0)
+    assert [c[0] for c in calls if c[1] == "close"] == ["task0", "task2", "task1"]
+
+
+def test_daqmx_stage_moves_and_holds_like_the_simulated_stage(script, tmp_path):
+    """On a carriage like the simulator's, the law settles each move of the row within the rig's 5 um
+    in the simulated stage's time (0.27 s for 1.5 mm), never drives beyond the output's limit, and
+    holds the stage there while the piezo works."""
+    from cellpuncture.hardware.backends.sim import row_move_time
+
+    rig, _ = stage_rig(script, tmp_path)
+    car = script.carriage
+    for y in (1.5e-3, 3.0e-3, 0.0):
+        rig.stage.move_to((0.0, y, 0.0))
+        m = rig.stage.moves[-1]
+        assert abs(car.q - y) < 5e-6 and abs(rig.stage.position()[1] - y) < 5e-6
+        assert m["settled_s"] == pytest.approx(row_move_time(1.5e-3), abs=0.01)
+        assert m["max_following_m"] < 10e-6
+    assert max(abs(d) for d in car.drives) <= 5.0
+    q = []
+    for _ in range(1000):  # one second of punctures' periods: the piezo moves, the stage holds
+        rig.read(0.01)
+        rig.write(60.0)
+        q.append(car.q)
+    assert max(abs(np.array(q))) < 5e-6
+    rig.close()
+
+
+def test_sampled_loop_radius_says_which_gains_the_carriage_settles_with(script, tmp_path, monkeypatch):
+    """The law sampled at 1 kHz with the output's one-sample delay: the radius is above 1 for a 5 mm/s
+    boundary and below for 10 mm/s, and the stand-in's carriage (integrated finely, delayed one period)
+    rings without settling in the first and settles in the second; a rig file with the first is refused."""
+    from dataclasses import replace
+
+    from cellpuncture.control.stage import StageGains, sampled_loop_radius
+    from cellpuncture.hardware.backends import daqmx
+    from cellpuncture.hardware.backends.daqmx import DaqmxRig
+    from cellpuncture.hardware.interfaces import StageFault
+
+    r5 = sampled_loop_radius(0.8, 30.0, StageGains(phi=5e-3), 1e-3)
+    r10 = sampled_loop_radius(0.8, 30.0, StageGains(phi=10e-3), 1e-3)
+    assert r5 > 1.1 and r10 < 0.96
+    # without the delay, a fine step: the slowest pole is the sliding surface's, exp(-alpha dt)
+    assert sampled_loop_radius(0.8, 30.0, StageGains(), 1e-5, delay=0) == pytest.approx(np.exp(-60 * 1e-5), abs=1e-6)
+    rig, p = stage_rig(script, tmp_path, extra="timeout_s = 0.5\n")
+    rig.cfg = replace(rig.cfg, stage=replace(rig.cfg.stage, phi_m_per_s=5e-3))
+    with pytest.raises(ConfigError, match="unstable"):  # the Python API refuses it too
+        type(rig.stage)(rig)
+    monkeypatch.setattr(daqmx, "check_stage_loop", lambda *a: None)  # to see what the law would do
+    rig.stage = type(rig.stage)(rig)
+    with pytest.raises(StageFault, match="did not settle"):
+        rig.stage.move_to((0.0, 1.5e-3, 0.0))
+    assert script.carriage.drives[-1] == 0.0  # the drive off after the fault
+    rig.close()
+    rig = DaqmxRig(load_rig(p), realtime=False)
+    rig.stage.move_to((0.0, 1.5e-3, 0.0))
+    rig.close()
+    p.write_text(p.read_text() + "phi_mm_per_s = 5.0\n")
+    with pytest.raises(ConfigError, match=r"unstable sampled at 1000 Hz \(spectral radius 1\.1"):
+        load_rig(p)
+
+
+@pytest.mark.parametrize("fault", ["jammed", "force", "friction"])
+def test_daqmx_stage_faults_end_the_move_with_the_drive_off(script, tmp_path, fault):
+    """A jammed carriage (it falls behind its path), a force on the needle during the move, a
+    friction the law cannot overcome within the tolerance (it never settles): each is a stage fault,
+    the drive off, and the stage refuses to move again."""
+    from cellpuncture.hardware.interfaces import StageFault
+
+    car = Carriage(fric=1.0 if fault == "friction" else 0.05)
+    car.jammed = fault == "jammed"
+    rig, _ = stage_rig(script, tmp_path, extra="timeout_s = 0.5\n", carriage=car)
+    if fault == "force":
+        script.ai_value = [5.0, 0.6]  # 12 mN on the needle, beyond the 10 mN guard
+    needle = {"jammed": "behind its path", "force": "12.0 mN during the stage's move", "friction": "did not settle"}
+    with pytest.raises(StageFault, match=needle[fault]):
+        rig.stage.move_to((0.0, 1.5e-3, 0.0))
+    assert car.drives[-1] == 0.0
+    with pytest.raises(StageFault, match="drive is off"):
+        rig.stage.move_to((0.0, 1.5e-3, 0.0))
+    rig.close()
+
+
+def test_a_stage_fault_ends_the_row(script, tmp_path):
+    """The first embryo is punctured; the move to the second falls behind (jammed): the row stops there."""
+    from cellpuncture.plant.contact import embryo
+    from cellpuncture.puncture.campaign import prepare_puncture
+    from cellpuncture.puncture.rig_campaign import row_on_rig
+    from cellpuncture.puncture.supervisor import PunctureSettings
+
+    car = Carriage()
+    car.jammed = True
+    rig, _ = stage_rig(script, tmp_path, carriage=car)
+    st = PunctureSettings()
+    row = row_on_rig(rig, prepare_puncture(embryo("gastrula"), st, conditions="hil"), embryos=3, pitch_m=1.5e-3,
+                     realtime=False, target_depth_m=st.target_depth_m)
+    rig.close()
+    assert len(row.punctures) == 1 and row.stop_reason.startswith("the stage's move to embryo 1: stage fault: ")
+
+
+def test_a_row_on_the_daqmx_stand_in_from_the_cli(script, tmp_path, capsys):
+    """``rig puncture --embryos 3`` on a DAQ rig with a stage: three punctures (each trips no_contact on
+    the stand-in's stuck laser, and the row goes on), two moves, each embryo's place within 5 um; a
+    row beyond the stage's travel is refused before any task is made."""
+    rig, p = stage_rig(script, tmp_path)
+    rig.close()
+    script.carriage.q = 0.0
+    rc = main(["rig", "puncture", "--rig", str(p), "--embryos", "3", "--pitch-mm", "1.5", "--json"])
+    obj = json.loads(capsys.readouterr().out)
+    assert rc == 3 and obj["punctured"] == 3 and obj["stop_reason"] == "completed"
+    assert obj["outcomes"] == {"no_contact": 3} and obj["max_abs_stage_error_um"] < 5.0
+    assert obj["mean_move_s"] == pytest.approx(0.27, abs=0.03)  # on the wall clock
+    assert abs(script.carriage.q - 3e-3) < 5e-6
+    script.calls.clear()
+    rc = main(["rig", "puncture", "--rig", str(p), "--embryos", "18", "--pitch-mm", "1.5"])
+    err = capsys.readouterr().err
+    assert rc == 2 and "beyond the stage's travel" in err and "25.5 mm long" in err and script.calls == []
+
+
+def test_rig_check_reads_the_stage(script, tmp_path, capsys):
+    rig, p = stage_rig(script, tmp_path)
+    rig.close()
+    rc = main(["rig", "check", "--rig", str(p), "--json"])
+    obj = json.loads(capsys.readouterr().out)
+    assert rc == 0 and obj["hardware"] == "present" and obj["readings"]["stage_y_um"] == 0.0
+    assert obj["rig"]["stage"]["phi_m_per_s"] == 0.01 and obj["rig"]["stage"]["settle_m"] == 5e-6
+
+
+BAD_STAGES = {
+    "drive_n_per_v = 0.0": r"\[stage\] drive_n_per_v = 0.0 is out of range \(valid: 0 < value <= 1000 N/V\)",
+    "drive_v_max = 12.0": r"drive_v_max = 12.0 is out of range \(valid: 0 < value <= 10 V\)",
+    "travel_mm = nan": r"travel_mm = nan is out of range",
+    "velocity_filter_ms = -1.0": r"velocity_filter_ms = -1.0 is out of range \(valid: 0 <= value <= 100 ms\)",
+    "drive_channel = 'Dev2/ao1'": r"drive_channel = 'Dev2/ao1' must be another output of the actuator's device",
+    "drive_channel = 'Dev1/ao0'": r"drive_channel = 'Dev1/ao0' must be another output",
+    "gain = 3.0": r"unknown key \[stage\] gain",
+}
+
+
+def test_a_stage_config_checks_its_fields_in_si():
+    from dataclasses import replace
+
+    from cellpuncture.hardware.rig import StageConfig
+
+    st = StageConfig("Dev1/ao1", 4.0, "Dev1/ctr0", 2e-8, "/Dev1/ai/SampleClock")
+    with pytest.raises(ConfigError, match=r"stage settle_m = 0.0 is out of range \(valid: 0 < value <= 0.001 m\)"):
+        replace(st, settle_m=0.0)
+
+
+@pytest.mark.parametrize("line", sorted(BAD_STAGES))
+def test_bad_stage_tables_are_refused(tmp_path, line):
+    key = line.split(" =")[0]
+    text = "\n".join(ln for ln in STAGE.strip().splitlines() if not ln.startswith(key + " ")) + "\n" + line + "\n"
+    p = tmp_path / "rig.toml"
+    p.write_text(RIG + FORCE + "\n" + text)
+    with pytest.raises(ConfigError, match=BAD_STAGES[line]):
+        load_rig(p)
+
+
+def test_a_stage_table_is_for_the_daqmx_backend(tmp_path):
+    p = tmp_path / "rig.toml"
+    p.write_text(RIG.replace('backend = "daqmx"', 'backend = "hil"') + STAGE)
+    with pytest.raises(ConfigError, match=r"\[stage\] is for the daqmx backend"):
+        load_rig(p)
+    p.write_text(RIG + STAGE.replace('encoder_channel = "Dev1/ctr0"\n', ""))
+    with pytest.raises(ConfigError, match=r"\[stage\] encoder_channel is missing"):
+        load_rig(p)

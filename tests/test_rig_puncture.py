@@ -14,9 +14,8 @@ import pytest
 from cellpuncture.cli import main
 from cellpuncture.core.errors import ConfigError
 from cellpuncture.hardware.backends.hil import HilRig
-from cellpuncture.hardware.backends.sim import (EmbryoRow, PuncturePlant, PunctureSimRig, check_row_target,
-                                                row_move_time)
-from cellpuncture.hardware.interfaces import Actuator, DeviceGone, DisplacementSensor, ForceSensor
+from cellpuncture.hardware.backends.sim import EmbryoRow, PuncturePlant, PunctureSimRig, row_move_time
+from cellpuncture.hardware.interfaces import Actuator, DeviceGone, DisplacementSensor, ForceSensor, check_row_target
 from cellpuncture.plant.catalogue import get_plant
 from cellpuncture.plant.contact import embryo, resolve_embryos
 from cellpuncture.plant.sensors import ForceSensorParams, calibrate
@@ -334,7 +333,7 @@ def test_rig_puncture_cli_row(capsys, tmp_path):
     s = json.loads(cap.out)
     assert rc == 0 and s["punctured"] == 3 and s["success_rate"] == 1.0 and s["outcomes"] == {"done": 3}
     lines = (tmp_path / "embryos.csv").read_text().splitlines()
-    assert len(lines) == 4 and lines[0].startswith("embryo,move_s,puncture_s,cycle_s,outcome")
+    assert len(lines) == 4 and lines[0].startswith("embryo,move_s,stage_error_um,puncture_s,cycle_s,outcome")
     assert sorted(p.name for p in tmp_path.glob("*.h5")) == [f"rig_puncture_00{i}.h5" for i in range(3)]
 
 

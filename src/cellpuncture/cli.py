@@ -530,6 +530,8 @@ def rig_check_cmd(
             try:
                 x, _ = r.read(1.0)
                 out["readings"] = {"displacement_um": x * 1e6, "force_mN": r.force_n * 1e3}
+                if r.stage is not None:  # the encoder counts from 0 where the stage is now
+                    out["readings"]["stage_y_um"] = r.stage.position()[1] * 1e6
                 out["hardware"] = "present"
             finally:
                 r.close()

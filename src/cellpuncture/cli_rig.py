@@ -77,7 +77,8 @@ def rig_puncture_cmd(
                                 f"{1.0 / cond.dt_s:g} Hz (valid: {1.0 / cond.dt_s:g})")
     if backend == "daqmx" and rig_cfg is None:
         raise CellpunctureError("--backend daqmx needs --rig FILE.toml (channels, limits and the force bridge)")
-    check_row(embryos, pitch_mm * 1e-3)  # before any rig is opened
+    travel = rig_cfg.stage.travel_m if rig_cfg is not None and rig_cfg.stage is not None else None
+    check_row(embryos, pitch_mm * 1e-3, travel)  # before any rig is opened
     settings = PunctureSettings(mode=mode, force_law=force_law)
     row = embryo_row(stage, embryo_file, seed, pitch_mm)
     sensor = ForceSensorParams()

@@ -9,6 +9,10 @@ from __future__ import annotations
 
 from typing import Protocol, runtime_checkable
 
+import numpy as np
+
+from ..core.errors import ConfigError
+
 
 class SensorTimeout(Exception):
     """A sensor did not deliver a reading in time (the loop's safe stop handles it)."""
@@ -16,6 +20,11 @@ class SensorTimeout(Exception):
 
 class DeviceGone(Exception):
     """The device (or the emulator) is no longer there."""
+
+
+class StageFault(Exception):
+    """The XYZ stage failed a move: it did not settle in time, fell behind its path, or the needle
+    met a force while it moved (its drive is then off; the loop's safe stop handles it)."""
 
 
 @runtime_checkable
@@ -51,11 +60,25 @@ class ForceSensor(Protocol):
 
 @runtime_checkable
 class Stage(Protocol):
-    """The XYZ stage: move to a position [m] and report where it is."""
+    """The XYZ stage: move to a position [m] (blocking until it has settled there) and report where
+    it is.  A row's stage moves along y (:func:`check_row_target`)."""
 
     def move_to(self, xyz_m: tuple[float, float, float]) -> None: ...
 
     def position(self) -> tuple[float, float, float]: ...
+
+
+def check_row_target(xyz_m) -> float:
+    """The y of a row stage's target [m], refusing a move off the row's axis (x and z must be 0):
+    every backend's stage moves along the row (y) only."""
+    try:
+        x, y, z = (float(v) for v in xyz_m)
+    except (TypeError, ValueError):
+        raise ConfigError(f"stage target = {xyz_m!r} is not valid (valid: (x, y, z) in metres)") from None
+    if x != 0.0 or z != 0.0 or not np.isfinite(y) or not -0.1 <= y <= 0.1:
+        raise ConfigError(f"stage target = {xyz_m!r} is not valid (valid: (0, y, 0) with |y| <= 0.1 m: "
+                          f"this stage moves along the row)")
+    return y
 
 
 @runtime_checkable

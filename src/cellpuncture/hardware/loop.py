@@ -25,7 +25,7 @@ from ..control.base import Controller
 from ..core.errors import ConfigError
 from ..sim.references import Reference
 from .backends.hil import check_rate_hz, wait_until
-from .interfaces import DeviceGone, SensorTimeout
+from .interfaces import DeviceGone, SensorTimeout, StageFault
 
 
 @dataclass(frozen=True)
@@ -186,7 +186,7 @@ def collector_paused(active: bool = True):
             gc.enable()
 
 
-LOOP_FAULTS = (SensorTimeout, DeviceGone, KeyboardInterrupt)
+LOOP_FAULTS = (SensorTimeout, DeviceGone, StageFault, KeyboardInterrupt)
 """What a real-time loop catches and ends in its safe stop: a rig's fault or the operator's Ctrl-C."""
 
 
@@ -194,7 +194,9 @@ def fault_reason(exc: BaseException) -> str:
     """The recorded reason of a safe stop for one of :data:`LOOP_FAULTS`."""
     if isinstance(exc, KeyboardInterrupt):
         return "interrupted (Ctrl-C)"
-    return f"{'sensor timeout' if isinstance(exc, SensorTimeout) else 'device gone'}: {exc}"
+    kind = ("sensor timeout" if isinstance(exc, SensorTimeout) else
+            "stage fault" if isinstance(exc, StageFault) else "device gone")
+    return f"{kind}: {exc}"
 
 
 def ramp_down(rig, u_from: float, settings: LoopSettings, T: float) -> np.ndarray:

@@ -29,8 +29,21 @@ Example (the book's rig: NI PCI-6229, a gain-12 amplifier, a Keyence laser)::
     input_v_max = 10.0
     scale_mn_per_v = 20.0
 
+    [stage]                    # optional (daqmx): the XYZ stage's row axis (y), for a row of embryos
+    drive_channel = "Dev1/ao1" # to the motor's servo amplifier, in force (current) mode
+    drive_n_per_v = 4.0        # its force per volt of the DAQ output [N/V]
+    drive_v_max = 5.0          # the DAQ output's limit [V]: the law's force limit is 20 N
+    encoder_channel = "Dev1/ctr0"
+    encoder_um_per_pulse = 0.02  # the scale's pitch; X4 decoding resolves a quarter of it
+
     [hil]                      # for backend = "hil"
     port = 47000
+
+The ``[stage]`` table also takes the sliding law's nominal model and gains
+(``mass_kg``, ``damping_ns_per_m``, ``alpha_per_s``, ``k_n``, ``phi_mm_per_s``), the
+encoder's velocity filter (``velocity_filter_ms``), the move (``move_time_s``,
+``settle_um``, ``timeout_s``) and its limits (``travel_mm``, ``max_following_um``,
+``guard_force_mn``), each with the default of :class:`StageConfig`.
 
 Every table and key is checked: unknown ones, wrong types, a missing
 channel, and limits beyond what the hardware can do (the PCI-6229's +/-10 V
@@ -44,7 +57,7 @@ import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 
-from ..core.errors import ConfigError
+from ..core.errors import ConfigError, check_ranges
 
 DAQ_LIMIT_V = 10.0
 """The PCI-6229's analog input and output range is +/-10 V."""
@@ -61,7 +74,95 @@ _SCHEMA = {
     "force": {"channel": (str, True), "input_v_min": (float, False), "input_v_max": (float, False),
               "scale_mn_per_v": (float, True)},
     "hil": {"port": (int, False)},
+    "stage": {"drive_channel": (str, True), "drive_n_per_v": (float, True), "drive_v_max": (float, False),
+              "encoder_channel": (str, True), "encoder_um_per_pulse": (float, True),
+              "encoder_clock": (str, False), "mass_kg": (float, False), "damping_ns_per_m": (float, False),
+              "alpha_per_s": (float, False), "k_n": (float, False), "phi_mm_per_s": (float, False),
+              "velocity_filter_ms": (float, False), "move_time_s": (float, False), "settle_um": (float, False),
+              "timeout_s": (float, False), "travel_mm": (float, False), "max_following_um": (float, False),
+              "guard_force_mn": (float, False)},
 }
+
+_STAGE_RANGES = {  # the file's key: (StageConfig's field, low, high, low included, to SI, the file's unit)
+    "drive_n_per_v": ("drive_n_per_v", 0.0, 1000.0, False, 1.0, "N/V"),
+    "drive_v_max": ("drive_v_max", 0.0, DAQ_LIMIT_V, False, 1.0, "V"),
+    "encoder_um_per_pulse": ("encoder_m_per_pulse", 0.0, 1000.0, False, 1e-6, "um"),
+    "mass_kg": ("mass_kg", 0.0, 100.0, False, 1.0, "kg"),
+    "damping_ns_per_m": ("damping_ns_per_m", 0.0, 1e5, True, 1.0, "N s/m"),
+    "alpha_per_s": ("alpha_per_s", 0.0, 1e4, False, 1.0, "1/s"),
+    "k_n": ("k_n", 0.0, 1000.0, False, 1.0, "N"),
+    "phi_mm_per_s": ("phi_m_per_s", 0.0, 1000.0, False, 1e-3, "mm/s"),
+    "velocity_filter_ms": ("velocity_filter_s", 0.0, 100.0, True, 1e-3, "ms"),
+    "move_time_s": ("move_time_s", 0.0, 60.0, False, 1.0, "s"),
+    "settle_um": ("settle_m", 0.0, 1000.0, False, 1e-6, "um"),
+    "timeout_s": ("timeout_s", 0.0, 60.0, False, 1.0, "s"),
+    "travel_mm": ("travel_m", 0.0, 100.0, False, 1e-3, "mm"),
+    "max_following_um": ("max_following_m", 0.0, 1e5, False, 1e-6, "um"),
+    "guard_force_mn": ("guard_force_n", 0.0, 1000.0, False, 1e-3, "mN"),
+}
+
+
+@dataclass(frozen=True)
+class StageConfig:
+    """The XYZ stage's row axis on the DAQ (SI): a force-mode servo amplifier on an analog output, a
+    linear encoder on a counter, and ch. 9's sliding law (9.8) with its nominal model and gains.
+
+    Attributes
+    ----------
+    drive_channel, encoder_channel : str
+        The analog output to the motor's amplifier; the counter of the encoder.
+    encoder_clock : str
+        The counter's sample clock (the analog input's, so both sample together).
+    drive_n_per_v, drive_v_max : float
+        The amplifier's force per volt [N/V]; the DAQ output's limit [V].
+    encoder_m_per_pulse : float
+        The encoder's pitch [m] (X4 decoding resolves a quarter of it).
+    mass_kg, damping_ns_per_m : float
+        The law's nominal model ``M0``, ``B0`` (the axis is level: ``G0 = 0``).
+    alpha_per_s, k_n, phi_m_per_s : float
+        The sliding gains (:class:`~cellpuncture.control.stage.StageGains`), but a boundary of
+        10 mm/s instead of the simulator's 2 mm/s: at 1 kHz, with the output's one-sample delay,
+        2 mm/s makes the sampled loop unstable (spectral radius 1.64), 10 mm/s gives 0.95
+        (:func:`~cellpuncture.control.stage.sampled_loop_radius`; a rig file whose gains give 1
+        or more is refused).
+    velocity_filter_s : float
+        Time constant of the low-pass on the encoder's backward difference [s] (0: none).
+    move_time_s, settle_m, timeout_s : float
+        The quintic's duration [s]; settled means within ``settle_m`` for 20 ms (5 um: the law,
+        without integral action, leaves Coulomb friction's 1.6 um per 50 mN); a fault if not settled
+        ``timeout_s`` after the quintic ends.
+    travel_m, max_following_m, guard_force_n : float
+        The farthest the axis may go from where it was when the rig opened [m]; the largest
+        tracking error during a move [m]; the largest needle force during a move [N].
+    """
+
+    drive_channel: str
+    drive_n_per_v: float
+    encoder_channel: str
+    encoder_m_per_pulse: float
+    encoder_clock: str
+    drive_v_max: float = 5.0
+    mass_kg: float = 0.8
+    damping_ns_per_m: float = 30.0
+    alpha_per_s: float = 60.0
+    k_n: float = 5.0
+    phi_m_per_s: float = 10e-3
+    velocity_filter_s: float = 0.0
+    move_time_s: float = 0.25
+    settle_m: float = 5e-6
+    timeout_s: float = 5.0
+    travel_m: float = 25e-3
+    max_following_m: float = 200e-6
+    guard_force_n: float = 10e-3
+
+    def __post_init__(self) -> None:
+        check_ranges(self, {name: (lo * k, lo_in, hi * k) for name, lo, hi, lo_in, k, _ in _STAGE_RANGES.values()},
+                     prefix="stage ")
+
+    @property
+    def force_limit_n(self) -> float:
+        """The law's force limit [N]: the amplifier's force at the DAQ output's limit."""
+        return self.drive_n_per_v * self.drive_v_max
 
 
 @dataclass(frozen=True)
@@ -88,6 +189,7 @@ class RigConfig:
     force_v_max: float = 10.0
     n_per_v: float = 0.0
     hil_port: int = 47000
+    stage: StageConfig | None = None
 
 
 def _get(tables, source):
@@ -178,4 +280,48 @@ def load_rig(path: str | Path) -> RigConfig:
         for t, k in (("actuator", "channel"), ("displacement", "channel")):
             if (t, k) not in v:
                 raise ConfigError(f"{src}: [{t}] {k} is missing (the daqmx backend needs it)")
+    if "stage" in data:
+        if backend != "daqmx":
+            raise ConfigError(f"{src}: [stage] is for the daqmx backend (backend = {backend!r}: its stage is "
+                              f"the simulator's)")
+        cfg["stage"] = _stage(v, src, cfg["ai_channel"], cfg["ao_channel"], rate)
     return RigConfig(**cfg)
+
+
+def _stage(v: dict, src: str, ai_channel: str, ao_channel: str, rate_hz: float) -> StageConfig:
+    """The ``[stage]`` table, each number checked against its range, in SI (a key left out takes
+    :class:`StageConfig`'s default); the drive on the actuator's device; the law's sampled loop
+    stable at the rig's rate."""
+
+    si = {}
+    for key, (name, lo, hi, lo_in, scale, unit) in _STAGE_RANGES.items():
+        if ("stage", key) not in v:
+            continue
+        val = v[("stage", key)]
+        if not ((lo <= val if lo_in else lo < val) and val <= hi):
+            raise ConfigError(f"{src}: [stage] {key} = {val!r} is out of range "
+                              f"(valid: {lo:g} {'<=' if lo_in else '<'} value <= {hi:g} {unit})")
+        si[name] = val * scale
+    drive = v[("stage", "drive_channel")]
+    device = ao_channel.split("/")[0]
+    if drive.split("/")[0] != device or drive == ao_channel:
+        raise ConfigError(f"{src}: [stage] drive_channel = {drive!r} must be another output of the actuator's "
+                          f"device {device!r} (the two share one output task and its clock)")
+    clock = v.get(("stage", "encoder_clock"), "/" + ai_channel.split("/")[0] + "/ai/SampleClock")
+    st = StageConfig(drive_channel=drive, encoder_channel=v[("stage", "encoder_channel")], encoder_clock=clock, **si)
+    check_stage_loop(st, rate_hz, f"{src}: [stage]")
+    return st
+
+
+def check_stage_loop(st: StageConfig, rate_hz: float, where: str = "stage") -> None:
+    """Refuse stage gains whose sampled loop is unstable at ``rate_hz``
+    (:func:`~cellpuncture.control.stage.sampled_loop_radius` of 1 or more, with the nominal model and
+    the output's one-sample delay), naming the radius and the two gains that set it."""
+    from ..control.stage import StageGains, sampled_loop_radius
+
+    radius = sampled_loop_radius(st.mass_kg, st.damping_ns_per_m, StageGains(st.alpha_per_s, st.k_n, st.phi_m_per_s),
+                                 1.0 / rate_hz, velocity_filter_s=st.velocity_filter_s)
+    if not radius < 1.0:
+        raise ConfigError(f"{where} the sliding law is unstable sampled at {rate_hz:g} Hz (spectral radius "
+                          f"{radius:.3f}, valid: < 1, with the nominal model and the output's one-sample delay): "
+                          f"raise phi_mm_per_s = {st.phi_m_per_s * 1e3:g} or lower k_n = {st.k_n:g}")

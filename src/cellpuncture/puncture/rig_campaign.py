@@ -6,12 +6,13 @@ with the supervisor and laws of one :func:`~cellpuncture.puncture.campaign.prepa
 (their states start afresh each time, bumpless from the voltage the rig holds).  A trip ends
 that embryo's cycle and the row goes on, as a campaign does; the loop's safe stop (a device
 fault), or a fault during the stage's move (the needle home, the piezo holding), ends the row,
-the rest of it not punctured, and says why.
+the rest of it not punctured, and says why.  A row longer than the stage's travel is refused
+before anything moves.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from numbers import Integral
 
 import numpy as np
@@ -25,20 +26,22 @@ from .rig_loop import RigPuncture, puncture_on_rig
 
 @dataclass
 class RigRow:
-    """What a row on a rig did: each embryo's puncture and the stage's move before it [s]."""
+    """What a row on a rig did: each embryo's puncture, the stage's move before it [s] and where the
+    stage then said it was against its place in the row [m]."""
 
     punctures: list[RigPuncture]
     moves_s: list[float]
     embryos: int
     pitch_m: float
     stop_reason: str = "completed"
+    stage_errors_m: list[float] = field(default_factory=list)
 
     def rows(self) -> list[dict]:
         """One row per embryo punctured (um, mN, s): the puncture's summary, the move and the cycle."""
         out = []
-        for i, (p, m) in enumerate(zip(self.punctures, self.moves_s)):
+        for i, (p, m, e) in enumerate(zip(self.punctures, self.moves_s, self.stage_errors_m)):
             s = p.summary()
-            out.append({"embryo": i, "move_s": m, "puncture_s": s["periods"] / p.rate_hz,
+            out.append({"embryo": i, "move_s": m, "stage_error_um": e * 1e6, "puncture_s": s["periods"] / p.rate_hz,
                         "cycle_s": m + s["periods"] / p.rate_hz, **s})
         return out
 
@@ -59,12 +62,15 @@ class RigRow:
                 "max_abs_target_error_um": (float(max(abs(r["target_error_um"]) for r in done)) if done
                                             else None),
                 "max_voltage_step_v": float(max(r["max_voltage_step_v"] for r in rows)) if rows else None,
+                "max_abs_stage_error_um": (float(max(abs(r["stage_error_um"]) for r in rows)) if rows
+                                           else None),
                 "overruns": int(sum(r["overruns"] for r in rows)), "pitch_mm": self.pitch_m * 1e3,
                 "stop_reason": self.stop_reason}
 
 
-def check_row(embryos: int, pitch_m: float) -> None:
-    """A row's count (1..100000) and pitch, checked (before any rig is opened, where a caller can).
+def check_row(embryos: int, pitch_m: float, travel_m: float | None = None) -> None:
+    """A row's count (1..100000) and pitch, and its length within the stage's travel ``travel_m`` [m]
+    where the stage has one, checked (before any rig is opened, where a caller can).
 
     Raises
     ------
@@ -74,6 +80,10 @@ def check_row(embryos: int, pitch_m: float) -> None:
     if isinstance(embryos, bool) or not isinstance(embryos, Integral) or not 1 <= embryos <= 100_000:
         raise ConfigError(f"--embryos = {embryos!r} is out of range (valid: 1..100000)")
     check_pitch(pitch_m)
+    if travel_m is not None and (embryos - 1) * pitch_m > travel_m * (1 + 1e-12):
+        raise ConfigError(f"a row of --embryos = {embryos} at --pitch-mm = {pitch_m * 1e3:g} is "
+                          f"{(embryos - 1) * pitch_m * 1e3:g} mm long, beyond the stage's travel "
+                          f"(valid: (embryos - 1) x pitch <= travel_mm = {travel_m * 1e3:g} mm)")
 
 
 def row_on_rig(rig, setup: PunctureSetup, *, embryos: int, pitch_m: float, realtime: bool,
@@ -84,17 +94,19 @@ def row_on_rig(rig, setup: PunctureSetup, *, embryos: int, pitch_m: float, realt
     Raises
     ------
     ConfigError
-        For a count or pitch out of range, or a rig without a stage (and as
+        For a count or pitch out of range, a rig without a stage, or a row longer than the stage's
+        travel (``travel_m``, where the stage has one), before anything is written (and as
         :func:`~cellpuncture.puncture.rig_loop.puncture_on_rig`).
     """
-    check_row(embryos, pitch_m)
     if embryos > 1 and getattr(rig, "stage", None) is None:
         raise ConfigError("this rig has no XYZ stage to move along a row (valid: --embryos 1)")
+    check_row(embryos, pitch_m, getattr(rig.stage, "travel_m", None) if embryos > 1 else None)
     punctures: list[RigPuncture] = []
     moves: list[float] = []
+    errors: list[float] = []
     reason = "completed"
     for i in range(embryos):
-        move = 0.0
+        move = error = 0.0
         if i:
             t0 = rig.clock.now()
             try:
@@ -103,10 +115,12 @@ def row_on_rig(rig, setup: PunctureSetup, *, embryos: int, pitch_m: float, realt
                 reason = f"the stage's move to embryo {i}: {fault_reason(exc)}"
                 break
             move = rig.clock.now() - t0
+            error = rig.stage.position()[1] - i * pitch_m
         res = puncture_on_rig(rig, setup, realtime=realtime, target_depth_m=target_depth_m, max_s=max_s)
         punctures.append(res)
         moves.append(move)
+        errors.append(error)
         if res.safe_stop:  # the rig itself failed: the rest of the row waits for an operator
             reason = f"embryo {i}: {res.stop_reason}"
             break
-    return RigRow(punctures, moves, embryos, pitch_m, reason)
+    return RigRow(punctures, moves, embryos, pitch_m, reason, errors)

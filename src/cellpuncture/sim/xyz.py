@@ -10,7 +10,7 @@ from __future__ import annotations
 import numba as nb
 import numpy as np
 
-from ..control.stage import StageGains, stage_law
+from ..control.stage import StageGains, quintic, stage_law
 from ..core.errors import ConfigError
 from ..plant.xyz_stage import XYZStageParams
 
@@ -28,11 +28,7 @@ def _move(dist, T, dt, m, b, g, m0, b0, g0, alpha, k, phi, fmax, tol, n, res=0.0
     inside = 0.0
     for i in range(n):
         t = i * dt
-        tau_ = t / T if t < T else 1.0
-        s = tau_
-        qd = dist * (10 * s ** 3 - 15 * s ** 4 + 6 * s ** 5)
-        vd = dist / T * (30 * s ** 2 - 60 * s ** 3 + 30 * s ** 4) if t < T else 0.0
-        ad = dist / T ** 2 * (60 * s - 180 * s ** 2 + 120 * s ** 3) if t < T else 0.0
+        qd, vd, ad = quintic(dist, T, t)
         qm = np.round(q / res) * res if res > 0.0 else q  # the encoder
         tau = stage_law(qm, qv, qd, vd, ad, m0, b0, g0, alpha, k, phi, fmax)
         f = tau - b * qv - g

@@ -34,8 +34,8 @@ from ...plant.amplifier import amplifier_output
 from ...plant.catalogue import PlantConfig
 from ...plant.piezo_stage import plant_step, rest_state, step_args
 from ...plant.sensors import ForceCalibration, ForceSensorParams, sensor_reading
-from ..interfaces import DeviceGone, SensorTimeout
-from .sim import EmbryoRow, PuncturePlant, check_row_target, row_move_time
+from ..interfaces import DeviceGone, SensorTimeout, check_row_target
+from .sim import EmbryoRow, PuncturePlant, row_move_time
 
 CMD = struct.Struct("<qd")
 MEAS = struct.Struct("<qdd")

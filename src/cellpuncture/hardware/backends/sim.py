@@ -16,9 +16,9 @@ from __future__ import annotations
 import time
 from functools import lru_cache
 
-import numpy as np
-
 from dataclasses import replace
+
+import numpy as np
 
 from ...core.errors import ConfigError
 from ...plant.amplifier import amplifier_output
@@ -27,6 +27,7 @@ from ...plant.contact import EmbryoModel, EmbryoParams, check_pitch
 from ...plant.piezo_stage import plant_step, rest_state, step_args
 from ...plant.puncture_plant import flexure_force, puncture_plant_period
 from ...plant.sensors import ForceCalibration, ForceSensorParams, calibrate, force_counts, sensor_reading
+from ..interfaces import check_row_target
 
 
 class SimClock:
@@ -206,18 +207,6 @@ def row_move_time(distance_m: float) -> float:
     from ...sim.xyz import simulate_move
 
     return 0.0 if distance_m == 0.0 else simulate_move(abs(distance_m))
-
-
-def check_row_target(xyz_m) -> float:
-    """The y of a row stage's target, refusing a move off the row's axis (x and z must be 0)."""
-    try:
-        x, y, z = (float(v) for v in xyz_m)
-    except (TypeError, ValueError):
-        raise ConfigError(f"stage target = {xyz_m!r} is not valid (valid: (x, y, z) in metres)") from None
-    if x != 0.0 or z != 0.0 or not np.isfinite(y) or not -0.1 <= y <= 0.1:
-        raise ConfigError(f"stage target = {xyz_m!r} is not valid (valid: (0, y, 0) with |y| <= 0.1 m: "
-                          f"this stage moves along the row)")
-    return y
 
 
 class _RowStage:
