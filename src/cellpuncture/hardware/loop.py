@@ -24,8 +24,9 @@ import numpy as np
 from ..control.base import Controller
 from ..core.errors import ConfigError
 from ..sim.references import Reference
-from .backends.hil import check_rate_hz, wait_until
+from .backends.hil import check_rate_hz
 from .interfaces import DeviceGone, SensorTimeout, StageFault
+from .timing import wait_until
 
 
 @dataclass(frozen=True)

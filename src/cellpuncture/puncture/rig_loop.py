@@ -33,9 +33,9 @@ from pathlib import Path
 import numpy as np
 
 from ..core.errors import ConfigError
-from ..hardware.backends.hil import wait_until
 from ..hardware.interfaces import PunctureRig
 from ..hardware.loop import LOOP_FAULTS, LoopSettings, collector_paused, fault_reason, ramp_down
+from ..hardware.timing import wait_until
 from .campaign import MAX_TASK_S, PunctureSetup
 from .measure import event_time, outcome_of
 from .stages import decode_events

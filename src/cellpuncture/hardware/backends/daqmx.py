@@ -27,7 +27,7 @@ from ...control.stage import quintic, stage_law
 from ...core.errors import ConfigError
 from ..interfaces import DeviceGone, SensorTimeout, StageFault, check_row_target
 from ..rig import RigConfig, check_stage_loop
-from .hil import wait_until
+from ..timing import wait_until
 
 SETTLED_FOR_S = 0.02
 """A move has settled once the stage stays within its tolerance this long [s] (as simulated)."""

@@ -35,6 +35,7 @@ from ...plant.catalogue import PlantConfig
 from ...plant.piezo_stage import plant_step, rest_state, step_args
 from ...plant.sensors import ForceCalibration, ForceSensorParams, sensor_reading
 from ..interfaces import DeviceGone, SensorTimeout, check_row_target
+from ..timing import wait_until
 from .sim import EmbryoRow, PuncturePlant, row_move_time
 
 CMD = struct.Struct("<qd")
@@ -42,21 +43,6 @@ MEAS = struct.Struct("<qdd")
 MEAS_FORCE = struct.Struct("<qddddd")
 MOVE_SEQ = -2
 """The sequence number of a command that moves the XYZ stage (its value: the place along the row [m])."""
-
-
-def wait_until(t_target: float, spin_s: float = 1e-3) -> None:
-    """Sleep, then spin the last ``spin_s``, until ``time.perf_counter() >= t_target``.
-
-    The controller loop spins 1 ms (the OS's sleep wakes up to 0.5 ms late);
-    the emulator spins 0.3 ms, so that the two do not hold both cores of a small
-    machine busy.
-    """
-    while True:
-        rest = t_target - time.perf_counter()
-        if rest <= 0:
-            return
-        if rest > spin_s + 0.2e-3:
-            time.sleep(rest - spin_s)
 
 
 def check_port(port: int) -> int:
