@@ -12,7 +12,9 @@ and prints both against the 100 us budget of a 10 kHz loop, and their ratio.
 Then what ``Controller.step``'s array checks cost (the same loop through the bare kernel call),
 and the puncture supervisor's step (``puncture_task``: the trips, the stage
 machine, the references, the weight factor and both laws), in contact, where
-both laws run every step, for each force law, compiled.
+both laws run every step, for each force law, compiled and from Python.
+Last, the DAQ stage's work each period from Python (``DaqStage.sense`` and ``drive_v``: the
+encoder's reading to the sliding law's drive) against the same law in a compiled loop.
 Usage: ``python benchmarks/controllers.py``.
 """
 
@@ -185,7 +187,49 @@ def supervisor() -> None:
               f"{best / BUDGET_S * 100:9.2f} {best / comp:6.1f}")
 
 
+@nb.njit(cache=True)
+def _stage_loop(law, q, qv, m0, b0, alpha, k, phi, fmax):
+    acc = 0.0
+    for i in range(q.size):
+        acc += law(q[i], qv[i], 0.0, 0.0, 0.0, m0, b0, 0.0, alpha, k, phi, fmax)
+    return acc
+
+
+def daq_stage() -> None:
+    """Time the DAQ stage's work each period from Python (the encoder's reading to the law's drive,
+    ``DaqStage.sense`` then ``drive_v``), against the same law in a compiled loop."""
+    from types import SimpleNamespace
+
+    from cellpuncture.control.stage import stage_law
+    from cellpuncture.hardware.backends.daqmx import DaqStage
+    from cellpuncture.hardware.rig import StageConfig
+
+    cfg = StageConfig("Dev1/ao1", 4.0, "Dev1/ctr0", 2e-8, "/Dev1/ai/SampleClock")
+    stage = DaqStage(SimpleNamespace(cfg=SimpleNamespace(stage=cfg, rate_hz=1000.0)))
+    n = N_PYTHON
+    q = 2e-6 * np.sin(np.arange(n) * 0.01)  # holding, within a few um of the target
+    qv = np.gradient(q) * 1e3
+    args = (cfg.mass_kg, cfg.damping_ns_per_m, cfg.alpha_per_s, cfg.k_n, cfg.phi_m_per_s, cfg.force_limit_n)
+    _stage_loop(stage_law, q[:10], qv[:10], *args)  # compile
+    t0 = time.perf_counter()
+    _stage_loop(stage_law, q, qv, *args)
+    comp = (time.perf_counter() - t0) / n
+    best = np.inf
+    for _ in range(5):
+        t0 = time.perf_counter()
+        for k in range(n):
+            stage.sense(float(q[k]))
+            stage.drive_v()
+        best = min(best, (time.perf_counter() - t0) / n)
+    print("\nDAQ stage each period (encoder reading to drive, DaqStage.sense + drive_v) from Python, "
+          "against its law in a compiled loop")
+    print(f"{'compiled [ns]':>14s} {'from Python [ns]':>17s} {'% of 1 kHz':>11s} {'% of 10 kHz':>12s} {'ratio':>6s}")
+    print(f"{comp * 1e9:14.0f} {best * 1e9:17.0f} {best / 1e-3 * 100:11.2f} {best / BUDGET_S * 100:12.2f} "
+          f"{best / comp:6.1f}")
+
+
 if __name__ == "__main__":
     main()
     checked_step()
     supervisor()
+    daq_stage()
