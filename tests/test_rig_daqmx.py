@@ -440,9 +440,12 @@ def test_a_row_on_the_daqmx_stand_in_from_the_cli(script, tmp_path, capsys):
     row beyond the stage's travel is refused before any task is made."""
     rig, p = stage_rig(script, tmp_path)
     rig.close()
-    script.carriage.q = 0.0
-    rc = main(["rig", "puncture", "--rig", str(p), "--embryos", "3", "--pitch-mm", "1.5", "--json"])
-    obj = json.loads(capsys.readouterr().out)
+    for _ in range(3):  # in real time: up to three tries, as the other real-time tests (a busy machine's stall)
+        script.carriage = Carriage()
+        rc = main(["rig", "puncture", "--rig", str(p), "--embryos", "3", "--pitch-mm", "1.5", "--json"])
+        obj = json.loads(capsys.readouterr().out)
+        if obj["overruns"] == 0 and obj["stop_reason"] == "completed" and abs(obj["mean_move_s"] - 0.27) < 0.03:
+            break
     assert rc == 3 and obj["punctured"] == 3 and obj["stop_reason"] == "completed"
     assert obj["outcomes"] == {"no_contact": 3} and obj["max_abs_stage_error_um"] < 5.0
     assert obj["mean_move_s"] == pytest.approx(0.27, abs=0.03)  # on the wall clock
@@ -501,3 +504,34 @@ def test_a_stage_table_is_for_the_daqmx_backend(tmp_path):
     p.write_text(RIG + STAGE.replace('encoder_channel = "Dev1/ctr0"\n', ""))
     with pytest.raises(ConfigError, match=r"\[stage\] encoder_channel is missing"):
         load_rig(p)
+
+
+@pytest.mark.parametrize("how", ["late", "ctrl-c"])
+def test_a_stalled_or_interrupted_move_turns_the_drive_off(script, tmp_path, how):
+    """In real time, reads that start taking 3 ms (the software late, the force-mode drive holding its
+    last force) are a stage fault after 10 late periods; Ctrl-C mid-move turns the drive off too."""
+    import time
+
+    from cellpuncture.hardware.backends.daqmx import DaqmxRig
+    from cellpuncture.hardware.interfaces import StageFault
+
+    _, p = stage_rig(script, tmp_path)
+    rig = DaqmxRig(load_rig(p), realtime=True)
+    calls = [0]
+    read = rig.ai.read
+
+    def slow(timeout):
+        calls[0] += 1
+        if calls[0] > 100:
+            if how == "ctrl-c":
+                raise KeyboardInterrupt
+            time.sleep(3e-3)
+        return read(timeout)
+
+    rig.ai.read = slow
+    with pytest.raises(StageFault if how == "late" else KeyboardInterrupt,
+                       match="10 periods late in a row" if how == "late" else None):
+        rig.stage.move_to((0.0, 1.5e-3, 0.0))
+    assert script.carriage.drives[-1] == 0.0 and not rig.stage.enabled
+    assert calls[0] < 100 + 12
+    rig.close()

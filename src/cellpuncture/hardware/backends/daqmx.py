@@ -26,11 +26,15 @@ import time
 from ...control.stage import quintic, stage_law
 from ...core.errors import ConfigError
 from ..interfaces import DeviceGone, SensorTimeout, StageFault, check_row_target
+from ..loop import collector_paused
 from ..rig import RigConfig, check_stage_loop
 from ..timing import wait_until
 
 SETTLED_FOR_S = 0.02
 """A move has settled once the stage stays within its tolerance this long [s] (as simulated)."""
+MAX_LATE_PERIODS = 10
+"""A move's periods late in a row that are a stage fault (a force-mode drive holds its last force
+open-loop while the software is late; the loops' watchdog counts the same)."""
 
 
 def _nidaqmx():
@@ -172,10 +176,11 @@ class DaqStage:
     amplifier's gain, within the DAQ output's limit.  Between moves the law holds the last target
     (at first, where the stage was when the rig opened: the encoder counts from 0 there).
 
-    ``move_to`` runs its own periods at the rig's rate: each reads the sensors, checks the move
-    (the needle's force within ``guard_force_n``, the stage within ``max_following_m`` of its
-    path, settled ``timeout_s`` after the path ends at the latest), sets the path's point and
-    writes, the piezo holding its voltage.  A failed check turns the drive off and raises
+    ``move_to`` runs its own periods at the rig's rate, Python's collector paused: each reads the
+    sensors, checks the move (the needle's force within ``guard_force_n``, the stage within
+    ``max_following_m`` of its path, settled ``timeout_s`` after the path ends at the latest, fewer
+    than :data:`MAX_LATE_PERIODS` periods late in a row), sets the path's point and writes, the
+    piezo holding its voltage.  A failed check turns the drive off and raises
     :class:`~cellpuncture.hardware.interfaces.StageFault`.
     """
 
@@ -215,13 +220,17 @@ class DaqStage:
             self.drive_now = float(f) / c.drive_n_per_v
         return self.drive_now
 
-    def _fault(self, why: str) -> None:
-        """Drive off (the piezo holding), then the fault."""
+    def _off(self) -> None:
+        """The drive off (best effort: the device may be gone), the piezo holding its voltage."""
         self.enabled = False
         try:
             self.rig.write(self.rig.u0)
         except DeviceGone:
             pass
+
+    def _fault(self, why: str) -> None:
+        """The drive off, then the fault."""
+        self._off()
         raise StageFault(why)
 
     def move_to(self, xyz_m) -> None:
@@ -232,7 +241,9 @@ class DaqStage:
         ConfigError
             For a target off the row or beyond the travel (nothing moved).
         StageFault
-            The move failed (the drive is off); also ``SensorTimeout``/``DeviceGone`` from the rig.
+            The move failed (the drive is off).
+        SensorTimeout, DeviceGone, KeyboardInterrupt
+            From the rig, or Ctrl-C, during the move (the drive is off).
         """
         y = check_row_target(xyz_m)
         c, rig = self.cfg, self.rig
@@ -242,18 +253,33 @@ class DaqStage:
         if not self.enabled:
             raise StageFault("the stage's drive is off after an earlier fault")
         timeout = max(10 * self.dt, 20e-3)
+        try:
+            with collector_paused(rig.realtime):  # no collection pauses while the drive follows the path
+                t, follow, drive = self._follow(y, timeout)
+        except (SensorTimeout, DeviceGone, KeyboardInterrupt):  # the rig's own faults, Ctrl-C: drive off too
+            self._off()
+            raise
+        self.path = (y, 0.0, 0.0)
+        self.moves.append({"y_m": y, "settled_s": t, "error_m": self.q - y, "max_following_m": follow,
+                           "max_drive_v": drive})
+
+    def _follow(self, y: float, timeout: float) -> tuple[float, float, float]:
+        """The move's periods until settled at ``y``: ``(the time it settled [s], the largest
+        following error [m], the largest drive [V])``, or a stage fault."""
+        c, rig = self.cfg, self.rig
         rig.read(max(timeout, 0.5))
         q0 = self.q
         dist = y - q0
         t_end = c.move_time_s + c.timeout_s
-        inside = 0.0
-        peak_follow = peak_drive = 0.0
+        inside = peak_follow = peak_drive = 0.0
+        late = 0
         t0 = time.perf_counter()
         k = 0
         while True:
             t = k * self.dt
             if rig.realtime:
                 wait_until(t0 + t)
+                late = late + 1 if time.perf_counter() - (t0 + t) > self.dt else 0
             if k:
                 rig.read(timeout)
             qd, vd, ad = quintic(dist, c.move_time_s, t)
@@ -268,16 +294,15 @@ class DaqStage:
             if t > t_end:
                 self._fault(f"the stage did not settle within {c.settle_m * 1e6:g} um of y = {y * 1e3:g} mm "
                             f"{c.timeout_s:g} s after its path ended ({(self.q - y) * 1e6:+.1f} um)")
+            if late >= MAX_LATE_PERIODS:  # the drive has been held open-loop too long
+                self._fault(f"{late} periods late in a row during the stage's move")
             self.path = (q0 + qd, vd, ad)
             rig.write(rig.u0)
             peak_drive = max(peak_drive, abs(self.drive_now))
             inside = inside + self.dt if t >= c.move_time_s and abs(self.q - y) < c.settle_m else 0.0
             k += 1
             if inside >= SETTLED_FOR_S - 1e-12:
-                break
-        self.path = (y, 0.0, 0.0)
-        self.moves.append({"y_m": y, "settled_s": t, "error_m": self.q - y, "max_following_m": peak_follow,
-                           "max_drive_v": peak_drive})
+                return t, peak_follow, peak_drive
 
     def position(self) -> tuple[float, float, float]:
         """Where the encoder says the stage is [m] (NaN before the first reading)."""
