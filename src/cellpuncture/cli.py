@@ -293,7 +293,76 @@ def red_cmd(out: Optional[str] = out_dir_option(help="Directory for the figures 
         console.print(f"figure: {p}")
 
 
-_NOISE_HELP = "Sensor noise std [um] (default 0.02)."
+_NOISE_HELP = "Sensor noise std [um] (default 0.02; the simulator's only)."
+_BACKEND_HELP = ("sim (the simulator's engine) | hil | daqmx (the real-time loop on a rig: the emulator, "
+                 "or --rig FILE.toml).")
+
+
+def _resolve_rig(backend: str, rig: Optional[str], port: int, rate_hz: float):
+    """``(backend, rate [Hz], port, the rig file's config or None)``: a rig file names its backend,
+    its rate and its port; the backend is checked."""
+    rig_cfg = None
+    if rig is not None:
+        from .hardware.rig import load_rig
+
+        rig_cfg = load_rig(rig)
+        backend, rate_hz, port = rig_cfg.backend, rig_cfg.rate_hz, rig_cfg.hil_port
+    if backend not in ("sim", "hil", "daqmx"):
+        raise CellpunctureError(f"--backend = {backend!r} is not valid (valid: sim, hil, daqmx)")
+    if backend == "daqmx" and rig_cfg is None:
+        raise CellpunctureError("--backend daqmx needs --rig FILE.toml (channels and limits)")
+    return backend, rate_hz, port, rig_cfg
+
+
+def _open_rig(backend: str, rig_cfg, port: int, true, rate_hz: float):
+    """The rig of a real-time loop: the in-process simulator at ``rate_hz`` (``true`` its plant),
+    the emulator at ``port``, or the DAQ of ``rig_cfg``."""
+    if backend == "sim":
+        from .hardware.backends.sim import SimRig
+
+        return SimRig(true, 1.0 / rate_hz)
+    if backend == "hil":
+        from .hardware.backends.hil import HilRig
+
+        return HilRig(port, true)
+    from .hardware.backends.daqmx import DaqmxRig
+
+    return DaqmxRig(rig_cfg)
+
+
+def _rig_experiment(kind: str, samples, out: str, backend: str, rig: Optional[str], port: int, dt: Optional[float],
+                    noise_um: Optional[float], plant: str) -> None:
+    """An experiment on a rig (hil or daqmx) in the real-time loop: the waveform ``samples(v_min,
+    v_max, dt)`` after a lead-in from the voltage the rig holds; the record to ``out``."""
+    from .core.config import resolve_plant
+    from .experiments.rig import waveform_on_rig
+    from .sim.conditions import get_conditions
+
+    if noise_um is not None:
+        raise CellpunctureError("--noise-um is the simulator's (a rig's sensor has its own noise; valid: "
+                                "leave it out with --backend hil|daqmx)")
+    rate_hz = 1.0 / dt if dt is not None else 1000.0
+    backend, rate_hz, port, rig_cfg = _resolve_rig(backend, rig, port, rate_hz)
+    if dt is not None and abs(dt * rate_hz - 1.0) > 1e-9:
+        raise CellpunctureError(f"--dt = {dt!r} is not the rig's period (valid: {1.0 / rate_hz:g} s at its "
+                                f"{rate_hz:g} Hz)")
+    true = get_conditions("hil").apply(resolve_plant(plant))
+    lo, hi = (rig_cfg.v_min, rig_cfg.v_max) if rig_cfg is not None else (true.amplifier.v_min, true.amplifier.v_max)
+    u = samples(lo, hi, 1.0 / rate_hz)  # checked before the rig is opened
+    the_rig = _open_rig(backend, rig_cfg, port, true, rate_hz)
+    try:
+        res = waveform_on_rig(u, the_rig, rate_hz, true, realtime=backend != "sim", source=f"{backend} rig")
+    finally:
+        the_rig.close()
+    if res.data is not None:
+        console.print(f"wrote {res.data.to_csv(out)}: {res.data.n} samples at {rate_hz:g} Hz on the {backend} rig, "
+                      f"u {res.data.u.min():.2f}..{res.data.u.max():.2f} V (after a {res.lead_s:.2f} s lead-in); "
+                      f"lateness p99 {res.lateness_p99_us:.0f} us, {res.overruns} overruns", soft_wrap=True)
+    if res.safe_stop:
+        console.print(f"{kind}: the loop stopped safely after {res.samples} of {res.planned} samples: "
+                      f"{escape(res.stop_reason)}" + ("" if res.data is not None else "; too few to write"),
+                      soft_wrap=True)
+        raise Exit(RUN_SAFE_STOP_EXIT)
 
 
 @experiment_app.command("sweep")
@@ -303,17 +372,29 @@ def experiment_sweep_cmd(
     amplitude_v: float = typer.Option(5.0, "--amplitude-v", help="Sweep amplitude [V]."),
     offset_v: float = typer.Option(60.0, "--offset-v", help="Operating point [V]."),
     f0: float = typer.Option(1.0, "--f0", help="Start frequency [Hz]."),
-    f1: float = typer.Option(1000.0, "--f1", help="End frequency [Hz]."),
+    f1: Optional[float] = typer.Option(None, "--f1", help="End frequency [Hz] (default 1000, or 0.4 of the sample "
+                                                          "rate where lower)."),
     duration: float = typer.Option(10.0, "--duration", help="Length [s]."),
-    dt: float = typer.Option(1e-4, "--dt", help="Sampling step [s]."),
+    dt: Optional[float] = typer.Option(None, "--dt", help="Sampling step [s] (default 1e-4; a rig's period)."),
     noise_um: Optional[float] = typer.Option(None, "--noise-um", help=_NOISE_HELP),
     seed: int = seed_option(help="Seed of the sensor noise."),
+    backend: str = typer.Option("sim", "--backend", help=_BACKEND_HELP),
+    rig: Optional[str] = typer.Option(None, "--rig", help="Rig file (TOML): backend, rate, channels, limits."),
+    port: int = typer.Option(47000, "--port", help="The emulator's UDP port (hil backend)."),
 ) -> None:
-    """Small-amplitude exponential swept sine (linear identification)."""
-    from .experiments.identification import sweep_experiment
+    """Small-amplitude exponential swept sine (linear identification), on the simulator or a rig.
 
+    On a rig (exit status 3 if its loop stopped safely, what it recorded written).
+    """
+    from .experiments.identification import sweep_experiment, sweep_samples
+
+    if backend != "sim" or rig is not None:
+        _rig_experiment("sweep", lambda lo, hi, step: sweep_samples(
+            v_min=lo, v_max=hi, amplitude_v=amplitude_v, offset_v=offset_v, f0_hz=f0, f1_hz=f1,
+            duration_s=duration, dt=step), out, backend, rig, port, dt, noise_um, plant)
+        return
     d = sweep_experiment(plant=plant, amplitude_v=amplitude_v, offset_v=offset_v, f0_hz=f0, f1_hz=f1,
-                         duration_s=duration, dt=dt, noise_um=noise_um, seed=seed)
+                         duration_s=duration, dt=1e-4 if dt is None else dt, noise_um=noise_um, seed=seed)
     console.print(f"wrote {d.to_csv(out)}: {d.n} samples, u {d.u.min():.2f}..{d.u.max():.2f} V")
 
 
@@ -325,15 +406,26 @@ def experiment_sine_cmd(
     high_v: float = typer.Option(80.0, "--high-v", help="Highest voltage [V]."),
     frequency_hz: float = typer.Option(1.0, "--frequency-hz", help="Frequency [Hz]."),
     duration: float = typer.Option(5.0, "--duration", help="Length [s]."),
-    dt: float = typer.Option(1e-4, "--dt", help="Sampling step [s]."),
+    dt: Optional[float] = typer.Option(None, "--dt", help="Sampling step [s] (default 1e-4; a rig's period)."),
     noise_um: Optional[float] = typer.Option(None, "--noise-um", help=_NOISE_HELP),
     seed: int = seed_option(help="Seed of the sensor noise."),
+    backend: str = typer.Option("sim", "--backend", help=_BACKEND_HELP),
+    rig: Optional[str] = typer.Option(None, "--rig", help="Rig file (TOML): backend, rate, channels, limits."),
+    port: int = typer.Option(47000, "--port", help="The emulator's UDP port (hil backend)."),
 ) -> None:
-    """Large sine (hysteresis identification; book: 0-80 V, 1 Hz)."""
-    from .experiments.identification import sine_experiment
+    """Large sine (hysteresis identification; book: 0-80 V, 1 Hz), on the simulator or a rig.
 
+    On a rig (exit status 3 if its loop stopped safely, what it recorded written).
+    """
+    from .experiments.identification import sine_experiment, sine_samples
+
+    if backend != "sim" or rig is not None:
+        _rig_experiment("sine", lambda lo, hi, step: sine_samples(
+            v_min=lo, v_max=hi, low_v=low_v, high_v=high_v, frequency_hz=frequency_hz, duration_s=duration,
+            dt=step), out, backend, rig, port, dt, noise_um, plant)
+        return
     d = sine_experiment(plant=plant, low_v=low_v, high_v=high_v, frequency_hz=frequency_hz,
-                        duration_s=duration, dt=dt, noise_um=noise_um, seed=seed)
+                        duration_s=duration, dt=1e-4 if dt is None else dt, noise_um=noise_um, seed=seed)
     console.print(f"wrote {d.to_csv(out)}: {d.n} samples, u {d.u.min():.2f}..{d.u.max():.2f} V")
 
 
@@ -584,31 +676,10 @@ def run_cmd(
     true = cond.apply(resolve_plant(plant))
     ctrl = make_controller(controller, nominal, conditions="hil", hysteresis_model=hysteresis_model)
     ref = resolve_reference(reference, stroke_m=true.stroke_m)
-    rig_cfg = None
-    if rig is not None:
-        from .hardware.rig import load_rig
-
-        rig_cfg = load_rig(rig)
-        backend, rate = rig_cfg.backend, rig_cfg.rate_hz
-        port = rig_cfg.hil_port
-    if backend not in ("sim", "hil", "daqmx"):
-        raise CellpunctureError(f"--backend = {backend!r} is not valid (valid: sim, hil, daqmx)")
+    backend, rate, port, rig_cfg = _resolve_rig(backend, rig, port, rate)
     settings = LoopSettings(rate_hz=rate, duration_s=duration, realtime=backend != "sim")
     settings.validate()  # before any rig is opened
-    if backend == "sim":
-        from .hardware.backends.sim import SimRig
-
-        the_rig = SimRig(true, 1.0 / rate)
-    elif backend == "hil":
-        from .hardware.backends.hil import HilRig
-
-        the_rig = HilRig(port, true)
-    else:
-        if rig_cfg is None:
-            raise CellpunctureError("--backend daqmx needs --rig FILE.toml (channels and limits)")
-        from .hardware.backends.daqmx import DaqmxRig
-
-        the_rig = DaqmxRig(rig_cfg)
+    the_rig = _open_rig(backend, rig_cfg, port, true, rate)
     try:
         res = run_loop(ctrl, the_rig, ref, settings)
     finally:

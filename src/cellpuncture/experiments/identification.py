@@ -70,11 +70,51 @@ def _time_grid(dt: float, duration_s: float) -> np.ndarray:
     return np.arange(int(round(duration_s / dt)) + 1) * dt
 
 
+def sweep_samples(*, v_min: float, v_max: float, amplitude_v: float = 5.0, offset_v: float = 60.0,
+                  f0_hz: float = 1.0, f1_hz: float | None = None, duration_s: float = 10.0,
+                  dt: float = 1e-4) -> np.ndarray:
+    """The swept sine's samples [V], one every ``dt``, checked against an actuator range ``v_min..v_max``.
+
+    ``f1_hz`` defaults to 1000 Hz, or 0.4 of the sample rate where that is lower (400 Hz at 1 kHz).
+
+    Raises
+    ------
+    ConfigError
+        For settings out of range (named in the message).
+    """
+    t = _time_grid(dt, duration_s)
+    f1_hz = min(1000.0, 0.4 / dt) if f1_hz is None else f1_hz
+    _check("--f0", f0_hz, 1e-3, 0.5 / dt, "Hz")
+    _check("--f1", f1_hz, f0_hz * 1.0001, 0.5 / dt, "Hz")
+    _check("--amplitude-v", amplitude_v, 1e-3, 60.0, "V")
+    lo, hi = v_min + amplitude_v, v_max - amplitude_v
+    if not (lo <= offset_v <= hi):
+        raise out_of_range("--offset-v", offset_v, f"{lo:g} <= value <= {hi:g} V for a "
+                           f"{amplitude_v:g} V amplitude in {v_min:g}..{v_max:g} V")
+    return sweep_waveform(t, amplitude_v=amplitude_v, offset_v=offset_v, f0_hz=f0_hz, f1_hz=f1_hz)
+
+
+def sine_samples(*, v_min: float, v_max: float, low_v: float = 0.0, high_v: float = 80.0,
+                 frequency_hz: float = 1.0, duration_s: float = 5.0, dt: float = 1e-4) -> np.ndarray:
+    """The large sine's samples [V], one every ``dt``, checked against an actuator range ``v_min..v_max``.
+
+    Raises
+    ------
+    ConfigError
+        For settings out of range (named in the message).
+    """
+    t = _time_grid(dt, duration_s)
+    _check("--frequency-hz", frequency_hz, 1e-3, 0.1 / dt, "Hz")
+    _check("--low-v", low_v, v_min, v_max, "V")
+    _check("--high-v", high_v, low_v + 1e-3, v_max, "V")
+    return sine_waveform(t, low_v=low_v, high_v=high_v, frequency_hz=frequency_hz)
+
+
 def sweep_experiment(*, plant: str | PlantConfig = DEFAULT_PLANT, amplitude_v: float = 5.0,
-                     offset_v: float = 60.0, f0_hz: float = 1.0, f1_hz: float = 1000.0,
+                     offset_v: float = 60.0, f0_hz: float = 1.0, f1_hz: float | None = None,
                      duration_s: float = 10.0, dt: float = 1e-4, noise_um: float | None = None,
                      seed: int = 0) -> IdentificationData:
-    """The small-signal swept sine (linear identification) on the simulator.
+    """The small-signal swept sine (linear identification) on the simulator (:func:`sweep_samples`).
 
     Raises
     ------
@@ -82,22 +122,16 @@ def sweep_experiment(*, plant: str | PlantConfig = DEFAULT_PLANT, amplitude_v: f
         For settings out of range (named in the message).
     """
     cfg = _plant(plant, noise_um)
-    t = _time_grid(dt, duration_s)
-    _check("--f0", f0_hz, 1e-3, 0.5 / dt, "Hz")
-    _check("--f1", f1_hz, f0_hz * 1.0001, 0.5 / dt, "Hz")
-    _check("--amplitude-v", amplitude_v, 1e-3, 60.0, "V")
-    lo, hi = cfg.amplifier.v_min + amplitude_v, cfg.amplifier.v_max - amplitude_v
-    if not (lo <= offset_v <= hi):
-        raise out_of_range("--offset-v", offset_v, f"{lo:g} <= value <= {hi:g} V for a "
-                           f"{amplitude_v:g} V amplitude in {cfg.amplifier.v_min:g}..{cfg.amplifier.v_max:g} V")
-    u = sweep_waveform(t, amplitude_v=amplitude_v, offset_v=offset_v, f0_hz=f0_hz, f1_hz=f1_hz)
+    u = sweep_samples(v_min=cfg.amplifier.v_min, v_max=cfg.amplifier.v_max, amplitude_v=amplitude_v,
+                      offset_v=offset_v, f0_hz=f0_hz, f1_hz=f1_hz, duration_s=duration_s, dt=dt)
     return run_waveform(u, cfg, dt, seed=seed)
 
 
 def sine_experiment(*, plant: str | PlantConfig = DEFAULT_PLANT, low_v: float = 0.0, high_v: float = 80.0,
                     frequency_hz: float = 1.0, duration_s: float = 5.0, dt: float = 1e-4,
                     noise_um: float | None = None, seed: int = 0) -> IdentificationData:
-    """The large sine (hysteresis identification, book: 0-80 V, 1 Hz) on the simulator.
+    """The large sine (hysteresis identification, book: 0-80 V, 1 Hz) on the simulator
+    (:func:`sine_samples`).
 
     Raises
     ------
@@ -105,12 +139,10 @@ def sine_experiment(*, plant: str | PlantConfig = DEFAULT_PLANT, low_v: float = 
         For settings out of range (named in the message).
     """
     cfg = _plant(plant, noise_um)
-    t = _time_grid(dt, duration_s)
-    _check("--frequency-hz", frequency_hz, 1e-3, 0.1 / dt, "Hz")
-    _check("--low-v", low_v, cfg.amplifier.v_min, cfg.amplifier.v_max, "V")
-    _check("--high-v", high_v, low_v + 1e-3, cfg.amplifier.v_max, "V")
-    u = sine_waveform(t, low_v=low_v, high_v=high_v, frequency_hz=frequency_hz)
+    u = sine_samples(v_min=cfg.amplifier.v_min, v_max=cfg.amplifier.v_max, low_v=low_v, high_v=high_v,
+                     frequency_hz=frequency_hz, duration_s=duration_s, dt=dt)
     return run_waveform(u, cfg, dt, seed=seed)
 
 
-__all__ = ["sweep_experiment", "sine_experiment", "run_waveform", "sweep_waveform", "sine_waveform"]
+__all__ = ["sweep_experiment", "sine_experiment", "run_waveform", "sweep_waveform", "sine_waveform", "sweep_samples",
+           "sine_samples"]
