@@ -16,7 +16,7 @@ from .cli_common import (console, created_dirs, out_dir_option, out_file_option,
 from .cli_design import design_app, table_2_3_cmd, table_2_4_cmd
 from .cli_puncture import (embryos_cmd, puncture_cmd, reproduce_force_tracking_cmd, reproduce_hybrid_cmd,
                            way_out_cmd)
-from .cli_rig import embryo_row, rig_puncture_cmd
+from .cli_rig import embryo_row, open_rig, resolve_rig, rig_characterize_cmd, rig_puncture_cmd
 from .core.errors import CellpunctureError
 from .plant.catalogue import DEFAULT_PLANT
 
@@ -30,8 +30,8 @@ identify_app = typer.Typer(no_args_is_help=True, help="Identify the plant from e
 app.add_typer(identify_app, name="identify")
 hil_app = typer.Typer(no_args_is_help=True, help="The real-time hardware-in-the-loop emulator.")
 app.add_typer(hil_app, name="hil")
-rig_app = typer.Typer(no_args_is_help=True, help="Rigs: check a rig file (reading each sensor once), puncture "
-                                                  "on a rig.")
+rig_app = typer.Typer(no_args_is_help=True, help="Rigs: check a rig file (reading each sensor once), the rig's "
+                                                  "built-in test, puncture on a rig.")
 app.add_typer(rig_app, name="rig")
 app.add_typer(design_app, name="design")
 reproduce_app.command("table-2.3")(table_2_3_cmd)
@@ -298,38 +298,6 @@ _BACKEND_HELP = ("sim (the simulator's engine) | hil | daqmx (the real-time loop
                  "or --rig FILE.toml).")
 
 
-def _resolve_rig(backend: str, rig: Optional[str], port: int, rate_hz: float):
-    """``(backend, rate [Hz], port, the rig file's config or None)``: a rig file names its backend,
-    its rate and its port; the backend is checked."""
-    rig_cfg = None
-    if rig is not None:
-        from .hardware.rig import load_rig
-
-        rig_cfg = load_rig(rig)
-        backend, rate_hz, port = rig_cfg.backend, rig_cfg.rate_hz, rig_cfg.hil_port
-    if backend not in ("sim", "hil", "daqmx"):
-        raise CellpunctureError(f"--backend = {backend!r} is not valid (valid: sim, hil, daqmx)")
-    if backend == "daqmx" and rig_cfg is None:
-        raise CellpunctureError("--backend daqmx needs --rig FILE.toml (channels and limits)")
-    return backend, rate_hz, port, rig_cfg
-
-
-def _open_rig(backend: str, rig_cfg, port: int, true, rate_hz: float):
-    """The rig of a real-time loop: the in-process simulator at ``rate_hz`` (``true`` its plant),
-    the emulator at ``port``, or the DAQ of ``rig_cfg``."""
-    if backend == "sim":
-        from .hardware.backends.sim import SimRig
-
-        return SimRig(true, 1.0 / rate_hz)
-    if backend == "hil":
-        from .hardware.backends.hil import HilRig
-
-        return HilRig(port, true)
-    from .hardware.backends.daqmx import DaqmxRig
-
-    return DaqmxRig(rig_cfg)
-
-
 def _rig_experiment(kind: str, samples, out: str, backend: str, rig: Optional[str], port: int, dt: Optional[float],
                     noise_um: Optional[float], plant: str) -> None:
     """An experiment on a rig (hil or daqmx) in the real-time loop: the waveform ``samples(v_min,
@@ -342,14 +310,14 @@ def _rig_experiment(kind: str, samples, out: str, backend: str, rig: Optional[st
         raise CellpunctureError("--noise-um is the simulator's (a rig's sensor has its own noise; valid: "
                                 "leave it out with --backend hil|daqmx)")
     rate_hz = 1.0 / dt if dt is not None else 1000.0
-    backend, rate_hz, port, rig_cfg = _resolve_rig(backend, rig, port, rate_hz)
+    backend, rate_hz, port, rig_cfg = resolve_rig(backend, rig, port, rate_hz)
     if dt is not None and abs(dt * rate_hz - 1.0) > 1e-9:
         raise CellpunctureError(f"--dt = {dt!r} is not the rig's period (valid: {1.0 / rate_hz:g} s at its "
                                 f"{rate_hz:g} Hz)")
     true = get_conditions("hil").apply(resolve_plant(plant))
     lo, hi = (rig_cfg.v_min, rig_cfg.v_max) if rig_cfg is not None else (true.amplifier.v_min, true.amplifier.v_max)
     u = samples(lo, hi, 1.0 / rate_hz)  # checked before the rig is opened
-    the_rig = _open_rig(backend, rig_cfg, port, true, rate_hz)
+    the_rig = open_rig(backend, rig_cfg, port, true, rate_hz)
     try:
         res = waveform_on_rig(u, the_rig, rate_hz, true, realtime=backend != "sim", source=f"{backend} rig")
     finally:
@@ -600,6 +568,7 @@ def hil_serve_cmd(
 
 
 rig_app.command("puncture")(rig_puncture_cmd)
+rig_app.command("characterize")(rig_characterize_cmd)
 
 
 @rig_app.command("check")
@@ -676,10 +645,10 @@ def run_cmd(
     true = cond.apply(resolve_plant(plant))
     ctrl = make_controller(controller, nominal, conditions="hil", hysteresis_model=hysteresis_model)
     ref = resolve_reference(reference, stroke_m=true.stroke_m)
-    backend, rate, port, rig_cfg = _resolve_rig(backend, rig, port, rate)
+    backend, rate, port, rig_cfg = resolve_rig(backend, rig, port, rate)
     settings = LoopSettings(rate_hz=rate, duration_s=duration, realtime=backend != "sim")
     settings.validate()  # before any rig is opened
-    the_rig = _open_rig(backend, rig_cfg, port, true, rate)
+    the_rig = open_rig(backend, rig_cfg, port, true, rate)
     try:
         res = run_loop(ctrl, the_rig, ref, settings)
     finally:

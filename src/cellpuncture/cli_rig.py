@@ -1,5 +1,6 @@
-"""The puncture on a rig: ``rig puncture`` (the supervisor in the real-time loop against the sim, hil or daqmx
-backend, one embryo or a row)."""
+"""Commands on a rig: ``rig puncture`` (the supervisor in the real-time loop against the sim, hil or daqmx
+backend, one embryo or a row) and ``rig characterize`` (the rig's built-in test); which rig a command
+means and opening it."""
 
 from __future__ import annotations
 
@@ -146,3 +147,105 @@ def _write_row(res, out, config: dict) -> list[str]:
     for i, p in enumerate(res.punctures):
         files.append(str(write_rig_record(p, out / f"rig_puncture_{i:03d}.h5", {**config, "embryo": i})))
     return files
+
+
+def resolve_rig(backend: str, rig: Optional[str], port: int, rate_hz: float):
+    """``(backend, rate [Hz], port, the rig file's config or None)``: a rig file names its backend,
+    its rate and its port; the backend is checked."""
+    rig_cfg = None
+    if rig is not None:
+        from .hardware.rig import load_rig
+
+        rig_cfg = load_rig(rig)
+        backend, rate_hz, port = rig_cfg.backend, rig_cfg.rate_hz, rig_cfg.hil_port
+    if backend not in ("sim", "hil", "daqmx"):
+        raise CellpunctureError(f"--backend = {backend!r} is not valid (valid: sim, hil, daqmx)")
+    if backend == "daqmx" and rig_cfg is None:
+        raise CellpunctureError("--backend daqmx needs --rig FILE.toml (channels and limits)")
+    return backend, rate_hz, port, rig_cfg
+
+
+def open_rig(backend: str, rig_cfg, port: int, true, rate_hz: float):
+    """The rig of a real-time loop: the in-process simulator at ``rate_hz`` (``true`` its plant),
+    the emulator at ``port``, or the DAQ of ``rig_cfg``."""
+    if backend == "sim":
+        from .hardware.backends.sim import SimRig
+
+        return SimRig(true, 1.0 / rate_hz)
+    if backend == "hil":
+        from .hardware.backends.hil import HilRig
+
+        return HilRig(port, true)
+    from .hardware.backends.daqmx import DaqmxRig
+
+    return DaqmxRig(rig_cfg)
+
+
+def rig_characterize_cmd(
+    backend: str = typer.Option("sim", "--backend", help="sim | hil | daqmx"),
+    rig: Optional[str] = typer.Option(None, "--rig", help="Rig file (TOML): backend, rate, channels, limits."),
+    port: int = typer.Option(47000, "--port", help="The emulator's UDP port (hil backend)."),
+    plant: str = typer.Option(DEFAULT_PLANT, "--plant", help="The sim backend's rig, and the controller's model."),
+    controller: str = typer.Option("fontsm-tde", "--controller", help="The positioning part's controller."),
+    reference: str = typer.Option("ramp-hold", "--reference", help="What it tracks: a built-in reference or a "
+                                                                    "t,x_um CSV."),
+    hold_s: float = typer.Option(2.0, "--hold-s", help="The rest's length [s] (noise and drift)."),
+    low_v: float = typer.Option(0.0, "--low-v", help="The large sine's lowest voltage [V]."),
+    high_v: float = typer.Option(80.0, "--high-v", help="Its highest [V]."),
+    cycles: int = typer.Option(2, "--cycles", help="Its cycles at 1 Hz (the last one is measured)."),
+    out: Optional[str] = out_dir_option(help="Directory for rest.csv, sine.csv (t,u_v,x_um: identification "
+                                             "records) and positioning.h5."),
+    as_json: bool = typer.Option(False, "--json", help="Print one JSON object."),
+) -> None:
+    """The rig's built-in test at 1 kHz: noise and drift at rest, open-loop gain and hysteresis, and a
+    controller's positioning accuracy.
+
+    Exit status 0 when every part ran, 3 when one ended in the loop's safe stop (what it measured
+    printed, its records written), 2 for bad input.
+    """
+    from pathlib import Path
+
+    from .control import make_controller
+    from .core.config import resolve_plant
+    from .experiments.characterize import CharacterizeSettings, characterize
+    from .hardware.loop import write_record
+    from .sim.conditions import get_conditions
+    from .sim.references import resolve_reference
+
+    settings = CharacterizeSettings(hold_s=hold_s, low_v=low_v, high_v=high_v, cycles=cycles,
+                                    controller=controller, reference=reference)
+    settings.validate()
+    backend, rate_hz, port, rig_cfg = resolve_rig(backend, rig, port, 1000.0)
+    cond = get_conditions(RIG_PUNCTURE_CONDITIONS)
+    if abs(rate_hz * cond.dt_s - 1.0) > 1e-9:
+        raise CellpunctureError(f"rate_hz = {rate_hz!r} in {rig}: the built-in test runs the laws tuned at "
+                                f"{1.0 / cond.dt_s:g} Hz (valid: {1.0 / cond.dt_s:g})")
+    nominal = resolve_plant(plant)
+    true = cond.apply(nominal)
+    ctrl = make_controller(controller, nominal, conditions=cond.name)
+    ref = resolve_reference(reference, stroke_m=true.stroke_m)
+    the_rig = open_rig(backend, rig_cfg, port, true, rate_hz)
+    try:
+        res = characterize(the_rig, rate_hz, true, ctrl, ref, realtime=backend != "sim", settings=settings,
+                           source=f"{backend} rig")
+    finally:
+        the_rig.close()
+    s = {"backend": backend, "controller": controller, "reference": reference, **res.summary()}
+    if out is not None:
+        files = []
+        for name, part in (("rest", res.rest), ("sine", res.sine)):
+            if part is not None and part.data is not None:
+                files.append(str(part.data.to_csv(Path(out) / f"{name}.csv")))
+        if res.tracking is not None:
+            files.append(str(write_record(res.tracking, Path(out) / "positioning.h5",
+                                          {"controller": controller, "backend": backend, "rate_hz": rate_hz,
+                                           "reference": ref.to_dict()})))
+        s["files"] = files
+    if as_json:
+        print_json(s)
+    else:
+        print_figures(f"built-in test of the {backend} rig (um, V, s, us)", s, skip=("files",))
+        for f in s.get("files", []):
+            print(f"wrote {f}")
+    if res.safe_stop:
+        raise Exit(NOT_DONE_EXIT)
