@@ -62,22 +62,9 @@ def rig_puncture_cmd(
     from .puncture.rig_campaign import check_row, row_on_rig
     from .puncture.rig_loop import write_rig_record
     from .puncture.supervisor import PunctureSettings
-    from .sim.conditions import get_conditions
 
-    rig_cfg = None
-    if rig is not None:
-        from .hardware.rig import load_rig
-
-        rig_cfg = load_rig(rig)
-        backend, port = rig_cfg.backend, rig_cfg.hil_port
-    if backend not in ("sim", "hil", "daqmx"):
-        raise CellpunctureError(f"--backend = {backend!r} is not valid (valid: sim, hil, daqmx)")
-    cond = get_conditions(RIG_PUNCTURE_CONDITIONS)
-    if rig_cfg is not None and abs(rig_cfg.rate_hz * cond.dt_s - 1.0) > 1e-9:
-        raise CellpunctureError(f"rate_hz = {rig_cfg.rate_hz!r} in {rig}: a puncture runs at "
-                                f"{1.0 / cond.dt_s:g} Hz (valid: {1.0 / cond.dt_s:g})")
-    if backend == "daqmx" and rig_cfg is None:
-        raise CellpunctureError("--backend daqmx needs --rig FILE.toml (channels, limits and the force bridge)")
+    backend, _, port, rig_cfg = resolve_rig(backend, rig, port, 1000.0)
+    cond = check_rig_rate(rig_cfg, rig, "a puncture runs")
     travel = rig_cfg.stage.travel_m if rig_cfg is not None and rig_cfg.stage is not None else None
     check_row(embryos, pitch_mm * 1e-3, travel)  # before any rig is opened
     settings = PunctureSettings(mode=mode, force_law=force_law)
@@ -165,6 +152,18 @@ def resolve_rig(backend: str, rig: Optional[str], port: int, rate_hz: float):
     return backend, rate_hz, port, rig_cfg
 
 
+def check_rig_rate(rig_cfg, rig: Optional[str], what: str):
+    """The conditions whose laws a rig command runs (:data:`RIG_PUNCTURE_CONDITIONS`), refusing a
+    rig file at another rate than theirs (``what`` says which command: "a puncture runs")."""
+    from .sim.conditions import get_conditions
+
+    cond = get_conditions(RIG_PUNCTURE_CONDITIONS)
+    if rig_cfg is not None and abs(rig_cfg.rate_hz * cond.dt_s - 1.0) > 1e-9:
+        raise CellpunctureError(f"rate_hz = {rig_cfg.rate_hz!r} in {rig}: {what} at {1.0 / cond.dt_s:g} Hz, "
+                                f"where its laws are tuned (valid: {1.0 / cond.dt_s:g})")
+    return cond
+
+
 def open_rig(backend: str, rig_cfg, port: int, true, rate_hz: float):
     """The rig of a real-time loop: the in-process simulator at ``rate_hz`` (``true`` its plant),
     the emulator at ``port``, or the DAQ of ``rig_cfg``."""
@@ -209,17 +208,13 @@ def rig_characterize_cmd(
     from .core.config import resolve_plant
     from .experiments.characterize import CharacterizeSettings, characterize
     from .hardware.loop import write_record
-    from .sim.conditions import get_conditions
     from .sim.references import resolve_reference
 
     settings = CharacterizeSettings(hold_s=hold_s, low_v=low_v, high_v=high_v, cycles=cycles,
                                     controller=controller, reference=reference)
     settings.validate()
     backend, rate_hz, port, rig_cfg = resolve_rig(backend, rig, port, 1000.0)
-    cond = get_conditions(RIG_PUNCTURE_CONDITIONS)
-    if abs(rate_hz * cond.dt_s - 1.0) > 1e-9:
-        raise CellpunctureError(f"rate_hz = {rate_hz!r} in {rig}: the built-in test runs the laws tuned at "
-                                f"{1.0 / cond.dt_s:g} Hz (valid: {1.0 / cond.dt_s:g})")
+    cond = check_rig_rate(rig_cfg, rig, "the built-in test runs")
     nominal = resolve_plant(plant)
     true = cond.apply(nominal)
     ctrl = make_controller(controller, nominal, conditions=cond.name)
