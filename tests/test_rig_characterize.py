@@ -125,3 +125,15 @@ def _linear(tmp_path):
     p = tmp_path / "linear.toml"
     p.write_text("[plant]\nmass_kg = 0.023\ndamping_ns_per_m = 1.6\nstiffness_n_per_m = 10000.0\n")
     return p
+
+
+def test_a_reading_that_never_moves_has_no_loop():
+    """A stuck sensor (the DAQ stand-in's): span 0, the width and percentage None (valid JSON), no NaN."""
+    from cellpuncture.experiments.characterize import loop_figures
+    from cellpuncture.identification.data import IdentificationData
+
+    t = np.arange(2001) * 1e-3
+    u = 40.0 * (1 - np.cos(2 * np.pi * t))
+    f = loop_figures(IdentificationData(t, u, np.full_like(t, 50e-6)), 1000, 0.0, 80.0)
+    assert f["span_um"] == 0.0 and f["hysteresis_um"] == 0.0 and f["hysteresis_percent"] is None
+    json.loads(json.dumps(f), parse_constant=lambda c: pytest.fail(f"{c} in the JSON"))

@@ -107,7 +107,8 @@ def rest_figures(d: IdentificationData) -> dict:
 
 
 def loop_figures(d: IdentificationData, period_samples: int, low_v: float, high_v: float) -> dict:
-    """Span, gain and hysteresis of the last cycle (``period_samples`` long) of a large sine (um, V)."""
+    """Span, gain and hysteresis of the last cycle (``period_samples`` long) of a large sine (um, V;
+    the width and percentage None where the record has no loop: a reading that never moved)."""
     u, x = d.u[-period_samples - 1:], d.x[-period_samples - 1:]
     du = np.diff(u)
     um, xm = 0.5 * (u[1:] + u[:-1]), 0.5 * (x[1:] + x[:-1])
@@ -119,9 +120,10 @@ def loop_figures(d: IdentificationData, period_samples: int, low_v: float, high_
         if up.any() and down.any():
             gap.append(float(np.mean(xm[down]) - np.mean(xm[up])))
     span = float(np.max(x) - np.min(x))
-    width = max(gap, key=abs) if gap else float("nan")
-    return {"span_um": span * 1e6, "gain_um_per_v": span / (high_v - low_v) * 1e6, "hysteresis_um": width * 1e6,
-            "hysteresis_percent": 100.0 * width / span if span > 0 else float("nan")}
+    width = max(gap, key=abs) if gap else None
+    return {"span_um": span * 1e6, "gain_um_per_v": span / (high_v - low_v) * 1e6,
+            "hysteresis_um": width * 1e6 if width is not None else None,
+            "hysteresis_percent": 100.0 * width / span if width is not None and span > 0 else None}
 
 
 def tracking_figures(res: LoopResult) -> dict:
