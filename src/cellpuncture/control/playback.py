@@ -1,7 +1,8 @@
 """Open-loop playback: a "controller" that plays a voltage waveform sample by sample.
 
 Identification experiments (swept sine, large sine) run through it, so the
-same code drives the simulator now and a rig through the hardware loop later.
+same code drives the simulator's engine and a rig's real-time loop
+(:mod:`~cellpuncture.experiments.rig`).
 Parameters: the shared model block, then ``n`` and the ``n`` samples [V];
 state: the sample index.  The last sample is held after the end.
 """

@@ -2,8 +2,8 @@
 
 ``cellpuncture experiment sweep`` and ``experiment sine`` call these; the
 waveform goes through :mod:`~cellpuncture.control.playback` and the one
-engine, so the amplifier, DAC and sensor models apply, and a rig will take the
-same waveform through the hardware loop.
+engine, so the amplifier, DAC and sensor models apply; on a rig the same
+waveform goes through the real-time loop (:mod:`~cellpuncture.experiments.rig`).
 """
 
 from __future__ import annotations
