@@ -345,7 +345,7 @@ def experiment_sweep_cmd(
     duration: float = typer.Option(10.0, "--duration", help="Length [s]."),
     dt: Optional[float] = typer.Option(None, "--dt", help="Sampling step [s] (default 1e-4; a rig's period)."),
     noise_um: Optional[float] = typer.Option(None, "--noise-um", help=_NOISE_HELP),
-    seed: int = seed_option(help="Seed of the sensor noise."),
+    seed: int = seed_option(help="Seed of the sensor noise (the simulator's; a rig has its own)."),
     backend: str = typer.Option("sim", "--backend", help=_BACKEND_HELP),
     rig: Optional[str] = typer.Option(None, "--rig", help="Rig file (TOML): backend, rate, channels, limits."),
     port: int = typer.Option(47000, "--port", help="The emulator's UDP port (hil backend)."),
@@ -376,7 +376,7 @@ def experiment_sine_cmd(
     duration: float = typer.Option(5.0, "--duration", help="Length [s]."),
     dt: Optional[float] = typer.Option(None, "--dt", help="Sampling step [s] (default 1e-4; a rig's period)."),
     noise_um: Optional[float] = typer.Option(None, "--noise-um", help=_NOISE_HELP),
-    seed: int = seed_option(help="Seed of the sensor noise."),
+    seed: int = seed_option(help="Seed of the sensor noise (the simulator's; a rig has its own)."),
     backend: str = typer.Option("sim", "--backend", help=_BACKEND_HELP),
     rig: Optional[str] = typer.Option(None, "--rig", help="Rig file (TOML): backend, rate, channels, limits."),
     port: int = typer.Option(47000, "--port", help="The emulator's UDP port (hil backend)."),
@@ -541,7 +541,7 @@ def hil_serve_cmd(
     plant: str = typer.Option(DEFAULT_PLANT, "--plant", help="Emulated rig: catalogue name or TOML file."),
     conditions: str = typer.Option("hil", "--conditions", help="Sensor and DAC preset applied to the plant."),
     rate: float = typer.Option(1000.0, "--rate", help="Emulator rate [Hz]."),
-    seed: int = seed_option(help="Seed of the sensor noise."),
+    seed: int = seed_option(help="Seed of the sensor noise (the simulator's; a rig has its own)."),
     embryo: Optional[str] = typer.Option(None, "--embryo",
                                          help="Emulate a puncture rig: the needle on the force sensor and a row of "
                                               "embryos of this stage (blastula | gastrula | pharyngula | prehatching "
