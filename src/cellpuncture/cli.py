@@ -541,7 +541,7 @@ def hil_serve_cmd(
     plant: str = typer.Option(DEFAULT_PLANT, "--plant", help="Emulated rig: catalogue name or TOML file."),
     conditions: str = typer.Option("hil", "--conditions", help="Sensor and DAC preset applied to the plant."),
     rate: float = typer.Option(1000.0, "--rate", help="Emulator rate [Hz]."),
-    seed: int = seed_option(help="Seed of the sensor noise (the simulator's; a rig has its own)."),
+    seed: int = seed_option(help="Seed of the sensor noise."),
     embryo: Optional[str] = typer.Option(None, "--embryo",
                                          help="Emulate a puncture rig: the needle on the force sensor and a row of "
                                               "embryos of this stage (blastula | gastrula | pharyngula | prehatching "
