@@ -535,3 +535,45 @@ def test_a_stalled_or_interrupted_move_turns_the_drive_off(script, tmp_path, how
     assert script.carriage.drives[-1] == 0.0 and not rig.stage.enabled
     assert calls[0] < 100 + 12
     rig.close()
+
+
+@pytest.mark.parametrize("offset_v,tared", [(0.1, True), (1.5, False)])
+def test_the_daq_force_bridge_is_tared_at_rest_before_each_puncture(script, tmp_path, offset_v, tared):
+    """A bridge 2 mN off zero is tared in the 50 ms at rest (the supervisor and the log see the force less
+    it); 30 mN off, beyond the 20 mN limit, stops the puncture before anything moves (only the held
+    voltage written)."""
+    from cellpuncture.hardware.backends.daqmx import DaqmxRig
+    from cellpuncture.plant.contact import embryo
+    from cellpuncture.puncture.campaign import prepare_puncture
+    from cellpuncture.puncture.rig_loop import puncture_on_rig
+    from cellpuncture.puncture.supervisor import PunctureSettings
+
+    p = tmp_path / "rig.toml"
+    p.write_text(RIG + FORCE)
+    rig = DaqmxRig(load_rig(p))
+    assert rig.force.tare_s == 0.05 and rig.force.max_tare_n == 0.02
+    rig.ai.read = lambda timeout: [5.0, offset_v]
+    st = PunctureSettings()
+    res = puncture_on_rig(rig, prepare_puncture(embryo("gastrula"), st, conditions="hil"), realtime=False,
+                          target_depth_m=st.target_depth_m)
+    rig.close()
+    volts = [(c[2] + 5.0) * 12 for c in script.calls if c[1] == "write"]
+    if tared:
+        assert res.outcome == "no_contact" and res.force_offset_n == pytest.approx(2e-3)
+        assert np.allclose(res["f"], 0.0) and res.summary()["force_offset_mN"] == pytest.approx(2.0)
+        assert volts[:50] == [0.0] * 50  # the tare's 50 periods hold the rig's voltage
+    else:
+        assert res.safe_stop and res.outcome == "safe_stop" and res.log.shape[0] == 0
+        assert "the force at rest is 30.0 mN, beyond the tare's 20 mN" in res.stop_reason
+        assert set(volts) == {0.0}  # held 0 V, then closed at 0 V
+
+
+def test_tare_keys_are_checked(tmp_path):
+    p = tmp_path / "rig.toml"
+    more = "scale_mn_per_v = 20.0\ntare_ms = 0.0\nmax_tare_mn = 5.0"
+    p.write_text(RIG + FORCE.replace("scale_mn_per_v = 20.0", more))
+    cfg = load_rig(p)
+    assert cfg.force_tare_s == 0.0 and cfg.force_max_tare_n == 0.005
+    p.write_text(RIG + FORCE.replace("scale_mn_per_v = 20.0", "scale_mn_per_v = 20.0\nmax_tare_mn = 0.0"))
+    with pytest.raises(ConfigError, match=r"\[force\] max_tare_mn = 0.0 is out of range \(valid: 0 < value <= 200"):
+        load_rig(p)

@@ -28,6 +28,8 @@ Example (the book's rig: NI PCI-6229, a gain-12 amplifier, a Keyence laser)::
     input_v_min = -10.0
     input_v_max = 10.0
     scale_mn_per_v = 20.0
+    tare_ms = 50.0             # before each puncture, at rest: the bridge's offset, removed (0: none)
+    max_tare_mn = 20.0         # an offset beyond this stops the puncture before anything moves
 
     [stage]                    # optional (daqmx): the XYZ stage's row axis (y), for a row of embryos
     drive_channel = "Dev1/ao1" # to the motor's servo amplifier, in force (current) mode
@@ -72,7 +74,7 @@ _SCHEMA = {
     "displacement": {"channel": (str, False), "input_v_min": (float, False), "input_v_max": (float, False),
                      "scale_um_per_v": (float, False), "offset_um": (float, False)},
     "force": {"channel": (str, True), "input_v_min": (float, False), "input_v_max": (float, False),
-              "scale_mn_per_v": (float, True)},
+              "scale_mn_per_v": (float, True), "tare_ms": (float, False), "max_tare_mn": (float, False)},
     "hil": {"port": (int, False)},
     "stage": {"drive_channel": (str, True), "drive_n_per_v": (float, True), "drive_v_max": (float, False),
               "encoder_channel": (str, True), "encoder_um_per_pulse": (float, True),
@@ -188,6 +190,8 @@ class RigConfig:
     force_v_min: float = -10.0
     force_v_max: float = 10.0
     n_per_v: float = 0.0
+    force_tare_s: float = 0.05
+    force_max_tare_n: float = 0.02
     hil_port: int = 47000
     stage: StageConfig | None = None
 
@@ -254,6 +258,7 @@ def load_rig(path: str | Path) -> RigConfig:
                offset_m=g("displacement", "offset_um", 0.0) * 1e-6,
                force_channel=g("force", "channel", None), force_v_min=g("force", "input_v_min", -10.0),
                force_v_max=g("force", "input_v_max", 10.0), n_per_v=g("force", "scale_mn_per_v", 0.0) * 1e-3,
+               force_tare_s=g("force", "tare_ms", 50.0) * 1e-3, force_max_tare_n=g("force", "max_tare_mn", 20.0) * 1e-3,
                hil_port=g("hil", "port", 47000))
     for t, klo, khi in (("actuator", "dac_v_min", "dac_v_max"), ("displacement", "input_v_min", "input_v_max"),
                         ("force", "input_v_min", "input_v_max")):
@@ -274,6 +279,11 @@ def load_rig(path: str | Path) -> RigConfig:
                               f"the gain (valid: {lo_amp:g} <= value <= {hi_amp:g} V)")
     if not cfg["v_min"] < cfg["v_max"]:
         raise ConfigError(f"{src}: [actuator] v_min = {cfg['v_min']!r} must be below v_max = {cfg['v_max']!r}")
+    for k, lo, lo_in, hi, unit in (("tare_ms", 0.0, True, 1000.0, "ms"), ("max_tare_mn", 0.0, False, 200.0, "mN")):
+        val = v.get(("force", k))
+        if val is not None and not ((lo <= val if lo_in else lo < val) and val <= hi):
+            raise ConfigError(f"{src}: [force] {k} = {val!r} is out of range "
+                              f"(valid: {lo:g} {'<=' if lo_in else '<'} value <= {hi:g} {unit})")
     if not (1 <= cfg["hil_port"] <= 65535):
         raise ConfigError(f"{src}: [hil] port = {cfg['hil_port']!r} is out of range (valid: 1..65535)")
     if backend == "daqmx":

@@ -53,7 +53,9 @@ step and the write alone."""
 class RigPuncture:
     """What one puncture on a rig did: the log (SI), the recorded transitions, how it ended.
 
-    ``start_m`` is where the approach started (the settings' start, or where the rig was).
+    ``start_m`` is where the approach started (the settings' start, or where the rig was);
+    ``force_offset_n`` the force sensor's offset at rest that its tare removed (0 without one: the
+    log's force is the reading less it, the force the supervisor saw).
     ``outcome`` is ``done`` (on target and home), ``not_home`` (on target, but the way back ended
     more than 1 um from the start), the reason of the supervisor's trip
     (``force_limit``, ``sensor_fault``, ``watchdog``, ...), or ``safe_stop`` when the loop
@@ -71,6 +73,7 @@ class RigPuncture:
     target_depth_m: float
     start_m: float = float("nan")
     ramp_u: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    force_offset_n: float = 0.0
 
     def __getitem__(self, name: str) -> np.ndarray:
         return self.log[:, LOG.index(name)]
@@ -85,7 +88,8 @@ class RigPuncture:
                "rupture_reading_rig_clock_s": None,
                "peak_force_mN": float(np.nanmax(f)) * 1e3 if np.isfinite(f).any() else None,
                "max_voltage_step_v": float(np.max(np.abs(np.diff(u)))) if u.size > 1 else 0.0,
-               "target_error_um": None, "stage_past_target_um": None}
+               "target_error_um": None, "stage_past_target_um": None,
+               "force_offset_mN": self.force_offset_n * 1e3}
         if t_rup is not None:
             out["rupture_reading_rig_clock_s"] = float(self["t_reading"][np.searchsorted(t, t_rup - 1e-12)])
         on = event_time(self.events, "on_target")
@@ -104,7 +108,7 @@ class RigPuncture:
 
 
 class _NoStart(Exception):
-    """The rig's stage is where no approach may start."""
+    """The rig's stage is where no approach may start, or its force sensor cannot be tared."""
 
 
 def puncture_on_rig(rig: PunctureRig, setup: PunctureSetup, *, realtime: bool, target_depth_m: float,
@@ -155,6 +159,7 @@ def puncture_on_rig(rig: PunctureRig, setup: PunctureSetup, *, realtime: bool, t
     log = np.full((n, len(LOG)), np.nan)
     u_last = float(getattr(rig, "u0", setup.ss[S_ULAST]))
     x0 = float(sp[P_X0])
+    offset = 0.0
     overruns = in_a_row = 0
     reason, safe = "completed", False
     k = 0
@@ -173,6 +178,7 @@ def puncture_on_rig(rig: PunctureRig, setup: PunctureSetup, *, realtime: bool, t
                     raise _NoStart(f"the stage is at {y0 * 1e6:.3f} um, where no approach may start (valid: 0 <= x < "
                                    f"{sp[P_XCMAX] * 1e6:g} um, the contact's travel limit)")
                 sp[P_X0] = x0 = y0
+            offset = sp[P_CALOFF] = _tare(rig, u_last, T, timeout, realtime)
             # bumpless from where the rig is and what it holds
             ss = setup.ss.copy()
             ss[S_ULAST] = ss[S_UF] = u_last
@@ -210,7 +216,7 @@ def puncture_on_rig(rig: PunctureRig, setup: PunctureSetup, *, realtime: bool, t
                 u_last = u
                 t2 = time.perf_counter()
                 compute = t2 - t0
-                log[k] = (k * T, y, f, u, sig[0], sig[1], sig[4], sig[3], late, compute, t2 - t1, t_read)
+                log[k] = (k * T, y, f - offset, u, sig[0], sig[1], sig[4], sig[3], late, compute, t2 - t1, t_read)
                 if ev[0] == 1.0:
                     k += 1
                     break
@@ -224,7 +230,30 @@ def puncture_on_rig(rig: PunctureRig, setup: PunctureSetup, *, realtime: bool, t
     ramp = ramp_down(rig, u_last, loop, T) if safe and k > 0 else np.zeros(0)  # nothing written: nothing to ramp
     events = decode_events(ev)
     outcome = "safe_stop" if safe else outcome_of(events)  # whether a chorion tore, a rig cannot know
-    return RigPuncture(log[:k], events, outcome, safe, reason, overruns, 1.0 / T, target_depth_m, x0, ramp)
+    return RigPuncture(log[:k], events, outcome, safe, reason, overruns, 1.0 / T, target_depth_m, x0, ramp, offset)
+
+
+def _tare(rig, u_hold: float, T: float, timeout: float, realtime: bool) -> float:
+    """The force sensor's offset at rest [N] where it asks for a tare (``force.tare_s`` > 0: the
+    mean over that long, the rig holding ``u_hold``), else 0; an offset beyond its ``max_tare_n``,
+    or a NaN, stops the puncture before anything moves."""
+    n = int(round(getattr(rig.force, "tare_s", 0.0) / T))
+    if n <= 0:
+        return 0.0
+    f = np.empty(n)
+    t0 = time.perf_counter()
+    for i in range(n):
+        if realtime:
+            wait_until(t0 + i * T)
+        rig.displacement.read(timeout)
+        f[i] = rig.force.read(timeout)[0]
+        rig.actuator.write(u_hold)
+    offset = float(np.mean(f))
+    limit = rig.force.max_tare_n
+    if not abs(offset) <= limit:
+        raise _NoStart(f"the force at rest is {offset * 1e3:.1f} mN, beyond the tare's {limit * 1e3:g} mN "
+                       f"(the needle touches something, or the bridge needs balancing): nothing moved")
+    return offset
 
 
 def write_rig_record(res: RigPuncture, path: str | Path, config: dict) -> Path:

@@ -310,10 +310,15 @@ class DaqStage:
 
 
 class _DaqForce:
-    """The force bridge's channel: the force [N] of the sample the displacement's read took, and its time."""
+    """The force bridge's channel: the force [N] of the sample the displacement's read took, and its time.
+
+    An analog bridge has an offset of its own (its balance, the needle's weight, drift), so it asks
+    for a tare (``tare_s`` at rest before each puncture, refused beyond ``max_tare_n``: the rig
+    file's ``[force] tare_ms``, ``max_tare_mn``)."""
 
     def __init__(self, rig: DaqmxRig):
         self.rig = rig
+        self.tare_s, self.max_tare_n = rig.cfg.force_tare_s, rig.cfg.force_max_tare_n
 
     def read(self, timeout_s: float) -> tuple[float, float]:
         return self.rig.force_n, self.rig._t_force
