@@ -280,10 +280,8 @@ def load_rig(path: str | Path) -> RigConfig:
     if not cfg["v_min"] < cfg["v_max"]:
         raise ConfigError(f"{src}: [actuator] v_min = {cfg['v_min']!r} must be below v_max = {cfg['v_max']!r}")
     for k, lo, lo_in, hi, unit in (("tare_ms", 0.0, True, 1000.0, "ms"), ("max_tare_mn", 0.0, False, 200.0, "mN")):
-        val = v.get(("force", k))
-        if val is not None and not ((lo <= val if lo_in else lo < val) and val <= hi):
-            raise ConfigError(f"{src}: [force] {k} = {val!r} is out of range "
-                              f"(valid: {lo:g} {'<=' if lo_in else '<'} value <= {hi:g} {unit})")
+        if ("force", k) in v:
+            _in_range(src, "force", k, v[("force", k)], lo, lo_in, hi, unit)
     if not (1 <= cfg["hil_port"] <= 65535):
         raise ConfigError(f"{src}: [hil] port = {cfg['hil_port']!r} is out of range (valid: 1..65535)")
     if backend == "daqmx":
@@ -298,20 +296,23 @@ def load_rig(path: str | Path) -> RigConfig:
     return RigConfig(**cfg)
 
 
+def _in_range(src: str, table: str, key: str, val: float, lo: float, lo_in: bool, hi: float, unit: str) -> float:
+    """``val`` of ``[table] key``, refused in one line unless ``lo < val`` (``<=`` with ``lo_in``) and
+    ``val <= hi`` (NaN fails)."""
+    if not ((lo <= val if lo_in else lo < val) and val <= hi):
+        raise ConfigError(f"{src}: [{table}] {key} = {val!r} is out of range "
+                          f"(valid: {lo:g} {'<=' if lo_in else '<'} value <= {hi:g} {unit})")
+    return val
+
+
 def _stage(v: dict, src: str, ai_channel: str, ao_channel: str, rate_hz: float) -> StageConfig:
     """The ``[stage]`` table, each number checked against its range, in SI (a key left out takes
     :class:`StageConfig`'s default); the drive on the actuator's device; the law's sampled loop
     stable at the rig's rate."""
-
     si = {}
     for key, (name, lo, hi, lo_in, scale, unit) in _STAGE_RANGES.items():
-        if ("stage", key) not in v:
-            continue
-        val = v[("stage", key)]
-        if not ((lo <= val if lo_in else lo < val) and val <= hi):
-            raise ConfigError(f"{src}: [stage] {key} = {val!r} is out of range "
-                              f"(valid: {lo:g} {'<=' if lo_in else '<'} value <= {hi:g} {unit})")
-        si[name] = val * scale
+        if ("stage", key) in v:
+            si[name] = _in_range(src, "stage", key, v[("stage", key)], lo, lo_in, hi, unit) * scale
     drive = v[("stage", "drive_channel")]
     device = ao_channel.split("/")[0]
     if drive.split("/")[0] != device or drive == ao_channel:
