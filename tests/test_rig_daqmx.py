@@ -473,6 +473,7 @@ BAD_STAGES = {
     "drive_channel = 'Dev2/ao1'": r"drive_channel = 'Dev2/ao1' must be another output of the actuator's device",
     "drive_channel = 'Dev1/ao0'": r"drive_channel = 'Dev1/ao0' must be another output",
     "gain = 3.0": r"unknown key \[stage\] gain",
+    "drive_direction = 2": r"drive_direction = 2 is not valid \(valid: 1, -1\)",
 }
 
 
@@ -577,3 +578,22 @@ def test_tare_keys_are_checked(tmp_path):
     p.write_text(RIG + FORCE.replace("scale_mn_per_v = 20.0", "scale_mn_per_v = 20.0\nmax_tare_mn = 0.0"))
     with pytest.raises(ConfigError, match=r"\[force\] max_tare_mn = 0.0 is out of range \(valid: 0 < value <= 200"):
         load_rig(p)
+
+
+def test_a_drive_wired_against_the_encoder_runs_away_into_a_fault_until_its_direction_is_set(script, tmp_path):
+    """An amplifier that pushes toward the encoder's negative counts: with drive_direction = 1 the loop
+    runs away and the following error stops it (the drive off, the carriage well inside the travel);
+    with drive_direction = -1 the same carriage settles."""
+    from cellpuncture.hardware.interfaces import StageFault
+
+    car = Carriage(n_per_v=-4.0)
+    rig, _ = stage_rig(script, tmp_path, carriage=car)
+    with pytest.raises(StageFault, match="behind its path"):
+        rig.stage.move_to((0.0, 1.5e-3, 0.0))
+    assert car.drives[-1] == 0.0 and abs(car.q) < 1e-3
+    rig.close()
+    car = Carriage(n_per_v=-4.0)
+    rig, _ = stage_rig(script, tmp_path, extra="drive_direction = -1\n", carriage=car)
+    rig.stage.move_to((0.0, 1.5e-3, 0.0))
+    assert abs(car.q - 1.5e-3) < 5e-6
+    rig.close()

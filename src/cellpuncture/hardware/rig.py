@@ -34,6 +34,7 @@ Example (the book's rig: NI PCI-6229, a gain-12 amplifier, a Keyence laser)::
     [stage]                    # optional (daqmx): the XYZ stage's row axis (y), for a row of embryos
     drive_channel = "Dev1/ao1" # to the motor's servo amplifier, in force (current) mode
     drive_n_per_v = 4.0        # its force per volt of the DAQ output [N/V]
+    drive_direction = 1        # -1 where a positive drive moves the encoder's count down
     drive_v_max = 5.0          # the DAQ output's limit [V]: the law's force limit is 20 N
     encoder_channel = "Dev1/ctr0"
     encoder_um_per_pulse = 0.02  # the scale's pitch; X4 decoding resolves a quarter of it
@@ -82,7 +83,7 @@ _SCHEMA = {
               "alpha_per_s": (float, False), "k_n": (float, False), "phi_mm_per_s": (float, False),
               "velocity_filter_ms": (float, False), "move_time_s": (float, False), "settle_um": (float, False),
               "timeout_s": (float, False), "travel_mm": (float, False), "max_following_um": (float, False),
-              "guard_force_mn": (float, False)},
+              "guard_force_mn": (float, False), "drive_direction": (int, False)},
 }
 
 _STAGE_RANGES = {  # the file's key: (StageConfig's field, low, high, low included, to SI, the file's unit)
@@ -117,6 +118,9 @@ class StageConfig:
         The counter's sample clock (the analog input's, so both sample together).
     drive_n_per_v, drive_v_max : float
         The amplifier's force per volt [N/V]; the DAQ output's limit [V].
+    drive_direction : int
+        1, or -1 where a positive drive moves the stage toward the encoder's negative counts (a
+        wrong sign makes the loop run away: the following error's fault stops it).
     encoder_m_per_pulse : float
         The encoder's pitch [m] (X4 decoding resolves a quarter of it).
     mass_kg, damping_ns_per_m : float
@@ -156,10 +160,13 @@ class StageConfig:
     travel_m: float = 25e-3
     max_following_m: float = 200e-6
     guard_force_n: float = 10e-3
+    drive_direction: int = 1
 
     def __post_init__(self) -> None:
         check_ranges(self, {name: (lo * k, lo_in, hi * k) for name, lo, hi, lo_in, k, _ in _STAGE_RANGES.values()},
                      prefix="stage ")
+        if self.drive_direction not in (1, -1) or isinstance(self.drive_direction, bool):
+            raise ConfigError(f"stage drive_direction = {self.drive_direction!r} is not valid (valid: 1, -1)")
 
     @property
     def force_limit_n(self) -> float:
@@ -318,6 +325,10 @@ def _stage(v: dict, src: str, ai_channel: str, ao_channel: str, rate_hz: float) 
     if drive.split("/")[0] != device or drive == ao_channel:
         raise ConfigError(f"{src}: [stage] drive_channel = {drive!r} must be another output of the actuator's "
                           f"device {device!r} (the two share one output task and its clock)")
+    direction = v.get(("stage", "drive_direction"), 1)
+    if direction not in (1, -1):
+        raise ConfigError(f"{src}: [stage] drive_direction = {direction!r} is not valid (valid: 1, -1)")
+    si["drive_direction"] = direction
     clock = v.get(("stage", "encoder_clock"), "/" + ai_channel.split("/")[0] + "/ai/SampleClock")
     st = StageConfig(drive_channel=drive, encoder_channel=v[("stage", "encoder_channel")], encoder_clock=clock, **si)
     check_stage_loop(st, rate_hz, f"{src}: [stage]")

@@ -209,15 +209,15 @@ class DaqStage:
         self.q = q
 
     def drive_v(self) -> float:
-        """The drive's DAQ voltage now: the law's force over ``drive_n_per_v`` (0 when off, or before
-        the first reading)."""
+        """The drive's DAQ voltage now: the law's force over ``drive_n_per_v``, in ``drive_direction``
+        (0 when off, or before the first reading)."""
         c = self.cfg
         if not self.enabled or not math.isfinite(self.q):
             self.drive_now = 0.0
         else:
             f = stage_law(self.q, self.qv, *self.path, c.mass_kg, c.damping_ns_per_m, 0.0, c.alpha_per_s, c.k_n,
                           c.phi_m_per_s, c.force_limit_n)
-            self.drive_now = float(f) / c.drive_n_per_v
+            self.drive_now = c.drive_direction * float(f) / c.drive_n_per_v
         return self.drive_now
 
     def _off(self) -> None:
