@@ -353,6 +353,10 @@ def test_daqmx_stage_moves_and_holds_like_the_simulated_stage(script, tmp_path):
         assert m["settled_s"] == pytest.approx(row_move_time(1.5e-3), abs=0.01)
         assert m["max_following_m"] < 10e-6
     assert max(abs(d) for d in car.drives) <= 5.0
+    n = len(car.drives)
+    with pytest.raises(ConfigError, match=r"y = 30 mm is beyond the stage's travel \(valid: \|y\| <= travel_mm = 25"):
+        rig.stage.move_to((0.0, 30e-3, 0.0))
+    assert len(car.drives) == n  # nothing written
     q = []
     for _ in range(1000):  # one second of punctures' periods: the piezo moves, the stage holds
         rig.read(0.01)
