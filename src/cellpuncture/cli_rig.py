@@ -4,7 +4,7 @@ means and opening it."""
 
 from __future__ import annotations
 
-from typing import Optional
+from typing import Any, Optional
 
 import typer
 from typer.exceptions import Exit
@@ -136,7 +136,7 @@ def _write_row(res, out, config: dict) -> list[str]:
     return files
 
 
-def resolve_rig(backend: str, rig: Optional[str], port: int, rate_hz: float):
+def resolve_rig(backend: str, rig: Optional[str], port: int, rate_hz: float) -> tuple[str, float, int, Any]:
     """``(backend, rate [Hz], port, the rig file's config or None)``: a rig file names its backend,
     its rate and its port; the backend is checked."""
     rig_cfg = None
@@ -152,7 +152,7 @@ def resolve_rig(backend: str, rig: Optional[str], port: int, rate_hz: float):
     return backend, rate_hz, port, rig_cfg
 
 
-def check_rig_rate(rig_cfg, rig: Optional[str], what: str):
+def check_rig_rate(rig_cfg: Any, rig: Optional[str], what: str) -> Any:
     """The conditions whose laws a rig command runs (:data:`RIG_PUNCTURE_CONDITIONS`), refusing a
     rig file at another rate than theirs (``what`` says which command: "a puncture runs")."""
     from .sim.conditions import get_conditions
@@ -164,7 +164,7 @@ def check_rig_rate(rig_cfg, rig: Optional[str], what: str):
     return cond
 
 
-def open_rig(backend: str, rig_cfg, port: int, true, rate_hz: float):
+def open_rig(backend: str, rig_cfg: Any, port: int, true: Any, rate_hz: float) -> Any:
     """The rig of a real-time loop: the in-process simulator at ``rate_hz`` (``true`` its plant),
     the emulator at ``port``, or the DAQ of ``rig_cfg``."""
     if backend == "sim":
