@@ -113,7 +113,8 @@ class Faulty:
     def __init__(self, rig, kind, at):
         self.rig, self.kind, self.at, self.k = rig, kind, at, 0
         self.actuator, self.clock = self, rig.clock
-        self.displacement, self.force = _Laser(self), _Gauge(self)
+        self.displacement = _Reading(self, "displacement", "laser-nan")
+        self.force = _Reading(self, "force", "force-nan")
         self.v_min, self.v_max, self.u0 = rig.v_min, rig.v_max, rig.u0
         self.writes = []
 
@@ -127,22 +128,16 @@ class Faulty:
         self.rig.write(volts)
 
 
-class _Laser:
-    def __init__(self, f):
-        self.f = f
+class _Reading:
+    """One of the faulty rig's sensors (``name``: displacement or force), NaN from the fault's period
+    on when the fault is ``kind``."""
+
+    def __init__(self, f, name, kind):
+        self.f, self.name, self.kind = f, name, kind
 
     def read(self, timeout):
-        y, t = self.f.rig.displacement.read(timeout)
-        return (float("nan"), t) if self.f.kind == "laser-nan" and self.f.k > self.f.at else (y, t)
-
-
-class _Gauge:
-    def __init__(self, f):
-        self.f = f
-
-    def read(self, timeout):
-        v, t = self.f.rig.force.read(timeout)
-        return (float("nan"), t) if self.f.kind == "force-nan" and self.f.k > self.f.at else (v, t)
+        v, t = getattr(self.f.rig, self.name).read(timeout)
+        return (float("nan"), t) if self.f.kind == self.kind and self.f.k > self.f.at else (v, t)
 
 
 def test_a_nan_force_reading_is_the_sensor_fault_trip_and_a_retract_home():
