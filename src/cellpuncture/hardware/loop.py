@@ -72,6 +72,12 @@ class LoopSettings:
                               f"(valid: 0 < timeout <= 10 s, or None for the default)")
 
 
+def sensor_timeout(period_s: float, given: float | None = None) -> float:
+    """The sensor timeout in effect [s]: ``given``, else ten periods and at least 20 ms
+    (:class:`LoopSettings`'s default)."""
+    return given or max(10 * period_s, 20e-3)
+
+
 @dataclass
 class LoopResult:
     """What a run did: signals, timing and how it ended."""
@@ -112,7 +118,7 @@ def run_loop(controller: Controller, rig, reference: Reference, settings: LoopSe
     n = int(round(settings.duration_s / T))
     tk = np.arange(n) * T
     xd, vd, ad = reference.sample(tk)
-    timeout = settings.sensor_timeout_s or max(10 * T, 20e-3)
+    timeout = sensor_timeout(T, settings.sensor_timeout_s)
     v_lo, v_hi = rig.actuator.v_min, rig.actuator.v_max
     ys, us, lat, comp = (np.full(n, np.nan) for _ in range(4))
     sig = np.zeros(max(len(controller.signal_names), 1))

@@ -34,7 +34,7 @@ import numpy as np
 
 from ..core.errors import ConfigError
 from ..hardware.interfaces import PunctureRig
-from ..hardware.loop import LOOP_FAULTS, LoopSettings, collector_paused, fault_reason, ramp_down
+from ..hardware.loop import LOOP_FAULTS, LoopSettings, collector_paused, fault_reason, ramp_down, sensor_timeout
 from ..hardware.timing import wait_until
 from .campaign import MAX_TASK_S, PunctureSetup
 from .measure import event_time, outcome_of
@@ -146,7 +146,7 @@ def puncture_on_rig(rig: PunctureRig, setup: PunctureSetup, *, realtime: bool, t
     loop.validate()
     if getattr(rig, "force", None) is None:
         raise ConfigError("this rig has no force sensor (a puncture needs one: the rig file's [force] table)")
-    timeout = loop.sensor_timeout_s or max(10 * T, 20e-3)
+    timeout = sensor_timeout(T, loop.sensor_timeout_s)
     v_lo, v_hi = rig.actuator.v_min, rig.actuator.v_max
     sp = setup.sp.copy()
     sp[P_CALOFF], sp[P_CALSCALE] = 0.0, 1.0  # the rig reads newtons (its own calibration)

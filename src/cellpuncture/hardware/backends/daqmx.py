@@ -26,7 +26,7 @@ import time
 from ...control.stage import quintic, stage_law
 from ...core.errors import ConfigError
 from ..interfaces import DeviceGone, SensorTimeout, StageFault, check_row_target
-from ..loop import collector_paused
+from ..loop import collector_paused, sensor_timeout
 from ..rig import RigConfig, check_stage_loop
 from ..timing import wait_until
 
@@ -252,7 +252,7 @@ class DaqStage:
                               f"(valid: |y| <= travel_mm = {c.travel_m * 1e3:g} mm)")
         if not self.enabled:
             raise StageFault("the stage's drive is off after an earlier fault")
-        timeout = max(10 * self.dt, 20e-3)
+        timeout = sensor_timeout(self.dt)
         try:
             with collector_paused(rig.realtime):  # no collection pauses while the drive follows the path
                 t, follow, drive = self._follow(y, timeout)
