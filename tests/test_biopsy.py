@@ -58,6 +58,34 @@ def test_missing_organelle_aborts_safely_after_retries():
     assert len(r["frames"]) == 3 and not r["extracted"]
 
 
+def test_a_new_pipette_is_found_in_the_images_not_told():
+    """A pipette 8 um from the default one and tilted by 0.2 rad: the workflow, which finds the tip in each
+    frame it aims from, lands each organelle on the real tip as closely as with the default pipette
+    (aiming at the default tip would miss by 8 um)."""
+    new = {"pipette_xy_um": (15.0, 26.0), "pipette_angle_rad": -0.2}
+    offset = np.hypot(15.0 - 8.0, 26.0 - 30.0)
+    for kw in ({}, new):
+        res = run_biopsy(cells=12, seed=4, **kw)
+        miss = np.array([c["miss_um"] for c in res["cells"]])
+        tip = np.array([c["tip_error_um"] for c in res["cells"]])
+        assert res["summary"]["completed_rate"] == 1.0 and offset > 8.0
+        assert miss.max() < 0.6 and tip.max() < 0.3 and res["summary"]["tip_error_um_p95"] == pytest.approx(
+            np.percentile(tip, 95))
+
+
+def test_no_pipette_in_view_aborts_before_any_move():
+    from dataclasses import replace
+
+    rng = np.random.default_rng(2)
+    mic = new_cell(rng, "nb4")
+    cal = calibrate(mic)
+    mic.scene = replace(mic.scene, show_pipette=False)
+    q0 = mic.q.copy()
+    r = extract(mic, cal, BiopsySettings(detection_retries=3), rng)
+    assert r["events"][-1]["to"] == "aborted" and r["reason"] == "pipette tip not found"
+    assert len(r["frames"]) == 3 and [e["to"] for e in r["events"]] == ["aborted"] and np.all(mic.q == q0)
+
+
 @pytest.fixture(scope="module")
 def campaign():
     return run_biopsy(cells=40, seed=4)
@@ -93,15 +121,20 @@ def test_tip_trade_off_in_campaigns():
 
 
 def test_biopsy_cli(capsys, tmp_path):
-    rc = main(["biopsy", "--cells", "3", "--workers", "1", "--json", "--out", str(tmp_path)])
+    rc = main(["biopsy", "--cells", "3", "--workers", "1", "--json", "--out", str(tmp_path),
+               "--pipette-xy-um", "14,27", "--pipette-angle-deg", "10"])
     obj = json.loads(capsys.readouterr().out)
     keys = {"cells", "extraction_rate", "survival_rate", "mean_time_s", "align_error_x_um_p95",
-            "align_error_y_um_p95"}
-    assert rc == 0 and keys <= set(obj) and (tmp_path / "cells.csv").exists()
+            "align_error_y_um_p95", "tip_error_um_p95"}
+    assert rc == 0 and keys <= set(obj) and (tmp_path / "cells.csv").exists() and obj["tip_error_um_p95"] < 0.3
+    assert "tip_error_um" in (tmp_path / "cells.csv").read_text().splitlines()[0].split(",")
     for argv, needle in ((["biopsy", "--cell", "hela"], "--cell = 'hela'"),
                          (["biopsy", "--organelle", "golgi"], "--organelle = 'golgi'"),
                          (["biopsy", "--cells", "4", "--tip-um", "50"], "--tip-um = 50.0"),
-                         (["biopsy", "--workers", "0"], "--workers = 0 is out of range (valid: 1..1024)")):
+                         (["biopsy", "--workers", "0"], "--workers = 0 is out of range (valid: 1..1024)"),
+                         (["biopsy", "--pipette-xy-um", "8"], "--pipette-xy-um = '8' is not two numbers"),
+                         (["biopsy", "--pipette-xy-um", "8,x"], "--pipette-xy-um = '8,x' is not two numbers"),
+                         (["biopsy", "--pipette-angle-deg", "20"], "--pipette-angle-deg = 20 is out of range")):
         rc = main(argv)
         err = capsys.readouterr().err
         assert rc == 2 and needle in err and err.count("\n") == 1
@@ -147,12 +180,16 @@ def test_biopsy_settings_refuse_what_would_disable_a_watchdog():
     """A NaN move timeout would never fire; a negative retry count, a bad tip or an unknown cell is refused too."""
     for kw, needle in ((dict(move_timeout_s=float("nan")), r"move_timeout_s = nan is out of range \(valid: 0 < value"),
                        (dict(move_timeout_s=0.0), "move_timeout_s = 0.0 is out of range"),
-                       (dict(detection_retries=-1), r"detection_retries = -1 is out of range \(valid: integer 0\.\.100\)"),
+                       (dict(detection_retries=-1),
+                        r"detection_retries = -1 is out of range \(valid: integer 0\.\.100\)"),
                        (dict(tip_um=0.1), r"--tip-um = 0\.1 is out of range"),
                        (dict(cell="hela"), "cell = 'hela' is not valid"),
                        (dict(organelle="golgi"), "organelle = 'golgi' is not valid"),
                        (dict(theta_rad=float("inf")), "theta_rad = inf is out of range"),
-                       (dict(store_offset_um=-5.0), "store_offset_um = -5.0 is out of range")):
+                       (dict(store_offset_um=-5.0), "store_offset_um = -5.0 is out of range"),
+                       (dict(pipette_xy_um=(30.0, 30.0)), r"--pipette-xy-um = 30,30 is out of range \(valid: 5 <= x"),
+                       (dict(pipette_xy_um=(8.0, float("nan"))), "--pipette-xy-um = 8,nan is out of range"),
+                       (dict(pipette_angle_rad=0.5), r"--pipette-angle-deg = 28\.6479 is out of range")):
         with pytest.raises(ConfigError, match=needle):
             BiopsySettings(**kw)
     assert BiopsySettings(organelle="nucleus", cell="hdf", tip_um=6.5, detection_retries=0).cell == "hdf"

@@ -11,13 +11,15 @@ from cellpuncture.core.errors import ConfigError
 from cellpuncture.vision.detect import check_image, detect, read_image
 from cellpuncture.vision.synthetic import CameraParams, Scene, random_scene, render
 
-KEYS = {"mitochondria": "mitochondria_xy_um", "nucleus": "nucleus_xy_um", "store": "store_xy_um"}
+KEYS = {"mitochondria": "mitochondria_xy_um", "nucleus": "nucleus_xy_um", "store": "store_xy_um",
+        "tip": "pipette_tip_xy_um"}
 
 
 @pytest.mark.parametrize("organelle", sorted(KEYS))
 def test_detection_error_under_half_a_micrometre_and_no_false_finds(organelle):
-    """200 seeded images across brightness and noise; one in five without the organelle."""
-    rng = np.random.default_rng({"mitochondria": 1, "nucleus": 2, "store": 3}[organelle])
+    """200 seeded images across brightness and noise; one in five without the organelle (the tip: a new
+    pipette each image, anywhere left of the cell and within 0.3 rad of +x, before a cell or the store)."""
+    rng = np.random.default_rng({"mitochondria": 1, "nucleus": 2, "store": 3, "tip": 4}[organelle])
     errs, false_finds, absent = [], 0, 0
     for i in range(200):
         cam = CameraParams(brightness=rng.uniform(0.7, 1.3), photons_per_level=rng.uniform(1, 8),
@@ -34,6 +36,27 @@ def test_detection_error_under_half_a_micrometre_and_no_false_finds(organelle):
     errs = np.array(errs)
     assert absent == 40 and false_finds == 0
     assert np.mean(errs < 0.5) >= 0.95, np.percentile(errs, [50, 95])
+
+
+
+@pytest.mark.parametrize("angle", [-0.3, -0.1, 0.0, 0.15, 0.3])
+def test_the_tip_is_found_along_a_tilted_pipette_and_not_beyond_the_field(angle):
+    """On a nearly noiseless camera the tip's error is the half-contrast rule's on the blurred end (under
+    0.25 um: the found tip lies at most that far behind the true one, along the axis); a pipette whose
+    tip is outside the field, or none at all, is "not found"."""
+    cam = CameraParams(photons_per_level=1000.0, read_noise=0.1)
+    for tip in ((6.0, 27.0), (12.0, 30.0), (17.0, 33.0)):
+        r = render(Scene(pipette_tip_xy_um=tip, pipette_angle_rad=angle), cam, seed=1)
+        d = detect(r.image, "tip", cam.pixel_um)
+        err = np.array([d.x_um, d.y_um]) - tip
+        u = np.array([np.cos(angle), np.sin(angle)])
+        assert d.found and np.hypot(*err) < 0.25, (tip, err)
+        assert -0.25 < err @ u < 0.0 and abs(err[0] * u[1] - err[1] * u[0]) < 0.1  # behind, on the axis
+    beyond = render(Scene(pipette_tip_xy_um=(82.0, 30.0), pipette_angle_rad=angle), cam, seed=1)
+    none = render(Scene(show_pipette=False), cam, seed=1)
+    for img in (beyond.image, none.image):
+        d = detect(img, "tip", cam.pixel_um)
+        assert not d.found and d.reason
 
 
 def test_detection_reports_micrometres_consistently():
@@ -78,6 +101,9 @@ def test_detect_cli_on_png_and_tiff(tmp_path, capsys):
         obj = json.loads(capsys.readouterr().out)
         assert rc == 0 and obj["found"] and {"x_px", "y_px", "x_um", "y_um", "confidence"} <= set(obj)
         assert np.hypot(obj["x_um"] - 35.0, obj["y_um"] - 27.0) < 0.5
+        rc = main(["detect", str(p), "--organelle", "tip", "--json"])
+        obj = json.loads(capsys.readouterr().out)
+        assert rc == 0 and obj["found"] and np.hypot(obj["x_um"] - 8.0, obj["y_um"] - 30.0) < 0.5
     rc = main(["detect", str(p), "--organelle", "golgi"])
     assert rc == 2 and "organelle 'golgi' is unknown" in capsys.readouterr().err
 

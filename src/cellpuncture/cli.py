@@ -669,7 +669,8 @@ def run_cmd(
 @app.command("detect")
 def detect_cmd(
     image: str = typer.Argument(..., help="PNG or TIFF (colour: fluorescence channels, or bright field)."),
-    organelle: str = typer.Option("mitochondria", "--organelle", help="mitochondria | nucleus | store"),
+    organelle: str = typer.Option("mitochondria", "--organelle",
+                                  help="mitochondria | nucleus | store | tip (the pipette's, entering from an edge)"),
     pixel_um: float = typer.Option(0.2, "--pixel-um", help="Object-side pixel size [um/px]."),
     as_json: bool = typer.Option(False, "--json", help="Print one JSON object."),
 ) -> None:
@@ -697,6 +698,11 @@ def biopsy_cmd(
     organelle: str = typer.Option("mitochondria", "--organelle", help="mitochondria | nucleus"),
     tip_um: Optional[float] = typer.Option(None, "--tip-um", help="Pipette tip [um] (default 2 / 6.5)."),
     volume: str = typer.Option("p1", "--volume", help="p1 | p2 (aspiration volume)."),
+    pipette_xy_um: str = typer.Option("8,30", "--pipette-xy-um",
+                                      help="X,Y: the simulated pipette's tip in the image [um] (a new pipette); "
+                                           "the workflow finds it in each frame."),
+    pipette_angle_deg: float = typer.Option(0.0, "--pipette-angle-deg",
+                                            help="The simulated pipette's axis against the image's x [deg]."),
     seed: int = seed_option(help="Seed of the cells, the images and the outcomes."),
     workers: Optional[int] = typer.Option(None, "--workers",
                                           help="Threads (default: one per core). Any number gives the same cells."),
@@ -706,8 +712,18 @@ def biopsy_cmd(
     """Automated organelle extraction on the simulated microscope; print the summary."""
     from .biopsy.campaign import run_biopsy
 
+    import math
+
+    from .core.errors import ConfigError
+
+    try:
+        xy = tuple(float(v) for v in pipette_xy_um.split(","))
+    except ValueError:
+        xy = ()
+    if len(xy) != 2:
+        raise ConfigError(f"--pipette-xy-um = {pipette_xy_um!r} is not two numbers (valid: X,Y in um, e.g. 8,30)")
     res = run_biopsy(cells=cells, cell=cell, organelle=organelle, tip_um=tip_um, volume=volume, seed=seed,
-                     workers=workers)
+                     workers=workers, pipette_xy_um=xy, pipette_angle_rad=math.radians(pipette_angle_deg))
     s = res["summary"]
     if out is not None:
         import csv
@@ -715,8 +731,8 @@ def biopsy_cmd(
 
         o = Path(out)
         o.mkdir(parents=True, exist_ok=True)
-        cols = ["extracted", "survived", "detection_error_um", "miss_um", "align_error_x_um", "align_error_y_um",
-                "time_s", "reason", "pixel_um_calibrated", "rotation_rad_calibrated"]
+        cols = ["extracted", "survived", "detection_error_um", "tip_error_um", "miss_um", "align_error_x_um",
+                "align_error_y_um", "time_s", "reason", "pixel_um_calibrated", "rotation_rad_calibrated"]
         with open(o / "cells.csv", "w", newline="", encoding="utf-8") as fh:
             w = csv.writer(fh)
             w.writerow(["index", *cols])

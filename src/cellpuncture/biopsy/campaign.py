@@ -19,7 +19,7 @@ BOOK_TABLE_9_1 = {("nb4", "mitochondria"): (125, 78), ("nb4", "nucleus"): (125, 
 def _one_cell(seed: int, i: int, cell: str, settings: BiopsySettings, keep_frames: bool) -> dict:
     """Cell ``i`` of a campaign, from its own generator (so any number of threads gives the same rows)."""
     rng = np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(i,)))
-    mic = new_cell(rng, cell)
+    mic = new_cell(rng, cell, settings)
     cal = calibrate(mic)
     r = extract(mic, cal, settings, rng)
     row = {k: v for k, v in r.items() if k != "frames" or keep_frames}
@@ -27,8 +27,15 @@ def _one_cell(seed: int, i: int, cell: str, settings: BiopsySettings, keep_frame
     return row
 
 
+def _p95(rows: list[dict], key: str) -> float | None:
+    """The 95th percentile of ``key`` over the cells that have it (None where none has)."""
+    v = [r[key] for r in rows if r[key] is not None]
+    return float(np.percentile(v, 95)) if v else None
+
+
 def run_biopsy(*, cells: int = 20, cell: str = "nb4", organelle: str = "mitochondria", tip_um: float | None = None,
-               volume: str = "p1", seed: int = 0, keep_frames: bool = False, workers: int | None = None) -> dict:
+               volume: str = "p1", seed: int = 0, keep_frames: bool = False, workers: int | None = None,
+               pipette_xy_um: tuple[float, float] = (8.0, 30.0), pipette_angle_rad: float = 0.0) -> dict:
     """Extract from ``cells`` cells; return ``{"summary": ..., "cells": [per-cell rows]}``.
 
     Each cell draws from its own generator, spawned from ``seed`` by its
@@ -36,7 +43,9 @@ def run_biopsy(*, cells: int = 20, cell: str = "nb4", organelle: str = "mitochon
     its outcome.  Cells run across this machine's cores (threads: OpenCV and
     NumPy's random draws release the GIL), with the same rows for any
     ``workers``; the same seed and index give the same cell at any tip or
-    volume, so campaigns that differ only in those are paired.
+    volume, so campaigns that differ only in those are paired.  ``pipette_xy_um`` [um, image] and
+    ``pipette_angle_rad`` place the simulated pipette (a new one); the workflow finds its tip in
+    every frame it aims from and is never told where it is.
 
     Raises
     ------
@@ -46,7 +55,8 @@ def run_biopsy(*, cells: int = 20, cell: str = "nb4", organelle: str = "mitochon
     if not (1 <= cells <= 100_000):
         raise ConfigError(f"--cells = {cells!r} is out of range (valid: 1..100000)")
     # the cell, organelle, volume and tip checked by the settings, before any cell (not at the first aspiration)
-    settings = BiopsySettings(organelle=organelle, cell=cell, tip_um=tip_um, volume=volume)
+    settings = BiopsySettings(organelle=organelle, cell=cell, tip_um=tip_um, volume=volume,
+                              pipette_xy_um=tuple(pipette_xy_um), pipette_angle_rad=pipette_angle_rad)
     seed = check_seed(seed)
     n = thread_count(workers, cells)
     if n == 1:
@@ -55,18 +65,16 @@ def run_biopsy(*, cells: int = 20, cell: str = "nb4", organelle: str = "mitochon
         with ThreadPoolExecutor(max_workers=n) as pool:
             rows = list(pool.map(lambda i: _one_cell(seed, i, cell, settings, keep_frames), range(cells)))
     done = [r for r in rows if r["events"] and r["events"][-1]["to"] == "done"]
-    ax = np.array([r["align_error_x_um"] for r in rows if r["align_error_x_um"] is not None])
-    ay = np.array([r["align_error_y_um"] for r in rows if r["align_error_y_um"] is not None])
     summary = {"cells": cells, "cell": cell, "organelle": organelle, "tip_um": settings.tip_um or
                {"mitochondria": 2.0, "nucleus": 6.5}[organelle], "volume": volume,
                "extraction_rate": sum(r["extracted"] for r in done) / cells,
                "survival_rate": sum(r["survived"] for r in rows) / cells,
                "completed_rate": len(done) / cells,
                "mean_time_s": float(np.mean([r["time_s"] for r in rows])),
-               "align_error_x_um_p95": float(np.percentile(ax, 95)) if ax.size else None,
-               "align_error_y_um_p95": float(np.percentile(ay, 95)) if ay.size else None,
-               "detection_error_um_p95": float(np.percentile([r["detection_error_um"] for r in rows
-                                                              if r["detection_error_um"] is not None], 95)),
+               "align_error_x_um_p95": _p95(rows, "align_error_x_um"),
+               "align_error_y_um_p95": _p95(rows, "align_error_y_um"),
+               "detection_error_um_p95": _p95(rows, "detection_error_um"),
+               "tip_error_um_p95": _p95(rows, "tip_error_um"),
                "book_rate": BOOK_RATES[(cell, organelle)]}
     return {"summary": summary, "cells": rows}
 

@@ -13,6 +13,12 @@ The stage is the XYZ stage of (9.1) under the sliding controller (9.5-9.8)
 microscope looking at the chip through a camera rotated by ``theta`` with the
 stage carrying the chip; the workflow works in stage coordinates through the
 camera calibration (:mod:`~cellpuncture.vision.calibrate`).
+
+The pipette's tip is found in the same frame as each target
+(:func:`~cellpuncture.vision.detect.detect_tip`), as the book aligns the
+detected organelle with the detected tip (§9.4.3): the workflow reads from the
+simulated world only its images and the stage's encoder, so a new pipette
+(``BiopsySettings.pipette_xy_um``, ``pipette_angle_rad``) needs no new setting.
 """
 
 from __future__ import annotations
@@ -90,7 +96,7 @@ class Microscope:
         sc = self.scene
         if store_view:
             s = Scene(store_xy_um=tuple(self.to_image(sc.store_xy_um)), show_cell=False,
-                      pipette_tip_xy_um=sc.pipette_tip_xy_um)
+                      pipette_tip_xy_um=sc.pipette_tip_xy_um, pipette_angle_rad=sc.pipette_angle_rad)
         else:
             s = replace(sc, cell_xy_um=tuple(self.to_image(sc.cell_xy_um)),
                         nucleus_xy_um=tuple(self.to_image(sc.nucleus_xy_um)),
@@ -114,6 +120,8 @@ class BiopsySettings:
     move_timeout_s: float = 5.0
     store_offset_um: float = 15.0
     theta_rad: float = 0.03              # the camera's rotation against the stage (ours)
+    pipette_xy_um: tuple[float, float] = (8.0, 30.0)  # the simulated pipette's tip in the image (never read
+    pipette_angle_rad: float = 0.0                    # by the workflow, which finds it) and its axis to +x
 
     def __post_init__(self) -> None:
         # named as the CLI's options, as run_biopsy (which checks through here) reports them
@@ -135,6 +143,13 @@ class BiopsySettings:
                               f"(valid: 0 < value <= 1000 um)")
         if not -0.5 <= self.theta_rad <= 0.5:
             raise ConfigError(f"theta_rad = {self.theta_rad!r} is out of range (valid: -0.5 <= value <= 0.5 rad)")
+        x, y = self.pipette_xy_um
+        if not (5.0 <= x <= 18.0 and 26.0 <= y <= 34.0):  # in the field, left of any trapped cell, in the channel
+            raise ConfigError(f"--pipette-xy-um = {x:g},{y:g} is out of range "
+                              f"(valid: 5 <= x <= 18 um, 26 <= y <= 34 um: in the field, left of the cell)")
+        if not -0.3 <= self.pipette_angle_rad <= 0.3:
+            raise ConfigError(f"--pipette-angle-deg = {float(np.degrees(self.pipette_angle_rad)):g} is out of range "
+                              f"(valid: -17.2 <= value <= 17.2 deg)")
 
 
 def calibrate(mic: Microscope, *, moves=((10.0, 0.0), (0.0, 10.0), (-10.0, -10.0))) -> CameraCalibration:
@@ -155,12 +170,12 @@ def extract(mic: Microscope, cal: CameraCalibration, settings: BiopsySettings, r
             model: InjectorModel = InjectorModel()) -> dict:
     """One extraction on one cell; returns the outcome, errors, time and the recorded transitions."""
     px = mic.camera.pixel_um
-    tip_img = np.array(mic.scene.pipette_tip_xy_um)
+    tip_true = np.array(mic.scene.pipette_tip_xy_um)  # the physics' (the miss), and the report's; never aimed at
     events, frames = [], []
     step = Step.DETECT
     t = 0.0
     align = {"x": None, "y": None}
-    out = {"extracted": False, "survived": True, "detection_error_um": None, "reason": ""}
+    out = {"extracted": False, "survived": True, "detection_error_um": None, "tip_error_um": None, "reason": ""}
     injector = Injector()
     tip_um = settings.tip_um or {"mitochondria": 2.0, "nucleus": 6.5}[settings.organelle]
 
@@ -185,13 +200,17 @@ def extract(mic: Microscope, cal: CameraCalibration, settings: BiopsySettings, r
         return err * 1e6
 
     def find(org, store_view=False):
+        """The target and the pipette's tip in one frame (a fresh frame while either is missing)."""
+        missing = org
         for _ in range(settings.detection_retries):
             img, truth = mic.grab(store_view=store_view)
             frames.append(img)
             d = detect(img, org, px)
-            if d.found:
-                return d, truth, len(frames) - 1
-        return None, None, len(frames) - 1
+            tip = detect(img, "tip", px) if d.found else None
+            if d.found and tip.found:
+                return d, np.array([tip.x_um, tip.y_um]), truth, len(frames) - 1
+            missing = org if not d.found else "pipette tip"
+        return None, missing, None, len(frames) - 1
 
     def abort(reason, frame=None):
         go(Step.ABORTED, reason, frame)
@@ -202,11 +221,12 @@ def extract(mic: Microscope, cal: CameraCalibration, settings: BiopsySettings, r
         return _result(out, events, t, align, frames)
 
     # detect the organelle
-    d, truth, f = find(settings.organelle)
+    d, tip_img, truth, f = find(settings.organelle)
     if d is None:
-        return abort("organelle not found", f)
+        return abort("organelle not found" if tip_img == settings.organelle else "pipette tip not found", f)
     key = "mitochondria_xy_um" if settings.organelle == "mitochondria" else "nucleus_xy_um"
     out["detection_error_um"] = float(np.hypot(d.x_um - truth[key][0], d.y_um - truth[key][1]))
+    out["tip_error_um"] = float(np.linalg.norm(tip_img - tip_true))
     target_img = np.array([d.x_um, d.y_um])
     dq = cal.image_to_stage((tip_img - target_img) / px)  # stage move that brings it to the tip [um]
     go(Step.ALIGN_Y, "detected", f)
@@ -222,7 +242,7 @@ def extract(mic: Microscope, cal: CameraCalibration, settings: BiopsySettings, r
     go(Step.ASPIRATE, "tip at the organelle")
     organelle_chip = np.asarray(getattr(mic.scene, "mito_target_xy_um" if settings.organelle == "mitochondria"
                                         else "nucleus_xy_um"))
-    miss = float(np.linalg.norm(mic.to_image(organelle_chip) - tip_img))
+    miss = float(np.linalg.norm(mic.to_image(organelle_chip) - tip_true))
     out["miss_um"] = miss
     pe, ps = model.probabilities(settings.cell, settings.organelle, tip_um, VOLUMES[settings.volume], miss)
     injector.aspirate(VOLUMES[settings.volume])
@@ -236,9 +256,9 @@ def extract(mic: Microscope, cal: CameraCalibration, settings: BiopsySettings, r
     if move(1, settings.store_offset_um) is False:
         return abort("move to the store did not settle")
     go(Step.DETECT_STORE, "store in view")
-    ds, _, f = find("store", store_view=True)
+    ds, tip_img, _, f = find("store", store_view=True)
     if ds is None:
-        return abort("store not found", f)
+        return abort("store not found" if tip_img == "store" else "pipette tip not found", f)
     dqs = cal.image_to_stage((tip_img - np.array([ds.x_um, ds.y_um])) / px)
     go(Step.ALIGN_STORE, "store detected", f)
     if move(1, dqs[1]) is False:
@@ -257,8 +277,9 @@ def _result(out, events, t, align, frames):
             "events": events, "frames": frames}
 
 
-def new_cell(rng: np.random.Generator, cell: str) -> Microscope:
-    """A cell trapped in the channel (chip coordinates), seen by a camera rotated by 0.03 rad."""
+def new_cell(rng: np.random.Generator, cell: str, settings: BiopsySettings = BiopsySettings()) -> Microscope:
+    """A cell trapped in the channel (chip coordinates), seen by a camera rotated by ``settings.theta_rad``,
+    the pipette where ``settings`` puts it."""
     cx, cy = rng.uniform(28, 44), rng.uniform(27, 33)
     ang = rng.uniform(0, 2 * np.pi)
     nuc = (cx + 1.5 * np.cos(ang), cy + 1.5 * np.sin(ang))
@@ -266,7 +287,8 @@ def new_cell(rng: np.random.Generator, cell: str) -> Microscope:
     others = tuple((cx + 6.0 * np.cos(ang + a), cy + 6.0 * np.sin(ang + a)) for a in (1.8, 2.6, 4.2))
     store = (float(rng.uniform(34, 46)), cy - 15.0 + 0.0)  # the pocket, 15 um along -y in the image
     scene = Scene(cell_xy_um=(cx, cy), cell_diameter_um=CELLS[cell], nucleus_xy_um=nuc, mito_target_xy_um=mt,
-                  mito_others_xy_um=others, store_xy_um=store)
+                  mito_others_xy_um=others, store_xy_um=store, pipette_tip_xy_um=tuple(settings.pipette_xy_um),
+                  pipette_angle_rad=settings.pipette_angle_rad)
     brightness = rng.uniform(0.8, 1.2)
     cam = CameraParams(brightness=brightness, photons_per_level=rng.uniform(2, 8), read_noise=rng.uniform(1, 4))
-    return Microscope(scene, cam, BiopsySettings().theta_rad, (0.0, 0.0), rng)
+    return Microscope(scene, cam, settings.theta_rad, (0.0, 0.0), rng)

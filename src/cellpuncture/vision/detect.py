@@ -8,7 +8,14 @@
   centroid from the image moments;
 * store (bright field): grayscale, Gaussian, threshold (dark outline; the level
   a fraction of the background so that brightness does not matter), template
-  matching of a rectangle outline (``TM_CCOEFF_NORMED``), the rectangle's centre.
+  matching of a rectangle outline (``TM_CCOEFF_NORMED``), the rectangle's centre;
+* the pipette tip (bright field, any colour image): grayscale, Gaussian, a
+  threshold at a fraction of the background below it (deeper than the channel's
+  walls), the elongated dark region that enters from the image's edge,
+  its axis from the region's second moments, and the tip where the intensity
+  along that axis rises through half its contrast (sub-pixel).  The book
+  aligns each target with the detected tip (§9.4.3); finding it in every frame
+  is what lets the workflow survive a new pipette.
 
 Each returns a :class:`Detection`: position in pixels and micrometres, a
 confidence in [0, 1], or ``found = False`` — never a guess.  Thresholds are
@@ -58,6 +65,9 @@ class Thresholds:
     store_size_um: tuple[float, float] = (15.0, 10.0)
     store_dark_fraction: float = 0.6
     min_store_match: float = 0.4
+    tip_dark_fraction: float = 0.35
+    min_tip_area_um2: float = 2.0
+    min_tip_elongation: float = 2.5
 
 
 def check_image(img) -> np.ndarray:
@@ -216,7 +226,74 @@ def detect_store(img: np.ndarray, pixel_um: float, th: Thresholds = Thresholds()
     return _done(x, y, pixel_um, s)
 
 
-DETECTORS = {"mitochondria": detect_mitochondria, "nucleus": detect_nucleus, "store": detect_store}
+def detect_tip(img: np.ndarray, pixel_um: float, th: Thresholds = Thresholds()) -> Detection:
+    """The pipette's tip: the end, away from the image's edge, of the elongated dark region entering from it.
+
+    The smoothed grey levels are compared with the background (their median): the region more
+    than ``tip_dark_fraction`` below it (the pipette darkens the bright field by half, the
+    channel's thin walls by less than a third) that touches the image's edge, covers
+    ``min_tip_area_um2`` and is ``min_tip_elongation`` times longer than wide (second moments: a
+    store's outline or a cell is not) is the pipette.  Its axis is taken again from its last 5 um,
+    which the edge does not cut askew; along it, the tip is where the grey level rises through
+    half the contrast it has 0.7-2 um behind the region's end.  A region whose end is on the
+    image's edge has its tip outside the field: not found.  The confidence is 1 less the
+    width-to-length ratio of the region.
+    """
+    img = check_image(img)
+    gray = img.astype(np.float32).mean(axis=2)
+    bg = float(np.median(gray))
+    if bg <= 0:
+        return Detection(False, reason="a black image has no bright field to see the pipette in")
+    norm = cv2.GaussianBlur(gray, (0, 0), 1.5) - bg
+    mask = (norm < -th.tip_dark_fraction * bg).astype(np.uint8)
+    n, labels, stats, _ = cv2.connectedComponentsWithStats(mask, connectivity=8)
+    h, w = mask.shape
+    best = None
+    for k in range(1, n):
+        x, y, cw, ch, area = stats[k]
+        if area * pixel_um ** 2 < th.min_tip_area_um2 or not (x == 0 or y == 0 or x + cw == w or y + ch == h):
+            continue
+        ys, xs = np.nonzero(labels == k)
+        pts = np.column_stack([xs, ys]).astype(float) + 0.5
+        c = pts.mean(axis=0)
+        evals, evecs = np.linalg.eigh(np.cov((pts - c).T))
+        if evals[0] <= 0 or evals[1] < th.min_tip_elongation ** 2 * evals[0]:
+            continue
+        u = evecs[:, 1]
+        edge = (xs == 0) | (ys == 0) | (xs == w - 1) | (ys == h - 1)
+        if np.dot(c - pts[edge].mean(axis=0), u) < 0:  # the axis from the edge towards the tip
+            u = -u
+        if best is None or area > best[0]:
+            best = (area, pts, c, u, float(np.sqrt(evals[0] / evals[1])))
+    if best is None:
+        return Detection(False, reason="no elongated dark region enters the image from its edge")
+    _, pts, c, u, ratio = best
+    near = pts[(pts - c) @ u > float(np.max((pts - c) @ u)) - 5.0 / pixel_um]
+    if len(near) >= 3:
+        c2 = near.mean(axis=0)
+        u2 = np.linalg.eigh(np.cov((near - c2).T))[1][:, 1]
+        c, u = c2, (u2 if np.dot(u2, u) > 0 else -u2)
+    end = float(np.max((pts - c) @ u))
+    step = 0.1
+    along = np.arange(end - 2.5 / pixel_um, end + 1.5 / pixel_um, step)
+    xy = c[None, :] + along[:, None] * u[None, :] - 0.5  # pixel centres at index + 0.5
+    prof = cv2.remap(norm, xy[:, 0].astype(np.float32)[None, :], xy[:, 1].astype(np.float32)[None, :],
+                     cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)[0]
+    inside = (along > end - 2.0 / pixel_um) & (along < end - 0.7 / pixel_um)
+    half = 0.5 * float(np.median(prof[inside]))
+    below = np.nonzero(prof < half)[0]
+    if half >= 0 or below.size == 0 or below[-1] + 1 >= along.size:
+        return Detection(False, reason="the dark region has no end inside the image")
+    i = below[-1]  # the last sample darker than half, then the rise through it
+    f = (half - prof[i]) / (prof[i + 1] - prof[i])
+    tip = c + (along[i] + f * step) * u
+    if not (0.5 / pixel_um < tip[0] < w - 0.5 / pixel_um and 0.5 / pixel_um < tip[1] < h - 0.5 / pixel_um):
+        return Detection(False, reason="the pipette's tip is outside the field (its shadow ends on the edge)")
+    return _done(tip[0], tip[1], pixel_um, 1.0 - ratio)
+
+
+DETECTORS = {"mitochondria": detect_mitochondria, "nucleus": detect_nucleus, "store": detect_store,
+             "tip": detect_tip}
 
 
 def detect(img: np.ndarray, organelle: str, pixel_um: float, th: Thresholds = Thresholds()) -> Detection:

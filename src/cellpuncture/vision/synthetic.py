@@ -4,7 +4,10 @@ The scene (micrometres, image axes: x to the right, y down, origin at the
 top-left corner of the field of view): a channel of the PDMS device, the
 cell trapped in it (NB4 about 18 um, HDF about 20 um), its nucleus (Hoechst,
 blue), its mitochondria (MitoTracker, red: one target cluster and dimmer
-ones), the store pocket (a rectangle in bright field), and the pipette tip.
+ones), the store pocket (a rectangle in bright field), and the pipette: a
+dark wedge 0.8 um wide at its tip, widening 0.3 um per um behind it, whose
+axis makes ``pipette_angle_rad`` with the image's x axis (0: pointing along +x,
+entering from the left edge, as in the book's Fig. 9.4).
 The camera: pixel size, a Gaussian point-spread function, brightness, shot
 (Poisson) and read (Gaussian) noise, 8-bit BGR output like the book's colour
 camera.  Everything is seeded; :func:`render` returns the image and the true
@@ -63,6 +66,8 @@ class Scene:
     store_xy_um: tuple[float, float] | None = None
     store_size_um: tuple[float, float] = (15.0, 10.0)
     pipette_tip_xy_um: tuple[float, float] = (8.0, 30.0)
+    pipette_angle_rad: float = 0.0
+    show_pipette: bool = True
     show_nucleus: bool = True
     show_mitochondria: bool = True
     show_cell: bool = True
@@ -87,12 +92,12 @@ MITO_OTHER_BLOB = (0.5, 90.0)
 
 
 @nb.njit(cache=True, nogil=True, error_model="numpy")
-def _scene_bgr(h_px, w_px, pixel_um, channel_y, cell, show_cell, tip, store, show_store, nucleus, show_nucleus,
-               mito, show_mito, brightness):  # pragma: no cover - compiled
+def _scene_bgr(h_px, w_px, pixel_um, channel_y, cell, show_cell, tip, show_tip, store, show_store, nucleus,
+               show_nucleus, mito, show_mito, brightness):  # pragma: no cover - compiled
     """The noiseless BGR intensities [grey levels] of the scene, before the PSF.
 
-    ``cell`` is (x, y, diameter), ``store`` (x, y, width, height), ``nucleus``
-    (x, y, rx, ry) and ``mito`` rows (x, y, sigma, peak), all in um.
+    ``cell`` is (x, y, diameter), ``tip`` (x, y, cos, sin of the pipette's axis), ``store``
+    (x, y, width, height), ``nucleus`` (x, y, rx, ry) and ``mito`` rows (x, y, sigma, peak), all in um.
     """
     out = np.empty((h_px, w_px, 3))
     y0, y1 = channel_y[0], channel_y[1]
@@ -116,8 +121,10 @@ def _scene_bgr(h_px, w_px, pixel_um, channel_y, cell, show_cell, tip, store, sho
             if show_cell:
                 d = np.hypot(xx - cell[0], yy - cell[1])
                 bf -= 12.0 * (d < r) - 20.0 * (abs(d - r) < 0.5)
-            if xx < tip[0] and abs(yy - tip[1]) < 0.4 + 0.15 * (tip[0] - xx):
-                bf -= 35.0
+            if show_tip:
+                back = (tip[0] - xx) * tip[2] + (tip[1] - yy) * tip[3]  # behind the tip, along the axis
+                if back > 0.0 and abs((yy - tip[1]) * tip[2] - (xx - tip[0]) * tip[3]) < 0.4 + 0.15 * back:
+                    bf -= 35.0
             if show_store:
                 ex, ey = abs(xx - store[0]), abs(yy - store[1])
                 hw, hh = store[2] / 2, store[3] / 2
@@ -162,7 +169,8 @@ def scene_bgr(scene: Scene, cam: CameraParams = CameraParams()) -> np.ndarray:
                     + [(*xy, *MITO_OTHER_BLOB) for xy in scene.mito_others_xy_um], float)
     return _scene_bgr(cam.height_px, cam.width_px, cam.pixel_um, np.asarray(scene.channel_y_um, float),
                       np.array([*scene.cell_xy_um, scene.cell_diameter_um], float), scene.show_cell,
-                      np.asarray(scene.pipette_tip_xy_um, float),
+                      np.array([*scene.pipette_tip_xy_um, np.cos(scene.pipette_angle_rad),
+                                np.sin(scene.pipette_angle_rad)], float), scene.show_pipette,
                       np.array([*(scene.store_xy_um or (0.0, 0.0)), *scene.store_size_um], float),
                       scene.store_xy_um is not None,
                       np.array([*scene.nucleus_xy_um, *scene.nucleus_radii_um], float),
@@ -184,8 +192,10 @@ def scene_bgr_reference(scene: Scene, cam: CameraParams = CameraParams()) -> np.
         r = scene.cell_diameter_um / 2
         d = np.hypot(X - scene.cell_xy_um[0], Y - scene.cell_xy_um[1])
         bf -= 12.0 * (d < r) - 20.0 * (np.abs(d - r) < 0.5)
-    tx, ty = scene.pipette_tip_xy_um
-    bf -= 35.0 * ((X < tx) & (np.abs(Y - ty) < 0.4 + 0.15 * (tx - X)))
+    if scene.show_pipette:
+        (tx, ty), c, s = scene.pipette_tip_xy_um, np.cos(scene.pipette_angle_rad), np.sin(scene.pipette_angle_rad)
+        back = (tx - X) * c + (ty - Y) * s
+        bf -= 35.0 * ((back > 0) & (np.abs((Y - ty) * c - (X - tx) * s) < 0.4 + 0.15 * back))
     if scene.store_xy_um is not None:
         (sx, sy), (w, h) = scene.store_xy_um, scene.store_size_um
         inside = (np.abs(X - sx) < w / 2) & (np.abs(Y - sy) < h / 2)
@@ -214,7 +224,9 @@ def render(scene: Scene, cam: CameraParams = CameraParams(), *, seed: int = 0, r
     normal draws from ``seed``.
     """
     rng = np.random.default_rng(seed)
-    truth = {"cell_xy_um": scene.cell_xy_um, "pipette_tip_xy_um": scene.pipette_tip_xy_um}
+    truth = {"cell_xy_um": scene.cell_xy_um}
+    if scene.show_pipette:
+        truth["pipette_tip_xy_um"] = scene.pipette_tip_xy_um
     if scene.store_xy_um is not None:
         truth["store_xy_um"] = scene.store_xy_um
     if scene.show_nucleus and scene.show_cell:
@@ -230,12 +242,25 @@ def render(scene: Scene, cam: CameraParams = CameraParams(), *, seed: int = 0, r
 
 def random_scene(rng: np.random.Generator, *, cell_um: float = 18.0, organelle: str = "mitochondria",
                  present: bool = True, with_store: bool = False) -> Scene:
-    """A randomly placed cell (and organelles), or none of the organelle when ``present`` is False."""
+    """A randomly placed cell (and organelles), or none of the organelle when ``present`` is False.
+
+    ``organelle = "tip"``: a pipette whose tip is anywhere 5-18 um from the left edge and 26-34 um
+    down, its axis within 0.3 rad of +x (a new pipette), in front of a cell or, one time in three,
+    of the store; ``present = False`` leaves the pipette out.
+    """
     cx, cy = rng.uniform(30, 50), rng.uniform(27, 33)
     ang = rng.uniform(0, 2 * np.pi)
     nuc = (cx + 1.5 * np.cos(ang), cy + 1.5 * np.sin(ang))
     mt = (cx + 5.5 * np.cos(ang + np.pi), cy + 5.5 * np.sin(ang + np.pi))
     others = tuple((cx + 6.0 * np.cos(ang + a), cy + 6.0 * np.sin(ang + a)) for a in (1.8, 2.6, 4.2))
+    if organelle == "tip":
+        pip = {"pipette_tip_xy_um": (float(rng.uniform(5, 18)), float(rng.uniform(26, 34))),
+               "pipette_angle_rad": float(rng.uniform(-0.3, 0.3)), "show_pipette": present}
+        if rng.random() < 1 / 3:
+            return Scene(cell_xy_um=(cx, cy), store_xy_um=(rng.uniform(35, 55), rng.uniform(25, 35)),
+                         show_cell=False, **pip)
+        return Scene(cell_xy_um=(cx, cy), cell_diameter_um=cell_um, nucleus_xy_um=nuc, mito_target_xy_um=mt,
+                     mito_others_xy_um=others, **pip)
     if organelle == "store":  # the store's field of view, 15 um along y from the cell's: no cell in it
         store = (rng.uniform(25, 55), rng.uniform(25, 35)) if present else None
         return Scene(cell_xy_um=(cx, cy), store_xy_um=store, show_cell=False)
