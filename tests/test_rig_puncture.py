@@ -337,6 +337,76 @@ def _cli(capsys, *argv):
     return rc, capsys.readouterr()
 
 
+def _row_json(path):
+    return json.loads((path / "row.json").read_text())
+
+
+def test_a_row_is_written_as_it_goes_and_a_full_row_says_so(capsys, tmp_path):
+    rc, cap = _cli(capsys, "rig", "puncture", "--embryos", "3", "--seed", "7", "--json", "--out", str(tmp_path))
+    s = json.loads(cap.out)
+    state = _row_json(tmp_path)
+    assert rc == 0 and state["complete"] and state["punctured"] == 3 and state["embryos"] == 3
+    assert state["summary"] == {k: v for k, v in s.items() if k != "files"} and state["stop_reason"] == "completed"
+    assert state["config"]["seed"] == 7 and str(tmp_path / "row.json") in s["files"]
+    assert not (tmp_path / "row.json.tmp").exists()
+
+
+@pytest.mark.parametrize("fault", ["crash", "ctrl-c"])
+def test_a_row_cut_short_keeps_every_embryo_before(monkeypatch, capsys, tmp_path, fault):
+    """The third puncture never starts: a crash (an error nothing expected) or a Ctrl-C between two
+    punctures. The first two embryos' records are on the disk whole, their CSV lines with them, and
+    row.json says where the row stopped: a Ctrl-C as the row's own stop (exit 3), a crash as a row that
+    did not end by itself (the error goes on up)."""
+    from cellpuncture.puncture import rig_campaign
+
+    real, calls = rig_campaign.puncture_on_rig, []
+
+    def third_fails(*a, **k):
+        calls.append(1)
+        if len(calls) == 3:
+            raise RuntimeError("the PC lost power") if fault == "crash" else KeyboardInterrupt
+        return real(*a, **k)
+
+    monkeypatch.setattr(rig_campaign, "puncture_on_rig", third_fails)
+    argv = ["rig", "puncture", "--embryos", "4", "--seed", "7", "--json", "--out", str(tmp_path)]
+    if fault == "crash":
+        with pytest.raises(RuntimeError, match="lost power"):
+            main(argv)
+    else:
+        rc, cap = _cli(capsys, *argv)
+        s = json.loads(cap.out)
+        assert rc == 3 and s["punctured"] == 2 and s["stop_reason"] == "interrupted (Ctrl-C) at embryo 2"
+    lines = (tmp_path / "embryos.csv").read_text().splitlines()
+    assert len(lines) == 3 and [ln.split(",")[0] for ln in lines[1:]] == ["0", "1"]
+    for i in range(2):
+        with h5py.File(tmp_path / f"rig_puncture_00{i}.h5") as f:
+            assert f.attrs["complete"] and json.loads(f.attrs["config"])["embryo"] == i
+    assert not (tmp_path / "rig_puncture_002.h5").exists()
+    state = _row_json(tmp_path)
+    assert state["punctured"] == 2 and state["next_embryo"] == 2 and state["embryos"] == 4
+    if fault == "crash":
+        assert not state["complete"] and state["stop_reason"] == "RuntimeError: the PC lost power"
+    else:
+        assert state["complete"] and state["summary"]["punctured"] == 2
+
+
+def test_a_ctrl_c_while_an_embryos_files_are_written_waits_for_them():
+    import os
+    import signal
+
+    from cellpuncture.puncture.row_record import interrupt_after
+
+    done = []
+    with pytest.raises(KeyboardInterrupt):
+        with interrupt_after():
+            os.kill(os.getpid(), signal.SIGINT)
+            time.sleep(0.01)
+            done.append("the files")
+    assert done == ["the files"] and signal.getsignal(signal.SIGINT) is signal.default_int_handler
+    with interrupt_after():  # nothing caught: nothing raised
+        done.append("more")
+
+
 def test_rig_puncture_cli_on_the_sim_backend(capsys, tmp_path):
     rc, cap = _cli(capsys, "rig", "puncture", "--json", "--out", str(tmp_path))
     s = json.loads(cap.out)

@@ -45,8 +45,8 @@ def rig_puncture_cmd(
     plant: str = typer.Option(DEFAULT_PLANT, "--plant", help="The laws' nominal model (and the sim backend's rig)."),
     seed: int = seed_option(help="Seed of the force sensor's calibration, the simulated rig's row and noise."),
     max_s: float = typer.Option(2.0, "--max-s", help="Longest one puncture may run before the loop's safe stop [s]."),
-    out: Optional[str] = out_dir_option(help="Directory for rig_puncture.h5 (a row: embryos.csv and "
-                                             "rig_puncture_NNN.h5)."),
+    out: Optional[str] = out_dir_option(help="Directory for rig_puncture.h5 (a row: rig_puncture_NNN.h5, "
+                                             "embryos.csv and row.json, written as the row goes)."),
     as_json: bool = typer.Option(False, "--json", help="Print one JSON object."),
 ) -> None:
     """Puncture one embryo, or a row, on a rig: the supervisor in the real-time loop at 1 kHz; print what it did.
@@ -61,6 +61,7 @@ def rig_puncture_cmd(
     from .puncture.campaign import prepare_puncture
     from .puncture.rig_campaign import check_row, row_on_rig
     from .puncture.rig_loop import write_rig_record
+    from .puncture.row_record import ROW_FILE, RowRecorder
     from .puncture.supervisor import PunctureSettings
 
     backend, _, port, rig_cfg = resolve_rig(backend, rig, port, 1000.0)
@@ -84,13 +85,19 @@ def rig_puncture_cmd(
         from .hardware.backends.daqmx import DaqmxRig
 
         the_rig = DaqmxRig(rig_cfg)
+    config = {"backend": backend, "mode": mode, "force_law": force_law, "seed": seed, "plant": plant,
+              "stage": stage if backend == "sim" else None, "pitch_mm": pitch_mm, "rig": rig}
+    recorder = RowRecorder(Path(out), config, embryos) if out is not None and embryos > 1 else None
     try:
         res = row_on_rig(the_rig, setup, embryos=embryos, pitch_m=pitch_mm * 1e-3, realtime=backend != "sim",
-                         target_depth_m=settings.target_depth_m, max_s=max_s)
+                         target_depth_m=settings.target_depth_m, max_s=max_s,
+                         on_embryo=recorder.add if recorder is not None else None)
+    except BaseException as exc:  # what was written stays; row.json says the row did not end by itself
+        if recorder is not None:
+            recorder.abandon(f"{type(exc).__name__}: {exc}")
+        raise
     finally:
         the_rig.close()
-    config = {"backend": backend, "mode": mode, "force_law": force_law, "seed": seed, "plant": plant,
-              "stage": stage if backend == "sim" else None, "pitch_mm": pitch_mm}
     if embryos == 1:
         one = res.punctures[0]
         s = {"backend": backend, **one.summary()}
@@ -101,8 +108,9 @@ def rig_puncture_cmd(
         title = f"one puncture on the {backend} rig, {mode} mode (um, mN, ms, us)"
     else:
         s = {"backend": backend, "mode": mode, **res.summary()}
-        if out is not None:
-            s["files"] = _write_row(res, Path(out), config)
+        if recorder is not None:
+            recorder.close(s)
+            s["files"] = [*recorder.files, str(recorder.out / ROW_FILE)]
         title = f"{embryos} embryos in a row on the {backend} rig, {mode} mode"
     if as_json:
         print_json(s)
@@ -115,25 +123,6 @@ def rig_puncture_cmd(
             print(f"wrote {f}")
     if len(res.punctures) < embryos or any(p.outcome != "done" for p in res.punctures):
         raise Exit(NOT_DONE_EXIT)
-
-
-def _write_row(res, out, config: dict) -> list[str]:
-    """``embryos.csv`` (one row per embryo punctured: um, mN, s) and each puncture's record."""
-    import csv
-
-    from .puncture.rig_loop import write_rig_record
-
-    rows = res.rows()
-    path = out / "embryos.csv"
-    keys = [k for k in rows[0] if not isinstance(rows[0][k], (dict, list))]
-    with open(path, "w", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=keys, extrasaction="ignore")
-        w.writeheader()
-        w.writerows(rows)
-    files = [str(path)]
-    for i, p in enumerate(res.punctures):
-        files.append(str(write_rig_record(p, out / f"rig_puncture_{i:03d}.h5", {**config, "embryo": i})))
-    return files
 
 
 def resolve_rig(backend: str, rig: Optional[str], port: int, rate_hz: float) -> tuple[str, float, int, Any]:

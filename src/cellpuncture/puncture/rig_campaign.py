@@ -6,12 +6,15 @@ with the supervisor and laws of one :func:`~cellpuncture.puncture.campaign.prepa
 (their states start afresh each time, bumpless from the voltage the rig holds).  A trip ends
 that embryo's cycle and the row goes on, as a campaign does; the loop's safe stop (a device
 fault), or a fault during the stage's move (the needle home, the piezo holding), ends the row,
-the rest of it not punctured, and says why.  A row longer than the stage's travel is refused
-before anything moves.
+the rest of it not punctured, and says why; so does a Ctrl-C between two punctures (the needle
+is home then).  A row longer than the stage's travel is refused before anything moves.  An
+``on_embryo`` callback sees each embryo's line the moment its puncture ends (the CLI writes the
+embryo's files there, :class:`~cellpuncture.puncture.row_record.RowRecorder`).
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from numbers import Integral
 
@@ -22,6 +25,7 @@ from ..hardware.loop import LOOP_FAULTS, fault_reason
 from ..plant.contact import check_pitch
 from .campaign import MAX_TASK_S, PunctureSetup
 from .rig_loop import RigPuncture, puncture_on_rig
+from .row_record import interrupt_after
 
 
 @dataclass
@@ -38,12 +42,8 @@ class RigRow:
 
     def rows(self) -> list[dict]:
         """One row per embryo punctured (um, mN, s): the puncture's summary, the move and the cycle."""
-        out = []
-        for i, (p, m, e) in enumerate(zip(self.punctures, self.moves_s, self.stage_errors_m)):
-            s = p.summary()
-            out.append({"embryo": i, "move_s": m, "stage_error_um": e * 1e6, "puncture_s": s["periods"] / p.rate_hz,
-                        "cycle_s": m + s["periods"] / p.rate_hz, **s})
-        return out
+        return [embryo_line(i, p, m, e)
+                for i, (p, m, e) in enumerate(zip(self.punctures, self.moves_s, self.stage_errors_m))]
 
     def summary(self) -> dict:
         """The row's figures (the campaign's names where they mean the same)."""
@@ -68,6 +68,14 @@ class RigRow:
                 "stop_reason": self.stop_reason}
 
 
+def embryo_line(i: int, p: RigPuncture, move_s: float, stage_error_m: float) -> dict:
+    """Embryo ``i``'s line (um, mN, s): the puncture's summary, the stage's move before it and where the
+    stage then said it was, and the cycle (move and puncture)."""
+    s = p.summary()
+    return {"embryo": i, "move_s": move_s, "stage_error_um": stage_error_m * 1e6,
+            "puncture_s": s["periods"] / p.rate_hz, "cycle_s": move_s + s["periods"] / p.rate_hz, **s}
+
+
 def check_row(embryos: int, pitch_m: float, travel_m: float | None = None) -> None:
     """A row's count (1..100000) and pitch, and its length within the stage's travel ``travel_m`` [m]
     where the stage has one, checked (before any rig is opened, where a caller can).
@@ -87,9 +95,14 @@ def check_row(embryos: int, pitch_m: float, travel_m: float | None = None) -> No
 
 
 def row_on_rig(rig, setup: PunctureSetup, *, embryos: int, pitch_m: float, realtime: bool,
-               target_depth_m: float, max_s: float = MAX_TASK_S) -> RigRow:
+               target_depth_m: float, max_s: float = MAX_TASK_S,
+               on_embryo: Callable[[dict, RigPuncture], None] | None = None) -> RigRow:
     """Puncture ``embryos`` in a row on ``rig``, moving its ``stage`` one ``pitch_m`` along y before
     each but the first (the first is under the needle at y = 0).
+
+    ``on_embryo(line, puncture)`` is called as each puncture ends (``line``: :func:`embryo_line`), before
+    the stage moves on; a Ctrl-C during it waits until it returns.  A Ctrl-C outside the loops' own
+    handling (between two punctures) ends the row there as a fault does.
 
     Raises
     ------
@@ -107,19 +120,26 @@ def row_on_rig(rig, setup: PunctureSetup, *, embryos: int, pitch_m: float, realt
     reason = "completed"
     for i in range(embryos):
         move = error = 0.0
-        if i:
-            t0 = rig.clock.now()
-            try:
-                rig.stage.move_to((0.0, i * pitch_m, 0.0))
-            except LOOP_FAULTS as exc:  # the needle is home, the piezo holds: the row stops here
-                reason = f"the stage's move to embryo {i}: {fault_reason(exc)}"
-                break
-            move = rig.clock.now() - t0
-            error = rig.stage.position()[1] - i * pitch_m
-        res = puncture_on_rig(rig, setup, realtime=realtime, target_depth_m=target_depth_m, max_s=max_s)
-        punctures.append(res)
-        moves.append(move)
-        errors.append(error)
+        try:
+            if i:
+                t0 = rig.clock.now()
+                try:
+                    rig.stage.move_to((0.0, i * pitch_m, 0.0))
+                except LOOP_FAULTS as exc:  # the needle is home, the piezo holds: the row stops here
+                    reason = f"the stage's move to embryo {i}: {fault_reason(exc)}"
+                    break
+                move = rig.clock.now() - t0
+                error = rig.stage.position()[1] - i * pitch_m
+            res = puncture_on_rig(rig, setup, realtime=realtime, target_depth_m=target_depth_m, max_s=max_s)
+            punctures.append(res)
+            moves.append(move)
+            errors.append(error)
+            if on_embryo is not None:
+                with interrupt_after():  # its files whole, then the Ctrl-C
+                    on_embryo(embryo_line(i, res, move, error), res)
+        except KeyboardInterrupt:  # outside the loops (which take their own): the needle is home
+            reason = f"interrupted (Ctrl-C) at embryo {i}"
+            break
         if res.safe_stop:  # the rig itself failed: the rest of the row waits for an operator
             reason = f"embryo {i}: {res.stop_reason}"
             break
