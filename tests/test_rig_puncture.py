@@ -388,6 +388,76 @@ def test_a_row_cut_short_keeps_every_embryo_before(monkeypatch, capsys, tmp_path
         assert not state["complete"] and state["stop_reason"] == "RuntimeError: the PC lost power"
     else:
         assert state["complete"] and state["summary"]["punctured"] == 2
+    # a new row there would write over it: refused, nothing touched
+    before = (tmp_path / "embryos.csv").read_bytes()
+    rc, cap = _cli(capsys, *argv)
+    assert rc == 2 and "holds a row stopped at embryo 2 of 4 (valid: --resume" in cap.err
+    assert (tmp_path / "embryos.csv").read_bytes() == before
+    # resumed: embryos 2 and 3 of the same row (each its own chorion), the first two lines as they were
+    monkeypatch.setattr(rig_campaign, "puncture_on_rig", real)
+    rc, cap = _cli(capsys, *argv, "--resume")
+    s = json.loads(cap.out)
+    assert rc == 0 and s["resumed_at"] == 2 and s["punctured"] == 4 and s["success_rate"] == 1.0
+    assert s["stop_reason"] == "completed" and _row_json(tmp_path)["complete"]
+    text = (tmp_path / "embryos.csv").read_bytes()
+    assert text.startswith(before) and len(text.splitlines()) == 5
+    row = EmbryoRow(resolve_embryos(None), "gastrula", seed=7)
+    with h5py.File(tmp_path / "rig_puncture_003.h5") as f:
+        assert json.loads(f.attrs["config"])["embryo"] == 3 and f.attrs["complete"]
+        assert np.nanmax(f["signals/f"][:]) * 1e3 == pytest.approx(row.at(3 * 1.5e-3).rupture_force_n * 1e3, abs=1.0)
+    rc, cap = _cli(capsys, *argv, "--resume")
+    assert rc == 2 and "has every embryo's files (4 of 4" in cap.err
+
+
+@pytest.mark.parametrize("argv,needle", [
+    (("--embryos", "3", "--mode", "position", "--resume"),
+     "--resume: mode = 'position' is not the row's ('hybrid' in"),
+    (("--embryos", "5", "--resume"), "--resume: --embryos = 5 is not the row's (4 in"),
+    (("--embryos", "3", "--seed", "8", "--resume"), "--resume: seed = 8 is not the row's (7 in"),
+])
+def test_a_row_resumed_with_other_options_is_refused(capsys, tmp_path, argv, needle):
+    (tmp_path / "row.json").write_text(json.dumps({
+        "config": {"backend": "sim", "mode": "hybrid", "force_law": "tde-pid-force", "seed": 7,
+                   "plant": "book-ch3-lightly-damped", "stage": "gastrula", "pitch_mm": 1.5, "rig": None},
+        "embryos": 4 if "5" in argv else 3, "punctured": 1}))
+    rc, cap = _cli(capsys, "rig", "puncture", "--seed", "7", "--out", str(tmp_path), *argv)
+    assert rc == 2 and needle in cap.err and cap.err.count("\n") == 1
+
+
+def test_resume_needs_a_row_to_go_on_with(capsys, tmp_path):
+    for argv, needle in (((), "row.json does not exist (valid: the --out of a row begun before)"),
+                         (("--embryos", "1"), "--resume goes on with a row in its --out directory"),):
+        rc, cap = _cli(capsys, "rig", "puncture", "--embryos", "3", *argv, "--out", str(tmp_path / "x"),
+                       "--resume")
+        assert rc == 2 and needle in cap.err and cap.err.count("\n") == 1
+        assert not (tmp_path / "x").exists()  # made for --out, removed again: empty
+    (tmp_path / "row.json").write_text("{not json")
+    rc, cap = _cli(capsys, "rig", "puncture", "--embryos", "3", "--out", str(tmp_path), "--resume")
+    assert rc == 2 and "is not a row's state" in cap.err
+    rc, cap = _cli(capsys, "rig", "puncture", "--embryos", "3", "--resume")
+    assert rc == 2 and "--resume goes on with a row in its --out directory" in cap.err
+
+
+def test_a_row_resumed_at_an_embryo_begins_there():
+    """The simulated row's embryo `first` is at the stage's 0; the run numbers its lines from it, needs
+    only the rest of the row's travel, and refuses a first embryo outside the row."""
+    model = resolve_embryos(None)
+    whole, resumed = EmbryoRow(model, "mixed", seed=7), EmbryoRow(model, "mixed", seed=7, first=3)
+    assert resumed.at(0.0) == whole.at(3 * 1.5e-3) and resumed.at(1.5e-3) == whole.at(4 * 1.5e-3)
+    with pytest.raises(ConfigError, match=r"--first-embryo = -1 is out of range \(valid: 0\.\.100000\)"):
+        EmbryoRow(model, "mixed", first=-1)
+    st, su = _setup()
+    rig = PunctureSimRig(PLANT, HIL.dt_s, x0=X0, seed=7, row=resumed)
+    res = row_on_rig(rig, su, embryos=5, pitch_m=1.5e-3, realtime=False, target_depth_m=st.target_depth_m,
+                     first=3)
+    assert [r["embryo"] for r in res.rows()] == [3, 4] and res.summary()["embryos"] == 2
+    assert res.moves_s[0] == 0.0 and res.moves_s[1] > 0
+    for p, i in zip(res.punctures, (3, 4)):
+        assert p.summary()["peak_force_mN"] == pytest.approx(whole.at(i * 1.5e-3).rupture_force_n * 1e3, abs=1.0)
+    with pytest.raises(ConfigError, match=r"the row's first embryo = 5 is out of range \(valid: 0\.\.4\)"):
+        row_on_rig(rig, su, embryos=5, pitch_m=1.5e-3, realtime=False, target_depth_m=st.target_depth_m, first=5)
+    rc = main(["hil", "serve", "--first-embryo", "2"])
+    assert rc == 2
 
 
 def test_a_ctrl_c_while_an_embryos_files_are_written_waits_for_them():

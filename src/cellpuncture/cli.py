@@ -549,6 +549,8 @@ def hil_serve_cmd(
                                               "stage moving along the row on command."),
     embryo_file: Optional[str] = typer.Option(None, "--embryo-file", help="Embryo file (TOML) for --embryo."),
     pitch_mm: float = typer.Option(1.5, "--pitch-mm", help="The row's pitch [mm] (with --embryo)."),
+    first_embryo: int = typer.Option(0, "--first-embryo", help="The row's embryo under the needle at the start "
+                                                               "(with --embryo: for 'rig puncture --resume')."),
 ) -> None:
     """Run the plant in real time behind UDP; stops when its client goes away."""
     from .core.config import resolve_plant
@@ -556,7 +558,11 @@ def hil_serve_cmd(
     from .sim.conditions import get_conditions
 
     cfg = get_conditions(conditions).apply(resolve_plant(plant))
-    row = None if embryo is None else embryo_row(embryo, embryo_file, seed, pitch_mm, "--embryo")
+    if embryo is None and first_embryo != 0:
+        from .core.errors import ConfigError
+
+        raise ConfigError(f"--first-embryo = {first_embryo} needs a row to be in (valid: with --embryo STAGE)")
+    row = None if embryo is None else embryo_row(embryo, embryo_file, seed, pitch_mm, "--embryo", first_embryo)
     res = serve(port, cfg, rate_hz=rate, seed=seed, row=row,
                 ready=lambda: print(f"ready on 127.0.0.1:{port}", flush=True))
     tears = res.get("tears_s")

@@ -10,7 +10,7 @@ import typer
 from typer.exceptions import Exit
 
 from .cli_common import out_dir_option, print_figures, print_json, seed_option
-from .core.errors import CellpunctureError
+from .core.errors import CellpunctureError, ConfigError
 from .plant.catalogue import DEFAULT_PLANT
 
 RIG_PUNCTURE_CONDITIONS = "hil"
@@ -20,12 +20,15 @@ NOT_DONE_EXIT = 3
 """``rig puncture``'s exit status when the puncture did not end on target and home (a trip, a safe stop)."""
 
 
-def embryo_row(stage: str, embryo_file: str | None, seed: int, pitch_mm: float, option: str = "--stage"):
-    """The seeded row of embryos a simulated rig puts under the needle (a campaign's own draw)."""
+def embryo_row(stage: str, embryo_file: str | None, seed: int, pitch_mm: float, option: str = "--stage",
+               first: int = 0):
+    """The seeded row of embryos a simulated rig puts under the needle (a campaign's own draw), its embryo
+    ``first`` at y = 0."""
     from .hardware.backends.sim import EmbryoRow
     from .plant.contact import resolve_embryos
 
-    return EmbryoRow(resolve_embryos(embryo_file), stage, seed=seed, pitch_m=pitch_mm * 1e-3, field=option)
+    return EmbryoRow(resolve_embryos(embryo_file), stage, seed=seed, pitch_m=pitch_mm * 1e-3, field=option,
+                     first=first)
 
 
 def rig_puncture_cmd(
@@ -47,6 +50,9 @@ def rig_puncture_cmd(
     max_s: float = typer.Option(2.0, "--max-s", help="Longest one puncture may run before the loop's safe stop [s]."),
     out: Optional[str] = out_dir_option(help="Directory for rig_puncture.h5 (a row: rig_puncture_NNN.h5, "
                                              "embryos.csv and row.json, written as the row goes)."),
+    resume: bool = typer.Option(False, "--resume", help="Go on with the row in --out (begun with the same options) "
+                                                        "from its first embryo without files, which must be under "
+                                                        "the needle (hil: 'hil serve --first-embryo K')."),
     as_json: bool = typer.Option(False, "--json", help="Print one JSON object."),
 ) -> None:
     """Puncture one embryo, or a row, on a rig: the supervisor in the real-time loop at 1 kHz; print what it did.
@@ -59,17 +65,27 @@ def rig_puncture_cmd(
     from .core.config import resolve_plant
     from .plant.sensors import ForceSensorParams, calibrate
     from .puncture.campaign import prepare_puncture
-    from .puncture.rig_campaign import check_row, row_on_rig
+    from .puncture.rig_campaign import check_row, row_on_rig, row_summary
     from .puncture.rig_loop import write_rig_record
     from .puncture.row_record import ROW_FILE, RowRecorder
     from .puncture.supervisor import PunctureSettings
 
     backend, _, port, rig_cfg = resolve_rig(backend, rig, port, 1000.0)
     cond = check_rig_rate(rig_cfg, rig, "a puncture runs")
-    travel = rig_cfg.stage.travel_m if rig_cfg is not None and rig_cfg.stage is not None else None
-    check_row(embryos, pitch_mm * 1e-3, travel)  # before any rig is opened
+    check_row(embryos, pitch_mm * 1e-3)
     settings = PunctureSettings(mode=mode, force_law=force_law)
-    row = embryo_row(stage, embryo_file, seed, pitch_mm)
+    config = {"backend": backend, "mode": mode, "force_law": force_law, "seed": seed, "plant": plant,
+              "stage": stage if backend == "sim" else None, "pitch_mm": pitch_mm, "rig": rig}
+    if resume and (out is None or embryos == 1):
+        raise ConfigError("--resume goes on with a row in its --out directory (valid: --embryos 2 or more "
+                          "and --out DIR, the row's)")
+    recorder = None
+    if out is not None and embryos > 1:
+        recorder = (RowRecorder.resume if resume else RowRecorder)(Path(out), config, embryos)
+    first = recorder.next_embryo if recorder is not None else 0
+    travel = rig_cfg.stage.travel_m if rig_cfg is not None and rig_cfg.stage is not None else None
+    check_row(embryos - first, pitch_mm * 1e-3, travel)  # the rest of the row, before any rig is opened
+    row = embryo_row(stage, embryo_file, seed, pitch_mm, first=first)
     sensor = ForceSensorParams()
     setup = prepare_puncture(row.at(0.0), settings, plant=plant, conditions=cond.name, sensor=sensor, seed=seed)
     true = cond.apply(resolve_plant(plant))
@@ -85,13 +101,12 @@ def rig_puncture_cmd(
         from .hardware.backends.daqmx import DaqmxRig
 
         the_rig = DaqmxRig(rig_cfg)
-    config = {"backend": backend, "mode": mode, "force_law": force_law, "seed": seed, "plant": plant,
-              "stage": stage if backend == "sim" else None, "pitch_mm": pitch_mm, "rig": rig}
-    recorder = RowRecorder(Path(out), config, embryos) if out is not None and embryos > 1 else None
+    if first and not as_json:
+        print(f"resuming the row at embryo {first} (the one under the needle now) of {embryos}")
     try:
         res = row_on_rig(the_rig, setup, embryos=embryos, pitch_m=pitch_mm * 1e-3, realtime=backend != "sim",
                          target_depth_m=settings.target_depth_m, max_s=max_s,
-                         on_embryo=recorder.add if recorder is not None else None)
+                         on_embryo=recorder.add if recorder is not None else None, first=first)
     except BaseException as exc:  # what was written stays; row.json says the row did not end by itself
         if recorder is not None:
             recorder.abandon(f"{type(exc).__name__}: {exc}")
@@ -108,7 +123,9 @@ def rig_puncture_cmd(
         title = f"one puncture on the {backend} rig, {mode} mode (um, mN, ms, us)"
     else:
         s = {"backend": backend, "mode": mode, **res.summary()}
-        if recorder is not None:
+        if recorder is not None:  # the whole row's figures, a resumed row's earlier embryos too
+            s = {"backend": backend, "mode": mode, **({"resumed_at": first} if first else {}),
+                 **row_summary(recorder.lines, embryos, pitch_mm * 1e-3, res.stop_reason)}
             recorder.close(s)
             s["files"] = [*recorder.files, str(recorder.out / ROW_FILE)]
         title = f"{embryos} embryos in a row on the {backend} rig, {mode} mode"
@@ -121,7 +138,7 @@ def rig_puncture_cmd(
                 print(f"  {e['t_s'] * 1e3:8.1f} ms  {e['from']} -> {e['to']}  ({e['reason']})")
         for f in s.get("files", []):
             print(f"wrote {f}")
-    if len(res.punctures) < embryos or any(p.outcome != "done" for p in res.punctures):
+    if len(res.punctures) < embryos - first or any(p.outcome != "done" for p in res.punctures):
         raise Exit(NOT_DONE_EXIT)
 
 

@@ -31,7 +31,8 @@ from .row_record import interrupt_after
 @dataclass
 class RigRow:
     """What a row on a rig did: each embryo's puncture, the stage's move before it [s] and where the
-    stage then said it was against its place in the row [m]."""
+    stage then said it was against its place in the row [m]; ``first`` is the row's embryo the run
+    began at (0, or where a row was resumed), ``embryos`` how many it was to puncture."""
 
     punctures: list[RigPuncture]
     moves_s: list[float]
@@ -39,33 +40,38 @@ class RigRow:
     pitch_m: float
     stop_reason: str = "completed"
     stage_errors_m: list[float] = field(default_factory=list)
+    first: int = 0
 
     def rows(self) -> list[dict]:
         """One row per embryo punctured (um, mN, s): the puncture's summary, the move and the cycle."""
-        return [embryo_line(i, p, m, e)
-                for i, (p, m, e) in enumerate(zip(self.punctures, self.moves_s, self.stage_errors_m))]
+        return [embryo_line(self.first + j, p, m, e)
+                for j, (p, m, e) in enumerate(zip(self.punctures, self.moves_s, self.stage_errors_m))]
 
     def summary(self) -> dict:
         """The row's figures (the campaign's names where they mean the same)."""
-        rows = self.rows()
-        done = [r for r in rows if r["outcome"] == "done"]
-        cyc = np.array([r["cycle_s"] for r in rows])
-        outcomes: dict[str, int] = {}
-        for r in rows:
-            outcomes[r["outcome"]] = outcomes.get(r["outcome"], 0) + 1
-        total = float(cyc.sum()) if cyc.size else 0.0
-        return {"embryos": self.embryos, "punctured": len(rows), "success_rate": len(done) / self.embryos,
-                "outcomes": outcomes, "mean_cycle_s": float(cyc.mean()) if cyc.size else None,
-                "embryos_per_min": 60.0 * len(rows) / total if total > 0 else None,
-                "mean_move_s": float(np.mean(self.moves_s[1:])) if len(self.moves_s) > 1 else 0.0,
-                "mean_peak_force_mN": float(np.mean([r["peak_force_mN"] for r in done])) if done else None,
-                "max_abs_target_error_um": (float(max(abs(r["target_error_um"]) for r in done)) if done
-                                            else None),
-                "max_voltage_step_v": float(max(r["max_voltage_step_v"] for r in rows)) if rows else None,
-                "max_abs_stage_error_um": (float(max(abs(r["stage_error_um"]) for r in rows)) if rows
-                                           else None),
-                "overruns": int(sum(r["overruns"] for r in rows)), "pitch_mm": self.pitch_m * 1e3,
-                "stop_reason": self.stop_reason}
+        return row_summary(self.rows(), self.embryos, self.pitch_m, self.stop_reason)
+
+
+def row_summary(lines: list[dict], embryos: int, pitch_m: float, stop_reason: str) -> dict:
+    """A row's figures from its embryos' lines (:func:`embryo_line`; a resumed row's earlier ones too), the
+    success rate over ``embryos``."""
+    done = [r for r in lines if r["outcome"] == "done"]
+    cyc = np.array([r["cycle_s"] for r in lines])
+    moves = [r["move_s"] for r in lines if r["move_s"] > 0]  # not the first of a run: it was put there
+    outcomes: dict[str, int] = {}
+    for r in lines:
+        outcomes[r["outcome"]] = outcomes.get(r["outcome"], 0) + 1
+    total = float(cyc.sum()) if cyc.size else 0.0
+    return {"embryos": embryos, "punctured": len(lines), "success_rate": len(done) / embryos,
+            "outcomes": outcomes, "mean_cycle_s": float(cyc.mean()) if cyc.size else None,
+            "embryos_per_min": 60.0 * len(lines) / total if total > 0 else None,
+            "mean_move_s": float(np.mean(moves)) if moves else 0.0,
+            "mean_peak_force_mN": float(np.mean([r["peak_force_mN"] for r in done])) if done else None,
+            "max_abs_target_error_um": (float(max(abs(r["target_error_um"]) for r in done)) if done else None),
+            "max_voltage_step_v": float(max(r["max_voltage_step_v"] for r in lines)) if lines else None,
+            "max_abs_stage_error_um": (float(max(abs(r["stage_error_um"]) for r in lines)) if lines else None),
+            "overruns": int(sum(r["overruns"] for r in lines)), "pitch_mm": pitch_m * 1e3,
+            "stop_reason": stop_reason}
 
 
 def embryo_line(i: int, p: RigPuncture, move_s: float, stage_error_m: float) -> dict:
@@ -96,9 +102,13 @@ def check_row(embryos: int, pitch_m: float, travel_m: float | None = None) -> No
 
 def row_on_rig(rig, setup: PunctureSetup, *, embryos: int, pitch_m: float, realtime: bool,
                target_depth_m: float, max_s: float = MAX_TASK_S,
-               on_embryo: Callable[[dict, RigPuncture], None] | None = None) -> RigRow:
+               on_embryo: Callable[[dict, RigPuncture], None] | None = None, first: int = 0) -> RigRow:
     """Puncture ``embryos`` in a row on ``rig``, moving its ``stage`` one ``pitch_m`` along y before
     each but the first (the first is under the needle at y = 0).
+
+    ``first``: the row resumed at its embryo ``first`` (0 <= first < embryos), which is under the
+    needle at the stage's y = 0; the run punctures embryos ``first .. embryos - 1`` (their lines
+    numbered so) and needs the travel of those only.
 
     ``on_embryo(line, puncture)`` is called as each puncture ends (``line``: :func:`embryo_line`), before
     the stage moves on; a Ctrl-C during it waits until it returns.  A Ctrl-C outside the loops' own
@@ -111,25 +121,29 @@ def row_on_rig(rig, setup: PunctureSetup, *, embryos: int, pitch_m: float, realt
         travel (``travel_m``, where the stage has one), before anything is written (and as
         :func:`~cellpuncture.puncture.rig_loop.puncture_on_rig`).
     """
-    if embryos > 1 and getattr(rig, "stage", None) is None:
+    check_row(embryos, pitch_m)
+    if isinstance(first, bool) or not isinstance(first, Integral) or not 0 <= first < embryos:
+        raise ConfigError(f"the row's first embryo = {first!r} is out of range (valid: 0..{embryos - 1})")
+    if embryos - first > 1 and getattr(rig, "stage", None) is None:
         raise ConfigError("this rig has no XYZ stage to move along a row (valid: --embryos 1)")
-    check_row(embryos, pitch_m, getattr(rig.stage, "travel_m", None) if embryos > 1 else None)
+    if embryos - first > 1:
+        check_row(embryos - first, pitch_m, getattr(rig.stage, "travel_m", None))
     punctures: list[RigPuncture] = []
     moves: list[float] = []
     errors: list[float] = []
     reason = "completed"
-    for i in range(embryos):
+    for i in range(first, embryos):
         move = error = 0.0
         try:
-            if i:
+            if i > first:
                 t0 = rig.clock.now()
                 try:
-                    rig.stage.move_to((0.0, i * pitch_m, 0.0))
+                    rig.stage.move_to((0.0, (i - first) * pitch_m, 0.0))
                 except LOOP_FAULTS as exc:  # the needle is home, the piezo holds: the row stops here
                     reason = f"the stage's move to embryo {i}: {fault_reason(exc)}"
                     break
                 move = rig.clock.now() - t0
-                error = rig.stage.position()[1] - i * pitch_m
+                error = rig.stage.position()[1] - (i - first) * pitch_m
             res = puncture_on_rig(rig, setup, realtime=realtime, target_depth_m=target_depth_m, max_s=max_s)
             punctures.append(res)
             moves.append(move)
@@ -143,4 +157,4 @@ def row_on_rig(rig, setup: PunctureSetup, *, embryos: int, pitch_m: float, realt
         if res.safe_stop:  # the rig itself failed: the rest of the row waits for an operator
             reason = f"embryo {i}: {res.stop_reason}"
             break
-    return RigRow(punctures, moves, embryos, pitch_m, reason, errors)
+    return RigRow(punctures, moves, embryos - first, pitch_m, reason, errors, first)

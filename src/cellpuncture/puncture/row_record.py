@@ -12,6 +12,9 @@ directory:
 
 A row killed mid-way (power, a crash, a second Ctrl-C) leaves every embryo before the one under
 way on the disk and ``row.json`` saying ``"complete": false`` with the last embryo written.
+:meth:`RowRecorder.resume` goes on with such a row, or one that stopped at a fault, from its
+first embryo without a CSV line (the line is written after the record, so a record without one
+was cut short and is written again).
 """
 
 from __future__ import annotations
@@ -52,22 +55,77 @@ class RowRecorder:
     Raises
     ------
     ConfigError
-        When the directory cannot be written.
+        When the directory cannot be written, or holds a row that stopped before its end (which
+        :meth:`resume` goes on with; a new row there would write over its CSV).
     """
 
     def __init__(self, out: str | Path, config: dict, embryos: int):
         self.out = Path(out)
+        try:
+            state = json.loads((self.out / ROW_FILE).read_text(encoding="utf-8"))
+            left = int(state["embryos"]) - int(state["punctured"])
+        except (OSError, ValueError, KeyError, TypeError):
+            left = 0  # no row there, or not one this can go on with
+        if left > 0:
+            raise ConfigError(f"--out = '{self.out}' holds a row stopped at embryo {state['punctured']} of "
+                              f"{state['embryos']} (valid: --resume to go on with it, or another --out)")
         self.config = {k: _jsonable(v) for k, v in config.items()}
         self.embryos = int(embryos)
         self.files: list[str] = []
+        self.lines: list[dict] = []
         self._keys: list[str] | None = None
-        self._punctured = 0
         try:
             self.out.mkdir(parents=True, exist_ok=True)
             (self.out / CSV_FILE).unlink(missing_ok=True)
         except OSError as exc:
             raise ConfigError(f"--out = '{self.out}': cannot write there ({exc.strerror})") from None
         self._state(complete=False, stop_reason=None, summary=None)
+
+    @property
+    def next_embryo(self) -> int:
+        """The row's first embryo without its files (where a resumed row begins)."""
+        return len(self.lines)
+
+    @classmethod
+    def resume(cls, out: str | Path, config: dict, embryos: int) -> RowRecorder:
+        """Go on with the row recorded in ``out``, begun with ``config`` and ``embryos``.
+
+        Raises
+        ------
+        ConfigError
+            Where ``out`` holds no row's state, the row was begun with other options (naming the
+            first that differs, with the row's value) or another length, or every embryo of it has
+            its files already.
+        """
+        path = Path(out) / ROW_FILE
+        try:
+            state = json.loads(path.read_text(encoding="utf-8"))
+            recorded = state["config"]
+            lines = _read_lines(Path(out) / CSV_FILE)
+        except FileNotFoundError as exc:
+            raise ConfigError(f"--resume: {exc.filename} does not exist (valid: the --out of a row begun "
+                              f"before)") from None
+        except (OSError, ValueError, KeyError, TypeError) as exc:
+            raise ConfigError(f"--resume: {path} is not a row's state ({type(exc).__name__}: {exc})") from None
+        for key, value in config.items():
+            value = _jsonable(value)
+            if recorded.get(key) != value:
+                raise ConfigError(f"--resume: {key} = {value!r} is not the row's ({recorded.get(key)!r} in {path}; "
+                                  f"valid: the options the row began with)")
+        if state.get("embryos") != embryos:
+            raise ConfigError(f"--resume: --embryos = {embryos} is not the row's ({state.get('embryos')!r} in "
+                              f"{path}; valid: the options the row began with)")
+        if len(lines) >= embryos:
+            raise ConfigError(f"--resume: the row in {out} has every embryo's files ({len(lines)} of {embryos}; "
+                              f"valid: a row that stopped before its end)")
+        rec = cls.__new__(cls)
+        rec.out, rec.config, rec.embryos = Path(out), recorded, int(embryos)
+        rec.lines = lines
+        rec._keys = list(lines[0]) if lines else None
+        rec.files = ([str(rec.out / CSV_FILE)] if lines else []) + [
+            str(rec.out / f"rig_puncture_{int(r['embryo']):03d}.h5") for r in lines]
+        rec._state(complete=False, stop_reason=None, summary=None)
+        return rec
 
     def add(self, row: dict, puncture: RigPuncture) -> None:
         """Embryo ``row["embryo"]``'s record, its CSV line (synced) and the row's progress."""
@@ -86,7 +144,7 @@ class RowRecorder:
         if str(csv_path) not in self.files:
             self.files.append(str(csv_path))
         self.files.append(str(path))
-        self._punctured += 1
+        self.lines.append(row)
         self._state(complete=False, stop_reason=None, summary=None)
 
     def close(self, summary: dict) -> None:
@@ -98,8 +156,8 @@ class RowRecorder:
         self._state(complete=False, stop_reason=reason, summary=None)
 
     def _state(self, *, complete: bool, stop_reason: str | None, summary: dict | None) -> None:
-        state = {"config": self.config, "embryos": self.embryos, "punctured": self._punctured,
-                 "next_embryo": self._punctured, "complete": complete, "stop_reason": stop_reason,
+        state = {"config": self.config, "embryos": self.embryos, "punctured": len(self.lines),
+                 "next_embryo": self.next_embryo, "complete": complete, "stop_reason": stop_reason,
                  "summary": summary, "files": self.files}
         tmp = self.out / (ROW_FILE + ".tmp")
         with open(tmp, "w", encoding="utf-8") as f:
@@ -107,6 +165,31 @@ class RowRecorder:
             f.flush()
             os.fsync(f.fileno())
         os.replace(tmp, self.out / ROW_FILE)
+
+
+def _value(text: str) -> Any:
+    """A CSV field as the line had it: None (empty), a bool, an int, a float, or the text."""
+    if text == "":
+        return None
+    if text in ("True", "False"):
+        return text == "True"
+    for kind in (int, float):
+        try:
+            return kind(text)
+        except ValueError:
+            pass
+    return text
+
+
+def _read_lines(path: Path) -> list[dict]:
+    """The embryos' lines of a row's CSV (none where the row wrote none yet), numbered 0, 1, ... in order."""
+    if not path.exists():
+        return []
+    with open(path, newline="", encoding="utf-8") as f:
+        lines = [{k: _value(v) for k, v in r.items()} for r in csv.DictReader(f)]
+    if [r.get("embryo") for r in lines] != list(range(len(lines))):
+        raise ValueError(f"{path.name}: its embryos are not 0, 1, ... in order")
+    return lines
 
 
 @contextmanager

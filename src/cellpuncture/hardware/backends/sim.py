@@ -14,9 +14,9 @@ runs too).
 from __future__ import annotations
 
 import time
-from functools import lru_cache
-
 from dataclasses import replace
+from functools import lru_cache
+from numbers import Integral
 
 import numpy as np
 
@@ -174,27 +174,33 @@ class EmbryoRow:
         Between two embryos [m].
     field : str
         What named the stage, for the error (an option such as ``--stage``).
+    first : int
+        The row's embryo under the needle at y = 0 (a row resumed there; 0: its first).
 
     Raises
     ------
     ConfigError
-        For a stage the model does not have, or a pitch out of range.
+        For a stage the model does not have, a pitch or a first embryo out of range.
     """
 
     def __init__(self, model: EmbryoModel, stage: str, *, seed: int = 0, pitch_m: float = 1.5e-3,
-                 field: str = "stage"):
+                 field: str = "stage", first: int = 0):
         if stage != "mixed" and stage not in model.stages:
             raise ConfigError(f"{field} = {stage!r} is not a stage (valid: {', '.join(model.stages)}, mixed)")
+        if isinstance(first, bool) or not isinstance(first, Integral) or not 0 <= first <= 100_000:
+            raise ConfigError(f"--first-embryo = {first!r} is out of range (valid: 0..100000)")
         self.model, self.stage, self.pitch_m = model, stage, float(check_pitch(pitch_m))
+        self.first = int(first)
         self._rng = np.random.default_rng(seed)
         self._drawn: list[EmbryoParams] = []
 
     def at(self, y_m: float) -> EmbryoParams | None:
-        """The embryo under the needle with the stage at ``y_m`` [m]: the row's ``round(y / pitch)``-th,
+        """The embryo under the needle with the stage at ``y_m`` [m]: the row's ``first + round(y / pitch)``-th,
         or ``None`` between two (more than 1 um off a place of the row) or before the first."""
-        i = int(round(y_m / self.pitch_m))
-        if i < 0 or abs(y_m - i * self.pitch_m) > 1e-6:
+        k = int(round(y_m / self.pitch_m))
+        if k < 0 or abs(y_m - k * self.pitch_m) > 1e-6:
             return None
+        i = self.first + k
         while len(self._drawn) <= i:
             self._drawn += self.model.draw(self.stage, 1, self._rng)
         return self._drawn[i]
