@@ -122,7 +122,7 @@ class Script:
                 script.calls.append((self.name, "read"))
                 if self.name == script.counter_task:
                     return script.carriage.encoder()
-                return script.ai_value
+                return script.ai_value() if callable(script.ai_value) else script.ai_value
 
             def stop(self):
                 script.calls.append((self.name, "stop"))
@@ -601,3 +601,120 @@ def test_a_drive_wired_against_the_encoder_runs_away_into_a_fault_until_its_dire
     rig.stage.move_to((0.0, 1.5e-3, 0.0))
     assert abs(car.q - 1.5e-3) < 5e-6
     rig.close()
+
+
+class Bridge:
+    """A strain-gauge bridge on the stand-in's second input: ``zero_v + F / scale`` with white noise, F the
+    weight the operator said is on (each prompt hangs the next)."""
+
+    def __init__(self, weights_g, scale_n_per_v=0.025, zero_v=0.013, noise_v=2e-3, seed=3):
+        self.weights, self.scale, self.zero, self.noise = list(weights_g), scale_n_per_v, zero_v, noise_v
+        self.rng = np.random.default_rng(seed)
+        self.load_n = None
+        self.prompts = []
+
+    def hang(self, line):
+        self.prompts.append(line)
+        self.load_n = self.weights[len(self.prompts) - 1] * 1e-3 * 9.80665
+
+    def read(self):
+        f = self.load_n if self.load_n is not None else 0.0
+        v = self.zero + f / self.scale + self.rng.normal(0.0, self.noise)
+        return [5.0, float(np.clip(v, -10.0, 10.0))]  # the input's range
+
+
+def test_the_bridges_line_through_exact_points_is_exact_and_a_curve_shows_as_nonlinearity():
+    from cellpuncture.experiments.force_calibration import fit_bridge
+
+    f = np.array([0.0, 0.05, 0.1, 0.2])
+    cal = fit_bridge(f, 0.01 + f / 0.025, np.full(4, 1e-3), 1000)
+    assert cal.scale_n_per_v == pytest.approx(0.025, rel=1e-12) and cal.offset_v == pytest.approx(0.01, abs=1e-12)
+    assert np.allclose(cal.residuals_n, 0.0, atol=1e-12) and cal.summary()["scale_mn_per_v"] == pytest.approx(25.0)
+    # V = F/s + q F^2: the line's residuals are those of the parabola's least-squares fit, in newtons
+    q = 5.0
+    v = 0.01 + f / 0.025 + q * f ** 2
+    curved = fit_bridge(f, v, np.full(4, 1e-3), 1000)
+    slope, v0 = np.polyfit(f, v, 1)
+    assert curved.residuals_n == pytest.approx((v - v0 - slope * f) / slope, abs=1e-12)
+    assert curved.summary()["nonlinearity_pct"] == pytest.approx(np.max(np.abs(curved.residuals_n)) / 0.2 * 100)
+    with pytest.raises(ConfigError, match=r"moved 0\.000 mV over the loads, within its noise .* "
+                                          r"\(valid: a reading that follows the load\)"):
+        fit_bridge(f, np.full(4, 0.3), np.full(4, 1e-3), 1000)
+
+
+def test_a_bridge_is_calibrated_with_standard_weights_on_the_stand_in(script, tmp_path):
+    """0, 5, 10 and 20 g on a 25 mN/V bridge with 2 mV of noise: the scale within 0.1 %, the zero within
+    0.5 mV, the noise its 0.05 mN, the piezo held (only its voltage written), one prompt a weight."""
+    from cellpuncture.experiments.force_calibration import calibrate_bridge
+    from cellpuncture.hardware.backends.daqmx import DaqmxRig
+
+    p = tmp_path / "rig.toml"
+    p.write_text(RIG + FORCE)
+    bridge = Bridge([0, 5, 10, 20])
+    script.ai_value = bridge.read
+    rig = DaqmxRig(load_rig(p))
+    cal = calibrate_bridge(rig, [0.0, 0.005, 0.010, 0.020], rate_hz=1000.0, hold_s=0.5, settle_s=0.1,
+                           prompt=bridge.hang, realtime=False)
+    rig.close()
+    s = cal.summary()
+    assert s["scale_mn_per_v"] == pytest.approx(25.0, rel=1e-3) and s["zero_mv"] == pytest.approx(13.0, abs=0.5)
+    assert s["noise_mN"] == pytest.approx(0.05, rel=0.1) and s["points"] == 4 and s["samples_per_point"] == 500
+    assert s["max_residual_mN"] < 0.02 and s["largest_load_mN"] == pytest.approx(196.133)
+    assert len(bridge.prompts) == 4 and "hang 20 g" in bridge.prompts[-1]
+    writes = {c[2] for c in script.calls if c[1] == "write"}
+    assert writes == {-5.0}  # 0 V at the amplifier, held, then 0 V at close
+    assert "scale_mn_per_v = 25.0" in cal.rig_lines()
+    text = cal.to_csv(tmp_path / "points.csv")
+    assert open(text).read().splitlines()[0] == "load_mN,volts_mean,volts_std,residual_mN"
+
+
+@pytest.mark.parametrize("case,needle", [
+    ("saturated", r"at 20 g is at the input's limit \(-10\.\.10 V\): saturated"),
+    ("nan", "the bridge read NaN at 0 g"),
+    ("deaf", "within its noise"),
+])
+def test_a_bridge_that_cannot_be_calibrated_says_why(script, tmp_path, case, needle):
+    from cellpuncture.experiments.force_calibration import calibrate_bridge
+    from cellpuncture.hardware.backends.daqmx import DaqmxRig
+
+    p = tmp_path / "rig.toml"
+    p.write_text(RIG + FORCE)
+    bridge = Bridge([0, 20], scale_n_per_v={"saturated": 0.001, "nan": 0.025, "deaf": 1e6}[case])
+    script.ai_value = (lambda: [5.0, float("nan")]) if case == "nan" else bridge.read
+    rig = DaqmxRig(load_rig(p))
+    with pytest.raises(ConfigError, match=needle):
+        calibrate_bridge(rig, [0.0, 0.020], rate_hz=1000.0, hold_s=0.05, settle_s=0.0, prompt=bridge.hang,
+                         realtime=False)
+    rig.close()
+
+
+def test_rig_calibrate_force_cli(script, tmp_path, capsys, monkeypatch):
+    p = tmp_path / "rig.toml"
+    p.write_text(RIG + FORCE)
+    bridge = Bridge([0, 10, 20])
+    script.ai_value = bridge.read
+    monkeypatch.setattr("builtins.input", bridge.hang)
+    rc = main(["rig", "calibrate-force", "--rig", str(p), "--weights-g", "0,10,20", "--hold-s", "0.2",
+               "--settle-s", "0", "--out", str(tmp_path / "cal" / "points.csv"), "--json"])
+    s = json.loads(capsys.readouterr().out)
+    assert rc == 0 and s["scale_mn_per_v"] == pytest.approx(25.0, rel=2e-3) and s["rig_file_scale_mn_per_v"] == 20.0
+    assert s["rig_file_error_pct"] == pytest.approx(-20.0, abs=0.3)  # the file's 20 mN/V reads 20 % low
+    assert (tmp_path / "cal" / "points.csv").exists() and len(bridge.prompts) == 3
+
+    def closed(line):
+        raise EOFError
+
+    monkeypatch.setattr("builtins.input", closed)
+    for argv, needle in ((["--weights-g", "0,10"], "no operator at the prompt (standard input closed)"),
+                         (["--weights-g", "5"], "--weights-g: 1 different weight(s) (valid: at least two"),
+                         (["--weights-g", "0,x"], "--weights-g = '0,x' is not a list of numbers"),
+                         (["--weights-g", "0,2000"],
+                          "--weights-g = 2000 is out of range (valid: 0 <= value <= 1000 g)"),
+                         (["--hold-s", "0"], "--hold-s = 0.0 is out of range")):
+        rc = main(["rig", "calibrate-force", "--rig", str(p), *argv])
+        err = capsys.readouterr().err
+        assert rc == 2 and needle in err and err.count("\n") == 1, err
+    q = tmp_path / "no_force.toml"
+    q.write_text(RIG)
+    rc = main(["rig", "calibrate-force", "--rig", str(q)])
+    assert rc == 2 and "calibrate-force is for a DAQ's bridge" in capsys.readouterr().err

@@ -16,7 +16,8 @@ from .cli_common import (console, created_dirs, out_dir_option, out_file_option,
 from .cli_design import design_app, table_2_3_cmd, table_2_4_cmd
 from .cli_puncture import (embryos_cmd, puncture_cmd, reproduce_force_tracking_cmd, reproduce_hybrid_cmd,
                            way_out_cmd)
-from .cli_rig import embryo_row, open_rig, resolve_rig, rig_characterize_cmd, rig_puncture_cmd
+from .cli_rig import (embryo_row, open_rig, resolve_rig, rig_calibrate_force_cmd, rig_characterize_cmd,
+                      rig_puncture_cmd)
 from .core.errors import CellpunctureError
 from .plant.catalogue import DEFAULT_PLANT
 
@@ -575,6 +576,7 @@ def hil_serve_cmd(
 
 rig_app.command("puncture")(rig_puncture_cmd)
 rig_app.command("characterize")(rig_characterize_cmd)
+rig_app.command("calibrate-force")(rig_calibrate_force_cmd)
 
 
 @rig_app.command("check")

@@ -103,6 +103,7 @@ def out_dir_option(help: str, default: Optional[str] = None) -> Any:
     return typer.Option(default, "--out", help=help, callback=_out_dir)
 
 
-def out_file_option(help: str) -> Any:
-    """``--out FILE`` (required): its directory created and checked writable as it is parsed."""
-    return typer.Option(..., "--out", help=help, callback=_out_file)
+def out_file_option(help: str, required: bool = True) -> Any:
+    """``--out FILE`` (required, unless ``required`` is False): its directory created and checked writable
+    as it is parsed."""
+    return typer.Option(... if required else None, "--out", help=help, callback=_out_file)

@@ -9,7 +9,7 @@ from typing import Any, Optional
 import typer
 from typer.exceptions import Exit
 
-from .cli_common import out_dir_option, print_figures, print_json, seed_option
+from .cli_common import out_dir_option, out_file_option, print_figures, print_json, seed_option
 from .core.errors import CellpunctureError, ConfigError
 from .plant.catalogue import DEFAULT_PLANT
 
@@ -184,6 +184,64 @@ def open_rig(backend: str, rig_cfg: Any, port: int, true: Any, rate_hz: float) -
     from .hardware.backends.daqmx import DaqmxRig
 
     return DaqmxRig(rig_cfg)
+
+
+def rig_calibrate_force_cmd(
+    rig: str = typer.Option(..., "--rig", help="The DAQ rig's file (TOML) with [force]: its bridge's channel."),
+    weights_g: str = typer.Option("0,5,10,20", "--weights-g", help="The standard weights, in the order hung [g] "
+                                                                   "(0: nothing on)."),
+    hold_s: float = typer.Option(1.0, "--hold-s", help="Averaged at each weight [s]."),
+    settle_s: float = typer.Option(0.5, "--settle-s", help="Left out before it, once the weight is on [s]."),
+    out: Optional[str] = out_file_option(help="CSV of the points (load_mN, volts_mean, volts_std, residual_mN).",
+                                         required=False),
+    as_json: bool = typer.Option(False, "--json", help="Print one JSON object."),
+) -> None:
+    """Calibrate the DAQ rig's force bridge with standard weights: the scale_mn_per_v its rig file needs.
+
+    The needle's axis vertical, each weight hung from its holder when asked (Enter when it is on);
+    the bridge is read at the rig's rate while the piezo holds. Prints the scale, the zero, the
+    nonlinearity and the noise, and the line for [force].
+    """
+    from pathlib import Path
+
+    from .experiments.force_calibration import calibrate_bridge, check_weights
+    from .hardware.backends.daqmx import DaqmxRig
+
+    try:
+        weights = [float(v) * 1e-3 for v in weights_g.split(",")]
+    except ValueError:
+        raise ConfigError(f"--weights-g = {weights_g!r} is not a list of numbers (valid: grams, e.g. "
+                          f"0,5,10,20)") from None
+    check_weights(weights, hold_s, settle_s)  # before the rig is opened
+    _, rate_hz, _, rig_cfg = resolve_rig("daqmx", rig, 0, 1000.0)
+    if rig_cfg.backend != "daqmx" or not rig_cfg.force_channel:
+        raise ConfigError(f"{rig}: calibrate-force is for a DAQ's bridge (valid: backend = \"daqmx\" and a "
+                          f"[force] table; the simulated sensors come calibrated)")
+
+    def operator(line: str) -> None:
+        try:
+            input(f"{line}: ")
+        except EOFError:
+            raise ConfigError("no operator at the prompt (standard input closed): nothing calibrated") from None
+
+    the_rig = DaqmxRig(rig_cfg)
+    try:
+        cal = calibrate_bridge(the_rig, weights, rate_hz=rate_hz, hold_s=hold_s, settle_s=settle_s,
+                               prompt=operator, realtime=getattr(the_rig, "realtime", True))
+    finally:
+        the_rig.close()
+    s = {**cal.summary(), "rig_file_scale_mn_per_v": rig_cfg.n_per_v * 1e3}
+    s["rig_file_error_pct"] = ((rig_cfg.n_per_v * 1e3 / s["scale_mn_per_v"] - 1.0) * 100.0
+                               if s["scale_mn_per_v"] else None)
+    if out is not None:
+        s["file"] = cal.to_csv(Path(out))
+    if as_json:
+        print_json(s)
+        return
+    print_figures(f"force bridge of {rig} ({len(weights)} weights; mN, mV, %)", s, skip=("file",))
+    print(f"[force]\n{cal.rig_lines()}")
+    if "file" in s:
+        print(f"wrote {s['file']}")
 
 
 def rig_characterize_cmd(

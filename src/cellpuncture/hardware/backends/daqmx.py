@@ -109,6 +109,7 @@ class DaqmxRig:
         except Exception as exc:  # the driver's own errors: report one line, release the tasks
             self.close()
             raise ConfigError(f"daqmx: cannot set up the tasks ({exc})") from None
+        self.force_v = float("nan")  # the bridge's raw reading [V] (its calibration reads it)
         self.force_n = float("nan")
         self._t_force = float("nan")
         self.force = _DaqForce(self) if cfg.force_channel else None
@@ -141,6 +142,7 @@ class DaqmxRig:
             volts, force_v = float(val[0]), (float(val[1]) if len(val) > 1 else float("nan"))
         else:
             volts, force_v = float(val), float("nan")
+        self.force_v = force_v
         self.force_n = force_v * self.cfg.n_per_v
         self._t_force = self.clock.now()
         if q is not None:
