@@ -127,6 +127,8 @@ def test_biopsy_cli(capsys, tmp_path):
     keys = {"cells", "extraction_rate", "survival_rate", "mean_time_s", "align_error_x_um_p95",
             "align_error_y_um_p95", "tip_error_um_p95"}
     assert rc == 0 and keys <= set(obj) and (tmp_path / "cells.csv").exists() and obj["tip_error_um_p95"] < 0.3
+    lo, hi = obj["survival_rate_ci95"]
+    assert lo <= obj["survival_rate"] <= hi and obj["extraction_rate_ci95"][0] <= obj["extraction_rate"]
     assert "tip_error_um" in (tmp_path / "cells.csv").read_text().splitlines()[0].split(",")
     for argv, needle in ((["biopsy", "--cell", "hela"], "--cell = 'hela'"),
                          (["biopsy", "--organelle", "golgi"], "--organelle = 'golgi'"),

@@ -597,6 +597,17 @@ def test_hybrid_deforms_less_than_position_by_what_its_speed_at_the_tear_predict
     # position mode has no switch, so no switch's share of the voltage; hybrid has some
     share = p["switch_share_step_v"]
     assert share["mean_b"] == 0.0 and share["mean_a"] > 0.0 and share["verdict"] == "more"
+    # the yes/no outcomes pair too: each mode's rate is its summary's, each summary's interval Wilson's
+    from cellpuncture.core.stats import rate_ci
+
+    for k, rate in (("done", "success_rate"), ("survived", "survival_rate")):
+        o = res["paired_outcomes"]["position"][k]
+        assert o["n"] == 8 and o["rate_a"] == res["summaries"]["hybrid"][rate]
+        assert o["rate_b"] == res["summaries"]["position"][rate]
+        assert (o["only_a"] == o["only_b"] == 0) == (o["verdict"] == "not resolved" and o["p_value"] == 1.0)
+    for s in res["summaries"].values():
+        lo, hi = s["success_rate_ci95"]
+        assert [lo, hi] == rate_ci(round(s["success_rate"] * 8), 8) and lo <= s["success_rate"] <= hi
 
 
 def test_puncture_cli_compare(capsys, tmp_path):
@@ -606,8 +617,9 @@ def test_puncture_cli_compare(capsys, tmp_path):
     assert obj["paired"]["position"]["deformation_um"]["n"] == 3
     for m in ("hybrid", "position"):
         assert (tmp_path / m / "embryos.csv").stat().st_size > 0
+    assert obj["paired_outcomes"]["position"]["survived"]["n"] == 3
     rc, out, _ = _run(capsys, "puncture", "--embryos", "3", "--compare", "position")
-    assert rc == 0 and "hybrid minus position" in out and "predicts" in out
+    assert rc == 0 and "hybrid minus position" in out and "predicts" in out and "McNemar's exact p" in out
 
 
 @pytest.mark.parametrize("value,needle", [

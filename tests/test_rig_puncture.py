@@ -263,6 +263,7 @@ def test_a_row_on_the_in_process_rig_is_the_campaigns_row():
     assert [e.rupture_force_n for e in drawn] == [r.embryo.rupture_force_n for r in camp["results"]]
     s = res.summary()
     assert s["success_rate"] == 1.0 and s["punctured"] == 5 and s["stop_reason"] == "completed"
+    assert s["success_rate_ci95"] == pytest.approx([5 / (5 + 1.959964 ** 2), 1.0], abs=1e-6)  # Wilson at 5 of 5
     move = row_move_time(1.5e-3)
     assert all(abs(m - move) <= HIL.dt_s for m in res.moves_s[1:]) and res.moves_s[0] == 0.0
     for p, e in zip(res.punctures, drawn):  # each embryo's own chorion: the peak force is its rupture force

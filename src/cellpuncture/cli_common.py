@@ -34,8 +34,19 @@ def print_figures(title: str, figures: dict, skip: tuple[str, ...] = ()) -> None
     for k, v in figures.items():
         if k in skip:
             continue
-        t.add_row(escape(k), "-" if v is None else (f"{v:.4g}" if isinstance(v, float) else escape(str(v))))
+        t.add_row(escape(k), format_value(v))
     console.print(t)
+
+
+def format_value(v: Any) -> str:
+    """A figure for a table: a float to 4 significant digits, an interval as ``low..high``, None as "-"."""
+    if v is None:
+        return "-"
+    if isinstance(v, float):
+        return f"{v:.4g}"
+    if isinstance(v, (list, tuple)) and len(v) == 2 and all(isinstance(x, float) for x in v):
+        return f"{v[0]:.4g}..{v[1]:.4g}"
+    return escape(str(v))
 
 
 def _seed(value: int) -> int:

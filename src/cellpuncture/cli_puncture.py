@@ -11,7 +11,7 @@ import typer
 from rich.markup import escape
 from rich.table import Table
 
-from .cli_common import console, out_dir_option, print_figures, print_json, seed_option
+from .cli_common import console, format_value, out_dir_option, print_figures, print_json, seed_option
 
 
 def puncture_cmd(
@@ -128,7 +128,7 @@ def _puncture_compare(spec, against: list[str], scheduler: Optional[str], worker
             files += write_campaign(c, replace(spec, mode=m), Path(out) / m)
     if as_json:
         print_json({"mode": res["mode"], "summaries": res["summaries"], "paired": res["paired"],
-                     **({"files": files} if files else {})})
+                    "paired_outcomes": res["paired_outcomes"], **({"files": files} if files else {})})
         return
     modes = list(res["summaries"])
     t = Table(title=f"{spec.embryos} {spec.stage} embryos, seed {spec.seed}, {spec.conditions} conditions")
@@ -142,8 +142,7 @@ def _puncture_compare(spec, against: list[str], scheduler: Optional[str], worker
             continue
         cells = []
         for m in modes:
-            v = res["summaries"][m][k]
-            cells.append("-" if v is None else (f"{v:.4g}" if isinstance(v, float) else escape(str(v))))
+            cells.append(format_value(res["summaries"][m][k]))
         t.add_row(escape(k), *cells)
     console.print(t)
     for other, figs in res["paired"].items():
@@ -160,6 +159,11 @@ def _puncture_compare(spec, against: list[str], scheduler: Optional[str], worker
             p.add_row(label, f"{d['mean_a']:.4g}", f"{d['mean_b']:.4g}", f"{d['mean_diff']:.2g}", ci,
                       d["verdict"].replace("not resolved", "unresolved"))
         console.print(p)
+        for k, d in res["paired_outcomes"][other].items():
+            console.print(escape(f"{k}: {d['rate_a']:.1%} against {d['rate_b']:.1%} of {d['n']} embryos; "
+                                 f"{d['only_a']} only in {res['mode']}, {d['only_b']} only in {other} "
+                                 f"(McNemar's exact p = {d['p_value']:.3g}): {d['verdict']}")
+                          if d["n"] else f"{k}: no embryo paired")
         pred = figs["deformation_um"].get("predicted_from_speeds")
         if pred is not None:
             console.print(escape(f"deformation: (8.5) predicts {pred:.3g} um from the tip's speeds at the tear "

@@ -7,6 +7,7 @@ from concurrent.futures import ThreadPoolExecutor
 import numpy as np
 
 from ..core.errors import ConfigError, check_seed
+from ..core.stats import rate_ci
 from ..core.parallel import thread_count
 from .injector import BOOK_RATES
 from .workflow import BiopsySettings, calibrate, extract, new_cell
@@ -68,7 +69,9 @@ def run_biopsy(*, cells: int = 20, cell: str = "nb4", organelle: str = "mitochon
     summary = {"cells": cells, "cell": cell, "organelle": organelle, "tip_um": settings.tip_um or
                {"mitochondria": 2.0, "nucleus": 6.5}[organelle], "volume": volume,
                "extraction_rate": sum(r["extracted"] for r in done) / cells,
+               "extraction_rate_ci95": rate_ci(sum(bool(r["extracted"]) for r in done), cells),
                "survival_rate": sum(r["survived"] for r in rows) / cells,
+               "survival_rate_ci95": rate_ci(sum(bool(r["survived"]) for r in rows), cells),
                "completed_rate": len(done) / cells,
                "mean_time_s": float(np.mean([r["time_s"] for r in rows])),
                "align_error_x_um_p95": _p95(rows, "align_error_x_um"),

@@ -25,6 +25,7 @@ from ..control.force import make_force_controller
 from ..control.way_out import lq_way_out_params
 from ..core.config import resolve_plant
 from ..core.errors import ConfigError, check_seed
+from ..core.stats import rate_ci
 from ..core.parallel import thread_count
 from ..estimation.needle import needle_observer_params
 from ..plant.catalogue import DEFAULT_PLANT
@@ -440,6 +441,8 @@ def summarize(results: list[PunctureResult], spec: CampaignSpec) -> dict:
             "stage": spec.stage, "embryo_file": spec.embryo_file,
             "conditions": spec.conditions,
             "success_rate": len(ok) / len(rows), "survival_rate": sum(r["survived"] for r in rows) / len(rows),
+            "success_rate_ci95": rate_ci(len(ok), len(rows)),
+            "survival_rate_ci95": rate_ci(sum(bool(r["survived"]) for r in rows), len(rows)),
             "mean_cycle_s": float(cyc.mean()), "embryos_per_min": 60.0 / float(cyc.mean()),
             "mean_peak_force_mN": mean("peak_force_mN"), "mean_deformation_um": mean("deformation_um"),
             "mean_overshoot_um": mean("overshoot_um"), "mean_tip_overshoot_um": mean("tip_overshoot_um"),

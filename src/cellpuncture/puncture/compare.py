@@ -26,11 +26,15 @@ import numpy as np
 from scipy import stats
 
 from ..core.errors import ConfigError
+from ..core.stats import paired_rates
 from .campaign import CampaignSpec, run_campaign
 
 PAIRED = ("deformation_um", "speed_at_rupture_um_per_s", "overshoot_um", "tip_overshoot_um", "peak_force_mN",
           "max_voltage_step_v", "switch_share_step_v", "way_out_step_v", "cycle_s")
 """Per-embryo figures (:meth:`~cellpuncture.puncture.campaign.PunctureResult.row`) compared in pairs."""
+OUTCOMES = ("done", "survived")
+"""Per-embryo yes/no outcomes compared in pairs (McNemar's exact test): punctured on target and home,
+and survived by the campaign's criterion."""
 
 
 def paired_difference(a: list, b: list, confidence: float = 0.95) -> dict:
@@ -109,6 +113,8 @@ def compare_modes(spec: CampaignSpec, against: list[str], *, workers: int | None
         ``mode``, ``summaries`` (mode -> campaign summary), ``paired`` (other mode -> figure ->
         :func:`paired_difference` of ``spec.mode`` minus the other; the deformation's also carries
         ``predicted_from_speeds``, the difference [um] (8.5) predicts from the tip's speeds),
+        ``paired_outcomes`` (other mode -> ``done`` / ``survived`` ->
+        :func:`~cellpuncture.core.stats.paired_rates` of ``spec.mode`` against the other),
         ``campaigns`` (mode -> :func:`run_campaign`'s result, for writing files).
 
     Raises
@@ -135,15 +141,19 @@ def compare_modes(spec: CampaignSpec, against: list[str], *, workers: int | None
                                  workers=workers, scheduler=scheduler)
                  for m in (spec.mode, *against)}
     base = campaigns[spec.mode]
-    paired = {}
+    paired, outcomes = {}, {}
     for m in against:
         other = campaigns[m]
         fig = {k: paired_difference([r[k] for r in base["embryos"]], [r[k] for r in other["embryos"]])
                for k in PAIRED}
         fig["deformation_um"]["predicted_from_speeds"] = _deformation_from_speeds(base, other)
         paired[m] = fig
+        outcomes[m] = {"done": paired_rates([r["outcome"] == "done" for r in base["embryos"]],
+                                            [r["outcome"] == "done" for r in other["embryos"]]),
+                       "survived": paired_rates([r["survived"] for r in base["embryos"]],
+                                                [r["survived"] for r in other["embryos"]])}
     return {"mode": spec.mode, "summaries": {m: c["summary"] for m, c in campaigns.items()}, "paired": paired,
-            "campaigns": campaigns}
+            "paired_outcomes": outcomes, "campaigns": campaigns}
 
 
-__all__ = ["compare_modes", "paired_difference", "PAIRED"]
+__all__ = ["compare_modes", "paired_difference", "PAIRED", "OUTCOMES"]

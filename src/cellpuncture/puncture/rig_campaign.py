@@ -21,6 +21,7 @@ from numbers import Integral
 import numpy as np
 
 from ..core.errors import ConfigError
+from ..core.stats import rate_ci
 from ..hardware.loop import LOOP_FAULTS, fault_reason
 from ..plant.contact import check_pitch
 from .campaign import MAX_TASK_S, PunctureSetup
@@ -63,6 +64,7 @@ def row_summary(lines: list[dict], embryos: int, pitch_m: float, stop_reason: st
         outcomes[r["outcome"]] = outcomes.get(r["outcome"], 0) + 1
     total = float(cyc.sum()) if cyc.size else 0.0
     return {"embryos": embryos, "punctured": len(lines), "success_rate": len(done) / embryos,
+            "success_rate_ci95": rate_ci(len(done), embryos),
             "outcomes": outcomes, "mean_cycle_s": float(cyc.mean()) if cyc.size else None,
             "embryos_per_min": 60.0 * len(lines) / total if total > 0 else None,
             "mean_move_s": float(np.mean(moves)) if moves else 0.0,
