@@ -291,6 +291,23 @@ def test_a_fault_during_the_stage_move_ends_the_row_and_says_why():
         check_row_target((1e-3, 0.0, 0.0))
 
 
+def test_a_row_beyond_the_simulated_stages_travel_is_refused_before_anything_moves(capsys, tmp_path):
+    """Found by a 100-embryo row on the emulator: 148.5 mm of row on a 100 mm stage stopped at embryo 67
+    with a bad-target error. Now the row is refused before the rig is opened, in the CLI and in the API."""
+    st, su = _setup()
+    rig = PunctureSimRig(PLANT, HIL.dt_s, x0=X0, seed=7, row=EmbryoRow(resolve_embryos(None), "gastrula"))
+    writes = []
+    rig.write = writes.append
+    with pytest.raises(ConfigError, match=r"148\.5 mm long, beyond the stage's travel .* travel_mm = 100 mm"):
+        row_on_rig(rig, su, embryos=100, pitch_m=1.5e-3, realtime=False, target_depth_m=st.target_depth_m)
+    assert writes == []
+    for backend in ("sim", "hil"):
+        rc, cap = _cli(capsys, "rig", "puncture", "--backend", backend, "--embryos", "100", "--out", str(tmp_path))
+        assert rc == 2 and "148.5 mm long, beyond the stage's travel" in cap.err and not any(tmp_path.iterdir())
+    rc, cap = _cli(capsys, "rig", "puncture", "--embryos", "67", "--pitch-mm", "1.5", "--json")
+    assert rc == 0 and json.loads(cap.out)["punctured"] == 67  # 99 mm: within
+
+
 def test_no_embryo_under_the_needle_is_the_no_contact_trip():
     st, su = _setup()
     rig = PunctureSimRig(PLANT, HIL.dt_s, x0=X0, seed=7, row=EmbryoRow(resolve_embryos(None), "gastrula"))

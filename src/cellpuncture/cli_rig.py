@@ -79,12 +79,14 @@ def rig_puncture_cmd(
     if resume and (out is None or embryos == 1):
         raise ConfigError("--resume goes on with a row in its --out directory (valid: --embryos 2 or more "
                           "and --out DIR, the row's)")
-    recorder = None
-    if out is not None and embryos > 1:
-        recorder = (RowRecorder.resume if resume else RowRecorder)(Path(out), config, embryos)
+    recorder = RowRecorder.resume(Path(out), config, embryos) if resume else None
     first = recorder.next_embryo if recorder is not None else 0
-    travel = rig_cfg.stage.travel_m if rig_cfg is not None and rig_cfg.stage is not None else None
+    from .hardware.interfaces import ROW_STAGE_TRAVEL_M
+
+    travel = ROW_STAGE_TRAVEL_M if backend != "daqmx" else (rig_cfg.stage.travel_m if rig_cfg.stage else None)
     check_row(embryos - first, pitch_mm * 1e-3, travel)  # the rest of the row, before any rig is opened
+    if recorder is None and out is not None and embryos > 1:
+        recorder = RowRecorder(Path(out), config, embryos)
     row = embryo_row(stage, embryo_file, seed, pitch_mm, first=first)
     sensor = ForceSensorParams()
     setup = prepare_puncture(row.at(0.0), settings, plant=plant, conditions=cond.name, sensor=sensor, seed=seed)

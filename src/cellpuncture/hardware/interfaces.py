@@ -68,16 +68,21 @@ class Stage(Protocol):
     def position(self) -> tuple[float, float, float]: ...
 
 
+ROW_STAGE_TRAVEL_M = 0.1
+"""The simulated and emulated stages' travel along the row [m] (a DAQ stage has its rig file's
+``travel_mm``): no target beyond it is a row's."""
+
+
 def check_row_target(xyz_m) -> float:
-    """The y of a row stage's target [m], refusing a move off the row's axis (x and z must be 0):
-    every backend's stage moves along the row (y) only."""
+    """The y of a row stage's target [m], refusing a move off the row's axis (x and z must be 0) or
+    beyond :data:`ROW_STAGE_TRAVEL_M`: every backend's stage moves along the row (y) only."""
     try:
         x, y, z = (float(v) for v in xyz_m)
     except (TypeError, ValueError):
         raise ConfigError(f"stage target = {xyz_m!r} is not valid (valid: (x, y, z) in metres)") from None
-    if x != 0.0 or z != 0.0 or not np.isfinite(y) or not -0.1 <= y <= 0.1:
-        raise ConfigError(f"stage target = {xyz_m!r} is not valid (valid: (0, y, 0) with |y| <= 0.1 m: "
-                          f"this stage moves along the row)")
+    if x != 0.0 or z != 0.0 or not np.isfinite(y) or not -ROW_STAGE_TRAVEL_M <= y <= ROW_STAGE_TRAVEL_M:
+        raise ConfigError(f"stage target = {xyz_m!r} is not valid (valid: (0, y, 0) with |y| <= "
+                          f"{ROW_STAGE_TRAVEL_M:g} m: this stage moves along the row)")
     return y
 
 

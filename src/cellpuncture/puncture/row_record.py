@@ -55,18 +55,19 @@ class RowRecorder:
     Raises
     ------
     ConfigError
-        When the directory cannot be written, or holds a row that stopped before its end (which
-        :meth:`resume` goes on with; a new row there would write over its CSV).
+        When the directory cannot be written, or holds a row that stopped before its end with an
+        embryo punctured (which :meth:`resume` goes on with; a new row there would write over its
+        CSV; one that punctured none has nothing to lose).
     """
 
     def __init__(self, out: str | Path, config: dict, embryos: int):
         self.out = Path(out)
         try:
             state = json.loads((self.out / ROW_FILE).read_text(encoding="utf-8"))
-            left = int(state["embryos"]) - int(state["punctured"])
+            done, left = int(state["punctured"]), int(state["embryos"]) - int(state["punctured"])
         except (OSError, ValueError, KeyError, TypeError):
-            left = 0  # no row there, or not one this can go on with
-        if left > 0:
+            done = left = 0  # no row there, or not one this can go on with
+        if done > 0 and left > 0:
             raise ConfigError(f"--out = '{self.out}' holds a row stopped at embryo {state['punctured']} of "
                               f"{state['embryos']} (valid: --resume to go on with it, or another --out)")
         self.config = {k: _jsonable(v) for k, v in config.items()}

@@ -34,7 +34,7 @@ from ...plant.amplifier import amplifier_output
 from ...plant.catalogue import PlantConfig
 from ...plant.piezo_stage import plant_step, rest_state, step_args
 from ...plant.sensors import ForceCalibration, ForceSensorParams, sensor_reading
-from ..interfaces import DeviceGone, SensorTimeout, check_row_target
+from ..interfaces import ROW_STAGE_TRAVEL_M, DeviceGone, SensorTimeout, check_row_target
 from ..timing import wait_until
 from .sim import EmbryoRow, PuncturePlant, row_move_time
 
@@ -340,6 +340,8 @@ class _HilStage:
     """The emulator's XYZ stage along the row: ``move_to`` commands the move and waits (reading,
     re-sending the held voltage so that the emulator keeps its client) until the packets say it
     has settled there."""
+
+    travel_m = ROW_STAGE_TRAVEL_M
 
     def __init__(self, rig: HilRig, timeout_s: float = 10.0):
         self.rig, self.timeout_s = rig, timeout_s

@@ -27,7 +27,7 @@ from ...plant.contact import EmbryoModel, EmbryoParams, check_pitch
 from ...plant.piezo_stage import plant_step, rest_state, step_args
 from ...plant.puncture_plant import flexure_force, puncture_plant_period
 from ...plant.sensors import ForceCalibration, ForceSensorParams, calibrate, force_counts, sensor_reading
-from ..interfaces import check_row_target
+from ..interfaces import ROW_STAGE_TRAVEL_M, check_row_target
 
 
 class SimClock:
@@ -219,6 +219,8 @@ class _RowStage:
     """The simulated XYZ stage under a puncture rig: moves along the row, taking the sliding
     controller's settling time, during which the piezo holds its last command; then the embryo
     there is under the needle."""
+
+    travel_m = ROW_STAGE_TRAVEL_M
 
     def __init__(self, rig: "PunctureSimRig", row: EmbryoRow | None):
         self.rig, self.row, self.y = rig, row, 0.0
