@@ -438,6 +438,31 @@ def test_a_stage_fault_ends_the_row(script, tmp_path):
     assert len(row.punctures) == 1 and row.stop_reason.startswith("the stage's move to embryo 1: stage fault: ")
 
 
+def test_between_two_punctures_the_stages_drive_is_parked_at_0_n(script, tmp_path):
+    """After each puncture (whose periods run the stage's law) the rig writes the drive at 0 N once, the
+    piezo at its held voltage, before the row's bookkeeping and files: the output would otherwise hold
+    the law's last force open-loop. The next move takes the law up again and settles."""
+    from cellpuncture.plant.contact import embryo
+    from cellpuncture.puncture.campaign import prepare_puncture
+    from cellpuncture.puncture.rig_campaign import row_on_rig
+    from cellpuncture.puncture.supervisor import PunctureSettings
+
+    rig, _ = stage_rig(script, tmp_path)
+    st = PunctureSettings()
+    marks = []
+    row = row_on_rig(rig, prepare_puncture(embryo("gastrula"), st, conditions="hil"), embryos=2, pitch_m=1.5e-3,
+                     realtime=False, target_depth_m=st.target_depth_m,
+                     on_embryo=lambda line, p: marks.append(len(script.calls)))
+    rig.close()
+    assert row.stop_reason == "completed" and len(row.punctures) == 2 and len(marks) == 2
+    for m in marks:  # the last write before the embryo's bookkeeping: the piezo held, the drive 0 N
+        last = [c for c in script.calls[:m] if c[1] == "write"][-1]
+        assert last[3] == 0.0 and last[2] == round(rig.u0 / 12.0 - 5.0, 9)
+    drives = [c[3] for c in script.calls[marks[0]:marks[1]] if c[1] == "write"]
+    assert any(d != 0.0 for d in drives)  # the move, and the second puncture's hold, under the law again
+    assert abs(rig.stage.position()[1] - 1.5e-3) < 5e-6
+
+
 def test_a_row_on_the_daqmx_stand_in_from_the_cli(script, tmp_path, capsys):
     """``rig puncture --embryos 3`` on a DAQ rig with a stage: three punctures (each trips no_contact on
     the stand-in's stuck laser, and the row goes on), two moves, each embryo's place within 5 um; a

@@ -147,6 +147,9 @@ def row_on_rig(rig, setup: PunctureSetup, *, embryos: int, pitch_m: float, realt
                 move = rig.clock.now() - t0
                 error = rig.stage.position()[1] - (i - first) * pitch_m
             res = puncture_on_rig(rig, setup, realtime=realtime, target_depth_m=target_depth_m, max_s=max_s)
+            park = getattr(getattr(rig, "stage", None), "park", None)
+            if park is not None:  # no force held open-loop on the stage while nothing runs its law
+                park()
             punctures.append(res)
             moves.append(move)
             errors.append(error)

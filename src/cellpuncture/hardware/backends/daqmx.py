@@ -222,6 +222,20 @@ class DaqStage:
             self.drive_now = c.drive_direction * float(f) / c.drive_n_per_v
         return self.drive_now
 
+    def park(self) -> None:
+        """The drive at 0 N while the rig runs no period (a row's bookkeeping between two punctures,
+        its files written): a hardware-timed output holds its last value, and a force held open-loop
+        pushes the carriage on, where friction holds it unpowered.  The next period's write (a move,
+        a puncture) takes the law up again at the target it holds."""
+        if self.enabled:
+            self.enabled = False
+            try:
+                self.rig.write(self.rig.u0)
+            except DeviceGone:  # the next period says so
+                pass
+            finally:
+                self.enabled = True
+
     def _off(self) -> None:
         """The drive off (best effort: the device may be gone), the piezo holding its voltage."""
         self.enabled = False
