@@ -412,7 +412,11 @@ def test_a_row_cut_short_keeps_every_embryo_before(monkeypatch, capsys, tmp_path
     assert rc == 2 and "holds a row stopped at embryo 2 of 4 (valid: --resume" in cap.err
     assert (tmp_path / "embryos.csv").read_bytes() == before
     # resumed: embryos 2 and 3 of the same row (each its own chorion), the first two lines as they were
+    # (after a crash, a line cut short as the power went: dropped, and that embryo punctured again)
     monkeypatch.setattr(rig_campaign, "puncture_on_rig", real)
+    if fault == "crash":
+        with open(tmp_path / "embryos.csv", "a") as f:
+            f.write("2,0.27,0.0,0.4")
     rc, cap = _cli(capsys, *argv, "--resume")
     s = json.loads(cap.out)
     assert rc == 0 and s["resumed_at"] == 2 and s["punctured"] == 4 and s["success_rate"] == 1.0

@@ -63,6 +63,7 @@ def rig_puncture_cmd(
     from pathlib import Path
 
     from .core.config import resolve_plant
+    from .hardware.interfaces import ROW_STAGE_TRAVEL_M
     from .plant.sensors import ForceSensorParams, calibrate
     from .puncture.campaign import prepare_puncture
     from .puncture.rig_campaign import check_row, row_on_rig, row_summary
@@ -81,8 +82,6 @@ def rig_puncture_cmd(
                           "and --out DIR, the row's)")
     recorder = RowRecorder.resume(Path(out), config, embryos) if resume else None
     first = recorder.next_embryo if recorder is not None else 0
-    from .hardware.interfaces import ROW_STAGE_TRAVEL_M
-
     travel = ROW_STAGE_TRAVEL_M if backend != "daqmx" else (rig_cfg.stage.travel_m if rig_cfg.stage else None)
     check_row(embryos - first, pitch_mm * 1e-3, travel)  # the rest of the row, before any rig is opened
     if recorder is None and out is not None and embryos > 1:
@@ -140,7 +139,9 @@ def rig_puncture_cmd(
                 print(f"  {e['t_s'] * 1e3:8.1f} ms  {e['from']} -> {e['to']}  ({e['reason']})")
         for f in s.get("files", []):
             print(f"wrote {f}")
-    if len(res.punctures) < embryos - first or any(p.outcome != "done" for p in res.punctures):
+    outcomes = ([line["outcome"] for line in recorder.lines] if recorder is not None  # the whole row's
+                else [p.outcome for p in res.punctures])
+    if len(outcomes) < embryos or any(o != "done" for o in outcomes):
         raise Exit(NOT_DONE_EXIT)
 
 

@@ -200,17 +200,18 @@ def extract(mic: Microscope, cal: CameraCalibration, settings: BiopsySettings, r
         return err * 1e6
 
     def find(org, store_view=False):
-        """The target and the pipette's tip in one frame (a fresh frame while either is missing)."""
-        missing = org
+        """The target and the pipette's tip in one frame (a fresh frame while either is missing):
+        ``(target, tip [um], truth, frame, "")``, or ``(None, None, None, frame, what was not found)``."""
+        absent = missing = f"{'organelle' if org != 'store' else 'store'} not found"
         for _ in range(settings.detection_retries):
             img, truth = mic.grab(store_view=store_view)
             frames.append(img)
             d = detect(img, org, px)
             tip = detect(img, "tip", px) if d.found else None
             if d.found and tip.found:
-                return d, np.array([tip.x_um, tip.y_um]), truth, len(frames) - 1
-            missing = org if not d.found else "pipette tip"
-        return None, missing, None, len(frames) - 1
+                return d, np.array([tip.x_um, tip.y_um]), truth, len(frames) - 1, ""
+            missing = "pipette tip not found" if d.found else absent  # what the last frame lacked
+        return None, None, None, len(frames) - 1, missing
 
     def abort(reason, frame=None):
         go(Step.ABORTED, reason, frame)
@@ -221,9 +222,9 @@ def extract(mic: Microscope, cal: CameraCalibration, settings: BiopsySettings, r
         return _result(out, events, t, align, frames)
 
     # detect the organelle
-    d, tip_img, truth, f = find(settings.organelle)
+    d, tip_img, truth, f, missing = find(settings.organelle)
     if d is None:
-        return abort("organelle not found" if tip_img == settings.organelle else "pipette tip not found", f)
+        return abort(missing, f)
     key = "mitochondria_xy_um" if settings.organelle == "mitochondria" else "nucleus_xy_um"
     out["detection_error_um"] = float(np.hypot(d.x_um - truth[key][0], d.y_um - truth[key][1]))
     out["tip_error_um"] = float(np.linalg.norm(tip_img - tip_true))
@@ -256,9 +257,9 @@ def extract(mic: Microscope, cal: CameraCalibration, settings: BiopsySettings, r
     if move(1, settings.store_offset_um) is False:
         return abort("move to the store did not settle")
     go(Step.DETECT_STORE, "store in view")
-    ds, tip_img, _, f = find("store", store_view=True)
+    ds, tip_img, _, f, missing = find("store", store_view=True)
     if ds is None:
-        return abort("store not found" if tip_img == "store" else "pipette tip not found", f)
+        return abort(missing, f)
     dqs = cal.image_to_stage((tip_img - np.array([ds.x_um, ds.y_um])) / px)
     go(Step.ALIGN_STORE, "store detected", f)
     if move(1, dqs[1]) is False:

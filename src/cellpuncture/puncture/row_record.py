@@ -183,13 +183,23 @@ def _value(text: str) -> Any:
 
 
 def _read_lines(path: Path) -> list[dict]:
-    """The embryos' lines of a row's CSV (none where the row wrote none yet), numbered 0, 1, ... in order."""
+    """The embryos' lines of a row's CSV (none where the row wrote none yet), numbered 0, 1, ... in order.
+
+    A last line without its newline was cut short as it was written (the power, mid-line): it is
+    dropped, and the file written again without it, so that the embryo is punctured again and its
+    line appended whole.
+    """
     if not path.exists():
         return []
-    with open(path, newline="", encoding="utf-8") as f:
-        lines = [{k: _value(v) for k, v in r.items()} for r in csv.DictReader(f)]
-    if [r.get("embryo") for r in lines] != list(range(len(lines))):
-        raise ValueError(f"{path.name}: its embryos are not 0, 1, ... in order")
+    with open(path, newline="", encoding="utf-8") as f:  # the csv module's own line ends, kept
+        text = f.read()
+    if text and not text.endswith("\n"):
+        text = text[:text.rfind("\n") + 1]
+        with open(path, "w", newline="", encoding="utf-8") as f:
+            f.write(text)
+    lines = [{k: _value(v) for k, v in r.items()} for r in csv.DictReader(text.splitlines())]
+    if [r.get("embryo") for r in lines] != list(range(len(lines))) or any(None in r for r in lines):
+        raise ValueError(f"{path.name}: its embryos are not 0, 1, ... in order, each line whole")
     return lines
 
 
