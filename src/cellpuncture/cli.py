@@ -14,8 +14,8 @@ from rich.table import Table
 from .cli_common import (console, created_dirs, out_dir_option, out_file_option, print_figures, print_json,
                          seed_option)
 from .cli_design import design_app, table_2_3_cmd, table_2_4_cmd
-from .cli_puncture import (embryos_cmd, puncture_cmd, reproduce_force_tracking_cmd, reproduce_hybrid_cmd,
-                           way_out_cmd)
+from .cli_puncture import (detect_rupture_cmd, embryos_cmd, puncture_cmd, reproduce_force_tracking_cmd,
+                           reproduce_hybrid_cmd, way_out_cmd)
 from .cli_rig import (embryo_row, open_rig, resolve_rig, rig_calibrate_force_cmd, rig_characterize_cmd,
                       rig_puncture_cmd)
 from .core.errors import CellpunctureError
@@ -39,6 +39,7 @@ reproduce_app.command("table-2.3")(table_2_3_cmd)
 reproduce_app.command("table-2.4")(table_2_4_cmd)
 app.command("puncture")(puncture_cmd)
 app.command("embryos")(embryos_cmd)
+app.command("detect-rupture")(detect_rupture_cmd)
 app.command("way-out")(way_out_cmd)
 reproduce_app.command("force-tracking")(reproduce_force_tracking_cmd)
 reproduce_app.command("hybrid")(reproduce_hybrid_cmd)

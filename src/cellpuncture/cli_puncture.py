@@ -1,5 +1,5 @@
-"""The puncture commands: ``puncture`` (with ``--compare``), ``embryos``, ``reproduce force-tracking`` and
-``reproduce hybrid`` (chapters 7-8)."""
+"""The puncture commands: ``puncture`` (with ``--compare``), ``embryos``, ``detect-rupture``, ``reproduce
+force-tracking`` and ``reproduce hybrid`` (chapters 7-8)."""
 
 from __future__ import annotations
 
@@ -104,6 +104,51 @@ def embryos_cmd(
     console.print(escape("needs: the approach gap + the deformation at rupture + the mechanism's and the "
                          "sensor's compliance at the rupture force + the target depth, against the stroke "
                          "(d v_max less the hysteresis at 0 V); a puncture that needs more trips and retracts"))
+
+
+def detect_rupture_cmd(
+    paths: list[str] = typer.Argument(..., help="Traces: rig puncture records (.h5), a rig row's --out directory, "
+                                                "or t,f_mN CSV files (s, mN) from any rig."),
+    switch_mn: float = typer.Option(5.0, "--switch-mn", help="Contact: the reading above this [mN]."),
+    drop_mn: float = typer.Option(5.0, "--drop-mn", help="Rupture: the reading below its running peak by the larger "
+                                                         "of this [mN] ..."),
+    drop_frac: float = typer.Option(0.15, "--drop-frac", help="... and this fraction of the peak."),
+    force_limit_mn: float = typer.Option(150.0, "--force-limit-mn", help="The force trip [mN]."),
+    as_json: bool = typer.Option(False, "--json", help="Print one JSON object."),
+) -> None:
+    """The supervisor's contact and rupture detection on recorded force traces, offline: where these settings
+    would have said contact and rupture (and, on a rig's record, against where the puncture said it)."""
+    from pathlib import Path
+
+    from .puncture.detection import detect_rupture, load_trace, trace_paths
+    from .puncture.supervisor import PunctureSettings
+
+    settings = PunctureSettings(switch_force_n=switch_mn * 1e-3, drop_abs_n=drop_mn * 1e-3, drop_frac=drop_frac,
+                                force_limit_n=force_limit_mn * 1e-3)
+    traces = []
+    for path in trace_paths(paths):  # each file read and checked before any is reported
+        t, f, recorded = load_trace(path)
+        traces.append(detect_rupture(t, f, settings, source=str(path), recorded_rupture_s=recorded).summary())
+    diffs = [abs(r["rupture_minus_recorded_ms"]) for r in traces if r["rupture_minus_recorded_ms"] is not None]
+    summary = {"traces": len(traces), "contacts": sum(r["contact_ms"] is not None for r in traces),
+               "ruptures": sum(r["rupture_ms"] is not None for r in traces),
+               "trips": sum(r["trip_ms"] is not None for r in traces),
+               "compared_with_recorded": len(diffs), "max_abs_minus_recorded_ms": max(diffs) if diffs else None,
+               "switch_mN": switch_mn, "drop_mN": drop_mn, "drop_frac": drop_frac, "force_limit_mN": force_limit_mn}
+    if as_json:
+        print_json({**summary, "rows": traces})
+        return
+    t = Table(title=f"rupture detection on {len(traces)} trace(s): contact above {switch_mn:g} mN, rupture "
+                    f"{drop_mn:g} mN or {drop_frac:g} of the peak below it", show_edge=False)
+    cols = (("trace", "source"), ("contact [ms]", "contact_ms"), ("rupture [ms]", "rupture_ms"),
+            ("peak [mN]", "peak_force_mN"), ("recorded [ms]", "recorded_rupture_ms"),
+            ("minus rec. [ms]", "rupture_minus_recorded_ms"), ("trip", "trip_reason"))
+    for label, _ in cols:
+        t.add_column(escape(label), justify="left" if label in ("trace", "trip") else "right")
+    for r in traces:
+        t.add_row(*[escape(Path(r[k]).name) if k == "source" else format_value(r[k]) for _, k in cols])
+    console.print(t)
+    print_figures("summary", {k: v for k, v in summary.items() if not k.endswith(("_mN", "_frac"))})
 
 
 _PAIRED_LABELS = {"deformation_um": "deform. [um]", "speed_at_rupture_um_per_s": "tear v [um/s]",

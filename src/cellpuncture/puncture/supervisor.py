@@ -330,6 +330,15 @@ class PunctureSettings:
 
 
 @nb.njit(cache=True, nogil=True, error_model="numpy", inline="always")
+def drop_threshold(peak, drop_abs, drop_frac):  # pragma: no cover - compiled
+    """How far below its running peak [N] the reading must fall to say the chorion tore: the larger
+    of ``drop_abs`` and ``drop_frac * peak`` (also the offline detector's,
+    :mod:`~cellpuncture.puncture.detection`)."""
+    d = drop_frac * peak
+    return d if d > drop_abs else drop_abs
+
+
+@nb.njit(cache=True, nogil=True, error_model="numpy", inline="always")
 def _quintic(x0, v0, x1, T, tau):
     """Position, velocity, acceleration of the quintic from (x0, v0, 0) to (x1, 0, 0) at ``tau`` in [0, T]."""
     if tau >= T:
@@ -531,10 +540,7 @@ def puncture_task(sp, ss, pp, ps, fp, fs, ym, counts, fresh, late, tr, t, dt, si
     elif stage == 1:
         if fe > ss[S_FPEAK]:
             ss[S_FPEAK] = fe
-        drop = sp[P_DROPABS]
-        if sp[P_DROPFRAC] * ss[S_FPEAK] > drop:
-            drop = sp[P_DROPFRAC] * ss[S_FPEAK]
-        if fe < ss[S_FPEAK] - drop:
+        if fe < ss[S_FPEAK] - drop_threshold(ss[S_FPEAK], sp[P_DROPABS], sp[P_DROPFRAC]):
             stage = _go(sp, ss, ev, t, 2, 1)
             ss[S_TDETECT] = t
             ss[S_FDET] = fe

@@ -1,0 +1,170 @@
+"""Puncture detection on a recorded force trace, offline: the supervisor's own rule on a lab's readings.
+
+The supervisor (:mod:`~cellpuncture.puncture.supervisor`) says *contact* at the first reading
+above ``switch_force_n``, and *rupture* at the first later reading below the running peak (from
+the contact's reading on) by :func:`drop_threshold`, ``max(drop_abs_n, drop_frac * peak)``; a
+reading above ``force_limit_n`` first is its force trip.  :func:`detect_rupture` runs that rule,
+the same compiled :func:`~cellpuncture.puncture.supervisor.drop_threshold`, over a trace: a rig's
+record (``rig puncture --out``), or a ``t,f_mN`` CSV from any rig.  A NaN reading is the
+supervisor's sensor-fault trip, as it is on the rig (the sensor's range is the lab's, and not
+checked here).  A lab sees where a setting would have said contact and rupture
+on its own data, and how the detection moves with it, before a needle moves.
+
+Replayed on the readings a puncture was run on, it finds the supervisor's own contact and
+rupture samples (tested).  With other settings it says what they would have seen up to the
+first transition; after it the recorded needle followed the recorded commands, not those the
+other setting would have given, so only the first detection is the other setting's.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numba as nb
+import numpy as np
+
+from ..core.errors import ConfigError
+from .supervisor import PunctureSettings, drop_threshold
+
+
+@nb.njit(cache=True, nogil=True)
+def _scan(f, fp2f, drop_abs, drop_frac, flim):  # pragma: no cover - compiled
+    """``(contact index, rupture index, trip index, peak [N])``, -1 where none: the trip is a reading
+    above ``flim`` or NaN, before the rupture."""
+    contact = -1
+    peak = 0.0
+    for k in range(f.size):
+        fe = f[k]
+        if not fe <= flim:
+            return contact, -1, k, peak
+        if contact < 0:
+            if fe > fp2f:
+                contact = k
+                peak = fe
+        else:
+            if fe > peak:
+                peak = fe
+            if fe < peak - drop_threshold(peak, drop_abs, drop_frac):
+                return contact, k, -1, peak
+    return contact, -1, -1, peak
+
+
+@dataclass(frozen=True)
+class TraceDetection:
+    """What the rule says on one trace (SI; ``None`` where it says nothing)."""
+
+    source: str
+    samples: int
+    contact_s: float | None
+    rupture_s: float | None
+    trip_s: float | None
+    trip_reason: str | None
+    peak_force_n: float | None
+    force_at_rupture_n: float | None
+    drop_threshold_n: float | None
+    recorded_rupture_s: float | None = None
+
+    def summary(self) -> dict:
+        """The ``--json`` object of ``detect-rupture`` for this trace (ms, mN)."""
+        def ms(v):
+            return None if v is None else v * 1e3
+
+        def mn(v):
+            return None if v is None else v * 1e3
+
+        out = {"source": self.source, "samples": self.samples, "contact_ms": ms(self.contact_s),
+               "rupture_ms": ms(self.rupture_s), "trip_ms": ms(self.trip_s), "trip_reason": self.trip_reason,
+               "peak_force_mN": mn(self.peak_force_n), "force_at_rupture_mN": mn(self.force_at_rupture_n),
+               "drop_threshold_mN": mn(self.drop_threshold_n), "recorded_rupture_ms": ms(self.recorded_rupture_s)}
+        out["rupture_minus_recorded_ms"] = (None if self.rupture_s is None or self.recorded_rupture_s is None
+                                            else (self.rupture_s - self.recorded_rupture_s) * 1e3)
+        return out
+
+
+def detect_rupture(t_s: np.ndarray, force_n: np.ndarray, settings: PunctureSettings = PunctureSettings(), *,
+                   source: str = "trace", recorded_rupture_s: float | None = None) -> TraceDetection:
+    """The supervisor's contact, rupture and force-trip rule on a trace.
+
+    Parameters
+    ----------
+    t_s, force_n : ndarray
+        The readings' times [s] (increasing) and forces [N], the tare removed (as the supervisor
+        sees them).
+    settings : PunctureSettings
+        Its ``switch_force_n``, ``drop_abs_n``, ``drop_frac`` and ``force_limit_n``.
+
+    Raises
+    ------
+    ConfigError
+        For traces of different lengths, fewer than 2 samples, or times that do not increase.
+    """
+    t = np.asarray(t_s, float).ravel()
+    f = np.asarray(force_n, float).ravel()
+    if t.size != f.size or t.size < 2:
+        raise ConfigError(f"{source}: {t.size} times against {f.size} forces (valid: the same, at least 2)")
+    if not np.all(np.diff(t) > 0):
+        raise ConfigError(f"{source}: its times do not increase (valid: one reading a time, in order)")
+    c, r, trip, peak = _scan(f, settings.switch_force_n, settings.drop_abs_n, settings.drop_frac,
+                             settings.force_limit_n)
+    why = None
+    if trip >= 0:
+        why = "a NaN reading (the sensor-fault trip)" if np.isnan(f[trip]) else "force above its limit"
+    return TraceDetection(source, int(t.size), float(t[c]) if c >= 0 else None, float(t[r]) if r >= 0 else None,
+                          float(t[trip]) if trip >= 0 else None, why, float(peak) if c >= 0 else None,
+                          float(f[r]) if r >= 0 else None,
+                          float(drop_threshold(peak, settings.drop_abs_n, settings.drop_frac)) if r >= 0 else None,
+                          recorded_rupture_s)
+
+
+def load_trace(path: str | Path) -> tuple[np.ndarray, np.ndarray, float | None]:
+    """``(t [s], force [N], the recorded rupture [s] or None)`` from a rig's record (``.h5``: its ``t``
+    and ``f`` and its transitions) or a ``t,f_mN`` CSV.
+
+    Raises
+    ------
+    ConfigError
+        One line for an unreadable file, a record without a force, or a CSV without the columns.
+    """
+    p = Path(path)
+    if p.suffix.lower() in (".h5", ".hdf5"):
+        from ..records import read_record
+        from .measure import event_time
+
+        try:
+            sig, _, attrs = read_record(p)
+        except (OSError, KeyError, ValueError) as exc:
+            raise ConfigError(f"{p}: not a readable cellpuncture record ({exc})") from None
+        if "t" not in sig or "f" not in sig:
+            raise ConfigError(f"{p}: the record has no force (valid: a rig puncture's record, signals t and f)")
+        return sig["t"], sig["f"], event_time(attrs["config"].get("events", []), "rupture")
+    from ..core.files import read_csv_columns
+
+    arr = read_csv_columns(p, ("t", "f_mN"), min_rows=2)
+    return arr[:, 0], arr[:, 1] * 1e-3, None
+
+
+def trace_paths(paths: list[str]) -> list[Path]:
+    """The traces named: files as they are, and a directory's rig records (``rig_puncture*.h5``), sorted.
+
+    Raises
+    ------
+    ConfigError
+        For a path that does not exist, or a directory with no record.
+    """
+    out: list[Path] = []
+    for s in paths:
+        p = Path(s)
+        if p.is_dir():
+            found = sorted(p.glob("rig_puncture*.h5"))
+            if not found:
+                raise ConfigError(f"{p}: no rig_puncture*.h5 in it (valid: a rig puncture's --out directory)")
+            out += found
+        elif p.is_file():
+            out.append(p)
+        else:
+            raise ConfigError(f"{p}: cannot read (no such file or directory)")
+    return out
+
+
+__all__ = ["drop_threshold", "detect_rupture", "load_trace", "trace_paths", "TraceDetection"]

@@ -1,0 +1,92 @@
+"""The supervisor's detection rule offline: on the readings a puncture ran on it finds the supervisor's own
+samples; on closed-form traces the sample the rule names; bad traces and the CLI."""
+
+import json
+
+import numpy as np
+import pytest
+
+from cellpuncture.cli import main
+from cellpuncture.core.errors import ConfigError
+from cellpuncture.hardware.backends.sim import EmbryoRow, PunctureSimRig
+from cellpuncture.plant.catalogue import get_plant
+from cellpuncture.plant.contact import embryo, resolve_embryos
+from cellpuncture.puncture.campaign import prepare_puncture
+from cellpuncture.puncture.detection import detect_rupture, load_trace
+from cellpuncture.puncture.measure import event_time
+from cellpuncture.puncture.rig_campaign import row_on_rig
+from cellpuncture.puncture.supervisor import PunctureSettings, drop_threshold
+from cellpuncture.sim.conditions import get_conditions
+
+HIL = get_conditions("hil")
+
+
+@pytest.mark.parametrize("mode", ["hybrid", "position"])
+def test_on_a_punctures_own_readings_it_finds_the_supervisors_contact_and_rupture(mode):
+    st = PunctureSettings(mode=mode)
+    su = prepare_puncture(embryo("gastrula"), st, conditions="hil", seed=1)
+    rig = PunctureSimRig(HIL.apply(get_plant("book-ch3-lightly-damped")), HIL.dt_s, seed=7,
+                         row=EmbryoRow(resolve_embryos(None), "mixed", seed=7))
+    row = row_on_rig(rig, su, embryos=3, pitch_m=1.5e-3, realtime=False, target_depth_m=st.target_depth_m)
+    for p in row.punctures:
+        d = detect_rupture(p["t"], p["f"], st)
+        assert d.contact_s == event_time(p.events, "contact") and d.rupture_s == event_time(p.events, "rupture")
+        assert d.peak_force_n == pytest.approx(np.nanmax(p["f"][p["t"] <= d.rupture_s]), abs=0.0)
+        assert d.trip_s is None and d.force_at_rupture_n < d.peak_force_n - d.drop_threshold_n
+
+
+def test_on_a_closed_form_trace_the_rule_names_its_sample():
+    """A 1 kHz ramp to 92 mN, then a fall of 0.5 mN a sample: contact at the first sample above 5 mN, the
+    rupture at the first sample more than max(5 mN, 0.15 x 92 mN) = 13.8 mN below the peak."""
+    t = np.arange(400) * 1e-3
+    f = np.where(t < 0.2, 0.46 * t, 0.092 - 0.5e-3 * (np.arange(400) - 199))
+    d = detect_rupture(t, f)
+    k_contact = int(np.argmax(f > 5e-3))
+    running = np.maximum.accumulate(np.where(np.arange(400) >= k_contact, f, 0.0))  # the peak since contact
+    k_rupture = int(np.argmax((np.arange(400) > k_contact) & (f < running - np.maximum(5e-3, 0.15 * running))))
+    peak = f.max()
+    assert k_rupture > 200 and f[k_rupture] < 0.85 * peak <= f[k_rupture - 1]
+    assert d.contact_s == t[k_contact] and d.rupture_s == t[k_rupture] and d.peak_force_n == peak
+    assert d.drop_threshold_n == pytest.approx(0.15 * peak) and drop_threshold(0.01, 5e-3, 0.15) == 5e-3
+    # a larger fraction waits for a deeper fall; a small one hands over to the absolute 5 mN
+    later = detect_rupture(t, f, PunctureSettings(drop_frac=0.3))
+    early = detect_rupture(t, f, PunctureSettings(drop_frac=0.01))
+    assert later.rupture_s > d.rupture_s > early.rupture_s and early.drop_threshold_n == 5e-3
+    # noise alone below the switch: no contact; a NaN or a force above the limit: the supervisor's trips
+    quiet = detect_rupture(t, np.random.default_rng(0).normal(0.0, 1e-3, 400))
+    assert quiet.contact_s is None and quiet.rupture_s is None and quiet.trip_s is None
+    g = f.copy()
+    g[150] = np.nan
+    assert detect_rupture(t, g).trip_s == t[150] and "NaN" in detect_rupture(t, g).trip_reason
+    over = detect_rupture(t, f, PunctureSettings(force_limit_n=0.08))
+    assert over.rupture_s is None and over.trip_s == t[int(np.argmax(f > 0.08))]
+    assert over.trip_reason == "force above its limit"
+    with pytest.raises(ConfigError, match="its times do not increase"):
+        detect_rupture(t[::-1], f)
+    with pytest.raises(ConfigError, match="400 times against 3 forces"):
+        detect_rupture(t, f[:3])
+
+
+def test_detect_rupture_cli_on_a_rows_records_and_a_csv(tmp_path, capsys):
+    rc = main(["rig", "puncture", "--embryos", "2", "--seed", "7", "--out", str(tmp_path / "row"), "--json"])
+    assert rc == 0
+    capsys.readouterr()
+    t, f, recorded = load_trace(tmp_path / "row" / "rig_puncture_001.h5")
+    assert recorded is not None and t.size == f.size
+    csv = tmp_path / "trace.csv"
+    csv.write_text("t,f_mN\n" + "".join(f"{a:.6f},{b * 1e3:.6f}\n" for a, b in zip(t, f)))
+    rc = main(["detect-rupture", str(tmp_path / "row"), str(csv), "--json"])
+    out = json.loads(capsys.readouterr().out)
+    assert rc == 0 and out["traces"] == 3 and out["ruptures"] == 3 and out["compared_with_recorded"] == 2
+    assert out["max_abs_minus_recorded_ms"] == 0.0
+    assert out["rows"][2]["rupture_ms"] == pytest.approx(recorded * 1e3, abs=1e-6)  # the CSV: the same trace
+    rc = main(["detect-rupture", str(csv)])
+    assert rc == 0 and "rupture detection on 1 trace" in capsys.readouterr().out
+    bad = tmp_path / "bad.csv"
+    bad.write_text("t,f_N\n0,1\n")
+    for argv, needle in (([str(bad)], "missing column 'f_mN'"), ([str(tmp_path / "none.h5")], "cannot read"),
+                         ([str(tmp_path)], "no rig_puncture*.h5 in it"),
+                         ([str(csv), "--drop-frac", "2"], "drop_frac = 2.0 is out of range")):
+        rc = main(["detect-rupture", *argv])
+        err = capsys.readouterr().err
+        assert rc == 2 and needle in err and err.count("\n") == 1, err
