@@ -712,6 +712,9 @@ def biopsy_cmd(
                                            "the workflow finds it in each frame."),
     pipette_angle_deg: float = typer.Option(0.0, "--pipette-angle-deg",
                                             help="The simulated pipette's axis against the image's x [deg]."),
+    pixel_um: float = typer.Option(0.2, "--pixel-um", help="The simulated objective's pixel [um/px] (a new "
+                                                           "objective, 0.1..0.2); the workflow is told 0.2 and "
+                                                           "calibrates."),
     seed: int = seed_option(help="Seed of the cells, the images and the outcomes."),
     workers: Optional[int] = typer.Option(None, "--workers",
                                           help="Threads (default: one per core). Any number gives the same cells."),
@@ -732,7 +735,8 @@ def biopsy_cmd(
     if len(xy) != 2:
         raise ConfigError(f"--pipette-xy-um = {pipette_xy_um!r} is not two numbers (valid: X,Y in um, e.g. 8,30)")
     res = run_biopsy(cells=cells, cell=cell, organelle=organelle, tip_um=tip_um, volume=volume, seed=seed,
-                     workers=workers, pipette_xy_um=xy, pipette_angle_rad=math.radians(pipette_angle_deg))
+                     workers=workers, pipette_xy_um=xy, pipette_angle_rad=math.radians(pipette_angle_deg),
+                     pixel_um=pixel_um)
     s = res["summary"]
     if out is not None:
         import csv

@@ -21,7 +21,7 @@ def _one_cell(seed: int, i: int, cell: str, settings: BiopsySettings, keep_frame
     """Cell ``i`` of a campaign, from its own generator (so any number of threads gives the same rows)."""
     rng = np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(i,)))
     mic = new_cell(rng, cell, settings)
-    cal = calibrate(mic)
+    cal = calibrate(mic, pixel_um=settings.nominal_pixel_um)
     r = extract(mic, cal, settings, rng)
     row = {k: v for k, v in r.items() if k != "frames" or keep_frames}
     row.update({"pixel_um_calibrated": cal.pixel_um, "rotation_rad_calibrated": cal.rotation_rad})
@@ -36,7 +36,8 @@ def _p95(rows: list[dict], key: str) -> float | None:
 
 def run_biopsy(*, cells: int = 20, cell: str = "nb4", organelle: str = "mitochondria", tip_um: float | None = None,
                volume: str = "p1", seed: int = 0, keep_frames: bool = False, workers: int | None = None,
-               pipette_xy_um: tuple[float, float] = (8.0, 30.0), pipette_angle_rad: float = 0.0) -> dict:
+               pipette_xy_um: tuple[float, float] = (8.0, 30.0), pipette_angle_rad: float = 0.0,
+               pixel_um: float = 0.2) -> dict:
     """Extract from ``cells`` cells; return ``{"summary": ..., "cells": [per-cell rows]}``.
 
     Each cell draws from its own generator, spawned from ``seed`` by its
@@ -46,7 +47,9 @@ def run_biopsy(*, cells: int = 20, cell: str = "nb4", organelle: str = "mitochon
     ``workers``; the same seed and index give the same cell at any tip or
     volume, so campaigns that differ only in those are paired.  ``pipette_xy_um`` [um, image] and
     ``pipette_angle_rad`` place the simulated pipette (a new one); the workflow finds its tip in
-    every frame it aims from and is never told where it is.
+    every frame it aims from and is never told where it is.  ``pixel_um`` is the simulated
+    objective's pixel [um/px] (a new objective; the field stays 80 x 60 um): the workflow is told the
+    nominal 0.2 and works from its calibration.
 
     Raises
     ------
@@ -57,7 +60,8 @@ def run_biopsy(*, cells: int = 20, cell: str = "nb4", organelle: str = "mitochon
         raise ConfigError(f"--cells = {cells!r} is out of range (valid: 1..100000)")
     # the cell, organelle, volume and tip checked by the settings, before any cell (not at the first aspiration)
     settings = BiopsySettings(organelle=organelle, cell=cell, tip_um=tip_um, volume=volume,
-                              pipette_xy_um=tuple(pipette_xy_um), pipette_angle_rad=pipette_angle_rad)
+                              pipette_xy_um=tuple(pipette_xy_um), pipette_angle_rad=pipette_angle_rad,
+                              camera_pixel_um=pixel_um)
     seed = check_seed(seed)
     n = thread_count(workers, cells)
     if n == 1:

@@ -64,6 +64,12 @@ CELLS = {"nb4": 18.0, "hdf": 20.0}
 ASPIRATION_S = 10.0
 """The book's aspiration: 250 Pa for 10 s."""
 
+PIXEL_UM = (0.1, 0.2)
+"""The objectives' pixel sizes the simulated microscope and the workflow are tested on [um/px]:
+ours (0.2) and finer.  Coarser ones lose the store: its 0.8 um rim, blurred, is only just darker
+than the store detector's threshold at 0.2 um/px already (measured: 65 % of its pixels), and at
+0.25 um/px too few are left to match the outline."""
+
 
 @dataclass
 class Microscope:
@@ -122,6 +128,8 @@ class BiopsySettings:
     theta_rad: float = 0.03              # the camera's rotation against the stage (ours)
     pipette_xy_um: tuple[float, float] = (8.0, 30.0)  # the simulated pipette's tip in the image (never read
     pipette_angle_rad: float = 0.0                    # by the workflow, which finds it) and its axis to +x
+    camera_pixel_um: float = 0.2         # the simulated objective's pixel (never read by the workflow)
+    nominal_pixel_um: float = 0.2        # the pixel the operator gives: the calibration's first detections
 
     def __post_init__(self) -> None:
         # named as the CLI's options, as run_biopsy (which checks through here) reports them
@@ -147,18 +155,24 @@ class BiopsySettings:
         if not (5.0 <= x <= 18.0 and 26.0 <= y <= 34.0):  # in the field, left of any trapped cell, in the channel
             raise ConfigError(f"--pipette-xy-um = {x:g},{y:g} is out of range "
                               f"(valid: 5 <= x <= 18 um, 26 <= y <= 34 um: in the field, left of the cell)")
+        for name, v in (("--pixel-um", self.camera_pixel_um), ("nominal_pixel_um", self.nominal_pixel_um)):
+            if not PIXEL_UM[0] <= v <= PIXEL_UM[1]:
+                raise ConfigError(f"{name} = {v!r} is out of range (valid: {PIXEL_UM[0]:g} <= value <= "
+                                  f"{PIXEL_UM[1]:g} um)")
         if not -0.3 <= self.pipette_angle_rad <= 0.3:
             raise ConfigError(f"--pipette-angle-deg = {float(np.degrees(self.pipette_angle_rad)):g} is out of range "
                               f"(valid: -17.2 <= value <= 17.2 deg)")
 
 
-def calibrate(mic: Microscope, *, moves=((10.0, 0.0), (0.0, 10.0), (-10.0, -10.0))) -> CameraCalibration:
-    """Calibrate the camera by moving the stage and tracking the nucleus."""
+def calibrate(mic: Microscope, *, pixel_um: float = 0.2,
+              moves=((10.0, 0.0), (0.0, 10.0), (-10.0, -10.0))) -> CameraCalibration:
+    """Calibrate the camera by moving the stage and tracking the nucleus, found with the operator's
+    nominal ``pixel_um`` [um/px] (only its smallest area depends on it); the fit gives the real one."""
     pos = []
     q0 = mic.q.copy()
     for i in range(len(moves) + 1):
         img, _ = mic.grab()
-        d = detect(img, "nucleus", mic.camera.pixel_um)
+        d = detect(img, "nucleus", pixel_um)
         pos.append([d.x_px, d.y_px])
         if i < len(moves):
             mic.q = mic.q + np.asarray(moves[i])
@@ -169,7 +183,7 @@ def calibrate(mic: Microscope, *, moves=((10.0, 0.0), (0.0, 10.0), (-10.0, -10.0
 def extract(mic: Microscope, cal: CameraCalibration, settings: BiopsySettings, rng: np.random.Generator,
             model: InjectorModel = InjectorModel()) -> dict:
     """One extraction on one cell; returns the outcome, errors, time and the recorded transitions."""
-    px = mic.camera.pixel_um
+    px = cal.pixel_um  # the calibration's, not the camera's: a new objective needs no new setting
     tip_true = np.array(mic.scene.pipette_tip_xy_um)  # the physics' (the miss), and the report's; never aimed at
     events, frames = [], []
     step = Step.DETECT
@@ -226,8 +240,11 @@ def extract(mic: Microscope, cal: CameraCalibration, settings: BiopsySettings, r
     if d is None:
         return abort(missing, f)
     key = "mitochondria_xy_um" if settings.organelle == "mitochondria" else "nucleus_xy_um"
-    out["detection_error_um"] = float(np.hypot(d.x_um - truth[key][0], d.y_um - truth[key][1]))
-    out["tip_error_um"] = float(np.linalg.norm(tip_img - tip_true))
+    # the detectors' errors, their pixels at the camera's true pixel (the report's; the calibration's own
+    # error of scale is not theirs)
+    true_px = mic.camera.pixel_um
+    out["detection_error_um"] = float(np.hypot(d.x_px * true_px - truth[key][0], d.y_px * true_px - truth[key][1]))
+    out["tip_error_um"] = float(np.linalg.norm(tip_img / px * true_px - tip_true))
     target_img = np.array([d.x_um, d.y_um])
     dq = cal.image_to_stage((tip_img - target_img) / px)  # stage move that brings it to the tip [um]
     go(Step.ALIGN_Y, "detected", f)
@@ -291,5 +308,7 @@ def new_cell(rng: np.random.Generator, cell: str, settings: BiopsySettings = Bio
                   mito_others_xy_um=others, store_xy_um=store, pipette_tip_xy_um=tuple(settings.pipette_xy_um),
                   pipette_angle_rad=settings.pipette_angle_rad)
     brightness = rng.uniform(0.8, 1.2)
-    cam = CameraParams(brightness=brightness, photons_per_level=rng.uniform(2, 8), read_noise=rng.uniform(1, 4))
+    px = settings.camera_pixel_um  # the same 80 x 60 um field at any objective
+    cam = CameraParams(width_px=int(round(80.0 / px)), height_px=int(round(60.0 / px)), pixel_um=px,
+                       brightness=brightness, photons_per_level=rng.uniform(2, 8), read_noise=rng.uniform(1, 4))
     return Microscope(scene, cam, settings.theta_rad, (0.0, 0.0), rng)

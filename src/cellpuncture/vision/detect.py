@@ -66,6 +66,7 @@ class Thresholds:
     store_dark_fraction: float = 0.6
     min_store_match: float = 0.4
     tip_dark_fraction: float = 0.35
+    tip_smooth_um: float = 0.3
     min_tip_area_um2: float = 2.0
     min_tip_elongation: float = 2.5
 
@@ -244,7 +245,7 @@ def detect_tip(img: np.ndarray, pixel_um: float, th: Thresholds = Thresholds()) 
     bg = float(np.median(gray))
     if bg <= 0:
         return Detection(False, reason="a black image has no bright field to see the pipette in")
-    norm = cv2.GaussianBlur(gray, (0, 0), 1.5) - bg
+    norm = cv2.GaussianBlur(gray, (0, 0), th.tip_smooth_um / pixel_um) - bg
     mask = (norm < -th.tip_dark_fraction * bg).astype(np.uint8)
     n, labels, stats, _ = cv2.connectedComponentsWithStats(mask, connectivity=8)
     h, w = mask.shape
