@@ -482,6 +482,28 @@ def test_a_row_resumed_at_an_embryo_begins_there():
     assert rc == 2
 
 
+def test_a_ctrl_c_as_an_embryos_files_are_written_stops_the_row_after_that_embryo(tmp_path):
+    import os
+    import signal
+
+    from cellpuncture.puncture.row_record import RowRecorder
+
+    st, su = _setup()
+    rig = PunctureSimRig(PLANT, HIL.dt_s, x0=X0, seed=7, row=EmbryoRow(resolve_embryos(None), "gastrula"))
+    rec = RowRecorder(tmp_path, {"seed": 7}, 3)
+
+    def add(line, p):
+        os.kill(os.getpid(), signal.SIGINT)  # Ctrl-C mid-write
+        rec.add(line, p)
+
+    res = row_on_rig(rig, su, embryos=3, pitch_m=1.5e-3, realtime=False, target_depth_m=st.target_depth_m,
+                     on_embryo=add)
+    assert res.stop_reason == "interrupted (Ctrl-C) after embryo 0" and len(res.punctures) == 1
+    with h5py.File(tmp_path / "rig_puncture_000.h5") as f:
+        assert f.attrs["complete"]
+    assert len((tmp_path / "embryos.csv").read_text().splitlines()) == 2 and rec.next_embryo == 1
+
+
 def test_a_ctrl_c_while_an_embryos_files_are_written_waits_for_them():
     import os
     import signal

@@ -113,7 +113,8 @@ def row_on_rig(rig, setup: PunctureSetup, *, embryos: int, pitch_m: float, realt
     numbered so) and needs the travel of those only.
 
     ``on_embryo(line, puncture)`` is called as each puncture ends (``line``: :func:`embryo_line`), before
-    the stage moves on; a Ctrl-C during it waits until it returns.  A Ctrl-C outside the loops' own
+    the stage moves on; a Ctrl-C from the puncture's end to its return waits until then (the row stops
+    after that embryo).  A Ctrl-C outside the loops' own
     handling (between two punctures) ends the row there as a fault does.
 
     Raises
@@ -147,17 +148,18 @@ def row_on_rig(rig, setup: PunctureSetup, *, embryos: int, pitch_m: float, realt
                 move = rig.clock.now() - t0
                 error = rig.stage.position()[1] - (i - first) * pitch_m
             res = puncture_on_rig(rig, setup, realtime=realtime, target_depth_m=target_depth_m, max_s=max_s)
-            park = getattr(getattr(rig, "stage", None), "park", None)
-            if park is not None:  # no force held open-loop on the stage while nothing runs its law
-                park()
-            punctures.append(res)
-            moves.append(move)
-            errors.append(error)
-            if on_embryo is not None:
-                with interrupt_after():  # its files whole, then the Ctrl-C
+            with interrupt_after():  # the puncture kept whole, its files too, then the Ctrl-C
+                park = getattr(getattr(rig, "stage", None), "park", None)
+                if park is not None:  # no force held open-loop on the stage while nothing runs its law
+                    park()
+                punctures.append(res)
+                moves.append(move)
+                errors.append(error)
+                if on_embryo is not None:
                     on_embryo(embryo_line(i, res, move, error), res)
         except KeyboardInterrupt:  # outside the loops (which take their own): the needle is home
-            reason = f"interrupted (Ctrl-C) at embryo {i}"
+            kept = len(punctures) == i - first + 1
+            reason = f"interrupted (Ctrl-C) {'after' if kept else 'at'} embryo {i}"
             break
         if res.safe_stop:  # the rig itself failed: the rest of the row waits for an operator
             reason = f"embryo {i}: {res.stop_reason}"
