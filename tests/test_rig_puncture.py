@@ -340,6 +340,26 @@ def test_a_row_on_the_emulator_in_real_time(free_port):
     assert all(0.2 < m < 0.4 for m in res.moves_s[1:]), res.moves_s  # the move's 0.27 s, in real time
 
 
+def test_the_emulators_row_resumed_at_an_embryo_puts_that_one_under_the_needle(free_port):
+    """`hil serve --first-embryo 2` (for `rig puncture --resume`): the first puncture is the row's embryo 2,
+    its peak at that embryo's rupture force. Up to three tries (the machine is shared)."""
+    st, su = _setup()
+    cal = calibrate(ForceSensorParams(), seed=1)
+    tore = EmbryoRow(resolve_embryos(None), "mixed", seed=7).at(2 * 1.5e-3).rupture_force_n
+    for attempt in range(3):
+        port = free_port()
+        emu = _emulate_row(port, "--first-embryo", "2")
+        rig = HilRig(port, PLANT, x0=X0, force_calibration=cal)
+        try:
+            res = puncture_on_rig(rig, su, realtime=True, target_depth_m=st.target_depth_m)
+        finally:
+            rig.close()
+        emu.communicate(timeout=5)
+        if res.outcome == "done":
+            break
+    assert res.outcome == "done" and res.summary()["peak_force_mN"] == pytest.approx(tore * 1e3, abs=1.0)
+
+
 def test_rig_puncture_cli_row(capsys, tmp_path):
     rc, cap = _cli(capsys, "rig", "puncture", "--embryos", "3", "--stage", "mixed", "--seed", "7", "--json",
                    "--out", str(tmp_path))
