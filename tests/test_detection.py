@@ -90,3 +90,25 @@ def test_detect_rupture_cli_on_a_rows_records_and_a_csv(tmp_path, capsys):
         rc = main(["detect-rupture", *argv])
         err = capsys.readouterr().err
         assert rc == 2 and needle in err and err.count("\n") == 1, err
+
+
+def test_on_a_simulated_campaign_it_is_measured_against_the_simulators_tears(tmp_path, capsys):
+    """`puncture --out` keeps every embryo's readings and the simulator's tear: at the defaults each rupture
+    falls on the sample the campaign detected, all within 5 ms of the tear and none before it; a drop of
+    0.1 mN (the ADC's noise is 0.05 mN) says "rupture" before the chorion has torn."""
+    rc = main(["puncture", "--embryos", "12", "--stage", "mixed", "--seed", "5", "--out", str(tmp_path), "--json"])
+    assert rc == 0
+    camp = json.loads(capsys.readouterr().out)
+    rc = main(["detect-rupture", str(tmp_path / "campaign.h5"), "--json"])
+    out = json.loads(capsys.readouterr().out)
+    assert rc == 0 and out["traces"] == 12 and out["with_tear"] == 12 and out["false_detections"] == 0
+    assert out["max_abs_minus_recorded_ms"] == 0.0 and out["detected_within_5ms_rate"] == 1.0
+    assert out["delay_ms_p95"] == pytest.approx(camp["detection_delay_ms_p95"], abs=1e-9)
+    rc = main(["detect-rupture", str(tmp_path / "campaign.h5"), "--drop-mn", "0.1", "--drop-frac", "0.0001",
+               "--json"])
+    touchy = json.loads(capsys.readouterr().out)
+    assert rc == 0 and touchy["false_detections"] > 0
+    early = [r for r in touchy["rows"] if r["false_detection"]]
+    assert all(r["rupture_ms"] < r["tear_ms"] for r in early)
+    with pytest.raises(ConfigError, match="12 traces"):
+        load_trace(tmp_path / "campaign.h5")

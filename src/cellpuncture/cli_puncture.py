@@ -108,7 +108,8 @@ def embryos_cmd(
 
 def detect_rupture_cmd(
     paths: list[str] = typer.Argument(..., help="Traces: rig puncture records (.h5), a rig row's --out directory, "
-                                                "or t,f_mN CSV files (s, mN) from any rig."),
+                                                "a simulated campaign's campaign.h5 (with the simulator's "
+                                                "tears), or t,f_mN CSV files (s, mN) from any rig."),
     switch_mn: float = typer.Option(5.0, "--switch-mn", help="Contact: the reading above this [mN]."),
     drop_mn: float = typer.Option(5.0, "--drop-mn", help="Rupture: the reading below its running peak by the larger "
                                                          "of this [mN] ..."),
@@ -120,20 +121,24 @@ def detect_rupture_cmd(
     would have said contact and rupture (and, on a rig's record, against where the puncture said it)."""
     from pathlib import Path
 
-    from .puncture.detection import detect_rupture, load_trace, trace_paths
+    from .puncture.detection import detect_rupture, load_traces, trace_paths
     from .puncture.supervisor import PunctureSettings
 
     settings = PunctureSettings(switch_force_n=switch_mn * 1e-3, drop_abs_n=drop_mn * 1e-3, drop_frac=drop_frac,
                                 force_limit_n=force_limit_mn * 1e-3)
     traces = []
     for path in trace_paths(paths):  # each file read and checked before any is reported
-        t, f, recorded = load_trace(path)
-        traces.append(detect_rupture(t, f, settings, source=str(path), recorded_rupture_s=recorded).summary())
+        for tr in load_traces(path):
+            traces.append(detect_rupture(tr["t"], tr["f"], settings, source=tr["source"],
+                                         recorded_rupture_s=tr["recorded_rupture_s"],
+                                         tear_s=tr["tear_s"]).summary())
     diffs = [abs(r["rupture_minus_recorded_ms"]) for r in traces if r["rupture_minus_recorded_ms"] is not None]
+    truth = [r for r in traces if "false_detection" in r]
     summary = {"traces": len(traces), "contacts": sum(r["contact_ms"] is not None for r in traces),
                "ruptures": sum(r["rupture_ms"] is not None for r in traces),
                "trips": sum(r["trip_ms"] is not None for r in traces),
                "compared_with_recorded": len(diffs), "max_abs_minus_recorded_ms": max(diffs) if diffs else None,
+               **(_against_truth(truth) if truth else {}),
                "switch_mN": switch_mn, "drop_mN": drop_mn, "drop_frac": drop_frac, "force_limit_mN": force_limit_mn}
     if as_json:
         print_json({**summary, "rows": traces})
@@ -149,6 +154,19 @@ def detect_rupture_cmd(
         t.add_row(*[escape(Path(r[k]).name) if k == "source" else format_value(r[k]) for _, k in cols])
     console.print(t)
     print_figures("summary", {k: v for k, v in summary.items() if not k.endswith(("_mN", "_frac"))})
+
+
+def _against_truth(rows: list[dict]) -> dict:
+    """Against the simulator's tears: how many tore, false detections (before the tear, or with none),
+    the delays' 95th percentile and the share of tears detected within 5 ms."""
+    import numpy as np
+
+    torn = [r for r in rows if r["tear_ms"] is not None]
+    delays = [r["delay_ms"] for r in torn if r["delay_ms"] is not None and not r["false_detection"]]
+    within = sum(d <= 5.0 for d in delays)
+    return {"with_tear": len(torn), "false_detections": sum(bool(r["false_detection"]) for r in rows),
+            "delay_ms_p95": float(np.percentile(delays, 95)) if delays else None,
+            "detected_within_5ms_rate": within / len(torn) if torn else None}
 
 
 _PAIRED_LABELS = {"deformation_um": "deform. [um]", "speed_at_rupture_um_per_s": "tear v [um/s]",

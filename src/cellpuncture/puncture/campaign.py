@@ -417,6 +417,7 @@ def write_campaign(res: dict, spec: CampaignSpec, out) -> list[str]:
             g.attrs["embryo"] = json.dumps(r.embryo.to_dict())
             g.attrs["events"] = json.dumps(r.events)
             g.attrs["outcome"] = r.outcome
+            g.attrs["torn_at_s"] = float(r.run.torn_at_s)  # the simulator's truth (-1: never)
             for j, (name, unit) in enumerate(zip(LOG, LOG_UNITS)):
                 d = g.create_dataset(name, data=r.run.log[:, j], compression="gzip")
                 d.attrs["unit"] = unit

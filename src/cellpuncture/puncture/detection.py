@@ -5,7 +5,9 @@ above ``switch_force_n``, and *rupture* at the first later reading below the run
 the contact's reading on) by :func:`drop_threshold`, ``max(drop_abs_n, drop_frac * peak)``; a
 reading above ``force_limit_n`` first is its force trip.  :func:`detect_rupture` runs that rule,
 the same compiled :func:`~cellpuncture.puncture.supervisor.drop_threshold`, over a trace: a rig's
-record (``rig puncture --out``), or a ``t,f_mN`` CSV from any rig.  A NaN reading is the
+record (``rig puncture --out``), a simulated campaign's ``campaign.h5`` (``puncture --out``: every
+embryo's readings, with the simulator's tear, so that a setting's detection delay and false
+detections are measured against the truth), or a ``t,f_mN`` CSV from any rig.  A NaN reading is the
 supervisor's sensor-fault trip, as it is on the rig (the sensor's range is the lab's, and not
 checked here).  A lab sees where a setting would have said contact and rupture
 on its own data, and how the detection moves with it, before a needle moves.
@@ -64,6 +66,8 @@ class TraceDetection:
     force_at_rupture_n: float | None
     drop_threshold_n: float | None
     recorded_rupture_s: float | None = None
+    tear_s: float | None = None
+    torn: bool | None = None
 
     def summary(self) -> dict:
         """The ``--json`` object of ``detect-rupture`` for this trace (ms, mN)."""
@@ -79,11 +83,17 @@ class TraceDetection:
                "drop_threshold_mN": mn(self.drop_threshold_n), "recorded_rupture_ms": ms(self.recorded_rupture_s)}
         out["rupture_minus_recorded_ms"] = (None if self.rupture_s is None or self.recorded_rupture_s is None
                                             else (self.rupture_s - self.recorded_rupture_s) * 1e3)
+        if self.torn is not None:  # the simulator's truth: the delay after the tear, a detection before it
+            out["tear_ms"] = ms(self.tear_s)
+            out["delay_ms"] = (None if self.rupture_s is None or self.tear_s is None
+                               else (self.rupture_s - self.tear_s) * 1e3)
+            out["false_detection"] = self.rupture_s is not None and (not self.torn or self.rupture_s < self.tear_s)
         return out
 
 
 def detect_rupture(t_s: np.ndarray, force_n: np.ndarray, settings: PunctureSettings = PunctureSettings(), *,
-                   source: str = "trace", recorded_rupture_s: float | None = None) -> TraceDetection:
+                   source: str = "trace", recorded_rupture_s: float | None = None,
+                   tear_s: float | None = None) -> TraceDetection:
     """The supervisor's contact, rupture and force-trip rule on a trace.
 
     Parameters
@@ -93,6 +103,9 @@ def detect_rupture(t_s: np.ndarray, force_n: np.ndarray, settings: PunctureSetti
         sees them).
     settings : PunctureSettings
         Its ``switch_force_n``, ``drop_abs_n``, ``drop_frac`` and ``force_limit_n``.
+    recorded_rupture_s, tear_s : float, optional
+        Where the puncture said the rupture was, and (a simulation's truth) when the chorion tore
+        (negative: it never tore) [s].
 
     Raises
     ------
@@ -114,34 +127,67 @@ def detect_rupture(t_s: np.ndarray, force_n: np.ndarray, settings: PunctureSetti
                           float(t[trip]) if trip >= 0 else None, why, float(peak) if c >= 0 else None,
                           float(f[r]) if r >= 0 else None,
                           float(drop_threshold(peak, settings.drop_abs_n, settings.drop_frac)) if r >= 0 else None,
-                          recorded_rupture_s)
+                          recorded_rupture_s, None if tear_s is None or tear_s < 0 else float(tear_s),
+                          None if tear_s is None else bool(tear_s >= 0))
 
 
-def load_trace(path: str | Path) -> tuple[np.ndarray, np.ndarray, float | None]:
-    """``(t [s], force [N], the recorded rupture [s] or None)`` from a rig's record (``.h5``: its ``t``
-    and ``f`` and its transitions) or a ``t,f_mN`` CSV.
+def load_traces(path: str | Path) -> list[dict]:
+    """The traces in a file, each ``{"source", "t" [s], "f" [N], "recorded_rupture_s", "tear_s"}``: a
+    rig's record (``.h5`` with ``signals``: its ``t``, ``f`` and transitions), a simulated campaign
+    (``campaign.h5``: each embryo's ``t``, ``f_meas``, transitions and the simulator's tear) or a
+    ``t,f_mN`` CSV (``None`` where a file does not say).
 
     Raises
     ------
     ConfigError
         One line for an unreadable file, a record without a force, or a CSV without the columns.
     """
+    import json
+
+    from .measure import event_time
+
     p = Path(path)
     if p.suffix.lower() in (".h5", ".hdf5"):
-        from ..records import read_record
-        from .measure import event_time
+        import h5py
 
         try:
-            sig, _, attrs = read_record(p)
+            with h5py.File(p, "r") as f:
+                if "signals" in f:
+                    g = f["signals"]
+                    if "t" not in g or "f" not in g:
+                        raise ConfigError(f"{p}: the record has no force (valid: a rig puncture's record, "
+                                          f"signals t and f)")
+                    events = json.loads(f.attrs["config"]).get("events", [])
+                    return [{"source": str(p), "t": g["t"][()], "f": g["f"][()],
+                             "recorded_rupture_s": event_time(events, "rupture"), "tear_s": None}]
+                names = sorted(k for k in f if k.startswith("embryo_"))
+                if not names:
+                    raise ConfigError(f"{p}: neither a rig puncture's record nor a campaign (valid: signals t "
+                                      f"and f, or embryo_NNNNN groups)")
+                out = []
+                for k in names:
+                    g = f[k]
+                    tear = g.attrs.get("torn_at_s")
+                    out.append({"source": f"{p}:{k}", "t": g["t"][()], "f": g["f_meas"][()],
+                                "recorded_rupture_s": event_time(json.loads(g.attrs["events"]), "rupture"),
+                                "tear_s": None if tear is None else float(tear)})
+                return out
         except (OSError, KeyError, ValueError) as exc:
             raise ConfigError(f"{p}: not a readable cellpuncture record ({exc})") from None
-        if "t" not in sig or "f" not in sig:
-            raise ConfigError(f"{p}: the record has no force (valid: a rig puncture's record, signals t and f)")
-        return sig["t"], sig["f"], event_time(attrs["config"].get("events", []), "rupture")
     from ..core.files import read_csv_columns
 
     arr = read_csv_columns(p, ("t", "f_mN"), min_rows=2)
-    return arr[:, 0], arr[:, 1] * 1e-3, None
+    return [{"source": str(p), "t": arr[:, 0], "f": arr[:, 1] * 1e-3, "recorded_rupture_s": None, "tear_s": None}]
+
+
+def load_trace(path: str | Path) -> tuple[np.ndarray, np.ndarray, float | None]:
+    """``(t [s], force [N], the recorded rupture [s] or None)`` of a file holding one trace (a rig's
+    record or a CSV; see :func:`load_traces`)."""
+    traces = load_traces(path)
+    if len(traces) != 1:
+        raise ConfigError(f"{path}: {len(traces)} traces (valid: one; load_traces reads a campaign's)")
+    tr = traces[0]
+    return tr["t"], tr["f"], tr["recorded_rupture_s"]
 
 
 def trace_paths(paths: list[str]) -> list[Path]:
@@ -167,4 +213,4 @@ def trace_paths(paths: list[str]) -> list[Path]:
     return out
 
 
-__all__ = ["drop_threshold", "detect_rupture", "load_trace", "trace_paths", "TraceDetection"]
+__all__ = ["drop_threshold", "detect_rupture", "load_trace", "load_traces", "trace_paths", "TraceDetection"]
