@@ -74,17 +74,17 @@ def test_a_new_pipette_is_found_in_the_images_not_told():
 
 
 def test_a_new_objective_is_measured_by_the_calibration_not_told():
-    """A 0.1 and a 0.15 um/px objective (the same field in 4x and 1.8x the pixels), the workflow told the
+    """A 0.1 and a 0.3 um/px objective (the same field in 4x and 0.44x the pixels), the workflow told the
     old 0.2: the calibration finds the pixel within 1 %, and every cell completes, aligned within 0.05 um
     and within 0.6 um of the tip."""
-    for px in (0.1, 0.15):
+    for px in (0.1, 0.3):
         res = run_biopsy(cells=3, seed=4, pixel_um=px)
         s = res["summary"]
         assert s["completed_rate"] == 1.0 and s["align_error_x_um_p95"] < 0.05 and s["align_error_y_um_p95"] < 0.05
         for c in res["cells"]:
             assert c["pixel_um_calibrated"] == pytest.approx(px, rel=0.01) and c["miss_um"] < 0.6
-    with pytest.raises(ConfigError, match=r"--pixel-um = 0\.3 is out of range \(valid: 0\.1 <= value <= 0\.2 um\)"):
-        run_biopsy(cells=1, pixel_um=0.3)
+    with pytest.raises(ConfigError, match=r"--pixel-um = 0\.4 is out of range \(valid: 0\.1 <= value <= 0\.3 um\)"):
+        run_biopsy(cells=1, pixel_um=0.4)
 
 
 def test_no_pipette_in_view_aborts_before_any_move():

@@ -713,7 +713,7 @@ def biopsy_cmd(
     pipette_angle_deg: float = typer.Option(0.0, "--pipette-angle-deg",
                                             help="The simulated pipette's axis against the image's x [deg]."),
     pixel_um: float = typer.Option(0.2, "--pixel-um", help="The simulated objective's pixel [um/px] (a new "
-                                                           "objective, 0.1..0.2); the workflow is told 0.2 and "
+                                                           "objective, 0.1..0.3); the workflow is told 0.2 and "
                                                            "calibrates."),
     seed: int = seed_option(help="Seed of the cells, the images and the outcomes."),
     workers: Optional[int] = typer.Option(None, "--workers",

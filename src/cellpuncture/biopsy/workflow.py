@@ -64,11 +64,9 @@ CELLS = {"nb4": 18.0, "hdf": 20.0}
 ASPIRATION_S = 10.0
 """The book's aspiration: 250 Pa for 10 s."""
 
-PIXEL_UM = (0.1, 0.2)
-"""The objectives' pixel sizes the simulated microscope and the workflow are tested on [um/px]:
-ours (0.2) and finer.  Coarser ones lose the store: its 0.8 um rim, blurred, is only just darker
-than the store detector's threshold at 0.2 um/px already (measured: 65 % of its pixels), and at
-0.25 um/px too few are left to match the outline."""
+PIXEL_UM = (0.1, 0.3)
+"""The objectives' pixel sizes the simulated microscope and the workflow are tested on [um/px]
+(ours 0.2): at 0.3 the mitochondrion's 0.9 um blob is three pixels across."""
 
 
 @dataclass

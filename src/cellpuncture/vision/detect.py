@@ -7,8 +7,10 @@
 * nucleus (Hoechst blue): HSV threshold, filters, the largest contour, its
   centroid from the image moments;
 * store (bright field): grayscale, Gaussian, threshold (dark outline; the level
-  a fraction of the background so that brightness does not matter), template
-  matching of a rectangle outline (``TM_CCOEFF_NORMED``), the rectangle's centre;
+  a fraction of the background so that brightness does not matter: 0.65, midway
+  between the 0.8 um rim's depth once blurred, about 0.57, and the channel's thin
+  walls', about 0.71), template matching of a rectangle outline
+  (``TM_CCOEFF_NORMED``), the rectangle's centre;
 * the pipette tip (bright field, any colour image): grayscale, Gaussian, a
   threshold at a fraction of the background below it (deeper than the channel's
   walls), the elongated dark region that enters from the image's edge,
@@ -63,7 +65,7 @@ class Thresholds:
     mito_template_sigma_um: float = 0.9
     min_match: float = 0.5
     store_size_um: tuple[float, float] = (15.0, 10.0)
-    store_dark_fraction: float = 0.6
+    store_dark_fraction: float = 0.65
     min_store_match: float = 0.4
     tip_dark_fraction: float = 0.35
     tip_smooth_um: float = 0.3
