@@ -114,6 +114,7 @@ def rig_puncture_cmd(
         raise
     finally:
         the_rig.close()
+    lines = recorder.lines if recorder is not None else res.rows()  # the whole row's, a resumed one's too
     if embryos == 1:
         one = res.punctures[0]
         s = {"backend": backend, **one.summary()}
@@ -123,10 +124,9 @@ def rig_puncture_cmd(
             s["record"] = str(write_rig_record(one, Path(out) / "rig_puncture.h5", config))
         title = f"one puncture on the {backend} rig, {mode} mode (um, mN, ms, us)"
     else:
-        s = {"backend": backend, "mode": mode, **res.summary()}
-        if recorder is not None:  # the whole row's figures, a resumed row's earlier embryos too
-            s = {"backend": backend, "mode": mode, **({"resumed_at": first} if first else {}),
-                 **row_summary(recorder.lines, embryos, pitch_mm * 1e-3, res.stop_reason)}
+        s = {"backend": backend, "mode": mode, **({"resumed_at": first} if first else {}),
+             **row_summary(lines, embryos, pitch_mm * 1e-3, res.stop_reason)}
+        if recorder is not None:
             recorder.close(s)
             s["files"] = [*recorder.files, str(recorder.out / ROW_FILE)]
         title = f"{embryos} embryos in a row on the {backend} rig, {mode} mode"
@@ -139,9 +139,7 @@ def rig_puncture_cmd(
                 print(f"  {e['t_s'] * 1e3:8.1f} ms  {e['from']} -> {e['to']}  ({e['reason']})")
         for f in s.get("files", []):
             print(f"wrote {f}")
-    outcomes = ([line["outcome"] for line in recorder.lines] if recorder is not None  # the whole row's
-                else [p.outcome for p in res.punctures])
-    if len(outcomes) < embryos or any(o != "done" for o in outcomes):
+    if len(lines) < embryos or any(line["outcome"] != "done" for line in lines):
         raise Exit(NOT_DONE_EXIT)
 
 

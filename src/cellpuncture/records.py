@@ -48,7 +48,7 @@ class Recorder:
         f.attrs["version"] = __version__
         f.attrs["seed"] = int(config.get("seed", 0))
         f.attrs["created"] = time.strftime("%Y-%m-%dT%H:%M:%S%z")
-        f.attrs["config"] = json.dumps(config, default=_jsonable)
+        f.attrs["config"] = json.dumps(config, default=jsonable)
         f.attrs["complete"] = False
         g = f.create_group("signals")
         self._ds = {}
@@ -70,7 +70,7 @@ class Recorder:
     def close(self, *, summary: dict | None = None) -> None:
         """Mark the record complete (with an optional metrics summary) and close it."""
         if summary is not None:
-            self._f.attrs["summary"] = json.dumps(summary, default=_jsonable)
+            self._f.attrs["summary"] = json.dumps(summary, default=jsonable)
         self._f.attrs["complete"] = True
         self._f.close()
 
@@ -92,7 +92,8 @@ def read_record(path: str | Path) -> tuple[dict[str, np.ndarray], dict[str, str]
     return sig, units, attrs
 
 
-def _jsonable(o):
+def jsonable(o):
+    """``json.dumps``' ``default``: NumPy arrays as lists, NumPy scalars as numbers, anything else as text."""
     if isinstance(o, np.ndarray):
         return o.tolist()
     if isinstance(o, (np.floating, np.integer)):

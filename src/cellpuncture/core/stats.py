@@ -16,7 +16,8 @@ from scipy import stats
 from .errors import ConfigError
 
 
-def _check(confidence: float) -> None:
+def check_confidence(confidence: float) -> None:
+    """A two-sided interval's level, refused in one line outside (0, 1) (NaN too)."""
     if not 0.0 < confidence < 1.0:
         raise ConfigError(f"confidence = {confidence!r} is out of range (valid: 0 < confidence < 1)")
 
@@ -34,7 +35,7 @@ def rate_ci(k: int, n: int, confidence: float = 0.95) -> list[float] | None:
     >>> [round(x, 4) for x in rate_ci(20, 20)]
     [0.8389, 1.0]
     """
-    _check(confidence)
+    check_confidence(confidence)
     if not (isinstance(k, Integral) and isinstance(n, Integral) and 0 <= k <= n):
         raise ConfigError(f"a rate of {k!r} in {n!r} (valid: whole numbers, 0 <= k <= n)")
     if n == 0:
@@ -60,7 +61,7 @@ def paired_rates(a: list, b: list, confidence: float = 0.95) -> dict:
     ConfigError
         For lists of different lengths, or a confidence outside (0, 1).
     """
-    _check(confidence)
+    check_confidence(confidence)
     if len(a) != len(b):
         raise ConfigError(f"paired outcomes: {len(a)} against {len(b)} embryos (valid: the same embryos)")
     pairs = [(bool(x), bool(y)) for x, y in zip(a, b) if x is not None and y is not None]
@@ -76,4 +77,4 @@ def paired_rates(a: list, b: list, confidence: float = 0.95) -> dict:
             "p_value": p, "verdict": verdict}
 
 
-__all__ = ["rate_ci", "paired_rates"]
+__all__ = ["check_confidence", "rate_ci", "paired_rates"]

@@ -26,15 +26,12 @@ import numpy as np
 from scipy import stats
 
 from ..core.errors import ConfigError
-from ..core.stats import paired_rates
+from ..core.stats import check_confidence, paired_rates
 from .campaign import CampaignSpec, run_campaign
 
 PAIRED = ("deformation_um", "speed_at_rupture_um_per_s", "overshoot_um", "tip_overshoot_um", "peak_force_mN",
           "max_voltage_step_v", "switch_share_step_v", "way_out_step_v", "cycle_s")
 """Per-embryo figures (:meth:`~cellpuncture.puncture.campaign.PunctureResult.row`) compared in pairs."""
-OUTCOMES = ("done", "survived")
-"""Per-embryo yes/no outcomes compared in pairs (McNemar's exact test): punctured on target and home,
-and survived by the campaign's criterion."""
 
 
 def paired_difference(a: list, b: list, confidence: float = 0.95) -> dict:
@@ -57,8 +54,7 @@ def paired_difference(a: list, b: list, confidence: float = 0.95) -> dict:
     """
     if len(a) != len(b):
         raise ConfigError(f"paired figures: {len(a)} against {len(b)} embryos (valid: the same embryos)")
-    if not 0.0 < confidence < 1.0:
-        raise ConfigError(f"confidence = {confidence!r} is out of range (valid: 0 < confidence < 1)")
+    check_confidence(confidence)
     pairs = np.array([(x, y) for x, y in zip(a, b) if x is not None and y is not None], float).reshape(-1, 2)
     n = int(pairs.shape[0])
     if n == 0:
@@ -156,4 +152,4 @@ def compare_modes(spec: CampaignSpec, against: list[str], *, workers: int | None
             "paired_outcomes": outcomes, "campaigns": campaigns}
 
 
-__all__ = ["compare_modes", "paired_difference", "PAIRED", "OUTCOMES"]
+__all__ = ["compare_modes", "paired_difference", "PAIRED"]

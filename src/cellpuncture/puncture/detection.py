@@ -150,16 +150,19 @@ def load_traces(path: str | Path) -> list[dict]:
     if p.suffix.lower() in (".h5", ".hdf5"):
         import h5py
 
+        from ..records import read_record
+
         try:
             with h5py.File(p, "r") as f:
-                if "signals" in f:
-                    g = f["signals"]
-                    if "t" not in g or "f" not in g:
-                        raise ConfigError(f"{p}: the record has no force (valid: a rig puncture's record, "
-                                          f"signals t and f)")
-                    events = json.loads(f.attrs["config"]).get("events", [])
-                    return [{"source": str(p), "t": g["t"][()], "f": g["f"][()],
-                             "recorded_rupture_s": event_time(events, "rupture"), "tear_s": None}]
+                record = "signals" in f
+            if record:  # a rig puncture's record
+                sig, _, attrs = read_record(p)
+                if "t" not in sig or "f" not in sig:
+                    raise ConfigError(f"{p}: the record has no force (valid: a rig puncture's record, "
+                                      f"signals t and f)")
+                return [{"source": str(p), "t": sig["t"], "f": sig["f"], "tear_s": None,
+                         "recorded_rupture_s": event_time(attrs["config"].get("events", []), "rupture")}]
+            with h5py.File(p, "r") as f:  # a simulated campaign
                 names = sorted(k for k in f if k.startswith("embryo_"))
                 if not names:
                     raise ConfigError(f"{p}: neither a rig puncture's record nor a campaign (valid: signals t "
@@ -172,6 +175,8 @@ def load_traces(path: str | Path) -> list[dict]:
                                 "recorded_rupture_s": event_time(json.loads(g.attrs["events"]), "rupture"),
                                 "tear_s": None if tear is None else float(tear)})
                 return out
+        except ConfigError:  # a ValueError of ours, already one line
+            raise
         except (OSError, KeyError, ValueError) as exc:
             raise ConfigError(f"{p}: not a readable cellpuncture record ({exc})") from None
     from ..core.files import read_csv_columns

@@ -30,14 +30,16 @@ from pathlib import Path
 from typing import Any
 
 from ..core.errors import ConfigError
+from ..records import jsonable
 from .rig_loop import RigPuncture, write_rig_record
 
 ROW_FILE = "row.json"
 CSV_FILE = "embryos.csv"
 
 
-def _jsonable(v: Any) -> Any:
-    return v if isinstance(v, (str, int, float, bool, type(None))) else str(v)
+def _as_json(config: dict) -> dict:
+    """``config`` as ``row.json`` holds it (what a resumed row's options are compared with)."""
+    return json.loads(json.dumps(config, default=jsonable))
 
 
 class RowRecorder:
@@ -70,16 +72,19 @@ class RowRecorder:
         if done > 0 and left > 0:
             raise ConfigError(f"--out = '{self.out}' holds a row stopped at embryo {state['punctured']} of "
                               f"{state['embryos']} (valid: --resume to go on with it, or another --out)")
-        self.config = {k: _jsonable(v) for k, v in config.items()}
-        self.embryos = int(embryos)
-        self.files: list[str] = []
-        self.lines: list[dict] = []
-        self._keys: list[str] | None = None
         try:
             self.out.mkdir(parents=True, exist_ok=True)
             (self.out / CSV_FILE).unlink(missing_ok=True)
         except OSError as exc:
             raise ConfigError(f"--out = '{self.out}': cannot write there ({exc.strerror})") from None
+        self._start(_as_json(config), embryos, [])
+
+    def _start(self, config: dict, embryos: int, lines: list[dict]) -> None:
+        """The recorder's state, a new row's or a resumed one's (its earlier lines), and ``row.json``."""
+        self.config, self.embryos, self.lines = config, int(embryos), lines
+        self._keys: list[str] | None = list(lines[0]) if lines else None
+        self.files: list[str] = ([str(self.out / CSV_FILE)] if lines else []) + [
+            str(self.out / f"rig_puncture_{int(r['embryo']):03d}.h5") for r in lines]
         self._state(complete=False, stop_reason=None, summary=None)
 
     @property
@@ -108,8 +113,7 @@ class RowRecorder:
                               f"before)") from None
         except (OSError, ValueError, KeyError, TypeError) as exc:
             raise ConfigError(f"--resume: {path} is not a row's state ({type(exc).__name__}: {exc})") from None
-        for key, value in config.items():
-            value = _jsonable(value)
+        for key, value in _as_json(config).items():
             if recorded.get(key) != value:
                 raise ConfigError(f"--resume: {key} = {value!r} is not the row's ({recorded.get(key)!r} in {path}; "
                                   f"valid: the options the row began with)")
@@ -119,13 +123,9 @@ class RowRecorder:
         if len(lines) >= embryos:
             raise ConfigError(f"--resume: the row in {out} has every embryo's files ({len(lines)} of {embryos}; "
                               f"valid: a row that stopped before its end)")
-        rec = cls.__new__(cls)
-        rec.out, rec.config, rec.embryos = Path(out), recorded, int(embryos)
-        rec.lines = lines
-        rec._keys = list(lines[0]) if lines else None
-        rec.files = ([str(rec.out / CSV_FILE)] if lines else []) + [
-            str(rec.out / f"rig_puncture_{int(r['embryo']):03d}.h5") for r in lines]
-        rec._state(complete=False, stop_reason=None, summary=None)
+        rec = cls.__new__(cls)  # not __init__: the row's files stay
+        rec.out = Path(out)
+        rec._start(recorded, embryos, lines)
         return rec
 
     def add(self, row: dict, puncture: RigPuncture) -> None:
@@ -162,7 +162,7 @@ class RowRecorder:
                  "summary": summary, "files": self.files}
         tmp = self.out / (ROW_FILE + ".tmp")
         with open(tmp, "w", encoding="utf-8") as f:
-            json.dump(state, f, default=_jsonable, indent=1)
+            json.dump(state, f, default=jsonable, indent=1)
             f.flush()
             os.fsync(f.fileno())
         os.replace(tmp, self.out / ROW_FILE)
