@@ -331,9 +331,8 @@ def rig_check_cmd(
                 out["readings"] = {"displacement_um": x * 1e6, "force_mN": r.force_n * 1e3}
                 if r.stage is not None:  # the encoder counts from 0 where the stage is now
                     out["readings"]["stage_y_um"] = r.stage.position()[1] * 1e6
-                if hasattr(r.stage, "origin"):  # a manipulator: where it is, in its own microsteps
-                    out["readings"]["manipulator_um"] = [q * r.stage.m_per_step * 1e6 for q in r.stage.origin]
-                    out["readings"]["manipulator_microstep_um"] = r.stage.m_per_step * 1e6
+                if hasattr(r.stage, "readings"):  # a manipulator: where it is, what it is
+                    out["readings"].update(r.stage.readings())
                 out["hardware"] = "present"
                 if hasattr(r, "exchange_times_s"):  # a command-response device: does a period hold its exchanges?
                     out["exchanges"] = exchange_budget(r.exchange_times_s(), cfg.rate_hz, 1 if r.one_transaction else 2)

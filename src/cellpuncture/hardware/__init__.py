@@ -1,2 +1,2 @@
 """Hardware: capability interfaces, rig files, backends (sim, hil; daqmx and ljm for NI and LabJack DAQs,
-a Sutter manipulator beside either), and the real-time loop runner."""
+a Sutter or Sensapex manipulator beside either), and the real-time loop runner."""

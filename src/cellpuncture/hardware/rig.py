@@ -44,7 +44,7 @@ Example (the book's rig: NI PCI-6229, a gain-12 amplifier, a Keyence laser)::
 
     [manipulator]              # optional (daqmx, ljm), instead of [stage]: a motorized manipulator
     kind = "sutter-mp285"      # on a serial port moves along the row
-    port = "/dev/ttyUSB0"
+    port = "/dev/ttyUSB0"      # (kind = "sensapex-ump": device_id = 1, group = 0 instead)
     axis = "y"                 # which of its axes runs along the row
 
     [ljm]                      # for backend = "ljm" (a LabJack T7: channels "DAC0", "AIN0", ...)
@@ -72,9 +72,10 @@ no offset gives 0-120 V), the sensors' ``AIN0`` to ``AIN13`` (single-ended, the
 range the smallest of the T7's +/-10, 1, 0.1, 0.01 V that holds the span);
 it has no ``[stage]`` (a row on a T7 moves on a ``[manipulator]``).
 
-``[manipulator]`` (:mod:`cellpuncture.hardware.backends.sutter`) also takes
-``baud``, ``direction``, ``travel_mm``, ``speed_um_per_s``, ``timeout_s`` and
-``guard_force_mn``, each with the default of :class:`ManipulatorConfig`.
+``[manipulator]`` (:mod:`cellpuncture.hardware.backends.sutter`,
+:mod:`cellpuncture.hardware.backends.sensapex`) also takes ``direction``, ``travel_mm``,
+``speed_um_per_s``, ``timeout_s`` and ``guard_force_mn``, an MP-285 its ``baud``, a uMp its
+``address``, each with the default of :class:`ManipulatorConfig`.
 """
 
 from __future__ import annotations
@@ -107,9 +108,10 @@ _SCHEMA = {
     "force": {"channel": (str, True), "input_v_min": (float, False), "input_v_max": (float, False),
               "scale_mn_per_v": (float, True), "tare_ms": (float, False), "max_tare_mn": (float, False)},
     "hil": {"port": (int, False)},
-    "manipulator": {"kind": (str, True), "port": (str, True), "baud": (int, False), "axis": (str, False),
-                    "direction": (int, False), "travel_mm": (float, False), "speed_um_per_s": (float, False),
-                    "timeout_s": (float, False), "guard_force_mn": (float, False)},
+    "manipulator": {"kind": (str, True), "port": (str, False), "baud": (int, False), "device_id": (int, False),
+                    "address": (str, False), "group": (int, False), "axis": (str, False), "direction": (int, False),
+                    "travel_mm": (float, False), "speed_um_per_s": (float, False), "timeout_s": (float, False),
+                    "guard_force_mn": (float, False)},
     "ljm": {"connection": (str, False), "identifier": (str, False), "resolution_index": (int, False),
             "one_transaction": (bool, False), "watchdog_s": (int, False)},
     "stage": {"drive_channel": (str, True), "drive_n_per_v": (float, True), "drive_v_max": (float, False),
@@ -210,9 +212,18 @@ class StageConfig:
         return self.drive_n_per_v * self.drive_v_max
 
 
-MANIPULATORS = ("sutter-mp285",)
-"""The serial manipulators a rig file's ``[manipulator]`` may name."""
+MANIPULATORS = ("sutter-mp285", "sensapex-ump")
+"""The manipulators a rig file's ``[manipulator]`` may name: a Sutter MP-285 on a serial port, a Sensapex
+uMp on its network (the SDK's UDP broadcast)."""
+MANIPULATOR_KEYS = {"sutter-mp285": ("port", "baud"),
+                    "sensapex-ump": ("device_id", "address", "group")}
+"""The keys of ``[manipulator]`` that only one kind takes."""
 SUTTER_BAUDS = (1200, 2400, 4800, 9600, 19200)
+SENSAPEX_BROADCAST = "169.254.255.255"
+"""The Sensapex SDK's default broadcast address (its devices' link-local subnet)."""
+SENSAPEX_GROUPS = 10
+"""A Sensapex uMp is in one of ten groups (0-9: A-J on its touch screen)."""
+SENSAPEX_MAX_ID = 254
 
 _MANIPULATOR_RANGES = {  # the file's key: (field, low, high, low included, to SI, the file's unit)
     "travel_mm": ("travel_m", 0.0, 100.0, False, 1e-3, "mm"),
@@ -224,16 +235,22 @@ _MANIPULATOR_RANGES = {  # the file's key: (field, low, high, low included, to S
 
 @dataclass(frozen=True)
 class ManipulatorConfig:
-    """A motorized manipulator on a serial port that moves the row (SI).
+    """A motorized manipulator that moves the row (SI).
 
     Attributes
     ----------
     kind : str
-        Its controller (:data:`MANIPULATORS`: ``sutter-mp285``).
+        Its controller (:data:`MANIPULATORS`: ``sutter-mp285``, ``sensapex-ump``).
     port : str
-        The serial port (``/dev/ttyUSB0``, ``COM3``).
+        The MP-285's serial port (``/dev/ttyUSB0``, ``COM3``).
     baud : int
-        The controller's rate (:data:`SUTTER_BAUDS`; the MP-285's is set by its DIP switches).
+        The MP-285's rate (:data:`SUTTER_BAUDS`; set by its DIP switches).
+    device_id : int
+        The uMp's device number (1-254, on its touch screen).
+    address : str
+        Where the Sensapex SDK broadcasts (:data:`SENSAPEX_BROADCAST`).
+    group : int
+        The uMp's group (0-9).
     axis : str
         Which of its axes (``x``, ``y``, ``z``) runs along the row.
     direction : int
@@ -241,7 +258,8 @@ class ManipulatorConfig:
     travel_m : float
         The farthest along the row it may go from where it was when the rig opened [m].
     speed_m_per_s : float
-        Its move speed [m/s] (the MP-285's ``V`` command: 1-6550 um/s).
+        Its move speed [m/s] (1-6550 um/s: the MP-285's ``V`` command; a uMp limits it to its own top
+        speed).
     timeout_s : float
         A move not done this long after its distance at that speed is a fault [s].
     guard_force_n : float
@@ -250,8 +268,11 @@ class ManipulatorConfig:
     """
 
     kind: str
-    port: str
+    port: str = ""
     baud: int = 9600
+    device_id: int = 1
+    address: str = SENSAPEX_BROADCAST
+    group: int = 0
     axis: str = "y"
     direction: int = 1
     travel_m: float = 25e-3
@@ -430,24 +451,56 @@ def _manipulator(v: dict, src: str) -> ManipulatorConfig:
     kind = v[("manipulator", "kind")]
     if kind not in MANIPULATORS:
         raise ConfigError(f"{src}: [manipulator] kind = {kind!r} is not valid (valid: {', '.join(MANIPULATORS)})")
-    port = v[("manipulator", "port")].strip()
-    if not port:
-        raise ConfigError(f"{src}: [manipulator] port = '' is empty (valid: a serial port, e.g. /dev/ttyUSB0)")
+    for other, keys in MANIPULATOR_KEYS.items():
+        for key in keys:
+            if other != kind and ("manipulator", key) in v:
+                raise ConfigError(f"{src}: [manipulator] {key} is for kind = {other!r} (this one is {kind!r}: "
+                                  f"valid keys {', '.join(MANIPULATOR_KEYS[kind])})")
     si: dict = {}
     for key, (name, lo, hi, lo_in, scale, unit) in _MANIPULATOR_RANGES.items():
         if ("manipulator", key) in v:
             si[name] = _in_range(src, "manipulator", key, v[("manipulator", key)], lo, lo_in, hi, unit) * scale
-    baud = v.get(("manipulator", "baud"), 9600)
-    if baud not in SUTTER_BAUDS:
-        raise ConfigError(f"{src}: [manipulator] baud = {baud!r} is not valid "
-                          f"(valid: {', '.join(map(str, SUTTER_BAUDS))})")
     axis = v.get(("manipulator", "axis"), "y")
     if axis not in ("x", "y", "z"):
         raise ConfigError(f"{src}: [manipulator] axis = {axis!r} is not valid (valid: x, y, z)")
     direction = v.get(("manipulator", "direction"), 1)
     if direction not in (1, -1):
         raise ConfigError(f"{src}: [manipulator] direction = {direction!r} is not valid (valid: 1, -1)")
-    return ManipulatorConfig(kind=kind, port=port, baud=baud, axis=axis, direction=direction, **si)
+    si.update(kind=kind, axis=axis, direction=direction)
+    if kind == "sutter-mp285":
+        return ManipulatorConfig(**si, **_sutter(v, src))
+    return ManipulatorConfig(**si, **_sensapex(v, src))
+
+
+def _sutter(v: dict, src: str) -> dict:
+    """An MP-285's serial port and rate."""
+    if ("manipulator", "port") not in v:
+        raise ConfigError(f"{src}: [manipulator] port is missing (kind = 'sutter-mp285' needs its serial port)")
+    port = v[("manipulator", "port")].strip()
+    if not port:
+        raise ConfigError(f"{src}: [manipulator] port = '' is empty (valid: a serial port, e.g. /dev/ttyUSB0)")
+    baud = v.get(("manipulator", "baud"), 9600)
+    if baud not in SUTTER_BAUDS:
+        raise ConfigError(f"{src}: [manipulator] baud = {baud!r} is not valid "
+                          f"(valid: {', '.join(map(str, SUTTER_BAUDS))})")
+    return {"port": port, "baud": baud}
+
+
+def _sensapex(v: dict, src: str) -> dict:
+    """A uMp's device number and group, and the SDK's broadcast address."""
+    dev = v.get(("manipulator", "device_id"), 1)
+    if not 1 <= dev <= SENSAPEX_MAX_ID:
+        raise ConfigError(f"{src}: [manipulator] device_id = {dev!r} is out of range (valid: 1..{SENSAPEX_MAX_ID})")
+    group = v.get(("manipulator", "group"), 0)
+    if not 0 <= group < SENSAPEX_GROUPS:
+        raise ConfigError(f"{src}: [manipulator] group = {group!r} is out of range "
+                          f"(valid: 0..{SENSAPEX_GROUPS - 1})")
+    address = v.get(("manipulator", "address"), SENSAPEX_BROADCAST).strip()
+    parts = address.split(".")
+    if len(parts) != 4 or not all(p.isdigit() and int(p) <= 255 for p in parts):
+        raise ConfigError(f"{src}: [manipulator] address = {address!r} is not valid (valid: an IPv4 broadcast "
+                          f"address, e.g. {SENSAPEX_BROADCAST})")
+    return {"device_id": dev, "address": address, "group": group}
 
 
 def _ljm(v: dict, src: str) -> dict:

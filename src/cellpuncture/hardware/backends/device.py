@@ -80,10 +80,8 @@ class DeviceRig:
         device closed again if that cannot be opened)."""
         self.force = BridgeForce(self) if self.cfg.force_channel else None
         if self.cfg.manipulator is not None:
-            from .sutter import SutterStage
-
             try:
-                self.stage = SutterStage(self.cfg.manipulator, self)
+                self.stage = open_manipulator(self.cfg.manipulator, self)
             except BaseException:
                 self.close()
                 raise
@@ -99,6 +97,25 @@ class DeviceRig:
         self.force_v = force_v
         self.force_n = force_v * self.cfg.n_per_v
         self._t_force = t
+
+
+def open_manipulator(cfg, rig):
+    """The row's stage on the manipulator a rig file's ``[manipulator]`` names, its library imported only now.
+
+    Parameters
+    ----------
+    cfg : ManipulatorConfig
+        The rig file's ``[manipulator]``.
+    rig : DeviceRig
+        The DAQ rig whose sensors its moves watch.
+    """
+    if cfg.kind == "sensapex-ump":
+        from .sensapex import SensapexStage
+
+        return SensapexStage(cfg, rig)
+    from .sutter import SutterStage
+
+    return SutterStage(cfg, rig)
 
 
 def open_device(cfg: RigConfig):

@@ -106,6 +106,11 @@ class SutterStage:
         """How far from where it opened the row may go [m]."""
         return self.cfg.travel_m
 
+    def readings(self) -> dict:
+        """What ``rig check`` prints of it (um)."""
+        return {"manipulator_um": [q * self.m_per_step * 1e6 for q in self.origin],
+                "manipulator_microstep_um": self.m_per_step * 1e6}
+
     def _ask(self, command: bytes, n: int) -> bytes:
         """Send ``command``; its ``n``-byte answer (before the carriage return), or a fault."""
         self.sp.write(command)
