@@ -44,7 +44,8 @@ def main() -> None:
         print(f"{name:<44} {t * 1e3:>9.3f} ms {fem / t:>9.0f}x")
     for model in ("3", "frame"):
         res = optimize(g, model=model, seed=0)
-        print(f"design optimize --model {model:<6} {res.wall_s:>8.1f} s  ({res.evaluations} objective calls, {res.distinct_designs} designs, "
+        print(f"design optimize --model {model:<6} {res.wall_s:>8.1f} s  ({res.evaluations} objective calls, "
+              f"{res.distinct_designs} designs, "
               f"{res.wall_s / 60:.0%} of the 60 s allowed; constraints satisfied: {res.constraints_satisfied})")
 
 

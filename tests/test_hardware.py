@@ -250,7 +250,8 @@ def test_a_read_waits_briefly_for_a_reading_just_due(free_port):
     from cellpuncture.hardware.backends.hil import CMD, FRESH_WAIT, MEAS
 
     assert 0.0 < FRESH_WAIT < 0.5
-    with pytest.raises(ConfigError, match=r"fresh_wait = 1.0 is out of range \(valid: 0 <= fraction of the period < 1\)"):
+    needle = r"fresh_wait = 1.0 is out of range \(valid: 0 <= fraction of the period < 1\)"
+    with pytest.raises(ConfigError, match=needle):
         HilRig(free_port(), HIL_PLANT, fresh_wait=1.0)
     for wait, expected in ((0.9, 3), (0.0, 2)):
         emu = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)

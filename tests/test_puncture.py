@@ -861,9 +861,11 @@ def test_embryos_cli(capsys, tmp_path):
 def test_a_force_sensor_out_of_range_is_refused():
     """A NaN rated range would switch the sensor-fault check off (the reading is never beyond it), a zero
     conversion rate would divide by zero: each field is checked, naming itself, its value and its unit."""
-    for kw, needle in ((dict(range_n=float("nan")), r"force sensor range_n = nan is out of range \(valid: 0 < value <= 10 N\)"),
+    for kw, needle in ((dict(range_n=float("nan")),
+                        r"force sensor range_n = nan is out of range \(valid: 0 < value <= 10 N\)"),
                        (dict(adc_rate_hz=0.0), r"adc_rate_hz = 0.0 is out of range \(valid: 0 < value <= 1e\+06 Hz\)"),
-                       (dict(needle_mass_kg=-1.0), r"needle_mass_kg = -1.0 is out of range \(valid: 0 < value <= 1 kg\)"),
+                       (dict(needle_mass_kg=-1.0),
+                        r"needle_mass_kg = -1.0 is out of range \(valid: 0 < value <= 1 kg\)"),
                        (dict(noise_v=float("inf")), r"noise_v = inf is out of range \(valid: 0 <= value <= 1 V\)"),
                        (dict(adc_bits=4), r"adc_bits = 4 is out of range \(valid: integer 8\.\.32\)")):
         with pytest.raises(ConfigError, match=needle):

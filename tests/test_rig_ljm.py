@@ -137,8 +137,8 @@ class T7:
             t7.calls.append(("close", handle))
 
         mod = types.ModuleType("labjack.ljm")
-        for f in (openS, eWriteNames, eReadNames, namesToAddresses, eReadAddresses, eWriteAddress, eAddresses, eWriteName,
-                  close):
+        for f in (openS, eWriteNames, eReadNames, namesToAddresses, eReadAddresses, eWriteAddress, eAddresses,
+                  eWriteName, close):
             setattr(mod, f.__name__, f)
         mod.LJMError = LjmError
         mod.constants = types.SimpleNamespace(READ=0, WRITE=1, FLOAT32=3)

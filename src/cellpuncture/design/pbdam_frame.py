@@ -99,7 +99,8 @@ def build_frame(g: PBDAMGeometry) -> PBDAMFrame:
     if g.output_mass > 0:
         point_masses[out] = g.output_mass
     frame = Frame(np.array(nodes), np.array(els), np.array(E), np.array(A), np.array(I), np.array(rho),
-                  np.array(half), G=g.E / (2 * (1 + g.nu)), fixed=[3 * bottom, 3 * bottom + 1, 3 * bottom + 2], point_masses=point_masses)
+                  np.array(half), G=g.E / (2 * (1 + g.nu)), fixed=[3 * bottom, 3 * bottom + 1, 3 * bottom + 2],
+                  point_masses=point_masses)
     right = index[(round(xc, 12), 0.0)]
     left = index[(round(-xc, 12), 0.0)]
     return PBDAMFrame(frame, out, (right, left), np.array(hinges))

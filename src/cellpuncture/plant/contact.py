@@ -308,7 +308,8 @@ def load_embryo_model(path) -> EmbryoModel:
 
 
 def check_pitch(pitch_m: float) -> float:
-    """The pitch between two embryos of a row [m], checked: ``pitch = 0.0 m is out of range (valid: 0 < pitch <= 0.05 m)``."""
+    """The pitch between two embryos of a row [m], checked: a pitch outside ``0 < pitch <= 0.05 m`` is
+    refused naming its value and the range."""
     if not 0.0 < pitch_m <= 0.05:
         raise ConfigError(f"pitch = {pitch_m!r} m is out of range (valid: 0 < pitch <= 0.05 m)")
     return pitch_m

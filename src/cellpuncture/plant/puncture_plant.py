@@ -1,4 +1,5 @@
-"""The puncture's plant over one control period: the stage, and the needle on the force sensor's flexure pushed back by the embryo, advanced together with the voltage held.
+"""The puncture's plant over one control period: the stage, and the needle on the force sensor's
+flexure pushed back by the embryo, advanced together with the voltage held.
 
 The one kernel both the simulator's puncture loop (:mod:`~cellpuncture.sim.puncture`) and the
 rigs that emulate a puncture (the in-process :class:`~cellpuncture.hardware.backends.sim.PunctureSimRig`
@@ -24,7 +25,8 @@ from .piezo_stage import plant_step
 
 @nb.njit(cache=True, nogil=True, error_model="numpy", inline="always")
 def flexure_force(x: float, v: float, yt: float, ytv: float, ks: float, cs: float) -> float:
-    """Force of the flexure on the needle [N] (what the strain gauges measure), stage at ``x, v``, tip at ``yt, ytv``."""
+    """Force of the flexure on the needle [N] (what the strain gauges measure), stage at ``x, v``, tip
+    at ``yt, ytv``."""
     return ks * (x - yt) + cs * (v - ytv)
 
 

@@ -63,7 +63,8 @@ def reproduce_2_3(g: PBDAMGeometry | None = None, *, refines: tuple[int, ...] = 
     conv = []
     for r in refines:
         res = fem_analysis(g, refine=r, dx=INPUT_STRESS, n_modes=3)
-        conv.append({"refine": r, "elements": int(res.n_elements), "dofs": int(res.n_dofs), "amplification": res.amplification,
+        conv.append({"refine": r, "elements": int(res.n_elements), "dofs": int(res.n_dofs),
+                     "amplification": res.amplification,
                      "input_stiffness_n_per_m": res.input_stiffness, "max_stress_mpa": res.max_stress / 1e6,
                      "modes_hz": [float(f) for f in res.frequencies]})
     fem = conv[-1]
