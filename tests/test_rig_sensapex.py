@@ -289,6 +289,46 @@ def test_a_ump_that_stops_answering_during_a_move_is_lost_when_its_time_runs_out
     rig.close()
 
 
+@pytest.mark.parametrize("when", ["retry", "wrapper"])
+def test_a_ump_lost_as_a_try_ends_short_is_lost_at_once_without_a_traceback(bench, tmp_path, capfd, when):
+    """The first try stops 2 um short and the uMp stops answering then: the wrapper, reading its position
+    to decide on a retry, fails; it would log the traceback, print it through ``sys.excepthook`` and let
+    the move hang (the same again each period until the time limit). The move ends at once, the uMp
+    lost, nothing printed, the hook and the logger as they were. An error not the SDK's inside the
+    wrapper stops the move as a StageFault."""
+    import logging
+    import sys
+
+    t7, lib = bench
+    rig, _ = _rig(tmp_path)
+    lib.short_um = 2.0
+    orig = lib.um_receive.f
+    hook = sys.excepthook
+
+    def receive_then_lose(h, timeout):
+        rc = orig(h, timeout)
+        if not lib.moving and lib.gotos:  # the first try has stopped short
+            if when == "retry":
+                lib.lost = True
+            else:
+                lib.um_get_positions.f = lambda *a: 1 / 0
+        return rc
+
+    lib.um_receive.f = receive_then_lose
+    with pytest.raises(DeviceGone if when == "retry" else StageFault) as err:
+        rig.stage.move_to((0.0, 1.5e-3, 0.0))
+    if when == "retry":
+        assert "manipulator: uMp 3 lost (UM Error: -3: 'Timeout occurred'" in str(err.value), str(err.value)
+    else:
+        assert str(err.value) == ("the Sensapex wrapper failed on the move (ZeroDivisionError: division by "
+                                  "zero)"), str(err.value)
+    assert lib.receives == 500 and len(lib.gotos) == 1 and set(lib.stops) == {3}  # at once, the stop tried
+    out, errs = capfd.readouterr()
+    assert "Traceback" not in out + errs and errs == "", errs
+    assert sys.excepthook is hook and not logging.getLogger("sensapex.device3").disabled
+    rig.close()
+
+
 def test_a_ump_that_is_not_there_or_an_sdk_missing_is_one_line(bench, tmp_path, capsys, monkeypatch):
     t7, lib = bench
     p = tmp_path / "t7.toml"

@@ -26,6 +26,7 @@ Tested against a stand-in for ``libum`` behind the real wrapper, and with the re
 
 from __future__ import annotations
 
+import sys
 import time
 import warnings
 
@@ -96,6 +97,7 @@ class SensapexStage:
                 raise ConfigError(f"manipulator: no uMp {cfg.device_id} answers {where} (found: "
                                   f"{', '.join(map(str, found)) or 'none'})")
             self.dev = self.ump.get_device(cfg.device_id)
+            self._log = self.ump.get_logger(cfg.device_id)
             origin_um = self._pos_um()
             self.sdk_version = self.ump.sdk_version().decode(errors="replace")
         except self._errors as exc:
@@ -168,6 +170,27 @@ class SensapexStage:
         self.q = c.direction * (arrived_um - self._origin_um[self.axis]) * 1e-6
         self.moves.append({"y_m": y, "settled_s": t, "error_m": self.q - y, "max_force_change_n": peak})
 
+    def _receive(self) -> None:
+        """Read the uMp's queued packets (``recv_all``: the wrapper moves its move on, reading positions
+        and sending retries). An error the wrapper meets there it would log with its traceback, hand to
+        ``sys.excepthook`` and let go, leaving the move neither finished nor given up (each later period
+        meeting it again, a traceback each time): it is raised here instead, once, quietly. An SDK error
+        is the uMp lost (DeviceGone, from :meth:`move_to`); any other stops the move (StageFault)."""
+        caught: list[BaseException] = []
+        hook, disabled = sys.excepthook, self._log.disabled
+        sys.excepthook = lambda typ, exc, tb: caught.append(exc)
+        self._log.disabled = True
+        try:
+            with warnings.catch_warnings():  # (the wrapper's warning of each retried read: a failure raises)
+                warnings.simplefilter("ignore")
+                self.ump.recv_all()
+        finally:
+            sys.excepthook, self._log.disabled = hook, disabled
+        if caught:
+            if isinstance(caught[0], self._errors):
+                raise caught[0]
+            self._fault(f"the Sensapex wrapper failed on the move ({type(caught[0]).__name__}: {_line(caught[0])})")
+
     def _watch(self, target_um: list[float], limit_s: float) -> tuple[float, float]:
         """Send the move, then one period at a time until the wrapper says it finished: ``(when [s], the
         largest change of the needle's force from the move's start [N])``, or a fault."""
@@ -191,7 +214,7 @@ class SensapexStage:
                 self._fault(why)
             rig.write(rig.u0)  # the piezo holds
             if not req.finished:  # (one refused as it was sent is finished already, its reason kept)
-                self.ump.recv_all()  # the uMp's status packets: the wrapper moves its move on
+                self._receive()  # the uMp's status packets: the wrapper moves its move on
             if req.finished:
                 if req.interrupted:
                     why = " ".join(str(req.interrupt_reason).split())
