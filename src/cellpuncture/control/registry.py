@@ -109,10 +109,11 @@ def make_controller(name: str, model: PlantConfig, *, conditions: str = "sim",
     >>> u = ctrl.step(state, 10e-6, (12e-6, 0.0, 0.0), 1e-3)       # asked for 12 um [V]
     >>> 0.0 < u < 120.0
     True
-    >>> make_controller("lqr", get_plant("book-ch3"))
+    >>> make_controller("lqr", get_plant("book-ch3"))  # doctest: +NORMALIZE_WHITESPACE
     Traceback (most recent call last):
     ...
-    cellpuncture.core.errors.ConfigError: controller 'lqr' is not registered (valid: ff, pid, pismc, ff-pid, ff-pismc, fontsm-tde, wang, mb-fntsm, mf-fntsm, fpid-tde, fpd-tde, jin, hsia)
+    cellpuncture.core.errors.ConfigError: controller 'lqr' is not registered (valid: ff, pid, pismc, ff-pid,
+    ff-pismc, fontsm-tde, wang, mb-fntsm, mf-fntsm, fpid-tde, fpd-tde, jin, hsia)
     """
     if name not in _REGISTRY:
         raise ConfigError(f"controller {name!r} is not registered "

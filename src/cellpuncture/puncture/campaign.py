@@ -351,8 +351,9 @@ def run_campaign(spec: CampaignSpec, *, workers: int | None = None, scheduler: s
     >>> res = run_campaign(CampaignSpec(embryos=3, stage="gastrula", seed=0))
     >>> res["summary"]["success_rate"], res["summary"]["embryos_per_min"] >= 15
     (1.0, True)
-    >>> [(e["from"], e["to"], e["reason"]) for e in res["results"][0].events]
-    [('approach', 'puncture', 'contact'), ('puncture', 'positioning', 'rupture'), ('positioning', 'exit', 'on_target'), ('exit', 'done', 'home')]
+    >>> [(e["from"], e["to"], e["reason"]) for e in res["results"][0].events]  # doctest: +NORMALIZE_WHITESPACE
+    [('approach', 'puncture', 'contact'), ('puncture', 'positioning', 'rupture'),
+     ('positioning', 'exit', 'on_target'), ('exit', 'done', 'home')]
     """
     model = spec.validate()
     n = thread_count(workers, spec.embryos)  # checked before any embryo, whichever runs them
