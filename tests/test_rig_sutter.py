@@ -129,7 +129,7 @@ def test_a_manipulator_table_is_checked_key_by_key(tmp_path):
     assert (m.travel_m, m.speed_m_per_s, m.timeout_s, m.guard_force_n) == (25e-3, 3e-3, 5.0, 10e-3)
     assert load_rig(p).row_travel_m == 25e-3
     for line, needle in (("kind = 'mp-225'", "[manipulator] kind = 'mp-225' is not valid (valid: sutter-mp285, "
-                                             "sensapex-ump)"),
+                                             "sensapex-ump, scientifica)"),
                          ("baud = 115200", "[manipulator] baud = 115200 is not valid (valid: 1200, 2400, 4800, "
                                            "9600, 19200)"),
                          ("axis = 'w'", "[manipulator] axis = 'w' is not valid (valid: x, y, z)"),

@@ -44,7 +44,7 @@ Example (the book's rig: NI PCI-6229, a gain-12 amplifier, a Keyence laser)::
 
     [manipulator]              # optional (daqmx, ljm), instead of [stage]: a motorized manipulator
     kind = "sutter-mp285"      # on a serial port moves along the row
-    port = "/dev/ttyUSB0"      # (kind = "sensapex-ump": device_id = 1, group = 0 instead)
+    port = "/dev/ttyUSB0"      # (kind = "scientifica" too; "sensapex-ump": device_id = 1, group = 0 instead)
     axis = "y"                 # which of its axes runs along the row
 
     [ljm]                      # for backend = "ljm" (a LabJack T7: channels "DAC0", "AIN0", ...)
@@ -73,9 +73,10 @@ range the smallest of the T7's +/-10, 1, 0.1, 0.01 V that holds the span);
 it has no ``[stage]`` (a row on a T7 moves on a ``[manipulator]``).
 
 ``[manipulator]`` (:mod:`cellpuncture.hardware.backends.sutter`,
-:mod:`cellpuncture.hardware.backends.sensapex`) also takes ``direction``, ``travel_mm``,
-``speed_um_per_s``, ``timeout_s`` and ``guard_force_mn``, an MP-285 its ``baud``, a uMp its
-``address``, each with the default of :class:`ManipulatorConfig`.
+:mod:`cellpuncture.hardware.backends.sensapex`, :mod:`cellpuncture.hardware.backends.scientifica`)
+also takes ``direction``, ``travel_mm``, ``speed_um_per_s``, ``timeout_s`` and ``guard_force_mn``, an
+MP-285 or a Scientifica its ``baud``, a uMp its ``address``, each with the default of
+:class:`ManipulatorConfig`.
 """
 
 from __future__ import annotations
@@ -212,13 +213,16 @@ class StageConfig:
         return self.drive_n_per_v * self.drive_v_max
 
 
-MANIPULATORS = ("sutter-mp285", "sensapex-ump")
+MANIPULATORS = ("sutter-mp285", "sensapex-ump", "scientifica")
 """The manipulators a rig file's ``[manipulator]`` may name: a Sutter MP-285 on a serial port, a Sensapex
-uMp on its network (the SDK's UDP broadcast)."""
+uMp on its network (the SDK's UDP broadcast), a Scientifica (PatchStar, MicroStar, ...) on a serial port."""
 MANIPULATOR_KEYS = {"sutter-mp285": ("port", "baud"),
-                    "sensapex-ump": ("device_id", "address", "group")}
-"""The keys of ``[manipulator]`` that only one kind takes."""
+                    "sensapex-ump": ("device_id", "address", "group"),
+                    "scientifica": ("port", "baud")}
+"""The keys of ``[manipulator]`` that only some kinds take."""
 SUTTER_BAUDS = (1200, 2400, 4800, 9600, 19200)
+SCIENTIFICA_BAUDS = (9600, 38400)
+"""A Scientifica controller's serial rates."""
 SENSAPEX_BROADCAST = "169.254.255.255"
 """The Sensapex SDK's default broadcast address (its devices' link-local subnet)."""
 SENSAPEX_GROUPS = 10
@@ -240,11 +244,12 @@ class ManipulatorConfig:
     Attributes
     ----------
     kind : str
-        Its controller (:data:`MANIPULATORS`: ``sutter-mp285``, ``sensapex-ump``).
+        Its controller (:data:`MANIPULATORS`: ``sutter-mp285``, ``sensapex-ump``, ``scientifica``).
     port : str
-        The MP-285's serial port (``/dev/ttyUSB0``, ``COM3``).
+        The MP-285's or the Scientifica's serial port (``/dev/ttyUSB0``, ``COM3``).
     baud : int
-        The MP-285's rate (:data:`SUTTER_BAUDS`; set by its DIP switches).
+        Its rate (an MP-285: :data:`SUTTER_BAUDS`, set by its DIP switches; a Scientifica:
+        :data:`SCIENTIFICA_BAUDS`).
     device_id : int
         The uMp's device number (1-254, on its touch screen).
     address : str
@@ -453,8 +458,9 @@ def _manipulator(v: dict, src: str) -> ManipulatorConfig:
         raise ConfigError(f"{src}: [manipulator] kind = {kind!r} is not valid (valid: {', '.join(MANIPULATORS)})")
     for other, keys in MANIPULATOR_KEYS.items():
         for key in keys:
-            if other != kind and ("manipulator", key) in v:
-                raise ConfigError(f"{src}: [manipulator] {key} is for kind = {other!r} (this one is {kind!r}: "
+            if key not in MANIPULATOR_KEYS[kind] and ("manipulator", key) in v:
+                kinds = " or ".join(repr(k) for k, ks in MANIPULATOR_KEYS.items() if key in ks)
+                raise ConfigError(f"{src}: [manipulator] {key} is for kind = {kinds} (this one is {kind!r}: "
                                   f"valid keys {', '.join(MANIPULATOR_KEYS[kind])})")
     si: dict = {}
     for key, (name, lo, hi, lo_in, scale, unit) in _MANIPULATOR_RANGES.items():
@@ -467,22 +473,23 @@ def _manipulator(v: dict, src: str) -> ManipulatorConfig:
     if direction not in (1, -1):
         raise ConfigError(f"{src}: [manipulator] direction = {direction!r} is not valid (valid: 1, -1)")
     si.update(kind=kind, axis=axis, direction=direction)
-    if kind == "sutter-mp285":
-        return ManipulatorConfig(**si, **_sutter(v, src))
-    return ManipulatorConfig(**si, **_sensapex(v, src))
+    if kind == "sensapex-ump":
+        return ManipulatorConfig(**si, **_sensapex(v, src))
+    return ManipulatorConfig(**si, **_serial_port(v, src, kind, SUTTER_BAUDS if kind == "sutter-mp285"
+                                                  else SCIENTIFICA_BAUDS))
 
 
-def _sutter(v: dict, src: str) -> dict:
-    """An MP-285's serial port and rate."""
+def _serial_port(v: dict, src: str, kind: str, bauds: tuple[int, ...]) -> dict:
+    """A serial manipulator's port and rate (one of ``bauds``)."""
     if ("manipulator", "port") not in v:
-        raise ConfigError(f"{src}: [manipulator] port is missing (kind = 'sutter-mp285' needs its serial port)")
+        raise ConfigError(f"{src}: [manipulator] port is missing (kind = {kind!r} needs its serial port)")
     port = v[("manipulator", "port")].strip()
     if not port:
         raise ConfigError(f"{src}: [manipulator] port = '' is empty (valid: a serial port, e.g. /dev/ttyUSB0)")
     baud = v.get(("manipulator", "baud"), 9600)
-    if baud not in SUTTER_BAUDS:
+    if baud not in bauds:
         raise ConfigError(f"{src}: [manipulator] baud = {baud!r} is not valid "
-                          f"(valid: {', '.join(map(str, SUTTER_BAUDS))})")
+                          f"(valid: {', '.join(map(str, bauds))})")
     return {"port": port, "baud": baud}
 
 

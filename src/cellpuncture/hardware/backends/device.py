@@ -1,11 +1,15 @@
 """What the real-device backends share: the wall clock that stamps their readings, the force bridge's
-channel, and opening the device a rig file names."""
+channel, a manipulator's move watched a period at a time, and opening the device a rig file names."""
 
 from __future__ import annotations
 
 import time
+from collections.abc import Callable, Iterator
 
+from ..interfaces import StageFault, check_row_target
+from ..loop import sensor_timeout
 from ..rig import DEVICE_BACKENDS, RigConfig
+from ..timing import wait_until
 from ...core.errors import ConfigError
 
 
@@ -52,6 +56,86 @@ class ForceGuard:
                     f"{self.limit_n * 1e3:g} mN from its {self.ref_n * 1e3:.1f} mN at the move's start)")
         self.peak_n = max(self.peak_n, abs(d))
         return None
+
+
+class ManipulatorStage:
+    """What the row's manipulators share (the :class:`~cellpuncture.hardware.interfaces.Stage` a row
+    needs): where the row's axis last said it was (``q``, from where it opened [m]), whether it takes
+    moves (none after a fault), each move's record (``moves``), a move's checks and its faults. A
+    manipulator's backend sets ``cfg`` (its ``[manipulator]``) and ``rig``, and stops a move in
+    :meth:`_stop`."""
+
+    def _ready(self) -> None:
+        """Opened: at its origin, taking moves."""
+        self.q = 0.0
+        self.enabled = True
+        self.moves: list[dict] = []
+
+    @property
+    def travel_m(self) -> float:
+        """How far from where it opened the row may go [m]."""
+        return self.cfg.travel_m
+
+    def position(self) -> tuple[float, float, float]:
+        """Where the manipulator last said the row's axis was, from where it opened [m]."""
+        return 0.0, self.q, 0.0
+
+    def _stop(self, why: str) -> None:
+        """Stop a move (best effort) and take no more moves."""
+        raise NotImplementedError
+
+    def _fault(self, why: str) -> None:
+        self._stop(why)
+        raise StageFault(why)
+
+    def _move(self, xyz_m) -> tuple[float, float]:
+        """A move's ``y`` along the row [m] and its time limit (its distance at its speed plus
+        ``timeout_s`` [s]), checked: a target off the row or beyond the travel is a ConfigError."""
+        c = self.cfg
+        y = check_row_target(xyz_m, c.travel_m, "manipulator")
+        if not self.enabled:
+            raise StageFault("the manipulator takes no moves after an earlier fault")
+        return y, abs(y - self.q) / c.speed_m_per_s + c.timeout_s
+
+    def _late(self, limit_s: float) -> None:
+        """A move not done within ``limit_s``: stopped, a fault."""
+        c = self.cfg
+        self._fault(f"the manipulator did not arrive within {limit_s:.2f} s (its distance at "
+                    f"{c.speed_m_per_s * 1e6:g} um/s, plus timeout_s = {c.timeout_s:g} s)")
+
+
+def held_periods(rig, guard_force_n: float, fault: Callable[[str], None]) -> Iterator[tuple[float, ForceGuard]]:
+    """The periods of a manipulator's move, one at a time, the piezo held: each waits for its time on the
+    wall clock (a real-time rig), reads the sensors, stops the move through ``fault(why)`` (which raises)
+    when the needle's force has changed by more than ``guard_force_n`` [N] from the move's first reading,
+    and writes the piezo's held voltage (a hardware-timed output needs its sample).
+
+    Yields
+    ------
+    t : float
+        The period's time from the first one's [s] (its count of periods against a stand-in).
+    guard : ForceGuard
+        The move's force guard (``peak_n``: the largest change so far).
+    """
+    dt = 1.0 / rig.cfg.rate_hz
+    timeout = sensor_timeout(dt)
+    guard = None
+    t0 = time.perf_counter()
+    k = 0
+    while True:
+        t = k * dt
+        if rig.realtime:
+            wait_until(t0 + t)
+            t = time.perf_counter() - t0
+        rig.read(timeout)
+        if guard is None:
+            guard = ForceGuard(rig, guard_force_n, "the manipulator's move")
+        why = guard.check()
+        if why is not None:
+            fault(why)
+        rig.write(rig.u0)  # the piezo holds
+        yield t, guard
+        k += 1
 
 
 class DeviceRig:
@@ -113,6 +197,10 @@ def open_manipulator(cfg, rig):
         from .sensapex import SensapexStage
 
         return SensapexStage(cfg, rig)
+    if cfg.kind == "scientifica":
+        from .scientifica import ScientificaStage
+
+        return ScientificaStage(cfg, rig)
     from .sutter import SutterStage
 
     return SutterStage(cfg, rig)

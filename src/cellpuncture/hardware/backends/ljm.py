@@ -78,7 +78,7 @@ class LjmRig(DeviceRig):
     ----------
     force : BridgeForce or None
         The force bridge, when the rig file has ``[force]``.
-    stage : SutterStage or None
+    stage : SutterStage, SensapexStage, ScientificaStage or None
         The row's manipulator, when the rig file has ``[manipulator]`` (a T7 drives no servo stage:
         its rig file refuses ``[stage]``).
     exchanges : int

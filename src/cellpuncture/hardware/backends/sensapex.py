@@ -27,15 +27,13 @@ Tested against a stand-in for ``libum`` behind the real wrapper, and with the re
 from __future__ import annotations
 
 import sys
-import time
 import warnings
 
 from ...core.errors import ConfigError
-from ..interfaces import DeviceGone, SensorTimeout, StageFault, check_row_target
-from ..loop import collector_paused, sensor_timeout
+from ..interfaces import DeviceGone, SensorTimeout
+from ..loop import collector_paused
 from ..rig import ManipulatorConfig
-from ..timing import wait_until
-from .device import ForceGuard
+from .device import ManipulatorStage, held_periods
 
 READ_TIMEOUT_MS = 200
 """How old a position the SDK may return from its cache before it asks the uMp [ms]."""
@@ -56,7 +54,7 @@ def _line(exc: BaseException) -> str:
     return " ".join(text.split())
 
 
-class SensapexStage:
+class SensapexStage(ManipulatorStage):
     """The row's axis on a Sensapex uMp (the :class:`~cellpuncture.hardware.interfaces.Stage` a row needs).
 
     Parameters
@@ -107,20 +105,13 @@ class SensapexStage:
                               f"is not one of them)")
         self._origin_um = origin_um
         self.origin = [p * 1e-6 for p in origin_um]
-        self.q = 0.0
-        self.enabled = True
-        self.moves: list[dict] = []
+        self._ready()
 
     def _pos_um(self) -> list[float]:
         """Its axes' positions now [um] (the SDK's retry's warning kept off the console: a failure raises)."""
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
             return list(self.dev.get_pos(timeout=READ_TIMEOUT_MS))
-
-    @property
-    def travel_m(self) -> float:
-        """How far from where it opened the row may go [m]."""
-        return self.cfg.travel_m
 
     def readings(self) -> dict:
         """What ``rig check`` prints of it (um)."""
@@ -135,10 +126,6 @@ class SensapexStage:
         except Exception:
             pass
 
-    def _fault(self, why: str) -> None:
-        self._stop(why)
-        raise StageFault(why)
-
     def move_to(self, xyz_m) -> None:
         """Move along the row to ``(0, y, 0)`` [m] and return once the wrapper says it is there.
 
@@ -152,12 +139,9 @@ class SensapexStage:
             From the rig or the uMp, or Ctrl-C, during the move (the move stopped).
         """
         c = self.cfg
-        y = check_row_target(xyz_m, c.travel_m, "manipulator")
-        if not self.enabled:
-            raise StageFault("the manipulator takes no moves after an earlier fault")
+        y, limit_s = self._move(xyz_m)
         target = list(self._origin_um)
         target[self.axis] += c.direction * y * 1e6
-        limit_s = abs(y - self.q) / c.speed_m_per_s + c.timeout_s
         try:
             with collector_paused(self.rig.realtime):
                 t, peak = self._watch(target, limit_s)
@@ -194,25 +178,9 @@ class SensapexStage:
     def _watch(self, target_um: list[float], limit_s: float) -> tuple[float, float]:
         """Send the move, then one period at a time until the wrapper says it finished: ``(when [s], the
         largest change of the needle's force from the move's start [N])``, or a fault."""
-        rig, c = self.rig, self.cfg
-        dt = 1.0 / rig.cfg.rate_hz
-        timeout = sensor_timeout(dt)
-        guard = None
-        t0 = time.perf_counter()
+        c = self.cfg
         req = self.dev.goto_pos(target_um, c.speed_m_per_s * 1e6, simultaneous=True, linear=False)
-        k = 0
-        while True:
-            t = k * dt
-            if rig.realtime:
-                wait_until(t0 + t)
-                t = time.perf_counter() - t0
-            rig.read(timeout)
-            if guard is None:
-                guard = ForceGuard(rig, c.guard_force_n, "the manipulator's move")
-            why = guard.check()
-            if why is not None:
-                self._fault(why)
-            rig.write(rig.u0)  # the piezo holds
+        for t, guard in held_periods(self.rig, c.guard_force_n, self._fault):
             if not req.finished:  # (one refused as it was sent is finished already, its reason kept)
                 self._receive()  # the uMp's status packets: the wrapper moves its move on
             if req.finished:
@@ -222,13 +190,8 @@ class SensapexStage:
                 return t, guard.peak_n
             if t > limit_s:
                 self._pos_um()  # a uMp that stopped answering is lost (DeviceGone), not slow
-                self._fault(f"the manipulator did not arrive within {limit_s:.2f} s (its distance at "
-                            f"{c.speed_m_per_s * 1e6:g} um/s, plus timeout_s = {c.timeout_s:g} s)")
-            k += 1
-
-    def position(self) -> tuple[float, float, float]:
-        """Where the uMp last said the row's axis was, from where it opened [m]."""
-        return 0.0, self.q, 0.0
+                self._late(limit_s)
+        raise AssertionError("unreachable")  # (held_periods never ends)
 
     def close(self) -> None:
         """Let the uMp go (safe to call twice). The SDK's connection stays open for the process (the

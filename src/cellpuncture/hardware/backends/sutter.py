@@ -24,14 +24,12 @@ nothing here has run on an MP-285.
 from __future__ import annotations
 
 import struct
-import time
 
 from ...core.errors import ConfigError
-from ..interfaces import DeviceGone, SensorTimeout, StageFault, check_row_target
-from ..loop import collector_paused, sensor_timeout
+from ..interfaces import DeviceGone, SensorTimeout, StageFault
+from ..loop import collector_paused
 from ..rig import ManipulatorConfig
-from ..timing import wait_until
-from .device import ForceGuard
+from .device import ManipulatorStage, held_periods
 
 STATUS = struct.Struct("<4B5H2B8H")
 """The MP-285's status packet (32 bytes); ``step_div`` is field 15."""
@@ -57,7 +55,7 @@ def error_text(code: int) -> str:
     return f"0x{code:02x} ({', '.join(bits)})"
 
 
-class SutterStage:
+class SutterStage(ManipulatorStage):
     """The row's axis on a Sutter MP-285 (the :class:`~cellpuncture.hardware.interfaces.Stage` a row needs).
 
     Parameters
@@ -97,14 +95,7 @@ class SutterStage:
         except (StageFault, OSError) as exc:
             self.close()
             raise ConfigError(f"manipulator: the MP-285 on {cfg.port} does not answer as one ({exc})") from None
-        self.q = 0.0
-        self.enabled = True
-        self.moves: list[dict] = []
-
-    @property
-    def travel_m(self) -> float:
-        """How far from where it opened the row may go [m]."""
-        return self.cfg.travel_m
+        self._ready()
 
     def readings(self) -> dict:
         """What ``rig check`` prints of it (um)."""
@@ -125,7 +116,7 @@ class SutterStage:
         """Its three axes' positions now [microsteps]."""
         return list(struct.unpack("<3l", self._ask(b"c\r", 12)))
 
-    def _stop(self) -> None:
+    def _stop(self, why: str = "") -> None:
         """Stop a move (Ctrl-C; best effort) and take no more moves."""
         self.enabled = False
         try:
@@ -133,10 +124,6 @@ class SutterStage:
             self.sp.read(2)
         except Exception:
             pass
-
-    def _fault(self, why: str) -> None:
-        self._stop()
-        raise StageFault(why)
 
     def move_to(self, xyz_m) -> None:
         """Move along the row to ``(0, y, 0)`` [m] and return once the controller says it is there.
@@ -151,17 +138,14 @@ class SutterStage:
             From the rig, or Ctrl-C, during the move (the move stopped).
         """
         c, rig = self.cfg, self.rig
-        y = check_row_target(xyz_m, c.travel_m, "manipulator")
-        if not self.enabled:
-            raise StageFault("the manipulator takes no moves after an earlier fault")
+        y, limit_s = self._move(xyz_m)
         target = list(self.origin)
         target[self.axis] += c.direction * int(round(y / self.m_per_step))
-        limit_s = abs(y - self.q) / c.speed_m_per_s + c.timeout_s
         try:
             with collector_paused(rig.realtime):
                 t, peak = self._watch(target, limit_s)
         except (SensorTimeout, DeviceGone, KeyboardInterrupt, OSError) as exc:
-            self._stop()
+            self._stop(type(exc).__name__)
             if isinstance(exc, OSError):
                 raise DeviceGone(f"manipulator: {exc}") from None
             raise
@@ -172,27 +156,11 @@ class SutterStage:
     def _watch(self, target: list[int], limit_s: float) -> tuple[float, float]:
         """Send the move, then one period at a time until its answer: ``(when it came [s], the largest
         change of the needle's force from the move's start [N])``, or a fault."""
-        rig, c = self.rig, self.cfg
-        dt = 1.0 / rig.cfg.rate_hz
-        timeout = sensor_timeout(dt)
+        c = self.cfg
         self.sp.reset_input_buffer()
         self.sp.write(b"m" + struct.pack("<3l", *target) + b"\r")
         answer = b""
-        guard = None
-        t0 = time.perf_counter()
-        k = 0
-        while True:
-            t = k * dt
-            if rig.realtime:
-                wait_until(t0 + t)
-                t = time.perf_counter() - t0
-            rig.read(timeout)
-            if guard is None:
-                guard = ForceGuard(rig, c.guard_force_n, "the manipulator's move")
-            why = guard.check()
-            if why is not None:
-                self._fault(why)
-            rig.write(rig.u0)  # the piezo holds
+        for t, guard in held_periods(self.rig, c.guard_force_n, self._fault):
             waiting = self.sp.in_waiting
             if waiting:
                 answer += self.sp.read(waiting)
@@ -201,13 +169,8 @@ class SutterStage:
                 if answer.endswith(b"\r"):
                     self._fault(f"the manipulator's move answered error {error_text(answer[0])}")
             if t > limit_s:
-                self._fault(f"the manipulator did not arrive within {limit_s:.2f} s (its distance at "
-                            f"{c.speed_m_per_s * 1e6:g} um/s, plus timeout_s = {c.timeout_s:g} s)")
-            k += 1
-
-    def position(self) -> tuple[float, float, float]:
-        """Where the controller last said the row's axis was, from where it opened [m]."""
-        return 0.0, self.q, 0.0
+                self._late(limit_s)
+        raise AssertionError("unreachable")  # (held_periods never ends)
 
     def close(self) -> None:
         """Release the serial port (safe to call twice)."""
