@@ -17,7 +17,7 @@ from .cli_design import design_app, table_2_3_cmd, table_2_4_cmd
 from .cli_puncture import (detect_rupture_cmd, embryos_cmd, puncture_cmd, reproduce_force_tracking_cmd,
                            reproduce_hybrid_cmd, way_out_cmd)
 from .cli_rig import (embryo_row, open_rig, resolve_rig, rig_calibrate_force_cmd, rig_characterize_cmd, rig_check_cmd,
-                      rig_puncture_cmd)
+                      rig_init_cmd, rig_puncture_cmd)
 from .core.errors import CellpunctureError
 from .plant.catalogue import DEFAULT_PLANT
 
@@ -31,8 +31,8 @@ identify_app = typer.Typer(no_args_is_help=True, help="Identify the plant from e
 app.add_typer(identify_app, name="identify")
 hil_app = typer.Typer(no_args_is_help=True, help="The real-time hardware-in-the-loop emulator.")
 app.add_typer(hil_app, name="hil")
-rig_app = typer.Typer(no_args_is_help=True, help="Rigs: check a rig file (reading each sensor once), the rig's "
-                                                  "built-in test, puncture on a rig.")
+rig_app = typer.Typer(no_args_is_help=True, help="Rigs: a rig file to start from, check a rig file (reading each "
+                                                  "sensor once), the rig's built-in test, puncture on a rig.")
 app.add_typer(rig_app, name="rig")
 app.add_typer(design_app, name="design")
 reproduce_app.command("table-2.3")(table_2_3_cmd)
@@ -580,6 +580,7 @@ rig_app.command("puncture")(rig_puncture_cmd)
 rig_app.command("characterize")(rig_characterize_cmd)
 rig_app.command("calibrate-force")(rig_calibrate_force_cmd)
 rig_app.command("check")(rig_check_cmd)
+rig_app.command("init")(rig_init_cmd)
 
 
 RUN_SAFE_STOP_EXIT = 3

@@ -1,5 +1,5 @@
-"""Commands on a rig: ``rig check`` (a rig file validated, each sensor read once, a command-response
-device's exchanges timed), ``rig puncture`` (the supervisor in the real-time loop against the sim,
+"""Commands on a rig: ``rig init`` (a commented rig file to start from), ``rig check`` (a rig file
+validated, each sensor read once, a command-response device's exchanges timed), ``rig puncture`` (the supervisor in the real-time loop against the sim,
 hil, daqmx or ljm backend, one embryo or a row), ``rig characterize`` (the rig's built-in test) and
 ``rig calibrate-force``; which rig a command means and opening it."""
 
@@ -13,7 +13,7 @@ from typer.exceptions import Exit
 
 from .cli_common import console, out_dir_option, out_file_option, print_figures, print_json, seed_option
 from .core.errors import CellpunctureError, ConfigError
-from .hardware.rig import BACKENDS, DEVICE_BACKENDS, load_rig
+from .hardware.rig import BACKENDS, DEVICE_BACKENDS, MANIPULATORS, load_rig
 from .plant.catalogue import DEFAULT_PLANT
 
 RIG_PUNCTURE_CONDITIONS = "hil"
@@ -310,6 +310,38 @@ def rig_characterize_cmd(
             print(f"wrote {f}")
     if res.safe_stop:
         raise Exit(NOT_DONE_EXIT)
+
+
+def rig_init_cmd(
+    backend: str = typer.Option(..., "--backend", help=f"The rig's backend: {' | '.join(BACKENDS)}."),
+    manipulator: Optional[str] = typer.Option(None, "--manipulator", help="A manipulator that moves the row: "
+                                              + " | ".join(MANIPULATORS) + " (daqmx, ljm)."),
+    daq_stage: bool = typer.Option(False, "--daq-stage", help="The row on the NI DAQ's own servo stage "
+                                                              "([stage]; daqmx)."),
+    no_force: bool = typer.Option(False, "--no-force", help="No force bridge ([force]; a puncture needs one)."),
+    name: str = typer.Option("my-rig", "--name", help="The rig's name."),
+    out: Optional[str] = out_file_option("Write the rig file here (an existing file is refused unless "
+                                         "--overwrite); without it, print it.", required=False),
+    overwrite: bool = typer.Option(False, "--overwrite", help="Replace an existing --out file."),
+) -> None:
+    """A commented rig file to start from: each key with its default or the book rig's value, its unit
+    and range; change its channels and scales to your wiring, then ``rig check`` it."""
+    from pathlib import Path
+
+    from .hardware.rig_template import rig_template
+
+    text, cfg = rig_template(backend, manipulator, daq_stage=daq_stage, force=not no_force, name=name)
+    if out is None:
+        print(text, end="")
+        return
+    p = Path(out)
+    if p.exists() and not overwrite:
+        raise ConfigError(f"--out {out} exists (valid: a new file, or --overwrite to replace it)")
+    p.write_text(text, encoding="utf-8")
+    mover = (f", the row on a {manipulator}" if manipulator else ", the row on the DAQ's stage" if daq_stage
+             else "")
+    console.print(f"wrote {escape(out)} ({cfg.backend} backend{escape(mover)}); next: cellpuncture rig check "
+                  f"--rig {escape(out)}")
 
 
 def rig_check_cmd(

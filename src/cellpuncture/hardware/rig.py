@@ -360,15 +360,27 @@ def load_rig(path: str | Path) -> RigConfig:
     """
     p = Path(path)
     try:
-        data = tomllib.loads(p.read_text(encoding="utf-8"))
+        text = p.read_text(encoding="utf-8")
     except OSError as exc:
         raise ConfigError(f"{p}: cannot read ({exc.strerror})") from None
+    return parse_rig(text, str(p))
+
+
+def parse_rig(text: str, src: str = "rig file") -> RigConfig:
+    """Validate a rig file's text (``src`` names it in the messages).
+
+    Raises
+    ------
+    ConfigError
+        One line naming the table, key, value and valid range.
+    """
+    try:
+        data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"{p}: not valid TOML ({exc})") from None
+        raise ConfigError(f"{src}: not valid TOML ({exc})") from None
     if "rig" not in data:
-        raise ConfigError(f"{p}: [rig] is missing")
-    v = _get(data, str(p))
-    src = str(p)
+        raise ConfigError(f"{src}: [rig] is missing")
+    v = _get(data, src)
 
     def g(t, k, default):
         return v.get((t, k), default)
@@ -379,7 +391,7 @@ def load_rig(path: str | Path) -> RigConfig:
     rate = g("rig", "rate_hz", 1000.0)
     if not (10.0 <= rate <= 20000.0):
         raise ConfigError(f"{src}: [rig] rate_hz = {rate!r} is out of range (valid: 10 <= value <= 20000)")
-    cfg = dict(name=g("rig", "name", p.stem), backend=backend, rate_hz=rate,
+    cfg = dict(name=g("rig", "name", Path(src).stem), backend=backend, rate_hz=rate,
                ao_channel=g("actuator", "channel", None), dac_v_min=g("actuator", "dac_v_min", -5.0),
                dac_v_max=g("actuator", "dac_v_max", 5.0), gain=g("actuator", "gain", 12.0),
                input_offset_v=g("actuator", "input_offset_v", 5.0),
