@@ -6,6 +6,7 @@ import json
 import subprocess
 import sys
 import time
+import types
 
 import h5py
 import numpy as np
@@ -88,23 +89,76 @@ def test_on_the_in_process_rig_a_puncture_is_the_simulators(mode):
     assert abs(res["y"][-1] - X0) < 1e-6 and abs(s["home_error_um"]) < 1.0  # home
 
 
-def test_a_rig_away_from_the_start_approaches_from_where_it_is_or_not_at_all():
+def test_a_rig_above_the_start_approaches_from_where_it_is_or_not_at_all():
     st, su = _setup()
     # 5 um past the settings' start (below it, the way down's hysteresis needs less than 0 V to get home)
     rig = PunctureSimRig(PLANT, HIL.dt_s, EMB, x0=15e-6, seed=1)
     res = puncture_on_rig(rig, su, realtime=False, target_depth_m=st.target_depth_m)
     assert res.outcome == "done" and abs(res["xd"][0] - 15e-6) < 0.1e-6 and abs(res["y"][-1] - 15e-6) < 1e-6
     assert np.max(np.abs(np.diff(res["u"][:20]))) < 1.0  # no kick at the start
-    # from 4 um the way back cannot come home (the way down's hysteresis would need less than 0 V):
-    # on target, but recorded as not home, 0.3 s after the move out's settling time
-    low = PunctureSimRig(PLANT, HIL.dt_s, EMB, x0=4e-6, seed=1)
-    res = puncture_on_rig(low, su, realtime=False, target_depth_m=st.target_depth_m)
-    assert res.outcome == "not_home" and [e["reason"] for e in res.events][-2:] == ["on_target", "not_home"]
-    assert res.summary()["home_error_um"] > 1.0 and res["u"][-1] == PLANT.amplifier.v_min
     far = Faulty(PunctureSimRig(PLANT, HIL.dt_s, EMB, x0=80e-6, seed=1), "none", 0)
     res = puncture_on_rig(far, su, realtime=False, target_depth_m=st.target_depth_m)
     assert res.outcome == "safe_stop" and "where no approach may start" in res.stop_reason
     assert far.writes == [] and res.ramp_u.size == 0  # nothing written
+
+
+class _Writes:
+    """Records what a rig is written (the lead-in's voltages and the puncture's)."""
+
+    def __init__(self, rig):
+        self.rig, self.writes = rig, []
+        self.actuator, self.displacement, self.force, self.clock = self, rig.displacement, rig.force, rig.clock
+        self.v_min, self.v_max, self.u0 = rig.v_min, rig.v_max, rig.u0
+
+    def write(self, volts):
+        self.writes.append(volts)
+        self.rig.write(volts)
+
+
+@pytest.mark.parametrize("x0", [0.0, 4e-6, 9.7e-6])
+def test_a_rig_below_the_start_is_brought_up_to_it_and_comes_home_there(x0):
+    """At rest at 0 V (0 um), or where the way down's hysteresis left it (4 um), or 0.3 um below the start:
+    coming home there would need less than 0 V (from 4 um the way back ended 2.9 um short, `not_home`,
+    before the lead-in), so the position law first brings the needle up to the settings' 10 um along a
+    quintic over the exit time (80 ms) and lets it settle (10 ms within 0.2 um); the puncture then
+    starts at the start and comes home there. The lead-in's command is smooth and within the amplifier."""
+    st, su = _setup()
+    rig = _Writes(PunctureSimRig(PLANT, HIL.dt_s, EMB, x0=x0, seed=1))
+    res = puncture_on_rig(rig, su, realtime=False, target_depth_m=st.target_depth_m)
+    s = res.summary()
+    assert res.outcome == "done" and res.start_m == X0, (res.outcome, res.stop_reason)
+    assert 80.0 <= s["lead_in_ms"] <= 90.0 and abs(s["home_error_um"]) < 1.0, s
+    n = round(s["lead_in_ms"] / 1e3 / HIL.dt_s) - 1  # the lead-in's writes (its last period only reads)
+    lead = np.array(rig.writes[:n])
+    assert np.all((lead >= PLANT.amplifier.v_min) & (lead <= PLANT.amplifier.v_max))
+    assert np.max(np.abs(np.diff(np.r_[rig.u0, lead]))) < 2.0  # no kick into it (from the voltage it held)
+    assert abs(res["y"][0] - X0) < st.settle_tol_m and abs(res["xd"][0] - X0) < 1e-12  # from the start
+    assert np.max(np.abs(np.diff(np.r_[lead[-1], res["u"][:20]]))) < 1.0  # none out of it
+
+
+@pytest.mark.parametrize("fault,needle", [
+    ("laser-nan", "the laser returned NaN while the needle was brought to its start"),
+    ("force-nan", "the needle's force changed by +nan mN while it was brought to its start at 10 um (limit 5 mN"),
+    ("touch", "the needle's force changed by +6.0 mN while it was brought to its start at 10 um (limit 5 mN: it "
+              "touched something)"),
+])
+def test_a_fault_during_the_lead_in_is_the_loops_safe_stop_from_its_last_voltage(fault, needle):
+    st, su = _setup()
+    f = Faulty(PunctureSimRig(PLANT, HIL.dt_s, EMB, x0=0.0, seed=1), "none" if fault == "touch" else fault, 30)
+    if fault == "touch":  # 6 mN more on the bridge from the 30th period: something in the way
+        read = f.rig.force.read
+        f.force = types.SimpleNamespace(read=lambda timeout: (read(timeout)[0] + (6e-3 if f.k >= 30 else 0.0),
+                                                              read(timeout)[1]))
+    res = puncture_on_rig(f, su, realtime=False, target_depth_m=st.target_depth_m)
+    assert res.outcome == "safe_stop" and needle in res.stop_reason, res.stop_reason
+    assert res.log.shape[0] == 0 and res.events == []  # the puncture never started
+    # the lead-in's periods up to the faulty reading written (a NaN from after the 30th write, the touch
+    # at it), then the ramp to 0 V from the last of them
+    n = 30 if fault == "touch" else 31
+    assert res.ramp_u.size > 0 and len(f.writes) == n + res.ramp_u.size and f.writes[n:] == list(res.ramp_u)
+    assert res.lead_in_s == pytest.approx(n * HIL.dt_s)  # (the faulty period not counted)
+    u = f.writes[n - 1]
+    assert 0.0 < u and abs(res.ramp_u[0] - u) < 0.1 * u and res.ramp_u[-1] == 0.0
 
 
 class Faulty:

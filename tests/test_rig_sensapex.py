@@ -156,8 +156,9 @@ def test_a_sensapex_table_is_checked_key_by_key(tmp_path):
     for line, needle in (("device_id = 0", "[manipulator] device_id = 0 is out of range (valid: 1..254)"),
                          ("group = 10", "[manipulator] group = 10 is out of range (valid: 0..9)"),
                          ("address = '169.254.300.255'", "[manipulator] address = '169.254.300.255' is not valid"),
-                         ("port = '/dev/ttyUSB0'", "[manipulator] port is for kind = 'sutter-mp285' or 'scientifica' (this one "
-                                                   "is 'sensapex-ump': valid keys device_id, address, group)")):
+                         ("port = '/dev/ttyUSB0'", "[manipulator] port is for kind = 'sutter-mp285' or "
+                                                   "'scientifica' (this one is 'sensapex-ump': valid keys "
+                                                   "device_id, address, group)")):
         key = line.split(" =")[0]
         text = "\n".join(ln for ln in (RIG + MANIPULATOR).splitlines() if not ln.startswith(key + " "))
         p.write_text(text + "\n" + line + "\n")

@@ -106,9 +106,9 @@ def test_rig_init_prints_or_writes_it_and_keeps_an_existing_file(tmp_path, capsy
 
 def test_a_t7_and_scientifica_template_checks_and_punctures_a_row_on_the_stand_ins(tmp_path, capsys, monkeypatch):
     """The ljm + scientifica template as written (its channels the stand-in T7's: DAC0, AIN0 at 10 um/V,
-    AIN2 at 200 mN/V; its manipulator at 2000 um/s): ``rig puncture --embryos 2`` moves 1.5 mm to the
-    second embryo (0.75 s) and punctures both (no embryo behind the stand-in: no contact); ``rig check``
-    reads each sensor and the manipulator."""
+    AIN2 at 200 mN/V; its manipulator at 2000 um/s): ``rig check`` reads each sensor and the manipulator;
+    ``rig puncture`` punctures once, and ``--embryos 2`` moves 1.5 mm to the second embryo (0.75 s) and
+    punctures both (no embryo behind the stand-in: no contact)."""
     from test_rig_ljm import T7
     from test_rig_scientifica import Controller
 
@@ -119,12 +119,17 @@ def test_a_t7_and_scientifica_template_checks_and_punctures_a_row_on_the_stand_i
     p = tmp_path / "t7.toml"
     assert main(["rig", "init", "--backend", "ljm", "--manipulator", "scientifica", "--out", str(p)]) == 0
     capsys.readouterr()
+    rc = main(["rig", "check", "--rig", str(p), "--json"])
+    obj = json.loads(capsys.readouterr().out)
+    assert rc == 0 and obj["hardware"] == "present" and obj["readings"]["manipulator_version"] == "2.15", obj
+    assert obj["readings"]["force_mN"] == pytest.approx(10.0)  # the stand-in bridge's 0.05 V at 200 mN/V
+    # the check's timed exchanges leave the stand-in's piezo just below 0 um (a start refused before the
+    # lead-in): brought up to the start first, the puncture runs
+    rc = main(["rig", "puncture", "--rig", str(p), "--json"])
+    one = json.loads(capsys.readouterr().out)
+    assert rc == 3 and one["outcome"] == "no_contact" and 80.0 <= one["lead_in_ms"] <= 90.0, one
     rc = main(["rig", "puncture", "--rig", str(p), "--embryos", "2", "--json"])
     s = json.loads(capsys.readouterr().out)
     assert rc == 3 and s["punctured"] == 2 and s["outcomes"] == {"no_contact": 2}, s
     assert 0.749 <= s["mean_move_s"] < 0.85 and [c for c in sci.sent if c.startswith(b"ABS")] == \
         [b"ABS 1000 13000 500\r"]
-    rc = main(["rig", "check", "--rig", str(p), "--json"])
-    obj = json.loads(capsys.readouterr().out)
-    assert rc == 0 and obj["hardware"] == "present" and obj["readings"]["manipulator_version"] == "2.15", obj
-    assert obj["readings"]["force_mN"] == pytest.approx(10.0)  # the stand-in bridge's 0.05 V at 200 mN/V

@@ -1,7 +1,8 @@
 """Commands on a rig: ``rig init`` (a commented rig file to start from), ``rig check`` (a rig file
-validated, each sensor read once, a command-response device's exchanges timed), ``rig puncture`` (the supervisor in the real-time loop against the sim,
-hil, daqmx or ljm backend, one embryo or a row), ``rig characterize`` (the rig's built-in test) and
-``rig calibrate-force``; which rig a command means and opening it."""
+validated, each sensor read once, a command-response device's exchanges timed), ``rig puncture`` (the
+supervisor in the real-time loop against the sim, hil, daqmx or ljm backend, one embryo or a row),
+``rig characterize`` (the rig's built-in test) and ``rig calibrate-force``; which rig a command means
+and opening it."""
 
 from __future__ import annotations
 

@@ -8,8 +8,10 @@ real-time emulator with an embryo, or a DAQ with a force bridge).  Each period:
 wait for its start, read the laser and the force (newtons, with the time of the
 sensor's conversion, so the supervisor knows a new one), step
 :func:`~cellpuncture.puncture.supervisor.puncture_task`, clamp to the actuator's
-range, write.  A rig more than the settling tolerance from the settings' start
-starts its approach where it is (and comes home there), if an approach may start there.
+range, write.  A rig below the settings' start by more than the settling tolerance (a piezo at rest
+at 0 V, or where the way down's hysteresis left it) is first brought up to the start under the position
+law (:func:`lead_in`): home below the start would need less than 0 V on the way back. A rig above the
+start starts its approach where it is (and comes home there), if an approach may start there.
 
 Faults end the same two ways as in the simulator, or the loop runner's way:
 
@@ -36,10 +38,15 @@ from ..core.errors import ConfigError
 from ..hardware.interfaces import PunctureRig
 from ..hardware.loop import LOOP_FAULTS, LoopSettings, collector_paused, fault_reason, ramp_down, sensor_timeout
 from ..hardware.timing import wait_until
+from ..control.stage import quintic
 from .campaign import MAX_TASK_S, PunctureSetup
 from .measure import event_time, outcome_of
 from .stages import decode_events
-from .supervisor import N_EVENTS, P_CALOFF, P_CALSCALE, P_TOL, P_X0, P_XCMAX, S_UF, S_ULAST, puncture_task
+from .supervisor import (N_EVENTS, P_CALOFF, P_CALSCALE, P_FP2F, P_TEXIT, P_TOL, P_TSETTLE, P_X0, P_XCMAX, S_UF,
+                         S_ULAST, puncture_task)
+
+LEAD_IN_MAX_S = 0.3
+"""The lead-in's settling may take this long after its move [s] (then the approach starts where it is)."""
 
 LOG = ("t", "y", "f", "u", "stage", "rho", "xd", "fd", "lateness", "compute", "step", "t_reading")
 LOG_UNITS = ("s", "m", "N", "V", "1", "1", "m", "N", "s", "s", "s", "s")
@@ -54,6 +61,7 @@ class RigPuncture:
     """What one puncture on a rig did: the log (SI), the recorded transitions, how it ended.
 
     ``start_m`` is where the approach started (the settings' start, or where the rig was);
+    ``lead_in_s`` how long bringing it up to the start took first (0: it was there or above);
     ``force_offset_n`` the force sensor's offset at rest that its tare removed (0 without one: the
     log's force is the reading less it, the force the supervisor saw).
     ``outcome`` is ``done`` (on target and home), ``not_home`` (on target, but the way back ended
@@ -74,6 +82,7 @@ class RigPuncture:
     start_m: float = float("nan")
     ramp_u: np.ndarray = field(default_factory=lambda: np.zeros(0))
     force_offset_n: float = 0.0
+    lead_in_s: float = 0.0
 
     def __getitem__(self, name: str) -> np.ndarray:
         return self.log[:, LOG.index(name)]
@@ -89,7 +98,7 @@ class RigPuncture:
                "peak_force_mN": float(np.nanmax(f)) * 1e3 if np.isfinite(f).any() else None,
                "max_voltage_step_v": float(np.max(np.abs(np.diff(u)))) if u.size > 1 else 0.0,
                "target_error_um": None, "stage_past_target_um": None,
-               "force_offset_mN": self.force_offset_n * 1e3}
+               "force_offset_mN": self.force_offset_n * 1e3, "lead_in_ms": self.lead_in_s * 1e3}
         if t_rup is not None:
             out["rupture_reading_rig_clock_s"] = float(self["t_reading"][np.searchsorted(t, t_rup - 1e-12)])
         on = event_time(self.events, "on_target")
@@ -109,6 +118,69 @@ class RigPuncture:
 
 class _NoStart(Exception):
     """The rig's stage is where no approach may start, or its force sensor cannot be tared."""
+
+
+@dataclass
+class LeadIn:
+    """Where a lead-in stands: the voltage it last wrote [V] (the loop's ramp starts there on a fault),
+    its periods, and where it left the needle [m]."""
+
+    u: float
+    periods: int = 0
+    y: float = float("nan")
+
+
+def lead_in(rig, setup: PunctureSetup, y0: float, u0: float, lead: LeadIn, *, realtime: bool, timeout: float,
+            max_consecutive_overruns: int) -> None:
+    """Bring the needle from ``y0`` up to the settings' start under the position law before a puncture.
+
+    The reference is a quintic from rest at ``y0`` to the start over the settings' exit time (the way
+    back's), bumpless from ``u0``; the lead-in ends once the needle has been within the settling
+    tolerance of the start for the settling time, or ``LEAD_IN_MAX_S`` after the move (the approach then
+    starts where it is). Each period is clamped to the amplifier's range. A NaN laser, a needle force
+    that changes by more than the switching threshold from its first reading (it touched something on
+    the way up), or ``max_consecutive_overruns`` late periods stop it (:class:`_NoStart`; the caller
+    ramps down from ``lead.u``).
+    """
+    sp, T = setup.sp, setup.dt
+    x0, tol, settle = float(sp[P_X0]), float(sp[P_TOL]), float(sp[P_TSETTLE])
+    t_move = float(sp[P_TEXIT])
+    ctrl = setup.position
+    state = ctrl.initial_state(y0, u0, (y0, 0.0, 0.0))
+    v_lo, v_hi = rig.actuator.v_min, rig.actuator.v_max
+    limit_n = float(sp[P_FP2F])  # the switching threshold: contact
+    f_ref = None
+    within = 0.0
+    in_a_row = 0
+    quintic(x0 - y0, t_move, 0.0)  # warm before the clock starts (a cold cache compiles)
+    ctrl.step(state.copy(), y0, (y0, 0.0, 0.0), T)
+    t_start = time.perf_counter()
+    for k in range(int(round((t_move + LEAD_IN_MAX_S) / T)) + 1):
+        target = t_start + k * T
+        if realtime:
+            wait_until(target)
+            in_a_row = in_a_row + 1 if time.perf_counter() - target > T else 0
+            if in_a_row >= max_consecutive_overruns:
+                raise _NoStart(f"the loop overran {in_a_row} periods in a row while the needle was brought to "
+                               f"its start")
+        y, _ = rig.displacement.read(timeout)
+        f, _ = rig.force.read(timeout)
+        if not np.isfinite(y):
+            raise _NoStart("the laser returned NaN while the needle was brought to its start")
+        f_ref = f if f_ref is None else f_ref
+        if not abs(f - f_ref) <= limit_n:  # NaN too
+            raise _NoStart(f"the needle's force changed by {(f - f_ref) * 1e3:+.1f} mN while it was brought to its "
+                           f"start at {x0 * 1e6:g} um (limit {limit_n * 1e3:g} mN: it touched something)")
+        lead.y, lead.periods = y, k + 1
+        t = k * T
+        within = within + T if abs(y - x0) < tol else 0.0
+        if t >= t_move and within >= settle:
+            return
+        d, v, a = quintic(x0 - y0, t_move, t)
+        u = ctrl.step(state, y, (y0 + d, v, a), T)
+        u = min(max(u if np.isfinite(u) else lead.u, v_lo), v_hi)
+        rig.actuator.write(u)
+        lead.u = u
 
 
 def puncture_on_rig(rig: PunctureRig, setup: PunctureSetup, *, realtime: bool, target_depth_m: float,
@@ -158,6 +230,7 @@ def puncture_on_rig(rig: PunctureRig, setup: PunctureSetup, *, realtime: bool, t
     n = int(round(max_s / T))
     log = np.full((n, len(LOG)), np.nan)
     u_last = float(getattr(rig, "u0", setup.ss[S_ULAST]))
+    lead = LeadIn(u_last)
     x0 = float(sp[P_X0])
     offset = 0.0
     overruns = in_a_row = 0
@@ -171,6 +244,11 @@ def puncture_on_rig(rig: PunctureRig, setup: PunctureSetup, *, realtime: bool, t
             y0, _ = rig.displacement.read(max(timeout, 0.5))
             if not np.isfinite(y0):
                 raise _NoStart("the laser returned NaN before the start")
+            if y0 < x0 - sp[P_TOL] and np.isfinite(u_last) and getattr(rig, "force", None) is not None:
+                # below the start: brought up to it first (home there needs no voltage below 0 V)
+                lead_in(rig, setup, y0, u_last, lead, realtime=realtime, timeout=timeout,
+                        max_consecutive_overruns=max_consecutive_overruns)
+                y0, u_last = lead.y, lead.u
             if abs(y0 - x0) > sp[P_TOL]:
                 # the rig is not at the settings' start: the approach starts (and the retract ends)
                 # where it is, if an approach may start there
@@ -227,10 +305,14 @@ def puncture_on_rig(rig: PunctureRig, setup: PunctureSetup, *, realtime: bool, t
             reason, safe = str(exc), True
         except LOOP_FAULTS as exc:
             reason, safe = fault_reason(exc), True
-    ramp = ramp_down(rig, u_last, loop, T) if safe and k > 0 else np.zeros(0)  # nothing written: nothing to ramp
+    if k == 0:  # (a fault before the supervisor's first period: the lead-in's last voltage, if it wrote one)
+        u_last = lead.u
+    wrote = k > 0 or lead.periods > 0
+    ramp = ramp_down(rig, u_last, loop, T) if safe and wrote else np.zeros(0)  # nothing written: nothing to ramp
     events = decode_events(ev)
     outcome = "safe_stop" if safe else outcome_of(events)  # whether a chorion tore, a rig cannot know
-    return RigPuncture(log[:k], events, outcome, safe, reason, overruns, 1.0 / T, target_depth_m, x0, ramp, offset)
+    return RigPuncture(log[:k], events, outcome, safe, reason, overruns, 1.0 / T, target_depth_m, x0, ramp, offset,
+                       lead.periods * T)
 
 
 def _tare(rig, u_hold: float, T: float, timeout: float, realtime: bool) -> float:
