@@ -244,7 +244,7 @@ def puncture_on_rig(rig: PunctureRig, setup: PunctureSetup, *, realtime: bool, t
             y0, _ = rig.displacement.read(max(timeout, 0.5))
             if not np.isfinite(y0):
                 raise _NoStart("the laser returned NaN before the start")
-            if y0 < x0 - sp[P_TOL] and np.isfinite(u_last) and getattr(rig, "force", None) is not None:
+            if y0 < x0 - sp[P_TOL]:
                 # below the start: brought up to it first (home there needs no voltage below 0 V)
                 lead_in(rig, setup, y0, u_last, lead, realtime=realtime, timeout=timeout,
                         max_consecutive_overruns=max_consecutive_overruns)
