@@ -64,8 +64,8 @@ class DaqmxRig(DeviceRig):
     ----------
     force : ForceSensor or None
         The force bridge, when the rig file has ``[force]``.
-    stage : DaqStage or None
-        The XYZ stage's row axis, when it has ``[stage]``.
+    stage : DaqStage, a manipulator's stage, or None
+        The XYZ stage's row axis, when it has ``[stage]``; the manipulator, when it has ``[manipulator]``.
     """
 
     def __init__(self, cfg: RigConfig, *, realtime: bool = True):
