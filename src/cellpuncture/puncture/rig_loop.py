@@ -34,11 +34,11 @@ from pathlib import Path
 
 import numpy as np
 
+from ..control.stage import quintic
 from ..core.errors import ConfigError
 from ..hardware.interfaces import PunctureRig
 from ..hardware.loop import LOOP_FAULTS, LoopSettings, collector_paused, fault_reason, ramp_down, sensor_timeout
 from ..hardware.timing import wait_until
-from ..control.stage import quintic
 from .campaign import MAX_TASK_S, PunctureSetup
 from .measure import event_time, outcome_of
 from .stages import decode_events
