@@ -639,3 +639,17 @@ def test_a_rig_file_at_another_rate_is_refused(capsys, tmp_path):
     p.write_text('[rig]\nbackend = "hil"\nrate_hz = 2000.0\n')
     rc, cap = _cli(capsys, "rig", "puncture", "--rig", str(p))
     assert rc == 2 and "rate_hz = 2000.0" in cap.err and "valid: 1000" in cap.err, cap.err
+
+
+def test_rig_puncture_from_a_needle_resting_at_0_v_leads_in_first(capsys):
+    """``--rest-um 0``: the simulated rig as a real one is at power-up; the lead-in first, then a puncture
+    done and home at the start; the option refused off the simulator and beyond the contact's travel."""
+    rc = main(["rig", "puncture", "--backend", "sim", "--rest-um", "0", "--json"])
+    s = json.loads(capsys.readouterr().out)
+    assert rc == 0 and s["outcome"] == "done" and 80.0 <= s["lead_in_ms"] <= 90.0, s
+    assert abs(s["home_error_um"]) < 1.0 and abs(s["target_error_um"]) < 0.2, s
+    for args, needle in ((["--backend", "hil"], "--rest-um is for the sim backend (backend = 'hil'"),
+                         ([], "--rest-um = 70.0 is out of range (valid: 0 <= value < 65 um")):
+        rc = main(["rig", "puncture", *args, "--rest-um", "70" if not args else "0"])
+        err = capsys.readouterr().err
+        assert rc == 2 and needle in err and err.count("\n") == 1, err

@@ -47,6 +47,10 @@ def rig_puncture_cmd(
                                                           "pharyngula | prehatching | mixed, drawn as "
                                                           "'puncture --seed' draws it."),
     embryo_file: Optional[str] = typer.Option(None, "--embryo-file", help="Embryo file (TOML) for the sim backend."),
+    rest_um: Optional[float] = typer.Option(None, "--rest-um", help="Where the simulated needle rests as the row "
+                                                                    "begins [um] (sim backend; default: the "
+                                                                    "settings' 10 um start; 0: a piezo at 0 V, "
+                                                                    "brought up to the start first)."),
     mode: str = typer.Option("hybrid", "--mode", help="hybrid | position | force | hard-switch"),
     force_law: str = typer.Option("tde-pid-force", "--force-law", help="tde-pid-force | pid-force"),
     plant: str = typer.Option(DEFAULT_PLANT, "--plant", help="The laws' nominal model (and the sim backend's rig)."),
@@ -79,6 +83,13 @@ def rig_puncture_cmd(
     cond = check_rig_rate(rig_cfg, rig, "a puncture runs")
     check_row(embryos, pitch_mm * 1e-3)
     settings = PunctureSettings(mode=mode, force_law=force_law)
+    if rest_um is not None:
+        if backend != "sim":
+            raise ConfigError(f"--rest-um is for the sim backend (backend = {backend!r}: a rig's needle rests "
+                              f"where it is)")
+        if not 0.0 <= rest_um < settings.max_contact_travel_m * 1e6:
+            raise ConfigError(f"--rest-um = {rest_um!r} is out of range (valid: 0 <= value < "
+                              f"{settings.max_contact_travel_m * 1e6:g} um, the contact's travel limit)")
     config = {"backend": backend, "mode": mode, "force_law": force_law, "seed": seed, "plant": plant,
               "stage": stage if backend == "sim" else None, "pitch_mm": pitch_mm, "rig": rig}
     if resume and (out is None or embryos == 1):
@@ -97,7 +108,8 @@ def rig_puncture_cmd(
     if backend == "sim":
         from .hardware.backends.sim import PunctureSimRig
 
-        the_rig = PunctureSimRig(true, cond.dt_s, sensor=sensor, x0=settings.x_start_m, seed=seed, row=row)
+        x_rest = settings.x_start_m if rest_um is None else rest_um * 1e-6
+        the_rig = PunctureSimRig(true, cond.dt_s, sensor=sensor, x0=x_rest, seed=seed, row=row)
     elif backend == "hil":
         from .hardware.backends.hil import HilRig
 
