@@ -123,7 +123,7 @@ def test_a_rig_below_the_start_is_brought_up_to_it_and_comes_home_there(x0):
     quintic over the exit time (80 ms) and lets it settle (10 ms within 0.2 um); the puncture then
     starts at the start and comes home there. The lead-in's command is smooth and within the amplifier."""
     st, su = _setup()
-    rig = _Writes(PunctureSimRig(PLANT, HIL.dt_s, EMB, x0=x0, seed=1))
+    rig = _Writes(PunctureSimRig(PLANT, HIL.dt_s, EMB, rest_m=x0, seed=1))  # the embryo where the start puts it
     res = puncture_on_rig(rig, su, realtime=False, target_depth_m=st.target_depth_m)
     s = res.summary()
     assert res.outcome == "done" and res.start_m == X0, (res.outcome, res.stop_reason)
@@ -144,7 +144,7 @@ def test_a_rig_below_the_start_is_brought_up_to_it_and_comes_home_there(x0):
 ])
 def test_a_fault_during_the_lead_in_is_the_loops_safe_stop_from_its_last_voltage(fault, needle):
     st, su = _setup()
-    f = Faulty(PunctureSimRig(PLANT, HIL.dt_s, EMB, x0=0.0, seed=1), "none" if fault == "touch" else fault, 30)
+    f = Faulty(PunctureSimRig(PLANT, HIL.dt_s, EMB, rest_m=0.0, seed=1), "none" if fault == "touch" else fault, 30)
     if fault == "touch":  # 6 mN more on the bridge from the 30th period: something in the way
         read = f.rig.force.read
         f.force = types.SimpleNamespace(read=lambda timeout: (read(timeout)[0] + (6e-3 if f.k >= 30 else 0.0),

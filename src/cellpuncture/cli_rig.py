@@ -108,8 +108,9 @@ def rig_puncture_cmd(
     if backend == "sim":
         from .hardware.backends.sim import PunctureSimRig
 
-        x_rest = settings.x_start_m if rest_um is None else rest_um * 1e-6
-        the_rig = PunctureSimRig(true, cond.dt_s, sensor=sensor, x0=x_rest, seed=seed, row=row)
+        rest = None if rest_um is None else rest_um * 1e-6  # (the row's embryos stay where the start puts them)
+        the_rig = PunctureSimRig(true, cond.dt_s, sensor=sensor, x0=settings.x_start_m, rest_m=rest, seed=seed,
+                                 row=row)
     elif backend == "hil":
         from .hardware.backends.hil import HilRig
 

@@ -94,7 +94,10 @@ class PuncturePlant:
     sensor : ForceSensorParams
         The force sensor (flexure, needle, bridge, ADC).
     x0 : float
-        The stage at rest there at the start [m].
+        The start the embryo's surface is measured from, and where the stage rests [m].
+    rest_m : float, optional
+        Where the stage rests instead [m] (a piezo at rest at 0 V below the start; the embryo stays
+        where ``x0`` puts it).
     seed : int
         Seed of the laser's and the ADC's noise.
 
@@ -103,7 +106,8 @@ class PuncturePlant:
     """
 
     def __init__(self, plant: PlantConfig, dt: float, embryo: EmbryoParams, *,
-                 sensor: ForceSensorParams = ForceSensorParams(), x0: float = 10e-6, seed: int = 0):
+                 sensor: ForceSensorParams = ForceSensorParams(), x0: float = 10e-6, rest_m: float | None = None,
+                 seed: int = 0):
         self.dt = float(dt)
         self.nsub = max(1, int(np.ceil(dt / 1e-5 - 1e-9)))
         self.hsub = self.dt / self.nsub
@@ -116,13 +120,14 @@ class PuncturePlant:
         self.fk = sensor.kernel_args()
         self.ks, self.cs, self.mn = sensor.stiffness_n_per_m, sensor.damping_ns_per_m, sensor.needle_mass_kg
         self.conv_period = 1.0 / min(sensor.adc_rate_hz, 1.0 / dt)
-        u0, h0 = rest_state(st, x0)
+        x_rest = x0 if rest_m is None else rest_m
+        u0, h0 = rest_state(st, x_rest)
         self.u0 = u0
-        self.x, self.v, self.h, self.up = x0, 0.0, h0, u0
-        self.tip, self.tip_v = x0, 0.0
+        self.x, self.v, self.h, self.up = x_rest, 0.0, h0, u0
+        self.tip, self.tip_v = x_rest, 0.0
         self.t = 0.0
         self.rng = np.random.default_rng(seed)
-        self.delayed = [x0] * (plant.sensor.delay_samples + 1)
+        self.delayed = [x_rest] * (plant.sensor.delay_samples + 1)
         self.counts = float(force_counts(0.0, 0.0, *self.fk))
         self.conv_t = 0.0
         self._next_conv = 0.0
@@ -259,17 +264,18 @@ class PunctureSimRig:
     simulated time advanced by each write), and ``row``: with an :class:`EmbryoRow` (``embryo``
     then ``None``, the row's first is under the needle) the rig's ``stage`` (the XYZ stage,
     :class:`~cellpuncture.hardware.interfaces.Stage`) moves along the row to the next.
-    ``u0`` is the voltage the rig holds (the rest voltage at ``x0``, then the last written).
+    ``u0`` is the voltage the rig holds (the rest voltage at ``x0``, or at ``rest_m``, then the last
+    written).
     """
 
     def __init__(self, plant: PlantConfig, dt: float, embryo: EmbryoParams | None = None, *,
-                 sensor: ForceSensorParams = ForceSensorParams(), x0: float = 10e-6, seed: int = 0,
-                 calibration: ForceCalibration | None = None, realtime: bool = False,
+                 sensor: ForceSensorParams = ForceSensorParams(), x0: float = 10e-6, rest_m: float | None = None,
+                 seed: int = 0, calibration: ForceCalibration | None = None, realtime: bool = False,
                  row: EmbryoRow | None = None):
         if (embryo is None) == (row is None):
             raise ConfigError("a puncture rig takes an embryo or a row of them (one of the two)")
         self.plant = PuncturePlant(plant, dt, embryo if row is None else row.at(0.0), sensor=sensor, x0=x0,
-                                   seed=seed)
+                                   rest_m=rest_m, seed=seed)
         self.stage = _RowStage(self, row)
         self.calibration = calibration if calibration is not None else calibrate(sensor, seed=seed)
         self.u0 = self.plant.u0
