@@ -161,6 +161,21 @@ def test_a_fault_during_the_lead_in_is_the_loops_safe_stop_from_its_last_voltage
     assert 0.0 < u and abs(res.ramp_u[0] - u) < 0.1 * u and res.ramp_u[-1] == 0.0
 
 
+def test_a_lead_in_that_overshoots_into_the_chorion_stops_there():
+    """The printed-damping stage (``book-ch3``) under laws on the default model: the lead-in from 0 V
+    lags, winds up and overshoots the 10 um start to the chorion 10 um beyond it; the force guard stops
+    it (a real contact, not an injected one), the loop ramps down."""
+    st, su = _setup()
+    rig = PunctureSimRig(HIL.apply(get_plant("book-ch3")), HIL.dt_s, EMB, rest_m=0.0, seed=1)
+    tips = []
+    write = rig.write
+    rig.write = lambda volts: (write(volts), tips.append(rig.plant.tip))
+    res = puncture_on_rig(rig, su, realtime=False, target_depth_m=st.target_depth_m)
+    assert res.outcome == "safe_stop" and "while it was brought to its start" in res.stop_reason, res.stop_reason
+    assert "it touched something" in res.stop_reason and max(tips) > X0 + EMB.surface_m  # into the chorion
+    assert res.ramp_u.size > 0 and res.ramp_u[-1] == 0.0 and rig.plant.torn_at_s < 0  # spared
+
+
 class Faulty:
     """Wraps a puncture rig; from period ``at`` on, injects one fault."""
 
