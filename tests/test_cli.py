@@ -227,3 +227,21 @@ def test_track_and_run_with_the_hysteresis_model(capsys):
                       "--duration", "2", "--hysteresis-model", "--json")
     obj = json.loads(out)
     assert rc == 0 and obj["stop_reason"] == "completed" and obj["rmse_um"] < 0.2, obj
+
+
+def test_the_help_keeps_its_units_and_table_names(capsys):
+    """Help texts are plain text: a unit in brackets ([s], [um], [kg]) and a rig file's table ([stage]) are
+    printed, not read as console markup (Rich took ``[s]`` for strikethrough and dropped the others)."""
+    for argv, needles in ((["track", "--help"], ("Length [s]", "Sensor noise std [um]", "TDE delay L [samples]")),
+                          (["rig", "init", "--help"], ("[stage] table", "[force] table")),
+                          (["identify", "linear", "--help"], ("[kg]",))):
+        rc = main(argv)
+        out = capsys.readouterr().out
+        assert rc == 0 and all(n in " ".join(out.split()) for n in needles), (argv, out)
+
+
+def test_a_group_without_its_command_prints_its_help(capsys):
+    for argv, needle in (([], "rig "), (["rig"], "init ")):
+        rc = main(argv)
+        cap = capsys.readouterr()
+        assert rc == 0 and cap.out.startswith("Usage: cellpuncture") and needle in cap.out and cap.err == "", cap

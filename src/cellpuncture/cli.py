@@ -11,8 +11,8 @@ from rich import box
 from rich.markup import escape
 from rich.table import Table
 
-from .cli_common import (console, created_dirs, out_dir_option, out_file_option, print_figures, print_json,
-                         seed_option)
+from .cli_common import (command_group, console, created_dirs, out_dir_option, out_file_option, print_figures,
+                         print_json, seed_option)
 from .cli_design import design_app, table_2_3_cmd, table_2_4_cmd
 from .cli_puncture import (detect_rupture_cmd, embryos_cmd, puncture_cmd, reproduce_force_tracking_cmd,
                            reproduce_hybrid_cmd, way_out_cmd)
@@ -21,18 +21,18 @@ from .cli_rig import (embryo_row, open_rig, resolve_rig, rig_calibrate_force_cmd
 from .core.errors import CellpunctureError
 from .plant.catalogue import DEFAULT_PLANT
 
-app = typer.Typer(add_completion=False, no_args_is_help=True, pretty_exceptions_enable=False,
+app = typer.Typer(add_completion=False, no_args_is_help=True, rich_markup_mode=None, pretty_exceptions_enable=False,
                   help="Autonomous positioning of a piezo-actuated cell puncture mechanism.")
-reproduce_app = typer.Typer(no_args_is_help=True, help="Reproduce the book's tables, ours beside the book's.")
+reproduce_app = command_group("Reproduce the book's tables, ours beside the book's.")
 app.add_typer(reproduce_app, name="reproduce")
-experiment_app = typer.Typer(no_args_is_help=True, help="Identification experiments (open loop) on the simulator.")
+experiment_app = command_group("Identification experiments (open loop) on the simulator.")
 app.add_typer(experiment_app, name="experiment")
-identify_app = typer.Typer(no_args_is_help=True, help="Identify the plant from experiment records.")
+identify_app = command_group("Identify the plant from experiment records.")
 app.add_typer(identify_app, name="identify")
-hil_app = typer.Typer(no_args_is_help=True, help="The real-time hardware-in-the-loop emulator.")
+hil_app = command_group("The real-time hardware-in-the-loop emulator.")
 app.add_typer(hil_app, name="hil")
-rig_app = typer.Typer(no_args_is_help=True, help="Rigs: a rig file to start from, check a rig file (reading each "
-                                                  "sensor once), the rig's built-in test, puncture on a rig.")
+rig_app = command_group("Rigs: a rig file to start from, check a rig file (reading each sensor once), the rig's "
+                        "built-in test, puncture on a rig.")
 app.add_typer(rig_app, name="rig")
 app.add_typer(design_app, name="design")
 reproduce_app.command("table-2.3")(table_2_3_cmd)
@@ -768,6 +768,9 @@ def main(argv: list[str] | None = None) -> int:
         sys.stderr.write("error: aborted\n")
         return 130
     except TyperException as exc:
+        if type(exc).__name__ == "NoArgsIsHelpError":  # a group without its command: its help (plain text)
+            print(exc.format_message())
+            return 0
         msg = " ".join(exc.format_message().split())
         if not msg:  # no arguments: the help was printed
             return 0

@@ -21,6 +21,13 @@ from .core.files import writable_dir, writable_file
 console = Console()
 
 
+def command_group(help: str) -> typer.Typer:
+    """A group of commands (``reproduce``, ``rig``, ...). Its help, like every command's, is plain text
+    (``rich_markup_mode=None``): a unit in brackets (``[s]``, ``[um]``) or a rig file's ``[stage]`` is
+    printed as written, where Rich markup would have taken ``[s]`` for strikethrough and dropped the rest."""
+    return typer.Typer(no_args_is_help=True, rich_markup_mode=None, help=help)
+
+
 def print_json(obj: dict) -> None:
     """One JSON object on a line of its own (standard output)."""
     sys.stdout.write(json.dumps(obj) + "\n")

@@ -10,9 +10,9 @@ import typer
 from rich.markup import escape
 from rich.table import Table
 
-from .cli_common import console, out_dir_option, print_json, seed_option
+from .cli_common import command_group, console, out_dir_option, print_json, seed_option
 
-design_app = typer.Typer(no_args_is_help=True, help="Design the bridge-type displacement amplifier (ch. 2).")
+design_app = command_group("Design the bridge-type displacement amplifier (ch. 2).")
 
 _GEOMETRY_HELP = "Geometry file (TOML, [geometry] table; see the README). Default: the book's hinge in our layout."
 

@@ -331,15 +331,16 @@ def rig_init_cmd(
     manipulator: Optional[str] = typer.Option(None, "--manipulator", help="A manipulator that moves the row: "
                                               + " | ".join(MANIPULATORS) + " (daqmx, ljm)."),
     daq_stage: bool = typer.Option(False, "--daq-stage", help="The row on the NI DAQ's own servo stage "
-                                                              "([stage]; daqmx)."),
-    no_force: bool = typer.Option(False, "--no-force", help="No force bridge ([force]; a puncture needs one)."),
+                                                              "(its [stage] table; daqmx)."),
+    no_force: bool = typer.Option(False, "--no-force", help="No force bridge (no [force] table; a puncture "
+                                                                  "needs one)."),
     name: str = typer.Option("my-rig", "--name", help="The rig's name."),
     out: Optional[str] = out_file_option("Write the rig file here (an existing file is refused unless "
                                          "--overwrite); without it, print it.", required=False),
     overwrite: bool = typer.Option(False, "--overwrite", help="Replace an existing --out file."),
 ) -> None:
     """A commented rig file to start from: each key with its default or the book rig's value, its unit
-    and range; change its channels and scales to your wiring, then ``rig check`` it."""
+    and range; change its channels and scales to your wiring, then 'rig check' it."""
     from pathlib import Path
 
     from .hardware.rig_template import rig_template
