@@ -47,6 +47,8 @@ def test_controllers_json(capsys):
     assert set(json.loads(out)["controllers"]) == {"ff", "pid", "pismc", "ff-pid", "ff-pismc", "fontsm-tde",
                                                    "wang", "mb-fntsm", "mf-fntsm", "fpid-tde", "fpd-tde",
                                                    "jin", "hsia"}
+    rc, out, _ = _run(capsys, "controllers")
+    assert rc == 0 and "(7.12) [force]" in out and "(7.24) [force]" in out  # the tag printed, not taken for markup
 
 
 BAD_ARGS = {

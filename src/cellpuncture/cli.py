@@ -62,7 +62,7 @@ def controllers_cmd(as_json: bool = typer.Option(False, "--json", help="Print on
     for k, v in ctrls.items():
         t.add_row(k, v)
     for k, v in force.items():
-        t.add_row(k, v + " [force]")
+        t.add_row(k, v + escape(" [force]"))
     console.print(t)
 
 
