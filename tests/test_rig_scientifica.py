@@ -282,6 +282,7 @@ def test_a_move_that_stops_short_once_is_sent_again_and_arrives(bench, tmp_path)
     ("stall", "the manipulator did not arrive within 5.50 s (its distance at 3000 um/s, plus timeout_s = 5 s)"),
     ("short", "the manipulator stopped 2.00 um from its target after 3 tries (within 0.5 um is there)"),
     ("error", "the manipulator answered error 2 to ABS"),
+    ("garbled", "b'POS' answered b'1000\\t13000' (expected three counts separated by tabs)"),
 ])
 def test_a_move_that_goes_wrong_is_stopped_and_is_a_stage_fault(bench, tmp_path, fault, needle):
     t7, sci = bench
@@ -292,6 +293,10 @@ def test_a_move_that_goes_wrong_is_stopped_and_is_a_stage_fault(bench, tmp_path,
     sci.stall = fault == "stall"
     sci.short_um = 2.0 if fault == "short" else 0.0
     sci.abs_error = 2 if fault == "error" else None
+    if fault == "garbled":  # its position answer cut short once the move is done
+        command = sci.command
+        sci.command = lambda data: (command(data) if data != b"POS\r" or sci.moves == 0 or len(sci.sent) < 8
+                                    else setattr(sci, "out", sci.out + b"1000\t13000\r"))
     with pytest.raises(StageFault) as err:
         rig.stage.move_to((0.0, 1.5e-3, 0.0))
     assert str(err.value) == needle, str(err.value)

@@ -228,7 +228,10 @@ class ScientificaStage(ManipulatorStage):
                         self._fault(f"the manipulator answered {line!r} to S (expected a number: 0 once stopped)")
                     asked = b"S" if int(line) != 0 else self._pos_command
                 else:
-                    counts = self._parse_counts(line)
+                    try:
+                        counts = self._parse_counts(line)
+                    except StageFault as exc:  # (stopped, and no more moves, like any fault)
+                        self._fault(str(exc))
                     off = max(abs(a - b) for a, b in zip(counts, target))
                     if off <= arrive:
                         return t, guard.peak_n, counts, tries
