@@ -198,6 +198,7 @@ def test_the_other_direction_and_axis(bench, tmp_path):
               "10.0 mN at the move's start)"),
     ("stall", "the manipulator did not arrive within 5.50 s (its distance at 3000 um/s, plus timeout_s = 5 s)"),
     ("error", "the manipulator's move answered error 0x34 (bad command)"),
+    ("garbled", "b'c' answered b'\\x00\\x00\\r' (expected 12 bytes and a carriage return)"),
 ])
 def test_a_move_that_goes_wrong_is_stopped_and_is_a_stage_fault(bench, tmp_path, fault, needle):
     t7, mp = bench
@@ -207,11 +208,18 @@ def test_a_move_that_goes_wrong_is_stopped_and_is_a_stage_fault(bench, tmp_path,
         t7.force_v = lambda: 0.05 + (0.06 if next(samples) >= 100 else 0.0)
     mp.stall = fault == "stall"
     mp.error = b"4" if fault == "error" else None
+    if fault == "garbled":  # where it arrived, cut short: 2 bytes of 12
+        command = mp.command
+        home = list(mp.pos)
+        mp.command = lambda data: (setattr(mp, "out", mp.out + b"\x00\x00\r")
+                                   if data == b"c\r" and mp.pos != home else command(data))
     with pytest.raises(StageFault) as err:
         rig.stage.move_to((0.0, 1.5e-3, 0.0))
     assert needle in str(err.value)
-    if fault != "error":
+    if fault not in ("error", "garbled"):
         assert mp.sent[-1] == b"\x03" and mp.move is None  # stopped where it was
+    if fault == "garbled":  # arrived, then the answer: one Ctrl-C, no more moves
+        assert mp.sent[-2:] == [b"c\r", b"\x03"] and not rig.stage.enabled
     with pytest.raises(StageFault, match="no moves after an earlier fault"):
         rig.stage.move_to((0.0, 0.0, 0.0))
     rig.close()

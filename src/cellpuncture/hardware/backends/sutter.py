@@ -144,12 +144,16 @@ class SutterStage(ManipulatorStage):
         try:
             with collector_paused(rig.realtime):
                 t, peak = self._watch(target, limit_s)
+            steps = self._steps()  # where it says it arrived
         except (SensorTimeout, DeviceGone, KeyboardInterrupt, OSError) as exc:
             self._stop(type(exc).__name__)
             if isinstance(exc, OSError):
                 raise DeviceGone(f"manipulator: {exc}") from None
             raise
-        steps = self._steps()
+        except StageFault:
+            if self.enabled:  # its position's answer garbled (a fault in the move has stopped it already)
+                self._stop("")
+            raise
         self.q = c.direction * (steps[self.axis] - self.origin[self.axis]) * self.m_per_step
         self.moves.append({"y_m": y, "settled_s": t, "error_m": self.q - y, "max_force_change_n": peak})
 
