@@ -124,6 +124,7 @@ address = "169.254.255.255"  # where the SDK broadcasts (its default)
 kind = "scientifica"
 port = "/dev/ttyUSB0"      # COM4 on Windows
 baud = 9600                # 9600 | 38400, as the controller is set
+# (a 2.x motion card takes speeds of TOP 1000-50000: 78-3906 um/s at a PatchStar's 6.4 scale)
 """,
 }
 
