@@ -772,8 +772,6 @@ def main(argv: list[str] | None = None) -> int:
             print(exc.format_message())
             return 0
         msg = " ".join(exc.format_message().split())
-        if not msg:  # no arguments: the help was printed
-            return 0
         created_dirs.discard_empty()
         sys.stderr.write(f"error: {msg}\n")
         return 2

@@ -468,12 +468,11 @@ def _manipulator(v: dict, src: str) -> ManipulatorConfig:
     kind = v[("manipulator", "kind")]
     if kind not in MANIPULATORS:
         raise ConfigError(f"{src}: [manipulator] kind = {kind!r} is not valid (valid: {', '.join(MANIPULATORS)})")
-    for other, keys in MANIPULATOR_KEYS.items():
-        for key in keys:
-            if key not in MANIPULATOR_KEYS[kind] and ("manipulator", key) in v:
-                kinds = " or ".join(repr(k) for k, ks in MANIPULATOR_KEYS.items() if key in ks)
-                raise ConfigError(f"{src}: [manipulator] {key} is for kind = {kinds} (this one is {kind!r}: "
-                                  f"valid keys {', '.join(MANIPULATOR_KEYS[kind])})")
+    for key in dict.fromkeys(k for keys in MANIPULATOR_KEYS.values() for k in keys):  # each once, in order
+        if key not in MANIPULATOR_KEYS[kind] and ("manipulator", key) in v:
+            kinds = " or ".join(repr(k) for k, ks in MANIPULATOR_KEYS.items() if key in ks)
+            raise ConfigError(f"{src}: [manipulator] {key} is for kind = {kinds} (this one is {kind!r}: "
+                              f"valid keys {', '.join(MANIPULATOR_KEYS[kind])})")
     si: dict = {}
     for key, (name, lo, hi, lo_in, scale, unit) in _MANIPULATOR_RANGES.items():
         if ("manipulator", key) in v:

@@ -4,10 +4,11 @@ channel, a manipulator's move watched a period at a time, and opening the device
 from __future__ import annotations
 
 import time
+from abc import ABC, abstractmethod
 from collections.abc import Callable, Iterator
 
-from ..interfaces import StageFault, check_row_target
-from ..loop import sensor_timeout
+from ..interfaces import DeviceGone, SensorTimeout, StageFault, check_row_target
+from ..loop import collector_paused, sensor_timeout
 from ..rig import DEVICE_BACKENDS, RigConfig
 from ..timing import wait_until
 from ...core.errors import ConfigError
@@ -58,7 +59,7 @@ class ForceGuard:
         return None
 
 
-class ManipulatorStage:
+class ManipulatorStage(ABC):
     """What the row's manipulators share (the :class:`~cellpuncture.hardware.interfaces.Stage` a row
     needs): where the row's axis last said it was (``q``, from where it opened [m]), whether it takes
     moves (none after a fault), each move's record (``moves``), a move's checks and its faults. A
@@ -80,9 +81,9 @@ class ManipulatorStage:
         """Where the manipulator last said the row's axis was, from where it opened [m]."""
         return 0.0, self.q, 0.0
 
+    @abstractmethod
     def _stop(self, why: str) -> None:
-        """Stop a move (best effort) and take no more moves."""
-        raise NotImplementedError
+        """Stop a move (best effort; ``why`` for a controller that logs it) and take no more moves."""
 
     def _fault(self, why: str) -> None:
         self._stop(why)
@@ -96,6 +97,27 @@ class ManipulatorStage:
         if not self.enabled:
             raise StageFault("the manipulator takes no moves after an earlier fault")
         return y, abs(y - self.q) / c.speed_m_per_s + c.timeout_s
+
+    _lost_errors: tuple[type[BaseException], ...] = (OSError,)
+    """The errors of the manipulator's own link that mean it is gone (a serial port's: OSError)."""
+
+    def _lost_line(self, exc: BaseException) -> str:
+        """The DeviceGone message for one of :attr:`_lost_errors`."""
+        return f"manipulator: {exc}"
+
+    def _watched(self, watch: Callable[..., tuple], *args) -> tuple:
+        """``watch(*args)`` (a move sent and watched, then where it arrived read) with the rig's collector
+        paused. Whatever ends it early stops the manipulator (once: a fault in the move has stopped it
+        already) and goes on up, an error of the manipulator's own link as the device gone."""
+        try:
+            with collector_paused(self.rig.realtime):
+                return watch(*args)
+        except (StageFault, SensorTimeout, DeviceGone, KeyboardInterrupt) + self._lost_errors as exc:
+            if self.enabled:
+                self._stop(f"cellpuncture: {type(exc).__name__}")
+            if isinstance(exc, self._lost_errors):
+                raise DeviceGone(self._lost_line(exc)) from None
+            raise
 
     def _late(self, limit_s: float) -> None:
         """A move not done within ``limit_s``: stopped, a fault."""

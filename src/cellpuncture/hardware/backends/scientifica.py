@@ -33,8 +33,7 @@ versions); nothing here has run on a Scientifica controller.
 from __future__ import annotations
 
 from ...core.errors import ConfigError
-from ..interfaces import DeviceGone, SensorTimeout, StageFault
-from ..loop import collector_paused
+from ..interfaces import DeviceGone, StageFault
 from ..rig import ManipulatorConfig
 from .device import ManipulatorStage, held_periods
 
@@ -164,7 +163,7 @@ class ScientificaStage(ManipulatorStage):
         """Its three axes' positions now [counts]."""
         return self._parse_counts(self._ask(self._pos_command))
 
-    def _stop(self, why: str = "") -> None:
+    def _stop(self, why: str) -> None:
         """Stop a move (``STOP``; best effort) and take no more moves."""
         self.enabled = False
         try:
@@ -187,18 +186,11 @@ class ScientificaStage(ManipulatorStage):
         SensorTimeout, DeviceGone, KeyboardInterrupt
             From the rig or the controller, or Ctrl-C, during the move (the move stopped).
         """
-        c, rig = self.cfg, self.rig
+        c = self.cfg
         y, limit_s = self._move(xyz_m)
         target = list(self.origin)
         target[self.axis] += c.direction * int(round(y / self.m_per_count))
-        try:
-            with collector_paused(rig.realtime):
-                t, peak, counts, tries = self._watch(target, limit_s)
-        except (SensorTimeout, DeviceGone, KeyboardInterrupt, OSError) as exc:
-            self._stop(type(exc).__name__)
-            if isinstance(exc, OSError):
-                raise DeviceGone(f"manipulator: {exc}") from None
-            raise
+        t, peak, counts, tries = self._watched(self._watch, target, limit_s)
         self.q = c.direction * (counts[self.axis] - self.origin[self.axis]) * self.m_per_count
         self.moves.append({"y_m": y, "settled_s": t, "error_m": self.q - y, "tries": tries,
                            "max_force_change_n": peak})
@@ -228,10 +220,7 @@ class ScientificaStage(ManipulatorStage):
                         self._fault(f"the manipulator answered {line!r} to S (expected a number: 0 once stopped)")
                     asked = b"S" if int(line) != 0 else self._pos_command
                 else:
-                    try:
-                        counts = self._parse_counts(line)
-                    except StageFault as exc:  # (stopped, and no more moves, like any fault)
-                        self._fault(str(exc))
+                    counts = self._parse_counts(line)  # (garbled: a fault, the move stopped)
                     off = max(abs(a - b) for a, b in zip(counts, target))
                     if off <= arrive:
                         return t, guard.peak_n, counts, tries

@@ -30,8 +30,6 @@ import sys
 import warnings
 
 from ...core.errors import ConfigError
-from ..interfaces import DeviceGone, SensorTimeout
-from ..loop import collector_paused
 from ..rig import ManipulatorConfig
 from .device import ManipulatorStage, held_periods
 
@@ -79,7 +77,7 @@ class SensapexStage(ManipulatorStage):
         sensapex = _sensapex()
         self.cfg, self.rig = cfg, rig
         self.axis = "xyz".index(cfg.axis)
-        self._errors = (sensapex.UMError, OSError)
+        self._lost_errors = (sensapex.UMError, OSError)
         where = f"the Sensapex SDK on {cfg.address} (group {cfg.group})"
         try:
             self.ump = sensapex.UMP.get_ump(address=cfg.address.encode(), group=cfg.group, start_poller=False)
@@ -98,7 +96,7 @@ class SensapexStage(ManipulatorStage):
             self._log = self.ump.get_logger(cfg.device_id)
             origin_um = self._pos_um()
             self.sdk_version = self.ump.sdk_version().decode(errors="replace")
-        except self._errors as exc:
+        except self._lost_errors as exc:
             raise ConfigError(f"manipulator: uMp {cfg.device_id} on {where} does not answer ({_line(exc)})") from None
         if self.axis >= len(origin_um):
             raise ConfigError(f"manipulator: uMp {cfg.device_id} has {len(origin_um)} axes (axis = {cfg.axis!r} "
@@ -142,15 +140,7 @@ class SensapexStage(ManipulatorStage):
         y, limit_s = self._move(xyz_m)
         target = list(self._origin_um)
         target[self.axis] += c.direction * y * 1e6
-        try:
-            with collector_paused(self.rig.realtime):
-                t, peak = self._watch(target, limit_s)
-            arrived_um = self._pos_um()[self.axis]
-        except (SensorTimeout, DeviceGone, KeyboardInterrupt) + self._errors as exc:
-            self._stop(f"cellpuncture: {type(exc).__name__}")
-            if isinstance(exc, self._errors):
-                raise DeviceGone(f"manipulator: uMp {c.device_id} lost ({_line(exc)})") from None
-            raise
+        t, peak, arrived_um = self._watched(self._watch, target, limit_s)
         self.q = c.direction * (arrived_um - self._origin_um[self.axis]) * 1e-6
         self.moves.append({"y_m": y, "settled_s": t, "error_m": self.q - y, "max_force_change_n": peak})
 
@@ -159,7 +149,7 @@ class SensapexStage(ManipulatorStage):
         and sending retries). An error the wrapper meets there it would log with its traceback, hand to
         ``sys.excepthook`` and let go, leaving the move neither finished nor given up (each later period
         meeting it again, a traceback each time): it is raised here instead, once, quietly. An SDK error
-        is the uMp lost (DeviceGone, from :meth:`move_to`); any other stops the move (StageFault)."""
+        is the uMp lost (DeviceGone, from :meth:`_watched`); any other stops the move (StageFault)."""
         caught: list[BaseException] = []
         hook, disabled = sys.excepthook, self._log.disabled
         sys.excepthook = lambda typ, exc, tb: caught.append(exc)
@@ -171,13 +161,17 @@ class SensapexStage(ManipulatorStage):
         finally:
             sys.excepthook, self._log.disabled = hook, disabled
         if caught:
-            if isinstance(caught[0], self._errors):
+            if isinstance(caught[0], self._lost_errors):
                 raise caught[0]
             self._fault(f"the Sensapex wrapper failed on the move ({type(caught[0]).__name__}: {_line(caught[0])})")
 
-    def _watch(self, target_um: list[float], limit_s: float) -> tuple[float, float]:
+    def _lost_line(self, exc: BaseException) -> str:
+        return f"manipulator: uMp {self.cfg.device_id} lost ({_line(exc)})"
+
+    def _watch(self, target_um: list[float], limit_s: float) -> tuple[float, float, float]:
         """Send the move, then one period at a time until the wrapper says it finished: ``(when [s], the
-        largest change of the needle's force from the move's start [N])``, or a fault."""
+        largest change of the needle's force from the move's start [N], where it says the row's axis
+        arrived [um])``, or a fault."""
         c = self.cfg
         req = self.dev.goto_pos(target_um, c.speed_m_per_s * 1e6, simultaneous=True, linear=False)
         for t, guard in held_periods(self.rig, c.guard_force_n, self._fault):
@@ -187,7 +181,7 @@ class SensapexStage(ManipulatorStage):
                 if req.interrupted:
                     why = " ".join(str(req.interrupt_reason).split())
                     self._fault(f"the manipulator's move was interrupted: {why}")
-                return t, guard.peak_n
+                return t, guard.peak_n, self._pos_um()[self.axis]
             if t > limit_s:
                 self._pos_um()  # a uMp that stopped answering is lost (DeviceGone), not slow
                 self._late(limit_s)

@@ -26,8 +26,7 @@ from __future__ import annotations
 import struct
 
 from ...core.errors import ConfigError
-from ..interfaces import DeviceGone, SensorTimeout, StageFault
-from ..loop import collector_paused
+from ..interfaces import StageFault
 from ..rig import ManipulatorConfig
 from .device import ManipulatorStage, held_periods
 
@@ -116,7 +115,7 @@ class SutterStage(ManipulatorStage):
         """Its three axes' positions now [microsteps]."""
         return list(struct.unpack("<3l", self._ask(b"c\r", 12)))
 
-    def _stop(self, why: str = "") -> None:
+    def _stop(self, why: str) -> None:
         """Stop a move (Ctrl-C; best effort) and take no more moves."""
         self.enabled = False
         try:
@@ -137,29 +136,18 @@ class SutterStage(ManipulatorStage):
         SensorTimeout, DeviceGone, KeyboardInterrupt
             From the rig, or Ctrl-C, during the move (the move stopped).
         """
-        c, rig = self.cfg, self.rig
+        c = self.cfg
         y, limit_s = self._move(xyz_m)
         target = list(self.origin)
         target[self.axis] += c.direction * int(round(y / self.m_per_step))
-        try:
-            with collector_paused(rig.realtime):
-                t, peak = self._watch(target, limit_s)
-            steps = self._steps()  # where it says it arrived
-        except (SensorTimeout, DeviceGone, KeyboardInterrupt, OSError) as exc:
-            self._stop(type(exc).__name__)
-            if isinstance(exc, OSError):
-                raise DeviceGone(f"manipulator: {exc}") from None
-            raise
-        except StageFault:
-            if self.enabled:  # its position's answer garbled (a fault in the move has stopped it already)
-                self._stop("")
-            raise
+        t, peak, steps = self._watched(self._watch, target, limit_s)
         self.q = c.direction * (steps[self.axis] - self.origin[self.axis]) * self.m_per_step
         self.moves.append({"y_m": y, "settled_s": t, "error_m": self.q - y, "max_force_change_n": peak})
 
-    def _watch(self, target: list[int], limit_s: float) -> tuple[float, float]:
+    def _watch(self, target: list[int], limit_s: float) -> tuple[float, float, list[int]]:
         """Send the move, then one period at a time until its answer: ``(when it came [s], the largest
-        change of the needle's force from the move's start [N])``, or a fault."""
+        change of the needle's force from the move's start [N], where it says it arrived [microsteps])``,
+        or a fault."""
         c = self.cfg
         self.sp.reset_input_buffer()
         self.sp.write(b"m" + struct.pack("<3l", *target) + b"\r")
@@ -169,7 +157,7 @@ class SutterStage(ManipulatorStage):
             if waiting:
                 answer += self.sp.read(waiting)
                 if answer == b"\r":
-                    return t, guard.peak_n
+                    return t, guard.peak_n, self._steps()
                 if answer.endswith(b"\r"):
                     self._fault(f"the manipulator's move answered error {error_text(answer[0])}")
             if t > limit_s:
