@@ -4,7 +4,6 @@ bridge)."""
 
 import json
 import sys
-import types
 
 import pytest
 
@@ -13,6 +12,7 @@ from cellpuncture.core.errors import ConfigError
 from cellpuncture.hardware.interfaces import DeviceGone, StageFault
 from cellpuncture.hardware.rig import load_rig
 from test_rig_ljm import FORCE, RIG, T7
+from test_rig_sutter import SerialDevice
 
 MANIPULATOR = """
 [manipulator]
@@ -23,60 +23,25 @@ speed_um_per_s = 3000.0
 UU = -6.4  # a PatchStar's user-unit scale on a 2.x card (its positions in 0.1 um)
 
 
-class Controller:
+class Controller(SerialDevice):
     """A stand-in for a Scientifica controller behind ``serial.Serial``: answers ``scientifica`` (Y519),
     ``ver``, ``POS`` (2.x, 0.1 um counts) or ``P`` (3.x, 0.01 um), ``UUX``/``UUY``/``UUZ`` (2.x), ``TOP``
     and ``TOP n``, ``ABS x y z`` (each axis toward its target at the top speed, one period of ``period_s``
     for each poll of ``in_waiting``), ``S`` (1 while it moves), ``STOP``; anything else is ``E,1``.
     ``stall`` never moves, ``short_um`` stops each of the first ``short_tries`` moves that far short,
-    ``abs_error`` answers ``ABS`` with that error, ``silent_after`` answers nothing from that command on."""
+    ``abs_error`` answers ``ABS`` with that error (and, as every :class:`SerialDevice`, ``silent_after``
+    answers nothing from that command on)."""
 
     def __init__(self, version="2.15", period_s=1e-3):
+        super().__init__()
         self.version, self.period = version, period_s
         self.per_um = 100 if float(version) >= 3 else 10
         self.pos = [1000.0, -2000.0, 500.0]  # [counts]
         self.top = 4000.0 if self.per_um == 10 else 2000.0
-        self.out, self.sent = b"", []
         self.move = None  # target [counts]
         self.stall, self.short_um, self.short_tries, self.abs_error = False, 0.0, 10 ** 6, None
-        self.silent_after, self.identity = None, b"Y519"
+        self.identity = b"Y519"
         self.moves = 0
-        self.opened, self.closed = None, False
-        c = self
-
-        class Serial:
-            def __init__(self, port, baudrate, timeout):
-                if port == "/dev/ttyNOPE":
-                    raise OSError(2, "could not open port /dev/ttyNOPE: No such file or directory")
-                c.opened = (port, baudrate, timeout)
-
-            def reset_input_buffer(self):
-                c.out = b""
-
-            def write(self, data):
-                c.sent.append(bytes(data))
-                if c.silent_after is None or len(c.sent) < c.silent_after:
-                    c.command(bytes(data))
-
-            @property
-            def in_waiting(self):
-                c.poll()
-                return len(c.out)
-
-            def read(self, n):
-                got, c.out = c.out[:n], c.out[n:]
-                return got
-
-            def read_until(self, expected=b"\n"):
-                i = c.out.find(expected)
-                n = len(c.out) if i < 0 else i + len(expected)
-                return self.read(n)
-
-            def close(self):
-                c.closed = True
-
-        self.module = types.ModuleType("serial")
-        self.module.Serial = Serial
 
     @property
     def speed_um_s(self):

@@ -24,52 +24,65 @@ speed_um_per_s = 3000.0
 STEP_DIV = 25  # the MP-285's microsteps per um (0.04 um each)
 
 
-class MP285:
+class SerialDevice:
+    """What a stand-in device behind ``serial.Serial`` shares: ``module``, a ``serial`` whose ``Serial``
+    opens any port but ``/dev/ttyNOPE`` (``opened``: how; ``closed``); every write kept (``sent``) and
+    handed to ``command``, which queues the answer in ``out``, except from the ``silent_after``-th on (the
+    line unplugged); each poll of ``in_waiting`` is one ``poll`` of the device (a period of its motion)."""
+
+    def __init__(self):
+        self.out, self.sent = b"", []
+        self.opened, self.closed, self.silent_after = None, False, None
+        dev = self
+
+        class Serial:
+            def __init__(self, port, baudrate, timeout):
+                if port == "/dev/ttyNOPE":
+                    raise OSError(2, "could not open port /dev/ttyNOPE: No such file or directory")
+                dev.opened = (port, baudrate, timeout)
+
+            def reset_input_buffer(self):
+                dev.out = b""
+
+            def write(self, data):
+                dev.sent.append(bytes(data))
+                if dev.silent_after is None or len(dev.sent) < dev.silent_after:
+                    dev.command(bytes(data))
+
+            @property
+            def in_waiting(self):
+                dev.poll()
+                return len(dev.out)
+
+            def read(self, n):
+                got, dev.out = dev.out[:n], dev.out[n:]
+                return got
+
+            def read_until(self, expected=b"\n"):
+                i = dev.out.find(expected)
+                return self.read(len(dev.out) if i < 0 else i + len(expected))
+
+            def close(self):
+                dev.closed = True
+
+        self.module = types.ModuleType("serial")
+        self.module.Serial = Serial
+
+
+class MP285(SerialDevice):
     """A stand-in for the MP-285 behind ``serial.Serial``: answers ``s`` (its status, ``step_div`` 25),
     ``V`` (speed), ``c`` (position) and ``m`` (a move: done after its distance at its speed, counted in
     polls of ``in_waiting``, one a period of ``period_s``), stops a move on Ctrl-C (error '8'); ``stall``
     never ends a move, ``error`` answers the move with that error byte."""
 
     def __init__(self, period_s=1e-3):
+        super().__init__()
         self.period = period_s
         self.pos = [1000, -2000, 500]  # where it is when the rig opens [microsteps]
         self.speed = None
-        self.out = b""
-        self.sent = []
         self.move = None  # (target, polls left)
         self.stall = False
         self.error = None
-        self.opened = None
-        self.closed = False
-        mp = self
-
-        class Serial:
-            def __init__(self, port, baudrate, timeout):
-                if port == "/dev/ttyNOPE":
-                    raise OSError(2, "could not open port /dev/ttyNOPE: No such file or directory")
-                mp.opened = (port, baudrate, timeout)
-
-            def reset_input_buffer(self):
-                mp.out = b""
-
-            def write(self, data):
-                mp.sent.append(bytes(data))
-                mp.command(bytes(data))
-
-            @property
-            def in_waiting(self):
-                mp.poll()
-                return len(mp.out)
-
-            def read(self, n):
-                got, mp.out = mp.out[:n], mp.out[n:]
-                return got
-
-            def close(self):
-                mp.closed = True
-
-        self.module = types.ModuleType("serial")
-        self.module.Serial = Serial
 
     def command(self, data):
         if data == b"s\r":
