@@ -89,6 +89,35 @@ def test_no_command_pulls_the_tip_back_further_than_the_bound_and_one_comes_near
     assert pulled >= tight * pull[j]
 
 
+def test_from_the_tear_the_target_moves_with_the_command_and_the_bound_holds(hil_rows):
+    """Free from the tear, the target is where the command has put the stage at the detection, plus
+    the depth: the command that pulls hardest at the sample that decides the bound realizes at
+    least the bound there and most of its pull (84 %); with the detection at the tear's own sample the
+    stage cannot have moved yet, and the bound is the closed form's with that fixed target."""
+    r = hil_rows[12]
+    b = _bound_for(HIL, 12, r, "tear")
+    assert b.k_det == 1  # detected one sample after the tear's
+    s = 0.5
+    tip, _ = b.tip_lower_bound(s)
+    kd = b.k_det
+    least, resp, forces = b.moving(s, kd)
+    j = kd + int(np.argmax(least[kd:b.inside(s)]))
+    assert least[j] == pytest.approx(tip, abs=1e-12)
+    du = np.where(resp[j, :j] > 0.0, -s, np.where(resp[j, :j] < 0.0, s, 0.0))
+    rp = Replay(HIL, 12, r, "tear")
+    y, x = rp(float(rp.u_before[-1]) + np.cumsum(du), b.g.size, quantize=True)
+    realized = y[j] - x[kd] - b.depth
+    assert realized >= least[j]
+    free = b.y_free[j] - b.x_free[kd] - b.depth
+    assert free - realized >= 0.8 * (free - least[j])  # 84 %
+    # the target moves: the same command measured against the puncture's own target would not be this
+    assert abs((x[kd] + b.depth) - b.target) > 0.05e-6
+    # detected at the tear's own sample: no change has reached the stage, the target is fixed
+    pull, _ = b.pull_back(s)
+    at_tear, _, _ = b.moving(s, 0)
+    assert np.allclose(at_tear, b.y_free - pull - (b.x_free[0] + b.depth), rtol=0, atol=1e-15)
+
+
 NEVER_STEPS = {"way_out": "lq", "way_out_slew_v_per_s": 500.0, "force_slew_v_per_s": 500.0}
 
 
@@ -131,17 +160,22 @@ def hil_study():
     return {s: bound_study(spec, step_bound_v=s) for s in (1.5, 2.0)}
 
 
-def test_from_the_tear_the_bound_does_not_show_the_targets_incompatible(hil_study):
-    """Free from the tear's sample (an instant detection; what a law does between the tear and its
-    detection included), the least mean tip with steps of at most the way in's 0.54 V is bounded at
-    about 0.58 um, below position mode's 0.61: the bound no longer proves the two `hil` targets
-    incompatible, while from the detection, with hybrid's own push at the tear, it does up to 1.5 V."""
+def test_from_the_tear_position_mode_is_unbeatable_at_0_5_v_and_ties_at_the_way_ins_step(hil_study):
+    """Free from the tear's sample (what a law does between the tear and its detection included; its
+    detection no later than hybrid's, its target where its own command put the stage then), the
+    least mean tip with steps of at most 0.5 V is above position mode's (0.615 against 0.607 um),
+    and at the row's own largest way-in change (0.5347 V) it ties with it (0.605): no command
+    with such steps beats position mode by more than 2 nm.  From the detection, with hybrid's own
+    push at the tear, it is above position mode's up to 1.5 V."""
     spec = CampaignSpec(embryos=100, stage="mixed", conditions="hil", seed=7)
-    tear = bound_study(spec, step_bound_v=0.54, start="tear")["summary"]
-    assert tear["bounded"] == 100 and tear["free_from"] == "tear"
-    assert not tear["against_unbeatable"] and 0.5 < tear["mean_tip_lower_bound_um"] < tear["mean_position_tip_um"]
+    way_in = max(r.metrics["switch_in_voltage_step_v"] for r in run_campaign(spec)["results"])
+    assert 0.53 < way_in < 0.54
+    half, at_way_in = (bound_study(spec, step_bound_v=v, start="tear")["summary"] for v in (0.5, way_in))
+    assert half["bounded"] == 100 and half["free_from"] == "tear"
+    assert half["against_unbeatable"] and half["mean_tip_lower_bound_um"] > half["mean_position_tip_um"] + 0.005
+    assert abs(at_way_in["mean_tip_lower_bound_um"] - at_way_in["mean_position_tip_um"]) < 0.005
     assert hil_study[1.5]["summary"]["free_from"] == "detection"
-    assert tear["mean_tip_lower_bound_um"] < hil_study[1.5]["summary"]["mean_tip_lower_bound_um"] + 0.3
+    assert half["mean_tip_lower_bound_um"] < hil_study[1.5]["summary"]["mean_tip_lower_bound_um"] + 0.3
     # with the force law slew-limited to 500 V/s up to the detection, the bound from there at 1 V still
     # shows position mode unbeatable, at 1.5 V no longer
     slewed = CampaignSpec(embryos=100, stage="mixed", conditions="hil", seed=7, force_slew_v_per_s=500.0)

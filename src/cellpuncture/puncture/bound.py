@@ -5,8 +5,12 @@ The oracle (:mod:`cellpuncture.puncture.oracle`) finds commands that exist (witn
 bound on the least achievable step or tip).  This module bounds from below, for one simulated
 puncture, what *any* command from the rupture's detection on can do, on the simulator's own plant,
 given the puncture's own command up to the detection; or (``start="tear"``) from the sample of the
-tear itself, given only the command before it: an instant detection, which no sensor gives, so that
-the bound covers whatever a law does between the tear and its detection.
+tear itself, given only the command before it, so that the bound covers whatever a law does between
+the tear and its detection.  The target is then where the command has put the stage at the
+detection, plus the depth (as the campaign measures it), and the detection may come at any sample
+from the tear's to the puncture's own: the bound is the least over them.  (A law detecting later
+could push the stage deeper first and so deepen its own target: that is the measure's weakness,
+not the needle's, and the bound does not follow it there.)
 
 From the detection on (the chorion torn) the plant is linear but for three parts:
 
@@ -38,7 +42,8 @@ rest where the bound is decided; about 1 % where the membrane's rest acts), and
 ``y(t_j) >= y_free(t_j) - R_j(s)``.  Hence
 
 * the least tip overshoot with steps of at most ``s`` is at least
-  ``max_j (y_free(t_j) - R_j(s)) - target``, and
+  ``max_j (y_free(t_j) - R_j(s)) - target`` (from the tear, with the target ``x(t_kd) + depth``
+  moving with the command: :meth:`_Bound.moving`), and
 * the least largest step that keeps the tip within ``b`` of the target is at least the least ``s``
   with ``max_j (y_free(t_j) - R_j(s)) - target <= b`` (``R`` grows with ``s``: bisection).
 
@@ -59,7 +64,7 @@ import numpy as np
 
 from ..core.errors import ConfigError
 from .campaign import CampaignSpec, PunctureResult, puncture_one
-from .oracle import Replay, check_start, replay_task
+from .oracle import Replay, check_start, free_from, replay_task
 from ..sim.puncture import run_loop
 from ..plant.piezo_stage import bouc_wen_jump
 
@@ -93,7 +98,8 @@ class WayOutBound:
         The forces' term (the drag, the membrane's rest) against the rest of the pull-back where the
         bound is decided, at the step bound (or the step found).
     target_m, dt, start_s : float
-        The target [m], the control step [s], the first free sample (the detection's or the tear's) [s].
+        The target [m] (from the tear: the puncture's own; a command's moves with it), the control step
+        [s], the first free sample (the detection's or the tear's) [s].
     """
 
     step_bound_v: float | None
@@ -136,7 +142,14 @@ class _Bound:
         self.d = float(su.pk[_PK_D])
         self.xi = tuple(float(v) for v in su.pk[_PK_XI])
         self.lsb = float(su.ak[3])
-        self.y_free, _ = rp(np.array([u_prev]), n, quantize=True)
+        self.y_free, self.x_free = rp(np.array([u_prev]), n, quantize=True)
+        # from the tear, the detection may come at any sample up to the puncture's own, and the
+        # target is where the command has put the stage by then, plus the depth (as measured)
+        self.depth = float(spec.settings().target_depth_m)
+        self.k_det = None
+        if start == "tear":
+            det = free_from(result, "detection")
+            self.k_det = int(np.searchsorted(result.run["t"], det - 1e-12)) - rp.kd
         # the linear plant's response: the hysteresis and the embryo taken out, a one-volt step at
         # the first free sample (down where a rise would pass the amplifier's range)
         pk = list(su.pk)
@@ -145,36 +158,41 @@ class _Bound:
         ek[_EK_DRAG], ek[_EK_SURFACE] = 0.0, 1.0
         rp.setup = replace(su, pk=tuple(pk), ek=tuple(ek))
         du = 1.0 if u_prev + 1.0 <= su.ak[1] else -1.0
-        ya, _ = rp(np.array([u_prev]), n)
-        yb, _ = rp(np.array([u_prev + du]), n)
+        ya, xa = rp(np.array([u_prev]), n)
+        yb, xb = rp(np.array([u_prev + du]), n)
         rp.setup = su
-        self.g = (yb - ya) / du
+        self.g, self.gx = (yb - ya) / du, (xb - xa) / du
         self.pos = np.cumsum(np.maximum(self.g, 0.0))
         self.neg = np.cumsum(np.maximum(-self.g, 0.0))
         self.surface = su.ek[_EK_SURFACE]
         ks, mn, cs = su.fk[5], su.fk[6], su.fk[7]
         resp = _responses(float(su.pk[-2]), float(su.pk[-1]), float(su.pk[_PK_KE]), self.d, float(ks), float(cs),
                           float(mn), self.dt, n)
-        self.force_term = _force_term(resp, float(su.ek[_EK_DRAG]), float(su.ek[0]), float(su.ek[1]), frac0, delta)
+        self.force_term, self.stage_term = _force_term(resp, float(su.ek[_EK_DRAG]), float(su.ek[0]),
+                                                       float(su.ek[1]), frac0, delta)
 
     def fall_gain(self, h: np.ndarray | float) -> np.ndarray | float:
         """``g(h, -) / d``: the drive's change per volt of a fall at hysteresis ``h``."""
         xi1, xi2, xi3 = self.xi
         return (self.d * (1.0 - xi1) - xi2 * h + xi3 * np.abs(h)) / self.d
 
+    def _gains(self, s: float) -> np.ndarray:
+        """The fall gain bounding the ``m``-th change for every ``m`` with steps of at most ``s`` (the
+        DAC's step included): it comes after at most ``m`` falls of ``s`` and falls by at most ``s``
+        itself, so the hysteresis over it is at least ``h`` after ``m + 1`` falls, and its gain at
+        most the fall gain there."""
+        h = np.empty(self.g.size)
+        hm = self.h
+        for m in range(h.size):
+            hm = bouc_wen_jump(hm, -s, self.d, *self.xi)
+            h[m] = hm
+        return self.fall_gain(h)
+
     def pull_back(self, s: float) -> tuple[np.ndarray, np.ndarray]:
         """``R_j(s)`` for every sample [m] and the drag's term in it (the module's docstring)."""
         s = s + self.lsb
         n = self.g.size
-        # the m-th change (m = 0, 1, ...) comes after at most m falls of s and falls by at most s
-        # itself: the hysteresis over it is at least h after m + 1 falls, and its gain at most
-        # the fall gain there
-        h = np.empty(n)
-        hm = self.h
-        for m in range(n):
-            hm = bouc_wen_jump(hm, -s, self.d, *self.xi)
-            h[m] = hm
-        gain = self.fall_gain(h)
+        gain = self._gains(s)
         # sample j: changes m < j act through G_(j - m); sum_m G+_(j-m) gain_m + G-_(j-m)
         gp, gn = np.maximum(self.g, 0.0), np.maximum(-self.g, 0.0)
         r = np.convolve(gp[1:], gain)[:n - 1] + np.cumsum(gn[1:])
@@ -192,10 +210,42 @@ class _Bound:
         """The least the tip's largest excursion past the target over the first ``horizon``
         samples can be with steps of at most ``s`` [m], and the drag's share of the pull-back where
         it is decided (valid where ``horizon <= inside(s)``)."""
+        if self.k_det is not None:
+            return self._lowest_tip_moving(s, horizon)
         r, drag = self.pull_back(s)
         worst = (self.y_free - r)[:horizon]
         j = int(np.argmax(worst))
         return float(worst[j] - self.target), float(drag[j] / max(r[j] - drag[j], 1e-30))
+
+    def moving(self, s: float, kd: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Free from the tear, with the detection at sample ``kd`` from the first free one: for every
+        sample ``j``, the least ``y(t_j) - x(t_kd) - depth`` (the tip past the target that
+        detection sets) any command with steps of at most ``s`` can reach [m], the tip's response
+        ``D_jm`` to each change (``G_(j-m) - Gx_(kd-m)``, ``Gx`` the stage's response, nothing of it
+        for ``m >= kd``) and the forces' term [m].  The most a command can pull back at ``j`` is
+        ``s sum_m (max(D_jm, 0) g_m / d + max(-D_jm, 0))``, and the forces' terms on the tip at
+        ``j`` and on the stage at ``kd`` add (the DAC's step is added to ``s``)."""
+        se = s + self.lsb
+        n = self.g.size
+        lag = np.subtract.outer(np.arange(n), np.arange(n))  # j - m
+        resp = np.where(lag > 0, self.g[np.clip(lag, 0, n - 1)], 0.0)
+        resp[:, :kd] -= self.gx[kd - np.arange(kd)]
+        pull = se * (np.maximum(resp, 0.0) @ self._gains(se) + np.maximum(-resp, 0.0).sum(axis=1))
+        forces = se * (self.force_term + self.stage_term[kd])
+        return self.y_free - self.x_free[kd] - self.depth - pull - forces, resp, forces
+
+    def _lowest_tip_moving(self, s: float, horizon: int) -> tuple[float, float]:
+        """:meth:`lowest_tip` free from the tear: the least over the detection's sample ``kd`` (from
+        the tear's to the puncture's own) of the largest of :meth:`moving` over ``kd <= j <
+        horizon``, and the forces' share of the pull-back there."""
+        best, share = np.inf, 0.0
+        for kd in range(min(self.k_det, horizon - 1) + 1):
+            least, _, forces = self.moving(s, kd)
+            j = kd + int(np.argmax(least[kd:horizon]))
+            if least[j] < best:
+                pulled = self.y_free[j] - self.x_free[kd] - self.depth - least[j]
+                best, share = float(least[j]), float(forces[j] / max(pulled - forces[j], 1e-30))
+        return best, share
 
     def tip_lower_bound(self, s: float) -> tuple[float, float]:
         """The least tip overshoot with steps of at most ``s`` [m] (at least 0) and the drag's share."""
@@ -257,29 +307,33 @@ def _responses(mass, damping, ke, d, ks, cs, mn, dt, n):
         return np.concatenate([[0.0], np.cumsum(v)[:-1]])
 
     cells = {k: np.abs(v).reshape(n, fine) for k, v in
-             (("q", imp[:, 2]), ("v", imp[:, 3]), ("sq", stp[:, 2]), ("sv", stp[:, 3]))}
+             (("q", imp[:, 2]), ("v", imp[:, 3]), ("x", imp[:, 0]), ("sq", stp[:, 2]), ("sv", stp[:, 3]))}
     return {"hq1": before(cells["q"].sum(axis=1)) * dt / fine, "hv1": before(cells["v"].sum(axis=1)) * dt / fine,
+            "hx1": before(cells["x"].sum(axis=1)) * dt / fine,
             "hqs": np.maximum.accumulate(cells["q"].max(axis=1)), "hvs": np.maximum.accumulate(cells["v"].max(axis=1)),
+            "hxs": np.maximum.accumulate(cells["x"].max(axis=1)),
             "sy": before(cells["sq"].max(axis=1)), "sv": before(cells["sv"].max(axis=1))}
 
 
-def _force_term(resp: dict, drag: float, k_m: float, c_m: float, frac0: float, delta: float) -> np.ndarray:
+def _force_term(resp: dict, drag: float, k_m: float, c_m: float, frac0: float,
+                delta: float) -> tuple[np.ndarray, np.ndarray]:
     """The share of the pull-back [m per volt of step] of the forces on the tip that depend on the
-    command: the drag ``c max(y', 0)`` and, for ``delta`` [s] after the detection, at most
+    command, on the tip and on the stage: the drag ``c max(y', 0)`` and, for ``delta`` [s] after the detection, at most
     ``frac0`` of the torn membrane's ``k (y - xe) + c y'``.  Their difference between any command's
     trajectory and the free one is at most ``a(t) |dy| + b(t) |dy'|``, so with ``Y``, ``V`` the
     largest ``|dy|``, ``|dy'|`` up to ``t_j`` (a small-gain argument, componentwise):
     ``[Y, V] <= [sy, sv] + M [Y, V]``, ``M = [[Aq, Bq], [Av, Bv]]``, and the term is
-    ``Aq Y + Bq V``."""
+    ``Aq Y + Bq V``; on the stage, through its own impulse response, ``Ax Y + Bx V``."""
     a_w, b_w = k_m * frac0 * delta, c_m * frac0 * delta
     aq, bq = a_w * resp["hqs"], drag * resp["hq1"] + b_w * resp["hqs"]
     av, bv = a_w * resp["hvs"], drag * resp["hv1"] + b_w * resp["hvs"]
+    ax, bx = a_w * resp["hxs"], drag * resp["hx1"] + b_w * resp["hxs"]
     det = (1.0 - aq) * (1.0 - bv) - bq * av
     if np.any(aq >= 1.0) or np.any(bv >= 1.0) or np.any(det <= 0.0):
         raise ConfigError("the forces left on the tip are too large for the bound's small-gain term")
     y = ((1.0 - bv) * resp["sy"] + bq * resp["sv"]) / det
     v = (av * resp["sy"] + (1.0 - aq) * resp["sv"]) / det
-    return aq * y + bq * v
+    return aq * y + bq * v, ax * y + bx * v
 
 
 def way_out_bound(spec: CampaignSpec, index: int, *, step_bound_v: float | None = None,

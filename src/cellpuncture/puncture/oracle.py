@@ -6,7 +6,8 @@ This module answers it for one simulated puncture by optimization with
 perfect knowledge: the plant, the needle, the embryo and the tear are the
 simulator's own, and the command is free from the sample of the rupture's
 detection on (before it, no controller can know of the tear, so the command is
-the puncture's own).  From there the command is found that
+the puncture's own; or, ``start="tear"``, from the tear's own sample, the target then moving
+with the command as the campaign measures it).  From there the command is found that
 
 * keeps the largest change between two samples as small as possible with the
   needle's tip at most ``tip_bound_m`` past the target (``least_step``), or
@@ -227,8 +228,10 @@ def best_way_out(spec: CampaignSpec, index: int, *, step_bound_v: float | None =
         command than the loop could send).
     start : str
         ``detection`` (the command is free from the rupture's detection on, the default: what a
-        law can know) or ``tear`` (from the first sample at or after the tear: a law with an
-        instant detection, which no sensor gives; it measures what the detection's delay costs).
+        law can know) or ``tear`` (from the first sample at or after the tear: a law that reacts
+        before its detection, which still comes where the puncture's did; its target is then where
+        its own command has put the stage by the detection, plus the depth, as the campaign
+        measures it).
     max_iterations : int
         Of the sequential linear programming.
 
@@ -271,6 +274,18 @@ def best_way_out(spec: CampaignSpec, index: int, *, step_bound_v: float | None =
     # does not carry the stage out of it
     # (and 10 nm inside the tip's bound: the DAC's step at the output moves the stage by about 2 nm)
     tol_report, target = settings.settle_tol_m, rp.target
+    # from the tear the law detects where the puncture did, and its target is where its own command
+    # has put the stage by then, plus the depth (as the campaign measures it); from the detection
+    # that is the puncture's own
+    kt = None
+    if start == "tear":
+        kt = int(np.searchsorted(result.run["t"], free_from(result, "detection") - 1e-12)) - rp.kd
+    depth = settings.target_depth_m
+
+    def aim(x):
+        return target if kt is None else float(x[kt]) + depth
+
+    k0 = 0 if kt is None else kt
     tol = 0.95 * tol_report
     tip_aim = None if tip_bound_m is None else max(0.0, tip_bound_m - 10e-9)
     v_lo, v_hi = rp.setup.ak[0], rp.setup.ak[1]
@@ -288,8 +303,8 @@ def best_way_out(spec: CampaignSpec, index: int, *, step_bound_v: float | None =
 
     def figures(cmd, y, x):
         step = float(np.max(np.abs(np.diff(np.concatenate([[u_prev], cmd])))))
-        tip = max(0.0, float(np.max(y) - target))
-        settle = float(np.max(np.abs(x[n_move:] - target)))
+        tip = max(0.0, float(np.max(y[k0:]) - aim(x)))
+        settle = float(np.max(np.abs(x[n_move:] - aim(x))))
         return step, tip, settle
 
     # the penalty on a violated position bound, per metre: 10 (V, or um of tip) per micrometre
@@ -297,10 +312,10 @@ def best_way_out(spec: CampaignSpec, index: int, *, step_bound_v: float | None =
 
     def merit(cmd, y, x):
         step, tip, settle = figures(cmd, y, x)
-        miss = np.maximum(0.0, np.abs(x[n_move:] - target) - tol).sum()
+        miss = np.maximum(0.0, np.abs(x[n_move:] - aim(x)) - tol).sum()
         if least_tip:
             return tip * 1e6 + w * miss + 1e3 * max(0.0, step - step_bound_v)
-        return step + w * (np.maximum(0.0, y - target - tip_aim).sum() + miss)
+        return step + w * (np.maximum(0.0, y[k0:] - aim(x) - tip_aim).sum() + miss)
 
     # start: holding the voltage (no step at all; the puncture's own way out, with its large
     # steps, was measured to lead the search to a worse local optimum)
@@ -339,24 +354,29 @@ def best_way_out(spec: CampaignSpec, index: int, *, step_bound_v: float | None =
                 a[2 * k, nk] = a[2 * k + 1, nk] = -float(m)
                 b[2 * k], b[2 * k + 1] = -(knots[k] - prev[k]), knots[k] - prev[k]
         o = 2 * nk
+        # the target's own sensitivity (from the tear: the stage at the detection's sample)
+        ja = np.zeros(nk) if kt is None else jx[kt]
+        tg = aim(x)
+        # the tip from the detection's sample on (before it, rows that always hold)
+        live = (np.arange(n) >= k0)[:, None]
         if least_tip:
             # the tip's overshoot z [um] above every sample of the tip
-            a[o:o + n, :nk] = jy * 1e6
-            a[o:o + n, nk] = -1.0
-            b[o:o + n] = (target - y) * 1e6
+            a[o:o + n, :nk] = np.where(live, jy - ja, 0.0) * 1e6
+            a[o:o + n, nk] = np.where(live[:, 0], -1.0, 0.0)
+            b[o:o + n] = np.where(live[:, 0], (tg - y) * 1e6, 1.0)
         else:
-            a[o:o + n, :nk] = jy
+            a[o:o + n, :nk] = np.where(live, jy - ja, 0.0)
             a[o:o + n, nk + 1:nk + 1 + n] = -np.eye(n)
-            b[o:o + n] = target + tip_aim - y
+            b[o:o + n] = np.where(live[:, 0], tg + tip_aim - y, 1.0)
             c[nk + 1:nk + 1 + n] = w
         o += n
         s0 = nk + 1 + n
-        a[o:o + nh, :nk] = jx[n_move:]
+        a[o:o + nh, :nk] = jx[n_move:] - ja
         a[o:o + nh, s0:s0 + nh] = -np.eye(nh)
-        b[o:o + nh] = target + tol - x[n_move:]
-        a[o + nh:o + 2 * nh, :nk] = -jx[n_move:]
+        b[o:o + nh] = tg + tol - x[n_move:]
+        a[o + nh:o + 2 * nh, :nk] = -(jx[n_move:] - ja)
         a[o + nh:o + 2 * nh, s0 + nh:] = -np.eye(nh)
-        b[o + nh:o + 2 * nh] = x[n_move:] - (target - tol)
+        b[o + nh:o + 2 * nh] = x[n_move:] - (tg - tol)
         c[s0:] = w
         bounds = ([(max(-radius, v_lo - knots[k]), min(radius, v_hi - knots[k])) for k in range(nk)]
                   + [(0.0, None)] * (1 + n + 2 * nh))
@@ -380,7 +400,7 @@ def best_way_out(spec: CampaignSpec, index: int, *, step_bound_v: float | None =
     own_step = float(np.max(np.abs(np.diff(np.concatenate([[u_prev], rp.own[:n]])))))
     return WayOut("least_tip" if least_tip else "least_step", start,
                   float(step_bound_v if least_tip else tip_bound_m), step, tip, settle, bool(ok), cmd, y, x,
-                  target, rp.dt, rp.t0, own_step, max(0.0, float(np.max(rp.own_y[:n]) - target)), it, rp.count)
+                  aim(x), rp.dt, rp.t0, own_step, max(0.0, float(np.max(rp.own_y[k0:n]) - target)), it, rp.count)
 
 
 
