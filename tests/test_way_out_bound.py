@@ -68,12 +68,26 @@ def test_the_fall_gain_bounds_every_bouc_wen_jump(hil_rows):
             assert abs(dw) <= b.fall_gain(hn) * d * abs(du) * (1 + 1e-12)
     # saturated upwards after the approach: a first fall moves the drive by about 12 % of d
     assert b.h > 0.98 * hmax and 0.11 < b.fall_gain(b.h) < 0.13
+    # the m-th change with steps of at most s: from any h above where m falls of s take it, a fall of
+    # at most s moves the drive by at most the exact fall of s from there (between the gains where
+    # that fall starts and ends: 13 % of d for the first, not the 15 % at its end)
+    s = 0.5
+    gains = b._gains(s)
+    h_lo = b.h
+    for m in range(6):
+        h_next = bouc_wen_jump(h_lo, -s, d, xi1, xi2, xi3)
+        assert b.fall_gain(h_lo) < gains[m] < b.fall_gain(h_next)
+        for h, sigma in zip(rng.uniform(h_lo, hmax, 300), rng.uniform(0.0, s, 300)):
+            dw = -d * sigma - (bouc_wen_jump(h, -sigma, d, xi1, xi2, xi3) - h)
+            assert abs(dw) <= gains[m] * d * s * (1 + 1e-12)
+        h_lo = h_next
+    assert 0.13 < gains[0] < 0.14
 
 
-@pytest.mark.parametrize("spec,i,s,j,tight", [(HIL, 9, 0.5, None, 0.88), (HIL, 12, 2.0, None, 0.78),
-                                             (SIM, 1, 0.05, None, 0.95),
+@pytest.mark.parametrize("spec,i,s,j,tight", [(HIL, 9, 0.5, None, 0.99), (HIL, 12, 2.0, None, 0.99),
+                                             (SIM, 1, 0.05, None, 0.999),
                                              # detected 0.45 ms after the tear, inside its 0.5 ms drop
-                                             (HIL, 3, 0.5, 4, 0.85)])
+                                             (HIL, 3, 0.5, 4, 0.97)])
 def test_no_command_pulls_the_tip_back_further_than_the_bound_and_one_comes_near(spec, i, s, j, tight):
     r = run_campaign(spec)["results"][i] if spec is SIM else run_campaign(HIL)["results"][i]
     b = _bound_for(spec, i, r)
@@ -92,7 +106,7 @@ def test_no_command_pulls_the_tip_back_further_than_the_bound_and_one_comes_near
 def test_from_the_tear_the_target_moves_with_the_command_and_the_bound_holds(hil_rows):
     """Free from the tear, the target is where the command has put the stage at the detection, plus
     the depth: the command that pulls hardest at the sample that decides the bound realizes at
-    least the bound there and most of its pull (84 %); with the detection at the tear's own sample the
+    least the bound there and most of its pull (90 %); with the detection at the tear's own sample the
     stage cannot have moved yet, and the bound is the closed form's with that fixed target."""
     r = hil_rows[12]
     b = _bound_for(HIL, 12, r, "tear")
@@ -109,7 +123,7 @@ def test_from_the_tear_the_target_moves_with_the_command_and_the_bound_holds(hil
     realized = y[j] - x[kd] - b.depth
     assert realized >= least[j]
     free = b.y_free[j] - b.x_free[kd] - b.depth
-    assert free - realized >= 0.8 * (free - least[j])  # 84 %
+    assert free - realized >= 0.87 * (free - least[j])  # 90 %
     # the target moves: the same command measured against the puncture's own target would not be this
     assert abs((x[kd] + b.depth) - b.target) > 0.05e-6
     # detected at the tear's own sample: no change has reached the stage, the target is fixed
@@ -160,39 +174,40 @@ def hil_study():
     return {s: bound_study(spec, step_bound_v=s) for s in (1.5, 2.0)}
 
 
-def test_from_the_tear_position_mode_is_unbeatable_at_0_5_v_and_ties_at_the_way_ins_step(hil_study):
+def test_from_the_tear_position_mode_is_unbeatable_at_the_way_ins_step(hil_study):
     """Free from the tear's sample (what a law does between the tear and its detection included; its
     detection no later than hybrid's, its target where its own command put the stage then), the
-    least mean tip with steps of at most 0.5 V is above position mode's (0.615 against 0.607 um),
-    and at the row's own largest way-in change (0.5347 V) it ties with it (0.605): no command
-    with such steps beats position mode by more than 2 nm.  From the detection, with hybrid's own
-    push at the tear, it is above position mode's up to 1.5 V."""
+    least mean tip with steps of at most 0.5 V is above position mode's (0.621 against 0.607 um),
+    and so it is at the row's own largest way-in change (0.5347 V: 0.612), not at 1 V (0.49).
+    From the detection, with hybrid's own push at the tear, it is above position mode's up to 1.5 V."""
     spec = CampaignSpec(embryos=100, stage="mixed", conditions="hil", seed=7)
     way_in = max(r.metrics["switch_in_voltage_step_v"] for r in run_campaign(spec)["results"])
     assert 0.53 < way_in < 0.54
-    half, at_way_in = (bound_study(spec, step_bound_v=v, start="tear")["summary"] for v in (0.5, way_in))
+    half, at_way_in, one = (bound_study(spec, step_bound_v=v, start="tear")["summary"] for v in (0.5, way_in, 1.0))
     assert half["bounded"] == 100 and half["free_from"] == "tear"
-    assert half["against_unbeatable"] and half["mean_tip_lower_bound_um"] > half["mean_position_tip_um"] + 0.005
-    assert abs(at_way_in["mean_tip_lower_bound_um"] - at_way_in["mean_position_tip_um"]) < 0.005
+    assert half["against_unbeatable"] and half["mean_tip_lower_bound_um"] > half["mean_position_tip_um"] + 0.01
+    assert at_way_in["against_unbeatable"]
+    assert at_way_in["mean_tip_lower_bound_um"] > at_way_in["mean_position_tip_um"] + 0.004
+    assert not one["against_unbeatable"]
     assert hil_study[1.5]["summary"]["free_from"] == "detection"
     assert half["mean_tip_lower_bound_um"] < hil_study[1.5]["summary"]["mean_tip_lower_bound_um"] + 0.3
-    # with the force law slew-limited to 500 V/s up to the detection, the bound from there at 1 V still
-    # shows position mode unbeatable, at 1.5 V no longer
+    # with the force law slew-limited to 500 V/s up to the detection, the bound from there at 1.5 V still
+    # shows position mode unbeatable (0.616 um), at 2 V no longer (0.518)
     slewed = CampaignSpec(embryos=100, stage="mixed", conditions="hil", seed=7, force_slew_v_per_s=500.0)
-    one, one_half = (bound_study(slewed, step_bound_v=v)["summary"] for v in (1.0, 1.5))
-    assert one["against_unbeatable"] and not one_half["against_unbeatable"]
+    one_half, two = (bound_study(slewed, step_bound_v=v)["summary"] for v in (1.5, 2.0))
+    assert one_half["against_unbeatable"] and not two["against_unbeatable"]
 
 
 def test_under_hil_no_command_with_steps_of_1_5_v_beats_position_modes_mean_tip(hil_study):
     one, two = hil_study[1.5]["summary"], hil_study[2.0]["summary"]
     # every embryo bounded, the six detected inside the tear's drop included
     assert one["bounded"] == 100
-    # with steps of at most 1.5 V a sample every command's mean tip is past position mode's (0.62 >
-    # 0.61 um); at 2 V the bound no longer says so (0.50 um)
+    # with steps of at most 1.5 V a sample every command's mean tip is past position mode's (0.66 >
+    # 0.61 um); at 2 V the bound no longer says so (0.56 um)
     assert one["against_unbeatable"] and one["mean_tip_lower_bound_um"] > one["mean_position_tip_um"]
     assert not two["against_unbeatable"]
     assert one["mean_tip_lower_bound_um"] > two["mean_tip_lower_bound_um"]
-    # the hard quarter: keeping the tip within position mode's takes more than 1 V on 27 embryos
+    # the hard quarter: keeping the tip within position mode's takes more than 1 V on 28 embryos
     assert one["step_lower_bound_over_1_v"] >= 25 and one["median_step_lower_bound_v"] == 0.0
 
 
@@ -207,13 +222,28 @@ def test_way_out_bound_rejects_what_it_cannot_bound(hil_rows):
         bound_study(HIL, against="nope")
 
 
+def test_the_bound_refuses_a_hysteresis_whose_fall_gain_grows_with_h(tmp_path):
+    """With xi3 > xi2 a fall's gain grows with h > 0 and the bound's argument fails: every row says so."""
+    import dataclasses
+
+    from cellpuncture.core.config import plant_to_toml
+    from cellpuncture.plant.catalogue import DEFAULT_PLANT, get_plant
+    cfg = get_plant(DEFAULT_PLANT)
+    cfg = dataclasses.replace(cfg, stage=dataclasses.replace(cfg.stage, xi2=0.002, xi3=0.0587))
+    path = tmp_path / "plant.toml"
+    path.write_text(plant_to_toml(cfg))
+    spec = CampaignSpec(embryos=2, stage="mixed", conditions="hil", seed=7, plant=str(path))
+    with pytest.raises(ConfigError, match=r"xi3 = 0.0587 > xi2 = 0.002: a fall's gain does not fall with h"):
+        bound_study(spec, step_bound_v=0.5)
+
+
 def test_way_out_lower_bound_cli(capsys, tmp_path):
     argv = ["way-out", "--lower-bound", "--embryos", "13", "--seed", "7", "--step-v", "0.5"]
     assert main([*argv, "--json", "--out", str(tmp_path)]) == 0
     obj = json.loads(capsys.readouterr().out)
     s = obj["summary"]
     assert s["bounded"] == 13 and s["conditions"] == "hil" and s["step_bound_v"] == 0.5
-    assert obj["rows"][9]["tip_lower_bound_um"] == pytest.approx(3.54, abs=0.02)
+    assert obj["rows"][9]["tip_lower_bound_um"] == pytest.approx(3.56, abs=0.01)
     assert (tmp_path / "way_out_bound.csv").exists()
     assert main([*argv]) == 0
     text = capsys.readouterr().out

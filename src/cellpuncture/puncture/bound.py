@@ -141,6 +141,10 @@ class _Bound:
         self.h = float(xs[2])
         self.d = float(su.pk[_PK_D])
         self.xi = tuple(float(v) for v in su.pk[_PK_XI])
+        if self.xi[2] > self.xi[1]:
+            # a fall's gain d (1 - xi1) - (xi2 - xi3) h would grow with h > 0: the bound's argument fails
+            raise ConfigError(f"the plant's hysteresis has xi3 = {self.xi[2]!r} > xi2 = {self.xi[1]!r}: a fall's "
+                              "gain does not fall with h, and the bound does not apply")
         self.lsb = float(su.ak[3])
         self.y_free, self.x_free = rp(np.array([u_prev]), n, quantize=True)
         # from the tear, the detection may come at any sample up to the puncture's own, and the
@@ -177,16 +181,19 @@ class _Bound:
         return (self.d * (1.0 - xi1) - xi2 * h + xi3 * np.abs(h)) / self.d
 
     def _gains(self, s: float) -> np.ndarray:
-        """The fall gain bounding the ``m``-th change for every ``m`` with steps of at most ``s`` (the
-        DAC's step included): it comes after at most ``m`` falls of ``s`` and falls by at most ``s``
-        itself, so the hysteresis over it is at least ``h`` after ``m + 1`` falls, and its gain at
-        most the fall gain there."""
-        h = np.empty(self.g.size)
-        hm = self.h
-        for m in range(h.size):
-            hm = bouc_wen_jump(hm, -s, self.d, *self.xi)
-            h[m] = hm
-        return self.fall_gain(h)
+        """The most the ``m``-th change can move the drive on a fall, per volt of ``s`` and ``d``, for
+        every ``m``, with steps of at most ``s`` (the DAC's step included).  It comes after at most
+        ``m`` falls of at most ``s`` (and rises, which only raise ``h``), so the hysteresis before it
+        is at least ``h_m``, where ``m`` falls of ``s`` take it; the fall gain decreasing with ``h``
+        and the flow monotone, a fall of at most ``s`` from there moves the drive by at most the
+        exact fall of ``s`` from ``h_m``: ``d s - (h_m - h_(m+1))``."""
+        if s <= 0.0:  # no change at all: the limit, the fall gain where the hysteresis is
+            return np.full(self.g.size, self.fall_gain(self.h))
+        h = np.empty(self.g.size + 1)
+        h[0] = self.h
+        for m in range(self.g.size):
+            h[m + 1] = bouc_wen_jump(h[m], -s, self.d, *self.xi)
+        return 1.0 - (h[:-1] - h[1:]) / (self.d * s)
 
     def pull_back(self, s: float) -> tuple[np.ndarray, np.ndarray]:
         """``R_j(s)`` for every sample [m] and the drag's term in it (the module's docstring)."""
