@@ -233,13 +233,19 @@ class _Bound:
         ``s sum_m (max(D_jm, 0) g_m / d + max(-D_jm, 0))``, and the forces' terms on the tip at
         ``j`` and on the stage at ``kd`` add (the DAC's step is added to ``s``)."""
         se = s + self.lsb
-        n = self.g.size
-        lag = np.subtract.outer(np.arange(n), np.arange(n))  # j - m
-        resp = np.where(lag > 0, self.g[np.clip(lag, 0, n - 1)], 0.0)
+        resp = self._toeplitz().copy()
         resp[:, :kd] -= self.gx[kd - np.arange(kd)]
         pull = se * (np.maximum(resp, 0.0) @ self._gains(se) + np.maximum(-resp, 0.0).sum(axis=1))
         forces = se * (self.force_term + self.stage_term[kd])
         return self.y_free - self.x_free[kd] - self.depth - pull - forces, resp, forces
+
+    def _toeplitz(self) -> np.ndarray:
+        """``G_(j-m)`` for every sample ``j`` and change ``m < j`` (0 elsewhere), built once."""
+        if getattr(self, "_gjm", None) is None:
+            n = self.g.size
+            lag = np.subtract.outer(np.arange(n), np.arange(n))  # j - m
+            self._gjm = np.where(lag > 0, self.g[np.clip(lag, 0, n - 1)], 0.0)
+        return self._gjm
 
     def _lowest_tip_moving(self, s: float, horizon: int) -> tuple[float, float]:
         """:meth:`lowest_tip` free from the tear: the least over the detection's sample ``kd`` (from
