@@ -28,13 +28,15 @@ So the tip's position is ``y(t) = y_free(t) + sum_k G(t - t_k) dw_k / d + (the f
 ``y_free`` the exact replay of the command held at its last value before the detection and ``G``
 the linear plant's tip response to a one-volt step (a replay with the hysteresis and the embryo
 taken out; the loop is time-invariant, so one response serves every sample).  With every change at
-most ``s`` (plus one DAC step), by the end of the ``m``-th change (``m = 0, 1, ...``) the voltage has
-fallen by at most ``(m + 1) s``, so (the Bouc-Wen flow being monotone in ``h``, a rise only raising
-``h``) ``h`` is at least the value ``h_(m+1)`` a fall of ``(m + 1) s`` from the detection's ``h``
-reaches: the ``m``-th change, if a fall, moved the drive by at most ``g(h_(m+1), -) s``, and any
-rise by at most ``d s``.  The most any command can pull the tip back at sample ``j`` is then
+most ``s`` (plus one DAC step), before the ``m``-th change (``m = 0, 1, ...``) the voltage has fallen
+by at most ``m s``, so (the Bouc-Wen flow being monotone in ``h``, a rise only raising ``h``) ``h``
+is at least the value ``h_m`` that ``m`` falls of ``s`` from the detection's ``h`` reach; ``g(., -)``
+decreasing in ``h`` (``xi3 <= xi2``; a plant where not is refused), the ``m``-th change, if a fall,
+moves the drive by at most the exact fall of ``s`` from ``h_m``, ``s g_m = d s - (h_m - h_(m+1))``
+(between ``g(h_m, -) s`` and ``g(h_(m+1), -) s``), and any rise by at most ``d s``.  The most any
+command can pull the tip back at sample ``j`` is then
 
-    R_j(s) = s sum_{m < j} (max(G_(j-m), 0) g(h_(m+1), -) / d + max(-G_(j-m), 0)) + D_j(s),
+    R_j(s) = s sum_{m < j} (max(G_(j-m), 0) g_m / d + max(-G_(j-m), 0)) + D_j(s),
 
 ``D`` the share of the forces on the tip that depend on the command (the drag, the membrane's
 rest), bounded by a small-gain argument on the continuous model's responses (about 2e-4 of the
