@@ -123,7 +123,8 @@ class WayOut:
 
 STARTS = ("detection", "tear")
 """Where the command is free from: the sample of the rupture's detection (what a law can know), or
-the first sample at or after the tear itself (a law with an instant detection)."""
+the first sample at or after the tear itself (a law that reacts before its detection; its target then
+where its own command has put the stage by the detection, plus the depth)."""
 
 
 def check_start(start: str) -> None:
