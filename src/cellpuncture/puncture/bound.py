@@ -66,7 +66,7 @@ import numpy as np
 
 from ..core.errors import ConfigError
 from .campaign import CampaignSpec, PunctureResult, puncture_one
-from .oracle import Replay, check_start, free_from, replay_task
+from .oracle import Replay, check_start, replay_task
 from ..sim.puncture import run_loop
 from ..plant.piezo_stage import bouc_wen_jump
 
@@ -152,10 +152,7 @@ class _Bound:
         # from the tear, the detection may come at any sample up to the puncture's own, and the
         # target is where the command has put the stage by then, plus the depth (as measured)
         self.depth = float(spec.settings().target_depth_m)
-        self.k_det = None
-        if start == "tear":
-            det = free_from(result, "detection")
-            self.k_det = int(np.searchsorted(result.run["t"], det - 1e-12)) - rp.kd
+        self.k_det = rp.k_det
         # the linear plant's response: the hysteresis and the embryo taken out, a one-volt step at
         # the first free sample (down where a rise would pass the amplifier's range)
         pk = list(su.pk)
@@ -168,6 +165,7 @@ class _Bound:
         yb, xb = rp(np.array([u_prev + du]), n)
         rp.setup = su
         self.g, self.gx = (yb - ya) / du, (xb - xa) / du
+        self._gjm = None  # G_(j-m), built when first needed (:meth:`_toeplitz`)
         self.pos = np.cumsum(np.maximum(self.g, 0.0))
         self.neg = np.cumsum(np.maximum(-self.g, 0.0))
         self.surface = su.ek[_EK_SURFACE]
@@ -243,7 +241,7 @@ class _Bound:
 
     def _toeplitz(self) -> np.ndarray:
         """``G_(j-m)`` for every sample ``j`` and change ``m < j`` (0 elsewhere), built once."""
-        if getattr(self, "_gjm", None) is None:
+        if self._gjm is None:
             n = self.g.size
             lag = np.subtract.outer(np.arange(n), np.arange(n))  # j - m
             self._gjm = np.where(lag > 0, self.g[np.clip(lag, 0, n - 1)], 0.0)

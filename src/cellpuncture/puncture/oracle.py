@@ -179,6 +179,10 @@ class Replay:
         self.dt = run.dt
         self.kd = int(np.searchsorted(run["t"], det - 1e-12))
         self.t0 = float(run["t"][self.kd])
+        # from the tear: the puncture's own detection, in samples from the first free one (None from
+        # the detection, where it is that sample)
+        self.k_det = (int(np.searchsorted(run["t"], free_from(result, "detection") - 1e-12)) - self.kd
+                      if start == "tear" else None)
         self.target = float(result.metrics["target_m"])
         self.u_before = run["u"][:self.kd].copy()
         self.own = run["u"][self.kd:].copy()
@@ -278,9 +282,7 @@ def best_way_out(spec: CampaignSpec, index: int, *, step_bound_v: float | None =
     # from the tear the law detects where the puncture did, and its target is where its own command
     # has put the stage by then, plus the depth (as the campaign measures it); from the detection
     # that is the puncture's own
-    kt = None
-    if start == "tear":
-        kt = int(np.searchsorted(result.run["t"], free_from(result, "detection") - 1e-12)) - rp.kd
+    kt = rp.k_det
     depth = settings.target_depth_m
 
     def aim(x):
