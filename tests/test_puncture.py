@@ -488,6 +488,32 @@ def test_a_campaign_on_a_lab_s_own_plant_file_and_pitch_from_the_cli(capsys, tmp
     assert resolve_plant(str(tmp_path / "back.toml")).stage == get_plant(DEFAULT_PLANT).stage
 
 
+def test_a_campaign_reads_its_plant_file_once_and_a_replay_not_at_all(tmp_path, monkeypatch):
+    """The file is read where the campaign starts (its check and its run share the one read); each
+    result carries the stage it ran on, and a replay of it (the oracle's and the bound's) runs on that
+    stage without reading the file again: its own command replayed is that puncture to the last bit."""
+    from cellpuncture.core import config
+    from cellpuncture.core.config import plant_to_toml
+    from cellpuncture.plant.catalogue import DEFAULT_PLANT
+    from cellpuncture.puncture.oracle import Replay
+
+    path = tmp_path / "lab.toml"
+    path.write_text(plant_to_toml(get_plant(DEFAULT_PLANT)))
+    reads = []
+    load = config.load_toml
+    monkeypatch.setattr(config, "load_toml", lambda p: reads.append(str(p)) or load(p))
+    spec = CampaignSpec(embryos=2, stage="gastrula", conditions="hil", seed=3, plant=str(path))
+    res = run_campaign(spec, workers=1)
+    assert reads == [str(path)] and res["plant"].stage == get_plant(DEFAULT_PLANT).stage
+    r = res["results"][1]
+    assert r.plant is res["plant"]
+    rp = Replay(spec, 1, r)
+    n = rp.own.size - 1
+    y, x = rp(rp.own, n, quantize=True)
+    assert reads == [str(path)]  # the replay built its loop on the result's stage
+    assert np.array_equal(y, r.run["y_tip"][rp.kd:rp.kd + n]) and np.array_equal(x, r.run["x"][rp.kd:rp.kd + n])
+
+
 def test_the_book_s_printed_plant_cannot_bring_the_needle_home_in_time():
     """On ``book-ch3`` (the damping as printed, C = 1.6 kN s/m) the puncture tears and reaches its target,
     but the way home ends short (``not_home``, a safe end): the exit's quintic back over ~76 um in 80 ms

@@ -374,8 +374,9 @@ def way_out_bound(spec: CampaignSpec, index: int, *, step_bound_v: float | None 
     if not (0 <= index < spec.embryos):
         raise ConfigError(f"embryo index = {index!r} is out of range (valid: 0..{spec.embryos - 1})")
     if result is None:
-        emb = spec.validate().draw(spec.stage, spec.embryos, np.random.default_rng(spec.seed))[index]
-        result = puncture_one(emb, settings=settings, plant=spec.plant, conditions=spec.conditions,
+        model, plant = spec.resolve()
+        emb = model.draw(spec.stage, spec.embryos, np.random.default_rng(spec.seed))[index]
+        result = puncture_one(emb, settings=settings, plant=plant, conditions=spec.conditions,
                               seed=spec.seed * 100_003 + index)
     b = _bound_for(spec, index, result, start)
     tip_lb = step_lb = None

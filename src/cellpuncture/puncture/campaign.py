@@ -51,6 +51,9 @@ class PunctureResult:
     metrics: dict
     events: list
     run: PunctureRun = field(repr=False)
+    plant: PlantConfig | None = field(default=None, repr=False)
+    """The piezo stage it ran on (nominal, before the conditions), as resolved: a replay of this
+    puncture (:class:`~cellpuncture.puncture.oracle.Replay`) builds its loop on it, not on a file."""
 
     def row(self) -> dict:
         """The per-embryo CSV row (um, mN, ms, s)."""
@@ -225,7 +228,8 @@ def puncture_one(emb: EmbryoParams, *, settings: PunctureSettings = PunctureSett
         raise ConfigError(f"max_s = {max_s!r} s is out of range (valid: 0 < max_s <= 600 s)")
     if not 0.0 <= move_s <= 3600.0:
         raise ConfigError(f"move_s = {move_s!r} s is out of range (valid: 0 <= move_s <= 3600 s)")
-    su = prepare_puncture(emb, settings, plant=plant, conditions=conditions, sensor=sensor, seed=seed)
+    model = resolve_plant(plant)
+    su = prepare_puncture(emb, settings, plant=model, conditions=conditions, sensor=sensor, seed=seed)
     n = int(round(max_s / su.dt))
     run = run_loop(puncture_task, su.sp, su.ss, su.position.params, su.ps, su.force.params, su.fs, su.xs, su.pk,
                    su.ak, su.sk, su.fk, su.ek, n=n, dt=su.dt, seed=seed, noise_m=su.noise_m, delay=su.delay,
@@ -234,7 +238,7 @@ def puncture_one(emb: EmbryoParams, *, settings: PunctureSettings = PunctureSett
     outcome, metrics = measure(run, emb, events, x_start_m=settings.x_start_m,
                                target_depth_m=settings.target_depth_m, blend_out=settings.way_out == "blend")
     metrics["cycle_s"] = metrics["puncture_time_s"] + move_s
-    return PunctureResult(emb, outcome, metrics, events, run)
+    return PunctureResult(emb, outcome, metrics, events, run, model)
 
 
 @dataclass(frozen=True)
@@ -307,10 +311,15 @@ class CampaignSpec:
     def validate(self) -> EmbryoModel:
         """Raise :class:`ConfigError` naming the first invalid field; return the embryos to draw
         from (the built-in ones or the embryo file's, read once here)."""
+        return self.resolve()[0]
+
+    def resolve(self) -> tuple[EmbryoModel, PlantConfig]:
+        """:meth:`validate`, returning the embryos to draw from and the piezo stage, each file read
+        once here."""
         if not (1 <= int(self.embryos) <= 1_000_000):
             raise ConfigError(f"--embryos = {self.embryos!r} is out of range (valid: 1..1000000)")
         check_seed(self.seed)
-        resolve_plant(self.plant)
+        plant = resolve_plant(self.plant)
         model = resolve_embryos(self.embryo_file)
         if self.stage != "mixed":
             model.embryo(self.stage)
@@ -323,7 +332,7 @@ class CampaignSpec:
         get_conditions(self.conditions)
         check_way_out(self.way_out, self.way_out_slew_v_per_s, self.force_slew_v_per_s)
         check_pitch(self.pitch_m)
-        return model
+        return model, plant
 
 
 def check_way_out(way_out: str, way_out_slew_v_per_s: float | None, force_slew_v_per_s: float | None) -> None:
@@ -377,9 +386,8 @@ def run_campaign(spec: CampaignSpec, *, workers: int | None = None, scheduler: s
     [('approach', 'puncture', 'contact'), ('puncture', 'positioning', 'rupture'),
      ('positioning', 'exit', 'on_target'), ('exit', 'done', 'home')]
     """
-    model = spec.validate()
+    model, plant = spec.resolve()  # each file read once: the workers get the stage, not its file
     n = thread_count(workers, spec.embryos)  # checked before any embryo, whichever runs them
-    plant = resolve_plant(spec.plant)  # read once: the workers get the stage, not its file
     embryos = model.draw(spec.stage, spec.embryos, np.random.default_rng(spec.seed))
     move = stage_move_time(spec.pitch_m)
     if scheduler is not None:

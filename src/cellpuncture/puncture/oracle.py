@@ -158,7 +158,8 @@ class Replay:
     index : int
         The embryo's place in the row.
     result : PunctureResult
-        The puncture (its record holds the command up to the detection).
+        The puncture (its record holds the command up to the detection; its ``plant``, where it has
+        one, is the stage the replay runs on, else ``spec.plant`` is read).
     start : {"detection", "tear"}
         Where the command becomes free.
 
@@ -174,7 +175,8 @@ class Replay:
         if det is None or result.metrics["target_m"] is None:
             raise ConfigError(f"embryo {index}: no rupture was detected (outcome {result.outcome!r}): "
                               "there is no way out to optimize")
-        self.setup = prepare_puncture(result.embryo, spec.settings(), plant=spec.plant, conditions=spec.conditions,
+        plant = spec.plant if result.plant is None else result.plant  # the stage it ran on, not re-read
+        self.setup = prepare_puncture(result.embryo, spec.settings(), plant=plant, conditions=spec.conditions,
                                       seed=spec.seed * 100_003 + index)
         self.dt = run.dt
         self.kd = int(np.searchsorted(run["t"], det - 1e-12))
@@ -263,8 +265,9 @@ def best_way_out(spec: CampaignSpec, index: int, *, step_bound_v: float | None =
     if not (0 <= index < spec.embryos):
         raise ConfigError(f"embryo index = {index!r} is out of range (valid: 0..{spec.embryos - 1})")
     if result is None:
-        emb = spec.validate().draw(spec.stage, spec.embryos, np.random.default_rng(spec.seed))[index]
-        result = puncture_one(emb, settings=settings, plant=spec.plant, conditions=spec.conditions,
+        model, plant = spec.resolve()
+        emb = model.draw(spec.stage, spec.embryos, np.random.default_rng(spec.seed))[index]
+        result = puncture_one(emb, settings=settings, plant=plant, conditions=spec.conditions,
                               seed=spec.seed * 100_003 + index)
     rp = Replay(spec, index, result, start)
     # the command is piecewise linear between knots every m samples (every sample at 1 ms), the
