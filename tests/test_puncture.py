@@ -453,6 +453,11 @@ def test_puncture_cli_needle_observer_reaches_the_supervisor(capsys):
     (["puncture", "--pitch-mm", "60"], "--pitch-mm = 60.0 is out of range (valid: 0 < value <= 50 mm)"),
     (["puncture", "--plant", "bench"], "plant 'bench' is not in the catalogue (valid: book-ch3, "),
     (["puncture", "--plant", "no/such.toml"], "plant file 'no/such.toml' does not exist"),
+    (["puncture", "--stage-speed-mm-s", "0"], "--stage-speed-mm-s = 0 mm/s is out of range (valid: 0.01..1000 mm/s)"),
+    (["puncture", "--stage-speed-mm-s", "nan"], "--stage-speed-mm-s = nan mm/s is out of range"),
+    (["puncture", "--stage-speed-mm-s", "1", "--pitch-mm", "50"],
+     "--stage-speed-mm-s = 1 mm/s is too slow for a 50 mm pitch: the move would take 93.75 s "
+     "(valid: at least 1.5625 mm/s, a 60 s move)"),
 ])
 def test_puncture_cli_errors(capsys, argv, needle):
     rc, out, err = _run(capsys, *argv)
@@ -486,6 +491,35 @@ def test_a_campaign_on_a_lab_s_own_plant_file_and_pitch_from_the_cli(capsys, tmp
     with h5py.File(tmp_path / "o" / "campaign.h5") as f:
         (tmp_path / "back.toml").write_text(f.attrs["plant"])
     assert resolve_plant(str(tmp_path / "back.toml")).stage == get_plant(DEFAULT_PLANT).stage
+
+
+def test_a_stage_s_top_speed_stretches_the_move_between_embryos_and_nothing_else(capsys):
+    """``--stage-speed-mm-s``: the quintic between embryos takes ``15/8 pitch / v`` where the 0.25 s
+    one would pass the top speed ``v``, so its peak speed is ``v`` (closed form, sampled); the stage
+    follows it and settles 20 ms after it ends; a fast stage is not slowed; the row's cycle grows by
+    exactly the longer move and nothing else changes (2 mm/s at 1.5 mm: 1.41 s, about 32 embryos a
+    minute against about 80)."""
+    from cellpuncture.control.stage import quintic
+    from cellpuncture.puncture.stage_move import QUINTIC_S, move_duration, stage_move_time
+
+    v = 2e-3
+    T = move_duration(1.5e-3, v)
+    assert T == pytest.approx(15 / 8 * 1.5e-3 / v) and T > QUINTIC_S
+    peak = max(quintic(1.5e-3, T, t)[1] for t in np.linspace(0.0, T, 20001))
+    assert peak == pytest.approx(v, rel=1e-6) and peak <= v * (1 + 1e-9)
+    assert move_duration(1.5e-3, 0.1) == move_duration(1.5e-3) == QUINTIC_S  # 11.25 mm/s is within 100
+    assert stage_move_time(1.5e-3, v) == pytest.approx(T + 0.02, abs=2e-3)
+    rc, out, _ = _run(capsys, "puncture", "--embryos", "2", "--json")
+    base = json.loads(out)
+    rc2, out, _ = _run(capsys, "puncture", "--embryos", "2", "--json", "--stage-speed-mm-s", "2")
+    slow = json.loads(out)
+    assert rc == rc2 == 0 and base["stage_speed_mm_per_s"] is None and slow["stage_speed_mm_per_s"] == 2.0
+    assert slow["stage_move_s"] == stage_move_time(1.5e-3, v) and base["stage_move_s"] == stage_move_time(1.5e-3)
+    assert slow["mean_cycle_s"] - base["mean_cycle_s"] == pytest.approx(slow["stage_move_s"] - base["stage_move_s"],
+                                                                         abs=1e-12)
+    same = ("success_rate", "mean_peak_force_mN", "mean_deformation_um", "mean_overshoot_um", "outcomes")
+    assert {k: slow[k] for k in same} == {k: base[k] for k in same}
+    assert 30 < slow["embryos_per_min"] < 34 and base["embryos_per_min"] > 75
 
 
 def test_a_campaign_reads_its_plant_file_once_and_a_replay_not_at_all(tmp_path, monkeypatch):

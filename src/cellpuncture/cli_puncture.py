@@ -42,6 +42,11 @@ def puncture_cmd(
                                                              "--out` writes one from a rig's records)."),
     pitch_mm: float = pitch_mm_option(help="Between two embryos of the row [mm] (the XYZ stage's move, in the "
                                            "cycle)."),
+    stage_speed_mm_s: Optional[float] = typer.Option(None, "--stage-speed-mm-s",
+                                                     help="The XYZ stage's top speed [mm/s]: the move between "
+                                                          "embryos is stretched so that its peak speed does not "
+                                                          "pass it (default: the ch. 9 stage's 0.25 s move at any "
+                                                          "pitch)."),
     embryo_file: Optional[str] = typer.Option(None, "--embryo-file",
                                               help="Embryo file (TOML): chorion mechanics per stage "
                                                    "(`cellpuncture embryos --template` writes the built-in one)."),
@@ -65,7 +70,8 @@ def puncture_cmd(
     spec = CampaignSpec(embryos=embryos, stage=stage, mode=mode, conditions=conditions, seed=seed,
                         plant=plant, pitch_m=pitch_mm * 1e-3, force_law=force_law, needle_observer=needle_observer,
                         unload_held_force=unload_held_force, way_out=way_out, way_out_slew_v_per_s=way_out_slew,
-                        force_slew_v_per_s=force_slew, embryo_file=embryo_file)
+                        force_slew_v_per_s=force_slew, embryo_file=embryo_file,
+                        stage_speed_m_per_s=None if stage_speed_mm_s is None else stage_speed_mm_s * 1e-3)
     if compare is not None:
         _puncture_compare(spec, [m.strip() for m in compare.split(",") if m.strip()], scheduler, workers, out,
                           as_json)

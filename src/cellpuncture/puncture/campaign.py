@@ -36,7 +36,7 @@ from ..sim.conditions import get_conditions
 from ..sim.puncture import PunctureRun, run_loop
 from .measure import measure
 from .stages import decode_events
-from .stage_move import stage_move_time
+from .stage_move import move_duration, stage_move_time
 from .supervisor import N_STATE, S_TSTAGE, S_UF, S_ULAST, PunctureSettings, puncture_task
 
 MAX_TASK_S = 2.0
@@ -284,6 +284,10 @@ class CampaignSpec:
     force_slew_v_per_s : float or None
         The force law's slew limit [V/s] (:attr:`PunctureSettings.force_slew_v_per_s`); ``None``:
         none.
+    stage_speed_m_per_s : float or None
+        The XYZ stage's top speed [m/s]: the move between embryos is stretched so that its peak
+        speed does not pass it (:func:`~cellpuncture.puncture.stage_move.move_duration`); ``None``:
+        the ch. 9 stage's 0.25 s quintic at any pitch.
     """
 
     embryos: int = 20
@@ -300,6 +304,7 @@ class CampaignSpec:
     way_out_slew_v_per_s: float | None = None
     embryo_file: str | None = None
     force_slew_v_per_s: float | None = None
+    stage_speed_m_per_s: float | None = None
 
     def settings(self) -> PunctureSettings:
         """The supervisor's settings for this campaign."""
@@ -332,6 +337,7 @@ class CampaignSpec:
         get_conditions(self.conditions)
         check_way_out(self.way_out, self.way_out_slew_v_per_s, self.force_slew_v_per_s)
         check_pitch(self.pitch_m)
+        move_duration(self.pitch_m, self.stage_speed_m_per_s)
         return model, plant
 
 
@@ -389,7 +395,7 @@ def run_campaign(spec: CampaignSpec, *, workers: int | None = None, scheduler: s
     model, plant = spec.resolve()  # each file read once: the workers get the stage, not its file
     n = thread_count(workers, spec.embryos)  # checked before any embryo, whichever runs them
     embryos = model.draw(spec.stage, spec.embryos, np.random.default_rng(spec.seed))
-    move = stage_move_time(spec.pitch_m)
+    move = stage_move_time(spec.pitch_m, spec.stage_speed_m_per_s)
     if scheduler is not None:
         results = _run_on_dask(spec, plant, embryos, move, scheduler)
     else:
@@ -477,6 +483,8 @@ def summarize(results: list[PunctureResult], spec: CampaignSpec) -> dict:
             "force_slew_V_per_s": spec.force_slew_v_per_s,
             "stage": spec.stage, "embryo_file": spec.embryo_file,
             "conditions": spec.conditions, "plant": spec.plant, "pitch_mm": spec.pitch_m * 1e3,
+            "stage_speed_mm_per_s": _scaled(spec.stage_speed_m_per_s, 1e3),
+            "stage_move_s": stage_move_time(spec.pitch_m, spec.stage_speed_m_per_s),
             "success_rate": len(ok) / len(rows), "survival_rate": sum(r["survived"] for r in rows) / len(rows),
             "success_rate_ci95": rate_ci(len(ok), len(rows)),
             "survival_rate_ci95": rate_ci(sum(bool(r["survived"]) for r in rows), len(rows)),

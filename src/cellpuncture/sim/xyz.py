@@ -70,7 +70,7 @@ def _settle(distance_m: float, T: float, tol_m: float, dt: float, axis: int, par
     m, b = params.mass_kg[axis], params.damping_ns_per_m[axis]
     g = params.gravity()[axis]
     settled, q = _move(distance_m, T, dt, m, b, g, model_mass * m, model_damping * b, g, gains.alpha, gains.k,
-                       gains.phi, params.force_limit_n, tol_m, int(5.0 / dt), encoder_m, friction_n)
+                       gains.phi, params.force_limit_n, tol_m, int(max(5.0, 2.0 * T) / dt), encoder_m, friction_n)
     return (float(settled) if settled >= 0 else float("inf")), float(q - distance_m)
 
 
@@ -81,7 +81,7 @@ def move_axis(distance_m: float, *, params: XYZStageParams = XYZStageParams(), g
 
     The move time defaults to ``0.1 s + 2 sqrt(|d| / 1 m/s^2)`` (a 1 m/s^2
     profile); settled means within ``tol_m`` for 20 ms.  The time is ``inf``
-    when it does not settle within 5 s.
+    when it does not settle within 5 s (or twice the move, if longer).
 
     Raises
     ------
@@ -101,7 +101,7 @@ def simulate_move(distance_m: float, *, params: XYZStageParams = XYZStageParams(
     """Time for a quintic move of ``distance_m`` along ``axis`` to settle within ``tol_m`` for 20 ms [s].
 
     The controller's nominal model is the stage's own here (``M0 = M``, ...).
-    Returns ``inf`` if it does not settle within 5 s.
+    Returns ``inf`` if it does not settle within 5 s (or twice the move, if longer).
 
     Raises
     ------
