@@ -341,6 +341,25 @@ def test_trip_travel_limit():
     assert np.max(r.run["x"]) < 41e-6
 
 
+def test_trip_past_target():
+    """After the rupture the stage passing the target by more than ``max_past_target_m`` is a trip:
+    position mode's stage passes its target by about 1 um in ``sim``, so a 0.3 um margin trips at the
+    first sample beyond it, and the retract brings the needle home; the default 10 um never trips on
+    this embryo (nor on the seeded campaigns: every one done)."""
+    st = PunctureSettings(mode="position", max_past_target_m=0.3e-6)
+    r = puncture_one(GASTRULA, settings=st)
+    t = _trip(r, "past_target")
+    run = r.run
+    k_det = int(np.searchsorted(run["t"], next(e["t_s"] for e in r.events if e["reason"] == "rupture") - 1e-12))
+    target = run["y_meas"][k_det] + st.target_depth_m
+    k = int(np.searchsorted(run["t"], t - 1e-12))
+    assert run["y_meas"][k] > target + 0.3e-6 and np.all(run["y_meas"][k_det:k] <= target + 0.3e-6)
+    base = puncture_one(GASTRULA, settings=PunctureSettings(mode="position"))
+    assert base.outcome == "done" and 0.3e-6 < base.metrics["overshoot_m"] < 10e-6
+    with pytest.raises(ConfigError, match=r"max_past_target_m = 0.0 is out of range"):
+        PunctureSettings(max_past_target_m=0.0)
+
+
 def test_trip_sensor_fault():
     n = 20000
     fault = np.zeros(n)

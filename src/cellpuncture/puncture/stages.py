@@ -3,7 +3,7 @@
 Stages (ch. 8): approach at constant speed in position control; puncture,
 entering force control once the force exceeds the threshold; positioning to
 the target depth after the rupture; exit back to the start.  A safety trip
-(force, travel, sensor fault, watchdog, no rupture) from any working stage
+(force, travel beyond the stroke or past the target, sensor fault, watchdog, no rupture) from any working stage
 goes to a safe retract.  The compiled supervisor checks every transition
 against :data:`TRANSITIONS` and records it with its time and reason; an
 illegal one is recorded as such and ends the run in a retract.
@@ -44,10 +44,11 @@ class Reason(IntEnum):
     ILLEGAL = 10         # a transition not in the table was requested
     NOT_ON_TARGET = 11   # the positioning did not settle in time (e.g. the chorion is still intact)
     NOT_HOME = 12        # the move back ended more than 1 um from the start (0.3 s after its plan)
+    PAST_TARGET = 13     # after the rupture, the stage beyond the target by more than the allowed margin
 
 
 TRIPS = (Reason.FORCE_LIMIT, Reason.TRAVEL_LIMIT, Reason.SENSOR_FAULT, Reason.WATCHDOG, Reason.NO_RUPTURE,
-         Reason.NO_CONTACT, Reason.ILLEGAL, Reason.NOT_ON_TARGET)
+         Reason.NO_CONTACT, Reason.ILLEGAL, Reason.NOT_ON_TARGET, Reason.PAST_TARGET)
 
 _LEGAL = [
     (Stage.APPROACH, Stage.PUNCTURE), (Stage.PUNCTURE, Stage.POSITIONING),

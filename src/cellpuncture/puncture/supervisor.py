@@ -64,7 +64,8 @@ P_TABLE = P_NEEDLE + N_NEEDLE
 P_WAYOUT = P_TABLE + TRANSITIONS.size  # 1: the LQ way out after the rupture (control.way_out)
 P_LQ = P_WAYOUT + 1  # its parameters, N_LQ of them
 P_FSLEW = P_LQ + N_LQ  # the force law's slew limit [V/s] (0: none)
-N_PARAMS = P_FSLEW + 1
+P_XPAST = P_FSLEW + 1  # the trip's margin past the target after the rupture [m]
+N_PARAMS = P_XPAST + 1
 
 # state slots
 (S_STAGE, S_RHO, S_TSTAGE, S_FPEAK, S_FCONTACT, S_TCONTACT, S_MX0, S_MV0, S_MX1, S_MT, S_MT0, S_XRUP,
@@ -93,6 +94,7 @@ _SETTING_RANGES = {  # field: (low, low included, high) [SI]; finite, so that no
     "retract_time_s": (0.0, False, 10.0),
     "force_limit_n": (0.0, False, 1.0),
     "travel_limit_m": (0.0, False, 1e-3),
+    "max_past_target_m": (0.0, False, 1e-4),
     "max_puncture_s": (0.0, False, 3600.0),
     "max_contact_travel_m": (0.0, False, 1e-3),
     "settle_tol_m": (0.0, False, 1e-4),
@@ -143,6 +145,11 @@ class PunctureSettings:
         Safety trip above this force [N].
     travel_limit_m : float
         Safety trip beyond this stage position [m].
+    max_past_target_m : float
+        Safety trip if, after the rupture (positioning and exit), the stage passes the target by more
+        than this [m]: a way out that runs away into the embryo.  10 um: 3.4 times the deepest
+        stage overshoot of 1600 seeded punctures in every mode and way out, both conditions
+        (2.9 um; README), half the target depth.
     max_puncture_s : float
         Safety trip if no rupture is detected this long after contact [s].
     max_contact_travel_m : float
@@ -240,6 +247,7 @@ class PunctureSettings:
     retract_time_s: float = 0.05
     force_limit_n: float = 0.15
     travel_limit_m: float = 112e-6
+    max_past_target_m: float = 10e-6
     max_puncture_s: float = 0.5
     max_contact_travel_m: float = 65e-6
     settle_tol_m: float = 0.2e-6
@@ -321,6 +329,7 @@ class PunctureSettings:
                                                                 self.drop_abs_n, self.drop_frac)
         p[P_DEPTH], p[P_TPOS], p[P_TEXIT] = self.target_depth_m, self.position_time_s, self.exit_time_s
         p[P_FLIM], p[P_XMAX], p[P_RANGE] = self.force_limit_n, self.travel_limit_m, 0.2
+        p[P_XPAST] = self.max_past_target_m
         p[P_CALOFF], p[P_CALSCALE] = calibration.offset_counts, calibration.newtons_per_count
         p[P_TPMAX], p[P_XCMAX], p[P_TOL], p[P_TSETTLE], p[P_TRET] = (self.max_puncture_s, self.max_contact_travel_m,
                                                                       self.settle_tol_m, self.settle_time_s,
@@ -530,6 +539,8 @@ def puncture_task(sp, ss, pp, ps, fp, fs, ym, counts, fresh, late, tr, t, dt, si
             reason = 8
         elif stage == 2 and t - ss[S_TSTAGE] > sp[P_TPOS] + 0.2:
             reason = 11
+        elif stage >= 2 and ym > ss[S_XTARGET] + sp[P_XPAST]:
+            reason = 13
         if reason >= 0:
             stage = _go(sp, ss, ev, t, 5, reason)
             ss[S_SETTLE] = 0.0
