@@ -148,7 +148,7 @@ class PunctureSettings:
     max_past_target_m : float
         Safety trip if, after the rupture (positioning and exit), the stage passes the target by more
         than this [m]: a way out that runs away into the embryo.  10 um: 2.5 times the furthest
-        the laser reads the stage past its target over 2000 seeded punctures in every mode and
+        the laser reads the stage past its target over 4000 seeded punctures in every mode and
         way out, both conditions (4.0 um; README), half the target depth.
     max_puncture_s : float
         Safety trip if no rupture is detected this long after contact [s].
