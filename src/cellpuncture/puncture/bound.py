@@ -65,7 +65,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from ..core.errors import ConfigError
-from .campaign import CampaignSpec, PunctureResult, puncture_one
+from .campaign import CampaignSpec, PunctureResult, puncture_of
 from .oracle import Replay, check_start, replay_task
 from ..sim.puncture import run_loop
 from ..plant.piezo_stage import bouc_wen_jump
@@ -370,14 +370,10 @@ def way_out_bound(spec: CampaignSpec, index: int, *, step_bound_v: float | None 
         raise ConfigError(f"step bound = {step_bound_v!r} V is out of range (valid: 0 < step <= 120 V)")
     if tip_bound_m is not None and not (0.0 <= tip_bound_m <= 1e-4):
         raise ConfigError(f"tip bound = {tip_bound_m!r} m is out of range (valid: 0..1e-4 m)")
-    settings = spec.settings()
     if not (0 <= index < spec.embryos):
         raise ConfigError(f"embryo index = {index!r} is out of range (valid: 0..{spec.embryos - 1})")
     if result is None:
-        model, plant = spec.resolve()
-        emb = model.draw(spec.stage, spec.embryos, np.random.default_rng(spec.seed))[index]
-        result = puncture_one(emb, settings=settings, plant=plant, conditions=spec.conditions,
-                              seed=spec.seed * 100_003 + index)
+        result = puncture_of(spec, index)
     b = _bound_for(spec, index, result, start)
     tip_lb = step_lb = None
     if step_bound_v is not None:

@@ -51,7 +51,7 @@ class PunctureResult:
     metrics: dict
     events: list
     run: PunctureRun = field(repr=False)
-    plant: PlantConfig | None = field(default=None, repr=False)
+    plant: PlantConfig = field(repr=False)
     """The piezo stage it ran on (nominal, before the conditions), as resolved: a replay of this
     puncture (:class:`~cellpuncture.puncture.oracle.Replay`) builds its loop on it, not on a file."""
 
@@ -306,6 +306,10 @@ class CampaignSpec:
     force_slew_v_per_s: float | None = None
     stage_speed_m_per_s: float | None = None
 
+    def embryo_seed(self, index: int) -> int:
+        """The seed of embryo ``index``'s puncture (its noise and its sensor's calibration)."""
+        return self.seed * 100_003 + index
+
     def settings(self) -> PunctureSettings:
         """The supervisor's settings for this campaign."""
         return PunctureSettings(mode=self.mode, force_law=self.force_law, needle_observer=bool(self.needle_observer),
@@ -365,7 +369,15 @@ def _embryo_task(spec: CampaignSpec, plant: PlantConfig, emb: EmbryoParams, i: i
     """One embryo of a campaign on ``plant`` (the spec's, resolved; a plain function, so that Dask workers
     can run it)."""
     return puncture_one(emb, settings=spec.settings(), plant=plant,
-                        conditions=spec.conditions, seed=spec.seed * 100_003 + i, move_s=move)
+                        conditions=spec.conditions, seed=spec.embryo_seed(i), move_s=move)
+
+
+def puncture_of(spec: CampaignSpec, index: int) -> PunctureResult:
+    """Embryo ``index`` of the campaign ``spec`` punctured alone, as the campaign punctures it (the
+    same embryo, plant and seeds; no stage move in its cycle)."""
+    model, plant = spec.resolve()
+    emb = model.draw(spec.stage, spec.embryos, np.random.default_rng(spec.seed))[index]
+    return _embryo_task(spec, plant, emb, index, 0.0)
 
 
 def run_campaign(spec: CampaignSpec, *, workers: int | None = None, scheduler: str | None = None) -> dict:
@@ -499,5 +511,5 @@ def summarize(results: list[PunctureResult], spec: CampaignSpec) -> dict:
             "outcomes": {o: sum(r["outcome"] == o for r in rows) for o in sorted({r["outcome"] for r in rows})}}
 
 
-__all__ = ["puncture_one", "run_campaign", "write_campaign", "CampaignSpec", "PunctureResult", "summarize",
+__all__ = ["puncture_one", "puncture_of", "run_campaign", "write_campaign", "CampaignSpec", "PunctureResult", "summarize",
            "check_way_out"]

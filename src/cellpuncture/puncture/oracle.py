@@ -49,7 +49,7 @@ from scipy.optimize import linprog
 
 from ..core.errors import ConfigError
 from ..core.parallel import thread_count
-from .campaign import CampaignSpec, PunctureResult, prepare_puncture, puncture_one
+from .campaign import CampaignSpec, PunctureResult, prepare_puncture, puncture_of
 from ..sim.puncture import run_loop
 
 
@@ -158,8 +158,8 @@ class Replay:
     index : int
         The embryo's place in the row.
     result : PunctureResult
-        The puncture (its record holds the command up to the detection; its ``plant``, where it has
-        one, is the stage the replay runs on, else ``spec.plant`` is read).
+        The puncture (its record holds the command up to the detection; its ``plant`` is the stage
+        the replay runs on).
     start : {"detection", "tear"}
         Where the command becomes free.
 
@@ -175,9 +175,8 @@ class Replay:
         if det is None or result.metrics["target_m"] is None:
             raise ConfigError(f"embryo {index}: no rupture was detected (outcome {result.outcome!r}): "
                               "there is no way out to optimize")
-        plant = spec.plant if result.plant is None else result.plant  # the stage it ran on, not re-read
-        self.setup = prepare_puncture(result.embryo, spec.settings(), plant=plant, conditions=spec.conditions,
-                                      seed=spec.seed * 100_003 + index)
+        self.setup = prepare_puncture(result.embryo, spec.settings(), plant=result.plant,  # the stage it ran on
+                                      conditions=spec.conditions, seed=spec.embryo_seed(index))
         self.dt = run.dt
         self.kd = int(np.searchsorted(run["t"], det - 1e-12))
         self.t0 = float(run["t"][self.kd])
@@ -265,10 +264,7 @@ def best_way_out(spec: CampaignSpec, index: int, *, step_bound_v: float | None =
     if not (0 <= index < spec.embryos):
         raise ConfigError(f"embryo index = {index!r} is out of range (valid: 0..{spec.embryos - 1})")
     if result is None:
-        model, plant = spec.resolve()
-        emb = model.draw(spec.stage, spec.embryos, np.random.default_rng(spec.seed))[index]
-        result = puncture_one(emb, settings=settings, plant=plant, conditions=spec.conditions,
-                              seed=spec.seed * 100_003 + index)
+        result = puncture_of(spec, index)
     rp = Replay(spec, index, result, start)
     # the command is piecewise linear between knots every m samples (every sample at 1 ms), the
     # first segment starting from the last command before the detection: its largest step is

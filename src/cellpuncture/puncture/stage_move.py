@@ -10,9 +10,9 @@ from __future__ import annotations
 from functools import lru_cache
 
 from ..core.errors import ConfigError
-from ..sim.xyz import simulate_move
+from ..sim.xyz import ROW_MOVE_S, simulate_move
 
-QUINTIC_S = 0.25
+QUINTIC_S = ROW_MOVE_S
 """The move's quintic [s] when the stage's speed does not limit it (ch. 9; ours)."""
 MAX_MOVE_S = 60.0
 """The longest move a campaign simulates [s]."""

@@ -3,8 +3,8 @@
 Stages (ch. 8): approach at constant speed in position control; puncture,
 entering force control once the force exceeds the threshold; positioning to
 the target depth after the rupture; exit back to the start.  A safety trip
-(force, travel beyond the stroke or past the target, sensor fault, watchdog, no rupture) from any working stage
-goes to a safe retract.  The compiled supervisor checks every transition
+(force, travel beyond the stroke or past the target, sensor fault, watchdog,
+no rupture) from any working stage goes to a safe retract.  The compiled supervisor checks every transition
 against :data:`TRANSITIONS` and records it with its time and reason; an
 illegal one is recorded as such and ends the run in a retract.
 """

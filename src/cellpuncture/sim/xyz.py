@@ -18,6 +18,8 @@ ENCODER_RESOLUTION_M = 5e-9
 """The encoder's step [m] (ours)."""
 FRICTION_N = 0.05
 """Coulomb friction of the carriage [N] (ours)."""
+ROW_MOVE_S = 0.25
+"""The quintic of a move between two embryos of a row [s] (ch. 9; ours)."""
 
 
 @nb.njit(cache=True, nogil=True, error_model="numpy")
@@ -97,7 +99,7 @@ def move_axis(distance_m: float, *, params: XYZStageParams = XYZStageParams(), g
 
 
 def simulate_move(distance_m: float, *, params: XYZStageParams = XYZStageParams(), gains: StageGains = StageGains(),
-                  move_time_s: float = 0.25, tol_m: float = 1e-6, dt: float = 1e-4, axis: int = 1) -> float:
+                  move_time_s: float = ROW_MOVE_S, tol_m: float = 1e-6, dt: float = 1e-4, axis: int = 1) -> float:
     """Time for a quintic move of ``distance_m`` along ``axis`` to settle within ``tol_m`` for 20 ms [s].
 
     The controller's nominal model is the stage's own here (``M0 = M``, ...).
