@@ -511,5 +511,5 @@ def summarize(results: list[PunctureResult], spec: CampaignSpec) -> dict:
             "outcomes": {o: sum(r["outcome"] == o for r in rows) for o in sorted({r["outcome"] for r in rows})}}
 
 
-__all__ = ["puncture_one", "puncture_of", "run_campaign", "write_campaign", "CampaignSpec", "PunctureResult", "summarize",
-           "check_way_out"]
+__all__ = ["puncture_one", "puncture_of", "run_campaign", "write_campaign", "CampaignSpec", "PunctureResult",
+           "summarize", "check_way_out"]
