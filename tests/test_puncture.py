@@ -477,6 +477,16 @@ def test_puncture_cli_needle_observer_reaches_the_supervisor(capsys):
     (["puncture", "--stage-speed-mm-s", "1", "--pitch-mm", "50"],
      "--stage-speed-mm-s = 1 mm/s is too slow for a 50 mm pitch: the move would take 93.75 s "
      "(valid: at least 1.5625 mm/s, a 60 s move)"),
+    (["puncture", "--force-limit-mn", "300"], "--force-limit-mn = 300 mN is out of range (valid: 5 < value <= 200 "
+                                              "mN, above the switch force, within the force sensor's rated range)"),
+    (["puncture", "--force-limit-mn", "5"], "--force-limit-mn = 5 mN is out of range (valid: 5 < value <= 200 mN"),
+    (["puncture", "--travel-limit-um", "200"], "--travel-limit-um = 200 um is out of range (valid: 10 < value <= "
+                                               "117.6 um, beyond the needle's start, within the stroke)"),
+    (["puncture", "--travel-limit-um", "nan"], "--travel-limit-um = nan um is out of range"),
+    (["puncture", "--past-target-limit-um", "0"], "--past-target-limit-um = 0 um is out of range (valid: 0 < value "
+                                                  "<= 100 um"),
+    (["puncture", "--puncture-timeout-s", "1.5"], "--puncture-timeout-s = 1.5 s is out of range (valid: 0 < value "
+                                                  "<= 1 s, from the contact, within the task)"),
 ])
 def test_puncture_cli_errors(capsys, argv, needle):
     rc, out, err = _run(capsys, *argv)
@@ -539,6 +549,63 @@ def test_a_stage_s_top_speed_stretches_the_move_between_embryos_and_nothing_else
     same = ("success_rate", "mean_peak_force_mN", "mean_deformation_um", "mean_overshoot_um", "outcomes")
     assert {k: slow[k] for k in same} == {k: base[k] for k in same}
     assert 30 < slow["embryos_per_min"] < 34 and base["embryos_per_min"] > 75
+
+
+def test_a_campaign_s_trip_limits_from_the_cli(capsys):
+    """``--force-limit-mn``, ``--travel-limit-um``, ``--past-target-limit-um`` and ``--puncture-timeout-s``
+    set the supervisor's trips for the whole row: each set just inside what the default row reaches (its
+    peak force, its stage at the rupture, position mode's stage past the target, the time from contact to
+    rupture) trips every embryo, with a safe retract home; set just outside, the row is the default row
+    to the last bit.  The summary reports the limits in force."""
+    from cellpuncture.puncture.measure import event_time
+
+    res = run_campaign(CampaignSpec(embryos=3, mode="position"), workers=1)
+    assert res["summary"]["outcomes"] == {"done": 3}
+    defaults = PunctureSettings()
+    assert {k: res["summary"][k] for k in ("force_limit_mN", "travel_limit_um", "past_target_limit_um",
+                                           "puncture_timeout_s")} == pytest.approx(
+        {"force_limit_mN": defaults.force_limit_n * 1e3, "travel_limit_um": defaults.travel_limit_m * 1e6,
+         "past_target_limit_um": defaults.max_past_target_m * 1e6, "puncture_timeout_s": defaults.max_puncture_s})
+    rs = res["results"]
+    peak = [float(np.max(r.run["f_meas"])) for r in rs]
+    x_rup = [float(np.interp(event_time(r.events, "rupture"), r.run["t"], r.run["y_meas"])) for r in rs]
+    past = [r.metrics["overshoot_m"] for r in rs]
+    took = [event_time(r.events, "rupture") - event_time(r.events, "contact") for r in rs]
+    cases = {"force_limit": ("--force-limit-mn", min(peak) * 1e3 - 1.0, max(peak) * 1e3 + 1.0),
+             "travel_limit": ("--travel-limit-um", min(x_rup) * 1e6 - 1.0, 111.0),
+             "past_target": ("--past-target-limit-um", min(past) * 1e6 / 2, 10.0),
+             "no_rupture": ("--puncture-timeout-s", min(took) / 2, max(took) + 0.05)}
+    keep = ("success_rate", "mean_peak_force_mN", "mean_deformation_um", "mean_overshoot_um", "mean_cycle_s",
+            "detection_delay_ms_p95", "outcomes")
+    for reason, (option, inside, outside) in cases.items():
+        rc, out, _ = _run(capsys, "puncture", "--embryos", "3", "--mode", "position", "--json", option, f"{inside:.6g}")
+        tripped = json.loads(out)
+        assert rc == 0 and tripped["outcomes"] == {reason: 3}, (option, inside, tripped["outcomes"])
+        rc, out, _ = _run(capsys, "puncture", "--embryos", "3", "--mode", "position", "--json", option,
+                          f"{outside:.6g}")
+        free = json.loads(out)
+        assert rc == 0 and {k: free[k] for k in keep} == {k: res["summary"][k] for k in keep}, option
+    spec = CampaignSpec(embryos=3, mode="position", force_limit_n=min(peak) - 1e-3)
+    for r in run_campaign(spec, workers=1)["results"]:
+        t = _trip(r, "force_limit")  # the first reading above the limit, then home
+        k = int(np.searchsorted(r.run["t"], t - 1e-12))
+        assert r.run["f_meas"][k] > spec.force_limit_n and np.all(r.run["f_meas"][:k] <= spec.force_limit_n)
+
+
+def test_the_trip_options_help_states_the_settings_defaults_and_ranges():
+    """The options' help (written without importing the supervisor, for a quick CLI) says the defaults
+    and the bounds the checks apply."""
+    from cellpuncture.cli_common import trip_limit_options
+    from cellpuncture.plant.sensors import ForceSensorParams
+    from cellpuncture.puncture.trip_limits import PUNCTURE_TIMEOUT_MAX_S
+
+    helps = {k: o.help for k, o in trip_limit_options().items()}
+    st = PunctureSettings()
+    assert f"(default {st.force_limit_n * 1e3:g}; at most the sensor's {ForceSensorParams().range_n * 1e3:g})" \
+        in helps["force_limit_mn"]
+    assert f"(default {st.travel_limit_m * 1e6:g}; within the stroke)" in helps["travel_limit_um"]
+    assert f"(default {st.max_past_target_m * 1e6:g})" in helps["past_target_limit_um"]
+    assert f"(default {st.max_puncture_s:g}; at most {PUNCTURE_TIMEOUT_MAX_S:g})" in helps["puncture_timeout_s"]
 
 
 def test_a_campaign_reads_its_plant_file_once_and_a_replay_not_at_all(tmp_path, monkeypatch):

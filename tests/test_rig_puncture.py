@@ -669,6 +669,10 @@ LQ_ROW = {"way_out": "lq", "way_out_slew_V_per_s": 500.0, "force_slew_V_per_s": 
     (("--embryos", "3", "--resume"), "--resume: the row began with way_out = 'lq' (", LQ_ROW),
     (("--embryos", "3", "--way-out", "lq", "--way-out-slew", "700", "--resume"),
      "--resume: way_out_slew_V_per_s = 700.0 is not the row's (500.0 in", LQ_ROW),
+    (("--embryos", "3", "--force-limit-mn", "120", "--resume"),
+     "--resume: force_limit_mN = 120.0 is not the row's (None in", {}),
+    (("--embryos", "3", "--resume"), "--resume: the row began with force_limit_mN = 100.0 (",
+     {"force_limit_mN": 100.0}),
 ])
 def test_a_row_resumed_with_other_options_is_refused(capsys, tmp_path, argv, needle, begun):
     """Each option the row began with, the way out's too: one given now that differs, or one the row
@@ -779,11 +783,31 @@ def test_rig_puncture_cli_on_the_sim_backend(capsys, tmp_path):
     (("--way-out", "fast"), "--way-out = 'fast' is not valid (valid: blend, lq)"),
     (("--way-out-slew", "500"), "--way-out-slew = 500.0 V/s limits the LQ way out (valid: with --way-out lq"),
     (("--force-slew", "0"), "--force-slew = 0.0 V/s is out of range (valid: 0 < slew < inf)"),
+    (("--force-limit-mn", "250"), "--force-limit-mn = 250 mN is out of range (valid: 5 < value <= 200 mN"),
+    (("--travel-limit-um", "5"), "--travel-limit-um = 5 um is out of range (valid: 10 < value <= "),
+    (("--past-target-limit-um", "nan"), "--past-target-limit-um = nan um is out of range"),
+    (("--puncture-timeout-s", "-1"), "--puncture-timeout-s = -1 s is out of range (valid: 0 < value <= 1 s"),
 ])
 def test_rig_puncture_cli_errors(capsys, argv, needle):
     rc, cap = _cli(capsys, "rig", "puncture", *argv)
     assert rc == 2 and needle in cap.err and "Traceback" not in cap.err, cap.err
     assert cap.out == ""
+
+
+def test_a_rig_s_trip_limits_from_the_cli(capsys, tmp_path):
+    """``rig puncture --force-limit-mn 50`` on a blastula (this one tears at 98 mN): the force trip, at the
+    first reading above 50 mN, and the safe retract home; exit 3; the summary and the record say which
+    limits were in force, and the row's file records the limit given, for a resume."""
+    rc, cap = _cli(capsys, "rig", "puncture", "--stage", "blastula", "--force-limit-mn", "50", "--json",
+                   "--out", str(tmp_path))
+    s = json.loads(cap.out)
+    assert rc == 3 and s["outcome"] == "force_limit" and s["rupture_detected_s"] is None, s
+    assert s["force_limit_mN"] == 50.0 and s["travel_limit_um"] == 112.0 and s["puncture_timeout_s"] == 0.5
+    assert 50.0 < s["peak_force_mN"] < 52.0 and abs(s["home_error_um"]) < 1.0
+    with h5py.File(s["record"]) as f:
+        assert json.loads(f.attrs["config"])["force_limit_mN"] == 50.0
+    rc, cap = _cli(capsys, "rig", "puncture", "--stage", "blastula", "--json")
+    assert rc == 0 and json.loads(cap.out)["peak_force_mN"] > 90.0  # the default limit lets it tear
 
 
 def test_a_row_on_a_rig_with_the_way_out_that_never_steps(capsys, tmp_path):

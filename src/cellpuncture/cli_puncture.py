@@ -12,8 +12,10 @@ from rich.markup import escape
 from rich.table import Table
 
 from .cli_common import (console, format_value, out_dir_option, pitch_mm_option, print_figures, print_json,
-                         seed_option)
+                         seed_option, trip_limit_options, trip_limits_si)
 from .plant.catalogue import DEFAULT_PLANT
+
+_TRIPS = trip_limit_options()
 
 
 def puncture_cmd(
@@ -50,6 +52,10 @@ def puncture_cmd(
     embryo_file: Optional[str] = typer.Option(None, "--embryo-file",
                                               help="Embryo file (TOML): chorion mechanics per stage "
                                                    "(`cellpuncture embryos --template` writes the built-in one)."),
+    force_limit_mn: Optional[float] = _TRIPS["force_limit_mn"],
+    travel_limit_um: Optional[float] = _TRIPS["travel_limit_um"],
+    past_target_limit_um: Optional[float] = _TRIPS["past_target_limit_um"],
+    puncture_timeout_s: Optional[float] = _TRIPS["puncture_timeout_s"],
     scheduler: Optional[str] = typer.Option(None, "--scheduler",
                                             help="Dask scheduler address (optional 'distributed' extra)."),
     workers: Optional[int] = typer.Option(None, "--workers",
@@ -71,7 +77,8 @@ def puncture_cmd(
                         plant=plant, pitch_m=pitch_mm * 1e-3, force_law=force_law, needle_observer=needle_observer,
                         unload_held_force=unload_held_force, way_out=way_out, way_out_slew_v_per_s=way_out_slew,
                         force_slew_v_per_s=force_slew, embryo_file=embryo_file,
-                        stage_speed_m_per_s=None if stage_speed_mm_s is None else stage_speed_mm_s * 1e-3)
+                        stage_speed_m_per_s=None if stage_speed_mm_s is None else stage_speed_mm_s * 1e-3,
+                        **trip_limits_si(force_limit_mn, travel_limit_um, past_target_limit_um, puncture_timeout_s))
     if compare is not None:
         _puncture_compare(spec, [m.strip() for m in compare.split(",") if m.strip()], scheduler, workers, out,
                           as_json)

@@ -13,13 +13,15 @@ from rich.markup import escape
 from typer.exceptions import Exit
 
 from .cli_common import (console, out_dir_option, out_file_option, pitch_mm_option, print_figures, print_json,
-                         seed_option)
+                         seed_option, trip_limit_options, trip_limits_si)
 from .core.errors import CellpunctureError, ConfigError
 from .hardware.rig import BACKENDS, DEVICE_BACKENDS, MANIPULATORS, load_rig
 from .plant.catalogue import DEFAULT_PLANT
 
 RIG_PUNCTURE_CONDITIONS = "hil"
 """The conditions whose laws and 1 ms step a puncture on a rig runs with (a real-time loop at 1 kHz)."""
+
+_TRIPS = trip_limit_options()
 
 NOT_DONE_EXIT = 3
 """``rig puncture``'s exit status when the puncture did not end on target and home (a trip, a safe stop)."""
@@ -61,6 +63,10 @@ def rig_puncture_cmd(
     force_slew: Optional[float] = typer.Option(None, "--force-slew", help="The force law's slew limit [V/s] "
                                                                           "(default: none)."),
     plant: str = typer.Option(DEFAULT_PLANT, "--plant", help="The laws' nominal model (and the sim backend's rig)."),
+    force_limit_mn: Optional[float] = _TRIPS["force_limit_mn"],
+    travel_limit_um: Optional[float] = _TRIPS["travel_limit_um"],
+    past_target_limit_um: Optional[float] = _TRIPS["past_target_limit_um"],
+    puncture_timeout_s: Optional[float] = _TRIPS["puncture_timeout_s"],
     seed: int = seed_option(help="Seed of the force sensor's calibration, the simulated rig's row and noise."),
     max_s: float = typer.Option(2.0, "--max-s", help="Longest one puncture may run before the loop's safe stop [s]."),
     out: Optional[str] = out_dir_option(help="Directory for rig_puncture.h5 and its figure rig_puncture.png (a "
@@ -86,13 +92,19 @@ def rig_puncture_cmd(
     from .puncture.rig_record import write_rig_figure, write_rig_record
     from .puncture.row_record import ROW_FILE, RowRecorder
     from .puncture.supervisor import PunctureSettings
+    from .puncture.trip_limits import TRIP_LIMITS, check_trip_limits, trip_limit_summary
 
     backend, _, port, rig_cfg = resolve_rig(backend, rig, port, 1000.0)
     cond = check_rig_rate(rig_cfg, rig, "a puncture runs")
     check_row(embryos, pitch_mm * 1e-3)
     check_way_out(way_out, way_out_slew, force_slew)
+    model = resolve_plant(plant)  # read once
+    true = cond.apply(model)
+    sensor = ForceSensorParams()
+    trips = trip_limits_si(force_limit_mn, travel_limit_um, past_target_limit_um, puncture_timeout_s)
+    limits = check_trip_limits(trips, stroke_m=true.stroke_m, sensor_range_n=sensor.range_n)
     settings = PunctureSettings(mode=mode, force_law=force_law, way_out=way_out, way_out_slew_v_per_s=way_out_slew,
-                                force_slew_v_per_s=force_slew)
+                                force_slew_v_per_s=force_slew, **limits)
     if rest_um is not None:
         if backend != "sim":
             raise ConfigError(f"--rest-um is for the sim backend (backend = {backend!r}: a rig's needle rests "
@@ -104,6 +116,8 @@ def rig_puncture_cmd(
               "stage": stage if backend == "sim" else None, "pitch_mm": pitch_mm, "rig": rig}
     if (way_out, way_out_slew, force_slew) != ("blend", None, None):  # (a row begun without them resumes as it was)
         config.update(way_out=way_out, way_out_slew_V_per_s=way_out_slew, force_slew_V_per_s=force_slew)
+    if limits:  # (likewise: only the limits given, as the options give them)
+        config.update({t.summary_key: limits[t.field] * t.scale for t in TRIP_LIMITS if t.field in limits})
     if resume and (out is None or embryos == 1):
         raise ConfigError("--resume goes on with a row in its --out directory (valid: --embryos 2 or more "
                           "and --out DIR, the row's)")
@@ -114,9 +128,8 @@ def rig_puncture_cmd(
     if recorder is None and out is not None and embryos > 1:
         recorder = RowRecorder(Path(out), config, embryos)
     row = embryo_row(stage, embryo_file, seed, pitch_mm, first=first)
-    sensor = ForceSensorParams()
-    setup = prepare_puncture(row.at(0.0), settings, plant=plant, conditions=cond.name, sensor=sensor, seed=seed)
-    true = cond.apply(resolve_plant(plant))
+    setup = prepare_puncture(row.at(0.0), settings, plant=model, conditions=cond.name, sensor=sensor,
+                             seed=seed)
     if backend == "sim":
         from .hardware.backends.sim import PunctureSimRig
 
@@ -146,7 +159,7 @@ def rig_puncture_cmd(
     lines = recorder.lines if recorder is not None else res.rows()  # the whole row's, a resumed one's too
     if embryos == 1:
         one = res.punctures[0]
-        s = {"backend": backend, **one.summary()}
+        s = {"backend": backend, **one.summary(), **trip_limit_summary(settings)}
         if backend == "sim":  # what only a simulator knows
             s["simulated_tear_s"] = the_rig.plant.torn_at_s if the_rig.plant.torn_at_s >= 0 else None
         if out is not None:
@@ -155,7 +168,7 @@ def rig_puncture_cmd(
         title = f"one puncture on the {backend} rig, {mode} mode (um, mN, ms, us)"
     else:
         s = {"backend": backend, "mode": mode, **({"resumed_at": first} if first else {}),
-             **row_summary(lines, embryos, pitch_mm * 1e-3, res.stop_reason)}
+             **row_summary(lines, embryos, pitch_mm * 1e-3, res.stop_reason), **trip_limit_summary(settings)}
         if recorder is not None:
             recorder.close(s)
             s["files"] = [*recorder.files, str(recorder.out / ROW_FILE)]

@@ -38,6 +38,7 @@ from .measure import measure
 from .stages import decode_events
 from .stage_move import move_duration, stage_move_time
 from .supervisor import N_STATE, S_TSTAGE, S_UF, S_ULAST, PunctureSettings, puncture_task
+from .trip_limits import TRIP_LIMITS, check_trip_limits, trip_limit_summary
 
 MAX_TASK_S = 2.0
 
@@ -288,6 +289,10 @@ class CampaignSpec:
         The XYZ stage's top speed [m/s]: the move between embryos is stretched so that its peak
         speed does not pass it (:func:`~cellpuncture.puncture.stage_move.move_duration`); ``None``:
         the ch. 9 stage's 0.25 s quintic at any pitch.
+    force_limit_n, travel_limit_m, max_past_target_m, max_puncture_s : float or None
+        The supervisor's trip limits (:mod:`~cellpuncture.puncture.trip_limits`): the force [N], the
+        stage's travel [m], the margin past the target [m] and the time from the contact to the
+        rupture [s]; ``None``: :class:`PunctureSettings`' default.
     """
 
     embryos: int = 20
@@ -305,6 +310,10 @@ class CampaignSpec:
     embryo_file: str | None = None
     force_slew_v_per_s: float | None = None
     stage_speed_m_per_s: float | None = None
+    force_limit_n: float | None = None
+    travel_limit_m: float | None = None
+    max_past_target_m: float | None = None
+    max_puncture_s: float | None = None
 
     def embryo_seed(self, index: int) -> int:
         """The seed of embryo ``index``'s puncture (its noise and its sensor's calibration)."""
@@ -315,7 +324,12 @@ class CampaignSpec:
         return PunctureSettings(mode=self.mode, force_law=self.force_law, needle_observer=bool(self.needle_observer),
                                 unload_held_force=bool(self.unload_held_force), way_out=self.way_out,
                                 way_out_slew_v_per_s=self.way_out_slew_v_per_s,
-                                force_slew_v_per_s=self.force_slew_v_per_s)
+                                force_slew_v_per_s=self.force_slew_v_per_s,
+                                **{k: v for k, v in self.trip_limits().items() if v is not None})
+
+    def trip_limits(self) -> dict[str, float | None]:
+        """The trip limits this spec sets, ``field: value`` [SI] (``None``: the settings' default)."""
+        return {t.field: getattr(self, t.field) for t in TRIP_LIMITS}
 
     def validate(self) -> EmbryoModel:
         """Raise :class:`ConfigError` naming the first invalid field; return the embryos to draw
@@ -342,6 +356,8 @@ class CampaignSpec:
         check_way_out(self.way_out, self.way_out_slew_v_per_s, self.force_slew_v_per_s)
         check_pitch(self.pitch_m)
         move_duration(self.pitch_m, self.stage_speed_m_per_s)
+        check_trip_limits(self.trip_limits(), stroke_m=get_conditions(self.conditions).apply(plant).stroke_m,
+                          sensor_range_n=ForceSensorParams().range_n)
         return model, plant
 
 
@@ -497,6 +513,7 @@ def summarize(results: list[PunctureResult], spec: CampaignSpec) -> dict:
             "conditions": spec.conditions, "plant": spec.plant, "pitch_mm": spec.pitch_m * 1e3,
             "stage_speed_mm_per_s": _scaled(spec.stage_speed_m_per_s, 1e3),
             "stage_move_s": stage_move_time(spec.pitch_m, spec.stage_speed_m_per_s),
+            **trip_limit_summary(spec.settings()),
             "success_rate": len(ok) / len(rows), "survival_rate": sum(r["survived"] for r in rows) / len(rows),
             "success_rate_ci95": rate_ci(len(ok), len(rows)),
             "survival_rate_ci95": rate_ci(sum(bool(r["survived"]) for r in rows), len(rows)),

@@ -1,0 +1,116 @@
+"""The supervisor's trip limits as a campaign or a rig's puncture sets them: the force limit, the
+travel limit, the margin past the target and the puncture's timeout.
+
+Each is one of :class:`~cellpuncture.puncture.supervisor.PunctureSettings`' fields, given in SI or
+left ``None`` for the settings' default.  :func:`check_trip_limits` checks them against the rig
+they guard, in the CLI's words: a force limit the sensor cannot read, or a travel limit beyond the
+stroke, could never trip.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+from ..core.errors import ConfigError
+from .supervisor import PunctureSettings
+
+PUNCTURE_TIMEOUT_MAX_S = 1.0
+"""The longest puncture timeout [s]: half a simulated task's 2 s
+(:data:`~cellpuncture.puncture.campaign.MAX_TASK_S`), so that the trip fires within it."""
+
+
+class TripLimit(NamedTuple):
+    """One trip limit: its settings field, its CLI option, the option's unit and its scale from SI."""
+
+    field: str
+    option: str
+    unit: str
+    scale: float
+    summary_key: str
+
+
+TRIP_LIMITS = (
+    TripLimit("force_limit_n", "--force-limit-mn", "mN", 1e3, "force_limit_mN"),
+    TripLimit("travel_limit_m", "--travel-limit-um", "um", 1e6, "travel_limit_um"),
+    TripLimit("max_past_target_m", "--past-target-limit-um", "um", 1e6, "past_target_limit_um"),
+    TripLimit("max_puncture_s", "--puncture-timeout-s", "s", 1.0, "puncture_timeout_s"),
+)
+"""The four limits a campaign or ``rig puncture`` sets, in the order the CLI lists them."""
+
+
+def trip_limit_ranges(stroke_m: float, sensor_range_n: float,
+                      settings: PunctureSettings = PunctureSettings()) -> dict[str, tuple[float, float, str]]:
+    """Each limit's valid range, ``field: (low, high, why)`` with ``low < value <= high`` [SI].
+
+    Parameters
+    ----------
+    stroke_m : float
+        The piezo stage's stroke under the conditions it runs in [m].
+    sensor_range_n : float
+        The force sensor's rated range [N].
+    settings : PunctureSettings
+        The settings the limits go into (their switch force and start position bound two of them).
+    """
+    return {"force_limit_n": (settings.switch_force_n, sensor_range_n,
+                              "above the switch force, within the force sensor's rated range"),
+            "travel_limit_m": (settings.x_start_m, stroke_m, "beyond the needle's start, within the stroke"),
+            "max_past_target_m": (0.0, 100e-6, "past the target, at most 100 um"),
+            "max_puncture_s": (0.0, PUNCTURE_TIMEOUT_MAX_S, "from the contact, within the task")}
+
+
+def check_trip_limits(limits: dict[str, float | None], *, stroke_m: float, sensor_range_n: float,
+                      settings: PunctureSettings = PunctureSettings()) -> dict[str, float]:
+    """Check the limits given (SI; ``None``: the settings' default) and return them as settings fields.
+
+    Parameters
+    ----------
+    limits : dict
+        Field of :data:`TRIP_LIMITS` to its value [SI] or ``None``.
+    stroke_m, sensor_range_n, settings
+        As :func:`trip_limit_ranges` takes them.
+
+    Returns
+    -------
+    dict
+        The limits given, ``field: value`` [SI], for :class:`PunctureSettings`.
+
+    Raises
+    ------
+    ConfigError
+        For an unknown field, or a value out of its range (NaN too), naming the CLI option, the value
+        and the range in the option's unit.
+
+    Examples
+    --------
+    >>> check_trip_limits({"force_limit_n": 0.1, "travel_limit_m": None}, stroke_m=115e-6, sensor_range_n=0.2)
+    {'force_limit_n': 0.1}
+    >>> check_trip_limits({"force_limit_n": 0.3}, stroke_m=115e-6, sensor_range_n=0.2)
+    Traceback (most recent call last):
+    ...
+    cellpuncture.core.errors.ConfigError: --force-limit-mn = 300 mN is out of range (valid: 5 < value <= 200 mN, \
+above the switch force, within the force sensor's rated range)
+    """
+    ranges = trip_limit_ranges(stroke_m, sensor_range_n, settings)
+    known = {t.field: t for t in TRIP_LIMITS}
+    given = {}
+    for field, value in limits.items():
+        if field not in known:
+            raise ConfigError(f"trip limit {field!r} is not valid (valid: {', '.join(known)})")
+        if value is None:
+            continue
+        t, (lo, hi, why) = known[field], ranges[field]
+        if not (isinstance(value, (int, float)) and not isinstance(value, bool) and lo < value <= hi):
+            shown = f"{value * t.scale:g}" if isinstance(value, (int, float)) else repr(value)
+            raise ConfigError(f"{t.option} = {shown} {t.unit} is out of range (valid: {lo * t.scale:.6g} < value "
+                              f"<= {hi * t.scale:.6g} {t.unit}, {why})")
+        given[field] = float(value)
+    return given
+
+
+def trip_limit_summary(settings: PunctureSettings) -> dict[str, float]:
+    """The limits a puncture ran with, keyed and scaled as the summaries report them (mN, um, s)."""
+    return {t.summary_key: getattr(settings, t.field) * t.scale for t in TRIP_LIMITS}
+
+
+__all__ = ["TRIP_LIMITS", "TripLimit", "check_trip_limits", "trip_limit_ranges", "trip_limit_summary",
+           "PUNCTURE_TIMEOUT_MAX_S"]
