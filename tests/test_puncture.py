@@ -1075,7 +1075,8 @@ def test_embryos_cli(capsys, tmp_path):
 
 def test_embryos_cli_on_a_lab_s_own_stage(capsys, tmp_path):
     """``embryos --plant``: a stage of half the book's d strokes d v_max less its hysteresis at 0 V, 56 um,
-    and no stage's embryo fits it (each needs 82-86 um); a campaign on it is refused before any embryo."""
+    and no stage's embryo fits it (each needs 82-86 um); a campaign on it is refused before any embryo: the
+    default travel limit, 112 um, could never trip on it, and the message says which option to give."""
     from cellpuncture.core.config import resolve_plant
 
     f = tmp_path / "short.toml"
@@ -1088,7 +1089,10 @@ def test_embryos_cli_on_a_lab_s_own_stage(capsys, tmp_path):
     assert all(r["stroke_um"] == pytest.approx(have, rel=1e-12) and not r["fits"] for r in obj["stages"])
     assert all(80 < r["stroke_needed_um"] < 90 for r in obj["stages"])
     rc, out, err = _run(capsys, "puncture", "--embryos", "2", "--plant", str(f))
-    assert rc == 2 and "beyond the stroke of the plant" in err and out == ""
+    stroke = cfg.stroke_m * 1e6
+    assert rc == 2 and out == "" and err.count("\n") == 1
+    assert (f"--travel-limit-um's default, 112 um, is out of range (valid: 10 < value <= {stroke:.6g} um, beyond the "
+            f"needle's start, within the stroke): give --travel-limit-um") in err
 
 
 def test_a_force_sensor_out_of_range_is_refused():

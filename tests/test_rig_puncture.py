@@ -810,6 +810,38 @@ def test_a_rig_s_trip_limits_from_the_cli(capsys, tmp_path):
     assert rc == 0 and json.loads(cap.out)["peak_force_mN"] > 90.0  # the default limit lets it tear
 
 
+def test_a_force_trip_beyond_what_a_rig_s_bridge_reads_is_refused(capsys, tmp_path, monkeypatch):
+    """On a device rig the force trip must lie within what its ``[force]`` channel reads once tared: a
+    bridge of 10 mN/V on +/-10 V reads 100 mN, less a 20 mN tare 80 mN, where the reading saturates and
+    the default 150 mN trip could never fire.  Refused before the device is opened, naming the option
+    and the range; a limit within it gets as far as opening the device."""
+    from cellpuncture.core.errors import CellpunctureError
+    from cellpuncture.hardware.backends import device
+    from cellpuncture.hardware.rig import parse_rig
+    from cellpuncture.hardware.rig_template import rig_template
+
+    text = rig_template("daqmx")[0]
+    assert parse_rig(text).force_reads_n == pytest.approx(0.18)  # the template's: 200 mN less 20
+    rig = tmp_path / "r10.toml"
+    rig.write_text(text.replace("scale_mn_per_v = 20.0", "scale_mn_per_v = 10.0"))
+    assert parse_rig(rig.read_text()).force_reads_n == pytest.approx(0.08)
+    rc, cap = _cli(capsys, "rig", "check", "--rig", str(rig), "--json")
+    assert rc == 0 and json.loads(cap.out)["force_reads_mN"] == pytest.approx(80.0)
+    reads = f"within what {rig}'s [force] reads once tared (input span x scale_mn_per_v, less max_tare_mn)"
+    for argv, needle in (((), f"--force-limit-mn's default, 150 mN, is out of range (valid: 5 < value <= 80 mN, "
+                              f"above the switch force, {reads}): give --force-limit-mn"),
+                         (("--force-limit-mn", "90"), "--force-limit-mn = 90 mN is out of range (valid: 5 < value "
+                                                      f"<= 80 mN, above the switch force, {reads})")):
+        rc, cap = _cli(capsys, "rig", "puncture", "--rig", str(rig), *argv)
+        assert rc == 2 and needle in cap.err and cap.err.count("\n") == 1, cap.err
+    def opened(cfg):
+        raise CellpunctureError(f"opened {cfg.name}")
+
+    monkeypatch.setattr(device, "open_device", opened)
+    rc, cap = _cli(capsys, "rig", "puncture", "--rig", str(rig), "--force-limit-mn", "70")
+    assert rc == 2 and cap.err == "error: opened my-rig\n", cap.err
+
+
 def test_a_row_on_a_rig_with_the_way_out_that_never_steps(capsys, tmp_path):
     """``rig puncture --way-out lq --way-out-slew 500 --force-slew 500``: the same supervisor on the rig loop
     with both limits, each embryo done, no voltage change larger than 0.5 V (plus the DAC's step) from the

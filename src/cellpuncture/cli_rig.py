@@ -102,7 +102,10 @@ def rig_puncture_cmd(
     true = cond.apply(model)
     sensor = ForceSensorParams()
     trips = trip_limits_si(force_limit_mn, travel_limit_um, past_target_limit_um, puncture_timeout_s)
-    limits = check_trip_limits(trips, stroke_m=true.stroke_m, sensor_range_n=sensor.range_n)
+    reads = rig_cfg.force_reads_n if backend in DEVICE_BACKENDS else None  # a real bridge's span, not the sim's
+    limits = check_trip_limits(trips, stroke_m=true.stroke_m, sensor_range_n=sensor.range_n if reads is None else reads,
+                               sensor="the force sensor's rated range" if reads is None else
+                               f"what {rig}'s [force] reads once tared (input span x scale_mn_per_v, less max_tare_mn)")
     settings = PunctureSettings(mode=mode, force_law=force_law, way_out=way_out, way_out_slew_v_per_s=way_out_slew,
                                 force_slew_v_per_s=force_slew, **limits)
     if rest_um is not None:
@@ -414,7 +417,8 @@ def rig_check_cmd(
     from dataclasses import asdict
 
     cfg = load_rig(rig)
-    out = {"rig": asdict(cfg), "valid": True, "readings": None, "hardware": "not checked"}
+    out = {"rig": asdict(cfg), "valid": True, "readings": None, "hardware": "not checked",
+           "force_reads_mN": None if cfg.force_reads_n is None else cfg.force_reads_n * 1e3}
     if cfg.backend in DEVICE_BACKENDS:
         try:
             from .hardware.backends.device import open_device
@@ -439,6 +443,13 @@ def rig_check_cmd(
         print_json(out)
         return
     console.print(f"{rig}: valid ({cfg.backend} backend, {cfg.rate_hz:g} Hz); hardware: {escape(out['hardware'])}")
+    if out["force_reads_mN"] is not None:
+        from .puncture.supervisor import PunctureSettings
+
+        default = PunctureSettings().force_limit_n * 1e3
+        beyond = "; the default is beyond it: give one" if default > out["force_reads_mN"] else ""
+        console.print(escape(f"[force] reads up to {out['force_reads_mN']:.4g} mN once tared: a puncture's force "
+                             f"trip (rig puncture --force-limit-mn, default {default:g} mN) must lie below it{beyond}"))
     if out["readings"]:
         console.print(f"readings: {out['readings']}")
     if out.get("exchanges"):

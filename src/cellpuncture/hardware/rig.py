@@ -321,6 +321,15 @@ class RigConfig:
     manipulator: ManipulatorConfig | None = None
 
     @property
+    def force_reads_n(self) -> float | None:
+        """The largest force [N] its force channel reads once tared: the end of the input's span times
+        the scale, less the largest offset a tare takes (``max_tare_mn``); None without a force channel.
+        The reading saturates there, so that a force trip beyond it could never fire."""
+        if not self.force_channel:
+            return None
+        return max(self.force_v_min * self.n_per_v, self.force_v_max * self.n_per_v) - self.force_max_tare_n
+
+    @property
     def row_travel_m(self) -> float | None:
         """How far its row may run [m]: its stage's or manipulator's travel, None without either."""
         mover = self.stage or self.manipulator

@@ -38,8 +38,8 @@ TRIP_LIMITS = (
 """The four limits a campaign or ``rig puncture`` sets, in the order the CLI lists them."""
 
 
-def trip_limit_ranges(stroke_m: float, sensor_range_n: float,
-                      settings: PunctureSettings = PunctureSettings()) -> dict[str, tuple[float, float, str]]:
+def trip_limit_ranges(stroke_m: float, sensor_range_n: float, settings: PunctureSettings = PunctureSettings(),
+                      sensor: str = "the force sensor's rated range") -> dict[str, tuple[float, float, str]]:
     """Each limit's valid range, ``field: (low, high, why)`` with ``low < value <= high`` [SI].
 
     Parameters
@@ -47,26 +47,32 @@ def trip_limit_ranges(stroke_m: float, sensor_range_n: float,
     stroke_m : float
         The piezo stage's stroke under the conditions it runs in [m].
     sensor_range_n : float
-        The force sensor's rated range [N].
+        The largest force the force sensor reads [N].
     settings : PunctureSettings
         The settings the limits go into (their switch force and start position bound two of them).
+    sensor : str
+        What ``sensor_range_n`` is, for the messages.
     """
-    return {"force_limit_n": (settings.switch_force_n, sensor_range_n,
-                              "above the switch force, within the force sensor's rated range"),
+    return {"force_limit_n": (settings.switch_force_n, sensor_range_n, f"above the switch force, within {sensor}"),
             "travel_limit_m": (settings.x_start_m, stroke_m, "beyond the needle's start, within the stroke"),
             "max_past_target_m": (0.0, 100e-6, "past the target, at most 100 um"),
             "max_puncture_s": (0.0, PUNCTURE_TIMEOUT_MAX_S, "from the contact, within the task")}
 
 
 def check_trip_limits(limits: dict[str, float | None], *, stroke_m: float, sensor_range_n: float,
-                      settings: PunctureSettings = PunctureSettings()) -> dict[str, float]:
-    """Check the limits given (SI; ``None``: the settings' default) and return them as settings fields.
+                      settings: PunctureSettings = PunctureSettings(),
+                      sensor: str = "the force sensor's rated range") -> dict[str, float]:
+    """Check the limits given (SI; ``None``: the settings' default, checked too) and return the given
+    ones as settings fields.
+
+    A default is checked as well as a value given: on a plant of a shorter stroke, or a rig whose force
+    channel reads less, the default could never trip, and the message says which option to give.
 
     Parameters
     ----------
     limits : dict
         Field of :data:`TRIP_LIMITS` to its value [SI] or ``None``.
-    stroke_m, sensor_range_n, settings
+    stroke_m, sensor_range_n, settings, sensor
         As :func:`trip_limit_ranges` takes them.
 
     Returns
@@ -77,8 +83,8 @@ def check_trip_limits(limits: dict[str, float | None], *, stroke_m: float, senso
     Raises
     ------
     ConfigError
-        For an unknown field, or a value out of its range (NaN too), naming the CLI option, the value
-        and the range in the option's unit.
+        For an unknown field, or a value or default out of its range (NaN too), naming the CLI option,
+        the value and the range in the option's unit.
 
     Examples
     --------
@@ -89,21 +95,33 @@ def check_trip_limits(limits: dict[str, float | None], *, stroke_m: float, senso
     ...
     cellpuncture.core.errors.ConfigError: --force-limit-mn = 300 mN is out of range (valid: 5 < value <= 200 mN, \
 above the switch force, within the force sensor's rated range)
+    >>> check_trip_limits({}, stroke_m=80e-6, sensor_range_n=0.2)
+    Traceback (most recent call last):
+    ...
+    cellpuncture.core.errors.ConfigError: --travel-limit-um's default, 112 um, is out of range (valid: 10 < value \
+<= 80 um, beyond the needle's start, within the stroke): give --travel-limit-um
     """
-    ranges = trip_limit_ranges(stroke_m, sensor_range_n, settings)
+    ranges = trip_limit_ranges(stroke_m, sensor_range_n, settings, sensor)
     known = {t.field: t for t in TRIP_LIMITS}
-    given = {}
-    for field, value in limits.items():
+    for field in limits:
         if field not in known:
             raise ConfigError(f"trip limit {field!r} is not valid (valid: {', '.join(known)})")
+    given = {}
+    for t in TRIP_LIMITS:
+        value = limits.get(t.field)
+        lo, hi, why = ranges[t.field]
         if value is None:
+            d = getattr(settings, t.field)
+            if not lo < d <= hi:
+                raise ConfigError(f"{t.option}'s default, {d * t.scale:g} {t.unit}, is out of range (valid: "
+                                  f"{lo * t.scale:.6g} < value <= {hi * t.scale:.6g} {t.unit}, {why}): give "
+                                  f"{t.option}")
             continue
-        t, (lo, hi, why) = known[field], ranges[field]
         if not (isinstance(value, (int, float)) and not isinstance(value, bool) and lo < value <= hi):
             shown = f"{value * t.scale:g}" if isinstance(value, (int, float)) else repr(value)
             raise ConfigError(f"{t.option} = {shown} {t.unit} is out of range (valid: {lo * t.scale:.6g} < value "
                               f"<= {hi * t.scale:.6g} {t.unit}, {why})")
-        given[field] = float(value)
+        given[t.field] = float(value)
     return given
 
 
