@@ -810,6 +810,38 @@ def test_a_rig_s_trip_limits_from_the_cli(capsys, tmp_path):
     assert rc == 0 and json.loads(cap.out)["peak_force_mN"] > 90.0  # the default limit lets it tear
 
 
+def test_a_rig_file_s_trips_set_the_limits_and_the_options_override_them(capsys, tmp_path):
+    """``[trips]`` in a rig file sets the puncture's limits on that rig (the template's commented table,
+    uncommented, is the settings' defaults); an option given overrides the file's; a file's value out
+    of range is refused naming the file and its key."""
+    from cellpuncture.hardware.rig import parse_rig
+    from cellpuncture.hardware.rig_template import rig_template
+    from cellpuncture.puncture.supervisor import PunctureSettings
+    from cellpuncture.puncture.trip_limits import TRIP_LIMITS
+
+    text = rig_template("hil")[0]
+    on = "\n".join(line[2:] if line.startswith("# ") else line for line in text.splitlines())
+    st = PunctureSettings()
+    assert parse_rig(text).trip_limits == {}
+    assert parse_rig(on).trip_limits == pytest.approx({t.field: getattr(st, t.field) for t in TRIP_LIMITS})
+    rig = tmp_path / "trips.toml"
+    rig.write_text('[rig]\nbackend = "sim"\n\n[trips]\nforce_limit_mn = 50.0\n')
+    rc, cap = _cli(capsys, "rig", "puncture", "--rig", str(rig), "--stage", "blastula", "--json")
+    s = json.loads(cap.out)
+    assert rc == 3 and s["outcome"] == "force_limit" and s["force_limit_mN"] == 50.0, s
+    rc, cap = _cli(capsys, "rig", "puncture", "--rig", str(rig), "--stage", "blastula", "--force-limit-mn", "140",
+                   "--json")
+    s = json.loads(cap.out)
+    assert rc == 0 and s["outcome"] == "done" and s["force_limit_mN"] == 140.0, s
+    rig.write_text('[rig]\nbackend = "sim"\n\n[trips]\nforce_limit_mn = 250.0\n')
+    rc, cap = _cli(capsys, "rig", "puncture", "--rig", str(rig))
+    assert rc == 2 and cap.err == (f"error: {rig}: [trips] force_limit_mn = 250 mN is out of range (valid: 5 < value "
+                                   "<= 200 mN, above the switch force, within the force sensor's rated range)\n")
+    rig.write_text('[rig]\nbackend = "sim"\n\n[trips]\npuncture_timeout_s = -1.0\n')
+    rc, cap = _cli(capsys, "rig", "check", "--rig", str(rig))
+    assert rc == 2 and "[trips] puncture_timeout_s = -1.0 is out of range (valid: 0 < value <= 1 s)" in cap.err
+
+
 def test_a_force_trip_beyond_what_a_rig_s_bridge_reads_is_refused(capsys, tmp_path, monkeypatch):
     """On a device rig the force trip must lie within what its ``[force]`` channel reads once tared: a
     bridge of 10 mN/V on +/-10 V reads 100 mN, less a 20 mN tare 80 mN, where the reading saturates and

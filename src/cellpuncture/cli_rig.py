@@ -101,11 +101,15 @@ def rig_puncture_cmd(
     model = resolve_plant(plant)  # read once
     true = cond.apply(model)
     sensor = ForceSensorParams()
-    trips = trip_limits_si(force_limit_mn, travel_limit_um, past_target_limit_um, puncture_timeout_s)
+    given = {k: v for k, v in trip_limits_si(force_limit_mn, travel_limit_um, past_target_limit_um,
+                                              puncture_timeout_s).items() if v is not None}
+    in_file = {} if rig_cfg is None else {k: v for k, v in rig_cfg.trip_limits.items() if k not in given}
     reads = rig_cfg.force_reads_n if backend in DEVICE_BACKENDS else None  # a real bridge's span, not the sim's
-    limits = check_trip_limits(trips, stroke_m=true.stroke_m, sensor_range_n=sensor.range_n if reads is None else reads,
+    limits = check_trip_limits({**in_file, **given}, stroke_m=true.stroke_m,
+                               sensor_range_n=sensor.range_n if reads is None else reads,
                                sensor="the force sensor's rated range" if reads is None else
-                               f"what {rig}'s [force] reads once tared (input span x scale_mn_per_v, less max_tare_mn)")
+                               f"what {rig}'s [force] reads once tared (input span x scale_mn_per_v, less max_tare_mn)",
+                               labels={t.field: f"{rig}: [trips] {t.key}" for t in TRIP_LIMITS if t.field in in_file})
     settings = PunctureSettings(mode=mode, force_law=force_law, way_out=way_out, way_out_slew_v_per_s=way_out_slew,
                                 force_slew_v_per_s=force_slew, **limits)
     if rest_um is not None:

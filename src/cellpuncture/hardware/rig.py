@@ -72,6 +72,12 @@ no offset gives 0-120 V), the sensors' ``AIN0`` to ``AIN13`` (single-ended, the
 range the smallest of the T7's +/-10, 1, 0.1, 0.01 V that holds the span);
 it has no ``[stage]`` (a row on a T7 moves on a ``[manipulator]``).
 
+``[trips]`` (optional, any backend) sets the puncture's trip limits on this rig, keyed and in the
+units of ``rig puncture``'s options (``force_limit_mn``, ``travel_limit_um``, ``past_target_limit_um``,
+``puncture_timeout_s``; :data:`~cellpuncture.puncture.trip_limits.TRIP_LIMITS`), which override them;
+``rig puncture`` checks them against the stage's stroke and what ``[force]`` reads once tared
+(:attr:`RigConfig.force_reads_n`).
+
 ``[manipulator]`` (:mod:`cellpuncture.hardware.backends.sutter`,
 :mod:`cellpuncture.hardware.backends.sensapex`, :mod:`cellpuncture.hardware.backends.scientifica`)
 also takes ``direction``, ``travel_mm``, ``speed_um_per_s``, ``timeout_s`` and ``guard_force_mn``, an
@@ -82,10 +88,11 @@ MP-285 or a Scientifica its ``baud``, a uMp its ``address``, each with the defau
 from __future__ import annotations
 
 import tomllib
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 from ..core.errors import ConfigError, check_ranges
+from ..puncture.trip_limits import TRIP_LIMITS
 
 DAQ_LIMIT_V = 10.0
 """The PCI-6229's analog input and output range is +/-10 V."""
@@ -109,6 +116,7 @@ _SCHEMA = {
     "force": {"channel": (str, True), "input_v_min": (float, False), "input_v_max": (float, False),
               "scale_mn_per_v": (float, True), "tare_ms": (float, False), "max_tare_mn": (float, False)},
     "hil": {"port": (int, False)},
+    "trips": {t.key: (float, False) for t in TRIP_LIMITS},
     "manipulator": {"kind": (str, True), "port": (str, False), "baud": (int, False), "device_id": (int, False),
                     "address": (str, False), "group": (int, False), "axis": (str, False), "direction": (int, False),
                     "travel_mm": (float, False), "speed_um_per_s": (float, False), "timeout_s": (float, False),
@@ -319,6 +327,7 @@ class RigConfig:
     ljm_one_transaction: bool = True
     ljm_watchdog_s: int = 2
     manipulator: ManipulatorConfig | None = None
+    trip_limits: dict = field(default_factory=dict)
 
     @property
     def force_reads_n(self) -> float | None:
@@ -443,6 +452,7 @@ def parse_rig(text: str, src: str = "rig file") -> RigConfig:
     for k, lo, lo_in, hi, unit in (("tare_ms", 0.0, True, 1000.0, "ms"), ("max_tare_mn", 0.0, False, 200.0, "mN")):
         if ("force", k) in v:
             _in_range(src, "force", k, v[("force", k)], lo, lo_in, hi, unit)
+    cfg["trip_limits"] = _trips(v, src)
     if not (1 <= cfg["hil_port"] <= 65535):
         raise ConfigError(f"{src}: [hil] port = {cfg['hil_port']!r} is out of range (valid: 1..65535)")
     if backend in DEVICE_BACKENDS:
@@ -470,6 +480,18 @@ def parse_rig(text: str, src: str = "rig file") -> RigConfig:
                               f"the simulator's)")
         cfg["stage"] = _stage(v, src, cfg["ai_channel"], cfg["ao_channel"], rate)
     return RigConfig(**cfg)
+
+
+def _trips(v: dict, src: str) -> dict[str, float]:
+    """The ``[trips]`` table given, ``settings field: value`` [SI], each positive and at most its
+    :attr:`~cellpuncture.puncture.trip_limits.TripLimit.most` (its range against the stage and the bridge
+    is checked where a puncture starts: ``rig puncture``)."""
+    out = {}
+    for t in TRIP_LIMITS:
+        if ("trips", t.key) in v:
+            out[t.field] = _in_range(src, "trips", t.key, v[("trips", t.key)], 0.0, False, t.most * t.scale,
+                                     t.unit) / t.scale
+    return out
 
 
 def _manipulator(v: dict, src: str) -> ManipulatorConfig:

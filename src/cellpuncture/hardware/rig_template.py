@@ -97,6 +97,14 @@ travel_mm = 25.0           # from where it was when the rig opened (0 < value <=
 guard_force_mn = 10.0      # the needle's force change during a move that stops it [mN]
 """
 
+_TRIPS = """
+# [trips]                  # optional: the puncture's trip limits (rig puncture's options override them)
+# force_limit_mn = 150.0   # the force trip [mN]: within what [force] reads once tared (rig check says)
+# travel_limit_um = 112.0  # the piezo stage beyond this [um] (within its stroke)
+# past_target_limit_um = 10.0  # after the rupture, the stage past the target by more than this [um]
+# puncture_timeout_s = 0.5 # no rupture this long after the contact [s] (at most 1 s)
+"""
+
 _MOVE = """axis = "y"                 # its axis along the row (x | y | z); direction = -1 runs it the other way
 direction = 1
 speed_um_per_s = 2000.0    # its move speed (1 <= value <= 6550 um/s)
@@ -183,5 +191,6 @@ def rig_template(backend: str, manipulator: str | None = None, daq_stage: bool =
         parts.append(_STAGE)
     if manipulator is not None:
         parts += [_MANIPULATOR[manipulator], _MOVE]
+    parts.append(_TRIPS)
     text = "".join(parts)
     return text, parse_rig(text, f"the {backend} template")
