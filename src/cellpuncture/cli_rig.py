@@ -92,7 +92,7 @@ def rig_puncture_cmd(
     from .puncture.rig_record import write_rig_figure, write_rig_record
     from .puncture.row_record import ROW_FILE, RowRecorder
     from .puncture.supervisor import PunctureSettings
-    from .puncture.trip_limits import TRIP_LIMITS, check_trip_limits, trip_limit_summary
+    from .puncture.trip_limits import TRIP_LIMITS, trip_limit_summary
 
     backend, _, port, rig_cfg = resolve_rig(backend, rig, port, 1000.0)
     cond = check_rig_rate(rig_cfg, rig, "a puncture runs")
@@ -101,15 +101,8 @@ def rig_puncture_cmd(
     model = resolve_plant(plant)  # read once
     true = cond.apply(model)
     sensor = ForceSensorParams()
-    given = {k: v for k, v in trip_limits_si(force_limit_mn, travel_limit_um, past_target_limit_um,
-                                              puncture_timeout_s).items() if v is not None}
-    in_file = {} if rig_cfg is None else {k: v for k, v in rig_cfg.trip_limits.items() if k not in given}
-    reads = rig_cfg.force_reads_n if backend in DEVICE_BACKENDS else None  # a real bridge's span, not the sim's
-    limits = check_trip_limits({**in_file, **given}, stroke_m=true.stroke_m,
-                               sensor_range_n=sensor.range_n if reads is None else reads,
-                               sensor="the force sensor's rated range" if reads is None else
-                               f"what {rig}'s [force] reads once tared (input span x scale_mn_per_v, less max_tare_mn)",
-                               labels={t.field: f"{rig}: [trips] {t.key}" for t in TRIP_LIMITS if t.field in in_file})
+    limits = rig_trip_limits(trip_limits_si(force_limit_mn, travel_limit_um, past_target_limit_um,
+                                            puncture_timeout_s), rig, rig_cfg, true.stroke_m, sensor.range_n)
     settings = PunctureSettings(mode=mode, force_law=force_law, way_out=way_out, way_out_slew_v_per_s=way_out_slew,
                                 force_slew_v_per_s=force_slew, **limits)
     if rest_um is not None:
@@ -123,7 +116,7 @@ def rig_puncture_cmd(
               "stage": stage if backend == "sim" else None, "pitch_mm": pitch_mm, "rig": rig}
     if (way_out, way_out_slew, force_slew) != ("blend", None, None):  # (a row begun without them resumes as it was)
         config.update(way_out=way_out, way_out_slew_V_per_s=way_out_slew, force_slew_V_per_s=force_slew)
-    if limits:  # (likewise: only the limits given, as the options give them)
+    if limits:  # (likewise: only the limits set, by an option or the rig file)
         config.update({t.summary_key: limits[t.field] * t.scale for t in TRIP_LIMITS if t.field in limits})
     if resume and (out is None or embryos == 1):
         raise ConfigError("--resume goes on with a row in its --out directory (valid: --embryos 2 or more "
@@ -191,6 +184,24 @@ def rig_puncture_cmd(
             print(f"wrote {f}")
     if len(lines) < embryos or any(line["outcome"] != "done" for line in lines):
         raise Exit(NOT_DONE_EXIT)
+
+
+def rig_trip_limits(options: dict, rig: str | None, rig_cfg, stroke_m: float, sensor_range_n: float) -> dict:
+    """The trip limits a puncture on this rig runs with, ``settings field: value`` [SI], checked: each
+    option given (``options``, SI, ``None`` where not), else the rig file's ``[trips]``, else the
+    settings' default; against the stroke [m] and what the force sensor reads: a device rig's bridge
+    once tared (:attr:`~cellpuncture.hardware.rig.RigConfig.force_reads_n`), else the simulated sensor's
+    rated range [N]."""
+    from .puncture.trip_limits import TRIP_LIMITS, check_trip_limits
+
+    given = {k: v for k, v in options.items() if v is not None}
+    in_file = {} if rig_cfg is None else {k: v for k, v in rig_cfg.trip_limits.items() if k not in given}
+    reads = rig_cfg.force_reads_n if rig_cfg is not None and rig_cfg.backend in DEVICE_BACKENDS else None
+    sensor = ("the force sensor's rated range" if reads is None else
+              f"what {rig}'s [force] reads once tared (input span x scale_mn_per_v, less max_tare_mn)")
+    return check_trip_limits({**in_file, **given}, stroke_m=stroke_m,
+                             sensor_range_n=sensor_range_n if reads is None else reads, sensor=sensor,
+                             labels={t.field: f"{rig}: [trips] {t.key}" for t in TRIP_LIMITS if t.field in in_file})
 
 
 def resolve_rig(backend: str, rig: Optional[str], port: int, rate_hz: float) -> tuple[str, float, int, Any]:
