@@ -810,6 +810,34 @@ def test_a_rig_s_trip_limits_from_the_cli(capsys, tmp_path):
     assert rc == 0 and json.loads(cap.out)["peak_force_mN"] > 90.0  # the default limit lets it tear
 
 
+def test_a_row_stops_after_trips_in_a_row(capsys, tmp_path):
+    """``--max-trips-in-a-row K`` (default 3): K punctures in a row that did not end done stop an
+    unattended row, the needle home, the summary naming them; a done puncture between trips starts the
+    count again; 0 never stops.  Seed 0's blastulas tear at 98.5, 102.6, 93.4, 108.2, 92.2 and 92.8 mN,
+    so a 95 mN force trip trips embryos 0, 1 and 3."""
+    from cellpuncture.puncture.rig_campaign import MAX_TRIPS_IN_A_ROW
+
+    argv = ("rig", "puncture", "--embryos", "6", "--stage", "blastula", "--json")
+    rc, cap = _cli(capsys, *argv, "--force-limit-mn", "95")
+    s = json.loads(cap.out)
+    assert rc == 3 and s["punctured"] == 6 and s["outcomes"] == {"force_limit": 3, "done": 3}, s
+    assert s["stop_reason"] == "completed" and MAX_TRIPS_IN_A_ROW == 3
+    rc, cap = _cli(capsys, *argv, "--force-limit-mn", "95", "--max-trips-in-a-row", "2", "--out", str(tmp_path))
+    s = json.loads(cap.out)
+    assert rc == 3 and s["punctured"] == 2 and s["outcomes"] == {"force_limit": 2}, s
+    assert s["stop_reason"].startswith("2 trips in a row (embryos 0-1: force_limit, force_limit): the needle or "
+                                       "the sensor rather than the embryos is the likely cause")
+    assert json.loads((tmp_path / "row.json").read_text())["punctured"] == 2  # resumable from embryo 2
+    rc, cap = _cli(capsys, *argv, "--force-limit-mn", "50")
+    s = json.loads(cap.out)
+    assert rc == 3 and s["punctured"] == 3 and s["stop_reason"].startswith("3 trips in a row (embryos 0-2"), s
+    rc, cap = _cli(capsys, *argv, "--force-limit-mn", "50", "--max-trips-in-a-row", "0")
+    s = json.loads(cap.out)
+    assert rc == 3 and s["punctured"] == 6 and s["outcomes"] == {"force_limit": 6} and s["stop_reason"] == "completed"
+    rc, cap = _cli(capsys, "rig", "puncture", "--max-trips-in-a-row", "-1")
+    assert rc == 2 and "--max-trips-in-a-row = -1 is out of range (valid: 0..1000" in cap.err
+
+
 def test_a_rig_file_s_trips_set_the_limits_and_the_options_override_them(capsys, tmp_path):
     """``[trips]`` in a rig file sets the puncture's limits on that rig (the template's commented table,
     uncommented, is the settings' defaults); an option given overrides the file's; a file's value out

@@ -69,6 +69,10 @@ def rig_puncture_cmd(
     puncture_timeout_s: Optional[float] = _TRIPS["puncture_timeout_s"],
     seed: int = seed_option(help="Seed of the force sensor's calibration, the simulated rig's row and noise."),
     max_s: float = typer.Option(2.0, "--max-s", help="Longest one puncture may run before the loop's safe stop [s]."),
+    max_trips_in_a_row: int = typer.Option(3, "--max-trips-in-a-row",
+                                           help="A row stops after this many punctures in a row that did not "
+                                                "end done (the needle or the sensor is then the likely cause; "
+                                                "0: never)."),
     out: Optional[str] = out_dir_option(help="Directory for rig_puncture.h5 and its figure rig_puncture.png (a "
                                              "row: rig_puncture_NNN.h5, embryos.csv and row.json, written as the "
                                              "row goes; 'rig plot' draws them)."),
@@ -88,7 +92,7 @@ def rig_puncture_cmd(
     from .hardware.interfaces import ROW_STAGE_TRAVEL_M
     from .plant.sensors import ForceSensorParams, calibrate
     from .puncture.campaign import check_way_out, prepare_puncture
-    from .puncture.rig_campaign import check_row, row_on_rig, row_summary
+    from .puncture.rig_campaign import check_row, check_trips_in_a_row, row_on_rig, row_summary
     from .puncture.rig_record import write_rig_figure, write_rig_record
     from .puncture.row_record import ROW_FILE, RowRecorder
     from .puncture.supervisor import PunctureSettings
@@ -97,6 +101,7 @@ def rig_puncture_cmd(
     backend, _, port, rig_cfg = resolve_rig(backend, rig, port, 1000.0)
     cond = check_rig_rate(rig_cfg, rig, "a puncture runs")
     check_row(embryos, pitch_mm * 1e-3)
+    check_trips_in_a_row(max_trips_in_a_row)
     check_way_out(way_out, way_out_slew, force_slew)
     model = resolve_plant(plant)  # read once
     true = cond.apply(model)
@@ -149,7 +154,8 @@ def rig_puncture_cmd(
     try:
         res = row_on_rig(the_rig, setup, embryos=embryos, pitch_m=pitch_mm * 1e-3, realtime=backend != "sim",
                          target_depth_m=settings.target_depth_m, max_s=max_s,
-                         on_embryo=recorder.add if recorder is not None else None, first=first)
+                         on_embryo=recorder.add if recorder is not None else None, first=first,
+                         max_trips_in_a_row=max_trips_in_a_row)
     except BaseException as exc:  # what was written stays; row.json says the row did not end by itself
         if recorder is not None:
             recorder.abandon(f"{type(exc).__name__}: {exc}")

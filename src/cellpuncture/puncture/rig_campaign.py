@@ -4,7 +4,9 @@ The rig's ``stage`` (:class:`~cellpuncture.hardware.interfaces.Stage`) moves alo
 the pitch; :func:`~cellpuncture.puncture.rig_loop.puncture_on_rig` punctures the embryo there
 with the supervisor and laws of one :func:`~cellpuncture.puncture.campaign.prepare_puncture`
 (their states start afresh each time, bumpless from the voltage the rig holds).  A trip ends
-that embryo's cycle and the row goes on, as a campaign does; the loop's safe stop (a device
+that embryo's cycle and the row goes on, as a campaign does, unless it is the
+:data:`MAX_TRIPS_IN_A_ROW`-th in a row (the needle or the sensor, rather than the embryos, is then the
+likely cause, and an unattended row stops for an operator); the loop's safe stop (a device
 fault), or a fault during the stage's move (the needle home, the piezo holding), ends the row,
 the rest of it not punctured, and says why; so does a Ctrl-C between two punctures (the needle
 is home then).  A row longer than the stage's travel is refused before anything moves.  An
@@ -27,6 +29,10 @@ from ..plant.contact import check_pitch
 from .campaign import MAX_TASK_S, PunctureSetup
 from .rig_loop import RigPuncture, puncture_on_rig
 from .row_record import interrupt_after
+
+
+MAX_TRIPS_IN_A_ROW = 3
+"""By default a row on a rig stops after this many punctures in a row that did not end ``done``."""
 
 
 @dataclass
@@ -86,6 +92,23 @@ def embryo_line(i: int, p: RigPuncture, move_s: float, stage_error_m: float) -> 
             **s}
 
 
+def _trips_in_a_row(punctures: list[RigPuncture]) -> list[str]:
+    """The outcomes of the last punctures that did not end ``done``, oldest first."""
+    out: list[str] = []
+    for p in reversed(punctures):
+        if p.outcome == "done":
+            break
+        out.append(p.outcome)
+    return out[::-1]
+
+
+def check_trips_in_a_row(n: int) -> None:
+    """``--max-trips-in-a-row`` (0..1000; 0: never stop), checked."""
+    if isinstance(n, bool) or not isinstance(n, Integral) or not 0 <= n <= 1000:
+        raise ConfigError(f"--max-trips-in-a-row = {n!r} is out of range (valid: 0..1000; 0: the row never "
+                          f"stops on trips)")
+
+
 def check_row(embryos: int, pitch_m: float, travel_m: float | None = None) -> None:
     """A row's count (1..100000) and pitch, and its length within the stage's travel ``travel_m`` [m]
     where the stage has one, checked (before any rig is opened, where a caller can).
@@ -106,7 +129,8 @@ def check_row(embryos: int, pitch_m: float, travel_m: float | None = None) -> No
 
 def row_on_rig(rig, setup: PunctureSetup, *, embryos: int, pitch_m: float, realtime: bool,
                target_depth_m: float, max_s: float = MAX_TASK_S,
-               on_embryo: Callable[[dict, RigPuncture], None] | None = None, first: int = 0) -> RigRow:
+               on_embryo: Callable[[dict, RigPuncture], None] | None = None, first: int = 0,
+               max_trips_in_a_row: int = MAX_TRIPS_IN_A_ROW) -> RigRow:
     """Puncture ``embryos`` in a row on ``rig``, moving its ``stage`` one ``pitch_m`` along y before
     each but the first (the first is under the needle at y = 0).
 
@@ -118,6 +142,10 @@ def row_on_rig(rig, setup: PunctureSetup, *, embryos: int, pitch_m: float, realt
     the stage moves on; a Ctrl-C from the puncture's end to its return waits until then (the row stops
     after that embryo).  A Ctrl-C outside the loops' own
     handling (between two punctures) ends the row there as a fault does.
+
+    ``max_trips_in_a_row``: after this many punctures in a row that did not end ``done`` (each a trip
+    with its safe retract, or ``not_home``) the row stops, the needle home, and says which and why
+    (0: never; a row resumed starts counting afresh).
 
     Raises
     ------
@@ -133,6 +161,7 @@ def row_on_rig(rig, setup: PunctureSetup, *, embryos: int, pitch_m: float, realt
         raise ConfigError("this rig has no XYZ stage to move along a row (valid: --embryos 1)")
     if embryos - first > 1:
         check_row(embryos - first, pitch_m, getattr(rig.stage, "travel_m", None))
+    check_trips_in_a_row(max_trips_in_a_row)
     punctures: list[RigPuncture] = []
     moves: list[float] = []
     errors: list[float] = []
@@ -165,5 +194,11 @@ def row_on_rig(rig, setup: PunctureSetup, *, embryos: int, pitch_m: float, realt
             break
         if res.safe_stop:  # the rig itself failed: the rest of the row waits for an operator
             reason = f"embryo {i}: {res.stop_reason}"
+            break
+        trips = _trips_in_a_row(punctures)
+        if max_trips_in_a_row and len(trips) >= max_trips_in_a_row and i < embryos - 1:
+            reason = (f"{len(trips)} trips in a row (embryos {i - len(trips) + 1}-{i}: {', '.join(trips)}): the "
+                      f"needle or the sensor rather than the embryos is the likely cause; the rest of the row "
+                      f"waits for an operator")
             break
     return RigRow(punctures, moves, embryos - first, pitch_m, reason, errors, first)
