@@ -592,20 +592,62 @@ def test_a_campaign_s_trip_limits_from_the_cli(capsys):
         assert r.run["f_meas"][k] > spec.force_limit_n and np.all(r.run["f_meas"][:k] <= spec.force_limit_n)
 
 
-def test_the_trip_options_help_states_the_settings_defaults_and_ranges():
+def test_the_setting_options_help_states_the_settings_defaults_and_ranges():
     """The options' help (written without importing the supervisor, for a quick CLI) says the defaults
     and the bounds the checks apply."""
-    from cellpuncture.cli_common import trip_limit_options
+    from cellpuncture.cli_common import setting_options
     from cellpuncture.plant.sensors import ForceSensorParams
-    from cellpuncture.puncture.trip_limits import PUNCTURE_TIMEOUT_MAX_S
+    from cellpuncture.puncture.options import PUNCTURE_TIMEOUT_MAX_S
 
-    helps = {k: o.help for k, o in trip_limit_options().items()}
+    helps = {k: o.help for k, o in setting_options().items()}
     st = PunctureSettings()
     assert f"(default {st.force_limit_n * 1e3:g}; at most the sensor's {ForceSensorParams().range_n * 1e3:g})" \
         in helps["force_limit_mn"]
     assert f"(default {st.travel_limit_m * 1e6:g}; within the stroke)" in helps["travel_limit_um"]
     assert f"(default {st.max_past_target_m * 1e6:g})" in helps["past_target_limit_um"]
     assert f"(default {st.max_puncture_s:g}; at most {PUNCTURE_TIMEOUT_MAX_S:g})" in helps["puncture_timeout_s"]
+    assert f"(default {st.target_depth_m * 1e6:g}; " in helps["target_depth_um"]
+    assert f"(default {st.approach_speed_m_per_s * 1e6:g}; at most 2000; " in helps["approach_speed_um_s"]
+
+
+def test_a_campaign_s_target_depth_and_approach_speed_from_the_cli(capsys):
+    """``--target-depth-um`` moves the target: the stage settles that far past where the rupture was
+    detected (within the settling tolerance); ``--approach-speed-um-s`` is the stage's speed on its way
+    to the surface; the summary reports both; the stroke budget (``embryos --target-depth-um``) adds
+    the depth to what a puncture needs.  Each is refused out of its range."""
+    from cellpuncture.puncture.measure import event_time
+
+    spec = CampaignSpec(embryos=2, target_depth_m=30e-6, approach_speed_m_per_s=400e-6)
+    res = run_campaign(spec, workers=1)
+    s = res["summary"]
+    assert s["outcomes"] == {"done": 2} and s["target_depth_um"] == 30.0 and s["approach_speed_um_per_s"] == 400.0
+    for r in res["results"]:
+        t, y = r.run["t"], r.run["y_meas"]
+        k_det = int(np.searchsorted(t, event_time(r.events, "rupture") - 1e-12))
+        k_on = int(np.searchsorted(t, event_time(r.events, "on_target") - 1e-12))
+        assert y[k_on] - y[k_det] == pytest.approx(30e-6, abs=0.25e-6)
+        t_c = event_time(r.events, "contact")
+        a, b = np.searchsorted(t, [0.02, t_c - 0.005])  # the approach at speed, before the surface
+        v = np.polyfit(t[a:b], r.run["x"][a:b], 1)[0]
+        assert v == pytest.approx(400e-6, rel=0.01)
+    rc, out, _ = _run(capsys, "puncture", "--embryos", "2", "--json", "--target-depth-um", "30",
+                      "--approach-speed-um-s", "400")
+    assert rc == 0 and {k: v for k, v in json.loads(out).items() if k != "files"} == s
+    base = run_campaign(CampaignSpec(embryos=2), workers=1)["results"][0]
+    assert event_time(res["results"][0].events, "contact") < 0.6 * event_time(base.events, "contact")
+    rc, out, _ = _run(capsys, "embryos", "--json")
+    rc2, out2, _ = _run(capsys, "embryos", "--json", "--target-depth-um", "35")
+    a, b = json.loads(out), json.loads(out2)
+    assert rc == rc2 == 0 and a["target_depth_um"] == 20.0 and b["target_depth_um"] == 35.0
+    assert [r2["stroke_needed_um"] - r1["stroke_needed_um"] for r1, r2 in zip(a["stages"], b["stages"])] == \
+        pytest.approx([15.0] * len(a["stages"]))
+    for argv, needle in ((("puncture", "--target-depth-um", "150"), "--target-depth-um = 150 um is out of range "
+                                                                    "(valid: 0 < value <= 100 um"),
+                         (("puncture", "--approach-speed-um-s", "5000"), "--approach-speed-um-s = 5000 um/s is out "
+                                                                         "of range (valid: 0 < value <= 2000 um/s"),
+                         (("embryos", "--target-depth-um", "nan"), "--target-depth-um = nan um is out of range")):
+        rc, out, err = _run(capsys, *argv)
+        assert rc == 2 and needle in err and out == "" and err.count("\n") == 1, err
 
 
 def test_a_campaign_reads_its_plant_file_once_and_a_replay_not_at_all(tmp_path, monkeypatch):

@@ -838,6 +838,23 @@ def test_a_row_stops_after_trips_in_a_row(capsys, tmp_path):
     assert rc == 2 and "--max-trips-in-a-row = -1 is out of range (valid: 0..1000" in cap.err
 
 
+def test_a_rig_s_target_depth_and_approach_speed_from_the_cli(capsys, tmp_path):
+    """``rig puncture --target-depth-um 30 --approach-speed-um-s 400``: on target within the settling
+    tolerance of its own target (the rupture's reading plus 30 um), the contact sooner, both in the
+    summary; a row records them for a resume."""
+    rc, cap = _cli(capsys, "rig", "puncture", "--json")
+    base = json.loads(cap.out)
+    rc2, cap = _cli(capsys, "rig", "puncture", "--json", "--target-depth-um", "30", "--approach-speed-um-s", "400")
+    s = json.loads(cap.out)
+    assert rc == rc2 == 0 and s["outcome"] == base["outcome"] == "done", s
+    assert (s["target_depth_um"], s["approach_speed_um_per_s"]) == (30.0, 400.0)
+    assert (base["target_depth_um"], base["approach_speed_um_per_s"]) == (20.0, 200.0)
+    assert abs(s["target_error_um"]) <= 0.25 and s["contact_s"] < 0.6 * base["contact_s"]
+    rc, cap = _cli(capsys, "rig", "puncture", "--embryos", "2", "--target-depth-um", "30", "--out", str(tmp_path),
+                   "--json")
+    assert rc == 0 and json.loads((tmp_path / "row.json").read_text())["config"]["target_depth_um"] == 30.0
+
+
 def test_a_rig_file_s_trips_set_the_limits_and_the_options_override_them(capsys, tmp_path):
     """``[trips]`` in a rig file sets the puncture's limits on that rig (the template's commented table,
     uncommented, is the settings' defaults); an option given overrides the file's; a file's value out
@@ -845,7 +862,7 @@ def test_a_rig_file_s_trips_set_the_limits_and_the_options_override_them(capsys,
     from cellpuncture.hardware.rig import parse_rig
     from cellpuncture.hardware.rig_template import rig_template
     from cellpuncture.puncture.supervisor import PunctureSettings
-    from cellpuncture.puncture.trip_limits import TRIP_LIMITS
+    from cellpuncture.puncture.options import TRIP_LIMITS
 
     text = rig_template("hil")[0]
     on = "\n".join(line[2:] if line.startswith("# ") else line for line in text.splitlines())

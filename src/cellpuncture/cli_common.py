@@ -129,31 +129,13 @@ def pitch_mm_option(help: str) -> Any:
     return typer.Option(1.5, "--pitch-mm", help=help, callback=_pitch_mm)
 
 
-def trip_limit_options() -> dict[str, Any]:
-    """The supervisor's four trip limits as options (:data:`~cellpuncture.puncture.trip_limits.TRIP_LIMITS`),
-    each ``None`` unless given: ``--force-limit-mn``, ``--travel-limit-um``, ``--past-target-limit-um`` and
-    ``--puncture-timeout-s``, in the CLI's units."""
-    return {
-        "force_limit_mn": typer.Option(None, "--force-limit-mn", help="Trip: the force above this [mN] "
-                                                                       "(default 150; at most the sensor's 200)."),
-        "travel_limit_um": typer.Option(None, "--travel-limit-um", help="Trip: the stage beyond this [um] "
-                                                                         "(default 112; within the stroke)."),
-        "past_target_limit_um": typer.Option(None, "--past-target-limit-um",
-                                             help="Trip: after the rupture, the stage past the target by more "
-                                                  "than this [um] (default 10)."),
-        "puncture_timeout_s": typer.Option(None, "--puncture-timeout-s",
-                                           help="Trip: no rupture this long after the contact [s] (default 0.5; "
-                                                "at most 1)."),
-    }
+def setting_options() -> dict[str, Any]:
+    """The supervisor's settings a row's command sets (:data:`~cellpuncture.puncture.options.OPTIONS`: the
+    four trip limits, the target depth, the approach speed) as options, each ``None`` unless given, keyed
+    by the command's parameter name; :func:`~cellpuncture.puncture.options.options_si` takes them to SI."""
+    from .puncture.options import OPTIONS
 
-
-def trip_limits_si(force_limit_mn: Optional[float], travel_limit_um: Optional[float],
-                   past_target_limit_um: Optional[float], puncture_timeout_s: Optional[float]) -> dict:
-    """The four trip-limit options in SI, as settings fields (``None``: not given)."""
-    def si(v, k):
-        return None if v is None else v * k
-    return {"force_limit_n": si(force_limit_mn, 1e-3), "travel_limit_m": si(travel_limit_um, 1e-6),
-            "max_past_target_m": si(past_target_limit_um, 1e-6), "max_puncture_s": puncture_timeout_s}
+    return {t.key: typer.Option(None, t.option, help=t.help) for t in OPTIONS}
 
 
 def out_dir_option(help: str, default: Optional[str] = None) -> Any:

@@ -12,10 +12,10 @@ from rich.markup import escape
 from rich.table import Table
 
 from .cli_common import (console, format_value, out_dir_option, pitch_mm_option, print_figures, print_json,
-                         seed_option, trip_limit_options, trip_limits_si)
+                         seed_option, setting_options)
 from .plant.catalogue import DEFAULT_PLANT
 
-_TRIPS = trip_limit_options()
+_SETTINGS = setting_options()
 
 
 def puncture_cmd(
@@ -52,10 +52,12 @@ def puncture_cmd(
     embryo_file: Optional[str] = typer.Option(None, "--embryo-file",
                                               help="Embryo file (TOML): chorion mechanics per stage "
                                                    "(`cellpuncture embryos --template` writes the built-in one)."),
-    force_limit_mn: Optional[float] = _TRIPS["force_limit_mn"],
-    travel_limit_um: Optional[float] = _TRIPS["travel_limit_um"],
-    past_target_limit_um: Optional[float] = _TRIPS["past_target_limit_um"],
-    puncture_timeout_s: Optional[float] = _TRIPS["puncture_timeout_s"],
+    force_limit_mn: Optional[float] = _SETTINGS["force_limit_mn"],
+    travel_limit_um: Optional[float] = _SETTINGS["travel_limit_um"],
+    past_target_limit_um: Optional[float] = _SETTINGS["past_target_limit_um"],
+    puncture_timeout_s: Optional[float] = _SETTINGS["puncture_timeout_s"],
+    target_depth_um: Optional[float] = _SETTINGS["target_depth_um"],
+    approach_speed_um_s: Optional[float] = _SETTINGS["approach_speed_um_s"],
     scheduler: Optional[str] = typer.Option(None, "--scheduler",
                                             help="Dask scheduler address (optional 'distributed' extra)."),
     workers: Optional[int] = typer.Option(None, "--workers",
@@ -72,13 +74,17 @@ def puncture_cmd(
 ) -> None:
     """Puncture a row of zebrafish embryos autonomously on the simulator; print the campaign summary."""
     from .puncture.campaign import CampaignSpec, run_campaign, write_campaign
+    from .puncture.options import options_si
 
     spec = CampaignSpec(embryos=embryos, stage=stage, mode=mode, conditions=conditions, seed=seed,
                         plant=plant, pitch_m=pitch_mm * 1e-3, force_law=force_law, needle_observer=needle_observer,
                         unload_held_force=unload_held_force, way_out=way_out, way_out_slew_v_per_s=way_out_slew,
                         force_slew_v_per_s=force_slew, embryo_file=embryo_file,
                         stage_speed_m_per_s=None if stage_speed_mm_s is None else stage_speed_mm_s * 1e-3,
-                        **trip_limits_si(force_limit_mn, travel_limit_um, past_target_limit_um, puncture_timeout_s))
+                        **options_si({"force_limit_mn": force_limit_mn, "travel_limit_um": travel_limit_um,
+                                      "past_target_limit_um": past_target_limit_um,
+                                      "puncture_timeout_s": puncture_timeout_s, "target_depth_um": target_depth_um,
+                                      "approach_speed_um_s": approach_speed_um_s}))
     if compare is not None:
         _puncture_compare(spec, [m.strip() for m in compare.split(",") if m.strip()], scheduler, workers, out,
                           as_json)
@@ -100,21 +106,28 @@ def embryos_cmd(
     template: bool = typer.Option(False, "--template", help="Print the embryo file of these embryos (TOML)."),
     plant: str = typer.Option(DEFAULT_PLANT, "--plant", help="The stage whose stroke they must fit: catalogue "
                                                              "name or plant file (TOML)."),
+    target_depth_um: Optional[float] = _SETTINGS["target_depth_um"],
     as_json: bool = typer.Option(False, "--json", help="Print one JSON object."),
 ) -> None:
     """List the embryos a campaign draws from: chorion mechanics, deformation and stroke per stage."""
     from .core.config import resolve_plant
     from .plant.contact import resolve_embryos
+    from .plant.sensors import ForceSensorParams
+    from .puncture.options import check_options, options_si
     from .puncture.stroke import stroke_budget
+    from .puncture.supervisor import PunctureSettings
 
     model = resolve_embryos(embryo_file)
     if template:
         sys.stdout.write(model.to_toml())
         return
     cfg = resolve_plant(plant)  # read once for every stage's row
-    rows = [stroke_budget(model.embryo(name), plant=cfg) for name in model.stages]
+    depth = check_options(options_si({"target_depth_um": target_depth_um}), stroke_m=cfg.stroke_m,
+                          sensor_range_n=ForceSensorParams().range_n, defaults=False)
+    settings = PunctureSettings(**depth)
+    rows = [stroke_budget(model.embryo(name), plant=cfg, settings=settings) for name in model.stages]
     obj = {"source": model.source, "rupture_cv": model.rupture_cv, "stiffness_cv": model.stiffness_cv,
-           "plant": plant, "stages": rows}
+           "plant": plant, "target_depth_um": settings.target_depth_m * 1e6, "stages": rows}
     if as_json:
         print_json(obj)
         return

@@ -13,7 +13,7 @@ from rich.markup import escape
 from typer.exceptions import Exit
 
 from .cli_common import (console, out_dir_option, out_file_option, pitch_mm_option, print_figures, print_json,
-                         seed_option, trip_limit_options, trip_limits_si)
+                         seed_option, setting_options)
 from .core.errors import CellpunctureError, ConfigError
 from .hardware.rig import BACKENDS, DEVICE_BACKENDS, MANIPULATORS, load_rig
 from .plant.catalogue import DEFAULT_PLANT
@@ -21,7 +21,7 @@ from .plant.catalogue import DEFAULT_PLANT
 RIG_PUNCTURE_CONDITIONS = "hil"
 """The conditions whose laws and 1 ms step a puncture on a rig runs with (a real-time loop at 1 kHz)."""
 
-_TRIPS = trip_limit_options()
+_SETTINGS = setting_options()
 
 NOT_DONE_EXIT = 3
 """``rig puncture``'s exit status when the puncture did not end on target and home (a trip, a safe stop)."""
@@ -63,10 +63,12 @@ def rig_puncture_cmd(
     force_slew: Optional[float] = typer.Option(None, "--force-slew", help="The force law's slew limit [V/s] "
                                                                           "(default: none)."),
     plant: str = typer.Option(DEFAULT_PLANT, "--plant", help="The laws' nominal model (and the sim backend's rig)."),
-    force_limit_mn: Optional[float] = _TRIPS["force_limit_mn"],
-    travel_limit_um: Optional[float] = _TRIPS["travel_limit_um"],
-    past_target_limit_um: Optional[float] = _TRIPS["past_target_limit_um"],
-    puncture_timeout_s: Optional[float] = _TRIPS["puncture_timeout_s"],
+    force_limit_mn: Optional[float] = _SETTINGS["force_limit_mn"],
+    travel_limit_um: Optional[float] = _SETTINGS["travel_limit_um"],
+    past_target_limit_um: Optional[float] = _SETTINGS["past_target_limit_um"],
+    puncture_timeout_s: Optional[float] = _SETTINGS["puncture_timeout_s"],
+    target_depth_um: Optional[float] = _SETTINGS["target_depth_um"],
+    approach_speed_um_s: Optional[float] = _SETTINGS["approach_speed_um_s"],
     seed: int = seed_option(help="Seed of the force sensor's calibration, the simulated rig's row and noise."),
     max_s: float = typer.Option(2.0, "--max-s", help="Longest one puncture may run before the loop's safe stop [s]."),
     max_trips_in_a_row: int = typer.Option(3, "--max-trips-in-a-row",
@@ -96,7 +98,7 @@ def rig_puncture_cmd(
     from .puncture.rig_record import write_rig_figure, write_rig_record
     from .puncture.row_record import ROW_FILE, RowRecorder
     from .puncture.supervisor import PunctureSettings
-    from .puncture.trip_limits import TRIP_LIMITS, trip_limit_summary
+    from .puncture.options import OPTIONS, options_si, options_summary
 
     backend, _, port, rig_cfg = resolve_rig(backend, rig, port, 1000.0)
     cond = check_rig_rate(rig_cfg, rig, "a puncture runs")
@@ -106,8 +108,11 @@ def rig_puncture_cmd(
     model = resolve_plant(plant)  # read once
     true = cond.apply(model)
     sensor = ForceSensorParams()
-    limits = rig_trip_limits(trip_limits_si(force_limit_mn, travel_limit_um, past_target_limit_um,
-                                            puncture_timeout_s), rig, rig_cfg, true.stroke_m, sensor.range_n)
+    limits = rig_settings(options_si({"force_limit_mn": force_limit_mn, "travel_limit_um": travel_limit_um,
+                                      "past_target_limit_um": past_target_limit_um,
+                                      "puncture_timeout_s": puncture_timeout_s, "target_depth_um": target_depth_um,
+                                      "approach_speed_um_s": approach_speed_um_s}),
+                          rig, rig_cfg, true.stroke_m, sensor.range_n)
     settings = PunctureSettings(mode=mode, force_law=force_law, way_out=way_out, way_out_slew_v_per_s=way_out_slew,
                                 force_slew_v_per_s=force_slew, **limits)
     if rest_um is not None:
@@ -122,7 +127,7 @@ def rig_puncture_cmd(
     if (way_out, way_out_slew, force_slew) != ("blend", None, None):  # (a row begun without them resumes as it was)
         config.update(way_out=way_out, way_out_slew_V_per_s=way_out_slew, force_slew_V_per_s=force_slew)
     if limits:  # (likewise: only the limits set, by an option or the rig file)
-        config.update({t.summary_key: limits[t.field] * t.scale for t in TRIP_LIMITS if t.field in limits})
+        config.update({t.summary_key: limits[t.field] * t.scale for t in OPTIONS if t.field in limits})
     if resume and (out is None or embryos == 1):
         raise ConfigError("--resume goes on with a row in its --out directory (valid: --embryos 2 or more "
                           "and --out DIR, the row's)")
@@ -165,7 +170,7 @@ def rig_puncture_cmd(
     lines = recorder.lines if recorder is not None else res.rows()  # the whole row's, a resumed one's too
     if embryos == 1:
         one = res.punctures[0]
-        s = {"backend": backend, **one.summary(), **trip_limit_summary(settings)}
+        s = {"backend": backend, **one.summary(), **options_summary(settings)}
         if backend == "sim":  # what only a simulator knows
             s["simulated_tear_s"] = the_rig.plant.torn_at_s if the_rig.plant.torn_at_s >= 0 else None
         if out is not None:
@@ -174,7 +179,7 @@ def rig_puncture_cmd(
         title = f"one puncture on the {backend} rig, {mode} mode (um, mN, ms, us)"
     else:
         s = {"backend": backend, "mode": mode, **({"resumed_at": first} if first else {}),
-             **row_summary(lines, embryos, pitch_mm * 1e-3, res.stop_reason), **trip_limit_summary(settings)}
+             **row_summary(lines, embryos, pitch_mm * 1e-3, res.stop_reason), **options_summary(settings)}
         if recorder is not None:
             recorder.close(s)
             s["files"] = [*recorder.files, str(recorder.out / ROW_FILE)]
@@ -192,22 +197,23 @@ def rig_puncture_cmd(
         raise Exit(NOT_DONE_EXIT)
 
 
-def rig_trip_limits(options: dict, rig: str | None, rig_cfg, stroke_m: float, sensor_range_n: float) -> dict:
-    """The trip limits a puncture on this rig runs with, ``settings field: value`` [SI], checked: each
-    option given (``options``, SI, ``None`` where not), else the rig file's ``[trips]``, else the
-    settings' default; against the stroke [m] and what the force sensor reads: a device rig's bridge
-    once tared (:attr:`~cellpuncture.hardware.rig.RigConfig.force_reads_n`), else the simulated sensor's
-    rated range [N]."""
-    from .puncture.trip_limits import TRIP_LIMITS, check_trip_limits
+def rig_settings(options: dict, rig: str | None, rig_cfg, stroke_m: float, sensor_range_n: float) -> dict:
+    """The settings a puncture on this rig runs with (:data:`~cellpuncture.puncture.options.OPTIONS`),
+    ``settings field: value`` [SI], checked: each option given (``options``, SI, ``None`` where not), else
+    the rig file's ``[trips]``, else the settings' default; against the stroke [m] and what the force
+    sensor reads: a device rig's bridge once tared
+    (:attr:`~cellpuncture.hardware.rig.RigConfig.force_reads_n`), else the simulated sensor's rated
+    range [N]."""
+    from .puncture.options import TRIP_LIMITS, check_options
 
     given = {k: v for k, v in options.items() if v is not None}
     in_file = {} if rig_cfg is None else {k: v for k, v in rig_cfg.trip_limits.items() if k not in given}
     reads = rig_cfg.force_reads_n if rig_cfg is not None and rig_cfg.backend in DEVICE_BACKENDS else None
     sensor = ("the force sensor's rated range" if reads is None else
               f"what {rig}'s [force] reads once tared (input span x scale_mn_per_v, less max_tare_mn)")
-    return check_trip_limits({**in_file, **given}, stroke_m=stroke_m,
-                             sensor_range_n=sensor_range_n if reads is None else reads, sensor=sensor,
-                             labels={t.field: f"{rig}: [trips] {t.key}" for t in TRIP_LIMITS if t.field in in_file})
+    return check_options({**in_file, **given}, stroke_m=stroke_m,
+                         sensor_range_n=sensor_range_n if reads is None else reads, sensor=sensor,
+                         labels={t.field: f"{rig}: [trips] {t.key}" for t in TRIP_LIMITS if t.field in in_file})
 
 
 def resolve_rig(backend: str, rig: Optional[str], port: int, rate_hz: float) -> tuple[str, float, int, Any]:

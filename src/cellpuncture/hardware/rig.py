@@ -74,7 +74,7 @@ it has no ``[stage]`` (a row on a T7 moves on a ``[manipulator]``).
 
 ``[trips]`` (optional, any backend) sets the puncture's trip limits on this rig, keyed and in the
 units of ``rig puncture``'s options (``force_limit_mn``, ``travel_limit_um``, ``past_target_limit_um``,
-``puncture_timeout_s``; :data:`~cellpuncture.puncture.trip_limits.TRIP_LIMITS`), which override them;
+``puncture_timeout_s``; :data:`~cellpuncture.puncture.options.TRIP_LIMITS`), which override them;
 ``rig puncture`` checks them against the stage's stroke and what ``[force]`` reads once tared
 (:attr:`RigConfig.force_reads_n`).
 
@@ -92,7 +92,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from ..core.errors import ConfigError, check_ranges
-from ..puncture.trip_limits import TRIP_LIMITS
+from ..puncture.options import TRIP_LIMITS
 
 DAQ_LIMIT_V = 10.0
 """The PCI-6229's analog input and output range is +/-10 V."""
@@ -484,7 +484,7 @@ def parse_rig(text: str, src: str = "rig file") -> RigConfig:
 
 def _trips(v: dict, src: str) -> dict[str, float]:
     """The ``[trips]`` table given, ``settings field: value`` [SI], each positive and at most its
-    :attr:`~cellpuncture.puncture.trip_limits.TripLimit.most` (its range against the stage and the bridge
+    :attr:`~cellpuncture.puncture.options.SettingOption.most` (its range against the stage and the bridge
     is checked where a puncture starts: ``rig puncture``)."""
     out = {}
     for t in TRIP_LIMITS:

@@ -38,7 +38,7 @@ from .measure import measure
 from .stages import decode_events
 from .stage_move import move_duration, stage_move_time
 from .supervisor import N_STATE, S_TSTAGE, S_UF, S_ULAST, PunctureSettings, puncture_task
-from .trip_limits import TRIP_LIMITS, check_trip_limits, trip_limit_summary
+from .options import OPTIONS, check_options, options_summary
 
 MAX_TASK_S = 2.0
 
@@ -290,9 +290,12 @@ class CampaignSpec:
         speed does not pass it (:func:`~cellpuncture.puncture.stage_move.move_duration`); ``None``:
         the ch. 9 stage's 0.25 s quintic at any pitch.
     force_limit_n, travel_limit_m, max_past_target_m, max_puncture_s : float or None
-        The supervisor's trip limits (:mod:`~cellpuncture.puncture.trip_limits`): the force [N], the
+        The supervisor's trip limits (:mod:`~cellpuncture.puncture.options`): the force [N], the
         stage's travel [m], the margin past the target [m] and the time from the contact to the
         rupture [s]; ``None``: :class:`PunctureSettings`' default.
+    target_depth_m, approach_speed_m_per_s : float or None
+        The task's target past the rupture [m] and its approach speed [m/s]; ``None``: the
+        settings' default.
     """
 
     embryos: int = 20
@@ -314,6 +317,8 @@ class CampaignSpec:
     travel_limit_m: float | None = None
     max_past_target_m: float | None = None
     max_puncture_s: float | None = None
+    target_depth_m: float | None = None
+    approach_speed_m_per_s: float | None = None
 
     def embryo_seed(self, index: int) -> int:
         """The seed of embryo ``index``'s puncture (its noise and its sensor's calibration)."""
@@ -325,11 +330,12 @@ class CampaignSpec:
                                 unload_held_force=bool(self.unload_held_force), way_out=self.way_out,
                                 way_out_slew_v_per_s=self.way_out_slew_v_per_s,
                                 force_slew_v_per_s=self.force_slew_v_per_s,
-                                **{k: v for k, v in self.trip_limits().items() if v is not None})
+                                **{k: v for k, v in self.options().items() if v is not None})
 
-    def trip_limits(self) -> dict[str, float | None]:
-        """The trip limits this spec sets, ``field: value`` [SI] (``None``: the settings' default)."""
-        return {t.field: getattr(self, t.field) for t in TRIP_LIMITS}
+    def options(self) -> dict[str, float | None]:
+        """The trip limits and task settings this spec sets (:data:`~cellpuncture.puncture.options.OPTIONS`),
+        ``field: value`` [SI] (``None``: the settings' default)."""
+        return {t.field: getattr(self, t.field) for t in OPTIONS}
 
     def validate(self) -> EmbryoModel:
         """Raise :class:`ConfigError` naming the first invalid field; return the embryos to draw
@@ -356,7 +362,7 @@ class CampaignSpec:
         check_way_out(self.way_out, self.way_out_slew_v_per_s, self.force_slew_v_per_s)
         check_pitch(self.pitch_m)
         move_duration(self.pitch_m, self.stage_speed_m_per_s)
-        check_trip_limits(self.trip_limits(), stroke_m=get_conditions(self.conditions).apply(plant).stroke_m,
+        check_options(self.options(), stroke_m=get_conditions(self.conditions).apply(plant).stroke_m,
                           sensor_range_n=ForceSensorParams().range_n)
         return model, plant
 
@@ -513,7 +519,7 @@ def summarize(results: list[PunctureResult], spec: CampaignSpec) -> dict:
             "conditions": spec.conditions, "plant": spec.plant, "pitch_mm": spec.pitch_m * 1e3,
             "stage_speed_mm_per_s": _scaled(spec.stage_speed_m_per_s, 1e3),
             "stage_move_s": stage_move_time(spec.pitch_m, spec.stage_speed_m_per_s),
-            **trip_limit_summary(spec.settings()),
+            **options_summary(spec.settings()),
             "success_rate": len(ok) / len(rows), "survival_rate": sum(r["survived"] for r in rows) / len(rows),
             "success_rate_ci95": rate_ci(len(ok), len(rows)),
             "survival_rate_ci95": rate_ci(sum(bool(r["survived"]) for r in rows), len(rows)),
