@@ -31,8 +31,36 @@ def test_on_a_punctures_own_readings_it_finds_the_supervisors_contact_and_ruptur
     for p in row.punctures:
         d = detect_rupture(p["t"], p["f"], st)
         assert d.contact_s == event_time(p.events, "contact") and d.rupture_s == event_time(p.events, "rupture")
+        with_law = detect_rupture(p["t"], p["f"], st, rho=p["rho"], fd_n=p["fd"])  # the rule with the record's
+        assert (with_law.contact_s, with_law.rupture_s) == (d.contact_s, d.rupture_s)  # weight: the same here
         assert d.peak_force_n == pytest.approx(np.nanmax(p["f"][p["t"] <= d.rupture_s]), abs=0.0)
         assert d.trip_s is None and d.force_at_rupture_n < d.peak_force_n - d.drop_threshold_n
+
+
+def test_a_fall_the_force_law_commands_is_not_a_tear():
+    """A fast approach (1000 um/s) carries the chorion's force above the force law's 0.48 N/s ramp, and
+    the law pulls it back down as it takes over.  Measured from the running peak that fall reads as a
+    tear (the force-only rule, a trace without the law's signals, finds it before the simulator's tear
+    on 3 of these 10 embryos, which failed so before stop 32); measured, while force control has weight,
+    from the desired force when it is below the peak (``drop_reference``), it does not: every embryo is
+    done, each detected after its tear, and the offline rule given the record's weight and desired
+    force finds the supervisor's own rupture sample."""
+    from cellpuncture.puncture.campaign import CampaignSpec, run_campaign
+
+    res = run_campaign(CampaignSpec(embryos=10, stage="mixed", seed=3, approach_speed_m_per_s=1000e-6), workers=1)
+    assert res["summary"]["outcomes"] == {"done": 10}
+    early = 0
+    for r in res["results"]:
+        run, tear = r.run, r.run.torn_at_s
+        rupture = event_time(r.events, "rupture")
+        assert 0 < tear < rupture <= tear + 5e-3
+        law = detect_rupture(run["t"], run["f_meas"], rho=run["rho"], fd_n=run["fd"])
+        assert law.rupture_s == rupture and law.contact_s == event_time(r.events, "contact")
+        force_only = detect_rupture(run["t"], run["f_meas"])
+        early += force_only.rupture_s < tear
+    assert early == 3
+    with pytest.raises(ConfigError, match="the weight and the desired force go together"):
+        detect_rupture(run["t"], run["f_meas"], rho=run["rho"])
 
 
 def test_on_a_closed_form_trace_the_rule_names_its_sample():

@@ -170,8 +170,8 @@ def detect_rupture_cmd(
     traces = []
     for path in trace_paths(paths):  # each file read and checked before any is reported
         for tr in load_traces(path):
-            traces.append(detect_rupture(tr["t"], tr["f"], settings, source=tr["source"],
-                                         recorded_rupture_s=tr["recorded_rupture_s"],
+            traces.append(detect_rupture(tr["t"], tr["f"], settings, source=tr["source"], rho=tr["rho"],
+                                         fd_n=tr["fd"], recorded_rupture_s=tr["recorded_rupture_s"],
                                          tear_s=tr["tear_s"]).summary())
     diffs = [abs(r["rupture_minus_recorded_ms"]) for r in traces if r["rupture_minus_recorded_ms"] is not None]
     truth = [r for r in traces if "false_detection" in r]

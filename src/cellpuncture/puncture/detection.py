@@ -2,8 +2,10 @@
 
 The supervisor (:mod:`~cellpuncture.puncture.supervisor`) says *contact* at the first reading
 above ``switch_force_n``, and *rupture* at the first later reading below the running peak (from
-the contact's reading on) by :func:`drop_threshold`, ``max(drop_abs_n, drop_frac * peak)``; a
-reading above ``force_limit_n`` first is its force trip.  :func:`detect_rupture` runs that rule,
+the contact's reading on) by :func:`drop_threshold`, ``max(drop_abs_n, drop_frac * peak)`` (while
+force control has weight, below the force law's desired force where that is below the peak:
+:func:`~cellpuncture.puncture.supervisor.drop_reference`, given a record's weight and desired force);
+a reading above ``force_limit_n`` first is its force trip.  :func:`detect_rupture` runs that rule,
 the same compiled :func:`~cellpuncture.puncture.supervisor.drop_threshold`, over a trace: a rig's
 record (``rig puncture --out``), a simulated campaign's ``campaign.h5`` (``puncture --out``: every
 embryo's readings, with the simulator's tear, so that a setting's detection delay and false
@@ -27,29 +29,34 @@ import numba as nb
 import numpy as np
 
 from ..core.errors import ConfigError
-from .supervisor import PunctureSettings, drop_threshold
+from .supervisor import PunctureSettings, drop_reference, drop_threshold
 
 
 @nb.njit(cache=True, nogil=True)
-def _scan(f, fp2f, drop_abs, drop_frac, flim):  # pragma: no cover - compiled
-    """``(contact index, rupture index, trip index, peak [N])``, -1 where none: the trip is a reading
-    above ``flim`` or NaN, before the rupture."""
+def _scan(f, rho, fd, fp2f, drop_abs, drop_frac, flim):  # pragma: no cover - compiled
+    """``(contact index, rupture index, trip index, the fall's reference [N])``, -1 where none: the trip
+    is a reading above ``flim`` or NaN, before the rupture; at sample ``k`` the fall is measured from
+    :func:`drop_reference` of the running peak and sample ``k - 1``'s weight and desired force (as the
+    supervisor's step sees them; ``rho`` all 0: from the peak)."""
     contact = -1
     peak = 0.0
+    ref = 0.0
     for k in range(f.size):
         fe = f[k]
         if not fe <= flim:
-            return contact, -1, k, peak
+            return contact, -1, k, ref
         if contact < 0:
             if fe > fp2f:
                 contact = k
                 peak = fe
+                ref = fe
         else:
             if fe > peak:
                 peak = fe
-            if fe < peak - drop_threshold(peak, drop_abs, drop_frac):
-                return contact, k, -1, peak
-    return contact, -1, -1, peak
+            ref = drop_reference(peak, rho[k - 1], fd[k - 1])
+            if fe < ref - drop_threshold(ref, drop_abs, drop_frac):
+                return contact, k, -1, ref
+    return contact, -1, -1, ref
 
 
 @dataclass(frozen=True)
@@ -93,7 +100,8 @@ class TraceDetection:
 
 def detect_rupture(t_s: np.ndarray, force_n: np.ndarray, settings: PunctureSettings = PunctureSettings(), *,
                    source: str = "trace", recorded_rupture_s: float | None = None,
-                   tear_s: float | None = None) -> TraceDetection:
+                   tear_s: float | None = None, rho: np.ndarray | None = None,
+                   fd_n: np.ndarray | None = None) -> TraceDetection:
     """The supervisor's contact, rupture and force-trip rule on a trace.
 
     Parameters
@@ -103,6 +111,11 @@ def detect_rupture(t_s: np.ndarray, force_n: np.ndarray, settings: PunctureSetti
         sees them).
     settings : PunctureSettings
         Its ``switch_force_n``, ``drop_abs_n``, ``drop_frac`` and ``force_limit_n``.
+    rho, fd_n : ndarray, optional
+        The weight of force control [1] and the force law's desired force [N] at each sample, as a
+        puncture's record has them: while force control has weight, a fall to the desired force is
+        not a tear (:func:`~cellpuncture.puncture.supervisor.drop_reference`).  Without them (a
+        trace from another rig) the fall is measured from the running peak, position mode's rule.
     recorded_rupture_s, tear_s : float, optional
         Where the puncture said the rupture was, and (a simulation's truth) when the chorion tore
         (negative: it never tore) [s].
@@ -118,21 +131,31 @@ def detect_rupture(t_s: np.ndarray, force_n: np.ndarray, settings: PunctureSetti
         raise ConfigError(f"{source}: {t.size} times against {f.size} forces (valid: the same, at least 2)")
     if not np.all(np.diff(t) > 0):
         raise ConfigError(f"{source}: its times do not increase (valid: one reading a time, in order)")
-    c, r, trip, peak = _scan(f, settings.switch_force_n, settings.drop_abs_n, settings.drop_frac,
-                             settings.force_limit_n)
+    if (rho is None) != (fd_n is None):
+        raise ConfigError(f"{source}: the weight and the desired force go together (valid: both or neither)")
+    w = np.zeros(f.size) if rho is None else np.asarray(rho, float).ravel()
+    fd = np.zeros(f.size) if fd_n is None else np.asarray(fd_n, float).ravel()
+    if w.size != f.size or fd.size != f.size:
+        raise ConfigError(f"{source}: {w.size} weights and {fd.size} desired forces against {f.size} forces "
+                          f"(valid: one a sample)")
+    c, r, trip, ref = _scan(f, w, fd, settings.switch_force_n, settings.drop_abs_n, settings.drop_frac,
+                            settings.force_limit_n)
+    end = r + 1 if r >= 0 else (trip if trip >= 0 else f.size)  # (a trip's own reading is not the peak's)
+    peak = float(np.max(f[c:end])) if c >= 0 else None
     why = None
     if trip >= 0:
         why = "a NaN reading (the sensor-fault trip)" if np.isnan(f[trip]) else "force above its limit"
     return TraceDetection(source, int(t.size), float(t[c]) if c >= 0 else None, float(t[r]) if r >= 0 else None,
-                          float(t[trip]) if trip >= 0 else None, why, float(peak) if c >= 0 else None,
+                          float(t[trip]) if trip >= 0 else None, why, peak,
                           float(f[r]) if r >= 0 else None,
-                          float(drop_threshold(peak, settings.drop_abs_n, settings.drop_frac)) if r >= 0 else None,
+                          float(drop_threshold(ref, settings.drop_abs_n, settings.drop_frac)) if r >= 0 else None,
                           recorded_rupture_s, None if tear_s is None or tear_s < 0 else float(tear_s),
                           None if tear_s is None else bool(tear_s >= 0))
 
 
 def load_traces(path: str | Path) -> list[dict]:
-    """The traces in a file, each ``{"source", "t" [s], "f" [N], "recorded_rupture_s", "tear_s"}``: a
+    """The traces in a file, each ``{"source", "t" [s], "f" [N], "rho", "fd" [N], "recorded_rupture_s",
+    "tear_s"}``: a
     rig's record (``.h5`` with ``signals``: its ``t``, ``f`` and transitions), a simulated campaign
     (``campaign.h5``: each embryo's ``t``, ``f_meas``, transitions and the simulator's tear) or a
     ``t,f_mN`` CSV (``None`` where a file does not say).
@@ -161,6 +184,8 @@ def load_traces(path: str | Path) -> list[dict]:
                     raise ConfigError(f"{p}: the record has no force (valid: a rig puncture's record, "
                                       f"signals t and f)")
                 return [{"source": str(p), "t": sig["t"], "f": sig["f"], "tear_s": None,
+                         **({"rho": sig["rho"], "fd": sig["fd"]} if "rho" in sig and "fd" in sig else
+                            {"rho": None, "fd": None}),
                          "recorded_rupture_s": event_time(attrs["config"].get("events", []), "rupture")}]
             with h5py.File(p, "r") as f:  # a simulated campaign
                 names = sorted(k for k in f if k.startswith("embryo_"))
@@ -171,7 +196,9 @@ def load_traces(path: str | Path) -> list[dict]:
                 for k in names:
                     g = f[k]
                     tear = g.attrs.get("torn_at_s")
+                    law = "rho" in g and "fd" in g
                     out.append({"source": f"{p}:{k}", "t": g["t"][()], "f": g["f_meas"][()],
+                                "rho": g["rho"][()] if law else None, "fd": g["fd"][()] if law else None,
                                 "recorded_rupture_s": event_time(json.loads(g.attrs["events"]), "rupture"),
                                 "tear_s": None if tear is None else float(tear)})
                 return out
@@ -182,7 +209,8 @@ def load_traces(path: str | Path) -> list[dict]:
     from ..core.files import read_columns
 
     arr = read_columns(p, ("t", "f_mN"), min_rows=2)
-    return [{"source": str(p), "t": arr[:, 0], "f": arr[:, 1] * 1e-3, "recorded_rupture_s": None, "tear_s": None}]
+    return [{"source": str(p), "t": arr[:, 0], "f": arr[:, 1] * 1e-3, "recorded_rupture_s": None, "tear_s": None,
+             "rho": None, "fd": None}]
 
 
 def load_trace(path: str | Path) -> tuple[np.ndarray, np.ndarray, float | None]:

@@ -360,6 +360,21 @@ def drop_threshold(peak, drop_abs, drop_frac):  # pragma: no cover - compiled
 
 
 @nb.njit(cache=True, nogil=True, error_model="numpy", inline="always")
+def drop_reference(peak, rho, fd):  # pragma: no cover - compiled
+    """What a fall is measured from to say the chorion tore [N]: the running peak, or, while the force
+    law has weight (``rho > 0``) and its desired force ``fd`` [N] lies below the peak, ``fd``.
+
+    Where the approach has carried the force above the force law's ramp (a fast approach: the
+    chorion's force rises faster than 0.48 N/s), the law pulls the force back down to its ramp as it
+    takes over; measured from the peak, that fall reads as a tear.  While the law tracks its ramp
+    the peak and ``fd`` agree, and a tear's fall is the same from either (also the offline
+    detector's, :mod:`~cellpuncture.puncture.detection`)."""
+    if rho > 0.0 and fd < peak:
+        return fd
+    return peak
+
+
+@nb.njit(cache=True, nogil=True, error_model="numpy", inline="always")
 def _quintic(x0, v0, x1, T, tau):
     """Position, velocity, acceleration of the quintic from (x0, v0, 0) to (x1, 0, 0) at ``tau`` in [0, T]."""
     if tau >= T:
@@ -568,7 +583,8 @@ def puncture_task(sp, ss, pp, ps, fp, fs, ym, counts, fresh, late, tr, t, dt, si
     elif stage == 1:
         if fe > ss[S_FPEAK]:
             ss[S_FPEAK] = fe
-        if fe < ss[S_FPEAK] - drop_threshold(ss[S_FPEAK], sp[P_DROPABS], sp[P_DROPFRAC]):
+        ref = drop_reference(ss[S_FPEAK], ss[S_RHO], ss[S_FD])  # the last step's weight and desired force
+        if fe < ref - drop_threshold(ref, sp[P_DROPABS], sp[P_DROPFRAC]):
             stage = _go(sp, ss, ev, t, 2, 1)
             ss[S_TDETECT] = t
             ss[S_FDET] = fe
