@@ -35,10 +35,10 @@ from ..plant.sensors import ForceSensorParams, calibrate, force_counts
 from ..sim.conditions import get_conditions
 from ..sim.puncture import PunctureRun, run_loop
 from .measure import measure
+from .options import OPTIONS, check_options, options_summary
 from .stages import decode_events
 from .stage_move import move_duration, stage_move_time
 from .supervisor import N_STATE, S_TSTAGE, S_UF, S_ULAST, PunctureSettings, puncture_task
-from .options import OPTIONS, check_options, options_summary
 
 MAX_TASK_S = 2.0
 
