@@ -750,12 +750,13 @@ def test_a_ctrl_c_while_an_embryos_files_are_written_waits_for_them():
     from cellpuncture.puncture.row_record import interrupt_after
 
     done = []
+    before = signal.getsignal(signal.SIGINT)  # Python's own handler; SIG_IGN where started in the background
     with pytest.raises(KeyboardInterrupt):
         with interrupt_after():
             os.kill(os.getpid(), signal.SIGINT)
             time.sleep(0.01)
             done.append("the files")
-    assert done == ["the files"] and signal.getsignal(signal.SIGINT) is signal.default_int_handler
+    assert done == ["the files"] and signal.getsignal(signal.SIGINT) is before
     with interrupt_after():  # nothing caught: nothing raised
         done.append("more")
 
