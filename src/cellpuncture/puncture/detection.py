@@ -155,10 +155,10 @@ def detect_rupture(t_s: np.ndarray, force_n: np.ndarray, settings: PunctureSetti
 
 def load_traces(path: str | Path) -> list[dict]:
     """The traces in a file, each ``{"source", "t" [s], "f" [N], "rho", "fd" [N], "recorded_rupture_s",
-    "tear_s"}``: a
-    rig's record (``.h5`` with ``signals``: its ``t``, ``f`` and transitions), a simulated campaign
-    (``campaign.h5``: each embryo's ``t``, ``f_meas``, transitions and the simulator's tear) or a
-    ``t,f_mN`` CSV (``None`` where a file does not say).
+    "tear_s"}``: a rig's record (``.h5`` with ``signals``: its ``t``, ``f``, the weight ``rho``, the
+    desired force ``fd`` and transitions), a simulated campaign (``campaign.h5``: each embryo's ``t``,
+    ``f_meas``, ``rho``, ``fd``, transitions and the simulator's tear) or a ``t,f_mN`` CSV (``None``
+    where a file does not say).
 
     Raises
     ------
