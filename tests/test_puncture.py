@@ -485,8 +485,8 @@ def test_puncture_cli_needle_observer_reaches_the_supervisor(capsys):
     (["puncture", "--travel-limit-um", "nan"], "--travel-limit-um = nan um is out of range"),
     (["puncture", "--past-target-limit-um", "0"], "--past-target-limit-um = 0 um is out of range (valid: 0 < value "
                                                   "<= 100 um"),
-    (["puncture", "--puncture-timeout-s", "1.5"], "--puncture-timeout-s = 1.5 s is out of range (valid: 0 < value "
-                                                  "<= 1 s, from the contact, within the task)"),
+    (["puncture", "--puncture-timeout-s", "12"], "--puncture-timeout-s = 12 s is out of range (valid: 0 < value "
+                                                 "<= 10 s, from the contact, at most 10 s)"),
 ])
 def test_puncture_cli_errors(capsys, argv, needle):
     rc, out, err = _run(capsys, *argv)
@@ -607,7 +607,7 @@ def test_the_setting_options_help_states_the_settings_defaults_and_ranges():
     assert f"(default {st.max_past_target_m * 1e6:g})" in helps["past_target_limit_um"]
     assert f"(default {st.max_puncture_s:g}; at most {PUNCTURE_TIMEOUT_MAX_S:g})" in helps["puncture_timeout_s"]
     assert f"(default {st.target_depth_m * 1e6:g}; " in helps["target_depth_um"]
-    assert f"(default {st.approach_speed_m_per_s * 1e6:g}; at most 2000; " in helps["approach_speed_um_s"]
+    assert f"(default {st.approach_speed_m_per_s * 1e6:g}; 10 to 2000; " in helps["approach_speed_um_s"]
 
 
 def test_a_campaign_s_target_depth_and_approach_speed_from_the_cli(capsys):
@@ -644,10 +644,35 @@ def test_a_campaign_s_target_depth_and_approach_speed_from_the_cli(capsys):
     for argv, needle in ((("puncture", "--target-depth-um", "150"), "--target-depth-um = 150 um is out of range "
                                                                     "(valid: 0 < value <= 100 um"),
                          (("puncture", "--approach-speed-um-s", "5000"), "--approach-speed-um-s = 5000 um/s is out "
-                                                                         "of range (valid: 0 < value <= 2000 um/s"),
+                                                                         "of range (valid: 10 <= value <= 2000 um/s"),
+                         (("puncture", "--approach-speed-um-s", "5"), "--approach-speed-um-s = 5 um/s is out "
+                                                                      "of range (valid: 10 <= value <= 2000 um/s"),
                          (("embryos", "--target-depth-um", "nan"), "--target-depth-um = nan um is out of range")):
         rc, out, err = _run(capsys, *argv)
         assert rc == 2 and needle in err and out == "" and err.count("\n") == 1, err
+
+
+def test_a_slow_approach_gets_a_task_long_enough_for_its_timeout(capsys):
+    """A simulated puncture's task runs as long as its settings can need (``task_length_s``: the approach
+    to the no-contact trip, the timeout, the positioning, the retract, the check of home), never less than
+    the 2 s its noise is drawn for at the defaults, so no seeded figure moves.  In position mode a 20 um/s
+    approach punctures at 20 um/s, which takes longer than 1 s for a tough chorion: with a 5 s timeout
+    every embryo is done, where the default 0.5 s ends each in the no-rupture retract."""
+    from cellpuncture.puncture.campaign import MAX_TASK_S, task_length_s
+
+    st = PunctureSettings()
+    assert task_length_s(st) == MAX_TASK_S == 2.0
+    slow = PunctureSettings(approach_speed_m_per_s=20e-6, max_puncture_s=5.0)
+    closed = (st.approach_ramp_s + (st.max_contact_travel_m - st.x_start_m) / 20e-6 + 5.0 + st.position_time_s
+              + 0.2 + max(st.exit_time_s, st.retract_time_s) + st.settle_time_s + 0.3 + 0.1)
+    assert task_length_s(slow) == pytest.approx(closed, abs=1e-12) and task_length_s(slow) > 8.0
+    argv = ("puncture", "--embryos", "3", "--stage", "blastula", "--mode", "position", "--approach-speed-um-s", "20",
+            "--json")
+    rc, out, _ = _run(capsys, *argv, "--puncture-timeout-s", "5")
+    s = json.loads(out)
+    assert rc == 0 and s["outcomes"] == {"done": 3} and s["mean_cycle_s"] > 2.0 + 0.27, s
+    rc, out, _ = _run(capsys, *argv)
+    assert rc == 0 and json.loads(out)["outcomes"] == {"no_rupture": 3}
 
 
 def test_a_campaign_reads_its_plant_file_once_and_a_replay_not_at_all(tmp_path, monkeypatch):

@@ -787,7 +787,7 @@ def test_rig_puncture_cli_on_the_sim_backend(capsys, tmp_path):
     (("--force-limit-mn", "250"), "--force-limit-mn = 250 mN is out of range (valid: 5 < value <= 200 mN"),
     (("--travel-limit-um", "5"), "--travel-limit-um = 5 um is out of range (valid: 10 < value <= "),
     (("--past-target-limit-um", "nan"), "--past-target-limit-um = nan um is out of range"),
-    (("--puncture-timeout-s", "-1"), "--puncture-timeout-s = -1 s is out of range (valid: 0 < value <= 1 s"),
+    (("--puncture-timeout-s", "-1"), "--puncture-timeout-s = -1 s is out of range (valid: 0 < value <= 10 s"),
 ])
 def test_rig_puncture_cli_errors(capsys, argv, needle):
     rc, cap = _cli(capsys, "rig", "puncture", *argv)
@@ -885,7 +885,7 @@ def test_a_rig_file_s_trips_set_the_limits_and_the_options_override_them(capsys,
                                    "<= 200 mN, above the switch force, within the force sensor's rated range)\n")
     rig.write_text('[rig]\nbackend = "sim"\n\n[trips]\npuncture_timeout_s = -1.0\n')
     rc, cap = _cli(capsys, "rig", "check", "--rig", str(rig))
-    assert rc == 2 and "[trips] puncture_timeout_s = -1.0 is out of range (valid: 0 < value <= 1 s)" in cap.err
+    assert rc == 2 and "[trips] puncture_timeout_s = -1.0 is out of range (valid: 0 < value <= 10 s)" in cap.err
 
 
 def test_a_force_trip_beyond_what_a_rig_s_bridge_reads_is_refused(capsys, tmp_path, monkeypatch):

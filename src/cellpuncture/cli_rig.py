@@ -70,7 +70,9 @@ def rig_puncture_cmd(
     target_depth_um: Optional[float] = _SETTINGS["target_depth_um"],
     approach_speed_um_s: Optional[float] = _SETTINGS["approach_speed_um_s"],
     seed: int = seed_option(help="Seed of the force sensor's calibration, the simulated rig's row and noise."),
-    max_s: float = typer.Option(2.0, "--max-s", help="Longest one puncture may run before the loop's safe stop [s]."),
+    max_s: Optional[float] = typer.Option(None, "--max-s", help="Longest one puncture may run before the loop's "
+                                                                "safe stop [s] (default: the longest the settings "
+                                                                "allow, at least 2)."),
     max_trips_in_a_row: int = typer.Option(3, "--max-trips-in-a-row",
                                            help="A row stops after this many punctures in a row that did not "
                                                 "end done (the needle or the sensor is then the likely cause; "
@@ -93,7 +95,7 @@ def rig_puncture_cmd(
     from .core.config import resolve_plant
     from .hardware.interfaces import ROW_STAGE_TRAVEL_M
     from .plant.sensors import ForceSensorParams, calibrate
-    from .puncture.campaign import check_way_out, prepare_puncture
+    from .puncture.campaign import check_way_out, prepare_puncture, task_length_s
     from .puncture.rig_campaign import check_row, check_trips_in_a_row, row_on_rig, row_summary
     from .puncture.rig_record import write_rig_figure, write_rig_record
     from .puncture.row_record import ROW_FILE, RowRecorder
@@ -115,6 +117,8 @@ def rig_puncture_cmd(
                           rig, rig_cfg, true.stroke_m, sensor.range_n)
     settings = PunctureSettings(mode=mode, force_law=force_law, way_out=way_out, way_out_slew_v_per_s=way_out_slew,
                                 force_slew_v_per_s=force_slew, **limits)
+    if max_s is None:
+        max_s = task_length_s(settings)
     if rest_um is not None:
         if backend != "sim":
             raise ConfigError(f"--rest-um is for the sim backend (backend = {backend!r}: a rig's needle rests "

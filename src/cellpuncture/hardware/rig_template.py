@@ -102,7 +102,7 @@ _TRIPS = """
 # force_limit_mn = 150.0   # the force trip [mN]: within what [force] reads once tared (rig check says)
 # travel_limit_um = 112.0  # the piezo stage beyond this [um] (within its stroke)
 # past_target_limit_um = 10.0  # after the rupture, the stage past the target by more than this [um]
-# puncture_timeout_s = 0.5 # no rupture this long after the contact [s] (at most 1 s)
+# puncture_timeout_s = 0.5 # no rupture this long after the contact [s] (at most 10 s)
 """
 
 _MOVE = """axis = "y"                 # its axis along the row (x | y | z); direction = -1 runs it the other way

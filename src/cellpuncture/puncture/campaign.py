@@ -41,6 +41,28 @@ from .stage_move import move_duration, stage_move_time
 from .supervisor import N_STATE, S_TSTAGE, S_UF, S_ULAST, PunctureSettings, puncture_task
 
 MAX_TASK_S = 2.0
+"""The shortest a simulated puncture's task may run [s] (:func:`task_length_s`; its noise is drawn
+for that many steps, so that the seeded figures do not depend on a setting that does not bind)."""
+
+
+def task_length_s(settings: PunctureSettings) -> float:
+    """The longest a puncture with these settings can run before it ends or its last trip's retract is
+    home, and at least :data:`MAX_TASK_S` [s]: the approach to the no-contact trip, the no-rupture
+    timeout, the positioning to its trip, the retract (or the way out) and the 0.3 s check of home,
+    with 0.1 s to spare.  The default settings' is 1.5 s, so :data:`MAX_TASK_S`; a slow approach or a
+    long timeout lengthens it (10 um/s and a 10 s timeout: 16.2 s).
+
+    Examples
+    --------
+    >>> task_length_s(PunctureSettings())
+    2.0
+    >>> round(task_length_s(PunctureSettings(approach_speed_m_per_s=20e-6, max_puncture_s=3.0)), 3)
+    6.495
+    """
+    st = settings
+    approach = st.approach_ramp_s + (st.max_contact_travel_m - st.x_start_m) / st.approach_speed_m_per_s
+    after = st.position_time_s + 0.2 + max(st.exit_time_s, st.retract_time_s) + st.settle_time_s + 0.3
+    return max(MAX_TASK_S, approach + st.max_puncture_s + after + 0.1)
 
 
 @dataclass
@@ -390,8 +412,9 @@ def check_way_out(way_out: str, way_out_slew_v_per_s: float | None, force_slew_v
 def _embryo_task(spec: CampaignSpec, plant: PlantConfig, emb: EmbryoParams, i: int, move: float) -> PunctureResult:
     """One embryo of a campaign on ``plant`` (the spec's, resolved; a plain function, so that Dask workers
     can run it)."""
-    return puncture_one(emb, settings=spec.settings(), plant=plant,
-                        conditions=spec.conditions, seed=spec.embryo_seed(i), move_s=move)
+    settings = spec.settings()
+    return puncture_one(emb, settings=settings, plant=plant, conditions=spec.conditions, seed=spec.embryo_seed(i),
+                        move_s=move, max_s=task_length_s(settings))
 
 
 def puncture_of(spec: CampaignSpec, index: int) -> PunctureResult:

@@ -17,9 +17,11 @@ from ..core.errors import ConfigError
 if TYPE_CHECKING:  # (imported where used: a rig file's loader reads TRIP_LIMITS without the supervisor)
     from .supervisor import PunctureSettings
 
-PUNCTURE_TIMEOUT_MAX_S = 1.0
-"""The longest puncture timeout [s]: half a simulated task's 2 s
-(:data:`~cellpuncture.puncture.campaign.MAX_TASK_S`), so that the trip fires within it."""
+PUNCTURE_TIMEOUT_MAX_S = 10.0
+"""The longest puncture timeout [s] (a simulated task grows to hold it:
+:func:`~cellpuncture.puncture.campaign.task_length_s`)."""
+APPROACH_SPEED_MIN_M_PER_S = 10e-6
+"""The slowest approach [m/s]: 10 um/s crosses the 55 um to the no-contact trip in 5.5 s."""
 
 
 class SettingOption(NamedTuple):
@@ -49,7 +51,7 @@ TRIP_LIMITS = (
     SettingOption("max_past_target_m", "past_target_limit_um", "um", 1e6, "past_target_limit_um", 100e-6,
                   "Trip: after the rupture, the stage past the target by more than this [um] (default 10)."),
     SettingOption("max_puncture_s", "puncture_timeout_s", "s", 1.0, "puncture_timeout_s", PUNCTURE_TIMEOUT_MAX_S,
-                  "Trip: no rupture this long after the contact [s] (default 0.5; at most 1)."),
+                  "Trip: no rupture this long after the contact [s] (default 0.5; at most 10)."),
 )
 """The four trip limits a campaign, a rig file's ``[trips]`` or ``rig puncture`` sets."""
 TASK_SETTINGS = (
@@ -57,7 +59,7 @@ TASK_SETTINGS = (
                   "The needle's target past the rupture [um] (default 20; README: the lurch after the tear "
                   "sets the shallowest, the stroke the deepest)."),
     SettingOption("approach_speed_m_per_s", "approach_speed_um_s", "um/s", 1e6, "approach_speed_um_per_s", 2e-3,
-                  "The approach's constant speed [um/s] (default 200; at most 2000; README: slower needs a "
+                  "The approach's constant speed [um/s] (default 200; 10 to 2000; README: slower needs a "
                   "longer --puncture-timeout-s in position mode)."),
 )
 """The task's own settings a campaign or ``rig puncture`` sets (a protocol's, not a rig's)."""
@@ -66,8 +68,9 @@ OPTIONS = TRIP_LIMITS + TASK_SETTINGS
 
 
 def option_ranges(stroke_m: float, sensor_range_n: float, settings: PunctureSettings | None = None,
-                  sensor: str = "the force sensor's rated range") -> dict[str, tuple[float, float, str]]:
-    """Each setting's valid range, ``field: (low, high, why)`` with ``low < value <= high`` [SI].
+                  sensor: str = "the force sensor's rated range") -> dict[str, tuple[float, float, str, bool]]:
+    """Each setting's valid range, ``field: (low, high, why, low included)``, ``low < value <= high``
+    (``low <= value`` where the low is included) [SI].
 
     Parameters
     ----------
@@ -85,12 +88,14 @@ def option_ranges(stroke_m: float, sensor_range_n: float, settings: PunctureSett
         from .supervisor import PunctureSettings
         settings = PunctureSettings()
     most = {t.field: t.most for t in OPTIONS}
-    return {"force_limit_n": (settings.switch_force_n, sensor_range_n, f"above the switch force, within {sensor}"),
-            "travel_limit_m": (settings.x_start_m, stroke_m, "beyond the needle's start, within the stroke"),
-            "max_past_target_m": (0.0, most["max_past_target_m"], "past the target, at most 100 um"),
-            "max_puncture_s": (0.0, most["max_puncture_s"], "from the contact, within the task"),
-            "target_depth_m": (0.0, most["target_depth_m"], "past the rupture, at most 100 um"),
-            "approach_speed_m_per_s": (0.0, most["approach_speed_m_per_s"], "at most 2000 um/s")}
+    return {"force_limit_n": (settings.switch_force_n, sensor_range_n, f"above the switch force, within {sensor}",
+                              False),
+            "travel_limit_m": (settings.x_start_m, stroke_m, "beyond the needle's start, within the stroke", False),
+            "max_past_target_m": (0.0, most["max_past_target_m"], "past the target, at most 100 um", False),
+            "max_puncture_s": (0.0, most["max_puncture_s"], "from the contact, at most 10 s", False),
+            "target_depth_m": (0.0, most["target_depth_m"], "past the rupture, at most 100 um", False),
+            "approach_speed_m_per_s": (APPROACH_SPEED_MIN_M_PER_S, most["approach_speed_m_per_s"],
+                                       "10 to 2000 um/s", True)}
 
 
 def check_options(values: dict[str, float | None], *, stroke_m: float, sensor_range_n: float,
@@ -151,21 +156,21 @@ above the switch force, within the force sensor's rated range)
     given = {}
     for t in OPTIONS:
         value = values.get(t.field)
-        lo, hi, why = ranges[t.field]
+        lo, hi, why, lo_in = ranges[t.field]
+        valid = f"{lo * t.scale:.6g} {'<=' if lo_in else '<'} value <= {hi * t.scale:.6g} {t.unit}, {why}"
         if value is None:
             if not defaults:
                 continue
             d = getattr(settings, t.field)
-            if not lo < d <= hi:
+            if not ((lo <= d if lo_in else lo < d) and d <= hi):
                 raise ConfigError(f"{t.option}'s default, {d * t.scale:g} {t.unit}, is out of range (valid: "
-                                  f"{lo * t.scale:.6g} < value <= {hi * t.scale:.6g} {t.unit}, {why}): give "
-                                  f"{t.option}")
+                                  f"{valid}): give {t.option}")
             continue
-        if not (isinstance(value, (int, float)) and not isinstance(value, bool) and lo < value <= hi):
+        if not (isinstance(value, (int, float)) and not isinstance(value, bool)
+                and (lo <= value if lo_in else lo < value) and value <= hi):
             shown = f"{value * t.scale:g}" if isinstance(value, (int, float)) else repr(value)
             label = (labels or {}).get(t.field, t.option)
-            raise ConfigError(f"{label} = {shown} {t.unit} is out of range (valid: {lo * t.scale:.6g} < value "
-                              f"<= {hi * t.scale:.6g} {t.unit}, {why})")
+            raise ConfigError(f"{label} = {shown} {t.unit} is out of range (valid: {valid})")
         given[t.field] = float(value)
     return given
 
@@ -182,4 +187,4 @@ def options_si(cli: dict[str, float | None]) -> dict[str, float | None]:
 
 
 __all__ = ["OPTIONS", "TRIP_LIMITS", "TASK_SETTINGS", "SettingOption", "check_options", "option_ranges",
-           "options_summary", "options_si", "PUNCTURE_TIMEOUT_MAX_S"]
+           "options_summary", "options_si", "PUNCTURE_TIMEOUT_MAX_S", "APPROACH_SPEED_MIN_M_PER_S"]
