@@ -34,8 +34,8 @@ from .supervisor import PunctureSettings, drop_reference, drop_threshold
 
 @nb.njit(cache=True, nogil=True)
 def _scan(f, rho, fd, fp2f, drop_abs, drop_frac, flim):  # pragma: no cover - compiled
-    """``(contact index, rupture index, trip index, the fall's reference [N])``, -1 where none: the trip
-    is a reading above ``flim`` or NaN, before the rupture; at sample ``k`` the fall is measured from
+    """``(contact index, rupture index, trip index, peak [N], the fall's reference [N])``, -1 where none:
+    the trip is a reading above ``flim`` or NaN, before the rupture; at sample ``k`` the fall is measured from
     :func:`drop_reference` of the running peak and sample ``k - 1``'s weight and desired force (as the
     supervisor's step sees them; ``rho`` all 0: from the peak)."""
     contact = -1
@@ -44,7 +44,7 @@ def _scan(f, rho, fd, fp2f, drop_abs, drop_frac, flim):  # pragma: no cover - co
     for k in range(f.size):
         fe = f[k]
         if not fe <= flim:
-            return contact, -1, k, ref
+            return contact, -1, k, peak, ref
         if contact < 0:
             if fe > fp2f:
                 contact = k
@@ -55,8 +55,8 @@ def _scan(f, rho, fd, fp2f, drop_abs, drop_frac, flim):  # pragma: no cover - co
                 peak = fe
             ref = drop_reference(peak, rho[k - 1], fd[k - 1])
             if fe < ref - drop_threshold(ref, drop_abs, drop_frac):
-                return contact, k, -1, ref
-    return contact, -1, -1, ref
+                return contact, k, -1, peak, ref
+    return contact, -1, -1, peak, ref
 
 
 @dataclass(frozen=True)
@@ -138,15 +138,13 @@ def detect_rupture(t_s: np.ndarray, force_n: np.ndarray, settings: PunctureSetti
     if w.size != f.size or fd.size != f.size:
         raise ConfigError(f"{source}: {w.size} weights and {fd.size} desired forces against {f.size} forces "
                           f"(valid: one a sample)")
-    c, r, trip, ref = _scan(f, w, fd, settings.switch_force_n, settings.drop_abs_n, settings.drop_frac,
-                            settings.force_limit_n)
-    end = r + 1 if r >= 0 else (trip if trip >= 0 else f.size)  # (a trip's own reading is not the peak's)
-    peak = float(np.max(f[c:end])) if c >= 0 else None
+    c, r, trip, peak, ref = _scan(f, w, fd, settings.switch_force_n, settings.drop_abs_n, settings.drop_frac,
+                                  settings.force_limit_n)
     why = None
     if trip >= 0:
         why = "a NaN reading (the sensor-fault trip)" if np.isnan(f[trip]) else "force above its limit"
     return TraceDetection(source, int(t.size), float(t[c]) if c >= 0 else None, float(t[r]) if r >= 0 else None,
-                          float(t[trip]) if trip >= 0 else None, why, peak,
+                          float(t[trip]) if trip >= 0 else None, why, float(peak) if c >= 0 else None,
                           float(f[r]) if r >= 0 else None,
                           float(drop_threshold(ref, settings.drop_abs_n, settings.drop_frac)) if r >= 0 else None,
                           recorded_rupture_s, None if tear_s is None or tear_s < 0 else float(tear_s),
