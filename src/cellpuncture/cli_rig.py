@@ -100,7 +100,7 @@ def rig_puncture_cmd(
     from .puncture.rig_record import write_rig_figure, write_rig_record
     from .puncture.row_record import ROW_FILE, RowRecorder
     from .puncture.supervisor import PunctureSettings
-    from .puncture.options import OPTIONS, options_si, options_summary
+    from .puncture.options import options_si, options_summary
 
     backend, _, port, rig_cfg = resolve_rig(backend, rig, port, 1000.0)
     cond = check_rig_rate(rig_cfg, rig, "a puncture runs")
@@ -131,7 +131,7 @@ def rig_puncture_cmd(
     if (way_out, way_out_slew, force_slew) != ("blend", None, None):  # (a row begun without them resumes as it was)
         config.update(way_out=way_out, way_out_slew_V_per_s=way_out_slew, force_slew_V_per_s=force_slew)
     if limits:  # (likewise: only the limits set, by an option or the rig file)
-        config.update({t.summary_key: limits[t.field] * t.scale for t in OPTIONS if t.field in limits})
+        config.update(options_summary(settings, only=limits))
     if resume and (out is None or embryos == 1):
         raise ConfigError("--resume goes on with a row in its --out directory (valid: --embryos 2 or more "
                           "and --out DIR, the row's)")

@@ -175,9 +175,10 @@ above the switch force, within the force sensor's rated range)
     return given
 
 
-def options_summary(settings: PunctureSettings) -> dict[str, float]:
-    """The settings a puncture ran with, keyed and scaled as the summaries report them (mN, um, um/s, s)."""
-    return {t.summary_key: getattr(settings, t.field) * t.scale for t in OPTIONS}
+def options_summary(settings: PunctureSettings, only=None) -> dict[str, float]:
+    """The settings a puncture ran with, keyed and scaled as the summaries report them (mN, um, um/s, s);
+    ``only``: just these fields (e.g. those a row was begun with)."""
+    return {t.summary_key: getattr(settings, t.field) * t.scale for t in OPTIONS if only is None or t.field in only}
 
 
 def options_si(cli: dict[str, float | None]) -> dict[str, float | None]:
