@@ -934,9 +934,9 @@ def test_reproduce_hybrid_cli(capsys, tmp_path):
 
 
 def test_idle_tracking_keeps_the_idle_position_law_on_the_applied_voltage():
-    on = {m: puncture_one(GASTRULA, settings=PunctureSettings(mode=m, idle_tracking=True))
+    on = {m: puncture_one(GASTRULA, settings=PunctureSettings(mode=m, idle_reference="stage"))
           for m in ("hybrid", "hard-switch")}
-    off_hard = puncture_one(GASTRULA, settings=PunctureSettings(mode="hard-switch"))
+    off_hard = puncture_one(GASTRULA, settings=PunctureSettings(mode="hard-switch", idle_reference="approach"))
     for m, r in on.items():
         assert r.outcome == "done", m
         run = r.run
@@ -946,6 +946,59 @@ def test_idle_tracking_keeps_the_idle_position_law_on_the_applied_voltage():
     assert off_hard.run["u_f"][k] - off_hard.run["u_p"][k] > 20.0  # a stale approach reference: tens of volts
     # so the hard switch back no longer jumps between the two laws' outputs
     assert on["hard-switch"].metrics["switch_out_blend_step_v"] < 0.1 * off_hard.metrics["switch_out_blend_step_v"]
+
+
+@pytest.mark.parametrize("speed", [1e-3, 2e-3])
+def test_the_idle_reference_never_ahead_of_the_stage_lets_a_fast_approach_puncture_under_hil(speed):
+    runs = {ir: puncture_one(GASTRULA, settings=PunctureSettings(approach_speed_m_per_s=speed, idle_reference=ir),
+                             conditions="hil", seed=3) for ir in ("approach", "never-ahead")}
+    lead = {}
+    for ir, r in runs.items():
+        run = r.run
+        k = int(np.searchsorted(run["t"], run.torn_at_s)) - 1  # the last sample before the tear
+        lead[ir] = run["xd"][k] - run["y_meas"][k]
+    # run on at the approach speed through ~0.18 s of force control, the reference leads the stage
+    # by the approach's travel less the stage's (about 0.14 mm at 1 mm/s, 0.30 mm at 2 mm/s) ...
+    assert lead["approach"] > 0.1 * speed
+    # ... and the idle law releases that stored push at the tear: the tip passes the target by 8 um
+    # at 1 mm/s, and at 2 mm/s the stage passes the 10 um margin (a safe retract, no puncture)
+    if speed < 1.5e-3:
+        assert runs["approach"].outcome == "done" and runs["approach"].metrics["tip_overshoot_m"] > 5e-6
+    else:
+        assert runs["approach"].outcome == "past_target"
+        assert [e["reason"] for e in runs["approach"].events][-2:] == ["past_target", "home"]
+    # held back to the stage, it is within a micrometre of it at the tear, and the tip within 2 um
+    # of the target, as at the default 200 um/s
+    assert abs(lead["never-ahead"]) < 1e-6
+    assert runs["never-ahead"].outcome == "done" and runs["never-ahead"].metrics["tip_overshoot_m"] < 2e-6
+    # while the force law has the command, the approach's own reference was never left ahead of the
+    # stage beyond a step's travel and the estimate's error (the first full-weight sample aside)
+    run = runs["never-ahead"].run
+    full = np.flatnonzero((run["stage"] == 1) & (run["rho"] >= 1.0))[2:]
+    assert np.max(run["xd"][full] - run["y_meas"][full]) < 1e-6
+
+
+def test_the_idle_reference_is_checked_and_reported():
+    with pytest.raises(ConfigError, match="idle_reference 'ahead' is not one of approach, stage, never-ahead"):
+        PunctureSettings(idle_reference="ahead")
+    with pytest.raises(ConfigError, match="--idle-reference = 'ahead' is not valid"):
+        CampaignSpec(idle_reference="ahead").validate()
+    spec = CampaignSpec(embryos=2, stage="gastrula", idle_reference="approach")
+    assert spec.settings().idle_reference == "approach"
+    assert summarize([puncture_one(GASTRULA)], CampaignSpec(embryos=1))["idle_reference"] == "never-ahead"
+
+
+def test_puncture_cli_idle_reference(capsys):
+    argv = ["puncture", "--embryos", "2", "--conditions", "hil", "--approach-speed-um-s", "2000", "--json"]
+    rc, out, _ = _run(capsys, *argv, "--idle-reference", "approach")
+    s = json.loads(out)
+    assert rc == 0 and s["idle_reference"] == "approach" and s["outcomes"] == {"past_target": 2}
+    rc, out, _ = _run(capsys, *argv)
+    s = json.loads(out)
+    assert rc == 0 and s["idle_reference"] == "never-ahead" and s["outcomes"] == {"done": 2}
+    rc, out, err = _run(capsys, *argv, "--idle-reference", "ahead")
+    assert rc == 2 and out == "" and "--idle-reference = 'ahead' is not valid (valid: approach, stage, " in err
+    assert "Traceback" not in err
 
 
 def test_unloading_the_held_force_output_lowers_it_by_the_released_load():

@@ -37,6 +37,11 @@ def puncture_cmd(
     force_slew: Optional[float] = typer.Option(None, "--force-slew",
                                                help="The force law's slew limit [V/s] (its output changes by at "
                                                     "most this times the step a sample; default: none)."),
+    idle_reference: str = typer.Option("never-ahead", "--idle-reference",
+                                       help="While the force law alone has the command, the idle position "
+                                            "law's reference: never-ahead (the approach, held back to the stage "
+                                            "wherever it would run ahead) | approach (run on) | stage "
+                                            "(followed); README."),
     seed: int = seed_option(help="Seed of the embryos and every noise."),
     conditions: str = typer.Option("sim", "--conditions", help="sim | hil"),
     plant: str = typer.Option(DEFAULT_PLANT, "--plant", help="The piezo stage, also the laws' nominal model: "
@@ -79,7 +84,7 @@ def puncture_cmd(
     spec = CampaignSpec(embryos=embryos, stage=stage, mode=mode, conditions=conditions, seed=seed,
                         plant=plant, pitch_m=pitch_mm * 1e-3, force_law=force_law, needle_observer=needle_observer,
                         unload_held_force=unload_held_force, way_out=way_out, way_out_slew_v_per_s=way_out_slew,
-                        force_slew_v_per_s=force_slew, embryo_file=embryo_file,
+                        force_slew_v_per_s=force_slew, embryo_file=embryo_file, idle_reference=idle_reference,
                         stage_speed_m_per_s=None if stage_speed_mm_s is None else stage_speed_mm_s * 1e-3,
                         **options_si({"force_limit_mn": force_limit_mn, "travel_limit_um": travel_limit_um,
                                       "past_target_limit_um": past_target_limit_um,
@@ -240,7 +245,7 @@ def _puncture_compare(spec, against: list[str], scheduler: Optional[str], worker
     for m in modes:
         t.add_column(escape(m), justify="right")
     skip = ("embryos", "mode", "force_law", "needle_observer", "unload_held_force", "way_out", "way_out_slew_V_per_s",
-            "stage", "conditions", "embryo_file")
+            "idle_reference", "stage", "conditions", "embryo_file")
     for k in res["summaries"][modes[0]]:
         if k in skip:
             continue

@@ -62,6 +62,11 @@ def rig_puncture_cmd(
                                                                               "[V/s] (default: none)."),
     force_slew: Optional[float] = typer.Option(None, "--force-slew", help="The force law's slew limit [V/s] "
                                                                           "(default: none)."),
+    idle_reference: str = typer.Option("never-ahead", "--idle-reference",
+                                       help="While the force law alone has the command, the idle position "
+                                            "law's reference: never-ahead (the approach, held back to the stage "
+                                            "wherever it would run ahead) | approach (run on) | stage "
+                                            "(followed); as 'puncture --idle-reference'."),
     plant: str = typer.Option(DEFAULT_PLANT, "--plant", help="The laws' nominal model (and the sim backend's rig)."),
     force_limit_mn: Optional[float] = _SETTINGS["force_limit_mn"],
     travel_limit_um: Optional[float] = _SETTINGS["travel_limit_um"],
@@ -95,7 +100,7 @@ def rig_puncture_cmd(
     from .core.config import resolve_plant
     from .hardware.interfaces import ROW_STAGE_TRAVEL_M
     from .plant.sensors import ForceSensorParams, calibrate
-    from .puncture.campaign import check_way_out, prepare_puncture, task_length_s
+    from .puncture.campaign import check_idle_reference, check_way_out, prepare_puncture, task_length_s
     from .puncture.rig_campaign import check_row, check_trips_in_a_row, row_on_rig, row_summary
     from .puncture.rig_record import write_rig_figure, write_rig_record
     from .puncture.row_record import ROW_FILE, RowRecorder
@@ -107,6 +112,7 @@ def rig_puncture_cmd(
     check_row(embryos, pitch_mm * 1e-3)
     check_trips_in_a_row(max_trips_in_a_row)
     check_way_out(way_out, way_out_slew, force_slew)
+    check_idle_reference(idle_reference)
     model = resolve_plant(plant)  # read once
     true = cond.apply(model)
     sensor = ForceSensorParams()
@@ -116,7 +122,7 @@ def rig_puncture_cmd(
                                       "approach_speed_um_s": approach_speed_um_s}),
                           rig, rig_cfg, true.stroke_m, sensor.range_n)
     settings = PunctureSettings(mode=mode, force_law=force_law, way_out=way_out, way_out_slew_v_per_s=way_out_slew,
-                                force_slew_v_per_s=force_slew, **limits)
+                                force_slew_v_per_s=force_slew, idle_reference=idle_reference, **limits)
     if max_s is None:
         max_s = task_length_s(settings)
     if rest_um is not None:
@@ -130,6 +136,8 @@ def rig_puncture_cmd(
               "stage": stage if backend == "sim" else None, "pitch_mm": pitch_mm, "rig": rig}
     if (way_out, way_out_slew, force_slew) != ("blend", None, None):  # (a row begun without them resumes as it was)
         config.update(way_out=way_out, way_out_slew_V_per_s=way_out_slew, force_slew_V_per_s=force_slew)
+    if idle_reference != "never-ahead":
+        config.update(idle_reference=idle_reference)
     if limits:  # (likewise: only the limits set, by an option or the rig file)
         config.update(options_summary(settings, only=limits))
     if resume and (out is None or embryos == 1):

@@ -318,6 +318,9 @@ class CampaignSpec:
     target_depth_m, approach_speed_m_per_s : float or None
         The task's target past the rupture [m] and its approach speed [m/s]; ``None``: the
         settings' default.
+    idle_reference : str
+        While the force law alone has the command, the idle position law's reference
+        (:attr:`PunctureSettings.idle_reference`): ``never-ahead``, ``approach`` or ``stage``.
     """
 
     embryos: int = 20
@@ -341,6 +344,7 @@ class CampaignSpec:
     max_puncture_s: float | None = None
     target_depth_m: float | None = None
     approach_speed_m_per_s: float | None = None
+    idle_reference: str = "never-ahead"
 
     def embryo_seed(self, index: int) -> int:
         """The seed of embryo ``index``'s puncture (its noise and its sensor's calibration)."""
@@ -351,7 +355,7 @@ class CampaignSpec:
         return PunctureSettings(mode=self.mode, force_law=self.force_law, needle_observer=bool(self.needle_observer),
                                 unload_held_force=bool(self.unload_held_force), way_out=self.way_out,
                                 way_out_slew_v_per_s=self.way_out_slew_v_per_s,
-                                force_slew_v_per_s=self.force_slew_v_per_s,
+                                force_slew_v_per_s=self.force_slew_v_per_s, idle_reference=self.idle_reference,
                                 **{k: v for k, v in self.options().items() if v is not None})
 
     def options(self) -> dict[str, float | None]:
@@ -382,6 +386,7 @@ class CampaignSpec:
             raise ConfigError(f"--force-law = {self.force_law!r} is not valid (valid: {', '.join(FORCE_LAWS)})")
         get_conditions(self.conditions)
         check_way_out(self.way_out, self.way_out_slew_v_per_s, self.force_slew_v_per_s)
+        check_idle_reference(self.idle_reference)
         check_pitch(self.pitch_m)
         move_duration(self.pitch_m, self.stage_speed_m_per_s)
         check_options(self.options(), stroke_m=get_conditions(self.conditions).apply(plant).stroke_m,
@@ -407,6 +412,16 @@ def check_way_out(way_out: str, way_out_slew_v_per_s: float | None, force_slew_v
     slew = force_slew_v_per_s
     if slew is not None and not 0.0 < slew < float("inf"):
         raise ConfigError(f"--force-slew = {slew!r} V/s is out of range (valid: 0 < slew < inf)")
+
+
+def check_idle_reference(idle_reference: str) -> None:
+    """``--idle-reference`` checked: one that is not in
+    :data:`~cellpuncture.puncture.supervisor.IDLE_REFERENCES` is refused naming the option, its value
+    and what is valid."""
+    from .supervisor import IDLE_REFERENCES
+    if idle_reference not in IDLE_REFERENCES:
+        raise ConfigError(f"--idle-reference = {idle_reference!r} is not valid (valid: "
+                          f"{', '.join(IDLE_REFERENCES)})")
 
 
 def _embryo_task(spec: CampaignSpec, plant: PlantConfig, emb: EmbryoParams, i: int, move: float) -> PunctureResult:
@@ -537,7 +552,7 @@ def summarize(results: list[PunctureResult], spec: CampaignSpec) -> dict:
     return {"embryos": len(rows), "mode": spec.mode, "force_law": spec.force_law,
             "needle_observer": bool(spec.needle_observer), "unload_held_force": bool(spec.unload_held_force),
             "way_out": spec.way_out, "way_out_slew_V_per_s": spec.way_out_slew_v_per_s,
-            "force_slew_V_per_s": spec.force_slew_v_per_s,
+            "force_slew_V_per_s": spec.force_slew_v_per_s, "idle_reference": spec.idle_reference,
             "stage": spec.stage, "embryo_file": spec.embryo_file,
             "conditions": spec.conditions, "plant": spec.plant, "pitch_mm": spec.pitch_m * 1e3,
             "stage_speed_mm_per_s": _scaled(spec.stage_speed_m_per_s, 1e3),
@@ -558,4 +573,4 @@ def summarize(results: list[PunctureResult], spec: CampaignSpec) -> dict:
 
 
 __all__ = ["puncture_one", "puncture_of", "run_campaign", "write_campaign", "CampaignSpec", "PunctureResult",
-           "summarize", "check_way_out"]
+           "summarize", "check_way_out", "check_idle_reference"]

@@ -50,6 +50,10 @@ from .stages import TRANSITIONS
 MODES = {"hybrid": 0.0, "position": 1.0, "force": 2.0, "hard-switch": 3.0}
 FORCE_LAWS = {"tde-pid-force": 0.0, "pid-force": 1.0}
 WAY_OUTS = ("blend", "lq")
+IDLE_REFERENCES = {"approach": 0.0, "stage": 1.0, "never-ahead": 2.0}
+"""While the force law alone has the command, the idle position law's reference: the approach run on,
+the stage followed, or the approach held back to the stage wherever it would run ahead of it
+(:attr:`PunctureSettings.idle_reference`)."""
 """After the rupture: the book's blend (8.1) handing back to the position law, or the LQ way out."""
 
 # parameter slots
@@ -183,18 +187,28 @@ class PunctureSettings:
         A model-based element. ``None`` (default): on for TDE-PID, off for the book's PID
         baseline; ``True`` or ``False`` sets it for either law (the ablation of
         ``reproduce force-tracking``).
-    idle_tracking : bool
+    idle_reference : str
         While the force law alone has the command (weight 1), the idle position law's reference
-        follows the stage (its own estimate), so that it takes back over with nothing stale in
-        its error, sliding variable or fractional memory: bumpless transfer by tracking.  Off
-        (default), the approach reference runs on under force control and lags the stage by
-        some 7 um by the rupture, and the idle law's output sits tens of volts below the force
-        law's (sim: 41 against 84 V).  Measured on 100 embryos (README): on, the hard switch's own
-        share of the voltage change at the hand-back falls from 87 to 0.2 V (``sim``), the
-        hybrid's worst voltage step from 4.4 to 4.0 V (``sim``) and 6.9 to 6.6 V (``hil``), but in
-        ``hil`` the needle's lurch after the tear goes further, since the stale error had the law
-        pull the stage back: the tip passes the target by 1.00 um on average against 0.58 (position
-        mode: 0.61), hence off.
+        (:data:`IDLE_REFERENCES`):
+
+        * ``never-ahead`` (default): the approach, run on at the approach speed, but held back to
+          the stage (the law's own estimate, one step on) wherever it would run ahead of it.  The
+          idle law then never stores an intent to push deeper, which it would release at the tear
+          as a lurch past the target; it may store the approach's lag behind the stage, which
+          after the tear pulls the needle back.
+        * ``approach``: the approach run on regardless (the default until stop 33).  Its offset
+          from the stage then depends on the approach speed: at 200 um/s it lags the stage by
+          some 7 um by the rupture, at 1000 um/s it leads it by over 100 um, and in ``hil`` the
+          stored push carries the stage more than 10 um past the target (``past_target``; every
+          embryo at 2000 um/s).
+        * ``stage``: the stage followed (bumpless transfer by tracking): the law takes back over
+          with nothing stale in its error, sliding variable or fractional memory, but in ``hil``
+          without the lag's pull-back the tip passes the target by 0.92 um on average against
+          0.49 (50 mixed embryos of seed 7, 200 um/s).
+
+        Measured (README): ``never-ahead`` moves the default speed's figures by at most 0.03 um
+        (tip overshoot, ``hil``), and makes every embryo ``done`` in hybrid mode at 1000 and
+        2000 um/s under both conditions.
     unload_held_force : bool
         After the rupture, the force law's held output unloads: it falls by the released load's
         worth by the law's own model, ``f_peak / (k d)`` (about 9 V at 92 mN), linearly over
@@ -258,7 +272,7 @@ class PunctureSettings:
     force_observer_gain: float = 0.5
     needle_observer: bool = False
     handback_min_s: float = 0.0
-    idle_tracking: bool = False
+    idle_reference: str = "never-ahead"
     unload_held_force: bool = False
     way_out: str = "blend"
     way_out_position_scale_m: float = 1e-6
@@ -281,6 +295,8 @@ class PunctureSettings:
             raise ConfigError(f"force_law {self.force_law!r} is not one of {', '.join(FORCE_LAWS)}")
         if not 0.0 < self.force_observer_gain <= 1.0:
             raise ConfigError(f"force_observer_gain = {self.force_observer_gain!r} is outside (0, 1]")
+        if self.idle_reference not in IDLE_REFERENCES:
+            raise ConfigError(f"idle_reference {self.idle_reference!r} is not one of {', '.join(IDLE_REFERENCES)}")
         if self.way_out not in WAY_OUTS:
             raise ConfigError(f"way_out {self.way_out!r} is not one of {', '.join(WAY_OUTS)}")
         if not (self.way_out_position_scale_m > 0.0 and self.way_out_rate_scale_v_per_s > 0.0):
@@ -338,7 +354,7 @@ class PunctureSettings:
         p[P_FADE] = self.force_feed_fade_s
         p[P_TRAMP] = self.approach_ramp_s
         p[P_HBMIN] = self.handback_min_s
-        p[P_TRACK] = 1.0 if self.idle_tracking else 0.0
+        p[P_TRACK] = IDLE_REFERENCES[self.idle_reference]
         p[P_UNLOAD] = 1.0 if self.unload_held_force else 0.0
         p[P_PREDICT] = self.force_observer_gain if self.predicts_force() else 0.0
         p[P_FSLEW] = 0.0 if self.force_slew_v_per_s is None else self.force_slew_v_per_s
@@ -645,12 +661,13 @@ def puncture_task(sp, ss, pp, ps, fp, fs, ym, counts, fresh, late, tr, t, dt, si
     # --- references -------------------------------------------------------------------------
     if stage == 0:
         xd, vd, ad = _approach(sp[P_X0], sp[P_VAPP], sp[P_TRAMP], t - ss[S_TSTAGE])
-    elif stage == 1 and ss[S_RHO] >= 1.0 and sp[P_TRACK] != 0.0:
+    elif stage == 1 and ss[S_RHO] >= 1.0 and (sp[P_TRACK] == 1.0 or (
+            sp[P_TRACK] == 2.0 and ss[S_MX1] + sp[P_VAPP] * dt > psig[4] + psig[5] * dt)):
         # the force law alone has the command: the idle position law's reference follows the
-        # stage (its own estimate, one step on), so that its error, its sliding variable and its
-        # fractional memory hold nothing stale when it takes back over (bumpless transfer by
-        # tracking); the approach would otherwise lag the stage by micrometres, and the law
-        # answer that with tens of volts against the force law's output at the hand-back
+        # stage (its own estimate, one step on), always (``stage``: bumpless transfer by
+        # tracking, nothing stale in its error, sliding variable or fractional memory) or
+        # wherever the approach would run ahead of the stage (``never-ahead``: the idle law stores
+        # no push deeper, which it would release at the tear; it may keep the approach's lag)
         xd = psig[4] + psig[5] * dt
         vd = psig[5] + psig[6] * dt
         ad = psig[6]
