@@ -281,16 +281,22 @@ def test_the_needle_observer_halves_the_overshoot_where_the_step_resolves_the_ri
         assert r[True].metrics["puncture_time_s"] < r[False].metrics["puncture_time_s"]
 
 
-def test_a_cycle_finished_on_a_false_rupture_detection_is_a_failure():
+def test_a_false_rupture_detection_is_caught_on_target_and_is_a_failure():
     # a chorion 100x more viscous than the default, in position mode at 1 ms: the force drops by the
-    # detector's margin before the chorion tears, the supervisor positions and exits as if it had
-    # punctured; the simulator knows it never tore
+    # detector's margin before the chorion tears, and the supervisor positions as if it had punctured
+    # (until stop 33 it then exited, done, and only the simulator knew it never tore); on target the
+    # intact chorion still bears 58 mN, and the supervisor backs out
     r = puncture_one(embryo("gastrula", damping_ns_per_m=30.0), settings=PunctureSettings(mode="position"),
                      conditions="hil", seed=0)
-    assert [e["reason"] for e in r.events] == ["contact", "rupture", "on_target", "home"]
-    assert r.run.torn_at_s < 0 and r.outcome == "not_torn" and not r.metrics["survived"]
+    assert [e["reason"] for e in r.events] == ["contact", "rupture", "intact", "home"]
+    assert r.run.torn_at_s < 0 and r.outcome == "intact" and not r.metrics["survived"]
+    assert r.run["x"][-1] == pytest.approx(PunctureSettings().x_start_m, abs=1e-6)
+    # the way out of the intact embryo does not push into it: no rise of the command a sample above
+    # 1 V (feeding the position law's model the reading again at once rose it by 12 V, and tore it)
+    k = int(np.searchsorted(r.run["t"], r.events[2]["t_s"] - 1e-12))
+    assert np.max(np.diff(r.run["u"][k - 1:k + 20])) < 1.0
     s = summarize([r], CampaignSpec(embryos=1, mode="position", conditions="hil"))
-    assert s["success_rate"] == 0.0
+    assert s["success_rate"] == 0.0 and s["outcomes"] == {"intact": 1}
 
 
 def test_a_slower_hand_back_smooths_the_voltage():
@@ -358,6 +364,30 @@ def test_trip_past_target():
     assert base.outcome == "done" and 0.3e-6 < base.metrics["overshoot_m"] < 10e-6
     with pytest.raises(ConfigError, match=r"max_past_target_m = 0.0 is out of range"):
         PunctureSettings(max_past_target_m=0.0)
+
+
+def test_trip_intact():
+    """A false detection: force mode's fixed-rate blend at 1000 um/s lets the force overshoot its ramp,
+    and pulling it back the law undershoots by more than the drop threshold, which reads as the
+    tear. The chorion never tears; settled on target the needle still bears tens of millinewtons,
+    so the supervisor backs out (``intact``) instead of calling the puncture done, and the needle
+    comes home."""
+    st = PunctureSettings(mode="force", approach_speed_m_per_s=1e-3)
+    r = puncture_one(GASTRULA, settings=st)
+    _trip(r, "intact")
+    assert r.run.torn_at_s < 0  # the simulator's ground truth: it never tore
+    assert [e["reason"] for e in r.events] == ["contact", "rupture", "intact", "home"]
+    n = int(round(st.settle_time_s / r.run.dt))
+
+    def settled_force(res, reason):
+        k = int(np.searchsorted(res.run["t"], next(e["t_s"] for e in res.events if e["reason"] == reason) - 1e-12))
+        return float(np.mean(res.run["f_meas"][k - n:k]))
+
+    assert settled_force(r, "intact") > 0.03  # the intact chorion's load, far above the 5 mN threshold
+    # a torn chorion leaves about nothing on the needle on target: the same mode at its own speed
+    ok = puncture_one(GASTRULA, settings=PunctureSettings(mode="force"))
+    assert ok.outcome == "done" and ok.run.torn_at_s > 0
+    assert abs(settled_force(ok, "on_target")) < 1e-4
 
 
 def test_trip_sensor_fault():

@@ -1,7 +1,8 @@
 """What one simulated puncture did to its embryo, measured from its log and its recorded transitions.
 
-Per embryo: outcome (``done``, the trip, or ``not_torn`` where the cycle ran to its end on a
-false rupture detection while the chorion never tore), rupture time and detection delay,
+Per embryo: outcome (``done``, the trip -- ``intact`` where the supervisor found, on target, that
+a detected rupture was false -- or ``not_torn`` where the cycle ran to its end on a false
+rupture detection while the chorion never tore and the supervisor did not find it), rupture time and detection delay,
 peak force (at the tear itself, which the plant's sub-steps record), chorion deformation at
 rupture and the tip's speed into it just before the tear, overshoot past the target (of the
 stage, which the laser measures, and of the needle's tip, which rings on the sensor's flexure

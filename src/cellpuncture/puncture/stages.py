@@ -45,10 +45,11 @@ class Reason(IntEnum):
     NOT_ON_TARGET = 11   # the positioning did not settle in time (e.g. the chorion is still intact)
     NOT_HOME = 12        # the move back ended more than 1 um from the start (0.3 s after its plan)
     PAST_TARGET = 13     # after the rupture, the stage beyond the target by more than the allowed margin
+    INTACT = 14          # settled on target with the force still above the switching threshold: no tear
 
 
 TRIPS = (Reason.FORCE_LIMIT, Reason.TRAVEL_LIMIT, Reason.SENSOR_FAULT, Reason.WATCHDOG, Reason.NO_RUPTURE,
-         Reason.NO_CONTACT, Reason.ILLEGAL, Reason.NOT_ON_TARGET, Reason.PAST_TARGET)
+         Reason.NO_CONTACT, Reason.ILLEGAL, Reason.NOT_ON_TARGET, Reason.PAST_TARGET, Reason.INTACT)
 
 _LEGAL = [
     (Stage.APPROACH, Stage.PUNCTURE), (Stage.PUNCTURE, Stage.POSITIONING),

@@ -25,7 +25,9 @@ the weight hands back (at most at the rate of a zero contact force), and
 the position law's model fades the measured force out -- into the needle's
 ring on the flexure predicted by :mod:`~cellpuncture.estimation.needle`
 where the settings ask for it.  The approach starts from rest and reaches its
-speed smoothly.
+speed smoothly.  Settled on target, the puncture is confirmed: a force still
+above the contact's threshold on average over the settling means the chorion
+did not tear (a false detection), and the needle backs out (trip ``intact``).
 """
 
 from __future__ import annotations
@@ -75,7 +77,8 @@ N_PARAMS = P_XPAST + 1
 (S_STAGE, S_RHO, S_TSTAGE, S_FPEAK, S_FCONTACT, S_TCONTACT, S_MX0, S_MV0, S_MX1, S_MT, S_MT0, S_XRUP,
  S_FMEAS, S_SETTLE, S_ULAST, S_TDETECT, S_FD, S_XTARGET, S_RHORATE, S_UF, S_FDET, S_FANCH, S_YANCH,
  S_NQ, S_NQD, S_FLAST, S_FPREV, S_NSTEP, S_NCONV) = range(29)
-S_LQ = 29  # the LQ way out's observer and last command, N_LQS of them
+S_FSETTLE = 29  # the force reading integrated over the settling on target [N s]
+S_LQ = 30  # the LQ way out's observer and last command, N_LQS of them
 N_STATE = S_LQ + N_LQS
 
 N_EVENTS = 64
@@ -631,9 +634,19 @@ def puncture_task(sp, ss, pp, ps, fp, fs, ym, counts, fresh, late, tr, t, dt, si
     elif stage == 2:
         if t - ss[S_MT0] >= ss[S_MT] and abs(ym - ss[S_XTARGET]) < sp[P_TOL]:
             ss[S_SETTLE] += dt
+            ss[S_FSETTLE] += fe * dt
         else:
             ss[S_SETTLE] = 0.0
-        if ss[S_SETTLE] >= sp[P_TSETTLE]:
+            ss[S_FSETTLE] = 0.0
+        if ss[S_SETTLE] >= sp[P_TSETTLE] and ss[S_FSETTLE] > sp[P_FP2F] * ss[S_SETTLE]:
+            # settled on target, the needle still bears more than the contact's force on average
+            # (a torn chorion leaves the yolk's micronewtons and the flexure's ring about zero):
+            # the chorion did not tear, the detection was false; back out of the intact embryo
+            stage = _go(sp, ss, ev, t, 5, 14)
+            ss[S_SETTLE] = 0.0
+            _plan(ss, ym, 0.0, sp[P_X0], sp[P_TRET], t)
+            ss[S_RHORATE] = ss[S_RHO] / 5e-3
+        elif ss[S_SETTLE] >= sp[P_TSETTLE]:
             stage = _go(sp, ss, ev, t, 3, 2)
             _plan(ss, ym, 0.0, sp[P_X0], sp[P_TEXIT], t)
     elif stage == 3 and t - ss[S_MT0] >= ss[S_MT] + sp[P_TSETTLE]:
@@ -699,7 +712,10 @@ def puncture_task(sp, ss, pp, ps, fp, fs, ym, counts, fresh, late, tr, t, dt, si
                       ss[S_RHORATE], dt)
     ss[S_RHO] = rho
     # --- the two laws, then the mix ---------------------------------------------------------
-    if stage == 2 or stage == 3:
+    if stage == 2 or stage == 3 or (stage == 5 and ss[S_TDETECT] > 0.0):
+        # (and on a retract after a detected rupture: feeding the model the reading again at once
+        # would step the voltage by its worth, 12 V towards the embryo on an intact chorion's
+        # 58 mN, enough to tear it on the way out)
         # after the rupture the force on the stage is the flexure's ringing (the yolk's drag is
         # micronewtons), which the sensor's 1280 conversions a second cannot follow: the position
         # law's model hands its share over to the TDE, or to the needle observer, fading the last
