@@ -1005,3 +1005,14 @@ def test_rig_puncture_from_a_needle_resting_at_0_v_leads_in_first(capsys, tmp_pa
         rc = main(["rig", "puncture", *args, "--rest-um", "70" if not args else "0"])
         err = capsys.readouterr().err
         assert rc == 2 and needle in err and err.count("\n") == 1, err
+
+
+def test_a_false_detection_on_a_rig_is_found_on_target_and_backed_out_of(capsys):
+    """``rig puncture --mode force --approach-speed-um-s 1000``: the fixed-rate blend's pull back to its
+    ramp reads as a tear; on target the intact chorion still bears tens of millinewtons, so the
+    supervisor on the rig loop backs out (``intact``, exit 3) instead of calling it done, the
+    simulated rig confirming that nothing tore."""
+    rc, cap = _cli(capsys, "rig", "puncture", "--mode", "force", "--approach-speed-um-s", "1000", "--json")
+    s = json.loads(cap.out)
+    assert rc == 3 and s["outcome"] == "intact" and s["simulated_tear_s"] is None, s
+    assert s["rupture_detected_s"] is not None and abs(s["home_error_um"]) < 1.0 and not s["safe_stop"]
