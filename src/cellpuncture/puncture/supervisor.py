@@ -202,8 +202,8 @@ class PunctureSettings:
         * ``approach``: the approach run on regardless (the default until stop 33).  Its offset
           from the stage then depends on the approach speed: at 200 um/s it lags the stage by
           some 7 um by the rupture, at 1000 um/s it leads it by over 100 um, and in ``hil`` the
-          stored push carries the stage more than 10 um past the target (``past_target``; every
-          embryo at 2000 um/s).
+          stored push carries the stage more than 10 um past the target (``past_target``: 8 of
+          50 mixed embryos at 1000 um/s, 48 of 50 at 2000 um/s, seed 3).
         * ``stage``: the stage followed (bumpless transfer by tracking): the law takes back over
           with nothing stale in its error, sliding variable or fractional memory, but in ``hil``
           without the lag's pull-back the tip passes the target by 0.92 um on average against
