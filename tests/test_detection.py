@@ -63,6 +63,57 @@ def test_a_fall_the_force_law_commands_is_not_a_tear():
         detect_rupture(run["t"], run["f_meas"], rho=run["rho"])
 
 
+def test_a_fall_the_stage_s_retreat_explains_is_not_a_tear_offline():
+    """``force`` mode at 1000 um/s: the supervisor's gate (``drop_gate``) lets most chorions tear where the
+    force alone reads the law's elastic pull-back as the tear. Given the stage's position (the laser's
+    readings, as a campaign's ``campaign.h5`` and a rig's record hold them) the offline rule is the
+    supervisor's and finds its own rupture sample on every embryo; given the weight and desired force
+    alone, it finds a false rupture before the tear on the embryos the gate saved."""
+    from cellpuncture.puncture.campaign import CampaignSpec, run_campaign
+
+    res = run_campaign(CampaignSpec(embryos=10, stage="mixed", mode="force", seed=3, approach_speed_m_per_s=1e-3),
+                       workers=1)
+    saved = 0
+    for r in res["results"]:
+        run = r.run
+        rupture = event_time(r.events, "rupture")
+        gated = detect_rupture(run["t"], run["f_meas"], rho=run["rho"], fd_n=run["fd"], y_m=run["y_meas"])
+        assert gated.rupture_s == rupture and gated.contact_s == event_time(r.events, "contact")
+        if r.outcome == "done":
+            assert 0 < run.torn_at_s < rupture
+            alone = detect_rupture(run["t"], run["f_meas"], rho=run["rho"], fd_n=run["fd"])
+            saved += alone.rupture_s < run.torn_at_s
+        off = detect_rupture(run["t"], run["f_meas"], PunctureSettings(drop_gate=False), rho=run["rho"],
+                             fd_n=run["fd"], y_m=run["y_meas"])  # the book's rule: the position unused
+        assert off.rupture_s == detect_rupture(run["t"], run["f_meas"], rho=run["rho"], fd_n=run["fd"]).rupture_s
+    assert saved >= 5
+    for bad in (0.0, float("nan")):
+        with pytest.raises(ConfigError, match="k_env_n_per_m = .* is out of range"):
+            detect_rupture(run["t"], run["f_meas"], y_m=run["y_meas"], k_env_n_per_m=bad)
+    with pytest.raises(ConfigError, match="positions against"):
+        detect_rupture(run["t"], run["f_meas"], y_m=run["y_meas"][:-1])
+
+
+def test_detect_rupture_cli_gate_on_a_fast_campaign(tmp_path, capsys):
+    """``detect-rupture campaign.h5``: on a fast ``force`` row the gated rule is the supervisor's to the
+    sample, its false detections the row's ``intact`` embryos; ``--no-drop-gate`` finds a false one on
+    every embryo."""
+    assert main(["puncture", "--embryos", "10", "--stage", "mixed", "--mode", "force", "--seed", "3",
+                 "--approach-speed-um-s", "1000", "--out", str(tmp_path), "--json"]) == 0
+    intact = json.loads(capsys.readouterr().out)["outcomes"].get("intact", 0)
+    assert 0 < intact < 10
+    got = {}
+    for gate in ("--drop-gate", "--no-drop-gate"):
+        assert main(["detect-rupture", str(tmp_path / "campaign.h5"), gate, "--json"]) == 0
+        got[gate] = json.loads(capsys.readouterr().out)
+    assert got["--drop-gate"]["max_abs_minus_recorded_ms"] == 0.0
+    assert got["--drop-gate"]["false_detections"] == intact and got["--drop-gate"]["drop_gate"] is True
+    assert got["--no-drop-gate"]["false_detections"] == 10
+    assert main(["detect-rupture", str(tmp_path / "campaign.h5"), "--k-env-n-per-mm", "0"]) == 2
+    err = capsys.readouterr().err
+    assert "--k-env-n-per-mm = 0.0 is out of range" in err and "Traceback" not in err
+
+
 def test_on_a_closed_form_trace_the_rule_names_its_sample():
     """A 1 kHz ramp to 92 mN, then a fall of 0.5 mN a sample: contact at the first sample above 5 mN, the
     rupture at the first sample more than max(5 mN, 0.15 x 92 mN) = 13.8 mN below the peak."""

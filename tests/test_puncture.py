@@ -14,8 +14,9 @@ from cellpuncture.plant.catalogue import get_plant
 from cellpuncture.plant.contact import STAGES, contact_force, draw_embryos, embryo, needle_drag_ns_per_m
 from cellpuncture.plant.sensors import GRAVITY, ForceSensorParams, calibrate, force_counts
 from cellpuncture.puncture.campaign import CampaignSpec, puncture_one, run_campaign, summarize
+from cellpuncture.puncture.measure import event_time
 from cellpuncture.puncture.stages import TRANSITIONS, Stage
-from cellpuncture.puncture.supervisor import PunctureSettings, _quintic, monotone_start_velocity
+from cellpuncture.puncture.supervisor import PunctureSettings, _quintic, drop_threshold, monotone_start_velocity
 from cellpuncture.reproduce import force_tracking
 
 GASTRULA = embryo("gastrula")
@@ -368,11 +369,11 @@ def test_trip_past_target():
 
 def test_trip_intact():
     """A false detection: force mode's fixed-rate blend at 1000 um/s lets the force overshoot its ramp,
-    and pulling it back the law undershoots by more than the drop threshold, which reads as the
-    tear. The chorion never tears; settled on target the needle still bears tens of millinewtons,
-    so the supervisor backs out (``intact``) instead of calling the puncture done, and the needle
-    comes home."""
-    st = PunctureSettings(mode="force", approach_speed_m_per_s=1e-3)
+    and pulling it back the law undershoots by more than the drop threshold, which the book's rule on
+    the force alone (``drop_gate`` off) reads as the tear. The chorion never tears; settled on target
+    the needle still bears tens of millinewtons, so the supervisor backs out (``intact``) instead of
+    calling the puncture done, and the needle comes home."""
+    st = PunctureSettings(mode="force", approach_speed_m_per_s=1e-3, drop_gate=False)
     r = puncture_one(GASTRULA, settings=st)
     _trip(r, "intact")
     assert r.run.torn_at_s < 0  # the simulator's ground truth: it never tore
@@ -388,6 +389,33 @@ def test_trip_intact():
     ok = puncture_one(GASTRULA, settings=PunctureSettings(mode="force"))
     assert ok.outcome == "done" and ok.run.torn_at_s > 0
     assert abs(settled_force(ok, "on_target")) < 1e-4
+
+
+def test_a_fall_the_stage_s_retreat_explains_is_not_a_tear():
+    """``drop_gate``: the same pull-back (force mode at 1000 um/s) lowers the force with the stage, the law
+    retreating it elastically, so the force less what the stage's position explains,
+    ``g = fe - K_env y``, holds where the force alone falls past the threshold; the gate lets the chorion
+    tear, and the tear is detected within 5 ms of it. On a campaign at that speed most embryos are done
+    where none was."""
+    from cellpuncture.control.force import env_stiffness
+
+    fast = dict(mode="force", approach_speed_m_per_s=1e-3)
+    off = puncture_one(GASTRULA, settings=PunctureSettings(**fast, drop_gate=False))
+    on = puncture_one(GASTRULA, settings=PunctureSettings(**fast))
+    assert off.outcome == "intact" and off.run.torn_at_s < 0
+    assert on.outcome == "done" and 0 < on.run.torn_at_s < event_time(on.events, "rupture") <= on.run.torn_at_s + 5e-3
+    run = off.run
+    c, d = (int(np.searchsorted(run["t"], event_time(off.events, e) - 1e-12)) for e in ("contact", "rupture"))
+    g = run["f_meas"] - env_stiffness() * run["y_meas"]
+    thr = drop_threshold(run["fd"][d - 1], 5e-3, 0.15)
+    assert run["f_meas"][d] < run["fd"][d - 1] - thr  # the force alone: a fall past the threshold ...
+    assert g[d] > np.max(g[c:d + 1]) - thr  # ... that the stage's retreat explains
+    assert run["y_meas"][d] < np.max(run["y_meas"][c:d]) - 5e-6  # the stage had come back by over 5 um
+    rows = {gate: run_campaign(CampaignSpec(embryos=20, stage="mixed", mode="force", seed=3,
+                                            approach_speed_m_per_s=1e-3, drop_gate=gate), workers=1)["summary"]
+            for gate in (False, True)}
+    assert rows[False]["outcomes"] == {"intact": 20} and not rows[False]["drop_gate"]
+    assert rows[True]["outcomes"].get("done", 0) >= 12 and rows[True]["drop_gate"]  # (14)
 
 
 def test_trip_sensor_fault():
@@ -1026,6 +1054,10 @@ def test_puncture_cli_idle_reference(capsys):
     rc, out, _ = _run(capsys, *argv)
     s = json.loads(out)
     assert rc == 0 and s["idle_reference"] == "never-ahead" and s["outcomes"] == {"done": 2}
+    rc, out, _ = _run(capsys, "puncture", "--embryos", "2", "--mode", "force", "--approach-speed-um-s", "1000",
+                      "--no-drop-gate", "--json")
+    s = json.loads(out)
+    assert rc == 0 and s["drop_gate"] is False and s["outcomes"] == {"intact": 2}
     rc, out, err = _run(capsys, *argv, "--idle-reference", "ahead")
     assert rc == 2 and out == "" and "--idle-reference = 'ahead' is not valid (valid: approach, stage, " in err
     assert "Traceback" not in err

@@ -669,6 +669,8 @@ LQ_ROW = {"way_out": "lq", "way_out_slew_V_per_s": 500.0, "force_slew_V_per_s": 
     (("--embryos", "3", "--resume"), "--resume: the row began with way_out = 'lq' (", LQ_ROW),
     (("--embryos", "3", "--way-out", "lq", "--way-out-slew", "700", "--resume"),
      "--resume: way_out_slew_V_per_s = 700.0 is not the row's (500.0 in", LQ_ROW),
+    (("--embryos", "3", "--no-drop-gate", "--resume"), "--resume: drop_gate = False is not the row's (None in",
+     {}),
     (("--embryos", "3", "--idle-reference", "approach", "--resume"),
      "--resume: idle_reference = 'approach' is not the row's (None in", {}),
     (("--embryos", "3", "--resume"), "--resume: the row began with idle_reference = 'stage' (",
@@ -1008,11 +1010,17 @@ def test_rig_puncture_from_a_needle_resting_at_0_v_leads_in_first(capsys, tmp_pa
 
 
 def test_a_false_detection_on_a_rig_is_found_on_target_and_backed_out_of(capsys):
-    """``rig puncture --mode force --approach-speed-um-s 1000``: the fixed-rate blend's pull back to its
-    ramp reads as a tear; on target the intact chorion still bears tens of millinewtons, so the
-    supervisor on the rig loop backs out (``intact``, exit 3) instead of calling it done, the
-    simulated rig confirming that nothing tore."""
-    rc, cap = _cli(capsys, "rig", "puncture", "--mode", "force", "--approach-speed-um-s", "1000", "--json")
+    """``rig puncture --mode force --approach-speed-um-s 1000 --no-drop-gate``: by the force alone the
+    fixed-rate blend's pull back to its ramp reads as a tear; on target the intact chorion still bears
+    tens of millinewtons, so the supervisor on the rig loop backs out (``intact``, exit 3) instead of
+    calling it done, the simulated rig confirming that nothing tore. With the gate (the default) the
+    pull-back, which the stage's retreat explains, is no tear: the chorion tears and the puncture is
+    done."""
+    argv = ("rig", "puncture", "--mode", "force", "--approach-speed-um-s", "1000", "--json")
+    rc, cap = _cli(capsys, *argv, "--no-drop-gate")
     s = json.loads(cap.out)
     assert rc == 3 and s["outcome"] == "intact" and s["simulated_tear_s"] is None, s
     assert s["rupture_detected_s"] is not None and abs(s["home_error_um"]) < 1.0 and not s["safe_stop"]
+    rc, cap = _cli(capsys, *argv)
+    s = json.loads(cap.out)
+    assert rc == 0 and s["outcome"] == "done" and 0 < s["simulated_tear_s"] < s["rupture_detected_s"], s

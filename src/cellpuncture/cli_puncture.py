@@ -42,6 +42,10 @@ def puncture_cmd(
                                             "law's reference: never-ahead (the approach, held back to the stage "
                                             "wherever it would run ahead) | approach (run on) | stage "
                                             "(followed); README."),
+    drop_gate: bool = typer.Option(True, "--drop-gate/--no-drop-gate",
+                                   help="A fall of the force that the stage's position explains (an elastic "
+                                        "pull-back) is no tear; --no-drop-gate: the book's rule on the force "
+                                        "alone."),
     seed: int = seed_option(help="Seed of the embryos and every noise."),
     conditions: str = typer.Option("sim", "--conditions", help="sim | hil"),
     plant: str = typer.Option(DEFAULT_PLANT, "--plant", help="The piezo stage, also the laws' nominal model: "
@@ -85,6 +89,7 @@ def puncture_cmd(
                         plant=plant, pitch_m=pitch_mm * 1e-3, force_law=force_law, needle_observer=needle_observer,
                         unload_held_force=unload_held_force, way_out=way_out, way_out_slew_v_per_s=way_out_slew,
                         force_slew_v_per_s=force_slew, embryo_file=embryo_file, idle_reference=idle_reference,
+                        drop_gate=drop_gate,
                         stage_speed_m_per_s=None if stage_speed_mm_s is None else stage_speed_mm_s * 1e-3,
                         **options_si({"force_limit_mn": force_limit_mn, "travel_limit_um": travel_limit_um,
                                       "past_target_limit_um": past_target_limit_um,
@@ -161,6 +166,12 @@ def detect_rupture_cmd(
                                                          "of this [mN] ..."),
     drop_frac: float = typer.Option(0.15, "--drop-frac", help="... and this fraction of the peak."),
     force_limit_mn: float = typer.Option(150.0, "--force-limit-mn", help="The force trip [mN]."),
+    drop_gate: bool = typer.Option(True, "--drop-gate/--no-drop-gate",
+                                   help="Where a trace holds the stage's position: a fall that position explains "
+                                        "(an elastic pull-back) is no tear, as the supervisor's rule has it."),
+    k_env_n_per_mm: float = typer.Option(2.0, "--k-env-n-per-mm",
+                                         help="The stiffness between stage and chorion the gate takes [N/mm] "
+                                              "(the force laws' nominal: flexure and contact in series)."),
     as_json: bool = typer.Option(False, "--json", help="Print one JSON object."),
 ) -> None:
     """The supervisor's contact and rupture detection on recorded force traces, offline: where these settings
@@ -171,12 +182,16 @@ def detect_rupture_cmd(
     from .puncture.supervisor import PunctureSettings
 
     settings = PunctureSettings(switch_force_n=switch_mn * 1e-3, drop_abs_n=drop_mn * 1e-3, drop_frac=drop_frac,
-                                force_limit_n=force_limit_mn * 1e-3)
+                                force_limit_n=force_limit_mn * 1e-3, drop_gate=drop_gate)
+    if not 0.0 < k_env_n_per_mm < float("inf"):
+        from .core.errors import ConfigError
+        raise ConfigError(f"--k-env-n-per-mm = {k_env_n_per_mm!r} is out of range (valid: 0 < value < inf N/mm)")
     traces = []
     for path in trace_paths(paths):  # each file read and checked before any is reported
         for tr in load_traces(path):
             traces.append(detect_rupture(tr["t"], tr["f"], settings, source=tr["source"], rho=tr["rho"],
-                                         fd_n=tr["fd"], recorded_rupture_s=tr["recorded_rupture_s"],
+                                         fd_n=tr["fd"], y_m=tr["y"], k_env_n_per_m=k_env_n_per_mm * 1e3,
+                                         recorded_rupture_s=tr["recorded_rupture_s"],
                                          tear_s=tr["tear_s"]).summary())
     diffs = [abs(r["rupture_minus_recorded_ms"]) for r in traces if r["rupture_minus_recorded_ms"] is not None]
     truth = [r for r in traces if "false_detection" in r]
@@ -185,7 +200,8 @@ def detect_rupture_cmd(
                "trips": sum(r["trip_ms"] is not None for r in traces),
                "compared_with_recorded": len(diffs), "max_abs_minus_recorded_ms": max(diffs) if diffs else None,
                **(_against_truth(truth) if truth else {}),
-               "switch_mN": switch_mn, "drop_mN": drop_mn, "drop_frac": drop_frac, "force_limit_mN": force_limit_mn}
+               "switch_mN": switch_mn, "drop_mN": drop_mn, "drop_frac": drop_frac, "force_limit_mN": force_limit_mn,
+               "drop_gate": drop_gate, "k_env_N_per_mm": k_env_n_per_mm}
     if as_json:
         print_json({**summary, "rows": traces})
         return
@@ -245,7 +261,7 @@ def _puncture_compare(spec, against: list[str], scheduler: Optional[str], worker
     for m in modes:
         t.add_column(escape(m), justify="right")
     skip = ("embryos", "mode", "force_law", "needle_observer", "unload_held_force", "way_out", "way_out_slew_V_per_s",
-            "idle_reference", "stage", "conditions", "embryo_file")
+            "idle_reference", "drop_gate", "stage", "conditions", "embryo_file")
     for k in res["summaries"][modes[0]]:
         if k in skip:
             continue

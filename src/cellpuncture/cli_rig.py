@@ -67,6 +67,10 @@ def rig_puncture_cmd(
                                             "law's reference: never-ahead (the approach, held back to the stage "
                                             "wherever it would run ahead) | approach (run on) | stage "
                                             "(followed); as 'puncture --idle-reference'."),
+    drop_gate: bool = typer.Option(True, "--drop-gate/--no-drop-gate",
+                                   help="A fall of the force that the stage's position explains (an elastic "
+                                        "pull-back) is no tear; --no-drop-gate: the book's rule on the force "
+                                        "alone."),
     plant: str = typer.Option(DEFAULT_PLANT, "--plant", help="The laws' nominal model (and the sim backend's rig)."),
     force_limit_mn: Optional[float] = _SETTINGS["force_limit_mn"],
     travel_limit_um: Optional[float] = _SETTINGS["travel_limit_um"],
@@ -122,7 +126,8 @@ def rig_puncture_cmd(
                                       "approach_speed_um_s": approach_speed_um_s}),
                           rig, rig_cfg, true.stroke_m, sensor.range_n)
     settings = PunctureSettings(mode=mode, force_law=force_law, way_out=way_out, way_out_slew_v_per_s=way_out_slew,
-                                force_slew_v_per_s=force_slew, idle_reference=idle_reference, **limits)
+                                force_slew_v_per_s=force_slew, idle_reference=idle_reference,
+                                drop_gate=drop_gate, **limits)
     if max_s is None:
         max_s = task_length_s(settings)
     if rest_um is not None:
@@ -138,6 +143,8 @@ def rig_puncture_cmd(
         config.update(way_out=way_out, way_out_slew_V_per_s=way_out_slew, force_slew_V_per_s=force_slew)
     if idle_reference != "never-ahead":
         config.update(idle_reference=idle_reference)
+    if not drop_gate:
+        config.update(drop_gate=False)
     if limits:  # (likewise: only the limits set, by an option or the rig file)
         config.update(options_summary(settings, only=limits))
     if resume and (out is None or embryos == 1):

@@ -109,12 +109,26 @@ def force_gains_for_bandwidth(model: PlantConfig, bandwidth_hz: float = FORCE_BA
     w = 2 * math.pi * bandwidth_hz
     wp = 2 * math.pi * pid_bandwidth_hz
     st = model.stage
-    ks = 1e4
+    ks = FLEXURE_STIFFNESS_N_PER_M
     k_series = 1.0 / (1.0 / st.stiffness_n_per_m + 1.0 / ks + 1.0 / contact_stiffness_n_per_m)
     gain = st.d_m_per_v * k_series  # N per V
     return ForceGains(ki=w ** 3, kp=3 * w ** 2, kd=3 * w,
-                      env_stiffness_n_per_m=1.0 / (1.0 / ks + 1.0 / contact_stiffness_n_per_m),
+                      env_stiffness_n_per_m=env_stiffness(contact_stiffness_n_per_m),
                       pid_kp=0.2 / gain, pid_ki=wp / gain, pid_kd=0.0)
+
+
+FLEXURE_STIFFNESS_N_PER_M = 1e4
+"""The force sensor's flexure, as the force laws' nominal model has it [N/m]."""
+
+
+def env_stiffness(contact_stiffness_n_per_m: float = 2.5e3) -> float:
+    """The laws' nominal stiffness between the stage and the chorion [N/m]: the sensor's flexure in
+    series with the contact (2000 N/m at the default 2.5 N/mm).
+
+    >>> round(env_stiffness())
+    2000
+    """
+    return 1.0 / (1.0 / FLEXURE_STIFFNESS_N_PER_M + 1.0 / contact_stiffness_n_per_m)
 
 
 @nb.njit(cache=True, nogil=True, error_model="numpy", inline="always")

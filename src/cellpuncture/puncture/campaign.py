@@ -321,6 +321,9 @@ class CampaignSpec:
     idle_reference : str
         While the force law alone has the command, the idle position law's reference
         (:attr:`PunctureSettings.idle_reference`): ``never-ahead``, ``approach`` or ``stage``.
+    drop_gate : bool
+        A fall the stage's position explains is no tear (:attr:`PunctureSettings.drop_gate`);
+        ``False``: the book's rule on the force alone.
     """
 
     embryos: int = 20
@@ -345,6 +348,7 @@ class CampaignSpec:
     target_depth_m: float | None = None
     approach_speed_m_per_s: float | None = None
     idle_reference: str = "never-ahead"
+    drop_gate: bool = True
 
     def embryo_seed(self, index: int) -> int:
         """The seed of embryo ``index``'s puncture (its noise and its sensor's calibration)."""
@@ -356,6 +360,7 @@ class CampaignSpec:
                                 unload_held_force=bool(self.unload_held_force), way_out=self.way_out,
                                 way_out_slew_v_per_s=self.way_out_slew_v_per_s,
                                 force_slew_v_per_s=self.force_slew_v_per_s, idle_reference=self.idle_reference,
+                                drop_gate=bool(self.drop_gate),
                                 **{k: v for k, v in self.options().items() if v is not None})
 
     def options(self) -> dict[str, float | None]:
@@ -553,6 +558,7 @@ def summarize(results: list[PunctureResult], spec: CampaignSpec) -> dict:
             "needle_observer": bool(spec.needle_observer), "unload_held_force": bool(spec.unload_held_force),
             "way_out": spec.way_out, "way_out_slew_V_per_s": spec.way_out_slew_v_per_s,
             "force_slew_V_per_s": spec.force_slew_v_per_s, "idle_reference": spec.idle_reference,
+            "drop_gate": bool(spec.drop_gate),
             "stage": spec.stage, "embryo_file": spec.embryo_file,
             "conditions": spec.conditions, "plant": spec.plant, "pitch_mm": spec.pitch_m * 1e3,
             "stage_speed_mm_per_s": _scaled(spec.stage_speed_m_per_s, 1e3),

@@ -33,14 +33,17 @@ from .supervisor import PunctureSettings, drop_reference, drop_threshold
 
 
 @nb.njit(cache=True, nogil=True)
-def _scan(f, rho, fd, fp2f, drop_abs, drop_frac, flim):  # pragma: no cover - compiled
+def _scan(f, rho, fd, y, k_env, fp2f, drop_abs, drop_frac, flim):  # pragma: no cover - compiled
     """``(contact index, rupture index, trip index, peak [N], the fall's reference [N])``, -1 where none:
     the trip is a reading above ``flim`` or NaN, before the rupture; at sample ``k`` the fall is measured from
     :func:`drop_reference` of the running peak and sample ``k - 1``'s weight and desired force (as the
-    supervisor's step sees them; ``rho`` all 0: from the peak)."""
+    supervisor's step sees them; ``rho`` all 0: from the peak), and where ``k_env`` [N/m] > 0 the fall
+    must also be one the stage's position ``y`` [m] does not explain (``f - k_env y`` below its running
+    peak by the same threshold: the supervisor's ``drop_gate``)."""
     contact = -1
     peak = 0.0
     ref = 0.0
+    gmax = 0.0
     for k in range(f.size):
         fe = f[k]
         if not fe <= flim:
@@ -50,11 +53,16 @@ def _scan(f, rho, fd, fp2f, drop_abs, drop_frac, flim):  # pragma: no cover - co
                 contact = k
                 peak = fe
                 ref = fe
+                gmax = fe - k_env * y[k]
         else:
             if fe > peak:
                 peak = fe
             ref = drop_reference(peak, rho[k - 1], fd[k - 1])
-            if fe < ref - drop_threshold(ref, drop_abs, drop_frac):
+            g = fe - k_env * y[k]
+            if g > gmax:
+                gmax = g
+            thr = drop_threshold(ref, drop_abs, drop_frac)
+            if fe < ref - thr and (k_env <= 0.0 or g < gmax - thr):
                 return contact, k, -1, peak, ref
     return contact, -1, -1, peak, ref
 
@@ -101,7 +109,8 @@ class TraceDetection:
 def detect_rupture(t_s: np.ndarray, force_n: np.ndarray, settings: PunctureSettings = PunctureSettings(), *,
                    source: str = "trace", recorded_rupture_s: float | None = None,
                    tear_s: float | None = None, rho: np.ndarray | None = None,
-                   fd_n: np.ndarray | None = None) -> TraceDetection:
+                   fd_n: np.ndarray | None = None, y_m: np.ndarray | None = None,
+                   k_env_n_per_m: float | None = None) -> TraceDetection:
     """The supervisor's contact, rupture and force-trip rule on a trace.
 
     Parameters
@@ -110,12 +119,19 @@ def detect_rupture(t_s: np.ndarray, force_n: np.ndarray, settings: PunctureSetti
         The readings' times [s] (increasing) and forces [N], the tare removed (as the supervisor
         sees them).
     settings : PunctureSettings
-        Its ``switch_force_n``, ``drop_abs_n``, ``drop_frac`` and ``force_limit_n``.
+        Its ``switch_force_n``, ``drop_abs_n``, ``drop_frac``, ``force_limit_n`` and ``drop_gate``.
     rho, fd_n : ndarray, optional
         The weight of force control [1] and the force law's desired force [N] at each sample, as a
         puncture's record has them: while force control has weight, a fall to the desired force is
         not a tear (:func:`~cellpuncture.puncture.supervisor.drop_reference`).  Without them (a
         trace from another rig) the fall is measured from the running peak, position mode's rule.
+    y_m : ndarray, optional
+        The stage's position [m] at each sample (the laser's): with it and ``settings.drop_gate``, a
+        fall the stage's position explains through ``k_env_n_per_m`` is no tear (the supervisor's
+        gate); without it, the force alone decides.
+    k_env_n_per_m : float, optional
+        The stiffness between the stage and the chorion [N/m] the gate takes; ``None``: the force
+        laws' nominal (:func:`~cellpuncture.control.force.env_stiffness`, 2000 N/m).
     recorded_rupture_s, tear_s : float, optional
         Where the puncture said the rupture was, and (a simulation's truth) when the chorion tore
         (negative: it never tore) [s].
@@ -138,8 +154,19 @@ def detect_rupture(t_s: np.ndarray, force_n: np.ndarray, settings: PunctureSetti
     if w.size != f.size or fd.size != f.size:
         raise ConfigError(f"{source}: {w.size} weights and {fd.size} desired forces against {f.size} forces "
                           f"(valid: one a sample)")
-    c, r, trip, peak, ref = _scan(f, w, fd, settings.switch_force_n, settings.drop_abs_n, settings.drop_frac,
-                                  settings.force_limit_n)
+    k_env = 0.0
+    y = np.zeros(f.size)
+    if y_m is not None and settings.drop_gate:
+        from ..control.force import env_stiffness
+        y = np.asarray(y_m, float).ravel()
+        if y.size != f.size:
+            raise ConfigError(f"{source}: {y.size} positions against {f.size} forces (valid: one a sample)")
+        k_env = env_stiffness() if k_env_n_per_m is None else float(k_env_n_per_m)
+        if not 0.0 < k_env < float("inf"):
+            raise ConfigError(f"{source}: k_env_n_per_m = {k_env_n_per_m!r} is out of range (valid: 0 < value "
+                              f"< inf)")
+    c, r, trip, peak, ref = _scan(f, w, fd, y, k_env, settings.switch_force_n, settings.drop_abs_n,
+                                  settings.drop_frac, settings.force_limit_n)
     why = None
     if trip >= 0:
         why = "a NaN reading (the sensor-fault trip)" if np.isnan(f[trip]) else "force above its limit"
@@ -152,11 +179,11 @@ def detect_rupture(t_s: np.ndarray, force_n: np.ndarray, settings: PunctureSetti
 
 
 def load_traces(path: str | Path) -> list[dict]:
-    """The traces in a file, each ``{"source", "t" [s], "f" [N], "rho", "fd" [N], "recorded_rupture_s",
-    "tear_s"}``: a rig's record (``.h5`` with ``signals``: its ``t``, ``f``, the weight ``rho``, the
-    desired force ``fd`` and transitions), a simulated campaign (``campaign.h5``: each embryo's ``t``,
-    ``f_meas``, ``rho``, ``fd``, transitions and the simulator's tear) or a ``t,f_mN`` CSV (``None``
-    where a file does not say).
+    """The traces in a file, each ``{"source", "t" [s], "f" [N], "rho", "fd" [N], "y" [m],
+    "recorded_rupture_s", "tear_s"}``: a rig's record (``.h5`` with ``signals``: its ``t``, ``f``, the
+    weight ``rho``, the desired force ``fd``, the stage's ``y`` and transitions), a simulated campaign
+    (``campaign.h5``: each embryo's ``t``, ``f_meas``, ``rho``, ``fd``, ``y_meas``, transitions and the
+    simulator's tear) or a ``t,f_mN`` CSV (``None`` where a file does not say).
 
     Raises
     ------
@@ -181,7 +208,7 @@ def load_traces(path: str | Path) -> list[dict]:
                 if "t" not in sig or "f" not in sig:
                     raise ConfigError(f"{p}: the record has no force (valid: a rig puncture's record, "
                                       f"signals t and f)")
-                return [{"source": str(p), "t": sig["t"], "f": sig["f"], "tear_s": None,
+                return [{"source": str(p), "t": sig["t"], "f": sig["f"], "tear_s": None, "y": sig.get("y"),
                          **({"rho": sig["rho"], "fd": sig["fd"]} if "rho" in sig and "fd" in sig else
                             {"rho": None, "fd": None}),
                          "recorded_rupture_s": event_time(attrs["config"].get("events", []), "rupture")}]
@@ -197,6 +224,7 @@ def load_traces(path: str | Path) -> list[dict]:
                     law = "rho" in g and "fd" in g
                     out.append({"source": f"{p}:{k}", "t": g["t"][()], "f": g["f_meas"][()],
                                 "rho": g["rho"][()] if law else None, "fd": g["fd"][()] if law else None,
+                                "y": g["y_meas"][()] if "y_meas" in g else None,
                                 "recorded_rupture_s": event_time(json.loads(g.attrs["events"]), "rupture"),
                                 "tear_s": None if tear is None else float(tear)})
                 return out
@@ -208,7 +236,7 @@ def load_traces(path: str | Path) -> list[dict]:
 
     arr = read_columns(p, ("t", "f_mN"), min_rows=2)
     return [{"source": str(p), "t": arr[:, 0], "f": arr[:, 1] * 1e-3, "recorded_rupture_s": None, "tear_s": None,
-             "rho": None, "fd": None}]
+             "rho": None, "fd": None, "y": None}]
 
 
 def load_trace(path: str | Path) -> tuple[np.ndarray, np.ndarray, float | None]:

@@ -17,7 +17,8 @@ baselines: ``hard-switch`` (rho jumps between 0 and 1 at the threshold),
 the threshold, back after the rupture), and ``position`` (rho = 0 throughout).
 
 Puncture is detected from the force drop: the reading falls below its running
-peak by ``max(drop_abs, drop_frac * peak)``.  After it the position reference
+peak by ``max(drop_abs, drop_frac * peak)``, and by as much below what the
+stage's position explains (``drop_gate``: an elastic pull-back is no tear).  After it the position reference
 is re-planned from where the stage is, with its velocity, to the target depth
 (a quintic that never passes the target), the force law holds its last output
 (with ``unload_held_force``, that output less the released load's worth) while
@@ -71,14 +72,16 @@ P_WAYOUT = P_TABLE + TRANSITIONS.size  # 1: the LQ way out after the rupture (co
 P_LQ = P_WAYOUT + 1  # its parameters, N_LQ of them
 P_FSLEW = P_LQ + N_LQ  # the force law's slew limit [V/s] (0: none)
 P_XPAST = P_FSLEW + 1  # the trip's margin past the target after the rupture [m]
-N_PARAMS = P_XPAST + 1
+P_GATE = P_XPAST + 1  # 1: a fall the stage's retreat explains is no tear (PunctureSettings.drop_gate)
+N_PARAMS = P_GATE + 1
 
 # state slots
 (S_STAGE, S_RHO, S_TSTAGE, S_FPEAK, S_FCONTACT, S_TCONTACT, S_MX0, S_MV0, S_MX1, S_MT, S_MT0, S_XRUP,
  S_FMEAS, S_SETTLE, S_ULAST, S_TDETECT, S_FD, S_XTARGET, S_RHORATE, S_UF, S_FDET, S_FANCH, S_YANCH,
  S_NQ, S_NQD, S_FLAST, S_FPREV, S_NSTEP, S_NCONV) = range(29)
 S_FSETTLE = 29  # the force reading integrated over the settling on target [N s]
-S_LQ = 30  # the LQ way out's observer and last command, N_LQS of them
+S_GMAX = 30  # the running peak of the force less what the stage's position explains, fe - K_env y [N]
+S_LQ = 31  # the LQ way out's observer and last command, N_LQS of them
 N_STATE = S_LQ + N_LQS
 
 N_EVENTS = 64
@@ -212,6 +215,17 @@ class PunctureSettings:
         Measured (README): ``never-ahead`` moves the default speed's figures by at most 0.03 um
         (tip overshoot, ``hil``), and makes every embryo ``done`` in hybrid mode at 1000 and
         2000 um/s under both conditions.
+    drop_gate : bool
+        A fall counts as the tear only where the stage's position does not explain it as well
+        (default, stop 33): besides the fall below the running peak (or the desired force), the
+        force less what the stage's position accounts for through the force law's nominal
+        stiffness of flexure and contact in series, ``g = fe - K_env y``, must lie below its own
+        running peak by the same threshold.  Pulled back elastically by the law, the force falls
+        with the stage and ``g`` holds; at a tear the force falls while the stage lurches forward,
+        so ``g`` falls further than the force.  Off: the book's rule on the force alone.  Measured
+        (README): the 3200 seeded punctures are the same to the last bit; at a fast approach the
+        baselines' own pull-backs, read as tears by the force alone, no longer are on most embryos
+        (``force`` mode at 1000 um/s: 34 / 46 of 50 done in ``sim`` / ``hil``, none before).
     unload_held_force : bool
         After the rupture, the force law's held output unloads: it falls by the released load's
         worth by the law's own model, ``f_peak / (k d)`` (about 9 V at 92 mN), linearly over
@@ -276,6 +290,7 @@ class PunctureSettings:
     needle_observer: bool = False
     handback_min_s: float = 0.0
     idle_reference: str = "never-ahead"
+    drop_gate: bool = True
     unload_held_force: bool = False
     way_out: str = "blend"
     way_out_position_scale_m: float = 1e-6
@@ -349,6 +364,7 @@ class PunctureSettings:
         p[P_DEPTH], p[P_TPOS], p[P_TEXIT] = self.target_depth_m, self.position_time_s, self.exit_time_s
         p[P_FLIM], p[P_XMAX], p[P_RANGE] = self.force_limit_n, self.travel_limit_m, 0.2
         p[P_XPAST] = self.max_past_target_m
+        p[P_GATE] = 1.0 if self.drop_gate else 0.0
         p[P_CALOFF], p[P_CALSCALE] = calibration.offset_counts, calibration.newtons_per_count
         p[P_TPMAX], p[P_XCMAX], p[P_TOL], p[P_TSETTLE], p[P_TRET] = (self.max_puncture_s, self.max_contact_travel_m,
                                                                       self.settle_tol_m, self.settle_time_s,
@@ -599,11 +615,18 @@ def puncture_task(sp, ss, pp, ps, fp, fs, ym, counts, fresh, late, tr, t, dt, si
         ss[S_FCONTACT] = fe
         ss[S_TCONTACT] = t
         ss[S_FPEAK] = fe
+        ss[S_GMAX] = fe - fp[P_KENV] * ym
     elif stage == 1:
         if fe > ss[S_FPEAK]:
             ss[S_FPEAK] = fe
         ref = drop_reference(ss[S_FPEAK], ss[S_RHO], ss[S_FD])  # the last step's weight and desired force
-        if fe < ref - drop_threshold(ref, sp[P_DROPABS], sp[P_DROPFRAC]):
+        g = fe - fp[P_KENV] * ym
+        if g > ss[S_GMAX]:
+            ss[S_GMAX] = g
+        thr = drop_threshold(ref, sp[P_DROPABS], sp[P_DROPFRAC])
+        # the tear: a fall below the reference that the stage's position does not explain as well
+        # (an elastic pull-back lowers the force with the stage, and g = fe - K_env y holds)
+        if fe < ref - thr and (sp[P_GATE] == 0.0 or g < ss[S_GMAX] - thr):
             stage = _go(sp, ss, ev, t, 2, 1)
             ss[S_TDETECT] = t
             ss[S_FDET] = fe
