@@ -225,7 +225,8 @@ class PunctureSettings:
         so ``g`` falls further than the force.  Off: the book's rule on the force alone.  Measured
         (README): the 3200 seeded punctures are the same to the last bit; at a fast approach the
         baselines' own pull-backs, read as tears by the force alone, no longer are on most embryos
-        (``force`` mode at 1000 um/s: 34 / 46 of 50 done in ``sim`` / ``hil``, none before).
+        (``force`` mode at 1000 um/s, 50 mixed embryos of seed 3: 34 / 46 done in ``sim`` / ``hil``,
+        against 0 / 1).
     unload_held_force : bool
         After the rupture, the force law's held output unloads: it falls by the released load's
         worth by the law's own model, ``f_peak / (k d)`` (about 9 V at 92 mN), linearly over
