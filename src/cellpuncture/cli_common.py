@@ -138,6 +138,22 @@ def setting_options() -> dict[str, Any]:
     return {t.key: typer.Option(None, t.option, help=t.help) for t in OPTIONS}
 
 
+def rule_options() -> dict[str, Any]:
+    """Two of the supervisor's rules a row's command may change (``puncture`` and ``rig puncture``
+    alike): ``--idle-reference`` (:attr:`~cellpuncture.puncture.supervisor.PunctureSettings.idle_reference`)
+    and ``--drop-gate/--no-drop-gate`` (:attr:`~cellpuncture.puncture.supervisor.PunctureSettings.drop_gate`),
+    keyed by the command's parameter name."""
+    return {"idle_reference": typer.Option("never-ahead", "--idle-reference",
+                                           help="While the force law alone has the command, the idle position "
+                                                "law's reference: never-ahead (the approach, held back to the "
+                                                "stage wherever it would run ahead) | approach (run on) | stage "
+                                                "(followed); README."),
+            "drop_gate": typer.Option(True, "--drop-gate/--no-drop-gate",
+                                      help="A fall of the force that the stage's position explains (an elastic "
+                                           "pull-back) is no tear; --no-drop-gate: the book's rule on the force "
+                                           "alone.")}
+
+
 def out_dir_option(help: str, default: Optional[str] = None) -> Any:
     """``--out DIR``: created and checked writable as it is parsed, so that a run's results are
     never computed and then lost to an unwritable directory."""

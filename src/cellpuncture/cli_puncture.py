@@ -12,10 +12,11 @@ from rich.markup import escape
 from rich.table import Table
 
 from .cli_common import (console, format_value, out_dir_option, pitch_mm_option, print_figures, print_json,
-                         seed_option, setting_options)
+                         rule_options, seed_option, setting_options)
 from .plant.catalogue import DEFAULT_PLANT
 
 _SETTINGS = setting_options()
+_RULES = rule_options()
 
 
 def puncture_cmd(
@@ -37,15 +38,8 @@ def puncture_cmd(
     force_slew: Optional[float] = typer.Option(None, "--force-slew",
                                                help="The force law's slew limit [V/s] (its output changes by at "
                                                     "most this times the step a sample; default: none)."),
-    idle_reference: str = typer.Option("never-ahead", "--idle-reference",
-                                       help="While the force law alone has the command, the idle position "
-                                            "law's reference: never-ahead (the approach, held back to the stage "
-                                            "wherever it would run ahead) | approach (run on) | stage "
-                                            "(followed); README."),
-    drop_gate: bool = typer.Option(True, "--drop-gate/--no-drop-gate",
-                                   help="A fall of the force that the stage's position explains (an elastic "
-                                        "pull-back) is no tear; --no-drop-gate: the book's rule on the force "
-                                        "alone."),
+    idle_reference: str = _RULES["idle_reference"],
+    drop_gate: bool = _RULES["drop_gate"],
     seed: int = seed_option(help="Seed of the embryos and every noise."),
     conditions: str = typer.Option("sim", "--conditions", help="sim | hil"),
     plant: str = typer.Option(DEFAULT_PLANT, "--plant", help="The piezo stage, also the laws' nominal model: "

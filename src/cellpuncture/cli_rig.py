@@ -13,7 +13,7 @@ from rich.markup import escape
 from typer.exceptions import Exit
 
 from .cli_common import (console, out_dir_option, out_file_option, pitch_mm_option, print_figures, print_json,
-                         seed_option, setting_options)
+                         rule_options, seed_option, setting_options)
 from .core.errors import CellpunctureError, ConfigError
 from .hardware.rig import BACKENDS, DEVICE_BACKENDS, MANIPULATORS, load_rig
 from .plant.catalogue import DEFAULT_PLANT
@@ -22,6 +22,7 @@ RIG_PUNCTURE_CONDITIONS = "hil"
 """The conditions whose laws and 1 ms step a puncture on a rig runs with (a real-time loop at 1 kHz)."""
 
 _SETTINGS = setting_options()
+_RULES = rule_options()
 
 NOT_DONE_EXIT = 3
 """``rig puncture``'s exit status when the puncture did not end on target and home (a trip, a safe stop)."""
@@ -62,15 +63,8 @@ def rig_puncture_cmd(
                                                                               "[V/s] (default: none)."),
     force_slew: Optional[float] = typer.Option(None, "--force-slew", help="The force law's slew limit [V/s] "
                                                                           "(default: none)."),
-    idle_reference: str = typer.Option("never-ahead", "--idle-reference",
-                                       help="While the force law alone has the command, the idle position "
-                                            "law's reference: never-ahead (the approach, held back to the stage "
-                                            "wherever it would run ahead) | approach (run on) | stage "
-                                            "(followed); as 'puncture --idle-reference'."),
-    drop_gate: bool = typer.Option(True, "--drop-gate/--no-drop-gate",
-                                   help="A fall of the force that the stage's position explains (an elastic "
-                                        "pull-back) is no tear; --no-drop-gate: the book's rule on the force "
-                                        "alone."),
+    idle_reference: str = _RULES["idle_reference"],
+    drop_gate: bool = _RULES["drop_gate"],
     plant: str = typer.Option(DEFAULT_PLANT, "--plant", help="The laws' nominal model (and the sim backend's rig)."),
     force_limit_mn: Optional[float] = _SETTINGS["force_limit_mn"],
     travel_limit_um: Optional[float] = _SETTINGS["travel_limit_um"],
