@@ -94,6 +94,30 @@ def test_a_fall_the_stage_s_retreat_explains_is_not_a_tear_offline():
         detect_rupture(run["t"], run["f_meas"], y_m=run["y_meas"][:-1])
 
 
+def test_on_a_fast_rig_row_the_gated_rule_is_the_supervisors(tmp_path):
+    """A fast ``force`` row on the rig loop, written as records: read back (``load_traces``, the stage's
+    ``y`` with them) the gated rule finds each record's own rupture sample, where the force alone does
+    not on at least one."""
+    from cellpuncture.puncture.detection import load_traces
+    from cellpuncture.puncture.rig_record import write_rig_record
+
+    st = PunctureSettings(mode="force", approach_speed_m_per_s=1e-3)
+    su = prepare_puncture(embryo("gastrula"), st, conditions="hil", seed=1)
+    rig = PunctureSimRig(HIL.apply(get_plant("book-ch3-lightly-damped")), HIL.dt_s, seed=3,
+                         row=EmbryoRow(resolve_embryos(None), "mixed", seed=3))
+    row = row_on_rig(rig, su, embryos=4, pitch_m=1.5e-3, realtime=False, target_depth_m=st.target_depth_m)
+    alone_differs = 0
+    for i, p in enumerate(row.punctures):
+        path = write_rig_record(p, tmp_path / f"rig_puncture_{i:03d}.h5", {"embryo": i})
+        (tr,) = load_traces(path)
+        assert tr["y"] is not None and tr["recorded_rupture_s"] == event_time(p.events, "rupture")
+        gated = detect_rupture(tr["t"], tr["f"], st, rho=tr["rho"], fd_n=tr["fd"], y_m=tr["y"])
+        assert gated.rupture_s == tr["recorded_rupture_s"]
+        alone = detect_rupture(tr["t"], tr["f"], st, rho=tr["rho"], fd_n=tr["fd"])
+        alone_differs += alone.rupture_s != tr["recorded_rupture_s"]
+    assert alone_differs >= 1
+
+
 def test_detect_rupture_cli_gate_on_a_fast_campaign(tmp_path, capsys):
     """``detect-rupture campaign.h5``: on a fast ``force`` row the gated rule is the supervisor's to the
     sample, its false detections the row's ``intact`` embryos; ``--no-drop-gate`` finds a false one on
