@@ -50,6 +50,7 @@ import numpy as np
 
 from ..core.errors import ConfigError
 from ..plant.catalogue import PlantConfig
+from ..plant.sensors import ForceSensorParams
 from .base import Controller, clamp
 from .tde import (P_OWN, S_FEXT, S_OWN, TDEOptions, record_output, tde_initial_state, tde_params, tde_push,
                   tde_state, u_paired)
@@ -97,6 +98,11 @@ class ForceGains:
     lipschitz: float = 1.0
 
 
+FLEXURE_STIFFNESS_N_PER_M = ForceSensorParams.stiffness_n_per_m
+"""The force sensor's flexure as the force laws' nominal model has it [N/m]: the sensor's rated
+default (1e4 N/m), not a simulated sensor's own."""
+
+
 def force_gains_for_bandwidth(model: PlantConfig, bandwidth_hz: float = FORCE_BANDWIDTH_HZ,
                               contact_stiffness_n_per_m: float = 2.5e3,
                               pid_bandwidth_hz: float = PID_FORCE_BANDWIDTH_HZ) -> ForceGains:
@@ -115,10 +121,6 @@ def force_gains_for_bandwidth(model: PlantConfig, bandwidth_hz: float = FORCE_BA
     return ForceGains(ki=w ** 3, kp=3 * w ** 2, kd=3 * w,
                       env_stiffness_n_per_m=env_stiffness(contact_stiffness_n_per_m),
                       pid_kp=0.2 / gain, pid_ki=wp / gain, pid_kd=0.0)
-
-
-FLEXURE_STIFFNESS_N_PER_M = 1e4
-"""The force sensor's flexure, as the force laws' nominal model has it [N/m]."""
 
 
 def env_stiffness(contact_stiffness_n_per_m: float = 2.5e3) -> float:
