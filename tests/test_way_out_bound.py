@@ -256,3 +256,47 @@ def test_way_out_lower_bound_cli(capsys, tmp_path):
     assert main([*argv, "--from", "later"]) == 2
     err = capsys.readouterr().err
     assert "--from = 'later' is not valid (valid: detection, tear)" in err and "Traceback" not in err
+
+
+def test_the_bound_moves_with_the_target_depth_and_holds_at_the_modes_own_steps(capsys):
+    """From the detection the way in is the depth's no matter, so a target 10 um nearer puts every
+    embryo's bound (where it is not 0) 10 um further past it; no puncture beats the bound at its own
+    steps, and at 10 um under ``hil`` hybrid's way out is far from the best its own steps allow."""
+    argv = ["way-out", "--lower-bound", "--embryos", "13", "--seed", "7", "--json"]
+    assert main(argv) == 0
+    deep = json.loads(capsys.readouterr().out)
+    assert main([*argv, "--target-depth-um", "10"]) == 0
+    shallow = json.loads(capsys.readouterr().out)
+    assert deep["summary"]["target_depth_um"] == 20.0 and shallow["summary"]["target_depth_um"] == 10.0
+    moved = 0
+    for a, b in zip(deep["rows"], shallow["rows"]):
+        if a["tip_lower_bound_um"] > 0.0:
+            assert b["tip_lower_bound_um"] == pytest.approx(a["tip_lower_bound_um"] + 10.0, abs=1e-6)
+            moved += 1
+        else:
+            assert b["tip_lower_bound_um"] <= 10.0 + 1e-6
+        for r in (a, b):
+            assert r["own_step_tip_lower_bound_um"] <= r["hybrid_tip_um"] + TIP_SLACK_M * 1e6
+            assert r["own_step_tip_lower_bound_um"] <= r["tip_lower_bound_um"] or r["hybrid_step_v"] > 0.5
+    assert moved >= 3
+    s = shallow["summary"]
+    # hybrid 8.1 um past a 10 um target; with its own steps no command can do better than 5.0 um on
+    # average, and with steps of 0.5 V none better than 9.2 um (position mode: 0.94 um, with 14 V steps)
+    assert s["mean_hybrid_tip_um"] > s["mean_own_step_tip_lower_bound_um"] + 2.0
+    assert s["mean_tip_lower_bound_um"] > s["mean_hybrid_tip_um"] > 5.0 * s["mean_position_tip_um"]
+    assert main([*argv, "--target-depth-um", "0"]) == 2
+    err = capsys.readouterr().err
+    assert "--target-depth-um = 0 um is out of range (valid: 0 < value <= 100 um" in err and "Traceback" not in err
+
+
+def test_the_oracle_studies_the_depth_and_the_speed_it_is_given(capsys):
+    argv = ["way-out", "--embryos", "1", "--seed", "7", "--target-depth-um", "10", "--approach-speed-um-s", "400"]
+    assert main([*argv, "--json"]) == 0
+    s = json.loads(capsys.readouterr().out)["summary"]
+    assert s["target_depth_um"] == 10.0 and s["approach_speed_um_per_s"] == 400.0
+    # a 10 um target is nearer than the lurch: the oracle's 0.5 V steps leave the tip well past it, and
+    # keeping it within position mode's is not met (the table says so)
+    assert s["mean_oracle_tip_um"] > 5.0 and s["oracle_step_feasible"] == 0 and 0 <= s["oracle_tip_feasible"] <= 1
+    assert main(argv) == 0
+    text = capsys.readouterr().out
+    assert "target 10 um" in text and text.count("(not") == 2 - s["oracle_tip_feasible"]  # (the cells wrap)

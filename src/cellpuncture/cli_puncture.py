@@ -380,6 +380,8 @@ def way_out_cmd(
     force_slew: Optional[float] = typer.Option(None, "--force-slew", help="The mode's force law slew-limited "
                                                                           "[V/s] up to there (as 'puncture "
                                                                           "--force-slew')."),
+    target_depth_um: Optional[float] = _SETTINGS["target_depth_um"],
+    approach_speed_um_s: Optional[float] = _SETTINGS["approach_speed_um_s"],
     seed: int = seed_option(help="Seed of the embryos and every noise."),
     conditions: str = typer.Option("hil", "--conditions", help="sim | hil"),
     lower_bound: bool = typer.Option(False, "--lower-bound", help="Instead of the oracle's witnesses, bound from "
@@ -398,9 +400,11 @@ def way_out_cmd(
 
     from .puncture.campaign import CampaignSpec
     from .puncture.oracle import plot_way_out, way_out_study
+    from .puncture.options import options_si
 
     spec = CampaignSpec(embryos=embryos, stage=stage, mode=mode, conditions=conditions, seed=seed,
-                        force_slew_v_per_s=force_slew)
+                        force_slew_v_per_s=force_slew,
+                        **options_si({"target_depth_um": target_depth_um, "approach_speed_um_s": approach_speed_um_s}))
     if lower_bound:
         _way_out_bound(spec, step_v, against, free_from, out, as_json)
         return
@@ -418,8 +422,8 @@ def way_out_cmd(
     if as_json:
         print_json({"summary": res["summary"], "rows": res["rows"], **({"files": files} if files else {})})
         return
-    t = Table(title=f"the way out after the tear: {embryos} {stage} embryos, seed {seed}, {conditions}; "
-                    f"oracle from {mode}'s {free_from} on")
+    t = Table(title=f"the way out after the tear: {embryos} {stage} embryos, seed {seed}, {conditions}, target "
+                    f"{spec.settings().target_depth_m * 1e6:g} um; oracle from {mode}'s {free_from} on")
     cols = ("embryo", f"{mode}_tip_um", f"{mode}_step_v", f"{against}_tip_um", f"{against}_step_v",
             "oracle_tip_um", "oracle_step_v")
     heads = ("embryo", f"{mode} tip [um]", f"{mode} dV [V]", f"{against} tip [um]", f"{against} dV [V]",
@@ -431,7 +435,8 @@ def way_out_cmd(
         for c in cols:
             v = r[c]
             s = "-" if v is None else (f"{v:.3g}" if isinstance(v, float) else str(v))
-            if c == "oracle_step_v" and v is not None and not r["oracle_step_feasible"]:
+            if (c in ("oracle_step_v", "oracle_tip_um") and v is not None
+                    and not r["oracle_step_feasible" if c == "oracle_step_v" else "oracle_tip_feasible"]):
                 s += " (not met)"
             cells.append(s)
         t.add_row(*cells)
@@ -461,12 +466,14 @@ def _way_out_bound(spec, step_v: float, against: str, free_from: str, out: Optio
         print_json({"summary": res["summary"], "rows": res["rows"], **({"files": files} if files else {})})
         return
     mode = spec.mode
+    depth = spec.settings().target_depth_m * 1e6
     t = Table(title=f"what no command can do after the tear: {spec.embryos} {spec.stage} embryos, seed {spec.seed}, "
-                    f"{spec.conditions}; free from {mode}'s {free_from} on")
+                    f"{spec.conditions}, target {depth:g} um; free from {mode}'s {free_from} on")
     cols = ("embryo", f"{mode}_tip_um", f"{mode}_step_v", f"{against}_tip_um", f"{against}_step_v",
-            "tip_lower_bound_um", "step_lower_bound_v")
+            "tip_lower_bound_um", "own_step_tip_lower_bound_um", "step_lower_bound_v")
     heads = ("embryo", f"{mode} tip [um]", f"{mode} dV [V]", f"{against} tip [um]", f"{against} dV [V]",
-             f"tip >= [um] with dV <= {step_v:g} V", f"dV >= [V] for tip <= {against}'s")
+             f"tip >= [um] with dV <= {step_v:g} V", f"tip >= [um] with {mode}'s dV",
+             f"dV >= [V] for tip <= {against}'s")
     for h in heads:
         t.add_column(escape(h), justify="right")
     for r in res["rows"]:

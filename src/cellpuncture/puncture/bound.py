@@ -66,6 +66,7 @@ import numpy as np
 
 from ..core.errors import ConfigError
 from .campaign import CampaignSpec, PunctureResult, puncture_of
+from .options import options_summary
 from .oracle import Replay, check_start, replay_task
 from ..sim.puncture import run_loop
 from ..plant.piezo_stage import bouc_wen_jump
@@ -401,18 +402,20 @@ def bound_study(spec: CampaignSpec, *, step_bound_v: float = 0.5, embryos: int |
 
     For each embryo: ``spec``'s mode's and ``against``'s tip overshoot and largest way-out step;
     the least tip any command with steps of at most ``step_bound_v`` can reach (a bound from
-    below); and the least largest step any command needs to keep the tip within ``against``'s.
+    below), and with steps no larger than the mode's own largest (``own_step_tip_lower_bound_um``:
+    how near the mode's way out is to the best its steps allow); and the least largest step any
+    command needs to keep the tip within ``against``'s.
 
     Returns
     -------
     dict
         ``rows`` (um, V; ``not_bounded`` says why where the bound's assumptions do not hold:
-        no rupture detected, or none torn) and
-        ``summary``, over the bounded embryos: the mean tips (the mode, ``against``, the bound at
-        the step bound) and whether the bound's mean exceeds ``against``'s (``against_unbeatable``: then no command
-        with such steps overshoots less on average than ``against``), how many embryos' bounds
-        exceed ``against``'s own tip, and the least steps' median, largest and counts above 0.5, 1
-        and 2 V.
+        no rupture detected, or none torn) and ``summary``: the target depth and approach speed
+        studied and, over the bounded embryos, the mean tips (the mode, ``against``, the bound at
+        the step bound and at the mode's own steps), whether the bound's mean exceeds ``against``'s
+        (``against_unbeatable``: then no command with such steps overshoots less on average than
+        ``against``), how many embryos' bounds exceed ``against``'s own tip, and the least steps'
+        median, largest and counts above 0.5, 1 and 2 V.
     """
     from .campaign import run_campaign
     from .supervisor import MODES
@@ -434,18 +437,21 @@ def bound_study(spec: CampaignSpec, *, step_bound_v: float = 0.5, embryos: int |
                f"{spec.mode}_step_v": r.metrics["way_out_voltage_step_v"],
                f"{against}_tip_um": _um(q.metrics["tip_overshoot_m"]),
                f"{against}_step_v": q.metrics["way_out_voltage_step_v"],
-               "tip_lower_bound_um": None, "step_lower_bound_v": None, "free_peak_um": None, "not_bounded": None}
+               "tip_lower_bound_um": None, "own_step_tip_lower_bound_um": None, "step_lower_bound_v": None,
+               "free_peak_um": None, "not_bounded": None}
         if r.metrics["target_m"] is None or q.metrics["tip_overshoot_m"] is None:
             row["not_bounded"] = "no rupture detected"
         else:
             try:
                 b = _bound_for(spec, i, r, start)
                 tip_lb, _ = b.tip_lower_bound(step_bound_v)
+                own_lb, _ = b.tip_lower_bound(r.metrics["way_out_voltage_step_v"])
                 step_lb, _ = b.step_lower_bound(q.metrics["tip_overshoot_m"])
             except ConfigError as e:  # the bound's assumptions do not hold for this puncture
                 row["not_bounded"] = str(e)
             else:
-                row.update(tip_lower_bound_um=tip_lb * 1e6, step_lower_bound_v=step_lb,
+                row.update(tip_lower_bound_um=tip_lb * 1e6, own_step_tip_lower_bound_um=own_lb * 1e6,
+                           step_lower_bound_v=step_lb,
                            free_peak_um=(float(np.max(b.y_free)) - b.target) * 1e6)
         rows.append(row)
     done = [r for r in rows if r["tip_lower_bound_um"] is not None]
@@ -457,10 +463,13 @@ def bound_study(spec: CampaignSpec, *, step_bound_v: float = 0.5, embryos: int |
         raise ConfigError(f"none of the {n} punctures can be bounded: {rows[0]['not_bounded']}")
     lb, theirs_tip, steps = col("tip_lower_bound_um"), col(f"{against}_tip_um"), col("step_lower_bound_v")
     summary = {"embryos": n, "bounded": len(done), "mode": spec.mode, "against": against,
-               "conditions": spec.conditions, "step_bound_v": step_bound_v, "free_from": start,
+               "conditions": spec.conditions,
+               **options_summary(spec.settings(), only=("target_depth_m", "approach_speed_m_per_s")),
+               "step_bound_v": step_bound_v, "free_from": start,
                f"mean_{spec.mode}_tip_um": float(np.mean(col(f"{spec.mode}_tip_um"))),
                f"mean_{against}_tip_um": float(np.mean(theirs_tip)),
                "mean_tip_lower_bound_um": float(np.mean(lb)),
+               "mean_own_step_tip_lower_bound_um": float(np.mean(col("own_step_tip_lower_bound_um"))),
                "against_unbeatable": bool(np.mean(lb) > np.mean(theirs_tip)),
                "embryos_bound_past_against": int(np.sum(lb > theirs_tip)),
                "median_step_lower_bound_v": float(np.median(steps)),

@@ -50,6 +50,7 @@ from scipy.optimize import linprog
 from ..core.errors import ConfigError
 from ..core.parallel import thread_count
 from .campaign import CampaignSpec, PunctureResult, prepare_puncture, puncture_of
+from .options import options_summary
 from ..sim.puncture import run_loop
 
 
@@ -405,8 +406,6 @@ def best_way_out(spec: CampaignSpec, index: int, *, step_bound_v: float | None =
                   aim(x), rp.dt, rp.t0, own_step, max(0.0, float(np.max(rp.own_y[k0:n]) - target)), it, rp.count)
 
 
-
-
 def way_out_study(spec: CampaignSpec, *, step_bound_v: float = 0.5, embryos: int | None = None,
                   against: str = "position", start: str = "detection") -> dict:
     """The oracle's way out beside the modes' for the first ``embryos`` of a row.
@@ -421,8 +420,9 @@ def way_out_study(spec: CampaignSpec, *, step_bound_v: float = 0.5, embryos: int
     dict
         ``rows`` (one per embryo, um and V) and ``summary``: mean tips (the mode, ``against``, the
         oracle at the step bound), how many embryos the oracle at the bound puts at most as far as
-        ``against`` does, the least steps' median and largest, and for how many embryos a least
-        step was found that keeps the tip within ``against``'s (``oracle_step_feasible``);
+        ``against`` does, the least steps' median and largest, for how many embryos the least tip's
+        command met its step bound and settled on target (``oracle_tip_feasible``), and for how many
+        a least step was found that keeps the tip within ``against``'s (``oracle_step_feasible``);
         ``first``: ``(index, result, against's result, WayOut)`` of the first embryo with a rupture
         (for :func:`plot_way_out`), or ``None``.
     """
@@ -466,6 +466,7 @@ def way_out_study(spec: CampaignSpec, *, step_bound_v: float = 0.5, embryos: int
     tips, theirs_tip = col("oracle_tip_um"), col(f"{against}_tip_um")
     steps = col("oracle_step_v")
     summary = {"embryos": n, "mode": spec.mode, "against": against, "conditions": spec.conditions,
+               **options_summary(spec.settings(), only=("target_depth_m", "approach_speed_m_per_s")),
                "step_bound_v": step_bound_v, "free_from": start,
                f"mean_{spec.mode}_tip_um": float(np.mean(col(f"{spec.mode}_tip_um"))),
                f"mean_{against}_tip_um": float(np.mean(theirs_tip)),
@@ -474,6 +475,7 @@ def way_out_study(spec: CampaignSpec, *, step_bound_v: float = 0.5, embryos: int
                f"largest_{spec.mode}_step_v": float(np.max(col(f"{spec.mode}_step_v"))),
                "median_oracle_step_v": float(np.median(steps)) if steps.size else None,
                "largest_oracle_step_v": float(np.max(steps)) if steps.size else None,
+               "oracle_tip_feasible": int(sum(bool(r["oracle_tip_feasible"]) for r in rows)),
                "oracle_step_feasible": int(sum(bool(r["oracle_step_feasible"]) for r in rows))}
     return {"summary": summary, "rows": rows, "first": first}
 
