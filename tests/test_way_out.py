@@ -373,6 +373,40 @@ def test_puncture_cli_way_out_reaches_the_supervisor(capsys):
         assert msg in err and "Traceback" not in err
 
 
+def test_a_larger_rate_scale_brakes_the_lq_way_out_for_a_shallow_target_at_a_tenth_of_a_millisecond(capsys):
+    """A 10 um target is nearer than where the released stage comes to rest on most embryos. The LQ
+    way out at its default 250 V/s lets the release run; at 10^4 V/s (1 V a 0.1 ms sample for 1 um
+    off the plan) it brakes, and overshoots less than position mode with steps of less than half its
+    largest. At 1 ms (``hil``) the harder law does not: it overshoots several times more than
+    position mode (README)."""
+    spec = CampaignSpec(embryos=20, stage="mixed", seed=3, target_depth_m=10e-6)
+    gentle, hard, pos = (run_campaign(dataclasses.replace(spec, **kw))["summary"]
+                         for kw in ({"way_out": "lq"}, {"way_out": "lq", "way_out_rate_v_per_s": 1e4},
+                                    {"mode": "position"}))
+    assert gentle["way_out_rate_V_per_s"] == 250.0 and hard["way_out_rate_V_per_s"] == 1e4
+    assert pos["way_out_rate_V_per_s"] is None
+    assert hard["success_rate"] == 1.0 and hard["survival_rate"] >= pos["survival_rate"] > gentle["survival_rate"]
+    assert hard["mean_tip_overshoot_um"] < pos["mean_tip_overshoot_um"] < 0.25 * gentle["mean_tip_overshoot_um"]
+    assert hard["max_way_out_voltage_step_V"] < 0.5 * pos["max_way_out_voltage_step_V"]
+    hil = dataclasses.replace(spec, conditions="hil")
+    hard_hil, pos_hil = (run_campaign(dataclasses.replace(hil, **kw))["summary"]
+                         for kw in ({"way_out": "lq", "way_out_rate_v_per_s": 1e4}, {"mode": "position"}))
+    assert hard_hil["mean_tip_overshoot_um"] > 5.0 * pos_hil["mean_tip_overshoot_um"]
+    # from the CLI, and refused where it means nothing or is no scale
+    argv = ["puncture", "--embryos", "2", "--stage", "mixed", "--seed", "3", "--target-depth-um", "10"]
+    assert main([*argv, "--way-out", "lq", "--way-out-rate", "10000", "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["way_out_rate_V_per_s"] == 1e4
+    for bad, msg in ((["--way-out-rate", "10000"], "--way-out-rate = 10000.0 V/s is the LQ way out's cost (valid: "
+                                                   "with --way-out lq, not 'blend')"),
+                     (["--way-out", "lq", "--way-out-rate", "inf"], "--way-out-rate = inf V/s is out of range "
+                                                                    "(valid: 0 < rate < inf)")):
+        assert main([*argv, *bad]) == 2
+        err = capsys.readouterr().err
+        assert msg in err and "Traceback" not in err
+    with pytest.raises(ConfigError, match=r"are out of range \(valid: 0 < scale < inf\)"):
+        PunctureSettings(way_out="lq", way_out_rate_scale_v_per_s=float("inf"))
+
+
 @pytest.mark.parametrize("fault", ["sensor_fault", "watchdog"])
 def test_a_trip_while_the_lq_way_out_has_the_command_retracts_home(fault):
     s = PunctureSettings(way_out="lq")

@@ -324,6 +324,10 @@ class CampaignSpec:
     drop_gate : bool
         A fall the stage's position explains is no tear (:attr:`PunctureSettings.drop_gate`);
         ``False``: the book's rule on the force alone.
+    way_out_rate_v_per_s : float or None
+        The LQ way out's cost: a voltage change at this rate costs as much as 1 um of position
+        error [V/s] (:attr:`PunctureSettings.way_out_rate_scale_v_per_s`; larger brakes harder);
+        ``None``: the settings' 250 V/s.
     """
 
     embryos: int = 20
@@ -349,6 +353,7 @@ class CampaignSpec:
     approach_speed_m_per_s: float | None = None
     idle_reference: str = "never-ahead"
     drop_gate: bool = True
+    way_out_rate_v_per_s: float | None = None
 
     def embryo_seed(self, index: int) -> int:
         """The seed of embryo ``index``'s puncture (its noise and its sensor's calibration)."""
@@ -361,6 +366,8 @@ class CampaignSpec:
                                 way_out_slew_v_per_s=self.way_out_slew_v_per_s,
                                 force_slew_v_per_s=self.force_slew_v_per_s, idle_reference=self.idle_reference,
                                 drop_gate=bool(self.drop_gate),
+                                **({} if self.way_out_rate_v_per_s is None
+                                   else {"way_out_rate_scale_v_per_s": self.way_out_rate_v_per_s}),
                                 **{k: v for k, v in self.options().items() if v is not None})
 
     def options(self) -> dict[str, float | None]:
@@ -390,7 +397,7 @@ class CampaignSpec:
         if self.force_law not in FORCE_LAWS:
             raise ConfigError(f"--force-law = {self.force_law!r} is not valid (valid: {', '.join(FORCE_LAWS)})")
         get_conditions(self.conditions)
-        check_way_out(self.way_out, self.way_out_slew_v_per_s, self.force_slew_v_per_s)
+        check_way_out(self.way_out, self.way_out_slew_v_per_s, self.force_slew_v_per_s, self.way_out_rate_v_per_s)
         check_idle_reference(self.idle_reference)
         check_pitch(self.pitch_m)
         move_duration(self.pitch_m, self.stage_speed_m_per_s)
@@ -399,11 +406,12 @@ class CampaignSpec:
         return model, plant
 
 
-def check_way_out(way_out: str, way_out_slew_v_per_s: float | None, force_slew_v_per_s: float | None) -> None:
-    """The way out and the two slew limits as the CLI names them (``--way-out``, ``--way-out-slew``,
-    ``--force-slew`` [V/s]), checked: an unknown way out, a limit that is not positive and finite,
-    or a way out's limit without the LQ way out is refused naming the option, its value and what is
-    valid."""
+def check_way_out(way_out: str, way_out_slew_v_per_s: float | None, force_slew_v_per_s: float | None,
+                  way_out_rate_v_per_s: float | None = None) -> None:
+    """The way out, the two slew limits and the LQ way out's rate scale as the CLI names them
+    (``--way-out``, ``--way-out-slew``, ``--force-slew``, ``--way-out-rate`` [V/s]), checked: an
+    unknown way out, a limit or scale that is not positive and finite, or the LQ way out's limit or
+    scale without the LQ way out is refused naming the option, its value and what is valid."""
     from .supervisor import WAY_OUTS
     if way_out not in WAY_OUTS:
         raise ConfigError(f"--way-out = {way_out!r} is not valid (valid: {', '.join(WAY_OUTS)})")
@@ -417,6 +425,13 @@ def check_way_out(way_out: str, way_out_slew_v_per_s: float | None, force_slew_v
     slew = force_slew_v_per_s
     if slew is not None and not 0.0 < slew < float("inf"):
         raise ConfigError(f"--force-slew = {slew!r} V/s is out of range (valid: 0 < slew < inf)")
+    rate = way_out_rate_v_per_s
+    if rate is not None:
+        if not 0.0 < rate < float("inf"):
+            raise ConfigError(f"--way-out-rate = {rate!r} V/s is out of range (valid: 0 < rate < inf)")
+        if way_out != "lq":
+            raise ConfigError(f"--way-out-rate = {rate!r} V/s is the LQ way out's cost (valid: with --way-out lq, "
+                              f"not {way_out!r})")
 
 
 def check_idle_reference(idle_reference: str) -> None:
@@ -557,6 +572,7 @@ def summarize(results: list[PunctureResult], spec: CampaignSpec) -> dict:
     return {"embryos": len(rows), "mode": spec.mode, "force_law": spec.force_law,
             "needle_observer": bool(spec.needle_observer), "unload_held_force": bool(spec.unload_held_force),
             "way_out": spec.way_out, "way_out_slew_V_per_s": spec.way_out_slew_v_per_s,
+            "way_out_rate_V_per_s": spec.settings().way_out_rate_scale_v_per_s if spec.way_out == "lq" else None,
             "force_slew_V_per_s": spec.force_slew_v_per_s, "idle_reference": spec.idle_reference,
             "drop_gate": bool(spec.drop_gate),
             "stage": spec.stage, "embryo_file": spec.embryo_file,

@@ -133,7 +133,8 @@ def compare_modes(spec: CampaignSpec, against: list[str], *, workers: int | None
     # the modes compared against take the book's way out after the rupture (a ``way_out`` of
     # ``lq`` is the compared campaign's own law, not the other modes')
     campaigns = {m: run_campaign(spec if m == spec.mode else
-                                 replace(spec, mode=m, way_out="blend", way_out_slew_v_per_s=None),
+                                 replace(spec, mode=m, way_out="blend", way_out_slew_v_per_s=None,
+                                         way_out_rate_v_per_s=None),
                                  workers=workers, scheduler=scheduler)
                  for m in (spec.mode, *against)}
     base = campaigns[spec.mode]

@@ -318,9 +318,10 @@ class PunctureSettings:
             raise ConfigError(f"idle_reference {self.idle_reference!r} is not one of {', '.join(IDLE_REFERENCES)}")
         if self.way_out not in WAY_OUTS:
             raise ConfigError(f"way_out {self.way_out!r} is not one of {', '.join(WAY_OUTS)}")
-        if not (self.way_out_position_scale_m > 0.0 and self.way_out_rate_scale_v_per_s > 0.0):
+        if not (0.0 < self.way_out_position_scale_m < float("inf")
+                and 0.0 < self.way_out_rate_scale_v_per_s < float("inf")):
             raise ConfigError(f"way_out scales = {self.way_out_position_scale_m!r} m, "
-                              f"{self.way_out_rate_scale_v_per_s!r} V/s are out of range (valid: > 0)")
+                              f"{self.way_out_rate_scale_v_per_s!r} V/s are out of range (valid: 0 < scale < inf)")
         if self.way_out_slew_v_per_s is not None:
             if not 0.0 < self.way_out_slew_v_per_s < float("inf"):
                 raise ConfigError(f"way_out_slew_v_per_s = {self.way_out_slew_v_per_s!r} V/s is out of range "
