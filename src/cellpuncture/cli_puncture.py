@@ -39,6 +39,10 @@ def puncture_cmd(
                                                  help="The LQ way out's cost: a voltage change at this rate costs "
                                                       "as much as 1 um off the plan [V/s] (default 250; larger "
                                                       "brakes harder: README, shallow targets)."),
+    way_out_plan: str = typer.Option("stage", "--way-out-plan",
+                                     help="The LQ way out's plan to the target: stage (from where the stage is, "
+                                          "as the blend's) | rest (from where the released stage would come to "
+                                          "rest; until stop 34)."),
     force_slew: Optional[float] = typer.Option(None, "--force-slew",
                                                help="The force law's slew limit [V/s] (its output changes by at "
                                                     "most this times the step a sample; default: none)."),
@@ -87,7 +91,7 @@ def puncture_cmd(
                         plant=plant, pitch_m=pitch_mm * 1e-3, force_law=force_law, needle_observer=needle_observer,
                         unload_held_force=unload_held_force, way_out=way_out, way_out_slew_v_per_s=way_out_slew,
                         force_slew_v_per_s=force_slew, embryo_file=embryo_file, idle_reference=idle_reference,
-                        drop_gate=drop_gate, way_out_rate_v_per_s=way_out_rate,
+                        drop_gate=drop_gate, way_out_rate_v_per_s=way_out_rate, way_out_plan=way_out_plan,
                         stage_speed_m_per_s=None if stage_speed_mm_s is None else stage_speed_mm_s * 1e-3,
                         **options_si({"force_limit_mn": force_limit_mn, "travel_limit_um": travel_limit_um,
                                       "past_target_limit_um": past_target_limit_um,
@@ -259,7 +263,7 @@ def _puncture_compare(spec, against: list[str], scheduler: Optional[str], worker
     for m in modes:
         t.add_column(escape(m), justify="right")
     skip = ("embryos", "mode", "force_law", "needle_observer", "unload_held_force", "way_out", "way_out_slew_V_per_s",
-            "way_out_rate_V_per_s", "idle_reference", "drop_gate", "stage", "conditions", "embryo_file")
+            "way_out_rate_V_per_s", "way_out_plan", "idle_reference", "drop_gate", "stage", "conditions", "embryo_file")
     for k in res["summaries"][modes[0]]:
         if k in skip:
             continue

@@ -64,6 +64,8 @@ def rig_puncture_cmd(
     way_out_rate: Optional[float] = typer.Option(None, "--way-out-rate", help="The LQ way out's cost's rate "
                                                                               "scale [V/s] (default 250; as "
                                                                               "'puncture --way-out-rate')."),
+    way_out_plan: str = typer.Option("stage", "--way-out-plan", help="The LQ way out's plan: stage | rest (as "
+                                                                     "'puncture --way-out-plan')."),
     force_slew: Optional[float] = typer.Option(None, "--force-slew", help="The force law's slew limit [V/s] "
                                                                           "(default: none)."),
     idle_reference: str = _RULES["idle_reference"],
@@ -112,7 +114,7 @@ def rig_puncture_cmd(
     cond = check_rig_rate(rig_cfg, rig, "a puncture runs")
     check_row(embryos, pitch_mm * 1e-3)
     check_trips_in_a_row(max_trips_in_a_row)
-    check_way_out(way_out, way_out_slew, force_slew, way_out_rate)
+    check_way_out(way_out, way_out_slew, force_slew, way_out_rate, way_out_plan)
     check_idle_reference(idle_reference)
     model = resolve_plant(plant)  # read once
     true = cond.apply(model)
@@ -124,7 +126,8 @@ def rig_puncture_cmd(
                           rig, rig_cfg, true.stroke_m, sensor.range_n)
     settings = PunctureSettings(mode=mode, force_law=force_law, way_out=way_out, way_out_slew_v_per_s=way_out_slew,
                                 force_slew_v_per_s=force_slew, idle_reference=idle_reference,
-                                drop_gate=drop_gate, **({} if way_out_rate is None
+                                drop_gate=drop_gate, way_out_plan=way_out_plan,
+                                **({} if way_out_rate is None
                                                         else {"way_out_rate_scale_v_per_s": way_out_rate}),
                                 **limits)
     if max_s is None:
@@ -142,6 +145,8 @@ def rig_puncture_cmd(
         config.update(way_out=way_out, way_out_slew_V_per_s=way_out_slew, force_slew_V_per_s=force_slew)
     if way_out_rate is not None:
         config.update(way_out_rate_V_per_s=way_out_rate)
+    if way_out_plan != "stage":
+        config.update(way_out_plan=way_out_plan)
     if idle_reference != "never-ahead":
         config.update(idle_reference=idle_reference)
     if not drop_gate:

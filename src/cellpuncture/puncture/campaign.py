@@ -328,6 +328,9 @@ class CampaignSpec:
         The LQ way out's cost: a voltage change at this rate costs as much as 1 um of position
         error [V/s] (:attr:`PunctureSettings.way_out_rate_scale_v_per_s`; larger brakes harder);
         ``None``: the settings' 250 V/s.
+    way_out_plan : str
+        The LQ way out's plan to the target (:attr:`PunctureSettings.way_out_plan`): ``stage``
+        (from where the stage is) or ``rest`` (from where the released stage would come to rest).
     """
 
     embryos: int = 20
@@ -354,6 +357,7 @@ class CampaignSpec:
     idle_reference: str = "never-ahead"
     drop_gate: bool = True
     way_out_rate_v_per_s: float | None = None
+    way_out_plan: str = "stage"
 
     def embryo_seed(self, index: int) -> int:
         """The seed of embryo ``index``'s puncture (its noise and its sensor's calibration)."""
@@ -365,7 +369,7 @@ class CampaignSpec:
                                 unload_held_force=bool(self.unload_held_force), way_out=self.way_out,
                                 way_out_slew_v_per_s=self.way_out_slew_v_per_s,
                                 force_slew_v_per_s=self.force_slew_v_per_s, idle_reference=self.idle_reference,
-                                drop_gate=bool(self.drop_gate),
+                                drop_gate=bool(self.drop_gate), way_out_plan=self.way_out_plan,
                                 **({} if self.way_out_rate_v_per_s is None
                                    else {"way_out_rate_scale_v_per_s": self.way_out_rate_v_per_s}),
                                 **{k: v for k, v in self.options().items() if v is not None})
@@ -397,7 +401,8 @@ class CampaignSpec:
         if self.force_law not in FORCE_LAWS:
             raise ConfigError(f"--force-law = {self.force_law!r} is not valid (valid: {', '.join(FORCE_LAWS)})")
         get_conditions(self.conditions)
-        check_way_out(self.way_out, self.way_out_slew_v_per_s, self.force_slew_v_per_s, self.way_out_rate_v_per_s)
+        check_way_out(self.way_out, self.way_out_slew_v_per_s, self.force_slew_v_per_s, self.way_out_rate_v_per_s,
+                      self.way_out_plan)
         check_idle_reference(self.idle_reference)
         check_pitch(self.pitch_m)
         move_duration(self.pitch_m, self.stage_speed_m_per_s)
@@ -407,12 +412,13 @@ class CampaignSpec:
 
 
 def check_way_out(way_out: str, way_out_slew_v_per_s: float | None, force_slew_v_per_s: float | None,
-                  way_out_rate_v_per_s: float | None = None) -> None:
-    """The way out, the two slew limits and the LQ way out's rate scale as the CLI names them
-    (``--way-out``, ``--way-out-slew``, ``--force-slew``, ``--way-out-rate`` [V/s]), checked: an
-    unknown way out, a limit or scale that is not positive and finite, or the LQ way out's limit or
-    scale without the LQ way out is refused naming the option, its value and what is valid."""
-    from .supervisor import WAY_OUTS
+                  way_out_rate_v_per_s: float | None = None, way_out_plan: str = "stage") -> None:
+    """The way out, the two slew limits and the LQ way out's rate scale and plan as the CLI names them
+    (``--way-out``, ``--way-out-slew``, ``--force-slew``, ``--way-out-rate`` [V/s], ``--way-out-plan``),
+    checked: an unknown way out or plan, a limit or scale that is not positive and finite, or the LQ
+    way out's limit, scale or other plan without the LQ way out is refused naming the option, its
+    value and what is valid."""
+    from .supervisor import WAY_OUT_PLANS, WAY_OUTS
     if way_out not in WAY_OUTS:
         raise ConfigError(f"--way-out = {way_out!r} is not valid (valid: {', '.join(WAY_OUTS)})")
     slew = way_out_slew_v_per_s
@@ -432,6 +438,11 @@ def check_way_out(way_out: str, way_out_slew_v_per_s: float | None, force_slew_v
         if way_out != "lq":
             raise ConfigError(f"--way-out-rate = {rate!r} V/s is the LQ way out's cost (valid: with --way-out lq, "
                               f"not {way_out!r})")
+    if way_out_plan not in WAY_OUT_PLANS:
+        raise ConfigError(f"--way-out-plan = {way_out_plan!r} is not valid (valid: {', '.join(WAY_OUT_PLANS)})")
+    if way_out_plan != "stage" and way_out != "lq":
+        raise ConfigError(f"--way-out-plan = {way_out_plan!r} is the LQ way out's plan (valid: with --way-out lq, "
+                          f"not {way_out!r})")
 
 
 def check_idle_reference(idle_reference: str) -> None:
@@ -573,6 +584,7 @@ def summarize(results: list[PunctureResult], spec: CampaignSpec) -> dict:
             "needle_observer": bool(spec.needle_observer), "unload_held_force": bool(spec.unload_held_force),
             "way_out": spec.way_out, "way_out_slew_V_per_s": spec.way_out_slew_v_per_s,
             "way_out_rate_V_per_s": spec.settings().way_out_rate_scale_v_per_s if spec.way_out == "lq" else None,
+            "way_out_plan": spec.way_out_plan if spec.way_out == "lq" else None,
             "force_slew_V_per_s": spec.force_slew_v_per_s, "idle_reference": spec.idle_reference,
             "drop_gate": bool(spec.drop_gate),
             "stage": spec.stage, "embryo_file": spec.embryo_file,

@@ -134,7 +134,7 @@ def compare_modes(spec: CampaignSpec, against: list[str], *, workers: int | None
     # ``lq`` is the compared campaign's own law, not the other modes')
     campaigns = {m: run_campaign(spec if m == spec.mode else
                                  replace(spec, mode=m, way_out="blend", way_out_slew_v_per_s=None,
-                                         way_out_rate_v_per_s=None),
+                                         way_out_rate_v_per_s=None, way_out_plan="stage"),
                                  workers=workers, scheduler=scheduler)
                  for m in (spec.mode, *against)}
     base = campaigns[spec.mode]

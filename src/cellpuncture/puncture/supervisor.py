@@ -53,6 +53,9 @@ from .stages import TRANSITIONS
 MODES = {"hybrid": 0.0, "position": 1.0, "force": 2.0, "hard-switch": 3.0}
 FORCE_LAWS = {"tde-pid-force": 0.0, "pid-force": 1.0}
 WAY_OUTS = ("blend", "lq")
+WAY_OUT_PLANS = {"stage": 2.0, "rest": 1.0}
+"""The LQ way out's plan to the target (:attr:`PunctureSettings.way_out_plan`) and its code in the
+parameters' way-out slot (0 there: the blend)."""
 IDLE_REFERENCES = {"approach": 0.0, "stage": 1.0, "never-ahead": 2.0}
 """While the force law alone has the command, the idle position law's reference: the approach run on,
 the stage followed, or the approach held back to the stage wherever it would run ahead of it
@@ -68,7 +71,7 @@ P_UNLOAD = 29
 P_NOBS = 30
 P_NEEDLE = 31  # the needle observer's parameters (estimation.needle), N_NEEDLE of them
 P_TABLE = P_NEEDLE + N_NEEDLE
-P_WAYOUT = P_TABLE + TRANSITIONS.size  # 1: the LQ way out after the rupture (control.way_out)
+P_WAYOUT = P_TABLE + TRANSITIONS.size  # the LQ way out after the rupture (control.way_out): its WAY_OUT_PLANS code
 P_LQ = P_WAYOUT + 1  # its parameters, N_LQ of them
 P_FSLEW = P_LQ + N_LQ  # the force law's slew limit [V/s] (0: none)
 P_XPAST = P_FSLEW + 1  # the trip's margin past the target after the rupture [m]
@@ -248,7 +251,12 @@ class PunctureSettings:
         After the rupture: ``blend`` (the book's: the weight hands back to the position law,
         (8.1)) or ``lq`` (:mod:`cellpuncture.control.way_out`: from the detection to the end of the
         exit an observer of the released stage and needle and an LQ law on the voltage's changes
-        have the command, towards a quintic from where the released stage comes to rest; README).
+        have the command, towards a quintic to the target; README).
+    way_out_plan : str
+        The LQ way out's quintic: ``stage`` (from where the stage is, with the velocity the position
+        law estimates, never passing the target: the blend's plan; since stop 34) or ``rest`` (from
+        where the released stage would come to rest, ``x + f_peak / ke``, at most the target, at
+        rest: the plan until stop 34).
     way_out_position_scale_m, way_out_rate_scale_v_per_s : float
         The LQ way out's cost: a position error of the first costs as much as a voltage change at
         the second rate [m, V/s] (250 V/s: 25 mV a 0.1 ms sample, 0.25 V a 1 ms one).
@@ -294,6 +302,7 @@ class PunctureSettings:
     drop_gate: bool = True
     unload_held_force: bool = False
     way_out: str = "blend"
+    way_out_plan: str = "stage"
     way_out_position_scale_m: float = 1e-6
     way_out_rate_scale_v_per_s: float = 250.0
     way_out_slew_v_per_s: float | None = None
@@ -318,6 +327,11 @@ class PunctureSettings:
             raise ConfigError(f"idle_reference {self.idle_reference!r} is not one of {', '.join(IDLE_REFERENCES)}")
         if self.way_out not in WAY_OUTS:
             raise ConfigError(f"way_out {self.way_out!r} is not one of {', '.join(WAY_OUTS)}")
+        if self.way_out_plan not in WAY_OUT_PLANS:
+            raise ConfigError(f"way_out_plan {self.way_out_plan!r} is not one of {', '.join(WAY_OUT_PLANS)}")
+        if self.way_out_plan != "stage" and self.way_out != "lq":
+            raise ConfigError(f"way_out_plan {self.way_out_plan!r} is the LQ way out's, not way_out "
+                              f"{self.way_out!r}'s (valid: with way_out 'lq')")
         if not (0.0 < self.way_out_position_scale_m < float("inf")
                 and 0.0 < self.way_out_rate_scale_v_per_s < float("inf")):
             raise ConfigError(f"way_out scales = {self.way_out_position_scale_m!r} m, "
@@ -352,7 +366,7 @@ class PunctureSettings:
         if self.way_out == "lq":
             if way_out is None:
                 raise ConfigError("way_out 'lq' needs its parameters (control.way_out.lq_way_out_params)")
-            p[P_WAYOUT] = 1.0
+            p[P_WAYOUT] = WAY_OUT_PLANS[self.way_out_plan]
             p[P_LQ:P_LQ + N_LQ] = way_out
         if needle is not None and self.needle_observer:
             p[P_NOBS] = 1.0
@@ -639,15 +653,21 @@ def puncture_task(sp, ss, pp, ps, fp, fs, ym, counts, fresh, late, tr, t, dt, si
             ss[S_XRUP] = ym
             ss[S_XTARGET] = ym + sp[P_DEPTH]
             if sp[P_WAYOUT] != 0.0:
-                # the LQ way out: its observer starts from the readings, the plan from where the
-                # released stage comes to rest (the load's worth on the mechanism further on, at
-                # most the target), the blend is over (the weight falls no further than 0)
+                # the LQ way out: its observer starts from the readings, the blend is over (the
+                # weight falls no further than 0); the plan as the blend's, from where the stage is
+                # (an LQ law on a plan the stage is far from closes the gap, and at 1 ms pushes the
+                # lurch past a shallow target), or from where the released stage comes to rest (the
+                # load's worth on the mechanism further on, at most the target)
                 lq_way_out_start(sp[P_LQ:P_LQ + N_LQ], ss[S_LQ:S_LQ + N_LQS], ym, psig[5], fe, ss[S_FPEAK],
                                  ss[S_ULAST])
-                x_free = ym + ss[S_FPEAK] / sp[P_LQ + L_KE]
-                if x_free > ss[S_XTARGET]:
-                    x_free = ss[S_XTARGET]
-                _plan(ss, x_free, 0.0, ss[S_XTARGET], sp[P_TPOS], t)
+                if sp[P_WAYOUT] == 2.0:
+                    v0 = monotone_start_velocity(psig[5], ym, ss[S_XTARGET], sp[P_TPOS])
+                    _plan(ss, ym, v0, ss[S_XTARGET], sp[P_TPOS], t)
+                else:
+                    x_free = ym + ss[S_FPEAK] / sp[P_LQ + L_KE]
+                    if x_free > ss[S_XTARGET]:
+                        x_free = ss[S_XTARGET]
+                    _plan(ss, x_free, 0.0, ss[S_XTARGET], sp[P_TPOS], t)
                 ss[S_RHO] = 0.0
             else:
                 # from where the stage is, with the velocity the position law estimates (the stage
