@@ -254,16 +254,17 @@ def test_the_lq_way_out_steps_less_and_overshoots_no_more_than_position_mode(lq_
     assert lq["success_rate"] == 1.0 and lq["survival_rate"] >= pos["survival_rate"]
     assert lq["mean_deformation_um"] == pytest.approx(blend["mean_deformation_um"], abs=1e-9)
     # the whole way out, from the detection until on target: a fraction of the book's hand-back's
-    # and of position mode's steps (sim: 0.94 against 4.4 and 24 V a 0.1 ms sample; hil: 4.5
+    # and of position mode's steps (sim: 1.21 against 4.4 and 24 V a 0.1 ms sample; hil: 4.5
     # against 6.9 and 31 V a 1 ms sample)
-    assert lq["max_way_out_voltage_step_V"] < (0.25 if cond == "sim" else 0.7) * blend["max_way_out_voltage_step_V"]
+    assert lq["max_way_out_voltage_step_V"] < (0.3 if cond == "sim" else 0.7) * blend["max_way_out_voltage_step_V"]
     assert lq["max_way_out_voltage_step_V"] < 0.2 * pos["max_way_out_voltage_step_V"]
-    # the stage's overshoot resolved below position mode's; the tip's resolved below in sim, not
-    # resolved either way in hil
+    # the stage's and the tip's overshoot resolved below position mode's (the tip: 0.55 against 1.59
+    # um in sim, 0.22 against 0.61 in hil; with the plan from where the released stage would come to
+    # rest, until stop 34, 1.02 and 0.63, the latter not resolved from position mode's)
     st = paired_difference(figs("lq", "overshoot_um"), figs("position", "overshoot_um"))
     tip = paired_difference(figs("lq", "tip_overshoot_um"), figs("position", "tip_overshoot_um"))
     assert st["verdict"] == "less"
-    assert tip["verdict"] == ("less" if cond == "sim" else "not resolved")
+    assert tip["verdict"] == "less"
     # and the cycle shorter: on target sooner
     assert lq["mean_cycle_s"] < min(blend["mean_cycle_s"], pos["mean_cycle_s"])
     # the switch in is the book's, unchanged
@@ -377,7 +378,7 @@ def test_a_larger_rate_scale_brakes_the_lq_way_out_for_a_shallow_target_at_a_ten
     """A 10 um target is nearer than where the released stage comes to rest on most embryos. The LQ
     way out at its default 250 V/s lets the release run; at 10^4 V/s (1 V a 0.1 ms sample for 1 um
     off the plan) it brakes, and overshoots less than position mode with steps of less than half its
-    largest. At 1 ms (``hil``) the harder law does not: it overshoots several times more than
+    largest. At 1 ms (``hil``) the harder law does not: it overshoots more than twice as far as
     position mode (README)."""
     spec = CampaignSpec(embryos=20, stage="mixed", seed=3, target_depth_m=10e-6)
     gentle, hard, pos = (run_campaign(dataclasses.replace(spec, **kw))["summary"]
@@ -391,7 +392,7 @@ def test_a_larger_rate_scale_brakes_the_lq_way_out_for_a_shallow_target_at_a_ten
     hil = dataclasses.replace(spec, conditions="hil")
     hard_hil, pos_hil = (run_campaign(dataclasses.replace(hil, **kw))["summary"]
                          for kw in ({"way_out": "lq", "way_out_rate_v_per_s": 1e4}, {"mode": "position"}))
-    assert hard_hil["mean_tip_overshoot_um"] > 5.0 * pos_hil["mean_tip_overshoot_um"]
+    assert hard_hil["mean_tip_overshoot_um"] > 2.0 * pos_hil["mean_tip_overshoot_um"]
     # from the CLI, and refused where it means nothing or is no scale
     argv = ["puncture", "--embryos", "2", "--stage", "mixed", "--seed", "3", "--target-depth-um", "10"]
     assert main([*argv, "--way-out", "lq", "--way-out-rate", "10000", "--json"]) == 0
@@ -405,6 +406,46 @@ def test_a_larger_rate_scale_brakes_the_lq_way_out_for_a_shallow_target_at_a_ten
         assert msg in err and "Traceback" not in err
     with pytest.raises(ConfigError, match=r"are out of range \(valid: 0 < scale < inf\)"):
         PunctureSettings(way_out="lq", way_out_rate_scale_v_per_s=float("inf"))
+
+
+def test_the_lq_way_outs_plan_starts_where_the_stage_is_and_beats_the_plan_from_rest(capsys):
+    """The plan from where the stage is (the default) starts at the laser's reading at the detection; the
+    plan from where the released stage would come to rest (``rest``, until stop 34) starts ahead of it by
+    the load's worth on the mechanism, at most the target. On 30 ``hil`` embryos the first puts the tip
+    nearer the target with about the same largest step; at a 10 um target in ``sim`` with a hard cost,
+    far nearer."""
+    from cellpuncture.puncture.campaign import puncture_of
+    spec = CampaignSpec(embryos=30, stage="mixed", conditions="hil", seed=7, way_out="lq")
+    rest = dataclasses.replace(spec, way_out_plan="rest")
+    for sp, ahead in ((spec, False), (rest, True)):
+        r = puncture_of(sp, 1)
+        kd = int(np.argmax(r.run["stage"] >= 2))  # the detection's sample: the plan's start
+        gap = r.run["xd"][kd] - r.run["y_meas"][kd]
+        target = r.metrics["target_m"]
+        if ahead:
+            assert 5e-6 < gap and r.run["xd"][kd] <= target + 1e-12
+        else:
+            assert abs(gap) < 1e-12
+    a, b = (run_campaign(s)["summary"] for s in (spec, rest))
+    assert a["way_out_plan"] == "stage" and b["way_out_plan"] == "rest"
+    assert a["success_rate"] == b["success_rate"] == 1.0
+    assert a["mean_tip_overshoot_um"] < b["mean_tip_overshoot_um"] - 0.2
+    # the largest step of the whole way out a little larger on these 30 (4.4 against 3.7 V; on 100,
+    # 4.50 against 4.51)
+    assert a["max_way_out_voltage_step_V"] < 1.25 * b["max_way_out_voltage_step_V"]
+    shallow = CampaignSpec(embryos=20, stage="mixed", seed=3, target_depth_m=10e-6, way_out="lq",
+                           way_out_rate_v_per_s=5000.0)
+    a, b = (run_campaign(s)["summary"] for s in (shallow, dataclasses.replace(shallow, way_out_plan="rest")))
+    assert a["mean_tip_overshoot_um"] < 0.25 * b["mean_tip_overshoot_um"]
+    with pytest.raises(ConfigError, match="way_out_plan 'rest' is the LQ way out's, not way_out 'blend''s"):
+        PunctureSettings(way_out_plan="rest")
+    for argv, msg in ((["--way-out-plan", "rest"], "--way-out-plan = 'rest' is the LQ way out's plan (valid: with "
+                                                   "--way-out lq, not 'blend')"),
+                      (["--way-out", "lq", "--way-out-plan", "ahead"], "--way-out-plan = 'ahead' is not valid "
+                                                                       "(valid: stage, rest)")):
+        assert main(["puncture", "--embryos", "2", *argv]) == 2
+        err = capsys.readouterr().err
+        assert msg in err and "Traceback" not in err
 
 
 @pytest.mark.parametrize("fault", ["sensor_fault", "watchdog"])
