@@ -421,23 +421,15 @@ def check_way_out(way_out: str, way_out_slew_v_per_s: float | None, force_slew_v
     from .supervisor import WAY_OUT_PLANS, WAY_OUTS
     if way_out not in WAY_OUTS:
         raise ConfigError(f"--way-out = {way_out!r} is not valid (valid: {', '.join(WAY_OUTS)})")
-    slew = way_out_slew_v_per_s
-    if slew is not None:
-        if not 0.0 < slew < float("inf"):
-            raise ConfigError(f"--way-out-slew = {slew!r} V/s is out of range (valid: 0 < slew < inf)")
-        if way_out != "lq":
-            raise ConfigError(f"--way-out-slew = {slew!r} V/s limits the LQ way out (valid: with --way-out lq, "
-                              f"not {way_out!r})")
-    slew = force_slew_v_per_s
-    if slew is not None and not 0.0 < slew < float("inf"):
-        raise ConfigError(f"--force-slew = {slew!r} V/s is out of range (valid: 0 < slew < inf)")
-    rate = way_out_rate_v_per_s
-    if rate is not None:
-        if not 0.0 < rate < float("inf"):
-            raise ConfigError(f"--way-out-rate = {rate!r} V/s is out of range (valid: 0 < rate < inf)")
-        if way_out != "lq":
-            raise ConfigError(f"--way-out-rate = {rate!r} V/s is the LQ way out's cost (valid: with --way-out lq, "
-                              f"not {way_out!r})")
+    for option, value, word, what in (("--way-out-slew", way_out_slew_v_per_s, "slew", "limits the LQ way out"),
+                                      ("--force-slew", force_slew_v_per_s, "slew", None),
+                                      ("--way-out-rate", way_out_rate_v_per_s, "rate", "is the LQ way out's cost")):
+        if value is None:
+            continue
+        if not 0.0 < value < float("inf"):
+            raise ConfigError(f"{option} = {value!r} V/s is out of range (valid: 0 < {word} < inf)")
+        if what is not None and way_out != "lq":
+            raise ConfigError(f"{option} = {value!r} V/s {what} (valid: with --way-out lq, not {way_out!r})")
     if way_out_plan not in WAY_OUT_PLANS:
         raise ConfigError(f"--way-out-plan = {way_out_plan!r} is not valid (valid: {', '.join(WAY_OUT_PLANS)})")
     if way_out_plan != "stage" and way_out != "lq":
