@@ -301,7 +301,9 @@ def test_an_overrun_burst_during_the_lead_in_is_the_loops_safe_stop():
     assert res.outcome == "safe_stop" and res.log.shape[0] == 0, res.stop_reason
     assert res.stop_reason == "the loop overran 10 periods in a row while the needle was brought to its start"
     L = res.lead_log
-    assert 30 <= L.shape[0] <= 32 and np.all(L[21:, 9] > HIL.dt_s)  # the slow writes' periods' work
+    # the slow writes' periods' work; ten of them end it at the 30th period (a period or two just before
+    # the 20th, late on a busy host, end it that much sooner: CI once saw 29)
+    assert 28 <= L.shape[0] <= 32 and np.all(L[21:, 9] > HIL.dt_s) and np.all(L[-10:, 9] > HIL.dt_s)
     assert res.lead_in_overruns >= 10 and res.summary()["lead_in_overruns"] == res.lead_in_overruns
     assert res.ramp_u.size > 0 and res.ramp_u[0] == pytest.approx(L[-1, 3], rel=0.1) and res.ramp_u[-1] == 0.0
 
