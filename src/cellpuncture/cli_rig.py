@@ -127,8 +127,7 @@ def rig_puncture_cmd(
     settings = PunctureSettings(mode=mode, force_law=force_law, way_out=way_out, way_out_slew_v_per_s=way_out_slew,
                                 force_slew_v_per_s=force_slew, idle_reference=idle_reference,
                                 drop_gate=drop_gate, way_out_plan=way_out_plan,
-                                **({} if way_out_rate is None
-                                                        else {"way_out_rate_scale_v_per_s": way_out_rate}),
+                                **({} if way_out_rate is None else {"way_out_rate_scale_v_per_s": way_out_rate}),
                                 **limits)
     if max_s is None:
         max_s = task_length_s(settings)
