@@ -654,28 +654,27 @@ def puncture_task(sp, ss, pp, ps, fp, fs, ym, counts, fresh, late, tr, t, dt, si
             ss[S_XTARGET] = ym + sp[P_DEPTH]
             if sp[P_WAYOUT] != 0.0:
                 # the LQ way out: its observer starts from the readings, the blend is over (the
-                # weight falls no further than 0); the plan as the blend's, from where the stage is
-                # (an LQ law on a plan the stage is far from closes the gap, and at 1 ms pushes the
-                # lurch past a shallow target), or from where the released stage comes to rest (the
-                # load's worth on the mechanism further on, at most the target)
+                # weight falls no further than 0)
                 lq_way_out_start(sp[P_LQ:P_LQ + N_LQ], ss[S_LQ:S_LQ + N_LQS], ym, psig[5], fe, ss[S_FPEAK],
                                  ss[S_ULAST])
-                if sp[P_WAYOUT] == 2.0:
-                    v0 = monotone_start_velocity(psig[5], ym, ss[S_XTARGET], sp[P_TPOS])
-                    _plan(ss, ym, v0, ss[S_XTARGET], sp[P_TPOS], t)
-                else:
-                    x_free = ym + ss[S_FPEAK] / sp[P_LQ + L_KE]
-                    if x_free > ss[S_XTARGET]:
-                        x_free = ss[S_XTARGET]
-                    _plan(ss, x_free, 0.0, ss[S_XTARGET], sp[P_TPOS], t)
                 ss[S_RHO] = 0.0
+            if sp[P_WAYOUT] == 1.0:
+                # the LQ way out's plan until stop 34: from where the released stage comes to rest
+                # (the load's worth on the mechanism further on, at most the target)
+                x0 = ym + ss[S_FPEAK] / sp[P_LQ + L_KE]
+                if x0 > ss[S_XTARGET]:
+                    x0 = ss[S_XTARGET]
+                v0 = 0.0
             else:
                 # from where the stage is, with the velocity the position law estimates (the stage
                 # lurches forward as the load vanishes): a plan from rest would have the law brake
                 # the lurch, then push on to the target, and the voltage would step
-                # (limited so that the plan never passes the target, whatever the estimate)
+                # (limited so that the plan never passes the target, whatever the estimate); the LQ
+                # way out's too (an LQ law on a plan the stage is far from closes the gap, and at
+                # 1 ms pushes the lurch past a shallow target)
+                x0 = ym
                 v0 = monotone_start_velocity(psig[5], ym, ss[S_XTARGET], sp[P_TPOS])
-                _plan(ss, ym, v0, ss[S_XTARGET], sp[P_TPOS], t)
+            _plan(ss, x0, v0, ss[S_XTARGET], sp[P_TPOS], t)
     elif stage == 2:
         if t - ss[S_MT0] >= ss[S_MT] and abs(ym - ss[S_XTARGET]) < sp[P_TOL]:
             ss[S_SETTLE] += dt
