@@ -431,7 +431,7 @@ def way_out_cmd(
         print_json({"summary": res["summary"], "rows": res["rows"], **({"files": files} if files else {})})
         return
     t = Table(title=f"the way out after the tear: {embryos} {stage} embryos, seed {seed}, {conditions}, target "
-                    f"{spec.settings().target_depth_m * 1e6:g} um; oracle from {mode}'s {free_from} on")
+                    f"{res['summary']['target_depth_um']:g} um; oracle from {mode}'s {free_from} on")
     cols = ("embryo", f"{mode}_tip_um", f"{mode}_step_v", f"{against}_tip_um", f"{against}_step_v",
             "oracle_tip_um", "oracle_step_v")
     heads = ("embryo", f"{mode} tip [um]", f"{mode} dV [V]", f"{against} tip [um]", f"{against} dV [V]",
@@ -474,9 +474,9 @@ def _way_out_bound(spec, step_v: float, against: str, free_from: str, out: Optio
         print_json({"summary": res["summary"], "rows": res["rows"], **({"files": files} if files else {})})
         return
     mode = spec.mode
-    depth = spec.settings().target_depth_m * 1e6
     t = Table(title=f"what no command can do after the tear: {spec.embryos} {spec.stage} embryos, seed {spec.seed}, "
-                    f"{spec.conditions}, target {depth:g} um; free from {mode}'s {free_from} on")
+                    f"{spec.conditions}, target {res['summary']['target_depth_um']:g} um; free from {mode}'s "
+                    f"{free_from} on")
     cols = ("embryo", f"{mode}_tip_um", f"{mode}_step_v", f"{against}_tip_um", f"{against}_step_v",
             "tip_lower_bound_um", "own_step_tip_lower_bound_um", "step_lower_bound_v")
     heads = ("embryo", f"{mode} tip [um]", f"{mode} dV [V]", f"{against} tip [um]", f"{against} dV [V]",

@@ -565,6 +565,7 @@ def summarize(results: list[PunctureResult], spec: CampaignSpec) -> dict:
     """The campaign summary (the ``--json`` keys of ``cellpuncture puncture``)."""
     rows = [r.row() for r in results]
     ok = [r for r in rows if r["outcome"] == "done"]
+    settings = spec.settings()
     cyc = np.array([r["cycle_s"] for r in rows])
     delays = np.array([r["detection_delay_ms"] for r in rows if r["detection_delay_ms"] is not None])
 
@@ -575,7 +576,7 @@ def summarize(results: list[PunctureResult], spec: CampaignSpec) -> dict:
     return {"embryos": len(rows), "mode": spec.mode, "force_law": spec.force_law,
             "needle_observer": bool(spec.needle_observer), "unload_held_force": bool(spec.unload_held_force),
             "way_out": spec.way_out, "way_out_slew_V_per_s": spec.way_out_slew_v_per_s,
-            "way_out_rate_V_per_s": spec.settings().way_out_rate_scale_v_per_s if spec.way_out == "lq" else None,
+            "way_out_rate_V_per_s": settings.way_out_rate_scale_v_per_s if spec.way_out == "lq" else None,
             "way_out_plan": spec.way_out_plan if spec.way_out == "lq" else None,
             "force_slew_V_per_s": spec.force_slew_v_per_s, "idle_reference": spec.idle_reference,
             "drop_gate": bool(spec.drop_gate),
@@ -583,7 +584,7 @@ def summarize(results: list[PunctureResult], spec: CampaignSpec) -> dict:
             "conditions": spec.conditions, "plant": spec.plant, "pitch_mm": spec.pitch_m * 1e3,
             "stage_speed_mm_per_s": _scaled(spec.stage_speed_m_per_s, 1e3),
             "stage_move_s": stage_move_time(spec.pitch_m, spec.stage_speed_m_per_s),
-            **options_summary(spec.settings()),
+            **options_summary(settings),
             "success_rate": len(ok) / len(rows), "survival_rate": sum(r["survived"] for r in rows) / len(rows),
             "success_rate_ci95": rate_ci(len(ok), len(rows)),
             "survival_rate_ci95": rate_ci(sum(bool(r["survived"]) for r in rows), len(rows)),

@@ -53,6 +53,7 @@ from .stages import TRANSITIONS
 MODES = {"hybrid": 0.0, "position": 1.0, "force": 2.0, "hard-switch": 3.0}
 FORCE_LAWS = {"tde-pid-force": 0.0, "pid-force": 1.0}
 WAY_OUTS = ("blend", "lq")
+"""After the rupture: the book's blend (8.1) handing back to the position law, or the LQ way out."""
 WAY_OUT_PLANS = {"stage": 2.0, "rest": 1.0}
 """The LQ way out's plan to the target (:attr:`PunctureSettings.way_out_plan`) and its code in the
 parameters' way-out slot (0 there: the blend)."""
@@ -60,7 +61,6 @@ IDLE_REFERENCES = {"approach": 0.0, "stage": 1.0, "never-ahead": 2.0}
 """While the force law alone has the command, the idle position law's reference: the approach run on,
 the stage followed, or the approach held back to the stage wherever it would run ahead of it
 (:attr:`PunctureSettings.idle_reference`)."""
-"""After the rupture: the book's blend (8.1) handing back to the position law, or the LQ way out."""
 
 # parameter slots
 (P_MODE, P_X0, P_VAPP, P_FP2F, P_KF, P_BLEND, P_FDRATE, P_DROPABS, P_DROPFRAC, P_DEPTH, P_TPOS, P_TEXIT,
