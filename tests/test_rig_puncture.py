@@ -24,6 +24,7 @@ from cellpuncture.plant.contact import embryo, resolve_embryos
 from cellpuncture.plant.sensors import ForceSensorParams, calibrate
 from cellpuncture.puncture.campaign import CampaignSpec, prepare_puncture, puncture_one, run_campaign
 from cellpuncture.puncture.rig_campaign import row_on_rig
+from cellpuncture.puncture.row_record import ROW_FORMAT
 from cellpuncture.puncture.rig_loop import LOG, puncture_on_rig
 from cellpuncture.puncture.supervisor import PunctureSettings
 from cellpuncture.records import read_record
@@ -595,6 +596,71 @@ def test_a_row_is_written_as_it_goes_and_a_full_row_says_so(capsys, tmp_path):
     assert state["summary"] == {k: v for k, v in s.items() if k != "files"} and state["stop_reason"] == "completed"
     assert state["config"]["seed"] == 7 and str(tmp_path / "row.json") in s["files"]
     assert not (tmp_path / "row.json.tmp").exists()
+    # every option with its value, defaults too (format 2), in row.json and each embryo's record
+    assert state["format"] == ROW_FORMAT == 2 and state["config"] == _full_config(seed=7)
+    with h5py.File(tmp_path / "rig_puncture_002.h5") as f:
+        recorded = json.loads(f.attrs["config"])
+        assert {k: recorded[k] for k in _full_config()} == _full_config(seed=7) and recorded["embryo"] == 2
+
+
+def _full_config(**given):
+    """What a format-2 row.json records for `rig puncture --seed 7` on the sim backend with ``given``."""
+    from cellpuncture.puncture.options import options_summary
+    from cellpuncture.puncture.supervisor import PunctureSettings
+
+    return {"backend": "sim", "mode": "hybrid", "force_law": "tde-pid-force", "seed": 7,
+            "plant": "book-ch3-lightly-damped", "stage": "gastrula", "pitch_mm": 1.5, "rig": None,
+            "way_out": "blend", "way_out_slew_V_per_s": None, "force_slew_V_per_s": None,
+            "way_out_rate_V_per_s": 250.0, "way_out_plan": "stage", "idle_reference": "never-ahead",
+            "drop_gate": True, **options_summary(PunctureSettings()), **given}
+
+
+@pytest.mark.parametrize("argv,begun,needle", [
+    ((), {}, "has every embryo's files (3 of 3"),  # every option the row's: on to the next check
+    (("--way-out", "lq"), {"way_out": "lq"}, "has every embryo's files (3 of 3"),
+    # a default that changed since the row began: refused, naming it with the row's value
+    (("--way-out", "lq"), {"way_out": "lq", "way_out_plan": "rest"},
+     "--resume: way_out_plan = 'stage' is not the row's ('rest' in"),
+    ((), {"idle_reference": "approach"}, "--resume: idle_reference = 'never-ahead' is not the row's ('approach' in"),
+    ((), {"force_limit_mN": 120.0}, "--resume: force_limit_mN = 150.0 is not the row's (120.0 in"),
+    ((), {"approach_speed_um_per_s": 100.0}, "--resume: approach_speed_um_per_s = 200.0 is not the row's (100.0"),
+    (("--force-limit-mn", "120"), {}, "--resume: force_limit_mN = 120.0 is not the row's (150.0 in"),
+])
+def test_a_format_2_row_resumes_only_with_every_option_the_same(capsys, tmp_path, argv, begun, needle):
+    """A format-2 row.json holds every option, defaults too: a row begun before a default changed is
+    refused, not run on with the new default (a format-1 row cannot tell, see the test below)."""
+    (tmp_path / "row.json").write_text(json.dumps({"format": 2, "config": _full_config(**begun), "embryos": 3,
+                                                   "punctured": 3}))
+    (tmp_path / "embryos.csv").write_text("embryo,outcome\n0,done\n1,done\n2,done\n")
+    rc, cap = _cli(capsys, "rig", "puncture", "--embryos", "3", "--seed", "7", "--out", str(tmp_path), *argv,
+                   "--resume")
+    assert rc == 2 and needle in cap.err and cap.err.count("\n") == 1
+
+
+def test_a_format_1_row_is_compared_as_it_was_recorded(capsys, tmp_path):
+    """Its options as a format-1 row.json held them (those given or not at their default): the same
+    options pass to the next check; the full record's would be refused (no way_out in it)."""
+    legacy = {k: v for k, v in _full_config().items() if k in ("backend", "mode", "force_law", "seed", "plant",
+                                                                 "stage", "pitch_mm", "rig")}
+    (tmp_path / "embryos.csv").write_text("embryo,outcome\n0,done\n1,done\n2,done\n")
+    lq = {**legacy, "way_out": "lq", "way_out_slew_V_per_s": None, "force_slew_V_per_s": None, "way_out_plan": "rest"}
+    every = "has every embryo's files (3 of 3"
+    for config, argv, needle in ((legacy, (), every), (lq, ("--way-out", "lq", "--way-out-plan", "rest"), every),
+                                 (lq, ("--way-out", "lq"), "the row began with way_out_plan = 'rest' (")):
+        (tmp_path / "row.json").write_text(json.dumps({"config": config, "embryos": 3, "punctured": 3}))
+        rc, cap = _cli(capsys, "rig", "puncture", "--embryos", "3", "--seed", "7", "--out", str(tmp_path), *argv,
+                       "--resume")
+        assert rc == 2 and needle in cap.err and cap.err.count("\n") == 1
+
+
+def test_a_row_json_of_another_format_is_refused(capsys, tmp_path):
+    for fmt, needle in ((3, "has format 3, which this version does not read (valid: 1 to 2"),
+                        (0, "has format 0, which this version does not read"), ("two", "is not a row's state")):
+        (tmp_path / "row.json").write_text(json.dumps({"format": fmt, "config": _full_config(), "embryos": 3,
+                                                       "punctured": 1}))
+        rc, cap = _cli(capsys, "rig", "puncture", "--embryos", "3", "--seed", "7", "--out", str(tmp_path),
+                       "--resume")
+        assert rc == 2 and needle in cap.err and cap.err.count("\n") == 1
 
 
 @pytest.mark.parametrize("fault", ["crash", "ctrl-c"])
@@ -685,8 +751,9 @@ LQ_ROW = {"way_out": "lq", "way_out_slew_V_per_s": 500.0, "force_slew_V_per_s": 
      {"force_limit_mN": 100.0}),
 ])
 def test_a_row_resumed_with_other_options_is_refused(capsys, tmp_path, argv, needle, begun):
-    """Each option the row began with, the way out's too: one given now that differs, or one the row
-    began with and not given now."""
+    """A format-1 row.json (no ``format``: before 2026-12-24, the options given or not at their default):
+    each option the row began with, the way out's too: one given now that differs, or one the row began
+    with and not given now."""
     (tmp_path / "row.json").write_text(json.dumps({
         "config": {"backend": "sim", "mode": "hybrid", "force_law": "tde-pid-force", "seed": 7,
                    "plant": "book-ch3-lightly-damped", "stage": "gastrula", "pitch_mm": 1.5, "rig": None, **begun},

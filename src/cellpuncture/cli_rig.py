@@ -138,24 +138,19 @@ def rig_puncture_cmd(
         if not 0.0 <= rest_um < settings.max_contact_travel_m * 1e6:
             raise ConfigError(f"--rest-um = {rest_um!r} is out of range (valid: 0 <= value < "
                               f"{settings.max_contact_travel_m * 1e6:g} um, the contact's travel limit)")
-    config = {"backend": backend, "mode": mode, "force_law": force_law, "seed": seed, "plant": plant,
-              "stage": stage if backend == "sim" else None, "pitch_mm": pitch_mm, "rig": rig}
-    if (way_out, way_out_slew, force_slew) != ("blend", None, None):  # (a row begun without them resumes as it was)
-        config.update(way_out=way_out, way_out_slew_V_per_s=way_out_slew, force_slew_V_per_s=force_slew)
-    if way_out_rate is not None:
-        config.update(way_out_rate_V_per_s=way_out_rate)
-    if way_out_plan != "stage":
-        config.update(way_out_plan=way_out_plan)
-    if idle_reference != "never-ahead":
-        config.update(idle_reference=idle_reference)
-    if not drop_gate:
-        config.update(drop_gate=False)
-    if limits:  # (likewise: only the limits set, by an option or the rig file)
-        config.update(options_summary(settings, only=limits))
+    base = {"backend": backend, "mode": mode, "force_law": force_law, "seed": seed, "plant": plant,
+            "stage": stage if backend == "sim" else None, "pitch_mm": pitch_mm, "rig": rig}
+    # every option with its value, defaults too (row.json's format 2: a row resumed after a default
+    # changed is refused, not run on with the new one)
+    config = {**base, "way_out": way_out, "way_out_slew_V_per_s": way_out_slew, "force_slew_V_per_s": force_slew,
+              "way_out_rate_V_per_s": settings.way_out_rate_scale_v_per_s, "way_out_plan": way_out_plan,
+              "idle_reference": idle_reference, "drop_gate": drop_gate, **options_summary(settings)}
+    legacy = _legacy_row_config(base, way_out, way_out_slew, force_slew, way_out_rate, way_out_plan,
+                                idle_reference, drop_gate, options_summary(settings, only=limits))
     if resume and (out is None or embryos == 1):
         raise ConfigError("--resume goes on with a row in its --out directory (valid: --embryos 2 or more "
                           "and --out DIR, the row's)")
-    recorder = RowRecorder.resume(Path(out), config, embryos) if resume else None
+    recorder = RowRecorder.resume(Path(out), config, embryos, legacy) if resume else None
     first = recorder.next_embryo if recorder is not None else 0
     travel = ROW_STAGE_TRAVEL_M if backend not in DEVICE_BACKENDS else rig_cfg.row_travel_m
     check_row(embryos - first, pitch_mm * 1e-3, travel)  # the rest of the row, before any rig is opened
@@ -219,6 +214,28 @@ def rig_puncture_cmd(
             print(f"wrote {f}")
     if len(lines) < embryos or any(line["outcome"] != "done" for line in lines):
         raise Exit(NOT_DONE_EXIT)
+
+
+def _legacy_row_config(base: dict, way_out: str, way_out_slew: Optional[float], force_slew: Optional[float],
+                       way_out_rate: Optional[float], way_out_plan: str, idle_reference: str, drop_gate: bool,
+                       limits: dict) -> dict:
+    """The options as a format-1 ``row.json`` recorded them (before 2026-12-24): those given or not at
+    their default, and the trip limits an option or the rig file set (``limits``, as the summaries key
+    them), so that such a row resumes with the options it began with. Its defaults are today's: a row
+    begun before a default changed (the LQ way out's plan at stop 34, the idle reference and the drop
+    gate at stop 33) cannot be told from one begun after."""
+    config = dict(base)
+    if (way_out, way_out_slew, force_slew) != ("blend", None, None):
+        config.update(way_out=way_out, way_out_slew_V_per_s=way_out_slew, force_slew_V_per_s=force_slew)
+    if way_out_rate is not None:
+        config.update(way_out_rate_V_per_s=way_out_rate)
+    if way_out_plan != "stage":
+        config.update(way_out_plan=way_out_plan)
+    if idle_reference != "never-ahead":
+        config.update(idle_reference=idle_reference)
+    if not drop_gate:
+        config.update(drop_gate=False)
+    return {**config, **limits}
 
 
 def rig_settings(options: dict, rig: str | None, rig_cfg, stroke_m: float, sensor_range_n: float) -> dict:

@@ -7,8 +7,9 @@ directory:
   written the moment its puncture ends;
 * ``embryos.csv``: one line per embryo (um, mN, s), appended, flushed and synced to the disk with it;
 * ``row.json``: the row's configuration and progress (``punctured``, ``next_embryo``,
-  ``complete``, ``stop_reason``; the summary once the row ends), replaced whole (a temporary file
-  renamed over it) after each embryo, so a reader never sees half of it.
+  ``complete``, ``stop_reason``; the summary once the row ends; ``format``, :data:`ROW_FORMAT`),
+  replaced whole (a temporary file renamed over it) after each embryo, so a reader never sees half of
+  it.
 
 A row killed mid-way (power, a crash, a second Ctrl-C) leaves every embryo before the one under
 way on the disk and ``row.json`` saying ``"complete": false`` with the last embryo written.
@@ -36,6 +37,10 @@ from .rig_record import write_rig_record
 
 ROW_FILE = "row.json"
 CSV_FILE = "embryos.csv"
+ROW_FORMAT = 2
+"""``row.json``'s format: 2 records every option of ``rig puncture`` with its value, defaults too, so a
+row resumed after a default changed is refused rather than going on with the new default; 1 (a
+``row.json`` without ``format``, before 2026-12-24) recorded the options given or not at their default."""
 
 
 def _as_json(config: dict) -> dict:
@@ -78,11 +83,12 @@ class RowRecorder:
             (self.out / CSV_FILE).unlink(missing_ok=True)
         except OSError as exc:
             raise ConfigError(f"--out = '{self.out}': cannot write there ({exc.strerror})") from None
-        self._start(_as_json(config), embryos, [])
+        self._start(_as_json(config), embryos, [], ROW_FORMAT)
 
-    def _start(self, config: dict, embryos: int, lines: list[dict]) -> None:
-        """The recorder's state, a new row's or a resumed one's (its earlier lines), and ``row.json``."""
-        self.config, self.embryos, self.lines = config, int(embryos), lines
+    def _start(self, config: dict, embryos: int, lines: list[dict], fmt: int) -> None:
+        """The recorder's state, a new row's or a resumed one's (its earlier lines; its format kept), and
+        ``row.json``."""
+        self.config, self.embryos, self.lines, self.format = config, int(embryos), lines, int(fmt)
         self._keys: list[str] | None = list(lines[0]) if lines else None
         self.files: list[str] = ([str(self.out / CSV_FILE)] if lines else []) + [
             str(self.out / f"rig_puncture_{int(r['embryo']):03d}.h5") for r in lines]
@@ -94,8 +100,11 @@ class RowRecorder:
         return len(self.lines)
 
     @classmethod
-    def resume(cls, out: str | Path, config: dict, embryos: int) -> RowRecorder:
+    def resume(cls, out: str | Path, config: dict, embryos: int, legacy_config: dict | None = None) -> RowRecorder:
         """Go on with the row recorded in ``out``, begun with ``config`` and ``embryos``.
+
+        ``legacy_config``: the same options as a format-1 ``row.json`` recorded them (see
+        :data:`ROW_FORMAT`), compared instead of ``config`` with such a row (``None``: ``config``).
 
         Raises
         ------
@@ -108,13 +117,17 @@ class RowRecorder:
         try:
             state = json.loads(path.read_text(encoding="utf-8"))
             recorded = state["config"]
+            fmt = int(state.get("format", 1))
             lines = _read_lines(Path(out) / CSV_FILE)
         except FileNotFoundError as exc:
             raise ConfigError(f"--resume: {exc.filename} does not exist (valid: the --out of a row begun "
                               f"before)") from None
         except (OSError, ValueError, KeyError, TypeError) as exc:
             raise ConfigError(f"--resume: {path} is not a row's state ({type(exc).__name__}: {exc})") from None
-        now = _as_json(config)
+        if not 1 <= fmt <= ROW_FORMAT:
+            raise ConfigError(f"--resume: {path} has format {fmt}, which this version does not read (valid: 1 to "
+                              f"{ROW_FORMAT}; a newer cellpuncture wrote it)")
+        now = _as_json(config if fmt == ROW_FORMAT or legacy_config is None else legacy_config)
         for key, value in now.items():
             if recorded.get(key) != value:
                 raise ConfigError(f"--resume: {key} = {value!r} is not the row's ({recorded.get(key)!r} in {path}; "
@@ -131,7 +144,7 @@ class RowRecorder:
                               f"valid: a row that stopped before its end)")
         rec = cls.__new__(cls)  # not __init__: the row's files stay
         rec.out = Path(out)
-        rec._start(recorded, embryos, lines)
+        rec._start(recorded, embryos, lines, fmt)
         return rec
 
     def add(self, row: dict, puncture: RigPuncture) -> None:
@@ -163,7 +176,7 @@ class RowRecorder:
         self._state(complete=False, stop_reason=reason, summary=None)
 
     def _state(self, *, complete: bool, stop_reason: str | None, summary: dict | None) -> None:
-        state = {"config": self.config, "embryos": self.embryos, "punctured": len(self.lines),
+        state = {"format": self.format, "config": self.config, "embryos": self.embryos, "punctured": len(self.lines),
                  "next_embryo": self.next_embryo, "complete": complete, "stop_reason": stop_reason,
                  "summary": summary, "files": self.files}
         tmp = self.out / (ROW_FILE + ".tmp")
