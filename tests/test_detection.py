@@ -87,9 +87,6 @@ def test_a_fall_the_stage_s_retreat_explains_is_not_a_tear_offline():
                              fd_n=run["fd"], y_m=run["y_meas"])  # the book's rule: the position unused
         assert off.rupture_s == detect_rupture(run["t"], run["f_meas"], rho=run["rho"], fd_n=run["fd"]).rupture_s
     assert saved >= 5
-    for bad in (0.0, float("nan")):
-        with pytest.raises(ConfigError, match="k_env_n_per_m = .* is out of range"):
-            detect_rupture(run["t"], run["f_meas"], y_m=run["y_meas"], k_env_n_per_m=bad)
     with pytest.raises(ConfigError, match="positions against"):
         detect_rupture(run["t"], run["f_meas"], y_m=run["y_meas"][:-1])
 
@@ -119,23 +116,25 @@ def test_on_a_fast_rig_row_the_gated_rule_is_the_supervisors(tmp_path):
 
 
 def test_detect_rupture_cli_gate_on_a_fast_campaign(tmp_path, capsys):
-    """``detect-rupture campaign.h5``: on a fast ``force`` row the gated rule is the supervisor's to the
-    sample, its false detections the row's ``intact`` embryos; ``--no-drop-gate`` finds a false one on
-    every embryo."""
+    """``detect-rupture campaign.h5``: on a fast ``force`` row, every embryo done, the gated rule is the
+    supervisor's to the sample with no false detection; ``--no-drop-gate`` finds a false one on nearly
+    every embryo, and a gate through the laws' nominal 2 N/mm of flexure and contact in series on some
+    (stop 33's stiffness; a stiffer chorion's pull-back explained too little). A bad stiffness is one line."""
     assert main(["puncture", "--embryos", "10", "--stage", "mixed", "--mode", "force", "--seed", "3",
-                 "--approach-speed-um-s", "1000", "--out", str(tmp_path), "--json"]) == 0
-    intact = json.loads(capsys.readouterr().out)["outcomes"].get("intact", 0)
-    assert 0 < intact < 10
+                 "--approach-speed-um-s", "2000", "--out", str(tmp_path), "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["outcomes"] == {"done": 10}
     got = {}
-    for gate in ("--drop-gate", "--no-drop-gate"):
-        assert main(["detect-rupture", str(tmp_path / "campaign.h5"), gate, "--json"]) == 0
-        got[gate] = json.loads(capsys.readouterr().out)
-    assert got["--drop-gate"]["max_abs_minus_recorded_ms"] == 0.0
-    assert got["--drop-gate"]["false_detections"] == intact and got["--drop-gate"]["drop_gate"] is True
-    assert got["--no-drop-gate"]["false_detections"] == 10
-    assert main(["detect-rupture", str(tmp_path / "campaign.h5"), "--k-env-n-per-mm", "0"]) == 2
-    err = capsys.readouterr().err
-    assert "--k-env-n-per-mm = 0.0 is out of range" in err and "Traceback" not in err
+    for gate in (("--drop-gate",), ("--no-drop-gate",), ("--gate-stiffness-n-per-mm", "2")):
+        assert main(["detect-rupture", str(tmp_path / "campaign.h5"), *gate, "--json"]) == 0
+        got[gate[0]] = json.loads(capsys.readouterr().out)
+    assert got["--drop-gate"]["max_abs_minus_recorded_ms"] == 0.0 and got["--drop-gate"]["false_detections"] == 0
+    assert got["--drop-gate"]["drop_gate"] is True and got["--drop-gate"]["gate_stiffness_N_per_mm"] == 10.0
+    assert got["--no-drop-gate"]["false_detections"] >= 8  # (9)
+    assert 0 < got["--gate-stiffness-n-per-mm"]["false_detections"] < 10
+    for bad in ("0", "-1", "nan"):
+        assert main(["detect-rupture", str(tmp_path / "campaign.h5"), "--gate-stiffness-n-per-mm", bad]) == 2
+        err = capsys.readouterr().err
+        assert f"--gate-stiffness-n-per-mm = {float(bad)!r} is out of range" in err and "Traceback" not in err
 
 
 def test_on_a_closed_form_trace_the_rule_names_its_sample():

@@ -393,12 +393,10 @@ def test_trip_intact():
 
 def test_a_fall_the_stage_s_retreat_explains_is_not_a_tear():
     """``drop_gate``: the same pull-back (force mode at 1000 um/s) lowers the force with the stage, the law
-    retreating it elastically, so the force less what the stage's position explains,
-    ``g = fe - K_env y``, holds where the force alone falls past the threshold; the gate lets the chorion
-    tear, and the tear is detected within 5 ms of it. On a campaign at that speed most embryos are done
-    where none was."""
-    from cellpuncture.control.force import env_stiffness
-
+    retreating it elastically, so the fall from the force's peak is less than the gate's stiffness (the
+    flexure's) times the stage's retreat since the peak: ``g = fe - K_gate y`` holds where the force alone
+    falls past the threshold; the gate lets the chorion tear, and the tear is detected within 5 ms of it.
+    On a campaign at that speed, and at 2000 um/s, every embryo is done where none was."""
     fast = dict(mode="force", approach_speed_m_per_s=1e-3)
     off = puncture_one(GASTRULA, settings=PunctureSettings(**fast, drop_gate=False))
     on = puncture_one(GASTRULA, settings=PunctureSettings(**fast))
@@ -406,16 +404,40 @@ def test_a_fall_the_stage_s_retreat_explains_is_not_a_tear():
     assert on.outcome == "done" and 0 < on.run.torn_at_s < event_time(on.events, "rupture") <= on.run.torn_at_s + 5e-3
     run = off.run
     c, d = (int(np.searchsorted(run["t"], event_time(off.events, e) - 1e-12)) for e in ("contact", "rupture"))
-    g = run["f_meas"] - env_stiffness() * run["y_meas"]
+    k_gate = PunctureSettings().drop_gate_stiffness_n_per_m
+    assert k_gate == ForceSensorParams().stiffness_n_per_m  # the flexure's
+    g = run["f_meas"] - k_gate * run["y_meas"]
+    peak = c + int(np.argmax(run["f_meas"][c:d]))
     thr = drop_threshold(run["fd"][d - 1], 5e-3, 0.15)
     assert run["f_meas"][d] < run["fd"][d - 1] - thr  # the force alone: a fall past the threshold ...
-    assert g[d] > np.max(g[c:d + 1]) - thr  # ... that the stage's retreat explains
-    assert run["y_meas"][d] < np.max(run["y_meas"][c:d]) - 5e-6  # the stage had come back by over 5 um
-    rows = {gate: run_campaign(CampaignSpec(embryos=20, stage="mixed", mode="force", seed=3,
-                                            approach_speed_m_per_s=1e-3, drop_gate=gate), workers=1)["summary"]
-            for gate in (False, True)}
-    assert rows[False]["outcomes"] == {"intact": 20} and not rows[False]["drop_gate"]
-    assert rows[True]["outcomes"].get("done", 0) >= 12 and rows[True]["drop_gate"]  # (14)
+    assert g[d] > g[peak] - thr  # ... that the stage's retreat since the peak explains
+    assert run["y_meas"][d] < run["y_meas"][peak] - 5e-6  # the stage had come back by over 5 um
+    for v in (1e-3, 2e-3):
+        rows = {gate: run_campaign(CampaignSpec(embryos=20, stage="mixed", mode="force", seed=3,
+                                                approach_speed_m_per_s=v, drop_gate=gate), workers=1)["summary"]
+                for gate in (False, True)}
+        assert rows[False]["outcomes"].get("done", 0) <= 1 and not rows[False]["drop_gate"]
+        assert rows[True]["outcomes"] == {"done": 20} and rows[True]["drop_gate"]
+
+
+@pytest.mark.parametrize("conditions", ["sim", "hil"])
+def test_the_gate_takes_the_flexure_s_stiffness_so_a_stiff_chorion_s_pull_back_is_no_tear(conditions):
+    """A gastrula chorion of 3.5 N/mm (the laws' nominal 2.5), force mode at 2000 um/s: through the laws'
+    nominal 2000 N/m of flexure and contact in series the gate explains too little of the pull-back, and
+    the fall reads as a tear (``intact``, never torn, home); through the flexure's 1e4 N/m, which no
+    chorion in series with it can exceed, it is done, detected within 5 ms of the tear. A bad stiffness
+    is refused."""
+    stiff = dataclasses.replace(GASTRULA, stiffness_n_per_m=3.5e3)
+    fast = dict(mode="force", approach_speed_m_per_s=2e-3)
+    nominal = puncture_one(stiff, settings=PunctureSettings(**fast, drop_gate_stiffness_n_per_m=2.0e3),
+                           conditions=conditions)
+    flexure = puncture_one(stiff, settings=PunctureSettings(**fast), conditions=conditions)
+    assert nominal.outcome == "intact" and nominal.run.torn_at_s < 0
+    assert flexure.outcome == "done"
+    assert 0 < flexure.run.torn_at_s < event_time(flexure.events, "rupture") <= flexure.run.torn_at_s + 5e-3
+    for bad in (0.0, -1.0, float("nan"), float("inf")):
+        with pytest.raises(ConfigError, match="drop_gate_stiffness_n_per_m"):
+            PunctureSettings(drop_gate_stiffness_n_per_m=bad)
 
 
 def test_trip_sensor_fault():

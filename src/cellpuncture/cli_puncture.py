@@ -159,6 +159,14 @@ def embryos_cmd(
                          "(d v_max less the hysteresis at 0 V); a puncture that needs more trips and retracts"))
 
 
+def _gate_stiffness(n_per_mm: float) -> dict:
+    """``--gate-stiffness-n-per-mm`` as the settings' field [N/m], checked in the option's words."""
+    if not 0.0 < n_per_mm <= 1e6:
+        from .core.errors import ConfigError
+        raise ConfigError(f"--gate-stiffness-n-per-mm = {n_per_mm!r} is out of range (valid: 0 < value <= 1e6 N/mm)")
+    return {"drop_gate_stiffness_n_per_m": n_per_mm * 1e3}
+
+
 def detect_rupture_cmd(
     paths: list[str] = typer.Argument(..., help="Traces: rig puncture records (.h5), a rig row's --out directory, "
                                                 "a simulated campaign's campaign.h5 (with the simulator's "
@@ -169,11 +177,13 @@ def detect_rupture_cmd(
     drop_frac: float = typer.Option(0.15, "--drop-frac", help="... and this fraction of the peak."),
     force_limit_mn: float = typer.Option(150.0, "--force-limit-mn", help="The force trip [mN]."),
     drop_gate: bool = typer.Option(True, "--drop-gate/--no-drop-gate",
-                                   help="Where a trace holds the stage's position: a fall that position explains "
-                                        "(an elastic pull-back) is no tear, as the supervisor's rule has it."),
-    k_env_n_per_mm: float = typer.Option(2.0, "--k-env-n-per-mm",
-                                         help="The stiffness between stage and chorion the gate takes [N/mm] "
-                                              "(the force laws' nominal: flexure and contact in series)."),
+                                   help="Where a trace holds the stage's position: a fall the stage's retreat "
+                                        "since the peak explains (an elastic pull-back) is no tear, as the "
+                                        "supervisor's rule has it."),
+    gate_stiffness_n_per_mm: float = typer.Option(10.0, "--gate-stiffness-n-per-mm",
+                                                  help="The gate's stiffness [N/mm]: the stiffest path from the "
+                                                       "stage to an intact chorion (default: the force sensor's "
+                                                       "flexure, 10 N/mm, as the supervisor's)."),
     as_json: bool = typer.Option(False, "--json", help="Print one JSON object."),
 ) -> None:
     """The supervisor's contact and rupture detection on recorded force traces, offline: where these settings
@@ -184,15 +194,13 @@ def detect_rupture_cmd(
     from .puncture.supervisor import PunctureSettings
 
     settings = PunctureSettings(switch_force_n=switch_mn * 1e-3, drop_abs_n=drop_mn * 1e-3, drop_frac=drop_frac,
-                                force_limit_n=force_limit_mn * 1e-3, drop_gate=drop_gate)
-    if not 0.0 < k_env_n_per_mm < float("inf"):
-        from .core.errors import ConfigError
-        raise ConfigError(f"--k-env-n-per-mm = {k_env_n_per_mm!r} is out of range (valid: 0 < value < inf N/mm)")
+                                force_limit_n=force_limit_mn * 1e-3, drop_gate=drop_gate,
+                                **_gate_stiffness(gate_stiffness_n_per_mm))
     traces = []
     for path in trace_paths(paths):  # each file read and checked before any is reported
         for tr in load_traces(path):
             traces.append(detect_rupture(tr["t"], tr["f"], settings, source=tr["source"], rho=tr["rho"],
-                                         fd_n=tr["fd"], y_m=tr["y"], k_env_n_per_m=k_env_n_per_mm * 1e3,
+                                         fd_n=tr["fd"], y_m=tr["y"],
                                          recorded_rupture_s=tr["recorded_rupture_s"],
                                          tear_s=tr["tear_s"]).summary())
     diffs = [abs(r["rupture_minus_recorded_ms"]) for r in traces if r["rupture_minus_recorded_ms"] is not None]
@@ -203,7 +211,7 @@ def detect_rupture_cmd(
                "compared_with_recorded": len(diffs), "max_abs_minus_recorded_ms": max(diffs) if diffs else None,
                **(_against_truth(truth) if truth else {}),
                "switch_mN": switch_mn, "drop_mN": drop_mn, "drop_frac": drop_frac, "force_limit_mN": force_limit_mn,
-               "drop_gate": drop_gate, "k_env_N_per_mm": k_env_n_per_mm}
+               "drop_gate": drop_gate, "gate_stiffness_N_per_mm": gate_stiffness_n_per_mm}
     if as_json:
         print_json({**summary, "rows": traces})
         return

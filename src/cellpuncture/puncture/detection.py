@@ -33,17 +33,17 @@ from .supervisor import PunctureSettings, drop_reference, drop_threshold
 
 
 @nb.njit(cache=True, nogil=True)
-def _scan(f, rho, fd, y, k_env, fp2f, drop_abs, drop_frac, flim):  # pragma: no cover - compiled
+def _scan(f, rho, fd, y, k_gate, fp2f, drop_abs, drop_frac, flim):  # pragma: no cover - compiled
     """``(contact index, rupture index, trip index, peak [N], the fall's reference [N])``, -1 where none:
     the trip is a reading above ``flim`` or NaN, before the rupture; at sample ``k`` the fall is measured from
     :func:`drop_reference` of the running peak and sample ``k - 1``'s weight and desired force (as the
-    supervisor's step sees them; ``rho`` all 0: from the peak), and where ``k_env`` [N/m] > 0 the fall
-    must also be one the stage's position ``y`` [m] does not explain (``f - k_env y`` below its running
-    peak by the same threshold: the supervisor's ``drop_gate``)."""
+    supervisor's step sees them; ``rho`` all 0: from the peak), and where ``k_gate`` [N/m] > 0 the fall
+    must also be one the stage's retreat ``y`` [m] since the peak does not explain (``f - k_gate y``
+    below its value at the peak by the same threshold: the supervisor's ``drop_gate``)."""
     contact = -1
     peak = 0.0
     ref = 0.0
-    gmax = 0.0
+    gpeak = 0.0
     for k in range(f.size):
         fe = f[k]
         if not fe <= flim:
@@ -53,16 +53,15 @@ def _scan(f, rho, fd, y, k_env, fp2f, drop_abs, drop_frac, flim):  # pragma: no 
                 contact = k
                 peak = fe
                 ref = fe
-                gmax = fe - k_env * y[k]
+                gpeak = fe - k_gate * y[k]
         else:
+            g = fe - k_gate * y[k]
             if fe > peak:
                 peak = fe
+                gpeak = g
             ref = drop_reference(peak, rho[k - 1], fd[k - 1])
-            g = fe - k_env * y[k]
-            if g > gmax:
-                gmax = g
             thr = drop_threshold(ref, drop_abs, drop_frac)
-            if fe < ref - thr and (k_env <= 0.0 or g < gmax - thr):
+            if fe < ref - thr and (k_gate <= 0.0 or g < gpeak - thr):
                 return contact, k, -1, peak, ref
     return contact, -1, -1, peak, ref
 
@@ -109,8 +108,7 @@ class TraceDetection:
 def detect_rupture(t_s: np.ndarray, force_n: np.ndarray, settings: PunctureSettings = PunctureSettings(), *,
                    source: str = "trace", recorded_rupture_s: float | None = None,
                    tear_s: float | None = None, rho: np.ndarray | None = None,
-                   fd_n: np.ndarray | None = None, y_m: np.ndarray | None = None,
-                   k_env_n_per_m: float | None = None) -> TraceDetection:
+                   fd_n: np.ndarray | None = None, y_m: np.ndarray | None = None) -> TraceDetection:
     """The supervisor's contact, rupture and force-trip rule on a trace.
 
     Parameters
@@ -119,7 +117,8 @@ def detect_rupture(t_s: np.ndarray, force_n: np.ndarray, settings: PunctureSetti
         The readings' times [s] (increasing) and forces [N], the tare removed (as the supervisor
         sees them).
     settings : PunctureSettings
-        Its ``switch_force_n``, ``drop_abs_n``, ``drop_frac``, ``force_limit_n`` and ``drop_gate``.
+        Its ``switch_force_n``, ``drop_abs_n``, ``drop_frac``, ``force_limit_n``, ``drop_gate`` and
+        ``drop_gate_stiffness_n_per_m``.
     rho, fd_n : ndarray, optional
         The weight of force control [1] and the force law's desired force [N] at each sample, as a
         puncture's record has them: while force control has weight, a fall to the desired force is
@@ -127,11 +126,9 @@ def detect_rupture(t_s: np.ndarray, force_n: np.ndarray, settings: PunctureSetti
         trace from another rig) the fall is measured from the running peak, position mode's rule.
     y_m : ndarray, optional
         The stage's position [m] at each sample (the laser's): with it and ``settings.drop_gate``, a
-        fall the stage's position explains through ``k_env_n_per_m`` is no tear (the supervisor's
-        gate); without it, the force alone decides.
-    k_env_n_per_m : float, optional
-        The stiffness between the stage and the chorion [N/m] the gate takes; ``None``: the force
-        laws' nominal (:func:`~cellpuncture.control.force.env_stiffness`, 2000 N/m).
+        fall the stage's retreat since the force's peak explains through
+        ``settings.drop_gate_stiffness_n_per_m`` is no tear (the supervisor's gate); without it, the
+        force alone decides.
     recorded_rupture_s, tear_s : float, optional
         Where the puncture said the rupture was, and (a simulation's truth) when the chorion tore
         (negative: it never tore) [s].
@@ -154,18 +151,14 @@ def detect_rupture(t_s: np.ndarray, force_n: np.ndarray, settings: PunctureSetti
     if w.size != f.size or fd.size != f.size:
         raise ConfigError(f"{source}: {w.size} weights and {fd.size} desired forces against {f.size} forces "
                           f"(valid: one a sample)")
-    k_env = 0.0
+    k_gate = 0.0
     y = np.zeros(f.size)
     if y_m is not None and settings.drop_gate:
-        from ..control.force import env_stiffness
         y = np.asarray(y_m, float).ravel()
         if y.size != f.size:
             raise ConfigError(f"{source}: {y.size} positions against {f.size} forces (valid: one a sample)")
-        k_env = env_stiffness() if k_env_n_per_m is None else float(k_env_n_per_m)
-        if not 0.0 < k_env < float("inf"):
-            raise ConfigError(f"{source}: k_env_n_per_m = {k_env_n_per_m!r} is out of range (valid: 0 < value "
-                              f"< inf)")
-    c, r, trip, peak, ref = _scan(f, w, fd, y, k_env, settings.switch_force_n, settings.drop_abs_n,
+        k_gate = settings.drop_gate_stiffness_n_per_m
+    c, r, trip, peak, ref = _scan(f, w, fd, y, k_gate, settings.switch_force_n, settings.drop_abs_n,
                                   settings.drop_frac, settings.force_limit_n)
     why = None
     if trip >= 0:

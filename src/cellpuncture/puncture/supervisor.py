@@ -17,8 +17,8 @@ baselines: ``hard-switch`` (rho jumps between 0 and 1 at the threshold),
 the threshold, back after the rupture), and ``position`` (rho = 0 throughout).
 
 Puncture is detected from the force drop: the reading falls below its running
-peak by ``max(drop_abs, drop_frac * peak)``, and by as much below what the
-stage's position explains (``drop_gate``: an elastic pull-back is no tear).  After it the position reference
+peak by ``max(drop_abs, drop_frac * peak)``, and by as much more than the stage's
+retreat since the peak explains (``drop_gate``: an elastic pull-back is no tear).  After it the position reference
 is re-planned from where the stage is, with its velocity, to the target depth
 (a quintic that never passes the target), the force law holds its last output
 (with ``unload_held_force``, that output less the released load's worth) while
@@ -40,7 +40,8 @@ import numpy as np
 
 from ..control.base import clamp
 from ..control.fontsm import fontsm_kernel
-from ..control.force import P_KENV, force_between_conversions, force_engage, pid_force_kernel, tde_pid_force_kernel
+from ..control.force import (FLEXURE_STIFFNESS_N_PER_M, P_KENV, force_between_conversions, force_engage,
+                             pid_force_kernel, tde_pid_force_kernel)
 from ..control.tde import S_FEXT, S_OWN, S_U
 from ..control.way_out import L_KE, lq_way_out_start, lq_way_out_step
 from ..control.way_out import N_PARAMS as N_LQ
@@ -75,7 +76,7 @@ P_WAYOUT = P_TABLE + TRANSITIONS.size  # the LQ way out after the rupture (contr
 P_LQ = P_WAYOUT + 1  # its parameters, N_LQ of them
 P_FSLEW = P_LQ + N_LQ  # the force law's slew limit [V/s] (0: none)
 P_XPAST = P_FSLEW + 1  # the trip's margin past the target after the rupture [m]
-P_GATE = P_XPAST + 1  # 1: a fall the stage's retreat explains is no tear (PunctureSettings.drop_gate)
+P_GATE = P_XPAST + 1  # the drop gate's stiffness [N/m] (0: off; PunctureSettings.drop_gate)
 N_PARAMS = P_GATE + 1
 
 # state slots
@@ -83,7 +84,7 @@ N_PARAMS = P_GATE + 1
  S_FMEAS, S_SETTLE, S_ULAST, S_TDETECT, S_FD, S_XTARGET, S_RHORATE, S_UF, S_FDET, S_FANCH, S_YANCH,
  S_NQ, S_NQD, S_FLAST, S_FPREV, S_NSTEP, S_NCONV) = range(29)
 S_FSETTLE = 29  # the force reading integrated over the settling on target [N s]
-S_GMAX = 30  # the running peak of the force less what the stage's position explains, fe - K_env y [N]
+S_GPEAK = 30  # the force less what the stage's position explains, fe - K_gate y, at the force's running peak [N]
 S_LQ = 31  # the LQ way out's observer and last command, N_LQS of them
 N_STATE = S_LQ + N_LQS
 
@@ -114,6 +115,7 @@ _SETTING_RANGES = {  # field: (low, low included, high) [SI]; finite, so that no
     "settle_time_s": (0.0, False, 10.0),
     "force_feed_fade_s": (0.0, False, 1.0),
     "approach_ramp_s": (0.0, True, 1.0),
+    "drop_gate_stiffness_n_per_m": (0.0, False, 1e9),
 }
 
 
@@ -219,17 +221,25 @@ class PunctureSettings:
         (tip overshoot, ``hil``), and makes every embryo ``done`` in hybrid mode at 1000 and
         2000 um/s under both conditions.
     drop_gate : bool
-        A fall counts as the tear only where the stage's position does not explain it as well
-        (default, stop 33): besides the fall below the running peak (or the desired force), the
-        force less what the stage's position accounts for through the force law's nominal
-        stiffness of flexure and contact in series, ``g = fe - K_env y``, must lie below its own
-        running peak by the same threshold.  Pulled back elastically by the law, the force falls
-        with the stage and ``g`` holds; at a tear the force falls while the stage lurches forward,
-        so ``g`` falls further than the force.  Off: the book's rule on the force alone.  Measured
-        (README): the 3200 seeded punctures are the same to the last bit; at a fast approach the
-        baselines' own pull-backs, read as tears by the force alone, no longer are on most embryos
-        (``force`` mode at 1000 um/s, 50 mixed embryos of seed 3: 34 / 46 done in ``sim`` / ``hil``,
-        against 0 / 1).
+        A fall counts as the tear only where the stage's retreat does not explain it as well
+        (default, stop 33; its rule stop 35's): besides the fall below the running peak (or the
+        desired force), the fall from the force's running peak must exceed what the stage's retreat
+        since that peak explains through ``drop_gate_stiffness_n_per_m`` by the same threshold:
+        ``g = fe - K_gate y`` must lie below its value at the peak.  Pulled back elastically by the
+        law, an intact chorion's force falls by at most ``K_gate`` times the retreat; at a tear the
+        force falls while the stage lurches forward, so ``g`` falls further than the force.  Off:
+        the book's rule on the force alone.  Measured (README): the 3200 seeded punctures are the
+        same to the last bit with the gate and without; at a fast approach the baselines' own
+        pull-backs, read as tears by the force alone, no longer are (``force`` mode, 50 mixed
+        embryos of seed 3, done in ``sim`` / ``hil``: 50 / 50 at 1000 and at 2000 um/s, against 0 / 1
+        and 2 / 0 ungated, and 34 / 46 and 2 / 0 with stop 33's rule).
+    drop_gate_stiffness_n_per_m : float
+        The gate's ``K_gate`` [N/m]: the stiffest path from the stage to an intact chorion, so that
+        no elastic pull-back is read as a tear: the force sensor's flexure, in series with any
+        chorion (default 1e4 N/m, :class:`~cellpuncture.plant.sensors.ForceSensorParams`; a rig with
+        another flexure sets its own).  Stop 33's rule compared ``g`` with its running peak through
+        the laws' nominal 2000 N/m of flexure and contact in series: a chorion stiffer than that, or
+        the loading path's own drift in ``g``, left a pull-back read as a tear.
     unload_held_force : bool
         After the rupture, the force law's held output unloads: it falls by the released load's
         worth by the law's own model, ``f_peak / (k d)`` (about 9 V at 92 mN), linearly over
@@ -300,6 +310,7 @@ class PunctureSettings:
     handback_min_s: float = 0.0
     idle_reference: str = "never-ahead"
     drop_gate: bool = True
+    drop_gate_stiffness_n_per_m: float = FLEXURE_STIFFNESS_N_PER_M
     unload_held_force: bool = False
     way_out: str = "blend"
     way_out_plan: str = "stage"
@@ -380,7 +391,7 @@ class PunctureSettings:
         p[P_DEPTH], p[P_TPOS], p[P_TEXIT] = self.target_depth_m, self.position_time_s, self.exit_time_s
         p[P_FLIM], p[P_XMAX], p[P_RANGE] = self.force_limit_n, self.travel_limit_m, 0.2
         p[P_XPAST] = self.max_past_target_m
-        p[P_GATE] = 1.0 if self.drop_gate else 0.0
+        p[P_GATE] = self.drop_gate_stiffness_n_per_m if self.drop_gate else 0.0
         p[P_CALOFF], p[P_CALSCALE] = calibration.offset_counts, calibration.newtons_per_count
         p[P_TPMAX], p[P_XCMAX], p[P_TOL], p[P_TSETTLE], p[P_TRET] = (self.max_puncture_s, self.max_contact_travel_m,
                                                                       self.settle_tol_m, self.settle_time_s,
@@ -631,18 +642,17 @@ def puncture_task(sp, ss, pp, ps, fp, fs, ym, counts, fresh, late, tr, t, dt, si
         ss[S_FCONTACT] = fe
         ss[S_TCONTACT] = t
         ss[S_FPEAK] = fe
-        ss[S_GMAX] = fe - fp[P_KENV] * ym
+        ss[S_GPEAK] = fe - sp[P_GATE] * ym
     elif stage == 1:
+        g = fe - sp[P_GATE] * ym
         if fe > ss[S_FPEAK]:
             ss[S_FPEAK] = fe
+            ss[S_GPEAK] = g
         ref = drop_reference(ss[S_FPEAK], ss[S_RHO], ss[S_FD])  # the last step's weight and desired force
-        g = fe - fp[P_KENV] * ym
-        if g > ss[S_GMAX]:
-            ss[S_GMAX] = g
         thr = drop_threshold(ref, sp[P_DROPABS], sp[P_DROPFRAC])
-        # the tear: a fall below the reference that the stage's position does not explain as well
-        # (an elastic pull-back lowers the force with the stage, and g = fe - K_env y holds)
-        if fe < ref - thr and (sp[P_GATE] == 0.0 or g < ss[S_GMAX] - thr):
+        # the tear: a fall below the reference that the stage's retreat since the force's peak does not
+        # explain as well (an elastic pull-back lowers the force by at most K_gate times the retreat)
+        if fe < ref - thr and (sp[P_GATE] == 0.0 or g < ss[S_GPEAK] - thr):
             stage = _go(sp, ss, ev, t, 2, 1)
             ss[S_TDETECT] = t
             ss[S_FDET] = fe
