@@ -663,6 +663,14 @@ def test_tare_keys_are_checked(tmp_path):
     p.write_text(RIG + FORCE.replace("scale_mn_per_v = 20.0", "scale_mn_per_v = 20.0\nmax_tare_mn = 0.0"))
     with pytest.raises(ConfigError, match=r"\[force\] max_tare_mn = 0.0 is out of range \(valid: 0 < value <= 200"):
         load_rig(p)
+    assert cfg.force_flexure_n_per_m == 1e4  # the drop gate's stiffness: the default sensor's flexure
+    p.write_text(RIG + FORCE.replace("scale_mn_per_v = 20.0", "scale_mn_per_v = 20.0\nflexure_n_per_mm = 25.0"))
+    assert load_rig(p).force_flexure_n_per_m == 25e3
+    for bad in ("0.0", "-3.0", "2e6"):
+        p.write_text(RIG + FORCE.replace("scale_mn_per_v = 20.0", f"scale_mn_per_v = 20.0\nflexure_n_per_mm = {bad}"))
+        with pytest.raises(ConfigError, match=rf"\[force\] flexure_n_per_mm = {float(bad)!r} is out of range "
+                                              r"\(valid: 0 < value <= 1e\+06 N/mm"):
+            load_rig(p)
 
 
 def test_a_drive_wired_against_the_encoder_runs_away_into_a_fault_until_its_direction_is_set(script, tmp_path):

@@ -612,7 +612,7 @@ def _full_config(**given):
             "plant": "book-ch3-lightly-damped", "stage": "gastrula", "pitch_mm": 1.5, "rig": None,
             "way_out": "blend", "way_out_slew_V_per_s": None, "force_slew_V_per_s": None,
             "way_out_rate_V_per_s": 250.0, "way_out_plan": "stage", "idle_reference": "never-ahead",
-            "drop_gate": True, **options_summary(PunctureSettings()), **given}
+            "drop_gate": True, "drop_gate_stiffness_N_per_mm": 10.0, **options_summary(PunctureSettings()), **given}
 
 
 @pytest.mark.parametrize("argv,begun,needle", [
@@ -966,6 +966,20 @@ def test_a_rig_file_s_trips_set_the_limits_and_the_options_override_them(capsys,
     rig.write_text('[rig]\nbackend = "sim"\n\n[trips]\npuncture_timeout_s = -1.0\n')
     rc, cap = _cli(capsys, "rig", "check", "--rig", str(rig))
     assert rc == 2 and "[trips] puncture_timeout_s = -1.0 is out of range (valid: 0 < value <= 10 s)" in cap.err
+
+
+def test_a_rig_s_flexure_is_the_drop_gate_s_stiffness(capsys, tmp_path):
+    """``[force] flexure_n_per_mm``: the stiffness the supervisor's drop gate takes on that rig, recorded
+    with the puncture (default: the default sensor's 10 N/mm)."""
+    rig = tmp_path / "rig.toml"
+    rig.write_text('[rig]\nbackend = "sim"\n\n[force]\nchannel = "ai1"\nscale_mn_per_v = 20.0\n'
+                   'flexure_n_per_mm = 25.0\n')
+    for argv, want in (((), 10.0), (("--rig", str(rig)), 25.0)):
+        out = tmp_path / f"out{want:g}"
+        rc, cap = _cli(capsys, "rig", "puncture", *argv, "--out", str(out), "--json")
+        assert rc == 0, cap.err
+        with h5py.File(out / "rig_puncture.h5") as f:
+            assert json.loads(f.attrs["config"])["drop_gate_stiffness_N_per_mm"] == want
 
 
 def test_a_force_trip_beyond_what_a_rig_s_bridge_reads_is_refused(capsys, tmp_path, monkeypatch):

@@ -127,6 +127,8 @@ def rig_puncture_cmd(
     settings = PunctureSettings(mode=mode, force_law=force_law, way_out=way_out, way_out_slew_v_per_s=way_out_slew,
                                 force_slew_v_per_s=force_slew, idle_reference=idle_reference,
                                 drop_gate=drop_gate, way_out_plan=way_out_plan,
+                                **({} if rig_cfg is None else
+                                   {"drop_gate_stiffness_n_per_m": rig_cfg.force_flexure_n_per_m}),
                                 **({} if way_out_rate is None else {"way_out_rate_scale_v_per_s": way_out_rate}),
                                 **limits)
     if max_s is None:
@@ -144,7 +146,8 @@ def rig_puncture_cmd(
     # changed is refused, not run on with the new one)
     config = {**base, "way_out": way_out, "way_out_slew_V_per_s": way_out_slew, "force_slew_V_per_s": force_slew,
               "way_out_rate_V_per_s": settings.way_out_rate_scale_v_per_s, "way_out_plan": way_out_plan,
-              "idle_reference": idle_reference, "drop_gate": drop_gate, **options_summary(settings)}
+              "idle_reference": idle_reference, "drop_gate": drop_gate,
+              "drop_gate_stiffness_N_per_mm": settings.drop_gate_stiffness_n_per_m * 1e-3, **options_summary(settings)}
     legacy = _legacy_row_config(base, way_out, way_out_slew, force_slew, way_out_rate, way_out_plan,
                                 idle_reference, drop_gate, options_summary(settings, only=limits))
     if resume and (out is None or embryos == 1):

@@ -30,6 +30,7 @@ Example (the book's rig: NI PCI-6229, a gain-12 amplifier, a Keyence laser)::
     scale_mn_per_v = 20.0
     tare_ms = 50.0             # before each puncture, at rest: the bridge's offset, removed (0: none)
     max_tare_mn = 20.0         # an offset beyond this stops the puncture before anything moves
+    flexure_n_per_mm = 10.0    # the sensor's flexure: the drop gate's stiffness (default 10)
 
     [stage]                    # optional (daqmx): the XYZ stage's row axis (y), for a row of embryos
     drive_channel = "Dev1/ao1" # to the motor's servo amplifier, in force (current) mode
@@ -114,7 +115,8 @@ _SCHEMA = {
     "displacement": {"channel": (str, False), "input_v_min": (float, False), "input_v_max": (float, False),
                      "scale_um_per_v": (float, False), "offset_um": (float, False)},
     "force": {"channel": (str, True), "input_v_min": (float, False), "input_v_max": (float, False),
-              "scale_mn_per_v": (float, True), "tare_ms": (float, False), "max_tare_mn": (float, False)},
+              "scale_mn_per_v": (float, True), "tare_ms": (float, False), "max_tare_mn": (float, False),
+              "flexure_n_per_mm": (float, False)},
     "hil": {"port": (int, False)},
     "trips": {t.key: (float, False) for t in TRIP_LIMITS},
     "manipulator": {"kind": (str, True), "port": (str, False), "baud": (int, False), "device_id": (int, False),
@@ -319,6 +321,7 @@ class RigConfig:
     n_per_v: float = 0.0
     force_tare_s: float = 0.05
     force_max_tare_n: float = 0.02
+    force_flexure_n_per_m: float = 1.0e4
     hil_port: int = 47000
     stage: StageConfig | None = None
     ljm_connection: str = "USB"
@@ -421,6 +424,7 @@ def parse_rig(text: str, src: str = "rig file") -> RigConfig:
                force_channel=g("force", "channel", None), force_v_min=g("force", "input_v_min", -10.0),
                force_v_max=g("force", "input_v_max", 10.0), n_per_v=g("force", "scale_mn_per_v", 0.0) * 1e-3,
                force_tare_s=g("force", "tare_ms", 50.0) * 1e-3, force_max_tare_n=g("force", "max_tare_mn", 20.0) * 1e-3,
+               force_flexure_n_per_m=g("force", "flexure_n_per_mm", 10.0) * 1e3,
                hil_port=g("hil", "port", 47000))
     if backend == "ljm":  # the T7's output span, unless the file narrows it
         for k, default in zip(("dac_v_min", "dac_v_max"), LJM_DAC_V):
@@ -449,7 +453,8 @@ def parse_rig(text: str, src: str = "rig file") -> RigConfig:
                               f"the gain (valid: {lo_amp:g} <= value <= {hi_amp:g} V)")
     if not cfg["v_min"] < cfg["v_max"]:
         raise ConfigError(f"{src}: [actuator] v_min = {cfg['v_min']!r} must be below v_max = {cfg['v_max']!r}")
-    for k, lo, lo_in, hi, unit in (("tare_ms", 0.0, True, 1000.0, "ms"), ("max_tare_mn", 0.0, False, 200.0, "mN")):
+    for k, lo, lo_in, hi, unit in (("tare_ms", 0.0, True, 1000.0, "ms"), ("max_tare_mn", 0.0, False, 200.0, "mN"),
+                                   ("flexure_n_per_mm", 0.0, False, 1e6, "N/mm")):
         if ("force", k) in v:
             _in_range(src, "force", k, v[("force", k)], lo, lo_in, hi, unit)
     cfg["trip_limits"] = _trips(v, src)
