@@ -394,9 +394,9 @@ def test_trip_intact():
 def test_a_fall_the_stage_s_retreat_explains_is_not_a_tear():
     """``drop_gate``: the same pull-back (force mode at 1000 um/s) lowers the force with the stage, the law
     retreating it elastically, so the fall from the force's peak is less than the gate's stiffness (the
-    flexure's) times the stage's retreat since the peak: ``g = fe - K_gate y`` holds where the force alone
-    falls past the threshold; the gate lets the chorion tear, and the tear is detected within 5 ms of it.
-    On a campaign at that speed, and at 2000 um/s, every embryo is done where none was."""
+    flexure's) times the stage's retreat from its furthest since the peak, where the force alone falls
+    past the threshold; the gate lets the chorion tear, and the tear is detected within 5 ms of it. On a
+    campaign at that speed, and at 2000 um/s, every embryo is done where none was."""
     fast = dict(mode="force", approach_speed_m_per_s=1e-3)
     off = puncture_one(GASTRULA, settings=PunctureSettings(**fast, drop_gate=False))
     on = puncture_one(GASTRULA, settings=PunctureSettings(**fast))
@@ -406,18 +406,43 @@ def test_a_fall_the_stage_s_retreat_explains_is_not_a_tear():
     c, d = (int(np.searchsorted(run["t"], event_time(off.events, e) - 1e-12)) for e in ("contact", "rupture"))
     k_gate = PunctureSettings().drop_gate_stiffness_n_per_m
     assert k_gate == ForceSensorParams().stiffness_n_per_m  # the flexure's
-    g = run["f_meas"] - k_gate * run["y_meas"]
-    peak = c + int(np.argmax(run["f_meas"][c:d]))
+    f, y = run["f_meas"], run["y_meas"]
+    peak = c + int(np.argmax(f[c:d]))
+    retreat = np.max(y[peak:d + 1]) - y[d]
     thr = drop_threshold(run["fd"][d - 1], 5e-3, 0.15)
-    assert run["f_meas"][d] < run["fd"][d - 1] - thr  # the force alone: a fall past the threshold ...
-    assert g[d] > g[peak] - thr  # ... that the stage's retreat since the peak explains
-    assert run["y_meas"][d] < run["y_meas"][peak] - 5e-6  # the stage had come back by over 5 um
+    assert f[d] < run["fd"][d - 1] - thr  # the force alone: a fall past the threshold ...
+    assert f[peak] - f[d] < k_gate * retreat + thr  # ... that the stage's retreat explains
+    assert retreat > 5e-6  # the stage had come back by over 5 um
     for v in (1e-3, 2e-3):
         rows = {gate: run_campaign(CampaignSpec(embryos=20, stage="mixed", mode="force", seed=3,
                                                 approach_speed_m_per_s=v, drop_gate=gate), workers=1)["summary"]
                 for gate in (False, True)}
         assert rows[False]["outcomes"].get("done", 0) <= 1 and not rows[False]["drop_gate"]
         assert rows[True]["outcomes"] == {"done": 20} and rows[True]["drop_gate"]
+
+
+def test_the_gate_measures_the_retreat_from_the_stage_s_furthest_since_the_peak():
+    """The PID force law at 2000 um/s under ``hil`` rings about its ramp: embryo 44 of seed 3's mixed row
+    (a blastula of 3.1 N/mm) reached its force's peak with the stage at 28.9 um, went on to 30.4 um, and
+    came back to 28.9 um with the force 6.5 mN lower. From the stage at the peak nothing of that fall is
+    explained, and it read as a tear (``not_on_target``, never torn); from the furthest since, the
+    retreat explains it, and the puncture is done."""
+    from cellpuncture.puncture.campaign import puncture_of
+
+    spec = CampaignSpec(embryos=50, stage="mixed", seed=3, conditions="hil", force_law="pid-force",
+                        approach_speed_m_per_s=2e-3)
+    r = puncture_of(spec, 44)
+    assert r.outcome == "done" and 0 < r.run.torn_at_s < event_time(r.events, "rupture") <= r.run.torn_at_s + 5e-3
+
+
+def test_the_gate_changes_nothing_at_a_slow_approach():
+    """At 50 um/s the force tracks its ramp, and every fall the force alone reads as a tear is one: the
+    gate on and off give the same punctures to the last bit (10 mixed embryos, ``force`` mode, ``hil``)."""
+    runs = [run_campaign(CampaignSpec(embryos=10, stage="mixed", mode="force", seed=5, conditions="hil",
+                                      approach_speed_m_per_s=50e-6, max_puncture_s=5.0, drop_gate=gate),
+                         workers=1)["results"] for gate in (True, False)]
+    assert all(r.outcome == "done" for r in runs[0])
+    assert all(np.array_equal(a.run.log, b.run.log, equal_nan=True) for a, b in zip(*runs))
 
 
 @pytest.mark.parametrize("conditions", ["sim", "hil"])

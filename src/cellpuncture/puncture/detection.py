@@ -38,12 +38,13 @@ def _scan(f, rho, fd, y, k_gate, fp2f, drop_abs, drop_frac, flim):  # pragma: no
     the trip is a reading above ``flim`` or NaN, before the rupture; at sample ``k`` the fall is measured from
     :func:`drop_reference` of the running peak and sample ``k - 1``'s weight and desired force (as the
     supervisor's step sees them; ``rho`` all 0: from the peak), and where ``k_gate`` [N/m] > 0 the fall
-    must also be one the stage's retreat ``y`` [m] since the peak does not explain (``f - k_gate y``
-    below its value at the peak by the same threshold: the supervisor's ``drop_gate``)."""
+    from the peak must also exceed what the stage's retreat explains, ``k_gate`` times its retreat from
+    the furthest ``y`` [m] it reached since the peak, by the same threshold (the supervisor's
+    ``drop_gate``)."""
     contact = -1
     peak = 0.0
     ref = 0.0
-    gpeak = 0.0
+    yfar = 0.0
     for k in range(f.size):
         fe = f[k]
         if not fe <= flim:
@@ -53,15 +54,16 @@ def _scan(f, rho, fd, y, k_gate, fp2f, drop_abs, drop_frac, flim):  # pragma: no
                 contact = k
                 peak = fe
                 ref = fe
-                gpeak = fe - k_gate * y[k]
+                yfar = y[k]
         else:
-            g = fe - k_gate * y[k]
             if fe > peak:
                 peak = fe
-                gpeak = g
+                yfar = y[k]
+            elif y[k] > yfar:
+                yfar = y[k]
             ref = drop_reference(peak, rho[k - 1], fd[k - 1])
             thr = drop_threshold(ref, drop_abs, drop_frac)
-            if fe < ref - thr and (k_gate <= 0.0 or g < gpeak - thr):
+            if fe < ref - thr and (k_gate <= 0.0 or peak - fe > k_gate * (yfar - y[k]) + thr):
                 return contact, k, -1, peak, ref
     return contact, -1, -1, peak, ref
 
@@ -126,8 +128,8 @@ def detect_rupture(t_s: np.ndarray, force_n: np.ndarray, settings: PunctureSetti
         trace from another rig) the fall is measured from the running peak, position mode's rule.
     y_m : ndarray, optional
         The stage's position [m] at each sample (the laser's): with it and ``settings.drop_gate``, a
-        fall the stage's retreat since the force's peak explains through
-        ``settings.drop_gate_stiffness_n_per_m`` is no tear (the supervisor's gate); without it, the
+        fall from the force's peak that the stage's retreat from its furthest since then explains
+        through ``settings.drop_gate_stiffness_n_per_m`` is no tear (the supervisor's gate); without it, the
         force alone decides.
     recorded_rupture_s, tear_s : float, optional
         Where the puncture said the rupture was, and (a simulation's truth) when the chorion tore

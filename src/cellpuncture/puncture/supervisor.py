@@ -18,7 +18,7 @@ the threshold, back after the rupture), and ``position`` (rho = 0 throughout).
 
 Puncture is detected from the force drop: the reading falls below its running
 peak by ``max(drop_abs, drop_frac * peak)``, and by as much more than the stage's
-retreat since the peak explains (``drop_gate``: an elastic pull-back is no tear).  After it the position reference
+retreat explains (``drop_gate``: an elastic pull-back is no tear).  After it the position reference
 is re-planned from where the stage is, with its velocity, to the target depth
 (a quintic that never passes the target), the force law holds its last output
 (with ``unload_held_force``, that output less the released load's worth) while
@@ -84,7 +84,7 @@ N_PARAMS = P_GATE + 1
  S_FMEAS, S_SETTLE, S_ULAST, S_TDETECT, S_FD, S_XTARGET, S_RHORATE, S_UF, S_FDET, S_FANCH, S_YANCH,
  S_NQ, S_NQD, S_FLAST, S_FPREV, S_NSTEP, S_NCONV) = range(29)
 S_FSETTLE = 29  # the force reading integrated over the settling on target [N s]
-S_GPEAK = 30  # the force less what the stage's position explains, fe - K_gate y, at the force's running peak [N]
+S_YFAR = 30  # the stage's furthest since the force's running peak [m] (the drop gate's retreat is from there)
 S_LQ = 31  # the LQ way out's observer and last command, N_LQS of them
 N_STATE = S_LQ + N_LQS
 
@@ -223,23 +223,24 @@ class PunctureSettings:
     drop_gate : bool
         A fall counts as the tear only where the stage's retreat does not explain it as well
         (default, stop 33; its rule stop 35's): besides the fall below the running peak (or the
-        desired force), the fall from the force's running peak must exceed what the stage's retreat
-        since that peak explains through ``drop_gate_stiffness_n_per_m`` by the same threshold:
-        ``g = fe - K_gate y`` must lie below its value at the peak.  Pulled back elastically by the
-        law, an intact chorion's force falls by at most ``K_gate`` times the retreat; at a tear the
-        force falls while the stage lurches forward, so ``g`` falls further than the force.  Off:
-        the book's rule on the force alone.  Measured (README): the 3200 seeded punctures are the
-        same to the last bit with the gate and without; at a fast approach the baselines' own
-        pull-backs, read as tears by the force alone, no longer are (``force`` mode, 50 mixed
-        embryos of seed 3, done in ``sim`` / ``hil``: 50 / 50 at 1000 and at 2000 um/s, against 0 / 1
-        and 2 / 0 ungated, and 34 / 46 and 2 / 0 with stop 33's rule).
+        desired force), the fall from the force's running peak must exceed, by the same threshold,
+        ``K_gate`` (``drop_gate_stiffness_n_per_m``) times the stage's retreat from the furthest it
+        reached since that peak.  Pulled back elastically by the law, an intact chorion's force falls
+        by no more; at a tear the force falls while the stage lurches forward, and nothing of the
+        fall is explained.  Off: the book's rule on the force alone.  Measured (README): the 3200
+        seeded punctures are the same to the last bit with the gate and without, and so are 30 mixed
+        embryos of every mode at 50 and 100 um/s; at a fast approach the baselines' own pull-backs,
+        read as tears by the force alone, no longer are (50 mixed embryos of seed 3, ``force`` mode
+        and hybrid with the PID law, 1000 and 2000 um/s, both conditions: every one done, against 0
+        to 48 of 50 ungated and 0 to 50 with stop 33's rule).
     drop_gate_stiffness_n_per_m : float
         The gate's ``K_gate`` [N/m]: the stiffest path from the stage to an intact chorion, so that
         no elastic pull-back is read as a tear: the force sensor's flexure, in series with any
         chorion (default 1e4 N/m, :class:`~cellpuncture.plant.sensors.ForceSensorParams`; a rig with
-        another flexure sets its own).  Stop 33's rule compared ``g`` with its running peak through
-        the laws' nominal 2000 N/m of flexure and contact in series: a chorion stiffer than that, or
-        the loading path's own drift in ``g``, left a pull-back read as a tear.
+        another flexure sets its own: ``[force] flexure_n_per_mm``).  Stop 33's rule compared
+        ``g = fe - K_env y`` with its running peak since the contact through the laws' nominal 2000
+        N/m of flexure and contact in series: a chorion stiffer than that, the loading's own drift of
+        ``g``, or the needle's dynamics about the peak left a pull-back read as a tear.
     unload_held_force : bool
         After the rupture, the force law's held output unloads: it falls by the released load's
         worth by the law's own model, ``f_peak / (k d)`` (about 9 V at 92 mN), linearly over
@@ -642,17 +643,19 @@ def puncture_task(sp, ss, pp, ps, fp, fs, ym, counts, fresh, late, tr, t, dt, si
         ss[S_FCONTACT] = fe
         ss[S_TCONTACT] = t
         ss[S_FPEAK] = fe
-        ss[S_GPEAK] = fe - sp[P_GATE] * ym
+        ss[S_YFAR] = ym
     elif stage == 1:
-        g = fe - sp[P_GATE] * ym
         if fe > ss[S_FPEAK]:
             ss[S_FPEAK] = fe
-            ss[S_GPEAK] = g
+            ss[S_YFAR] = ym
+        elif ym > ss[S_YFAR]:
+            ss[S_YFAR] = ym
         ref = drop_reference(ss[S_FPEAK], ss[S_RHO], ss[S_FD])  # the last step's weight and desired force
         thr = drop_threshold(ref, sp[P_DROPABS], sp[P_DROPFRAC])
-        # the tear: a fall below the reference that the stage's retreat since the force's peak does not
-        # explain as well (an elastic pull-back lowers the force by at most K_gate times the retreat)
-        if fe < ref - thr and (sp[P_GATE] == 0.0 or g < ss[S_GPEAK] - thr):
+        # the tear: a fall below the reference that the stage's retreat does not explain as well (pulled
+        # back elastically, an intact chorion's force falls from its peak by at most K_gate times the
+        # stage's retreat from the furthest it reached since)
+        if fe < ref - thr and (sp[P_GATE] == 0.0 or ss[S_FPEAK] - fe > sp[P_GATE] * (ss[S_YFAR] - ym) + thr):
             stage = _go(sp, ss, ev, t, 2, 1)
             ss[S_TDETECT] = t
             ss[S_FDET] = fe
