@@ -282,11 +282,15 @@ def test_the_slew_limited_lq_way_out_keeps_its_overshoots_within_its_limit(lq_ro
     assert slew["max_way_out_voltage_step_V"] <= limit + lsb + 1e-12
     assert free["max_way_out_voltage_step_V"] > 1.3 * limit
     assert slew["way_out_slew_V_per_s"] == SLEW[cond] and free["way_out_slew_V_per_s"] is None
-    # in sim below the way in's largest change over the row (embryo by embryo, below its own on about
-    # half of them: the medians are 0.53 and 0.51 V a sample)
+    # in sim, from the detection on, below the way in's largest change over the row (embryo by embryo,
+    # below its own on about half of them: the medians are 0.53 and 0.51 V a sample); but not from the
+    # tear on: in the tear's samples before the detection the force law pushes by 1.64 V (see
+    # test_with_both_laws_slew_limited_the_voltage_never_steps_in_sim)
     if cond == "sim":
         way_in = max(x.metrics["switch_in_voltage_step_v"] for x in r["slew"]["results"])
         assert slew["max_way_out_voltage_step_V"] < way_in
+        assert slew["max_way_in_voltage_step_V"] == pytest.approx(way_in, abs=1e-9)
+        assert slew["max_after_tear_voltage_step_V"] > 2.0 * way_in
     # at that price no embryo more lost, the stage's overshoot below position mode's, the tip's
     # below it in sim and not resolved from it in hil (as the free law's)
     assert slew["success_rate"] == 1.0 and slew["survival_rate"] >= pos["survival_rate"]
@@ -297,6 +301,31 @@ def test_the_slew_limited_lq_way_out_keeps_its_overshoots_within_its_limit(lq_ro
     tip = paired_difference(figs("slew", "tip_overshoot_um"), figs("position", "tip_overshoot_um"))
     assert st["verdict"] == "less"
     assert tip["verdict"] == ("less" if cond == "sim" else "not resolved")
+
+
+def test_with_both_laws_slew_limited_the_voltage_never_steps_in_sim(lq_rows):
+    """In ``sim`` the LQ way out's 7000 V/s alone leaves the force law's push in the tear's samples before
+    the detection (1.64 V a 0.1 ms sample, twice the way in's largest); with the force law limited to
+    the same 0.7 V a sample, no change from the tear until on target exceeds the largest of the whole way
+    in (the task's start to the tear: 0.757 V), and the tip still passes the target by less than
+    position mode's, resolved (0.66 against 1.59 um), with no embryo more lost: the issue's two targets
+    met together at 0.1 ms."""
+    from cellpuncture.puncture.compare import paired_difference
+
+    r = lq_rows["sim"]
+    spec = CampaignSpec(embryos=100, stage="mixed", mode="hybrid", conditions="sim", seed=7, way_out="lq",
+                        way_out_slew_v_per_s=7000.0, force_slew_v_per_s=7000.0)
+    both = run_campaign(spec)
+    s, pos = both["summary"], r["position"]["summary"]
+    assert s["max_after_tear_voltage_step_V"] <= s["max_way_in_voltage_step_V"]
+    assert s["max_after_tear_voltage_step_V"] <= 0.7 + 1e-9 < s["max_way_in_voltage_step_V"] < 0.8
+    assert pos["max_after_tear_voltage_step_V"] > 20.0 and pos["max_way_in_voltage_step_V"] < 0.8
+    for e in both["embryos"]:  # each embryo's own figures, as the summary's
+        assert e["after_tear_step_v"] <= s["max_after_tear_voltage_step_V"] and e["way_in_step_v"] > 0.0
+    tip = paired_difference([e["tip_overshoot_um"] for e in both["embryos"]],
+                            [e["tip_overshoot_um"] for e in r["position"]["embryos"]])
+    assert tip["verdict"] == "less" and s["mean_tip_overshoot_um"] < 0.5 * pos["mean_tip_overshoot_um"]
+    assert s["success_rate"] == 1.0 and s["survival_rate"] >= pos["survival_rate"]
 
 
 @pytest.fixture(scope="module")
@@ -334,6 +363,9 @@ def test_with_both_laws_slew_limited_the_voltage_never_steps_under_hil(never_ste
     s = both["summary"]
     assert s["force_slew_V_per_s"] == 500.0 and lq_only["summary"]["force_slew_V_per_s"] is None
     assert s["success_rate"] == 1.0 and s["max_switch_voltage_step_V"] <= way_in
+    # the summary's own measure says the same: from the tear on, no change above the whole way in's
+    assert s["max_after_tear_voltage_step_V"] <= s["max_way_in_voltage_step_V"] == pytest.approx(way_in, abs=1e-9)
+    assert lq_only["summary"]["max_after_tear_voltage_step_V"] > 1.5
     # each force law output within its limit, every sample (the log's u_f)
     for r in both["results"]:
         assert np.max(np.abs(np.diff(r.run["u_f"]))) <= 0.5 + 1e-9

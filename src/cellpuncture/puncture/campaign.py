@@ -91,8 +91,14 @@ class PunctureResult:
                 "max_switch_force_step_mN": m["max_switch_force_step_n"] * 1e3,
                 "max_voltage_step_v": m["max_voltage_step_v"],
                 "switch_share_step_v": max(m["switch_in_blend_step_v"], m["switch_out_blend_step_v"]),
-                "way_out_step_v": m["way_out_voltage_step_v"],
+                "way_out_step_v": m["way_out_voltage_step_v"], "way_in_step_v": m["way_in_voltage_step_v"],
+                "after_tear_step_v": m["after_tear_voltage_step_v"],
                 "puncture_time_s": m["puncture_time_s"], "cycle_s": m["cycle_s"]}
+
+
+def _largest(rows: list[dict], key: str) -> float | None:
+    """The largest of the rows' ``key`` where they have one (``None``: none has)."""
+    return max((r[key] for r in rows if r[key] is not None), default=None)
 
 
 def _scaled(v: float | None, scale: float) -> float | None:
@@ -593,8 +599,9 @@ def summarize(results: list[PunctureResult], spec: CampaignSpec) -> dict:
             "mean_overshoot_um": mean("overshoot_um"), "mean_tip_overshoot_um": mean("tip_overshoot_um"),
             "max_switch_force_step_mN": float(max(r["max_switch_force_step_mN"] for r in rows)),
             "max_switch_voltage_step_V": float(max(r["max_voltage_step_v"] for r in rows)),
-            "max_way_out_voltage_step_V": max((r["way_out_step_v"] for r in rows if r["way_out_step_v"] is not None),
-                                              default=None),
+            "max_way_out_voltage_step_V": _largest(rows, "way_out_step_v"),
+            "max_way_in_voltage_step_V": _largest(rows, "way_in_step_v"),
+            "max_after_tear_voltage_step_V": _largest(rows, "after_tear_step_v"),
             "detection_delay_ms_p95": float(np.percentile(delays, 95)) if delays.size else None,
             "outcomes": {o: sum(r["outcome"] == o for r in rows) for o in sorted({r["outcome"] for r in rows})}}
 

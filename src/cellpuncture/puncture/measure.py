@@ -131,12 +131,20 @@ def measure(run: PunctureRun, emb: EmbryoParams, events: list, *, x_start_m: flo
     # the whole way out, from the last sample before the detection to the one on target (or the
     # run's end): the switch's window ends with the weight, position control's own answer to the
     # tear goes on after it
-    way_out = None
+    way_out = way_in = after_tear = None
     if det is not None:
         k0 = max(0, int(np.searchsorted(t, det - 1e-12)) - 1)
         end = event_time(events, "on_target")
         k1 = t.size if end is None else int(np.searchsorted(t, end - 1e-12)) + 1
         way_out = float(np.max(np.abs(np.diff(u[k0:k1])))) if k1 - k0 > 1 else 0.0
+        # what "the voltage never steps" is measured by (the simulator knows the tear): the largest
+        # change on the way in, from the task's start to the last sample before the tear (the approach
+        # and force control), against the largest from there on until on target (the tear's samples
+        # before the detection included)
+        if rupture_t is not None:
+            kt = int(np.searchsorted(t, rupture_t)) - 1
+            way_in = float(np.max(np.abs(np.diff(u[:kt + 1])))) if kt > 0 else 0.0
+            after_tear = float(np.max(np.abs(np.diff(u[max(kt, 0):k1])))) if k1 - kt > 1 else 0.0
     # the peak contact force: the log's samples, or the force at the tear itself (between
     # samples at 1 ms, about 0.5 mN above the last sample before it at the puncture's rate)
     peak = float(np.max(fe))
@@ -152,7 +160,8 @@ def measure(run: PunctureRun, emb: EmbryoParams, events: list, *, x_start_m: flo
                      "switch_in_voltage_step_v": vin, "switch_out_voltage_step_v": vout,
                      "switch_in_blend_step_v": largest_change(blend, win_in),
                      "switch_out_blend_step_v": largest_change(blend, win_out) if blend_out else 0.0,
-                     "way_out_voltage_step_v": way_out,
+                     "way_out_voltage_step_v": way_out, "way_in_voltage_step_v": way_in,
+                     "after_tear_voltage_step_v": after_tear,
                      "puncture_time_s": float(t[-1] + run.dt), "survived": survived}
 
 
