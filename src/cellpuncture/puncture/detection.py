@@ -29,7 +29,7 @@ import numba as nb
 import numpy as np
 
 from ..core.errors import ConfigError
-from .supervisor import PunctureSettings, drop_reference, drop_threshold
+from .supervisor import PunctureSettings, drop_reference, drop_threshold, retreat_leaves_fall
 
 
 @nb.njit(cache=True, nogil=True)
@@ -63,7 +63,7 @@ def _scan(f, rho, fd, y, k_gate, fp2f, drop_abs, drop_frac, flim):  # pragma: no
                 yfar = y[k]
             ref = drop_reference(peak, rho[k - 1], fd[k - 1])
             thr = drop_threshold(ref, drop_abs, drop_frac)
-            if fe < ref - thr and (k_gate <= 0.0 or peak - fe > k_gate * (yfar - y[k]) + thr):
+            if fe < ref - thr and retreat_leaves_fall(peak, fe, yfar, y[k], k_gate, thr):
                 return contact, k, -1, peak, ref
     return contact, -1, -1, peak, ref
 

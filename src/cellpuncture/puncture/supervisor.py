@@ -438,6 +438,16 @@ def drop_reference(peak, rho, fd):  # pragma: no cover - compiled
 
 
 @nb.njit(cache=True, nogil=True, error_model="numpy", inline="always")
+def retreat_leaves_fall(peak, fe, y_far, y, k_gate, thr):  # pragma: no cover - compiled
+    """The drop gate (:attr:`PunctureSettings.drop_gate`): whether the fall from the force's running
+    peak ``peak`` to ``fe`` [N] exceeds, by ``thr`` [N], what the stage's retreat from the furthest it
+    reached since that peak, ``y_far - y`` [m], explains through ``k_gate`` [N/m]; always where
+    ``k_gate`` is 0 (the gate off).  A NaN position explains nothing and opens nothing (also the
+    offline detector's, :mod:`~cellpuncture.puncture.detection`)."""
+    return k_gate <= 0.0 or peak - fe > k_gate * (y_far - y) + thr
+
+
+@nb.njit(cache=True, nogil=True, error_model="numpy", inline="always")
 def _quintic(x0, v0, x1, T, tau):
     """Position, velocity, acceleration of the quintic from (x0, v0, 0) to (x1, 0, 0) at ``tau`` in [0, T]."""
     if tau >= T:
@@ -655,7 +665,7 @@ def puncture_task(sp, ss, pp, ps, fp, fs, ym, counts, fresh, late, tr, t, dt, si
         # the tear: a fall below the reference that the stage's retreat does not explain as well (pulled
         # back elastically, an intact chorion's force falls from its peak by at most K_gate times the
         # stage's retreat from the furthest it reached since)
-        if fe < ref - thr and (sp[P_GATE] == 0.0 or ss[S_FPEAK] - fe > sp[P_GATE] * (ss[S_YFAR] - ym) + thr):
+        if fe < ref - thr and retreat_leaves_fall(ss[S_FPEAK], fe, ss[S_YFAR], ym, sp[P_GATE], thr):
             stage = _go(sp, ss, ev, t, 2, 1)
             ss[S_TDETECT] = t
             ss[S_FDET] = fe
