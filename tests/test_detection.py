@@ -128,7 +128,8 @@ def test_detect_rupture_cli_gate_on_a_fast_campaign(tmp_path, capsys):
         assert main(["detect-rupture", str(tmp_path / "campaign.h5"), *gate, "--json"]) == 0
         got[gate[0]] = json.loads(capsys.readouterr().out)
     assert got["--drop-gate"]["max_abs_minus_recorded_ms"] == 0.0 and got["--drop-gate"]["false_detections"] == 0
-    assert got["--drop-gate"]["drop_gate"] is True and got["--drop-gate"]["gate_stiffness_N_per_mm"] == 10.0
+    assert got["--drop-gate"]["drop_gate"] is True
+    assert got["--drop-gate"]["gate_stiffness_N_per_mm"] * 1e3 == PunctureSettings().drop_gate_stiffness_n_per_m
     assert got["--no-drop-gate"]["false_detections"] >= 8  # (9)
     assert 0 < got["--gate-stiffness-n-per-mm"]["false_detections"] < 10
     for bad in ("0", "-1", "nan"):

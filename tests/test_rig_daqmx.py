@@ -13,6 +13,7 @@ from cellpuncture.core.errors import ConfigError
 from cellpuncture.hardware.loop import LoopSettings, run_loop
 from cellpuncture.hardware.rig import load_rig
 from cellpuncture.plant.catalogue import get_plant
+from cellpuncture.plant.sensors import ForceSensorParams
 from cellpuncture.sim.references import Sine
 
 RIG = """[rig]
@@ -663,7 +664,7 @@ def test_tare_keys_are_checked(tmp_path):
     p.write_text(RIG + FORCE.replace("scale_mn_per_v = 20.0", "scale_mn_per_v = 20.0\nmax_tare_mn = 0.0"))
     with pytest.raises(ConfigError, match=r"\[force\] max_tare_mn = 0.0 is out of range \(valid: 0 < value <= 200"):
         load_rig(p)
-    assert cfg.force_flexure_n_per_m == 1e4  # the drop gate's stiffness: the default sensor's flexure
+    assert cfg.force_flexure_n_per_m == ForceSensorParams().stiffness_n_per_m  # the drop gate's: the sensor's
     p.write_text(RIG + FORCE.replace("scale_mn_per_v = 20.0", "scale_mn_per_v = 20.0\nflexure_n_per_mm = 25.0"))
     assert load_rig(p).force_flexure_n_per_m == 25e3
     for bad in ("0.0", "-3.0", "2e6"):

@@ -149,9 +149,9 @@ def rule_options() -> dict[str, Any]:
                                                 "stage wherever it would run ahead) | approach (run on) | stage "
                                                 "(followed); README."),
             "drop_gate": typer.Option(True, "--drop-gate/--no-drop-gate",
-                                      help="A fall of the force that the stage's position explains (an elastic "
-                                           "pull-back) is no tear; --no-drop-gate: the book's rule on the force "
-                                           "alone.")}
+                                      help="A fall of the force that the stage's retreat since the force's "
+                                           "peak explains (an elastic pull-back, through the sensor's flexure) "
+                                           "is no tear; --no-drop-gate: the book's rule on the force alone.")}
 
 
 def out_dir_option(help: str, default: Optional[str] = None) -> Any:
