@@ -1,5 +1,6 @@
 """The autonomous puncture: sensor, embryo, force laws, switching, detection, trips, campaigns, CLI."""
 
+import csv
 import dataclasses
 import json
 import time
@@ -755,6 +756,37 @@ def test_a_campaign_s_target_depth_and_approach_speed_from_the_cli(capsys):
                          (("embryos", "--target-depth-um", "nan"), "--target-depth-um = nan um is out of range")):
         rc, out, err = _run(capsys, *argv)
         assert rc == 2 and needle in err and out == "" and err.count("\n") == 1, err
+
+
+def test_the_summary_counts_what_each_lost_embryo_failed_and_the_cli_points_to_the_table(capsys, tmp_path):
+    """``survival_lost_to`` counts the embryos each survival criterion lost (the row's ``lost_to``), one
+    embryo under each it failed: at a 10 um target under ``hil`` the default blend's tip goes past the
+    target (README, *Choosing the settings*: survival 6 % on seed 7's 100) and the table's text says so
+    with a note; at 20 um no tip is lost and no note is printed."""
+    from cellpuncture.puncture.measure import SURVIVAL_CRITERIA, SURVIVAL_DEFORMATION_M, SURVIVAL_OVERSHOOT_M
+
+    rc, out, _ = _run(capsys, "puncture", "--embryos", "12", "--stage", "mixed", "--seed", "7", "--conditions",
+                      "hil", "--target-depth-um", "10", "--json", "--out", str(tmp_path))
+    s = json.loads(out)
+    lost = s["survival_lost_to"]
+    assert rc == 0 and set(lost) == set(SURVIVAL_CRITERIA) and lost["tip_overshoot"] >= 9
+    rows = list(csv.DictReader(open(tmp_path / "embryos.csv")))
+    assert lost["outcome"] == sum(r["outcome"] != "done" for r in rows) == 12 - s["outcomes"]["done"]
+    done = [r for r in rows if r["outcome"] == "done"]
+    assert lost["tip_overshoot"] == sum(float(r["tip_overshoot_um"]) > SURVIVAL_OVERSHOOT_M * 1e6 for r in done)
+    assert lost["deformation"] == sum(float(r["deformation_um"]) > SURVIVAL_DEFORMATION_M * 1e6 for r in done)
+    for r in rows:  # an embryo survived exactly when it lost to no criterion
+        assert (r["survived"] == "True") == (r["lost_to"] == "")
+        assert set(filter(None, r["lost_to"].split("+"))) <= set(SURVIVAL_CRITERIA)
+    assert s["survival_rate"] == pytest.approx(sum(r["lost_to"] == "" for r in rows) / 12)
+    rc, out, _ = _run(capsys, "puncture", "--embryos", "12", "--stage", "mixed", "--seed", "7", "--conditions",
+                      "hil", "--target-depth-um", "10")
+    text = " ".join(out.split())
+    assert rc == 0 and (f"note: hybrid mode: {lost['tip_overshoot']} of the {s['outcomes']['done']} done embryos "
+                        f"lost to the tip's overshoot (more than 5 um past the 10 um target") in text
+    assert "'Choosing the settings'" in text
+    rc, out, _ = _run(capsys, "puncture", "--embryos", "12", "--stage", "mixed", "--seed", "7", "--conditions", "hil")
+    assert rc == 0 and "survival_lost_to" in out and "note:" not in out
 
 
 def test_a_slow_approach_gets_a_task_long_enough_for_its_timeout(capsys):

@@ -109,8 +109,26 @@ def puncture_cmd(
         print_json(summary)
         return
     print_figures(f"{embryos} {stage} embryos, {mode} mode, {conditions} conditions", summary, skip=("files",))
+    note = survival_note(summary)
+    if note:
+        console.print(escape(note))
     for p in summary.get("files", []):
         console.print(f"wrote {p}")
+
+
+def survival_note(summary: dict) -> str | None:
+    """A line on the embryos a campaign lost to the tip's overshoot (``None``: none), pointing to the
+    README's table of how far past the target each mode and way out carries the tip."""
+    from .puncture.measure import SURVIVAL_OVERSHOOT_M
+
+    lost = summary["survival_lost_to"]["tip_overshoot"]
+    if not lost:
+        return None
+    done = summary["outcomes"].get("done", 0)
+    return (f"note: {summary['mode']} mode: {lost} of the {done} done embryos lost to the tip's overshoot (more "
+            f"than {SURVIVAL_OVERSHOOT_M * 1e6:g} um past the {summary['target_depth_um']:g} um target; the done "
+            f"embryos' mean {summary['mean_tip_overshoot_um']:.2f} um). README, 'Choosing the settings': how far "
+            f"past the target each mode and way out carries the tip after the tear, shallow targets included.")
 
 
 def embryos_cmd(
@@ -280,6 +298,10 @@ def _puncture_compare(spec, against: list[str], scheduler: Optional[str], worker
             cells.append(format_value(res["summaries"][m][k]))
         t.add_row(escape(k), *cells)
     console.print(t)
+    for m in modes:
+        note = survival_note(res["summaries"][m])
+        if note:
+            console.print(escape(note))
     for other, figs in res["paired"].items():
         n = max(d["n"] for d in figs.values())
         p = Table(title=f"{res['mode']} minus {other}, {n} embryos paired: mean, 95 % interval", show_edge=False)

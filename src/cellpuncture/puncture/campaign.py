@@ -34,7 +34,7 @@ from ..plant.piezo_stage import rest_state, step_args
 from ..plant.sensors import ForceSensorParams, calibrate, force_counts
 from ..sim.conditions import get_conditions
 from ..sim.puncture import PunctureRun, run_loop
-from .measure import measure
+from .measure import SURVIVAL_CRITERIA, measure
 from .options import OPTIONS, check_options, options_summary
 from .stages import decode_events
 from .stage_move import move_duration, stage_move_time
@@ -82,6 +82,7 @@ class PunctureResult:
         """The per-embryo CSV row (um, mN, ms, s)."""
         m = self.metrics
         return {"stage": self.embryo.stage, "outcome": self.outcome, "survived": m["survived"],
+                "lost_to": "+".join(m["lost_to"]),
                 "rupture_force_mN": self.embryo.rupture_force_n * 1e3, "peak_force_mN": m["peak_force_n"] * 1e3,
                 "rupture_time_s": m["rupture_time_s"], "detection_delay_ms": _scaled(m["detection_delay_s"], 1e3),
                 "deformation_um": _scaled(m["deformation_m"], 1e6),
@@ -594,6 +595,7 @@ def summarize(results: list[PunctureResult], spec: CampaignSpec) -> dict:
             "success_rate": len(ok) / len(rows), "survival_rate": sum(r["survived"] for r in rows) / len(rows),
             "success_rate_ci95": rate_ci(len(ok), len(rows)),
             "survival_rate_ci95": rate_ci(sum(bool(r["survived"]) for r in rows), len(rows)),
+            "survival_lost_to": {c: sum(c in r.metrics["lost_to"] for r in results) for c in SURVIVAL_CRITERIA},
             "mean_cycle_s": float(cyc.mean()), "embryos_per_min": 60.0 / float(cyc.mean()),
             "mean_peak_force_mN": mean("peak_force_mN"), "mean_deformation_um": mean("deformation_um"),
             "mean_overshoot_um": mean("overshoot_um"), "mean_tip_overshoot_um": mean("tip_overshoot_um"),

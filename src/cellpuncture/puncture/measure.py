@@ -27,6 +27,8 @@ from ..sim.puncture import PunctureRun
 
 SURVIVAL_DEFORMATION_M = 45e-6
 SURVIVAL_OVERSHOOT_M = 5e-6
+SURVIVAL_CRITERIA = ("outcome", "deformation", "tip_overshoot")
+"""The criteria an embryo survives by (:func:`survival_lost_to`), in the order they are judged."""
 WINDOW_MARGIN = 5
 """Samples either side of a hand-over that its step measures include."""
 
@@ -150,8 +152,8 @@ def measure(run: PunctureRun, emb: EmbryoParams, events: list, *, x_start_m: flo
     peak = float(np.max(fe))
     if rupture_t is not None:
         peak = max(peak, emb.stiffness_n_per_m * deform + emb.damping_ns_per_m * speed)
-    survived = bool(outcome == "done" and deform <= SURVIVAL_DEFORMATION_M
-                    and tip_overshoot is not None and tip_overshoot <= SURVIVAL_OVERSHOOT_M)
+    lost_to = survival_lost_to(outcome, deform, tip_overshoot)
+    survived = not lost_to
     return outcome, {"peak_force_n": peak, "rupture_time_s": rupture_t, "detection_delay_s": delay,
                      "deformation_m": deform, "speed_at_rupture_m_per_s": speed, "overshoot_m": overshoot,
                      "tip_overshoot_m": tip_overshoot, "target_m": target,
@@ -162,8 +164,29 @@ def measure(run: PunctureRun, emb: EmbryoParams, events: list, *, x_start_m: flo
                      "switch_out_blend_step_v": largest_change(blend, win_out) if blend_out else 0.0,
                      "way_out_voltage_step_v": way_out, "way_in_voltage_step_v": way_in,
                      "after_tear_voltage_step_v": after_tear,
-                     "puncture_time_s": float(t[-1] + run.dt), "survived": survived}
+                     "puncture_time_s": float(t[-1] + run.dt), "survived": survived, "lost_to": lost_to}
 
 
-__all__ = ["measure", "outcome_of", "event_time", "switch_windows", "largest_change", "SURVIVAL_DEFORMATION_M",
-           "SURVIVAL_OVERSHOOT_M"]
+def survival_lost_to(outcome: str, deformation_m: float | None, tip_overshoot_m: float | None) -> tuple[str, ...]:
+    """The survival criteria an embryo's puncture failed (empty: it survived): ``outcome`` (not
+    ``done``; nothing else is then counted), ``deformation`` (the chorion deformed by more than
+    ``SURVIVAL_DEFORMATION_M`` at the tear), ``tip_overshoot`` (the tip went more than
+    ``SURVIVAL_OVERSHOOT_M`` past the target, or was not measured).
+
+    >>> survival_lost_to("done", 50e-6, 6e-6)
+    ('deformation', 'tip_overshoot')
+    >>> survival_lost_to("done", 30e-6, 1e-6)
+    ()
+    """
+    if outcome != "done":
+        return ("outcome",)
+    lost = []
+    if deformation_m is None or not deformation_m <= SURVIVAL_DEFORMATION_M:
+        lost.append("deformation")
+    if tip_overshoot_m is None or not tip_overshoot_m <= SURVIVAL_OVERSHOOT_M:
+        lost.append("tip_overshoot")
+    return tuple(lost)
+
+
+__all__ = ["measure", "outcome_of", "survival_lost_to", "event_time", "switch_windows", "largest_change",
+           "SURVIVAL_DEFORMATION_M", "SURVIVAL_OVERSHOOT_M", "SURVIVAL_CRITERIA"]
