@@ -459,6 +459,32 @@ def test_a_row_on_the_in_process_rig_is_the_campaigns_row():
     assert row.at(0.75e-3) is None and row.at(-1.5e-3) is None  # between two places, before the first
 
 
+def test_a_rows_summary_gives_the_stage_past_the_target_as_the_laser_read_it():
+    """``mean_stage_past_target_um`` / ``max_stage_past_target_um``: the stage's furthest past the target
+    from the detection until on target, by the laser, over the done embryos. At a 10 um target under
+    1 ms the lurch after the tear carries the stage micrometres past it, as it does the campaign's
+    (README, *Choosing the settings*); at the default 20 um only the laser's own readings are left."""
+    row = EmbryoRow(resolve_embryos(None), "mixed", seed=7)
+    got = {}
+    for depth in (10e-6, 20e-6):
+        st = PunctureSettings(mode="hybrid", target_depth_m=depth)
+        rig = PunctureSimRig(PLANT, HIL.dt_s, x0=X0, seed=7, row=row)
+        res = row_on_rig(rig, prepare_puncture(EMB, st, conditions="hil", seed=1), embryos=5, pitch_m=1.5e-3,
+                         realtime=False, target_depth_m=depth)
+        s, lines = res.summary(), res.rows()
+        assert s["outcomes"] == {"done": 5}
+        past = [r["stage_past_target_um"] for r in lines]
+        assert s["mean_stage_past_target_um"] == pytest.approx(np.mean(past))
+        assert s["max_stage_past_target_um"] == max(past)
+        got[depth] = s
+        if depth == 10e-6:
+            camp = run_campaign(CampaignSpec(embryos=5, stage="mixed", conditions="hil", seed=7,
+                                             target_depth_m=depth), workers=1)["summary"]
+            assert s["mean_stage_past_target_um"] == pytest.approx(camp["mean_overshoot_um"], abs=1.0)
+    assert got[10e-6]["mean_stage_past_target_um"] > 2.0
+    assert got[20e-6]["max_stage_past_target_um"] < 1.0
+
+
 def test_a_rows_first_cycle_counts_its_lead_in():
     """A row begun from a needle at rest at 0 V: the first embryo's cycle is its lead-in (81 ms) and its
     puncture, the next ones' the stage's move and the puncture (home at the start, no lead-in): the

@@ -76,6 +76,8 @@ def row_summary(lines: list[dict], embryos: int, pitch_m: float, stop_reason: st
             "mean_move_s": float(np.mean(moves)) if moves else 0.0,
             "mean_peak_force_mN": float(np.mean([r["peak_force_mN"] for r in done])) if done else None,
             "max_abs_target_error_um": (float(max(abs(r["target_error_um"]) for r in done)) if done else None),
+            "mean_stage_past_target_um": (float(np.mean([r["stage_past_target_um"] for r in done])) if done else None),
+            "max_stage_past_target_um": (float(max(r["stage_past_target_um"] for r in done)) if done else None),
             "max_voltage_step_v": float(max(r["max_voltage_step_v"] for r in lines)) if lines else None,
             "max_abs_stage_error_um": (float(max(abs(r["stage_error_um"]) for r in lines)) if lines else None),
             "overruns": int(sum(r["overruns"] for r in lines)),
