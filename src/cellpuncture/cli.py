@@ -14,7 +14,7 @@ from rich.table import Table
 from .cli_common import (command_group, console, created_dirs, out_dir_option, out_file_option, pitch_mm_option,
                          print_figures, print_json, seed_option)
 from .cli_design import design_app, table_2_3_cmd, table_2_4_cmd
-from .cli_puncture import (detect_rupture_cmd, embryos_cmd, puncture_cmd, reproduce_force_tracking_cmd,
+from .cli_puncture import (detect_rupture_cmd, embryos_cmd, puncture_cmd, reproduce_force_tracking_cmd, sensor_cmd,
                            reproduce_hybrid_cmd, way_out_cmd)
 from .cli_rig import (embryo_row, open_rig, resolve_rig, rig_calibrate_force_cmd, rig_characterize_cmd, rig_check_cmd,
                       rig_init_cmd, rig_plot_cmd, rig_puncture_cmd)
@@ -39,6 +39,7 @@ reproduce_app.command("table-2.3")(table_2_3_cmd)
 reproduce_app.command("table-2.4")(table_2_4_cmd)
 app.command("puncture")(puncture_cmd)
 app.command("embryos")(embryos_cmd)
+app.command("sensor")(sensor_cmd)
 app.command("detect-rupture")(detect_rupture_cmd)
 app.command("way-out")(way_out_cmd)
 reproduce_app.command("force-tracking")(reproduce_force_tracking_cmd)

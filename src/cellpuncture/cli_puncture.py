@@ -1,5 +1,5 @@
-"""The puncture commands: ``puncture`` (with ``--compare``), ``embryos``, ``detect-rupture``, ``reproduce
-force-tracking`` and ``reproduce hybrid`` (chapters 7-8)."""
+"""The puncture commands: ``puncture`` (with ``--compare``), ``embryos``, ``sensor``, ``detect-rupture``,
+``reproduce force-tracking`` and ``reproduce hybrid`` (chapters 7-8)."""
 
 from __future__ import annotations
 
@@ -17,6 +17,9 @@ from .plant.catalogue import DEFAULT_PLANT
 
 _SETTINGS = setting_options()
 _RULES = rule_options()
+_SENSOR_FILE = typer.Option(None, "--sensor-file",
+                            help="Force sensor file (TOML): a lab's own flexure, bridge and ADC (`cellpuncture "
+                                 "sensor --template` writes the built-in one; default: built in).")
 
 
 def puncture_cmd(
@@ -63,6 +66,7 @@ def puncture_cmd(
     embryo_file: Optional[str] = typer.Option(None, "--embryo-file",
                                               help="Embryo file (TOML): chorion mechanics per stage "
                                                    "(`cellpuncture embryos --template` writes the built-in one)."),
+    sensor_file: Optional[str] = _SENSOR_FILE,
     force_limit_mn: Optional[float] = _SETTINGS["force_limit_mn"],
     travel_limit_um: Optional[float] = _SETTINGS["travel_limit_um"],
     past_target_limit_um: Optional[float] = _SETTINGS["past_target_limit_um"],
@@ -92,6 +96,7 @@ def puncture_cmd(
                         unload_held_force=unload_held_force, way_out=way_out, way_out_slew_v_per_s=way_out_slew,
                         force_slew_v_per_s=force_slew, embryo_file=embryo_file, idle_reference=idle_reference,
                         drop_gate=drop_gate, way_out_rate_v_per_s=way_out_rate, way_out_plan=way_out_plan,
+                        sensor_file=sensor_file,
                         stage_speed_m_per_s=None if stage_speed_mm_s is None else stage_speed_mm_s * 1e-3,
                         **options_si({"force_limit_mn": force_limit_mn, "travel_limit_um": travel_limit_um,
                                       "past_target_limit_um": past_target_limit_um,
@@ -136,13 +141,14 @@ def embryos_cmd(
     template: bool = typer.Option(False, "--template", help="Print the embryo file of these embryos (TOML)."),
     plant: str = typer.Option(DEFAULT_PLANT, "--plant", help="The stage whose stroke they must fit: catalogue "
                                                              "name or plant file (TOML)."),
+    sensor_file: Optional[str] = _SENSOR_FILE,
     target_depth_um: Optional[float] = _SETTINGS["target_depth_um"],
     as_json: bool = typer.Option(False, "--json", help="Print one JSON object."),
 ) -> None:
     """List the embryos a campaign draws from: chorion mechanics, deformation and stroke per stage."""
     from .core.config import resolve_plant
     from .plant.contact import resolve_embryos
-    from .plant.sensors import ForceSensorParams
+    from .plant.sensor_file import resolve_force_sensor
     from .puncture.options import check_options, options_si
     from .puncture.stroke import stroke_budget
     from .puncture.supervisor import PunctureSettings
@@ -152,12 +158,14 @@ def embryos_cmd(
         sys.stdout.write(model.to_toml())
         return
     cfg = resolve_plant(plant)  # read once for every stage's row
+    sensor = resolve_force_sensor(sensor_file)
     depth = check_options(options_si({"target_depth_um": target_depth_um}), stroke_m=cfg.stroke_m,
-                          sensor_range_n=ForceSensorParams().range_n, defaults=False)
+                          sensor_range_n=sensor.range_n, defaults=False)
     settings = PunctureSettings(**depth)
-    rows = [stroke_budget(model.embryo(name), plant=cfg, settings=settings) for name in model.stages]
+    rows = [stroke_budget(model.embryo(name), plant=cfg, sensor=sensor, settings=settings) for name in model.stages]
     obj = {"source": model.source, "rupture_cv": model.rupture_cv, "stiffness_cv": model.stiffness_cv,
-           "plant": plant, "target_depth_um": settings.target_depth_m * 1e6, "stages": rows}
+           "plant": plant, "sensor_file": sensor_file, "target_depth_um": settings.target_depth_m * 1e6,
+           "stages": rows}
     if as_json:
         print_json(obj)
         return
@@ -175,6 +183,40 @@ def embryos_cmd(
     console.print(escape("needs: the approach gap + the deformation at rupture + the mechanism's and the "
                          "sensor's compliance at the rupture force + the target depth, against the stroke "
                          "(d v_max less the hysteresis at 0 V); a puncture that needs more trips and retracts"))
+
+
+def sensor_cmd(
+    sensor_file: Optional[str] = typer.Option(None, "--sensor-file", help="Force sensor file (TOML); default: "
+                                                                          "built in."),
+    template: bool = typer.Option(False, "--template", help="Print the sensor file of this sensor (TOML)."),
+    as_json: bool = typer.Option(False, "--json", help="Print one JSON object."),
+) -> None:
+    """What a force sensor does (deflection, ring, resolution, range) against issue #5's specification."""
+    from .plant.sensor_file import force_sensor_to_toml, resolve_force_sensor
+    from .plant.sensors import sensor_figures
+
+    sensor = resolve_force_sensor(sensor_file)
+    if template:
+        sys.stdout.write(force_sensor_to_toml(sensor))
+        return
+    figs = sensor_figures(sensor)
+    obj = {"sensor_file": sensor_file, **figs}
+    if as_json:
+        print_json(obj)
+        return
+    meets = figs["meets"]
+    spec = {"deflection_at_100mN_um": ("< 15", "deflection"), "damping_ratio": ("< 1 (it rings)", "rings"),
+            "range_mN": (">= 200", "range"), "resolution_mN": ("<= 0.1", "resolution"),
+            "adc_full_scale_mN": (">= the range", "adc_holds_range")}
+    t = Table(title=f"force sensor ({sensor_file or 'built in'})", show_edge=False)
+    for col in ("figure", "value", "issue #5", "meets"):
+        t.add_column(col, justify="left" if col in ("figure", "issue #5") else "right")
+    for k, v in figs.items():
+        if k == "meets":
+            continue
+        want, key = spec.get(k, ("", None))
+        t.add_row(escape(k), f"{v:.4g}", escape(want), "" if key is None else ("yes" if meets[key] else "no"))
+    console.print(t)
 
 
 def _gate_stiffness(n_per_mm: float) -> dict:

@@ -99,38 +99,41 @@ class ForceGains:
 
 
 FLEXURE_STIFFNESS_N_PER_M = ForceSensorParams.stiffness_n_per_m
-"""The force sensor's flexure as the force laws' nominal model has it [N/m]: the sensor's rated
-default (1e4 N/m), not a simulated sensor's own."""
+"""The rated force sensor's flexure [N/m] (1e4 N/m): the force laws' nominal model's unless a
+sensor of its own is given (:func:`force_gains_for_bandwidth`)."""
 
 
 def force_gains_for_bandwidth(model: PlantConfig, bandwidth_hz: float = FORCE_BANDWIDTH_HZ,
                               contact_stiffness_n_per_m: float = 2.5e3,
-                              pid_bandwidth_hz: float = PID_FORCE_BANDWIDTH_HZ) -> ForceGains:
+                              pid_bandwidth_hz: float = PID_FORCE_BANDWIDTH_HZ,
+                              flexure_stiffness_n_per_m: float = FLEXURE_STIFFNESS_N_PER_M) -> ForceGains:
     """Gains at ``bandwidth_hz``: TDE-PID's error dynamics critically damped there; PID's loop at it.
 
     For PID the static loop gain from volts to force through the series of
     mechanism (ke), flexure and contact is ``ke d k_s / (ke + k_s)`` (the
     contact's compliance in series too); the integral gain sets the crossover.
+    ``flexure_stiffness_n_per_m`` is the force sensor's flexure [N/m] (default: the rated sensor's).
     """
     w = 2 * math.pi * bandwidth_hz
     wp = 2 * math.pi * pid_bandwidth_hz
     st = model.stage
-    ks = FLEXURE_STIFFNESS_N_PER_M
+    ks = flexure_stiffness_n_per_m
     k_series = 1.0 / (1.0 / st.stiffness_n_per_m + 1.0 / ks + 1.0 / contact_stiffness_n_per_m)
     gain = st.d_m_per_v * k_series  # N per V
     return ForceGains(ki=w ** 3, kp=3 * w ** 2, kd=3 * w,
-                      env_stiffness_n_per_m=env_stiffness(contact_stiffness_n_per_m),
+                      env_stiffness_n_per_m=env_stiffness(contact_stiffness_n_per_m, flexure_stiffness_n_per_m),
                       pid_kp=0.2 / gain, pid_ki=wp / gain, pid_kd=0.0)
 
 
-def env_stiffness(contact_stiffness_n_per_m: float = 2.5e3) -> float:
+def env_stiffness(contact_stiffness_n_per_m: float = 2.5e3,
+                  flexure_stiffness_n_per_m: float = FLEXURE_STIFFNESS_N_PER_M) -> float:
     """The laws' nominal stiffness between the stage and the chorion [N/m]: the sensor's flexure in
-    series with the contact (2000 N/m at the default 2.5 N/mm).
+    series with the contact (2000 N/m at the default 2.5 N/mm and the rated 10 N/mm flexure).
 
-    >>> round(env_stiffness())
-    2000
+    >>> round(env_stiffness()), round(env_stiffness(flexure_stiffness_n_per_m=5e3))
+    (2000, 1667)
     """
-    return 1.0 / (1.0 / FLEXURE_STIFFNESS_N_PER_M + 1.0 / contact_stiffness_n_per_m)
+    return 1.0 / (1.0 / flexure_stiffness_n_per_m + 1.0 / contact_stiffness_n_per_m)
 
 
 @nb.njit(cache=True, nogil=True, error_model="numpy", inline="always")

@@ -238,3 +238,40 @@ def calibrate(params: ForceSensorParams, *, weights_g: tuple[float, ...] = STAND
     slope, intercept = np.polyfit(f, means, 1)
     resid = means - (slope * f + intercept)
     return ForceCalibration(float(intercept), float(1.0 / slope), float(np.sqrt(np.mean(resid ** 2)) / slope))
+
+
+SPEC_DEFLECTION_AT_100MN_M = 15e-6
+"""Issue #5: 100 mN deflects the flexure by less than this [m]."""
+SPEC_RANGE_N = 0.2
+"""Issue #5: the rated range [N]."""
+SPEC_RESOLUTION_N = 1e-4
+"""Issue #5 (and the book's sensor): the resolution [N]."""
+
+
+def sensor_figures(p: ForceSensorParams) -> dict:
+    """What a force sensor does, and whether it meets issue #5's specification (um, mN, mV, Hz, ms at
+    the edge).
+
+    The resolution is the larger of the ADC's step and the noise per conversion (1 sigma), in force;
+    the ADC's full scale, in force, must hold the rated range and the bridge's imbalance, or the
+    reading clips before the rated range.
+
+    >>> f = sensor_figures(ForceSensorParams())
+    >>> round(f["deflection_at_100mN_um"], 1), round(f["ring_hz"]), round(f["damping_ratio"], 3)
+    (10.0, 356, 0.02)
+    >>> round(f["resolution_mN"], 3), f["meets"]
+    (0.051, {'deflection': True, 'rings': True, 'range': True, 'resolution': True, 'adc_holds_range': True})
+    """
+    k, m, c = p.stiffness_n_per_m, p.needle_mass_kg, p.damping_ns_per_m
+    zeta = c / (2.0 * np.sqrt(k * m))
+    lsb_n = p.lsb_v / p.volts_per_n
+    resolution_n = max(lsb_n, p.noise_n)
+    full_scale_n = (0.5 * p.adc_vref_v / p.adc_gain - abs(p.imbalance_v)) / p.volts_per_n
+    deflection = 0.1 / k
+    return {"deflection_at_100mN_um": deflection * 1e6, "ring_hz": float(np.sqrt(k / m) / (2 * np.pi)),
+            "damping_ratio": float(zeta), "bridge_mV_per_N": p.volts_per_n * 1e3, "lsb_mN": lsb_n * 1e3,
+            "noise_mN": p.noise_n * 1e3, "resolution_mN": resolution_n * 1e3, "range_mN": p.range_n * 1e3,
+            "adc_full_scale_mN": full_scale_n * 1e3, "conversion_ms": 1e3 / p.adc_rate_hz,
+            "meets": {"deflection": bool(deflection < SPEC_DEFLECTION_AT_100MN_M), "rings": bool(zeta < 1.0),
+                      "range": bool(p.range_n >= SPEC_RANGE_N), "resolution": bool(resolution_n <= SPEC_RESOLUTION_N),
+                      "adc_holds_range": bool(full_scale_n >= p.range_n)}}

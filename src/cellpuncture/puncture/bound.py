@@ -152,7 +152,7 @@ class _Bound:
         self.y_free, self.x_free = rp(np.array([u_prev]), n, quantize=True)
         # from the tear, the detection may come at any sample up to the puncture's own, and the
         # target is where the command has put the stage by then, plus the depth (as measured)
-        self.depth = float(spec.settings().target_depth_m)
+        self.depth = float(spec.settings(result.sensor).target_depth_m)
         self.k_det = rp.k_det
         # the linear plant's response: the hysteresis and the embryo taken out, a one-volt step at
         # the first free sample (down where a rise would pass the amplifier's range)
@@ -389,7 +389,7 @@ def _bound_for(spec: CampaignSpec, index: int, result: PunctureResult, start: st
     """The bound's parts for one puncture, over the oracle's horizon (the positioning time and twice
     the settling time)."""
     check_start(start)
-    settings = spec.settings()
+    settings = spec.settings(result.sensor)
     dt = result.run.dt
     n = int(round(settings.position_time_s / dt)) + int(round(2 * settings.settle_time_s / dt))
     return _Bound(spec, index, result, n, start)

@@ -21,7 +21,7 @@ import numpy as np
 
 from ..control import make_controller
 from ..control.base import Controller
-from ..control.force import make_force_controller
+from ..control.force import force_gains_for_bandwidth, make_force_controller
 from ..control.way_out import lq_way_out_params
 from ..core.config import plant_to_toml, resolve_plant
 from ..core.errors import ConfigError, check_seed
@@ -31,6 +31,7 @@ from ..estimation.needle import needle_observer_params
 from ..plant.catalogue import DEFAULT_PLANT, PlantConfig
 from ..plant.contact import EmbryoModel, EmbryoParams, check_pitch, resolve_embryos
 from ..plant.piezo_stage import rest_state, step_args
+from ..plant.sensor_file import force_sensor_to_toml, resolve_force_sensor
 from ..plant.sensors import ForceSensorParams, calibrate, force_counts
 from ..sim.conditions import get_conditions
 from ..sim.puncture import PunctureRun, run_loop
@@ -77,6 +78,8 @@ class PunctureResult:
     plant: PlantConfig = field(repr=False)
     """The piezo stage it ran on (nominal, before the conditions), as resolved: a replay of this
     puncture (:class:`~cellpuncture.puncture.oracle.Replay`) builds its loop on it, not on a file."""
+    sensor: ForceSensorParams = field(default=ForceSensorParams(), repr=False)
+    """The force sensor it ran with (a replay's too)."""
 
     def row(self) -> dict:
         """The per-embryo CSV row (um, mN, ms, s)."""
@@ -146,7 +149,10 @@ def prepare_puncture(emb: EmbryoParams, settings: PunctureSettings = PunctureSet
     conditions : str
         ``sim`` or ``hil``: the step, the sensor and DAC, the I/O delay, the laws' tuning.
     sensor : ForceSensorParams
-        The force sensor (calibrated with standard weights, seeded).
+        The force sensor (calibrated with standard weights, seeded; its flexure is also the force
+        laws' nominal one). The drop gate's stiffness is the settings' own
+        (:attr:`PunctureSettings.drop_gate_stiffness_n_per_m`; :meth:`CampaignSpec.settings` sets it
+        to the sensor's flexure).
     seed : int
         Seed of the calibration's noise.
 
@@ -177,7 +183,8 @@ def prepare_puncture(emb: EmbryoParams, settings: PunctureSettings = PunctureSet
     x0 = settings.x_start_m
     u0, h0 = rest_state(true.stage, x0)
     pos = make_controller("fontsm-tde", model, conditions=cond.name)
-    frc = make_force_controller(settings.force_law, model, measurement_delay=cond.delay_samples)
+    gains = force_gains_for_bandwidth(model, flexure_stiffness_n_per_m=sensor.stiffness_n_per_m)
+    frc = make_force_controller(settings.force_law, model, gains, measurement_delay=cond.delay_samples)
     ref0 = (x0, 0.0, 0.0)  # the approach starts from rest (PunctureSettings.approach_ramp_s)
     ps, fs = pos.initial_state(x0, u0, ref0), frc.initial_state(x0, u0, ref0)
     ss = np.zeros(N_STATE)
@@ -268,7 +275,7 @@ def puncture_one(emb: EmbryoParams, *, settings: PunctureSettings = PunctureSett
     outcome, metrics = measure(run, emb, events, x_start_m=settings.x_start_m,
                                target_depth_m=settings.target_depth_m, blend_out=settings.way_out == "blend")
     metrics["cycle_s"] = metrics["puncture_time_s"] + move_s
-    return PunctureResult(emb, outcome, metrics, events, run, model)
+    return PunctureResult(emb, outcome, metrics, events, run, model, sensor)
 
 
 @dataclass(frozen=True)
@@ -338,6 +345,10 @@ class CampaignSpec:
     way_out_plan : str
         The LQ way out's plan to the target (:attr:`PunctureSettings.way_out_plan`): ``stage``
         (from where the stage is) or ``rest`` (from where the released stage would come to rest).
+    sensor_file : str or None
+        A force sensor file (:func:`~cellpuncture.plant.sensor_file.load_force_sensor`: a lab's own
+        flexure, bridge and ADC), read once where the campaign starts; ``None``: the built-in sensor.
+        Its flexure is the force laws' nominal one and the drop gate's stiffness.
     """
 
     embryos: int = 20
@@ -365,14 +376,18 @@ class CampaignSpec:
     drop_gate: bool = True
     way_out_rate_v_per_s: float | None = None
     way_out_plan: str = "stage"
+    sensor_file: str | None = None
 
     def embryo_seed(self, index: int) -> int:
         """The seed of embryo ``index``'s puncture (its noise and its sensor's calibration)."""
         return self.seed * 100_003 + index
 
-    def settings(self) -> PunctureSettings:
-        """The supervisor's settings for this campaign."""
+    def settings(self, sensor: ForceSensorParams | None = None) -> PunctureSettings:
+        """The supervisor's settings for this campaign, with ``sensor`` (default: the spec's own,
+        :meth:`sensor`) the drop gate's stiffness."""
+        sensor = self.sensor() if sensor is None else sensor
         return PunctureSettings(mode=self.mode, force_law=self.force_law, needle_observer=bool(self.needle_observer),
+                                drop_gate_stiffness_n_per_m=sensor.stiffness_n_per_m,
                                 unload_held_force=bool(self.unload_held_force), way_out=self.way_out,
                                 way_out_slew_v_per_s=self.way_out_slew_v_per_s,
                                 force_slew_v_per_s=self.force_slew_v_per_s, idle_reference=self.idle_reference,
@@ -386,19 +401,24 @@ class CampaignSpec:
         ``field: value`` [SI] (``None``: the settings' default)."""
         return {t.field: getattr(self, t.field) for t in OPTIONS}
 
+    def sensor(self) -> ForceSensorParams:
+        """The force sensor: the built-in one, or the sensor file's (read here)."""
+        return resolve_force_sensor(self.sensor_file)
+
     def validate(self) -> EmbryoModel:
         """Raise :class:`ConfigError` naming the first invalid field; return the embryos to draw
         from (the built-in ones or the embryo file's, read once here)."""
         return self.resolve()[0]
 
-    def resolve(self) -> tuple[EmbryoModel, PlantConfig]:
-        """:meth:`validate`, returning the embryos to draw from and the piezo stage, each file read
-        once here."""
+    def resolve(self) -> tuple[EmbryoModel, PlantConfig, ForceSensorParams]:
+        """:meth:`validate`, returning the embryos to draw from, the piezo stage and the force
+        sensor, each file read once here."""
         if not (1 <= int(self.embryos) <= 1_000_000):
             raise ConfigError(f"--embryos = {self.embryos!r} is out of range (valid: 1..1000000)")
         check_seed(self.seed)
         plant = resolve_plant(self.plant)
         model = resolve_embryos(self.embryo_file)
+        sensor = self.sensor()
         if self.stage != "mixed":
             model.embryo(self.stage)
         from .supervisor import MODES
@@ -414,8 +434,8 @@ class CampaignSpec:
         check_pitch(self.pitch_m)
         move_duration(self.pitch_m, self.stage_speed_m_per_s)
         check_options(self.options(), stroke_m=get_conditions(self.conditions).apply(plant).stroke_m,
-                          sensor_range_n=ForceSensorParams().range_n)
-        return model, plant
+                      sensor_range_n=sensor.range_n, sensor=_sensor_words(self.sensor_file))
+        return model, plant, sensor
 
 
 def check_way_out(way_out: str, way_out_slew_v_per_s: float | None, force_slew_v_per_s: float | None,
@@ -454,25 +474,32 @@ def check_idle_reference(idle_reference: str) -> None:
                           f"{', '.join(IDLE_REFERENCES)})")
 
 
-def _embryo_task(spec: CampaignSpec, plant: PlantConfig, emb: EmbryoParams, i: int, move: float) -> PunctureResult:
-    """One embryo of a campaign on ``plant`` (the spec's, resolved; a plain function, so that Dask workers
-    can run it)."""
-    settings = spec.settings()
-    return puncture_one(emb, settings=settings, plant=plant, conditions=spec.conditions, seed=spec.embryo_seed(i),
-                        move_s=move, max_s=task_length_s(settings))
+def _sensor_words(sensor_file: str | None) -> str:
+    """The force sensor as a range error names it."""
+    return "the force sensor's rated range" if sensor_file is None else f"the range_mN of sensor file {sensor_file!r}"
+
+
+def _embryo_task(spec: CampaignSpec, plant: PlantConfig, sensor: ForceSensorParams, emb: EmbryoParams, i: int,
+                 move: float) -> PunctureResult:
+    """One embryo of a campaign on ``plant`` with ``sensor`` (the spec's, resolved; a plain function, so
+    that Dask workers can run it)."""
+    settings = spec.settings(sensor)
+    return puncture_one(emb, settings=settings, plant=plant, conditions=spec.conditions, sensor=sensor,
+                        seed=spec.embryo_seed(i), move_s=move, max_s=task_length_s(settings))
 
 
 def puncture_of(spec: CampaignSpec, index: int) -> PunctureResult:
     """Embryo ``index`` of the campaign ``spec`` punctured alone, as the campaign punctures it (the
     same embryo, plant and seeds; no stage move in its cycle)."""
-    model, plant = spec.resolve()
+    model, plant, sensor = spec.resolve()
     emb = model.draw(spec.stage, spec.embryos, np.random.default_rng(spec.seed))[index]
-    return _embryo_task(spec, plant, emb, index, 0.0)
+    return _embryo_task(spec, plant, sensor, emb, index, 0.0)
 
 
 def run_campaign(spec: CampaignSpec, *, workers: int | None = None, scheduler: str | None = None) -> dict:
-    """Puncture the row; return ``{"summary": ..., "embryos": [rows], "results": [...], "plant": ...}``
-    (``plant``: the :class:`~cellpuncture.plant.catalogue.PlantConfig` it ran on).
+    """Puncture the row; return ``{"summary": ..., "embryos": [rows], "results": [...], "plant": ...,
+    "sensor": ...}`` (``plant``: the :class:`~cellpuncture.plant.catalogue.PlantConfig` it ran on,
+    ``sensor``: the :class:`~cellpuncture.plant.sensors.ForceSensorParams`).
 
     Embryos run across this machine's cores (threads: the compiled loop
     releases the GIL), or, with ``scheduler`` (a Dask scheduler address; the
@@ -494,22 +521,23 @@ def run_campaign(spec: CampaignSpec, *, workers: int | None = None, scheduler: s
     [('approach', 'puncture', 'contact'), ('puncture', 'positioning', 'rupture'),
      ('positioning', 'exit', 'on_target'), ('exit', 'done', 'home')]
     """
-    model, plant = spec.resolve()  # each file read once: the workers get the stage, not its file
+    model, plant, sensor = spec.resolve()  # each file read once: the workers get the stage, not its file
     n = thread_count(workers, spec.embryos)  # checked before any embryo, whichever runs them
     embryos = model.draw(spec.stage, spec.embryos, np.random.default_rng(spec.seed))
     move = stage_move_time(spec.pitch_m, spec.stage_speed_m_per_s)
     if scheduler is not None:
-        results = _run_on_dask(spec, plant, embryos, move, scheduler)
+        results = _run_on_dask(spec, plant, sensor, embryos, move, scheduler)
     else:
-        puncture_one(embryos[0], settings=spec.settings(), plant=plant,
+        puncture_one(embryos[0], settings=spec.settings(sensor), plant=plant, sensor=sensor,
                      conditions=spec.conditions, seed=0, max_s=0.01)  # compile once, outside the threads
         with ThreadPoolExecutor(max_workers=n) as pool:
-            results = list(pool.map(lambda i: _embryo_task(spec, plant, embryos[i], i, move), range(spec.embryos)))
+            results = list(pool.map(lambda i: _embryo_task(spec, plant, sensor, embryos[i], i, move),
+                                    range(spec.embryos)))
     return {"summary": summarize(results, spec), "embryos": [r.row() for r in results], "results": results,
-            "plant": plant}
+            "plant": plant, "sensor": sensor}
 
 
-def _run_on_dask(spec, plant, embryos, move, scheduler):
+def _run_on_dask(spec, plant, sensor, embryos, move, scheduler):
     try:
         from dask.distributed import Client
     except ImportError:
@@ -520,8 +548,8 @@ def _run_on_dask(spec, plant, embryos, move, scheduler):
     except (OSError, TimeoutError) as exc:
         raise ConfigError(f"--scheduler {scheduler!r}: cannot connect ({exc})") from None
     try:
-        futures = client.map(_embryo_task, [spec] * len(embryos), [plant] * len(embryos), embryos,
-                             range(len(embryos)), [move] * len(embryos), pure=False)
+        futures = client.map(_embryo_task, [spec] * len(embryos), [plant] * len(embryos), [sensor] * len(embryos),
+                             embryos, range(len(embryos)), [move] * len(embryos), pure=False)
         return client.gather(futures)
     finally:
         client.close()
@@ -554,6 +582,7 @@ def write_campaign(res: dict, spec: CampaignSpec, out) -> list[str]:
         f.attrs["version"] = __version__
         f.attrs["spec"] = json.dumps(asdict(spec))
         f.attrs["plant"] = plant_to_toml(res["plant"])  # the stage it ran on, as a plant file
+        f.attrs["sensor"] = force_sensor_to_toml(res["sensor"])  # the force sensor, as a sensor file
         f.attrs["summary"] = json.dumps(res["summary"])
         for i, r in enumerate(res["results"]):
             g = f.create_group(f"embryo_{i:05d}")
@@ -572,7 +601,7 @@ def summarize(results: list[PunctureResult], spec: CampaignSpec) -> dict:
     """The campaign summary (the ``--json`` keys of ``cellpuncture puncture``)."""
     rows = [r.row() for r in results]
     ok = [r for r in rows if r["outcome"] == "done"]
-    settings = spec.settings()
+    settings = spec.settings(results[0].sensor)  # the sensor they ran with (its file not read again)
     cyc = np.array([r["cycle_s"] for r in rows])
     delays = np.array([r["detection_delay_ms"] for r in rows if r["detection_delay_ms"] is not None])
 
@@ -587,7 +616,7 @@ def summarize(results: list[PunctureResult], spec: CampaignSpec) -> dict:
             "way_out_plan": spec.way_out_plan if spec.way_out == "lq" else None,
             "force_slew_V_per_s": spec.force_slew_v_per_s, "idle_reference": spec.idle_reference,
             "drop_gate": bool(spec.drop_gate),
-            "stage": spec.stage, "embryo_file": spec.embryo_file,
+            "stage": spec.stage, "embryo_file": spec.embryo_file, "sensor_file": spec.sensor_file,
             "conditions": spec.conditions, "plant": spec.plant, "pitch_mm": spec.pitch_m * 1e3,
             "stage_speed_mm_per_s": _scaled(spec.stage_speed_m_per_s, 1e3),
             "stage_move_s": stage_move_time(spec.pitch_m, spec.stage_speed_m_per_s),

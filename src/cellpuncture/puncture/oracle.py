@@ -176,8 +176,9 @@ class Replay:
         if det is None or result.metrics["target_m"] is None:
             raise ConfigError(f"embryo {index}: no rupture was detected (outcome {result.outcome!r}): "
                               "there is no way out to optimize")
-        self.setup = prepare_puncture(result.embryo, spec.settings(), plant=result.plant,  # the stage it ran on
-                                      conditions=spec.conditions, seed=spec.embryo_seed(index))
+        self.setup = prepare_puncture(result.embryo, spec.settings(result.sensor), plant=result.plant,
+                                      conditions=spec.conditions, sensor=result.sensor,  # what it ran on
+                                      seed=spec.embryo_seed(index))
         self.dt = run.dt
         self.kd = int(np.searchsorted(run["t"], det - 1e-12))
         self.t0 = float(run["t"][self.kd])
@@ -261,11 +262,11 @@ def best_way_out(spec: CampaignSpec, index: int, *, step_bound_v: float | None =
     check_start(start)
     if not (0.0 < knot_s <= 0.05):
         raise ConfigError(f"knot spacing = {knot_s!r} s is out of range (valid: 0 < knot_s <= 0.05 s)")
-    settings = spec.settings()
     if not (0 <= index < spec.embryos):
         raise ConfigError(f"embryo index = {index!r} is out of range (valid: 0..{spec.embryos - 1})")
     if result is None:
         result = puncture_of(spec, index)
+    settings = spec.settings(result.sensor)
     rp = Replay(spec, index, result, start)
     # the command is piecewise linear between knots every m samples (every sample at 1 ms), the
     # first segment starting from the last command before the detection: its largest step is

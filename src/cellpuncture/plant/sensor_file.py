@@ -1,0 +1,112 @@
+"""Force sensor files (TOML): a lab's own strain-gauge force sensor for the simulator.
+
+A sensor file has up to four tables, units in the keys; a key left out keeps the built-in sensor's
+value (:class:`~cellpuncture.plant.sensors.ForceSensorParams`, the book's flexure, bridge and
+CS1237)::
+
+    [flexure]  stiffness_n_per_mm, needle_mass_g, damping_ns_per_m
+    [bridge]   strain_per_n, gauge_factor, gauge_ohm, excitation_v, imbalance_mV
+    [adc]      bits, gain, vref_v, rate_hz, noise_uV
+    [rated]    range_mN
+
+``cellpuncture sensor --template`` prints the built-in one, which :func:`load_force_sensor` reads back
+exactly; ``cellpuncture sensor --sensor-file FILE`` prints what a file's sensor does (its deflection,
+ring, resolution and noise) against the issue's specification.
+"""
+
+from __future__ import annotations
+
+from dataclasses import fields
+from pathlib import Path
+
+from ..core.errors import ConfigError
+from .sensors import ForceSensorParams
+
+# key: (field, scale from SI to the file's unit, kind, low, low open, high [file units], unit, doc)
+_KEYS: dict[str, dict[str, tuple]] = {
+    "flexure": {
+        "stiffness_n_per_mm": ("stiffness_n_per_m", 1e-3, float, 0.0, True, 1e5, "N/mm", "flexure stiffness"),
+        "needle_mass_g": ("needle_mass_kg", 1e3, float, 0.0, True, 1e3, "g",
+                          "mass moving with the tip (needle, holder, half the flexure)"),
+        "damping_ns_per_m": ("damping_ns_per_m", 1.0, float, 0.0, False, 1e3, "N s/m", "flexure damping"),
+    },
+    "bridge": {
+        "strain_per_n": ("strain_per_n", 1.0, float, 0.0, True, 1.0, "1/N", "gauge strain per newton"),
+        "gauge_factor": ("gauge_factor", 1.0, float, 0.0, True, 1e3, "1", "gauge factor"),
+        "gauge_ohm": ("gauge_ohm", 1.0, float, 0.0, True, 1e6, "ohm", "gauge resistance"),
+        "excitation_v": ("excitation_v", 1.0, float, 0.0, True, 50.0, "V", "bridge excitation"),
+        "imbalance_mV": ("imbalance_v", 1e3, float, -1e3, False, 1e3, "mV",
+                         "bridge output at zero force after the balance trimmer"),
+    },
+    "adc": {
+        "bits": ("adc_bits", 1, int, 8, False, 32, "bit", "resolution"),
+        "gain": ("adc_gain", 1.0, float, 0.0, True, 1e4, "V/V", "programmable gain"),
+        "vref_v": ("adc_vref_v", 1.0, float, 0.0, True, 50.0, "V", "reference (input range +/- vref / 2 gain)"),
+        "rate_hz": ("adc_rate_hz", 1.0, float, 0.0, True, 1e6, "Hz", "conversion rate (readings held between)"),
+        "noise_uV": ("noise_v", 1e6, float, 0.0, False, 1e6, "uV", "input-referred noise per conversion, 1 sigma"),
+    },
+    "rated": {
+        "range_mN": ("range_n", 1e3, float, 0.0, True, 1e4, "mN", "rated range (beyond it: a sensor fault)"),
+    },
+}
+
+
+def _schema():
+    from ..core.config import Key
+
+    return {t: {k: Key(kind, lo, hi, lo_open, unit, doc)
+                for k, (_, _, kind, lo, lo_open, hi, unit, doc) in keys.items()} for t, keys in _KEYS.items()}
+
+
+def load_force_sensor(path) -> ForceSensorParams:
+    """Read a force sensor file (TOML; :func:`force_sensor_to_toml` writes one).
+
+    Raises
+    ------
+    ConfigError
+        For a missing or unreadable file, an unknown table or key, or a value of the wrong type or
+        out of range, naming the key, the value and the valid range.
+    """
+    from ..core.config import load_toml, parse_tables
+
+    path = Path(path)
+    if not path.is_file():
+        raise ConfigError(f"sensor file {str(path)!r} does not exist")
+    tables = parse_tables(load_toml(path), source=str(path), schema=_schema())
+    kw = {}
+    for table, vals in tables.items():
+        for key, v in vals.items():
+            field, scale = _KEYS[table][key][:2]
+            # units at the edge, by an exact power of ten (1 / 1e-3 is 1000.0): the template reads back exactly
+            kw[field] = v if scale == 1 else (v * round(1.0 / scale) if scale < 1 else v / scale)
+    try:
+        return ForceSensorParams(**kw)
+    except ConfigError as exc:
+        raise ConfigError(f"{path}: {exc}") from None
+
+
+def force_sensor_to_toml(sensor: ForceSensorParams = ForceSensorParams()) -> str:
+    """``sensor`` as a sensor file (:func:`load_force_sensor` reads the built-in one back exactly)."""
+    lines = ["# cellpuncture force sensor file: flexure, bridge and ADC (units in the keys)"]
+    for table, keys in _KEYS.items():
+        lines += ["", f"[{table}]"]
+        for key, (field, scale, kind, *_rest) in keys.items():
+            v = getattr(sensor, field)
+            lines.append(f"{key} = {int(v) if kind is int else float(v * scale)!r}"
+                         f"    # {_rest[-2]}: {_rest[-1]}")
+    return "\n".join(lines) + "\n"
+
+
+def resolve_force_sensor(spec: str | ForceSensorParams | None) -> ForceSensorParams:
+    """The built-in sensor (``None``), a sensor file's (a path) or the sensor itself."""
+    if spec is None:
+        return ForceSensorParams()
+    if isinstance(spec, ForceSensorParams):
+        return spec
+    return load_force_sensor(spec)
+
+
+SENSOR_FIELDS = tuple(f.name for f in fields(ForceSensorParams))
+"""The sensor's fields, each one key of a sensor file."""
+
+__all__ = ["load_force_sensor", "force_sensor_to_toml", "resolve_force_sensor", "SENSOR_FIELDS"]

@@ -1,0 +1,152 @@
+"""Force sensor files: a lab's own flexure, bridge and ADC in the simulator (``--sensor-file``)."""
+
+import json
+
+import h5py
+import numpy as np
+import pytest
+
+from cellpuncture.cli import main
+from cellpuncture.control.force import P_KENV
+from cellpuncture.core.errors import ConfigError
+from cellpuncture.plant.contact import embryo
+from cellpuncture.plant.sensor_file import SENSOR_FIELDS, _KEYS, force_sensor_to_toml, load_force_sensor
+from cellpuncture.plant.sensors import ForceSensorParams, sensor_figures
+from cellpuncture.puncture.campaign import CampaignSpec, prepare_puncture, run_campaign
+from cellpuncture.puncture.stroke import stroke_budget
+from cellpuncture.puncture.supervisor import P_GATE
+
+
+def _run(capsys, *argv):
+    rc = main(list(argv))
+    out = capsys.readouterr()
+    return rc, out.out, out.err
+
+
+def _file(tmp_path, name="sensor.toml", **changes):
+    """The built-in sensor's file with ``key=value`` lines changed."""
+    text = force_sensor_to_toml()
+    for key, value in changes.items():
+        lines = [ln for ln in text.splitlines() if ln.startswith(key + " ")]
+        assert len(lines) == 1, key
+        text = text.replace(lines[0], f"{key} = {value}")
+    p = tmp_path / name
+    p.write_text(text)
+    return str(p)
+
+
+def test_every_field_has_one_key_and_the_template_reads_back_exactly(tmp_path):
+    fields = [k[0] for keys in _KEYS.values() for k in keys.values()]
+    assert sorted(fields) == sorted(SENSOR_FIELDS)
+    assert load_force_sensor(_file(tmp_path)) == ForceSensorParams()
+    s = load_force_sensor(_file(tmp_path, stiffness_n_per_mm=5.0, needle_mass_g=3.5, rate_hz=640.0,
+                                noise_uV=8.0, range_mN=150.0, bits=20, imbalance_mV=-0.5))
+    assert (s.stiffness_n_per_m, s.needle_mass_kg, s.adc_rate_hz, s.noise_v, s.range_n, s.adc_bits,
+            s.imbalance_v) == pytest.approx((5e3, 3.5e-3, 640.0, 8e-6, 0.15, 20, -5e-4), rel=1e-15)
+    part = tmp_path / "part.toml"
+    part.write_text("[flexure]\nstiffness_n_per_mm = 20.0\n")  # the rest: the built-in sensor's
+    assert load_force_sensor(part) == ForceSensorParams(stiffness_n_per_m=2e4)
+
+
+@pytest.mark.parametrize("text, needle", [
+    ("[adc]\nbits = 40\n", "[adc] bits = 40 is out of range (valid: 8 <= value <= 32 bit)"),
+    ("[adc]\nbits = 24.5\n", "[adc] bits = 24.5 must be an integer"),
+    ("[flexure]\nstiffness_n_per_mm = 0.0\n", "[flexure] stiffness_n_per_mm = 0.0 is out of range (valid: 0 < value"),
+    ("[flexure]\nstiffnes_n_per_mm = 1.0\n", "unknown key 'stiffnes_n_per_mm' in [flexure]"),
+    ("[flex]\nx = 1\n", "unknown table [flex] (valid: [flexure], [bridge], [adc], [rated])"),
+    ("[rated]\nrange_mN = 'big'\n", "[rated] range_mN = 'big' has the wrong type"),
+    ("[rated\n", "invalid TOML"),
+])
+def test_a_bad_sensor_file_is_refused_in_one_line(capsys, tmp_path, text, needle):
+    p = tmp_path / "bad.toml"
+    p.write_text(text)
+    with pytest.raises(ConfigError, match=None) as exc:
+        load_force_sensor(p)
+    assert needle in str(exc.value) and str(p) in str(exc.value)
+    for argv in (("sensor", "--sensor-file", str(p)), ("puncture", "--embryos", "1", "--sensor-file", str(p)),
+                 ("embryos", "--sensor-file", str(p))):
+        rc, out, err = _run(capsys, *argv)
+        assert rc == 2 and needle in err and out == "" and err.count("\n") == 1, err
+    rc, out, err = _run(capsys, "sensor", "--sensor-file", str(tmp_path / "none.toml"))
+    assert rc == 2 and "does not exist" in err and err.count("\n") == 1
+
+
+def test_the_sensor_command_against_the_issue_s_specification(capsys, tmp_path):
+    """The built-in sensor meets every item (10 um at 100 mN, it rings, 200 mN, 0.05 mN noise); a
+    5 N/mm flexure deflects 20 um there, and a range past the ADC's full scale clips before it."""
+    rc, out, _ = _run(capsys, "sensor", "--json")
+    d = json.loads(out)
+    assert rc == 0 and all(d["meets"].values()) and d["deflection_at_100mN_um"] == pytest.approx(10.0)
+    p = ForceSensorParams()
+    assert d["ring_hz"] == pytest.approx(np.sqrt(1e4 / 2e-3) / (2 * np.pi))
+    assert d["resolution_mN"] == pytest.approx(p.noise_v / p.volts_per_n * 1e3)
+    assert d["conversion_ms"] == pytest.approx(1e3 / 1280)
+    rc, out, _ = _run(capsys, "sensor", "--json", "--sensor-file", _file(tmp_path, stiffness_n_per_mm=5.0))
+    d = json.loads(out)
+    assert rc == 0 and d["deflection_at_100mN_um"] == pytest.approx(20.0) and not d["meets"]["deflection"]
+    f = sensor_figures(ForceSensorParams(adc_gain=256.0))  # half the input range, less the imbalance: 123 mN
+    assert f["adc_full_scale_mN"] == pytest.approx((0.5 * 5.0 / 256 - 2e-4) / p.volts_per_n * 1e3)
+    assert not f["meets"]["adc_holds_range"]
+    rc, out, _ = _run(capsys, "sensor", "--template")
+    assert rc == 0 and out == force_sensor_to_toml()
+    rc, out, _ = _run(capsys, "sensor")
+    assert rc == 0 and "deflection_at_100mN_um" in out and " no " not in out
+
+
+def test_the_built_in_sensor_s_file_is_the_campaign_without_one_to_the_last_bit(tmp_path):
+    a = run_campaign(CampaignSpec(embryos=3, stage="mixed", seed=4, conditions="hil"), workers=1)
+    b = run_campaign(CampaignSpec(embryos=3, stage="mixed", seed=4, conditions="hil", sensor_file=_file(tmp_path)),
+                     workers=1)
+    assert b["summary"]["sensor_file"] == _file(tmp_path) and a["summary"]["sensor_file"] is None
+    assert {k: v for k, v in a["summary"].items() if k != "sensor_file"} == \
+        {k: v for k, v in b["summary"].items() if k != "sensor_file"}
+    for ra, rb in zip(a["results"], b["results"]):
+        assert np.array_equal(ra.run.log, rb.run.log) and ra.events == rb.events
+
+
+def test_a_lab_s_sensor_reaches_the_plant_the_laws_the_gate_and_the_record(capsys, tmp_path):
+    """A 5 N/mm flexure: the laws' nominal stiffness is it in series with the contact, the drop gate takes
+    it, the stroke budget needs F (1/5 - 1/10) mm/N more, and the needle, released from twice the
+    deflection, rings past the target about twice as far (`sim`, where the ring is what is left at the
+    target). A CS1237 at 640 Hz: the rupture waits on average half a conversion longer to be read."""
+    soft = _file(tmp_path, "soft.toml", stiffness_n_per_mm=5.0)
+    spec = CampaignSpec(embryos=20, stage="mixed", seed=7, sensor_file=soft)
+    sensor = spec.sensor()
+    su = prepare_puncture(embryo("gastrula"), spec.settings(), sensor=sensor)
+    assert su.force.params[P_KENV] == pytest.approx(1.0 / (1.0 / 5e3 + 1.0 / 2.5e3))
+    assert su.sp[P_GATE] == 5e3
+    emb = embryo("gastrula")
+    grow = stroke_budget(emb, sensor=sensor)["stroke_needed_um"] - stroke_budget(emb)["stroke_needed_um"]
+    assert grow == pytest.approx(emb.rupture_force_n * (1 / 5e3 - 1 / 1e4) * 1e6)
+    base = run_campaign(CampaignSpec(embryos=20, stage="mixed", seed=7), workers=1)
+    res = run_campaign(spec, workers=1)
+    assert res["summary"]["outcomes"] == {"done": 20} and all(r.sensor == sensor for r in res["results"])
+    ratio = res["summary"]["mean_tip_overshoot_um"] / base["summary"]["mean_tip_overshoot_um"]
+    assert 1.5 < ratio < 2.5, ratio
+    slow = run_campaign(CampaignSpec(embryos=20, stage="mixed", seed=7, sensor_file=_file(tmp_path, "slow.toml",
+                                                                                          rate_hz=640.0)), workers=1)
+    delay = [np.mean([r.metrics["detection_delay_s"] for r in c["results"]]) for c in (base, slow)]
+    half = 0.5 * (1 / 640 - 1 / 1280)  # 0.39 ms
+    assert 0.3 * half < delay[1] - delay[0] < 2.0 * half, delay
+    rc, out, _ = _run(capsys, "puncture", "--embryos", "2", "--sensor-file", soft, "--json", "--out",
+                      str(tmp_path / "out"))
+    obj = json.loads(out)
+    assert rc == 0 and obj["sensor_file"] == soft
+    with h5py.File(tmp_path / "out" / "campaign.h5") as f:
+        (tmp_path / "back.toml").write_text(f.attrs["sensor"])
+    assert load_force_sensor(tmp_path / "back.toml") == sensor
+    rc, out, _ = _run(capsys, "embryos", "--json", "--sensor-file", soft)
+    rc0, out0, _ = _run(capsys, "embryos", "--json")
+    a, b = json.loads(out0), json.loads(out)
+    assert rc == rc0 == 0 and b["sensor_file"] == soft
+    assert [r2["stroke_needed_um"] - r1["stroke_needed_um"] for r1, r2 in zip(a["stages"], b["stages"])] == \
+        pytest.approx([r["rupture_force_mN"] * 0.1 for r in a["stages"]])
+
+
+def test_a_sensor_whose_range_is_below_the_force_limit_is_refused_naming_the_file(capsys, tmp_path):
+    small = _file(tmp_path, "small.toml", range_mN=120.0)
+    rc, out, err = _run(capsys, "puncture", "--embryos", "1", "--sensor-file", small)
+    assert rc == 2 and "--force-limit-mn" in err and "small.toml" in err and err.count("\n") == 1, err
+    rc, out, err = _run(capsys, "puncture", "--embryos", "1", "--sensor-file", small, "--force-limit-mn", "110",
+                        "--json")
+    assert rc == 0 and json.loads(out)["outcomes"] == {"done": 1}
