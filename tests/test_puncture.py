@@ -942,9 +942,13 @@ def test_limits_that_could_never_trip_are_refused():
     reached by a reading: refused before the run, as are a switch threshold at or above the force limit and
     a start at or beyond the travel limit; a limit inside them runs."""
     gastrula = embryo("gastrula")
-    with pytest.raises(ConfigError, match=r"force_limit_n = 0.5 N is beyond the force sensor's rated range "
-                                          r"\(valid: <= range_n = 0.2 N\)"):
+    with pytest.raises(ConfigError, match=r"force_limit_n = 0.5 N is beyond what the force sensor reads "
+                                          r"\(valid: <= 0.2 N, its rated range or its ADC's full scale, the less\)"):
         puncture_one(gastrula, settings=PunctureSettings(force_limit_n=0.5))
+    clips = ForceSensorParams(adc_gain=256.0)  # its ADC clips at 122.6 mN, below the rated 200
+    with pytest.raises(ConfigError, match=r"force_limit_n = 0.15 N is beyond what the force sensor reads "
+                                          r"\(valid: <= 0.122636 N"):
+        puncture_one(gastrula, settings=PunctureSettings(), sensor=clips)
     with pytest.raises(ConfigError, match=r"travel_limit_m = 0.0002 m is beyond the stroke of the plant "
                        r"'book-ch3-lightly-damped', where it could never trip \(valid: <= d v_max = 0.0001176 m\)"):
         puncture_one(gastrula, settings=PunctureSettings(travel_limit_m=200e-6))

@@ -14,7 +14,7 @@ from cellpuncture.plant.sensor_file import SENSOR_FIELDS, _KEYS, force_sensor_to
 from cellpuncture.plant.sensors import ForceSensorParams, sensor_figures
 from cellpuncture.puncture.campaign import CampaignSpec, prepare_puncture, run_campaign
 from cellpuncture.puncture.stroke import stroke_budget
-from cellpuncture.puncture.supervisor import P_GATE
+from cellpuncture.puncture.supervisor import P_GATE, P_RANGE
 
 
 def _run(capsys, *argv):
@@ -144,9 +144,18 @@ def test_a_lab_s_sensor_reaches_the_plant_the_laws_the_gate_and_the_record(capsy
 
 
 def test_a_sensor_whose_range_is_below_the_force_limit_is_refused_naming_the_file(capsys, tmp_path):
+    """A force trip the sensor cannot read is refused: above its rated range, or above its ADC's full
+    scale where the reading clips first (gain 256: 122.6 mN); a reading beyond the rated range is the
+    sensor-fault trip's, at the file's range."""
     small = _file(tmp_path, "small.toml", range_mN=120.0)
     rc, out, err = _run(capsys, "puncture", "--embryos", "1", "--sensor-file", small)
-    assert rc == 2 and "--force-limit-mn" in err and "small.toml" in err and err.count("\n") == 1, err
+    assert rc == 2 and "--force-limit-mn's default, 150 mN, is out of range (valid: 5 < value <= 120 mN" in err
+    assert "small.toml" in err and err.count("\n") == 1, err
     rc, out, err = _run(capsys, "puncture", "--embryos", "1", "--sensor-file", small, "--force-limit-mn", "110",
                         "--json")
     assert rc == 0 and json.loads(out)["outcomes"] == {"done": 1}
+    spec = CampaignSpec(embryos=1, sensor_file=small, force_limit_n=0.11)
+    assert prepare_puncture(embryo("gastrula"), spec.settings(), sensor=spec.sensor()).sp[P_RANGE] == 0.12
+    clips = _file(tmp_path, "clips.toml", gain=256.0)
+    rc, out, err = _run(capsys, "puncture", "--embryos", "1", "--sensor-file", clips)
+    assert rc == 2 and "valid: 5 < value <= 122.636 mN" in err and "ADC's full scale" in err, err

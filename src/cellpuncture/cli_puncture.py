@@ -160,7 +160,7 @@ def embryos_cmd(
     cfg = resolve_plant(plant)  # read once for every stage's row
     sensor = resolve_force_sensor(sensor_file)
     depth = check_options(options_si({"target_depth_um": target_depth_um}), stroke_m=cfg.stroke_m,
-                          sensor_range_n=sensor.range_n, defaults=False)
+                          sensor_range_n=sensor.reads_n, defaults=False)
     settings = PunctureSettings(**depth)
     rows = [stroke_budget(model.embryo(name), plant=cfg, sensor=sensor, settings=settings) for name in model.stages]
     obj = {"source": model.source, "rupture_cv": model.rupture_cv, "stiffness_cv": model.stiffness_cv,

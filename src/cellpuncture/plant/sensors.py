@@ -171,6 +171,18 @@ class ForceSensorParams:
         """Force noise per conversion (1 sigma) [N]."""
         return self.noise_v / self.volts_per_n
 
+    @property
+    def full_scale_n(self) -> float:
+        """The largest force the ADC reads before it clips [N]: its input span, ``vref / 2 gain``, less
+        the bridge's imbalance, in force."""
+        return (0.5 * self.adc_vref_v / self.adc_gain - abs(self.imbalance_v)) / self.volts_per_n
+
+    @property
+    def reads_n(self) -> float:
+        """The largest force the sensor reads [N]: its rated range, or the ADC's full scale where that
+        is less (a force trip above it could never fire: the reading clips below it)."""
+        return min(self.range_n, self.full_scale_n)
+
     def kernel_args(self) -> tuple[float, ...]:
         """``(volts_per_n, imbalance_v, lsb_v, noise_v, full_scale_counts)`` for :func:`force_counts`."""
         return (self.volts_per_n, self.imbalance_v, self.lsb_v, self.noise_v,
@@ -266,7 +278,7 @@ def sensor_figures(p: ForceSensorParams) -> dict:
     zeta = c / (2.0 * np.sqrt(k * m))
     lsb_n = p.lsb_v / p.volts_per_n
     resolution_n = max(lsb_n, p.noise_n)
-    full_scale_n = (0.5 * p.adc_vref_v / p.adc_gain - abs(p.imbalance_v)) / p.volts_per_n
+    full_scale_n = p.full_scale_n
     deflection = 0.1 / k
     return {"deflection_at_100mN_um": deflection * 1e6, "ring_hz": float(np.sqrt(k / m) / (2 * np.pi)),
             "damping_ratio": float(zeta), "bridge_mV_per_N": p.volts_per_n * 1e3, "lsb_mN": lsb_n * 1e3,

@@ -172,9 +172,9 @@ def prepare_puncture(emb: EmbryoParams, settings: PunctureSettings = PunctureSet
     cond = get_conditions(conditions)
     model = resolve_plant(plant)
     true = cond.apply(model)
-    if settings.force_limit_n > sensor.range_n:
-        raise ConfigError(f"force_limit_n = {settings.force_limit_n!r} N is beyond the force sensor's rated range "
-                          f"(valid: <= range_n = {sensor.range_n!r} N)")
+    if settings.force_limit_n > sensor.reads_n:
+        raise ConfigError(f"force_limit_n = {settings.force_limit_n!r} N is beyond what the force sensor reads "
+                          f"(valid: <= {sensor.reads_n:.6g} N, its rated range or its ADC's full scale, the less)")
     if settings.travel_limit_m > true.stroke_m:
         raise ConfigError(f"travel_limit_m = {settings.travel_limit_m!r} m is beyond the stroke of the plant "
                           f"{model.name!r}, where it could never trip (valid: <= d v_max = {true.stroke_m:.6g} m)")
@@ -212,7 +212,7 @@ def prepare_puncture(emb: EmbryoParams, settings: PunctureSettings = PunctureSet
                                     laser_noise_m=true.sensor.noise_m,
                                     max_step_v=(float("inf") if settings.way_out_slew_v_per_s is None
                                                 else settings.way_out_slew_v_per_s * dt))
-    return PunctureSetup(settings.params(cal, period, needle, way_out), ss, pos, ps, frc, fs, xs, pk,
+    return PunctureSetup(settings.params(cal, period, needle, way_out, range_n=sensor.range_n), ss, pos, ps, frc, fs, xs, pk,
                          true.amplifier.kernel_args(dt), true.sensor.kernel_args(), fk, ek, dt,
                          true.sensor.noise_m, true.sensor.delay_samples)
 
@@ -434,7 +434,7 @@ class CampaignSpec:
         check_pitch(self.pitch_m)
         move_duration(self.pitch_m, self.stage_speed_m_per_s)
         check_options(self.options(), stroke_m=get_conditions(self.conditions).apply(plant).stroke_m,
-                      sensor_range_n=sensor.range_n, sensor=_sensor_words(self.sensor_file))
+                      sensor_range_n=sensor.reads_n, sensor=_sensor_words(self.sensor_file))
         return model, plant, sensor
 
 
@@ -476,7 +476,8 @@ def check_idle_reference(idle_reference: str) -> None:
 
 def _sensor_words(sensor_file: str | None) -> str:
     """The force sensor as a range error names it."""
-    return "the force sensor's rated range" if sensor_file is None else f"the range_mN of sensor file {sensor_file!r}"
+    return ("the force sensor's rated range" if sensor_file is None else
+            f"what sensor file {sensor_file!r} reads: its range_mN, or its ADC's full scale where less")
 
 
 def _embryo_task(spec: CampaignSpec, plant: PlantConfig, sensor: ForceSensorParams, emb: EmbryoParams, i: int,

@@ -369,11 +369,12 @@ class PunctureSettings:
         return bool(self.force_prediction)
 
     def params(self, calibration, force_period_s: float, needle: np.ndarray | None = None,
-               way_out: np.ndarray | None = None) -> np.ndarray:
+               way_out: np.ndarray | None = None, range_n: float = 0.2) -> np.ndarray:
         """The parameter vector of :func:`puncture_task` (``force_period_s``: the force sensor's
         period; ``needle``: the needle observer's parameters, ``None`` where it is not used;
         ``way_out``: the LQ way out's, :func:`~cellpuncture.control.way_out.lq_way_out_params`,
-        used with ``way_out="lq"``)."""
+        used with ``way_out="lq"``; ``range_n``: the force sensor's rated range [N], beyond which a
+        reading is a sensor fault)."""
         p = np.zeros(N_PARAMS)
         if self.way_out == "lq":
             if way_out is None:
@@ -390,7 +391,7 @@ class PunctureSettings:
         p[P_BLEND], p[P_FDRATE], p[P_DROPABS], p[P_DROPFRAC] = (self.blend_rate_per_s, self.force_rate_n_per_s,
                                                                 self.drop_abs_n, self.drop_frac)
         p[P_DEPTH], p[P_TPOS], p[P_TEXIT] = self.target_depth_m, self.position_time_s, self.exit_time_s
-        p[P_FLIM], p[P_XMAX], p[P_RANGE] = self.force_limit_n, self.travel_limit_m, 0.2
+        p[P_FLIM], p[P_XMAX], p[P_RANGE] = self.force_limit_n, self.travel_limit_m, range_n
         p[P_XPAST] = self.max_past_target_m
         p[P_GATE] = self.drop_gate_stiffness_n_per_m if self.drop_gate else 0.0
         p[P_CALOFF], p[P_CALSCALE] = calibration.offset_counts, calibration.newtons_per_count
