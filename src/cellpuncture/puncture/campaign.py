@@ -212,9 +212,9 @@ def prepare_puncture(emb: EmbryoParams, settings: PunctureSettings = PunctureSet
                                     laser_noise_m=true.sensor.noise_m,
                                     max_step_v=(float("inf") if settings.way_out_slew_v_per_s is None
                                                 else settings.way_out_slew_v_per_s * dt))
-    return PunctureSetup(settings.params(cal, period, needle, way_out, range_n=sensor.range_n), ss, pos, ps, frc, fs, xs, pk,
-                         true.amplifier.kernel_args(dt), true.sensor.kernel_args(), fk, ek, dt,
-                         true.sensor.noise_m, true.sensor.delay_samples)
+    sp = settings.params(cal, period, needle, way_out, range_n=sensor.range_n)
+    return PunctureSetup(sp, ss, pos, ps, frc, fs, xs, pk, true.amplifier.kernel_args(dt), true.sensor.kernel_args(),
+                         fk, ek, dt, true.sensor.noise_m, true.sensor.delay_samples)
 
 
 def puncture_one(emb: EmbryoParams, *, settings: PunctureSettings = PunctureSettings(),
