@@ -159,3 +159,19 @@ def test_a_sensor_whose_range_is_below_the_force_limit_is_refused_naming_the_fil
     clips = _file(tmp_path, "clips.toml", gain=256.0)
     rc, out, err = _run(capsys, "puncture", "--embryos", "1", "--sensor-file", clips)
     assert rc == 2 and "valid: 5 < value <= 122.636 mN" in err and "ADC's full scale" in err, err
+
+
+def test_the_way_out_s_bound_and_oracle_run_on_the_lab_s_sensor(capsys, tmp_path):
+    """``way-out --sensor-file``: the built-in sensor's file bounds as no file does; through a 5 N/mm
+    flexure the needle, released from twice the deflection, cannot be held as near the target."""
+    got = {}
+    for name, f in (("none", None), ("built-in", _file(tmp_path)), ("soft", _file(tmp_path, "soft.toml",
+                                                                                      stiffness_n_per_mm=5.0))):
+        rc, out, err = _run(capsys, "way-out", "--embryos", "2", "--lower-bound", "--json",
+                            *(() if f is None else ("--sensor-file", f)))
+        assert rc == 0, err
+        got[name] = json.loads(out)["summary"]
+        assert got[name]["sensor_file"] == f
+    same = [k for k in got["none"] if k != "sensor_file"]
+    assert [got["none"][k] for k in same] == [got["built-in"][k] for k in same]
+    assert got["soft"]["mean_tip_lower_bound_um"] > 2 * got["none"]["mean_tip_lower_bound_um"]

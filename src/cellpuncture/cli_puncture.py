@@ -462,6 +462,7 @@ def way_out_cmd(
                                                                           "--force-slew')."),
     target_depth_um: Optional[float] = _SETTINGS["target_depth_um"],
     approach_speed_um_s: Optional[float] = _SETTINGS["approach_speed_um_s"],
+    sensor_file: Optional[str] = _SENSOR_FILE,
     seed: int = seed_option(help="Seed of the embryos and every noise."),
     conditions: str = typer.Option("hil", "--conditions", help="sim | hil"),
     lower_bound: bool = typer.Option(False, "--lower-bound", help="Instead of the oracle's witnesses, bound from "
@@ -483,7 +484,7 @@ def way_out_cmd(
     from .puncture.options import options_si
 
     spec = CampaignSpec(embryos=embryos, stage=stage, mode=mode, conditions=conditions, seed=seed,
-                        force_slew_v_per_s=force_slew,
+                        force_slew_v_per_s=force_slew, sensor_file=sensor_file,
                         **options_si({"target_depth_um": target_depth_um, "approach_speed_um_s": approach_speed_um_s}))
     if lower_bound:
         _way_out_bound(spec, step_v, against, free_from, out, as_json)

@@ -468,6 +468,7 @@ def way_out_study(spec: CampaignSpec, *, step_bound_v: float = 0.5, embryos: int
     steps = col("oracle_step_v")
     summary = {"embryos": n, "mode": spec.mode, "against": against, "conditions": spec.conditions,
                **options_summary(spec.settings(), only=("target_depth_m", "approach_speed_m_per_s")),
+               "sensor_file": spec.sensor_file,
                "step_bound_v": step_bound_v, "free_from": start,
                f"mean_{spec.mode}_tip_um": float(np.mean(col(f"{spec.mode}_tip_um"))),
                f"mean_{against}_tip_um": float(np.mean(theirs_tip)),
