@@ -638,7 +638,8 @@ def _full_config(**given):
             "plant": "book-ch3-lightly-damped", "stage": "gastrula", "pitch_mm": 1.5, "rig": None,
             "way_out": "blend", "way_out_slew_V_per_s": None, "force_slew_V_per_s": None,
             "way_out_rate_V_per_s": 250.0, "way_out_plan": "stage", "idle_reference": "never-ahead",
-            "drop_gate": True, "drop_gate_stiffness_N_per_mm": 10.0, **options_summary(PunctureSettings()), **given}
+            "drop_gate": True, "drop_gate_stiffness_N_per_mm": 10.0, "sensor_file": None,
+            **options_summary(PunctureSettings()), **given}
 
 
 @pytest.mark.parametrize("argv,begun,needle", [
@@ -651,12 +652,15 @@ def _full_config(**given):
     ((), {"force_limit_mN": 120.0}, "--resume: force_limit_mN = 150.0 is not the row's (120.0 in"),
     ((), {"approach_speed_um_per_s": 100.0}, "--resume: approach_speed_um_per_s = 200.0 is not the row's (100.0"),
     (("--force-limit-mn", "120"), {}, "--resume: force_limit_mN = 120.0 is not the row's (150.0 in"),
+    # a row begun before the sensor file (no sensor_file recorded) resumes with none; one with a file needs it
+    ((), {"sensor_file": "__absent__"}, "has every embryo's files (3 of 3"),
+    ((), {"sensor_file": "lab.toml"}, "--resume: sensor_file = None is not the row's ('lab.toml' in"),
 ])
 def test_a_format_2_row_resumes_only_with_every_option_the_same(capsys, tmp_path, argv, begun, needle):
     """A format-2 row.json holds every option, defaults too: a row begun before a default changed is
     refused, not run on with the new default (a format-1 row cannot tell, see the test below)."""
-    (tmp_path / "row.json").write_text(json.dumps({"format": 2, "config": _full_config(**begun), "embryos": 3,
-                                                   "punctured": 3}))
+    config = {k: v for k, v in _full_config(**begun).items() if v != "__absent__"}
+    (tmp_path / "row.json").write_text(json.dumps({"format": 2, "config": config, "embryos": 3, "punctured": 3}))
     (tmp_path / "embryos.csv").write_text("embryo,outcome\n0,done\n1,done\n2,done\n")
     rc, cap = _cli(capsys, "rig", "puncture", "--embryos", "3", "--seed", "7", "--out", str(tmp_path), *argv,
                    "--resume")

@@ -175,3 +175,81 @@ def test_the_way_out_s_bound_and_oracle_run_on_the_lab_s_sensor(capsys, tmp_path
     same = [k for k in got["none"] if k != "sensor_file"]
     assert [got["none"][k] for k in same] == [got["built-in"][k] for k in same]
     assert got["soft"]["mean_tip_lower_bound_um"] > 2 * got["none"]["mean_tip_lower_bound_um"]
+
+
+def test_a_rig_puncture_on_the_simulated_rig_takes_the_sensor_file(capsys, tmp_path):
+    """``rig puncture --sensor-file`` (sim backend): the simulated sensor is the file's, its flexure the
+    gate's (recorded with the row); the built-in sensor's file punctures as no file does; a device rig's
+    sensor is its rig file's ``[force]``: a sensor file there is refused, and its flexure is the laws'."""
+    from cellpuncture.cli_rig import rig_sensor
+    from cellpuncture.hardware.rig import parse_rig
+    from cellpuncture.hardware.rig_template import rig_template
+
+    got = {}
+    for name, f in (("none", None), ("built-in", _file(tmp_path)),
+                    ("soft", _file(tmp_path, "soft.toml", stiffness_n_per_mm=5.0))):
+        out = tmp_path / name
+        rc, so, err = _run(capsys, "rig", "puncture", "--embryos", "2", "--stage", "mixed", "--seed", "7", "--json",
+                           "--out", str(out), *(() if f is None else ("--sensor-file", f)))
+        assert rc == 0, err
+        got[name] = json.loads(so)
+        state = json.loads((out / "row.json").read_text())
+        assert state["config"]["sensor_file"] == f
+        assert state["config"]["drop_gate_stiffness_N_per_mm"] == (5.0 if name == "soft" else 10.0)
+    keys = ("outcomes", "mean_peak_force_mN", "max_abs_target_error_um", "max_voltage_step_v")
+    assert [got["none"][k] for k in keys] == [got["built-in"][k] for k in keys]
+    assert got["soft"]["outcomes"] == {"done": 2} and got["soft"]["max_voltage_step_v"] != got["none"][
+        "max_voltage_step_v"]
+    cfg = parse_rig(rig_template("daqmx")[0].replace("flexure_n_per_mm = 10.0", "flexure_n_per_mm = 25.0"))
+    sensor, gate = rig_sensor("daqmx", cfg, None)
+    assert sensor.stiffness_n_per_m == gate == 25e3
+    su = prepare_puncture(embryo("gastrula"), CampaignSpec().settings(sensor), conditions="hil", sensor=sensor)
+    assert su.force.params[P_KENV] == pytest.approx(1.0 / (1.0 / 25e3 + 1.0 / 2.5e3))
+    with pytest.raises(ConfigError, match=r"--sensor-file is the simulated sensor's \(backend = 'daqmx'"):
+        rig_sensor("daqmx", cfg, _file(tmp_path))
+    rc, so, err = _run(capsys, "hil", "serve", "--port", "47998", "--sensor-file", _file(tmp_path))
+    assert rc == 2 and "valid: with --embryo STAGE" in err and err.count("\n") == 1
+
+
+def test_on_the_emulator_the_client_reads_the_sensor_the_emulator_runs(capsys, tmp_path, free_port):
+    """``hil serve --sensor-file`` with a bridge 1.5 times as sensitive (strain 1.8e-4 per newton; its ADC
+    then clips at 165 mN): a client given the same file reads the chorion's tear at its force (the
+    gastrula of seed 0 tears at 92.9 mN); one calibrated on the built-in sensor reads about 1.5 times the
+    force (less the reading's lag at its peak). Up to three tries (a 2-core machine)."""
+    import subprocess
+    import sys
+
+    f = _file(tmp_path, strain_per_n=1.8e-4)
+    tear_mn = 92.93
+    for client in (("--sensor-file", f), ()):
+        for attempt in range(3):
+            port = free_port()
+            emu = subprocess.Popen([sys.executable, "-m", "cellpuncture.cli", "hil", "serve", "--port", str(port),
+                                    "--embryo", "gastrula", "--sensor-file", f], stdout=subprocess.PIPE,
+                                   stderr=subprocess.PIPE, text=True)
+            assert "ready" in emu.stdout.readline()
+            rc, so, err = _run(capsys, "rig", "puncture", "--backend", "hil", "--port", str(port), "--json", *client)
+            emu.communicate(timeout=10)
+            s = json.loads(so)
+            if s["outcome"] == "done":
+                break
+        assert s["outcome"] == "done", (s, err)
+        if client:
+            assert s["peak_force_mN"] == pytest.approx(tear_mn, abs=3.0)
+        else:
+            assert 1.25 * tear_mn < s["peak_force_mN"] < 1.5 * tear_mn + 3.0, s["peak_force_mN"]
+
+
+def test_the_calibration_leaves_out_the_weights_past_the_adc_s_full_scale():
+    """A weight whose force clips at the ADC would bend the fitted line (a 1.5 times more sensitive bridge
+    clips at 165 mN, below the 20 g weight's 196 mN: read through the map fitted with it, its 92.9 mN
+    tear read 104 mN); left out, the map is the bridge's to the noise; fewer than two left: refused."""
+    from cellpuncture.plant.sensors import STANDARD_WEIGHTS_G, calibrate
+
+    p = ForceSensorParams(strain_per_n=1.8e-4)
+    assert p.full_scale_n * 1e3 == pytest.approx(165.2, abs=0.1)
+    cal = calibrate(p, seed=0)
+    assert cal.newtons_per_count == pytest.approx(p.lsb_v / p.volts_per_n, rel=1e-4)
+    assert calibrate(p, seed=0, weights_g=STANDARD_WEIGHTS_G[:-1]) == cal  # the same weights fitted
+    with pytest.raises(ConfigError, match=r"fewer than two of the weights \(0.0, 20.0\) g lie within the ADC's"):
+        calibrate(p, weights_g=(0.0, 20.0))

@@ -552,6 +552,9 @@ def hil_serve_cmd(
                                               "| mixed; drawn with --seed as 'puncture --seed' draws them), its XYZ "
                                               "stage moving along the row on command."),
     embryo_file: Optional[str] = typer.Option(None, "--embryo-file", help="Embryo file (TOML) for --embryo."),
+    sensor_file: Optional[str] = typer.Option(None, "--sensor-file",
+                                              help="Force sensor file (TOML) of the emulated sensor (with --embryo; "
+                                                   "give 'rig puncture --sensor-file' the same; default: built in)."),
     pitch_mm: float = pitch_mm_option(help="The row's pitch [mm] (with --embryo)."),
     first_embryo: int = typer.Option(0, "--first-embryo", help="The row's embryo under the needle at the start "
                                                                "(with --embryo: for 'rig puncture --resume')."),
@@ -571,8 +574,15 @@ def hil_serve_cmd(
 
         raise ConfigError(f"--first-embryo = {first_embryo} needs a row to be in (valid: with --embryo STAGE)")
     row = None if embryo is None else embryo_row(embryo, embryo_file, seed, pitch_mm, "--embryo", first_embryo)
+    if sensor_file is not None and row is None:
+        from .core.errors import ConfigError
+
+        raise ConfigError(f"--sensor-file = {sensor_file!r} is the emulated puncture rig's force sensor (valid: with "
+                          f"--embryo STAGE)")
+    from .plant.sensor_file import resolve_force_sensor
+
     res = serve(port, cfg, rate_hz=rate, seed=seed, row=row, rest_m=None if rest_um is None else rest_um * 1e-6,
-                ready=lambda: print(f"ready on 127.0.0.1:{port}", flush=True))
+                sensor=resolve_force_sensor(sensor_file), ready=lambda: print(f"ready on 127.0.0.1:{port}", flush=True))
     tears = res.get("tears_s")
     tail = ""
     if tears is not None:

@@ -51,6 +51,10 @@ def rig_puncture_cmd(
                                                           "pharyngula | prehatching | mixed, drawn as "
                                                           "'puncture --seed' draws it."),
     embryo_file: Optional[str] = typer.Option(None, "--embryo-file", help="Embryo file (TOML) for the sim backend."),
+    sensor_file: Optional[str] = typer.Option(None, "--sensor-file",
+                                              help="Force sensor file (TOML) of the simulated sensor (sim backend; "
+                                                   "hil: the one the emulator was started with): its flexure is the "
+                                                   "laws' and the drop gate's (default: built in)."),
     rest_um: Optional[float] = typer.Option(None, "--rest-um", help="Where the simulated needle rests as the row "
                                                                     "begins [um] (sim backend; default: the "
                                                                     "settings' 10 um start; 0: a piezo at 0 V, "
@@ -102,8 +106,8 @@ def rig_puncture_cmd(
 
     from .core.config import resolve_plant
     from .hardware.interfaces import ROW_STAGE_TRAVEL_M
-    from .plant.sensors import ForceSensorParams, calibrate
-    from .puncture.campaign import check_idle_reference, check_way_out, prepare_puncture, task_length_s
+    from .plant.sensors import calibrate
+    from .puncture.campaign import check_idle_reference, check_way_out, prepare_puncture, sensor_words, task_length_s
     from .puncture.rig_campaign import check_row, check_trips_in_a_row, row_on_rig, row_summary
     from .puncture.rig_record import write_rig_figure, write_rig_record
     from .puncture.row_record import ROW_FILE, RowRecorder
@@ -118,17 +122,15 @@ def rig_puncture_cmd(
     check_idle_reference(idle_reference)
     model = resolve_plant(plant)  # read once
     true = cond.apply(model)
-    sensor = ForceSensorParams()
+    sensor, gate = rig_sensor(backend, rig_cfg, sensor_file)
     limits = rig_settings(options_si({"force_limit_mn": force_limit_mn, "travel_limit_um": travel_limit_um,
                                       "past_target_limit_um": past_target_limit_um,
                                       "puncture_timeout_s": puncture_timeout_s, "target_depth_um": target_depth_um,
                                       "approach_speed_um_s": approach_speed_um_s}),
-                          rig, rig_cfg, true.stroke_m, sensor.range_n)
+                          rig, rig_cfg, true.stroke_m, sensor.reads_n, sensor_words(sensor_file))
     settings = PunctureSettings(mode=mode, force_law=force_law, way_out=way_out, way_out_slew_v_per_s=way_out_slew,
                                 force_slew_v_per_s=force_slew, idle_reference=idle_reference,
-                                drop_gate=drop_gate, way_out_plan=way_out_plan,
-                                **({} if rig_cfg is None else
-                                   {"drop_gate_stiffness_n_per_m": rig_cfg.force_flexure_n_per_m}),
+                                drop_gate=drop_gate, way_out_plan=way_out_plan, drop_gate_stiffness_n_per_m=gate,
                                 **({} if way_out_rate is None else {"way_out_rate_scale_v_per_s": way_out_rate}),
                                 **limits)
     if max_s is None:
@@ -141,7 +143,7 @@ def rig_puncture_cmd(
             raise ConfigError(f"--rest-um = {rest_um!r} is out of range (valid: 0 <= value < "
                               f"{settings.max_contact_travel_m * 1e6:g} um, the contact's travel limit)")
     base = {"backend": backend, "mode": mode, "force_law": force_law, "seed": seed, "plant": plant,
-            "stage": stage if backend == "sim" else None, "pitch_mm": pitch_mm, "rig": rig}
+            "stage": stage if backend == "sim" else None, "pitch_mm": pitch_mm, "rig": rig, "sensor_file": sensor_file}
     # every option with its value, defaults too (row.json's format 2: a row resumed after a default
     # changed is refused, not run on with the new one)
     config = {**base, "way_out": way_out, "way_out_slew_V_per_s": way_out_slew, "force_slew_V_per_s": force_slew,
@@ -241,7 +243,34 @@ def _legacy_row_config(base: dict, way_out: str, way_out_slew: Optional[float], 
     return {**config, **limits}
 
 
-def rig_settings(options: dict, rig: str | None, rig_cfg, stroke_m: float, sensor_range_n: float) -> dict:
+def rig_sensor(backend: str, rig_cfg, sensor_file: str | None):
+    """The force sensor a rig puncture's laws take, and the drop gate's stiffness [N/m].
+
+    A sensor file (``--sensor-file``) is the simulated sensor's, for the sim and hil backends (the
+    emulator must run the same file): its flexure is the laws' and the gate's. A device rig's sensor is
+    its rig file's ``[force]`` table: the built-in sensor with the file's flexure (the laws' nominal one
+    and the gate's). Otherwise the built-in sensor, the gate at a rig file's flexure where one is given.
+    """
+    from dataclasses import replace
+
+    from .plant.sensor_file import resolve_force_sensor
+    from .plant.sensors import ForceSensorParams
+
+    if sensor_file is not None:
+        if backend in DEVICE_BACKENDS:
+            raise ConfigError(f"--sensor-file is the simulated sensor's (backend = {backend!r}: a device rig's "
+                              f"force sensor is its rig file's [force] table; valid: with the sim or hil backend)")
+        sensor = resolve_force_sensor(sensor_file)
+        return sensor, sensor.stiffness_n_per_m
+    if backend in DEVICE_BACKENDS:
+        sensor = replace(ForceSensorParams(), stiffness_n_per_m=rig_cfg.force_flexure_n_per_m)
+        return sensor, sensor.stiffness_n_per_m
+    sensor = ForceSensorParams()
+    return sensor, (sensor.stiffness_n_per_m if rig_cfg is None else rig_cfg.force_flexure_n_per_m)
+
+
+def rig_settings(options: dict, rig: str | None, rig_cfg, stroke_m: float, sensor_range_n: float,
+                 sensor_words: str = "the force sensor's rated range") -> dict:
     """The settings a puncture on this rig runs with (:data:`~cellpuncture.puncture.options.OPTIONS`),
     ``settings field: value`` [SI], checked: each option given (``options``, SI, ``None`` where not), else
     the rig file's ``[trips]``, else the settings' default; against the stroke [m] and what the force
@@ -253,7 +282,7 @@ def rig_settings(options: dict, rig: str | None, rig_cfg, stroke_m: float, senso
     given = {k: v for k, v in options.items() if v is not None}
     in_file = {} if rig_cfg is None else {k: v for k, v in rig_cfg.trip_limits.items() if k not in given}
     reads = rig_cfg.force_reads_n if rig_cfg is not None and rig_cfg.backend in DEVICE_BACKENDS else None
-    sensor = ("the force sensor's rated range" if reads is None else
+    sensor = (sensor_words if reads is None else
               f"what {rig}'s [force] reads once tared (input span x scale_mn_per_v, less max_tare_mn)")
     return check_options({**in_file, **given}, stroke_m=stroke_m,
                          sensor_range_n=sensor_range_n if reads is None else reads, sensor=sensor,

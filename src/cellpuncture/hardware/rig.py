@@ -30,7 +30,7 @@ Example (the book's rig: NI PCI-6229, a gain-12 amplifier, a Keyence laser)::
     scale_mn_per_v = 20.0
     tare_ms = 50.0             # before each puncture, at rest: the bridge's offset, removed (0: none)
     max_tare_mn = 20.0         # an offset beyond this stops the puncture before anything moves
-    flexure_n_per_mm = 10.0    # the sensor's flexure: the drop gate's stiffness (default 10)
+    flexure_n_per_mm = 10.0    # the sensor's flexure: the laws' nominal one, the drop gate's stiffness (default 10)
 
     [stage]                    # optional (daqmx): the XYZ stage's row axis (y), for a row of embryos
     drive_channel = "Dev1/ao1" # to the motor's servo amplifier, in force (current) mode

@@ -46,7 +46,7 @@ input_v_max = 10.0
 scale_mn_per_v = 20.0      # from `cellpuncture rig calibrate-force` (standard weights)
 tare_ms = 50.0             # before each puncture, at rest: the bridge's offset removed (0: none)
 max_tare_mn = 20.0         # an offset beyond this stops the puncture before anything moves
-flexure_n_per_mm = 10.0    # the sensor's flexure (the drop gate's stiffness: no chorion's pull-back is a tear)
+flexure_n_per_mm = 10.0    # the sensor's flexure: the laws' nominal one, the drop gate's stiffness
 """
 
 _LJM = """
@@ -79,7 +79,7 @@ input_v_max = 1.0
 scale_mn_per_v = 200.0     # from `cellpuncture rig calibrate-force` (standard weights)
 tare_ms = 50.0             # before each puncture, at rest: the bridge's offset removed (0: none)
 max_tare_mn = 20.0         # an offset beyond this stops the puncture before anything moves
-flexure_n_per_mm = 10.0    # the sensor's flexure (the drop gate's stiffness: no chorion's pull-back is a tear)
+flexure_n_per_mm = 10.0    # the sensor's flexure: the laws' nominal one, the drop gate's stiffness
 """
 
 _HIL = """

@@ -240,10 +240,21 @@ def calibrate(params: ForceSensorParams, *, weights_g: tuple[float, ...] = STAND
     """Calibrate with standard weights hung on the needle: a least-squares line through the averages.
 
     Each weight is read ``readings_per_weight`` times (seeded noise); the map is
-    fitted on the mean counts.  With hardware the same fit takes the rig's readings.
+    fitted on the mean counts.  A weight whose force passes the ADC's full scale
+    (:attr:`ForceSensorParams.full_scale_n`) is left out: its reading clips and would bend the line.
+    With hardware the same fit takes the rig's readings.
+
+    Raises
+    ------
+    ConfigError
+        Where fewer than two weights lie within the ADC's full scale.
     """
     rng = np.random.default_rng(seed)
     f = np.array(weights_g) * 1e-3 * GRAVITY
+    f = f[f <= params.full_scale_n]
+    if np.unique(f).size < 2:
+        raise ConfigError(f"calibration: fewer than two of the weights {tuple(weights_g)!r} g lie within the ADC's "
+                          f"full scale ({params.full_scale_n * 1e3:.4g} mN; valid: two or more below it)")
     args = params.kernel_args()
     means = np.array([np.mean([force_counts(fi, rng.standard_normal(), *args)
                                for _ in range(readings_per_weight)]) for fi in f])

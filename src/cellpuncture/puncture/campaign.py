@@ -434,7 +434,7 @@ class CampaignSpec:
         check_pitch(self.pitch_m)
         move_duration(self.pitch_m, self.stage_speed_m_per_s)
         check_options(self.options(), stroke_m=get_conditions(self.conditions).apply(plant).stroke_m,
-                      sensor_range_n=sensor.reads_n, sensor=_sensor_words(self.sensor_file))
+                      sensor_range_n=sensor.reads_n, sensor=sensor_words(self.sensor_file))
         return model, plant, sensor
 
 
@@ -474,8 +474,8 @@ def check_idle_reference(idle_reference: str) -> None:
                           f"{', '.join(IDLE_REFERENCES)})")
 
 
-def _sensor_words(sensor_file: str | None) -> str:
-    """The force sensor as a range error names it."""
+def sensor_words(sensor_file: str | None) -> str:
+    """The force sensor as a range error names it (the built-in one, or a sensor file's)."""
     return ("the force sensor's rated range" if sensor_file is None else
             f"what sensor file {sensor_file!r} reads: its range_mN, or its ADC's full scale where less")
 
@@ -639,4 +639,4 @@ def summarize(results: list[PunctureResult], spec: CampaignSpec) -> dict:
 
 
 __all__ = ["puncture_one", "puncture_of", "run_campaign", "write_campaign", "CampaignSpec", "PunctureResult",
-           "summarize", "check_way_out", "check_idle_reference"]
+           "summarize", "check_way_out", "check_idle_reference", "sensor_words"]
