@@ -60,7 +60,7 @@ def test_every_field_has_one_key_and_the_template_reads_back_exactly(tmp_path):
 def test_a_bad_sensor_file_is_refused_in_one_line(capsys, tmp_path, text, needle):
     p = tmp_path / "bad.toml"
     p.write_text(text)
-    with pytest.raises(ConfigError, match=None) as exc:
+    with pytest.raises(ConfigError) as exc:
         load_force_sensor(p)
     assert needle in str(exc.value) and str(p) in str(exc.value)
     for argv in (("sensor", "--sensor-file", str(p)), ("puncture", "--embryos", "1", "--sensor-file", str(p)),
