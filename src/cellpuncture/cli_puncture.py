@@ -193,7 +193,7 @@ def sensor_cmd(
 ) -> None:
     """What a force sensor does (deflection, ring, resolution, range) against issue #5's specification."""
     from .plant.sensor_file import force_sensor_to_toml, resolve_force_sensor
-    from .plant.sensors import sensor_figures
+    from .plant.sensors import SPEC_DEFLECTION_AT_100MN_M, SPEC_RANGE_N, SPEC_RESOLUTION_N, sensor_figures
 
     sensor = resolve_force_sensor(sensor_file)
     if template:
@@ -205,8 +205,9 @@ def sensor_cmd(
         print_json(obj)
         return
     meets = figs["meets"]
-    spec = {"deflection_at_100mN_um": ("< 15", "deflection"), "damping_ratio": ("< 1 (it rings)", "rings"),
-            "range_mN": (">= 200", "range"), "resolution_mN": ("<= 0.1", "resolution"),
+    spec = {"deflection_at_100mN_um": (f"< {SPEC_DEFLECTION_AT_100MN_M * 1e6:g}", "deflection"),
+            "damping_ratio": ("< 1 (it rings)", "rings"), "range_mN": (f">= {SPEC_RANGE_N * 1e3:g}", "range"),
+            "resolution_mN": (f"<= {SPEC_RESOLUTION_N * 1e3:g}", "resolution"),
             "adc_full_scale_mN": (">= the range", "adc_holds_range")}
     t = Table(title=f"force sensor ({sensor_file or 'built in'})", show_edge=False)
     for col in ("figure", "value", "issue #5", "meets"):
