@@ -789,6 +789,39 @@ def test_the_summary_counts_what_each_lost_embryo_failed_and_the_cli_points_to_t
     assert rc == 0 and "survival_lost_to" in out and "note:" not in out
 
 
+def test_a_lab_s_own_survival_criterion(capsys, tmp_path):
+    """``--survival-deformation-um`` / ``--survival-tip-um``: the same punctures judged by another
+    criterion, each embryo survived exactly where its own deformation and tip are within it; the summary
+    names the criterion; out of range refused in one line."""
+    from cellpuncture.puncture.measure import SurvivalCriterion
+
+    argv = ("puncture", "--embryos", "12", "--stage", "mixed", "--seed", "7", "--conditions", "hil",
+            "--target-depth-um", "10", "--json")
+    rc, out, _ = _run(capsys, *argv, "--out", str(tmp_path / "ours"))
+    ours = json.loads(out)
+    assert rc == 0 and (ours["survival_deformation_um"], ours["survival_tip_um"]) == (45.0, 5.0)
+    rc, out, _ = _run(capsys, *argv, "--survival-tip-um", "10", "--survival-deformation-um", "40", "--out",
+                      str(tmp_path / "lab"))
+    lab = json.loads(out)
+    assert rc == 0 and (lab["survival_deformation_um"], lab["survival_tip_um"]) == (40.0, 10.0)
+    a = list(csv.DictReader(open(tmp_path / "ours" / "embryos.csv")))
+    b = list(csv.DictReader(open(tmp_path / "lab" / "embryos.csv")))
+    assert [r["tip_overshoot_um"] for r in a] == [r["tip_overshoot_um"] for r in b]  # the same punctures
+    want = [r["outcome"] == "done" and float(r["deformation_um"]) <= 40 and float(r["tip_overshoot_um"]) <= 10
+            for r in a]
+    assert [r["survived"] == "True" for r in b] == want and any(want)
+    assert lab["survival_rate"] == pytest.approx(sum(want) / 12) and lab["survival_rate"] > ours["survival_rate"]
+    for opt, value, needle in (("--survival-tip-um", "-1", "--survival-tip-um = -1 um is out of range (valid: 0 <= "
+                                                          "value <= 100 um)"),
+                               ("--survival-deformation-um", "0", "--survival-deformation-um = 0 um is out of range "
+                                                                  "(valid: 0 < value <= 600 um)"),
+                               ("--survival-tip-um", "nan", "--survival-tip-um = nan um is out of range")):
+        rc, out, err = _run(capsys, "puncture", "--embryos", "1", opt, value)
+        assert rc == 2 and needle in err and out == "" and err.count("\n") == 1, err
+    with pytest.raises(ConfigError, match="--survival-deformation-um = 700 um"):
+        SurvivalCriterion(deformation_m=700e-6)
+
+
 def test_a_slow_approach_gets_a_task_long_enough_for_its_timeout(capsys):
     """A simulated puncture's task runs as long as its settings can need (``task_length_s``: the approach
     to the no-contact trip, the timeout, the positioning, the retract, the check of home), never less than

@@ -67,6 +67,12 @@ def puncture_cmd(
                                               help="Embryo file (TOML): chorion mechanics per stage "
                                                    "(`cellpuncture embryos --template` writes the built-in one)."),
     sensor_file: Optional[str] = _SENSOR_FILE,
+    survival_deformation_um: Optional[float] = typer.Option(
+        None, "--survival-deformation-um", help="Survival: the most the chorion may deform at the tear [um] "
+                                                 "(default 45, ours; README)."),
+    survival_tip_um: Optional[float] = typer.Option(
+        None, "--survival-tip-um", help="Survival: the most the needle's tip may go past the target [um] "
+                                         "(default 5, ours; README)."),
     force_limit_mn: Optional[float] = _SETTINGS["force_limit_mn"],
     travel_limit_um: Optional[float] = _SETTINGS["travel_limit_um"],
     past_target_limit_um: Optional[float] = _SETTINGS["past_target_limit_um"],
@@ -97,6 +103,8 @@ def puncture_cmd(
                         force_slew_v_per_s=force_slew, embryo_file=embryo_file, idle_reference=idle_reference,
                         drop_gate=drop_gate, way_out_rate_v_per_s=way_out_rate, way_out_plan=way_out_plan,
                         sensor_file=sensor_file,
+                        survival_deformation_m=_si(survival_deformation_um, 1e6),
+                        survival_tip_overshoot_m=_si(survival_tip_um, 1e6),
                         stage_speed_m_per_s=None if stage_speed_mm_s is None else stage_speed_mm_s * 1e-3,
                         **options_si({"force_limit_mn": force_limit_mn, "travel_limit_um": travel_limit_um,
                                       "past_target_limit_um": past_target_limit_um,
@@ -121,17 +129,20 @@ def puncture_cmd(
         console.print(f"wrote {p}")
 
 
+def _si(value: float | None, scale: float) -> float | None:
+    """An option's value in SI, divided by its unit's ``scale`` from SI (``None`` kept: the default)."""
+    return None if value is None else value / scale
+
+
 def survival_note(summary: dict) -> str | None:
     """A line on the embryos a campaign lost to the tip's overshoot (``None``: none), pointing to the
     README's table of how far past the target each mode and way out carries the tip."""
-    from .puncture.measure import SURVIVAL_OVERSHOOT_M
-
     lost = summary["survival_lost_to"]["tip_overshoot"]
     if not lost:
         return None
     done = summary["outcomes"].get("done", 0)
     return (f"note: {summary['mode']} mode: {lost} of the {done} done embryos lost to the tip's overshoot (more "
-            f"than {SURVIVAL_OVERSHOOT_M * 1e6:g} um past the {summary['target_depth_um']:g} um target; the done "
+            f"than {summary['survival_tip_um']:g} um past the {summary['target_depth_um']:g} um target; the done "
             f"embryos' mean {summary['mean_tip_overshoot_um']:.2f} um). README, 'Choosing the settings': how far "
             f"past the target each mode and way out carries the tip after the tear, shallow targets included.")
 

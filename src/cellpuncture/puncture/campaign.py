@@ -35,7 +35,7 @@ from ..plant.sensor_file import force_sensor_to_toml, resolve_force_sensor
 from ..plant.sensors import ForceSensorParams, calibrate, force_counts
 from ..sim.conditions import get_conditions
 from ..sim.puncture import PunctureRun, run_loop
-from .measure import SURVIVAL_CRITERIA, measure
+from .measure import SURVIVAL_CRITERIA, SurvivalCriterion, measure
 from .options import OPTIONS, check_options, options_summary
 from .stages import decode_events
 from .stage_move import move_duration, stage_move_time
@@ -220,7 +220,8 @@ def prepare_puncture(emb: EmbryoParams, settings: PunctureSettings = PunctureSet
 def puncture_one(emb: EmbryoParams, *, settings: PunctureSettings = PunctureSettings(),
                  plant: str | PlantConfig = DEFAULT_PLANT, conditions: str = "sim",
                  sensor: ForceSensorParams = ForceSensorParams(), seed: int = 0, late=None, force_fault=None,
-                 move_s: float = 0.0, max_s: float = MAX_TASK_S, force_profile=None) -> PunctureResult:
+                 move_s: float = 0.0, max_s: float = MAX_TASK_S, force_profile=None,
+                 survival: SurvivalCriterion = SurvivalCriterion()) -> PunctureResult:
     """Puncture one embryo on the simulator.
 
     Parameters
@@ -248,6 +249,9 @@ def puncture_one(emb: EmbryoParams, *, settings: PunctureSettings = PunctureSett
     force_profile : array_like or None
         Replaces the puncture's force ramp by a desired force per step from the contact on
         [N] (force-tracking studies).
+    survival : SurvivalCriterion
+        What a done puncture may do to its embryo and the embryo survive (the metrics' ``survived``
+        and ``lost_to``).
 
     Returns
     -------
@@ -273,7 +277,8 @@ def puncture_one(emb: EmbryoParams, *, settings: PunctureSettings = PunctureSett
                    late=late, fault=force_fault, force_profile=force_profile)
     events = decode_events(run.events)
     outcome, metrics = measure(run, emb, events, x_start_m=settings.x_start_m,
-                               target_depth_m=settings.target_depth_m, blend_out=settings.way_out == "blend")
+                               target_depth_m=settings.target_depth_m, blend_out=settings.way_out == "blend",
+                               survival=survival)
     metrics["cycle_s"] = metrics["puncture_time_s"] + move_s
     return PunctureResult(emb, outcome, metrics, events, run, model, sensor)
 
@@ -349,6 +354,10 @@ class CampaignSpec:
         A force sensor file (:func:`~cellpuncture.plant.sensor_file.load_force_sensor`: a lab's own
         flexure, bridge and ADC), read once where the campaign starts; ``None``: the built-in sensor.
         Its flexure is the force laws' nominal one and the drop gate's stiffness.
+    survival_deformation_m, survival_tip_overshoot_m : float or None
+        The survival criterion (:class:`~cellpuncture.puncture.measure.SurvivalCriterion`): the most
+        the chorion may deform at the tear and the tip go past the target [m]; ``None``: ours (45 um,
+        5 um).
     """
 
     embryos: int = 20
@@ -377,6 +386,8 @@ class CampaignSpec:
     way_out_rate_v_per_s: float | None = None
     way_out_plan: str = "stage"
     sensor_file: str | None = None
+    survival_deformation_m: float | None = None
+    survival_tip_overshoot_m: float | None = None
 
     def embryo_seed(self, index: int) -> int:
         """The seed of embryo ``index``'s puncture (its noise and its sensor's calibration)."""
@@ -401,6 +412,11 @@ class CampaignSpec:
         ``field: value`` [SI] (``None``: the settings' default)."""
         return {t.field: getattr(self, t.field) for t in OPTIONS}
 
+    def survival(self) -> SurvivalCriterion:
+        """The survival criterion: ours, with the fields this spec gives (checked)."""
+        given = {"deformation_m": self.survival_deformation_m, "tip_overshoot_m": self.survival_tip_overshoot_m}
+        return SurvivalCriterion(**{k: v for k, v in given.items() if v is not None})
+
     def sensor(self) -> ForceSensorParams:
         """The force sensor: the built-in one, or the sensor file's (read here)."""
         return resolve_force_sensor(self.sensor_file)
@@ -419,6 +435,7 @@ class CampaignSpec:
         plant = resolve_plant(self.plant)
         model = resolve_embryos(self.embryo_file)
         sensor = self.sensor()
+        self.survival()
         if self.stage != "mixed":
             model.embryo(self.stage)
         from .supervisor import MODES
@@ -486,7 +503,8 @@ def _embryo_task(spec: CampaignSpec, plant: PlantConfig, sensor: ForceSensorPara
     that Dask workers can run it)."""
     settings = spec.settings(sensor)
     return puncture_one(emb, settings=settings, plant=plant, conditions=spec.conditions, sensor=sensor,
-                        seed=spec.embryo_seed(i), move_s=move, max_s=task_length_s(settings))
+                        seed=spec.embryo_seed(i), move_s=move, max_s=task_length_s(settings),
+                        survival=spec.survival())
 
 
 def puncture_of(spec: CampaignSpec, index: int) -> PunctureResult:
@@ -622,6 +640,8 @@ def summarize(results: list[PunctureResult], spec: CampaignSpec) -> dict:
             "stage_speed_mm_per_s": _scaled(spec.stage_speed_m_per_s, 1e3),
             "stage_move_s": stage_move_time(spec.pitch_m, spec.stage_speed_m_per_s),
             **options_summary(settings),
+            "survival_deformation_um": spec.survival().deformation_m * 1e6,
+            "survival_tip_um": spec.survival().tip_overshoot_m * 1e6,
             "success_rate": len(ok) / len(rows), "survival_rate": sum(r["survived"] for r in rows) / len(rows),
             "success_rate_ci95": rate_ci(len(ok), len(rows)),
             "survival_rate_ci95": rate_ci(sum(bool(r["survived"]) for r in rows), len(rows)),

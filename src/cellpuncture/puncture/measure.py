@@ -11,8 +11,8 @@ in either direction (the membrane's own tear left out), the largest voltage step
 included) and the switch's own share of it, the largest voltage step of the whole way out
 (from the detection until on target), and the puncture's duration.
 
-Survival criterion (ours, documented): an embryo survives a successful
-puncture if the chorion was deformed by at most ``SURVIVAL_DEFORMATION_M``
+Survival criterion (ours, documented; :class:`SurvivalCriterion`, a lab's own too): an embryo
+survives a successful puncture if the chorion was deformed by at most ``SURVIVAL_DEFORMATION_M``
 (45 um, about 4 % of its 1.2 mm diameter) and the needle's tip went at most
 ``SURVIVAL_OVERSHOOT_M`` (5 um) past the target depth (the tip, not the stage: it is what
 enters the embryo, and it rings on the sensor's flexure past where the stage stops).
@@ -20,8 +20,11 @@ enters the embryo, and it rings on the sensor's flexure past where the stage sto
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
+from ..core.errors import ConfigError
 from ..plant.contact import EmbryoParams
 from ..sim.puncture import PunctureRun
 
@@ -29,6 +32,37 @@ SURVIVAL_DEFORMATION_M = 45e-6
 SURVIVAL_OVERSHOOT_M = 5e-6
 SURVIVAL_CRITERIA = ("outcome", "deformation", "tip_overshoot")
 """The criteria an embryo survives by (:func:`survival_lost_to`), in the order they are judged."""
+SURVIVAL_DEFORMATION_MAX_M = 600e-6
+"""The largest deformation a criterion may allow [m]: half the chorion's 1.2 mm diameter."""
+SURVIVAL_OVERSHOOT_MAX_M = 100e-6
+"""The largest tip overshoot a criterion may allow [m] (the deepest target)."""
+
+
+@dataclass(frozen=True)
+class SurvivalCriterion:
+    """What a successful puncture may do to its embryo and still count as survived (ours by default:
+    45 um of deformation, about 4 % of the chorion's diameter, and the tip 5 um past the target; a
+    lab sets its own, ``puncture --survival-deformation-um / --survival-tip-um``).
+
+    Attributes
+    ----------
+    deformation_m : float
+        The most the chorion may deform at the tear [m] (0 < value <= 600 um).
+    tip_overshoot_m : float
+        The most the needle's tip may go past the target [m] (0 <= value <= 100 um).
+    """
+
+    deformation_m: float = SURVIVAL_DEFORMATION_M
+    tip_overshoot_m: float = SURVIVAL_OVERSHOOT_M
+
+    def __post_init__(self) -> None:
+        d, t = self.deformation_m, self.tip_overshoot_m
+        if not 0.0 < d <= SURVIVAL_DEFORMATION_MAX_M:
+            raise ConfigError(f"--survival-deformation-um = {d * 1e6:g} um is out of range (valid: 0 < value <= "
+                              f"{SURVIVAL_DEFORMATION_MAX_M * 1e6:g} um)")
+        if not 0.0 <= t <= SURVIVAL_OVERSHOOT_MAX_M:
+            raise ConfigError(f"--survival-tip-um = {t * 1e6:g} um is out of range (valid: 0 <= value <= "
+                              f"{SURVIVAL_OVERSHOOT_MAX_M * 1e6:g} um)")
 WINDOW_MARGIN = 5
 """Samples either side of a hand-over that its step measures include."""
 
@@ -79,7 +113,8 @@ def largest_change(change: np.ndarray, window: np.ndarray) -> float:
 
 
 def measure(run: PunctureRun, emb: EmbryoParams, events: list, *, x_start_m: float,
-            target_depth_m: float, blend_out: bool = True) -> tuple[str, dict]:
+            target_depth_m: float, blend_out: bool = True,
+            survival: SurvivalCriterion = SurvivalCriterion()) -> tuple[str, dict]:
     """The outcome and the figures of one puncture (SI).
 
     Parameters
@@ -98,6 +133,8 @@ def measure(run: PunctureRun, emb: EmbryoParams, events: list, *, x_start_m: flo
         Whether the weight's blend has the command after the detection (the book's way out);
         ``False`` for the LQ way out, which has it alone: the switch then has no share on the way
         out (0), whatever the idle laws' logged outputs.
+    survival : SurvivalCriterion
+        What a done puncture may do and its embryo survive.
     """
     t, fe, rho, x, y, u = run["t"], run["f_contact"], run["rho"], run["x"], run["y_tip"], run["u"]
     xe = x_start_m + emb.surface_m
@@ -152,7 +189,7 @@ def measure(run: PunctureRun, emb: EmbryoParams, events: list, *, x_start_m: flo
     peak = float(np.max(fe))
     if rupture_t is not None:
         peak = max(peak, emb.stiffness_n_per_m * deform + emb.damping_ns_per_m * speed)
-    lost_to = survival_lost_to(outcome, deform, tip_overshoot)
+    lost_to = survival_lost_to(outcome, deform, tip_overshoot, survival)
     survived = not lost_to
     return outcome, {"peak_force_n": peak, "rupture_time_s": rupture_t, "detection_delay_s": delay,
                      "deformation_m": deform, "speed_at_rupture_m_per_s": speed, "overshoot_m": overshoot,
@@ -167,26 +204,29 @@ def measure(run: PunctureRun, emb: EmbryoParams, events: list, *, x_start_m: flo
                      "puncture_time_s": float(t[-1] + run.dt), "survived": survived, "lost_to": lost_to}
 
 
-def survival_lost_to(outcome: str, deformation_m: float | None, tip_overshoot_m: float | None) -> tuple[str, ...]:
+def survival_lost_to(outcome: str, deformation_m: float | None, tip_overshoot_m: float | None,
+                     criterion: SurvivalCriterion = SurvivalCriterion()) -> tuple[str, ...]:
     """The survival criteria an embryo's puncture failed (empty: it survived): ``outcome`` (not
-    ``done``; nothing else is then counted), ``deformation`` (the chorion deformed by more than
-    ``SURVIVAL_DEFORMATION_M`` at the tear), ``tip_overshoot`` (the tip went more than
-    ``SURVIVAL_OVERSHOOT_M`` past the target, or was not measured).
+    ``done``; nothing else is then counted), ``deformation`` (the chorion deformed by more than the
+    criterion's at the tear), ``tip_overshoot`` (the tip went more than the criterion's past the
+    target, or was not measured).
 
     >>> survival_lost_to("done", 50e-6, 6e-6)
     ('deformation', 'tip_overshoot')
     >>> survival_lost_to("done", 30e-6, 1e-6)
     ()
+    >>> survival_lost_to("done", 50e-6, 6e-6, SurvivalCriterion(60e-6, 10e-6))
+    ()
     """
     if outcome != "done":
         return ("outcome",)
     lost = []
-    if deformation_m is None or not deformation_m <= SURVIVAL_DEFORMATION_M:
+    if deformation_m is None or not deformation_m <= criterion.deformation_m:
         lost.append("deformation")
-    if tip_overshoot_m is None or not tip_overshoot_m <= SURVIVAL_OVERSHOOT_M:
+    if tip_overshoot_m is None or not tip_overshoot_m <= criterion.tip_overshoot_m:
         lost.append("tip_overshoot")
     return tuple(lost)
 
 
-__all__ = ["measure", "outcome_of", "survival_lost_to", "event_time", "switch_windows", "largest_change",
-           "SURVIVAL_DEFORMATION_M", "SURVIVAL_OVERSHOOT_M", "SURVIVAL_CRITERIA"]
+__all__ = ["measure", "outcome_of", "survival_lost_to", "SurvivalCriterion", "event_time", "switch_windows",
+           "largest_change", "SURVIVAL_DEFORMATION_M", "SURVIVAL_OVERSHOOT_M", "SURVIVAL_CRITERIA"]
