@@ -90,7 +90,7 @@ def check_key(spec: Key, label: str, value: object, *, source: str = "") -> floa
     where = f"{source}: " if source else ""
     if isinstance(value, bool) or not isinstance(value, (int, float)):
         raise ConfigError(f"{where}{label} = {value!r} has the wrong type "
-                          f"(expected a {'number' if spec.kind is float else 'integer'} in {spec.unit}, "
+                          f"(expected {'a number' if spec.kind is float else 'an integer'} in {spec.unit}, "
                           f"{spec.describe()})")
     if spec.kind is int and not isinstance(value, int):
         raise ConfigError(f"{where}{label} = {value!r} must be an integer "
