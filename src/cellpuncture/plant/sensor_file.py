@@ -22,40 +22,53 @@ from pathlib import Path
 from ..core.errors import ConfigError
 from .sensors import ForceSensorParams
 
-# key: (field, scale from SI to the file's unit, kind, low, low open, high [file units], unit, doc)
-_KEYS: dict[str, dict[str, tuple]] = {
+# key: (field, scale from SI to the file's unit, unit, doc); the valid range is the sensor's own
+# (sensors._FORCE_SENSOR_RANGES, in the file's unit), so that a file and the parameters check alike
+_KEYS: dict[str, dict[str, tuple[str, float, str, str]]] = {
     "flexure": {
-        "stiffness_n_per_mm": ("stiffness_n_per_m", 1e-3, float, 0.0, True, 1e5, "N/mm", "flexure stiffness"),
-        "needle_mass_g": ("needle_mass_kg", 1e3, float, 0.0, True, 1e3, "g",
-                          "mass moving with the tip (needle, holder, half the flexure)"),
-        "damping_ns_per_m": ("damping_ns_per_m", 1.0, float, 0.0, False, 1e3, "N s/m", "flexure damping"),
+        "stiffness_n_per_mm": ("stiffness_n_per_m", 1e-3, "N/mm", "flexure stiffness"),
+        "needle_mass_g": ("needle_mass_kg", 1e3, "g", "mass moving with the tip (needle, holder, half the flexure)"),
+        "damping_ns_per_m": ("damping_ns_per_m", 1.0, "N s/m", "flexure damping"),
     },
     "bridge": {
-        "strain_per_n": ("strain_per_n", 1.0, float, 0.0, True, 1.0, "1/N", "gauge strain per newton"),
-        "gauge_factor": ("gauge_factor", 1.0, float, 0.0, True, 1e3, "1", "gauge factor"),
-        "gauge_ohm": ("gauge_ohm", 1.0, float, 0.0, True, 1e6, "ohm", "gauge resistance"),
-        "excitation_v": ("excitation_v", 1.0, float, 0.0, True, 50.0, "V", "bridge excitation"),
-        "imbalance_mV": ("imbalance_v", 1e3, float, -1e3, False, 1e3, "mV",
-                         "bridge output at zero force after the balance trimmer"),
+        "strain_per_n": ("strain_per_n", 1.0, "1/N", "gauge strain per newton"),
+        "gauge_factor": ("gauge_factor", 1.0, "1", "gauge factor"),
+        "gauge_ohm": ("gauge_ohm", 1.0, "ohm", "gauge resistance"),
+        "excitation_v": ("excitation_v", 1.0, "V", "bridge excitation"),
+        "imbalance_mV": ("imbalance_v", 1e3, "mV", "bridge output at zero force after the balance trimmer"),
     },
     "adc": {
-        "bits": ("adc_bits", 1, int, 8, False, 32, "bit", "resolution"),
-        "gain": ("adc_gain", 1.0, float, 0.0, True, 1e4, "V/V", "programmable gain"),
-        "vref_v": ("adc_vref_v", 1.0, float, 0.0, True, 50.0, "V", "reference (input range +/- vref / 2 gain)"),
-        "rate_hz": ("adc_rate_hz", 1.0, float, 0.0, True, 1e6, "Hz", "conversion rate (readings held between)"),
-        "noise_uV": ("noise_v", 1e6, float, 0.0, False, 1e6, "uV", "input-referred noise per conversion, 1 sigma"),
+        "bits": ("adc_bits", 1.0, "bit", "resolution"),
+        "gain": ("adc_gain", 1.0, "V/V", "programmable gain"),
+        "vref_v": ("adc_vref_v", 1.0, "V", "reference (input range +/- vref / 2 gain)"),
+        "rate_hz": ("adc_rate_hz", 1.0, "Hz", "conversion rate (readings held between)"),
+        "noise_uV": ("noise_v", 1e6, "uV", "input-referred noise per conversion, 1 sigma"),
     },
     "rated": {
-        "range_mN": ("range_n", 1e3, float, 0.0, True, 1e4, "mN", "rated range (beyond it: a sensor fault)"),
+        "range_mN": ("range_n", 1e3, "mN", "rated range (beyond it: a sensor fault)"),
     },
 }
+def _to_file(v: float, scale: float) -> float:
+    """SI to the file's unit, by an exact power of ten (1 / 1e-3 is 1000.0): the template reads back exactly."""
+    return v / round(1.0 / scale) if scale < 1 else v * scale
+
+
+def _to_si(v: float, scale: float) -> float:
+    """The file's unit to SI (:func:`_to_file`'s inverse)."""
+    return v * round(1.0 / scale) if scale < 1 else v / scale
 
 
 def _schema():
     from ..core.config import Key
+    from .sensors import _FORCE_SENSOR_RANGES, ADC_BITS_RANGE
 
-    return {t: {k: Key(kind, lo, hi, lo_open, unit, doc)
-                for k, (_, _, kind, lo, lo_open, hi, unit, doc) in keys.items()} for t, keys in _KEYS.items()}
+    def key(field: str, scale: float, unit: str, doc: str) -> Key:
+        if field == "adc_bits":
+            return Key(int, *ADC_BITS_RANGE, False, unit, doc)
+        lo, lo_in, hi = _FORCE_SENSOR_RANGES[field]
+        return Key(float, _to_file(lo, scale), _to_file(hi, scale), not lo_in, unit, doc)
+
+    return {t: {k: key(*spec) for k, spec in keys.items()} for t, keys in _KEYS.items()}
 
 
 def load_force_sensor(path) -> ForceSensorParams:
@@ -77,8 +90,7 @@ def load_force_sensor(path) -> ForceSensorParams:
     for table, vals in tables.items():
         for key, v in vals.items():
             field, scale = _KEYS[table][key][:2]
-            # units at the edge, by an exact power of ten (1 / 1e-3 is 1000.0): the template reads back exactly
-            kw[field] = v if scale == 1 else (v * round(1.0 / scale) if scale < 1 else v / scale)
+            kw[field] = v if field == "adc_bits" else _to_si(v, scale)
     try:
         return ForceSensorParams(**kw)
     except ConfigError as exc:
@@ -90,10 +102,9 @@ def force_sensor_to_toml(sensor: ForceSensorParams = ForceSensorParams()) -> str
     lines = ["# cellpuncture force sensor file: flexure, bridge and ADC (units in the keys)"]
     for table, keys in _KEYS.items():
         lines += ["", f"[{table}]"]
-        for key, (field, scale, kind, *_rest) in keys.items():
+        for key, (field, scale, unit, doc) in keys.items():
             v = getattr(sensor, field)
-            lines.append(f"{key} = {int(v) if kind is int else float(v * scale)!r}"
-                         f"    # {_rest[-2]}: {_rest[-1]}")
+            lines.append(f"{key} = {int(v) if field == 'adc_bits' else float(_to_file(v, scale))!r}    # {unit}: {doc}")
     return "\n".join(lines) + "\n"
 
 

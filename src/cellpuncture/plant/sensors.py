@@ -94,6 +94,10 @@ _FORCE_SENSOR_RANGES = {  # field: (low, low included, high) [SI]: finite, so th
 }
 
 
+ADC_BITS_RANGE = (8, 32)
+"""The ADC's resolutions a force sensor may have [bit]."""
+
+
 @dataclass(frozen=True)
 class ForceSensorParams:
     """Parallelogram flexure with four semiconductor gauges in a full bridge, read by a CS1237.
@@ -152,9 +156,9 @@ class ForceSensorParams:
 
     def __post_init__(self) -> None:
         check_ranges(self, _FORCE_SENSOR_RANGES, prefix="force sensor ")
-        b = self.adc_bits
-        if isinstance(b, bool) or not isinstance(b, Integral) or not 8 <= b <= 32:
-            raise ConfigError(f"force sensor adc_bits = {b!r} is out of range (valid: integer 8..32)")
+        b, (lo, hi) = self.adc_bits, ADC_BITS_RANGE
+        if isinstance(b, bool) or not isinstance(b, Integral) or not lo <= b <= hi:
+            raise ConfigError(f"force sensor adc_bits = {b!r} is out of range (valid: integer {lo}..{hi})")
 
     @property
     def volts_per_n(self) -> float:
