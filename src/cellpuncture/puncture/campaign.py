@@ -621,6 +621,7 @@ def summarize(results: list[PunctureResult], spec: CampaignSpec) -> dict:
     rows = [r.row() for r in results]
     ok = [r for r in rows if r["outcome"] == "done"]
     settings = spec.settings(results[0].sensor)  # the sensor they ran with (its file not read again)
+    survival = spec.survival()
     cyc = np.array([r["cycle_s"] for r in rows])
     delays = np.array([r["detection_delay_ms"] for r in rows if r["detection_delay_ms"] is not None])
 
@@ -640,8 +641,8 @@ def summarize(results: list[PunctureResult], spec: CampaignSpec) -> dict:
             "stage_speed_mm_per_s": _scaled(spec.stage_speed_m_per_s, 1e3),
             "stage_move_s": stage_move_time(spec.pitch_m, spec.stage_speed_m_per_s),
             **options_summary(settings),
-            "survival_deformation_um": spec.survival().deformation_m * 1e6,
-            "survival_tip_um": spec.survival().tip_overshoot_m * 1e6,
+            "survival_deformation_um": survival.deformation_m * 1e6,
+            "survival_tip_um": survival.tip_overshoot_m * 1e6,
             "success_rate": len(ok) / len(rows), "survival_rate": sum(r["survived"] for r in rows) / len(rows),
             "success_rate_ci95": rate_ci(len(ok), len(rows)),
             "survival_rate_ci95": rate_ci(sum(bool(r["survived"]) for r in rows), len(rows)),
