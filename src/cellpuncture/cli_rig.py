@@ -270,13 +270,14 @@ def rig_sensor(backend: str, rig_cfg, sensor_file: str | None):
 
 
 def rig_settings(options: dict, rig: str | None, rig_cfg, stroke_m: float, sensor_range_n: float,
-                 sensor_words: str = "the force sensor's rated range") -> dict:
+                 sensor_words: str) -> dict:
     """The settings a puncture on this rig runs with (:data:`~cellpuncture.puncture.options.OPTIONS`),
     ``settings field: value`` [SI], checked: each option given (``options``, SI, ``None`` where not), else
     the rig file's ``[trips]``, else the settings' default; against the stroke [m] and what the force
     sensor reads: a device rig's bridge once tared
-    (:attr:`~cellpuncture.hardware.rig.RigConfig.force_reads_n`), else the simulated sensor's rated
-    range [N]."""
+    (:attr:`~cellpuncture.hardware.rig.RigConfig.force_reads_n`), else what the simulated sensor reads,
+    ``sensor_range_n`` [N], which ``sensor_words`` names
+    (:func:`~cellpuncture.puncture.campaign.sensor_words`)."""
     from .puncture.options import TRIP_LIMITS, check_options
 
     given = {k: v for k, v in options.items() if v is not None}
