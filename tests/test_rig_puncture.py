@@ -408,19 +408,30 @@ def test_hil_serve_refuses_a_rest_without_a_row_or_beyond_the_stroke(capsys):
         assert rc == 2 and needle in cap.err and cap.err.count("\n") == 1 and cap.out == "", cap.err
 
 
-def test_a_hil_rig_with_no_force_in_its_packets_stops_safely(free_port):
-    """A position-only emulator: the first force read is a sensor timeout, the loop's safe stop."""
+def test_a_hil_rig_with_no_force_in_its_packets_is_refused_or_stops_safely(free_port):
+    """A position-only emulator: a client with a force calibration is refused at its first read, before
+    anything is commanded (the emulator says it has no force sensor); one that skipped that check (its
+    ``emulated_sensor`` set) meets the first force read's sensor timeout, the loop's safe stop."""
     port = free_port()
     emu = subprocess.Popen([sys.executable, "-m", "cellpuncture.cli", "hil", "serve", "--port", str(port)],
                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     assert "ready" in emu.stdout.readline()
     st, su = _setup()
-    rig = HilRig(port, PLANT, x0=X0, force_calibration=calibrate(ForceSensorParams(), seed=1))
     try:
-        res = puncture_on_rig(rig, su, realtime=True, target_depth_m=st.target_depth_m)
+        rig = HilRig(port, PLANT, x0=X0, force_calibration=calibrate(ForceSensorParams(), seed=1))
+        with pytest.raises(ConfigError, match=f"the emulator at port {port} serves no embryo"):
+            puncture_on_rig(rig, su, realtime=True, target_depth_m=st.target_depth_m)
+        rig.sock.close()  # (no goodbye: the emulator serves on, as it never had this client)
+        rig = HilRig(port, PLANT, x0=X0, force_calibration=calibrate(ForceSensorParams(), seed=1))
+        rig.emulated_sensor = ForceSensorParams()
+        try:
+            res = puncture_on_rig(rig, su, realtime=True, target_depth_m=st.target_depth_m)
+        finally:
+            rig.close()
+        emu.wait(timeout=5)
     finally:
-        rig.close()
-    emu.wait(timeout=5)
+        if emu.poll() is None:
+            emu.kill()
     assert res.outcome == "safe_stop" and "no force reading" in res.stop_reason
 
 

@@ -211,33 +211,98 @@ def test_a_rig_puncture_on_the_simulated_rig_takes_the_sensor_file(capsys, tmp_p
     assert rc == 2 and "valid: with --embryo STAGE" in err and err.count("\n") == 1
 
 
-def test_on_the_emulator_the_client_reads_the_sensor_the_emulator_runs(capsys, tmp_path, free_port):
+def test_on_the_emulator_a_client_is_refused_another_sensor_and_reads_its_own(capsys, tmp_path, free_port):
     """``hil serve --sensor-file`` with a bridge 1.5 times as sensitive (strain 1.8e-4 per newton; its ADC
-    then clips at 165 mN): a client given the same file reads the chorion's tear at its force (the
-    gastrula of seed 0 tears at 92.9 mN); one calibrated on the built-in sensor reads about 1.5 times the
-    force (less the reading's lag at its peak). Up to three tries (a 2-core machine)."""
+    then clips at 165 mN). A client calibrated on the built-in sensor would read that 165 mN as 248 mN
+    (at stop 36 it punctured so, reading the tear at about 1.4 times its force): it is refused in one
+    line naming the key and the misreading, before anything is written, and the emulator serves on. A
+    client given the same file then reads the chorion's tear at its force (the gastrula of seed 0 tears
+    at 92.9 mN). Up to three tries (a 2-core machine)."""
     import subprocess
     import sys
 
     f = _file(tmp_path, strain_per_n=1.8e-4)
     tear_mn = 92.93
-    for client in (("--sensor-file", f), ()):
-        for attempt in range(3):
-            port = free_port()
-            emu = subprocess.Popen([sys.executable, "-m", "cellpuncture.cli", "hil", "serve", "--port", str(port),
-                                    "--embryo", "gastrula", "--sensor-file", f], stdout=subprocess.PIPE,
-                                   stderr=subprocess.PIPE, text=True)
+    for attempt in range(3):
+        port = free_port()
+        emu = subprocess.Popen([sys.executable, "-m", "cellpuncture.cli", "hil", "serve", "--port", str(port),
+                                "--embryo", "gastrula", "--sensor-file", f], stdout=subprocess.PIPE,
+                               stderr=subprocess.PIPE, text=True)
+        try:
             assert "ready" in emu.stdout.readline()
-            rc, so, err = _run(capsys, "rig", "puncture", "--backend", "hil", "--port", str(port), "--json", *client)
+            out = tmp_path / f"wrong{attempt}"
+            rc, so, err = _run(capsys, "rig", "puncture", "--backend", "hil", "--port", str(port), "--json",
+                               "--embryos", "2", "--out", str(out))
+            assert rc == 2 and err.count("\n") == 1 and so == "", (rc, so, err)
+            assert (f"the emulator at port {port} runs another force sensor: the client's calibration reads its "
+                    f"165.2 mN as 247.8 mN; [bridge] strain_per_n [1/N] = 0.00018 against the built-in sensor's "
+                    f"0.00012" in err), err
+            assert not out.exists()  # nothing written
+            assert emu.poll() is None  # the emulator serves on
+            rc, so, err = _run(capsys, "rig", "puncture", "--backend", "hil", "--port", str(port), "--json",
+                               "--sensor-file", f)
             emu.communicate(timeout=10)
-            s = json.loads(so)
-            if s["outcome"] == "done":
-                break
-        assert s["outcome"] == "done", (s, err)
-        if client:
-            assert s["peak_force_mN"] == pytest.approx(tear_mn, abs=3.0)
-        else:
-            assert 1.25 * tear_mn < s["peak_force_mN"] < 1.5 * tear_mn + 3.0, s["peak_force_mN"]
+        finally:
+            if emu.poll() is None:
+                emu.kill()
+        s = json.loads(so)
+        if s["outcome"] == "done":
+            break
+    assert s["outcome"] == "done", (s, err)
+    assert s["peak_force_mN"] == pytest.approx(tear_mn, abs=3.0)
+
+
+def test_the_emulator_says_its_sensor_and_a_client_that_misreads_it_is_refused(free_port):
+    """In-process: the emulator answers the question with its sensor to the last bit (without taking the
+    asker for its client), or with none where it serves no embryo. A client whose map reads it right but
+    whose model differs (a softer flexure) is refused only where it gives that model; a client whose map
+    misreads it by more than 1 mN (a 1 % larger gauge factor: 2 mN at 200 mN) is refused at its first
+    read, before anything is written to the emulator; nothing listening is the loop's DeviceGone."""
+    import threading
+
+    from cellpuncture.hardware.backends.hil import HilRig, check_emulator_sensor, emulator_sensor, serve
+    from cellpuncture.hardware.backends.sim import EmbryoRow
+    from cellpuncture.hardware.interfaces import DeviceGone
+    from cellpuncture.plant.catalogue import get_plant
+    from cellpuncture.plant.contact import resolve_embryos
+    from cellpuncture.plant.sensors import calibrate
+    from cellpuncture.sim.conditions import get_conditions
+
+    plant = get_conditions("hil").apply(get_plant("book-ch3-lightly-damped"))
+    row = EmbryoRow(resolve_embryos(None), "gastrula", seed=0, pitch_m=1.5e-3)
+    lab = ForceSensorParams(stiffness_n_per_m=5e3, gauge_factor=131.3, adc_rate_hz=640.0)
+    for served in (lab, None):
+        port = free_port()
+        ready, counts = threading.Event(), {}
+        th = threading.Thread(target=lambda: counts.update(serve(port, plant, row=None if served is None else row,
+                                                                 sensor=lab, ready=ready.set, max_s=10.0)))
+        th.start()
+        try:
+            assert ready.wait(30.0)
+            if served is None:
+                assert emulator_sensor(port) is None
+                with pytest.raises(ConfigError, match=r"serves no embryo, so it has no force sensor \(valid: start "
+                                                      r"it with 'cellpuncture hil serve --embryo STAGE'\)"):
+                    check_emulator_sensor(port, calibrate(lab))
+                continue
+            assert emulator_sensor(port) == lab
+            assert check_emulator_sensor(port, calibrate(lab), lab) == lab
+            reads_right = ForceSensorParams(gauge_factor=131.3, adc_rate_hz=640.0)  # the built-in flexure
+            assert check_emulator_sensor(port, calibrate(reads_right)) == lab
+            with pytest.raises(ConfigError, match=r"runs another force sensor: \[flexure\] stiffness_n_per_mm "
+                                                  r"\[N/mm\] = 5 against the model's 10 \(valid"):
+                check_emulator_sensor(port, calibrate(reads_right), reads_right, words="the model's")
+            rig = HilRig(port, plant, force_calibration=calibrate(ForceSensorParams(adc_rate_hz=640.0)))
+            try:
+                with pytest.raises(ConfigError, match=r"the client's calibration reads its 200 mN as 202 mN \("):
+                    rig.read(0.5)
+            finally:
+                rig.close()  # (goodbye: the emulator stops)
+        finally:
+            th.join(15.0)
+        assert counts["received"] == 0 and counts["reason"] == "goodbye", counts  # nothing was commanded
+    with pytest.raises(DeviceGone, match="is gone"):
+        emulator_sensor(port)
 
 
 def test_the_calibration_leaves_out_the_weights_past_the_adc_s_full_scale():

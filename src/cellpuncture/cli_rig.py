@@ -155,6 +155,17 @@ def rig_puncture_cmd(
     if resume and (out is None or embryos == 1):
         raise ConfigError("--resume goes on with a row in its --out directory (valid: --embryos 2 or more "
                           "and --out DIR, the row's)")
+    calibration = emulated = None
+    if backend == "hil":  # a client that would read the emulator's force wrong is refused before anything is written
+        from .hardware.backends.hil import check_emulator_sensor
+        from .hardware.interfaces import DeviceGone, SensorTimeout
+
+        calibration = calibrate(sensor, seed=seed)
+        words = "the built-in sensor's" if sensor_file is None else f"sensor file {sensor_file!r}'s"
+        try:
+            emulated = check_emulator_sensor(port, calibration, sensor, words=words)
+        except (DeviceGone, SensorTimeout):
+            pass  # no emulator there: the loop's first read meets it and stops safely
     recorder = RowRecorder.resume(Path(out), config, embryos, legacy) if resume else None
     first = recorder.next_embryo if recorder is not None else 0
     travel = ROW_STAGE_TRAVEL_M if backend not in DEVICE_BACKENDS else rig_cfg.row_travel_m
@@ -173,7 +184,8 @@ def rig_puncture_cmd(
     elif backend == "hil":
         from .hardware.backends.hil import HilRig
 
-        the_rig = HilRig(port, true, x0=settings.x_start_m, force_calibration=calibrate(sensor, seed=seed))
+        the_rig = HilRig(port, true, x0=settings.x_start_m, force_calibration=calibration, sensor=sensor)
+        the_rig.emulated_sensor = emulated  # (checked above; None: checked again at the first read)
     else:
         from .hardware.backends.device import open_device
 

@@ -117,7 +117,27 @@ def resolve_force_sensor(spec: str | ForceSensorParams | None) -> ForceSensorPar
     return load_force_sensor(spec)
 
 
+def sensor_differences(a: ForceSensorParams, b: ForceSensorParams, *,
+                       rel: float = 1e-9) -> list[tuple[str, float, float]]:
+    """The keys in which two sensors differ, as a sensor file writes them: ``("[table] key [unit]", a's, b's)``.
+
+    Values within ``rel`` of each other count as the same (a file's value may come back from SI within a
+    unit in the last place).
+
+    >>> sensor_differences(ForceSensorParams(), ForceSensorParams(stiffness_n_per_m=5e3))
+    [('[flexure] stiffness_n_per_mm [N/mm]', 10.0, 5.0)]
+    """
+    out = []
+    for table, keys in _KEYS.items():
+        for key, (field, scale, unit, _) in keys.items():
+            va, vb = (float(_to_file(getattr(s, field), scale)) for s in (a, b))
+            if abs(va - vb) > rel * max(abs(va), abs(vb)):
+                out.append((f"[{table}] {key} [{unit}]", va, vb))
+    return out
+
+
 SENSOR_FIELDS = tuple(f.name for f in fields(ForceSensorParams))
 """The sensor's fields, each one key of a sensor file."""
 
-__all__ = ["load_force_sensor", "force_sensor_to_toml", "resolve_force_sensor", "SENSOR_FIELDS"]
+__all__ = ["load_force_sensor", "force_sensor_to_toml", "resolve_force_sensor", "sensor_differences",
+           "SENSOR_FIELDS"]

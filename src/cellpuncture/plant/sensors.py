@@ -267,6 +267,24 @@ def calibrate(params: ForceSensorParams, *, weights_g: tuple[float, ...] = STAND
     return ForceCalibration(float(intercept), float(1.0 / slope), float(np.sqrt(np.mean(resid ** 2)) / slope))
 
 
+def calibration_errors_n(calibration: ForceCalibration, params: ForceSensorParams) -> tuple[tuple[float, float], ...]:
+    """What a counts-to-newtons map reads a sensor's forces as: ``((force, read), ...)`` [N] at zero and
+    at the largest force the sensor reads (:attr:`ForceSensorParams.reads_n`), noise-free.
+
+    The map and the sensor are both straight lines, so the map's largest error over the sensor's
+    range is at one of the two ends.  A map fitted on the sensor itself reads them within its fit's
+    noise (micronewtons); a map fitted on another sensor reads its scale and offset.
+
+    >>> cal = calibrate(ForceSensorParams(), seed=1)
+    >>> [round(read * 1e3, 2) for _, read in calibration_errors_n(cal, ForceSensorParams())]
+    [0.0, 200.0]
+    >>> [round(read * 1e3, 1) for _, read in calibration_errors_n(cal, ForceSensorParams(strain_per_n=1.8e-4))]
+    [0.0, 247.8]
+    """
+    args = params.kernel_args()
+    return tuple((f, float(calibration.force(force_counts(f, 0.0, *args)))) for f in (0.0, params.reads_n))
+
+
 SPEC_DEFLECTION_AT_100MN_M = 15e-6
 """Issue #5: 100 mN deflects the flexure by less than this [m]."""
 SPEC_RANGE_N = 0.2

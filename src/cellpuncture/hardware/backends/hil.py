@@ -19,7 +19,11 @@ XYZ stage's place along the row [m], NaN while it moves, and the voltage it hold
 so that a client starts bumpless from a needle resting anywhere: ``serve(rest_m=...)``,
 ``hil serve --rest-um``).  A command with sequence
 -2 moves the XYZ stage along the row to its value [m]: after the sliding
-controller's settling time the embryo there is under the needle.
+controller's settling time the embryo there is under the needle.  A command with sequence -3 asks
+which force sensor the emulator runs: it answers the sender, without taking it for its client, with
+:data:`SENSOR_INFO` = (-3, the :class:`~cellpuncture.plant.sensors.ForceSensorParams` fields in order
+[SI]; NaN without an embryo, where it has none), and :func:`check_emulator_sensor` refuses a client
+that would read its force wrong.
 
 :class:`HilRig` is the client side behind the capability interfaces.
 """
@@ -37,7 +41,8 @@ from ...core.errors import ConfigError, check_seed
 from ...plant.amplifier import amplifier_output
 from ...plant.catalogue import PlantConfig
 from ...plant.piezo_stage import plant_step, rest_state, step_args
-from ...plant.sensors import ForceCalibration, ForceSensorParams, sensor_reading
+from ...plant.sensor_file import SENSOR_FIELDS
+from ...plant.sensors import ForceCalibration, ForceSensorParams, calibration_errors_n, sensor_reading
 from ..interfaces import ROW_STAGE_TRAVEL_M, DeviceGone, SensorTimeout, check_row_target
 from ..timing import wait_until
 from .sim import EmbryoRow, PuncturePlant, row_move_time
@@ -47,6 +52,14 @@ MEAS = struct.Struct("<qdd")
 MEAS_FORCE = struct.Struct("<qdddddd")
 MOVE_SEQ = -2
 """The sequence number of a command that moves the XYZ stage (its value: the place along the row [m])."""
+ASK_SENSOR_SEQ = -3
+"""The sequence number of a command that asks which force sensor the emulator runs (its value: unused)."""
+SENSOR_INFO = struct.Struct("<q" + "d" * len(SENSOR_FIELDS))
+"""The answer: (-3, the force sensor's fields in :data:`~cellpuncture.plant.sensor_file.SENSOR_FIELDS`' order [SI],
+NaN where the emulator serves no embryo)."""
+SENSOR_READ_TOLERANCE_N = 1e-3
+"""How far a client's counts-to-newtons map may read the emulator's force off, anywhere in its range [N]
+(10 of the book's 0.1 mN resolution; a map fitted on the emulator's own sensor is within micronewtons)."""
 
 
 def check_port(port: int) -> int:
@@ -113,6 +126,8 @@ def serve(port: int, plant: PlantConfig, *, rate_hz: float = 1000.0, x0: float =
         row_move_time(row.pitch_m)  # warm too: compiling the stage's move mid-run would stall the ticks
         needle.sample()  # the readings of the first period
     stage_y, target_y, arrive = 0.0, 0.0, -1  # the XYZ stage along the row; arrive: its tick (-1: not moving)
+    info = SENSOR_INFO.pack(ASK_SENSOR_SEQ, *([float(getattr(sensor, f)) for f in SENSOR_FIELDS] if row is not None
+                                              else [float("nan")] * len(SENSOR_FIELDS)))
     tears: list[float] = []
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     sock.bind(("127.0.0.1", port))
@@ -141,6 +156,12 @@ def serve(port: int, plant: PlantConfig, *, rate_hz: float = 1000.0, x0: float =
                 except BlockingIOError:
                     break
                 seq, volts = CMD.unpack(data[:CMD.size])
+                if seq == ASK_SENSOR_SEQ:  # answered to whoever asks; the asker is not taken for the client
+                    try:
+                        sock.sendto(info, addr)
+                    except OSError:
+                        pass
+                    continue
                 if seq == MOVE_SEQ and needle is not None:
                     client, last_heard = addr, time.perf_counter()
                     if arrive < 0 and volts != stage_y:  # (a move commanded during a move is not taken)
@@ -187,6 +208,80 @@ def serve(port: int, plant: PlantConfig, *, rate_hz: float = 1000.0, x0: float =
         sock.close()
 
 
+def emulator_sensor(port: int, timeout_s: float = 1.0) -> ForceSensorParams | None:
+    """Ask the emulator at ``port`` which force sensor it runs (``None``: it serves no embryo, so it has none).
+
+    The question goes from a socket of its own, so the emulator does not take the asker for its client.
+
+    Raises
+    ------
+    SensorTimeout
+        When no answer comes within ``timeout_s``.
+    DeviceGone
+        When nothing listens at the port.
+    """
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    try:
+        sock.connect(("127.0.0.1", check_port(port)))
+        sock.send(CMD.pack(ASK_SENSOR_SEQ, 0.0))
+        end = time.perf_counter() + timeout_s
+        while True:  # (only the answer comes to this socket; anything else is passed over)
+            left = end - time.perf_counter()
+            if left <= 0.0:
+                raise socket.timeout
+            sock.settimeout(left)
+            data = sock.recv(SENSOR_INFO.size + 8)
+            if len(data) == SENSOR_INFO.size and SENSOR_INFO.unpack(data)[0] == ASK_SENSOR_SEQ:
+                break
+    except socket.timeout:
+        raise SensorTimeout(f"the emulator at port {port} did not say which force sensor it runs within "
+                            f"{timeout_s * 1e3:.0f} ms") from None
+    except OSError as exc:
+        raise DeviceGone(f"the emulator at port {port} is gone ({exc})") from None
+    finally:
+        sock.close()
+    values = dict(zip(SENSOR_FIELDS, SENSOR_INFO.unpack(data)[1:]))
+    if values["adc_bits"] != values["adc_bits"]:
+        return None
+    values["adc_bits"] = int(values["adc_bits"])
+    return ForceSensorParams(**values)
+
+
+def check_emulator_sensor(port: int, calibration: ForceCalibration, sensor: ForceSensorParams | None = None, *,
+                          words: str = "the client's", timeout_s: float = 1.0) -> ForceSensorParams:
+    """The emulator's force sensor, where a client with ``calibration`` (and ``sensor``, its model of it)
+    reads it right; else a one-line error, before anything moves.
+
+    The client's map must read the emulator's force within :data:`SENSOR_READ_TOLERANCE_N` over its
+    range (:func:`~cellpuncture.plant.sensors.calibration_errors_n`): a force trip read through another
+    bridge's map fires at another force.  Given ``sensor`` (the model the client's laws and drop gate
+    take their flexure from, ``words`` naming it), every key of the two must agree too
+    (:func:`~cellpuncture.plant.sensor_file.sensor_differences`).
+
+    Raises
+    ------
+    ConfigError
+        Where the emulator serves no embryo, or runs another sensor (naming what differs).
+    """
+    from ...plant.sensor_file import sensor_differences
+
+    emulated = emulator_sensor(port, timeout_s)
+    if emulated is None:
+        raise ConfigError(f"the emulator at port {port} serves no embryo, so it has no force sensor (valid: start it "
+                          f"with 'cellpuncture hil serve --embryo STAGE')")
+    problems = []
+    force, read = max(calibration_errors_n(calibration, emulated), key=lambda fr: abs(fr[1] - fr[0]))
+    if abs(read - force) > SENSOR_READ_TOLERANCE_N:
+        problems.append(f"the client's calibration reads its {force * 1e3:.4g} mN as {read * 1e3:.4g} mN")
+    if sensor is not None:
+        problems += [f"{key} = {e:.6g} against {words} {c:.6g}" for key, e, c in sensor_differences(emulated, sensor)]
+    if problems:
+        raise ConfigError(f"the emulator at port {port} runs another force sensor: {'; '.join(problems)} (valid: "
+                          f"the emulator's sensor, within {SENSOR_READ_TOLERANCE_N * 1e3:g} mN; give the client the "
+                          f"file 'hil serve --sensor-file' was given: --sensor-file)")
+    return emulated
+
+
 class _Clock:
     def now(self) -> float:
         return time.perf_counter()
@@ -223,7 +318,11 @@ class HilRig:
         with it the rig has a ``force`` sensor, whose ``read`` gives the newest packet's force [N]
         and the time of its conversion (read the displacement first: both come in one packet),
         and a ``stage``, the emulator's XYZ stage along the row
-        (:class:`~cellpuncture.hardware.interfaces.Stage`).
+        (:class:`~cellpuncture.hardware.interfaces.Stage`).  The first read checks that the map reads the
+        emulator's sensor (:meth:`check_sensor`), unless it was checked before.
+    sensor : ForceSensorParams, optional
+        The client's model of the emulator's force sensor (the one its calibration was fitted on): with
+        it the check also refuses an emulator whose sensor differs in any key.
 
     The hello (a command of NaN volts, which commands nothing; the emulator then streams) goes with
     the first read, so that compiling a controller between opening the rig and the loop's start
@@ -231,7 +330,7 @@ class HilRig:
     """
 
     def __init__(self, port: int, plant: PlantConfig, *, x0: float = 10e-6, fresh_wait: float = FRESH_WAIT,
-                 force_calibration: ForceCalibration | None = None):
+                 force_calibration: ForceCalibration | None = None, sensor: ForceSensorParams | None = None):
         if not 0.0 <= fresh_wait < 1.0:  # checked before the socket is opened
             raise ConfigError(f"fresh_wait = {fresh_wait!r} is out of range (valid: 0 <= fraction of the period < 1)")
         self.fresh_wait = float(fresh_wait)
@@ -255,8 +354,18 @@ class HilRig:
         self._force = None  # (counts, conversion time) of the newest packet that had them
         self._stage_y = float("nan")  # the XYZ stage's place along the row in the newest packet
         self.calibration = force_calibration
+        self.sensor = sensor
+        self.emulated_sensor: ForceSensorParams | None = None  # what the emulator said it runs (once checked)
         self.force = None if force_calibration is None else _HilForce(self)
         self.stage = None if force_calibration is None else _HilStage(self)
+
+    def check_sensor(self, words: str = "the client's", timeout_s: float = 1.0) -> ForceSensorParams:
+        """Check, once, that this client reads the emulator's force sensor right
+        (:func:`check_emulator_sensor`; ``words`` names the client's sensor in its error); return it."""
+        if self.emulated_sensor is None:
+            self.emulated_sensor = check_emulator_sensor(self.addr[1], self.calibration, self.sensor, words=words,
+                                                         timeout_s=timeout_s)
+        return self.emulated_sensor
 
     def write(self, volts: float) -> None:
         """Send a voltage command (not acknowledged: UDP); ``u0`` is then the voltage the rig holds."""
@@ -277,9 +386,13 @@ class HilRig:
         one that is just due before returning the last again.
 
         Raises :class:`SensorTimeout` when the newest is older than
-        ``timeout_s``, :class:`DeviceGone` when the emulator's port is closed.
+        ``timeout_s``, :class:`DeviceGone` when the emulator's port is closed, and at the first read of
+        a client with a force calibration, :class:`ConfigError` where it would read the emulator's
+        force wrong (:meth:`check_sensor`).
         """
         if not self._said_hello:  # hello: the emulator streams to whoever sent it
+            if self.calibration is not None:
+                self.check_sensor()
             try:
                 self.sock.send(CMD.pack(self.seq, float("nan")))
             except OSError as exc:
