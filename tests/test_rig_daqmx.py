@@ -667,11 +667,37 @@ def test_tare_keys_are_checked(tmp_path):
     assert cfg.force_flexure_n_per_m == ForceSensorParams().stiffness_n_per_m  # the drop gate's: the sensor's
     p.write_text(RIG + FORCE.replace("scale_mn_per_v = 20.0", "scale_mn_per_v = 20.0\nflexure_n_per_mm = 25.0"))
     assert load_rig(p).force_flexure_n_per_m == 25e3
-    for bad in ("0.0", "-3.0", "2e6"):
-        p.write_text(RIG + FORCE.replace("scale_mn_per_v = 20.0", f"scale_mn_per_v = 20.0\nflexure_n_per_mm = {bad}"))
-        with pytest.raises(ConfigError, match=rf"\[force\] flexure_n_per_mm = {float(bad)!r} is out of range "
-                                              r"\(valid: 0 < value <= 1e\+06 N/mm"):
+    for key, bad, valid in (("flexure_n_per_mm", "0.0", r"0 < value <= 100000 N/mm"),
+                            ("flexure_n_per_mm", "-3.0", r"0 < value <= 100000 N/mm"),
+                            ("flexure_n_per_mm", "2e5", r"0 < value <= 100000 N/mm"),
+                            ("needle_mass_g", "0.0", r"0 < value <= 1000 g"),
+                            ("damping_ns_per_m", "-0.1", r"0 <= value <= 1000 N s/m")):
+        p.write_text(RIG + FORCE.replace("scale_mn_per_v = 20.0", f"scale_mn_per_v = 20.0\n{key} = {bad}"))
+        with pytest.raises(ConfigError, match=rf"\[force\] {key} = {float(bad)!r} is out of range \(valid: {valid}\)"):
             load_rig(p)
+
+
+def test_a_device_rig_s_needle_is_its_rig_file_s(tmp_path):
+    """``[force] needle_mass_g`` and ``damping_ns_per_m``: by default the built-in sensor's; given, the
+    needle observer's and the LQ way out's model of the needle on a device rig (the laws' sensor)."""
+    from dataclasses import replace
+
+    from cellpuncture.cli_rig import rig_sensor
+    from cellpuncture.plant.contact import embryo
+    from cellpuncture.puncture.campaign import CampaignSpec, prepare_puncture
+
+    p = tmp_path / "rig.toml"
+    p.write_text(RIG + FORCE)
+    assert rig_sensor("daqmx", load_rig(p), None)[0] == ForceSensorParams()
+    more = "scale_mn_per_v = 20.0\nflexure_n_per_mm = 25.0\nneedle_mass_g = 4.0\ndamping_ns_per_m = 0.5"
+    p.write_text(RIG + FORCE.replace("scale_mn_per_v = 20.0", more))
+    sensor, gate = rig_sensor("daqmx", load_rig(p), None)
+    lab = replace(ForceSensorParams(), stiffness_n_per_m=25e3, needle_mass_kg=4e-3, damping_ns_per_m=0.5)
+    assert sensor == lab and gate == 25e3
+    settings = CampaignSpec(way_out="lq").settings(sensor)
+    ours, built_in = (prepare_puncture(embryo("gastrula"), settings, conditions="hil", sensor=s)
+                      for s in (sensor, replace(lab, needle_mass_kg=2e-3, damping_ns_per_m=0.18)))
+    assert not np.array_equal(ours.sp, built_in.sp)  # the LQ way out's model is the file's needle
 
 
 def test_a_drive_wired_against_the_encoder_runs_away_into_a_fault_until_its_direction_is_set(script, tmp_path):

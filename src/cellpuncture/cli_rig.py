@@ -261,7 +261,8 @@ def rig_sensor(backend: str, rig_cfg, sensor_file: str | None):
     A sensor file (``--sensor-file``) is the simulated sensor's, for the sim and hil backends (the
     emulator must run the same file): its flexure is the laws' and the gate's. A device rig's sensor is
     its rig file's ``[force]`` table: the built-in sensor with the file's flexure (the laws' nominal one
-    and the gate's). Otherwise the built-in sensor, the gate at a rig file's flexure where one is given.
+    and the gate's), needle mass and damping (the needle observer's and the LQ way out's). Otherwise the
+    built-in sensor, the gate at a rig file's flexure where one is given.
     """
     from dataclasses import replace
 
@@ -275,7 +276,8 @@ def rig_sensor(backend: str, rig_cfg, sensor_file: str | None):
         sensor = resolve_force_sensor(sensor_file)
         return sensor, sensor.stiffness_n_per_m
     if backend in DEVICE_BACKENDS:
-        sensor = replace(ForceSensorParams(), stiffness_n_per_m=rig_cfg.force_flexure_n_per_m)
+        sensor = replace(ForceSensorParams(), stiffness_n_per_m=rig_cfg.force_flexure_n_per_m,
+                         needle_mass_kg=rig_cfg.force_needle_mass_kg, damping_ns_per_m=rig_cfg.force_damping_ns_per_m)
         return sensor, sensor.stiffness_n_per_m
     sensor = ForceSensorParams()
     return sensor, (sensor.stiffness_n_per_m if rig_cfg is None else rig_cfg.force_flexure_n_per_m)

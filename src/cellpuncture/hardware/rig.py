@@ -31,6 +31,8 @@ Example (the book's rig: NI PCI-6229, a gain-12 amplifier, a Keyence laser)::
     tare_ms = 50.0             # before each puncture, at rest: the bridge's offset, removed (0: none)
     max_tare_mn = 20.0         # an offset beyond this stops the puncture before anything moves
     flexure_n_per_mm = 10.0    # the sensor's flexure: the laws' nominal one, the drop gate's stiffness (default 10)
+    needle_mass_g = 2.0        # what moves with the tip: the needle observer's and the LQ way out's (default 2)
+    damping_ns_per_m = 0.18    # the flexure's damping [N s/m]: theirs too (default 0.18)
 
     [stage]                    # optional (daqmx): the XYZ stage's row axis (y), for a row of embryos
     drive_channel = "Dev1/ao1" # to the motor's servo amplifier, in force (current) mode
@@ -93,7 +95,10 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from ..core.errors import ConfigError, check_ranges
+from ..plant.sensors import _FORCE_SENSOR_RANGES, ForceSensorParams
 from ..puncture.options import TRIP_LIMITS
+
+_SENSOR = ForceSensorParams()  # the built-in sensor: a [force] table's flexure and needle by default
 
 DAQ_LIMIT_V = 10.0
 """The PCI-6229's analog input and output range is +/-10 V."""
@@ -116,7 +121,8 @@ _SCHEMA = {
                      "scale_um_per_v": (float, False), "offset_um": (float, False)},
     "force": {"channel": (str, True), "input_v_min": (float, False), "input_v_max": (float, False),
               "scale_mn_per_v": (float, True), "tare_ms": (float, False), "max_tare_mn": (float, False),
-              "flexure_n_per_mm": (float, False)},
+              "flexure_n_per_mm": (float, False), "needle_mass_g": (float, False),
+              "damping_ns_per_m": (float, False)},
     "hil": {"port": (int, False)},
     "trips": {t.key: (float, False) for t in TRIP_LIMITS},
     "manipulator": {"kind": (str, True), "port": (str, False), "baud": (int, False), "device_id": (int, False),
@@ -321,7 +327,9 @@ class RigConfig:
     n_per_v: float = 0.0
     force_tare_s: float = 0.05
     force_max_tare_n: float = 0.02
-    force_flexure_n_per_m: float = 1.0e4
+    force_flexure_n_per_m: float = _SENSOR.stiffness_n_per_m
+    force_needle_mass_kg: float = _SENSOR.needle_mass_kg
+    force_damping_ns_per_m: float = _SENSOR.damping_ns_per_m
     hil_port: int = 47000
     stage: StageConfig | None = None
     ljm_connection: str = "USB"
@@ -424,7 +432,9 @@ def parse_rig(text: str, src: str = "rig file") -> RigConfig:
                force_channel=g("force", "channel", None), force_v_min=g("force", "input_v_min", -10.0),
                force_v_max=g("force", "input_v_max", 10.0), n_per_v=g("force", "scale_mn_per_v", 0.0) * 1e-3,
                force_tare_s=g("force", "tare_ms", 50.0) * 1e-3, force_max_tare_n=g("force", "max_tare_mn", 20.0) * 1e-3,
-               force_flexure_n_per_m=g("force", "flexure_n_per_mm", 10.0) * 1e3,
+               force_flexure_n_per_m=g("force", "flexure_n_per_mm", _SENSOR.stiffness_n_per_m * 1e-3) * 1e3,
+               force_needle_mass_kg=g("force", "needle_mass_g", _SENSOR.needle_mass_kg * 1e3) * 1e-3,
+               force_damping_ns_per_m=g("force", "damping_ns_per_m", _SENSOR.damping_ns_per_m),
                hil_port=g("hil", "port", 47000))
     if backend == "ljm":  # the T7's output span, unless the file narrows it
         for k, default in zip(("dac_v_min", "dac_v_max"), LJM_DAC_V):
@@ -454,7 +464,7 @@ def parse_rig(text: str, src: str = "rig file") -> RigConfig:
     if not cfg["v_min"] < cfg["v_max"]:
         raise ConfigError(f"{src}: [actuator] v_min = {cfg['v_min']!r} must be below v_max = {cfg['v_max']!r}")
     for k, lo, lo_in, hi, unit in (("tare_ms", 0.0, True, 1000.0, "ms"), ("max_tare_mn", 0.0, False, 200.0, "mN"),
-                                   ("flexure_n_per_mm", 0.0, False, 1e6, "N/mm")):
+                                   *_sensor_ranges()):
         if ("force", k) in v:
             _in_range(src, "force", k, v[("force", k)], lo, lo_in, hi, unit)
     cfg["trip_limits"] = _trips(v, src)
@@ -598,6 +608,18 @@ def ljm_ain_range(v_min: float, v_max: float) -> float:
     """The smallest T7 input range (+/- [V]) that holds ``v_min..v_max``."""
     need = max(abs(v_min), abs(v_max))
     return next(r for r in LJM_AIN_RANGES_V if need <= r + 1e-12)
+
+
+def _sensor_ranges() -> tuple[tuple[str, float, bool, float, str], ...]:
+    """The ``[force]`` keys that describe the sensor's flexure and needle, with the force sensor's own valid
+    ranges (:class:`~cellpuncture.plant.sensors.ForceSensorParams`) in the file's units."""
+    out = []
+    for key, field, scale, unit in (("flexure_n_per_mm", "stiffness_n_per_m", 1e3, "N/mm"),
+                                    ("needle_mass_g", "needle_mass_kg", 1e-3, "g"),
+                                    ("damping_ns_per_m", "damping_ns_per_m", 1.0, "N s/m")):
+        lo, lo_in, hi = _FORCE_SENSOR_RANGES[field]
+        out.append((key, lo / scale, lo_in, hi / scale, unit))
+    return tuple(out)
 
 
 def _in_range(src: str, table: str, key: str, val: float, lo: float, lo_in: bool, hi: float, unit: str) -> float:

@@ -47,6 +47,8 @@ scale_mn_per_v = 20.0      # from `cellpuncture rig calibrate-force` (standard w
 tare_ms = 50.0             # before each puncture, at rest: the bridge's offset removed (0: none)
 max_tare_mn = 20.0         # an offset beyond this stops the puncture before anything moves
 flexure_n_per_mm = 10.0    # the sensor's flexure: the laws' nominal one, the drop gate's stiffness
+needle_mass_g = 2.0        # what moves with the tip (needle, holder, half the flexure): the needle observer's
+damping_ns_per_m = 0.18    # the flexure's damping [N s/m]: the needle observer's and the LQ way out's
 """
 
 _LJM = """
@@ -80,6 +82,8 @@ scale_mn_per_v = 200.0     # from `cellpuncture rig calibrate-force` (standard w
 tare_ms = 50.0             # before each puncture, at rest: the bridge's offset removed (0: none)
 max_tare_mn = 20.0         # an offset beyond this stops the puncture before anything moves
 flexure_n_per_mm = 10.0    # the sensor's flexure: the laws' nominal one, the drop gate's stiffness
+needle_mass_g = 2.0        # what moves with the tip (needle, holder, half the flexure): the needle observer's
+damping_ns_per_m = 0.18    # the flexure's damping [N s/m]: the needle observer's and the LQ way out's
 """
 
 _HIL = """
