@@ -614,10 +614,10 @@ def _sensor_ranges() -> tuple[tuple[str, float, bool, float, str], ...]:
     """The ``[force]`` keys that describe the sensor's flexure and needle, with the force sensor's own valid
     ranges (:class:`~cellpuncture.plant.sensors.ForceSensorParams`) in the file's units."""
     out = []
-    for key, field, scale, unit in (("flexure_n_per_mm", "stiffness_n_per_m", 1e3, "N/mm"),
-                                    ("needle_mass_g", "needle_mass_kg", 1e-3, "g"),
-                                    ("damping_ns_per_m", "damping_ns_per_m", 1.0, "N s/m")):
-        lo, lo_in, hi = _FORCE_SENSOR_RANGES[field]
+    for key, name, scale, unit in (("flexure_n_per_mm", "stiffness_n_per_m", 1e3, "N/mm"),
+                                   ("needle_mass_g", "needle_mass_kg", 1e-3, "g"),
+                                   ("damping_ns_per_m", "damping_ns_per_m", 1.0, "N s/m")):
+        lo, lo_in, hi = _FORCE_SENSOR_RANGES[name]
         out.append((key, lo / scale, lo_in, hi / scale, unit))
     return tuple(out)
 
