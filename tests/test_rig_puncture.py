@@ -559,9 +559,15 @@ def test_no_embryo_under_the_needle_is_the_no_contact_trip():
 
 def test_a_row_on_the_emulator_in_real_time(free_port):
     """Three embryos over UDP, the emulator's stage moving on command: all done, each tear detected within
-    5 ms after it on the emulator's clock. Up to three tries (the machine is shared)."""
+    5 ms after it on the emulator's clock. Up to three tries (the machine is shared: a row not all done,
+    or a detection a stall made late; at stop 37 one CI run's row read a tear 7.5 ms after it)."""
     st, su = _setup()
     cal = calibrate(ForceSensorParams(), seed=1)
+
+    def delays(res, tail):
+        tears = _tears_ms(tail)
+        return [p.summary()["rupture_reading_rig_clock_s"] - torn * 1e-3 for p, torn in zip(res.punctures, tears)]
+
     for attempt in range(3):
         port = free_port()
         emu = _emulate_row(port)
@@ -571,13 +577,12 @@ def test_a_row_on_the_emulator_in_real_time(free_port):
         finally:
             rig.close()
         tail = emu.communicate(timeout=5)[0]
-        if res.summary()["success_rate"] == 1.0:
+        if res.summary()["success_rate"] == 1.0 and all(-1e-3 <= d <= 5e-3 for d in delays(res, tail)):
             break
     assert res.summary()["success_rate"] == 1.0, (res.summary(), tail)
     tears = _tears_ms(tail)
     assert len(tears) == 3 and min(tears) > 0, tail
-    for p, torn in zip(res.punctures, tears):
-        assert -1e-3 <= p.summary()["rupture_reading_rig_clock_s"] - torn * 1e-3 <= 5e-3
+    assert all(-1e-3 <= d <= 5e-3 for d in delays(res, tail)), (delays(res, tail), tail)
     assert all(0.2 < m < 0.4 for m in res.moves_s[1:]), res.moves_s  # the move's 0.27 s, in real time
 
 
