@@ -284,6 +284,7 @@ def test_the_emulator_says_its_sensor_and_a_client_that_misreads_it_is_refused(f
                 with pytest.raises(ConfigError, match=r"serves no embryo, so it has no force sensor \(valid: start "
                                                       r"it with 'cellpuncture hil serve --embryo STAGE'\)"):
                     check_emulator_sensor(port, calibrate(lab))
+                HilRig(port, plant).close()  # (goodbye: the emulator stops)
                 continue
             assert emulator_sensor(port) == lab
             assert check_emulator_sensor(port, calibrate(lab), lab) == lab

@@ -95,10 +95,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from ..core.errors import ConfigError, check_ranges
-from ..plant.sensors import _FORCE_SENSOR_RANGES, ForceSensorParams
 from ..puncture.options import TRIP_LIMITS
-
-_SENSOR = ForceSensorParams()  # the built-in sensor: a [force] table's flexure and needle by default
 
 DAQ_LIMIT_V = 10.0
 """The PCI-6229's analog input and output range is +/-10 V."""
@@ -327,9 +324,9 @@ class RigConfig:
     n_per_v: float = 0.0
     force_tare_s: float = 0.05
     force_max_tare_n: float = 0.02
-    force_flexure_n_per_m: float = _SENSOR.stiffness_n_per_m
-    force_needle_mass_kg: float = _SENSOR.needle_mass_kg
-    force_damping_ns_per_m: float = _SENSOR.damping_ns_per_m
+    force_flexure_n_per_m: float = 1.0e4  # the built-in sensor's flexure and needle (ForceSensorParams; tested)
+    force_needle_mass_kg: float = 2.0e-3
+    force_damping_ns_per_m: float = 0.18
     hil_port: int = 47000
     stage: StageConfig | None = None
     ljm_connection: str = "USB"
@@ -432,9 +429,9 @@ def parse_rig(text: str, src: str = "rig file") -> RigConfig:
                force_channel=g("force", "channel", None), force_v_min=g("force", "input_v_min", -10.0),
                force_v_max=g("force", "input_v_max", 10.0), n_per_v=g("force", "scale_mn_per_v", 0.0) * 1e-3,
                force_tare_s=g("force", "tare_ms", 50.0) * 1e-3, force_max_tare_n=g("force", "max_tare_mn", 20.0) * 1e-3,
-               force_flexure_n_per_m=g("force", "flexure_n_per_mm", _SENSOR.stiffness_n_per_m * 1e-3) * 1e3,
-               force_needle_mass_kg=g("force", "needle_mass_g", _SENSOR.needle_mass_kg * 1e3) * 1e-3,
-               force_damping_ns_per_m=g("force", "damping_ns_per_m", _SENSOR.damping_ns_per_m),
+               force_flexure_n_per_m=g("force", "flexure_n_per_mm", RigConfig.force_flexure_n_per_m * 1e-3) * 1e3,
+               force_needle_mass_kg=g("force", "needle_mass_g", RigConfig.force_needle_mass_kg * 1e3) * 1e-3,
+               force_damping_ns_per_m=g("force", "damping_ns_per_m", RigConfig.force_damping_ns_per_m),
                hil_port=g("hil", "port", 47000))
     if backend == "ljm":  # the T7's output span, unless the file narrows it
         for k, default in zip(("dac_v_min", "dac_v_max"), LJM_DAC_V):
@@ -613,6 +610,8 @@ def ljm_ain_range(v_min: float, v_max: float) -> float:
 def _sensor_ranges() -> tuple[tuple[str, float, bool, float, str], ...]:
     """The ``[force]`` keys that describe the sensor's flexure and needle, with the force sensor's own valid
     ranges (:class:`~cellpuncture.plant.sensors.ForceSensorParams`) in the file's units."""
+    from ..plant.sensors import _FORCE_SENSOR_RANGES  # (here: a rig file loads without the compiled kernels)
+
     out = []
     for key, name, scale, unit in (("flexure_n_per_mm", "stiffness_n_per_m", 1e3, "N/mm"),
                                    ("needle_mass_g", "needle_mass_kg", 1e-3, "g"),
