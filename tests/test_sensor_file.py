@@ -319,3 +319,43 @@ def test_the_calibration_leaves_out_the_weights_past_the_adc_s_full_scale():
     assert calibrate(p, seed=0, weights_g=STANDARD_WEIGHTS_G[:-1]) == cal  # the same weights fitted
     with pytest.raises(ConfigError, match=r"fewer than two of the weights \(0.0, 20.0\) g lie within the ADC's"):
         calibrate(p, weights_g=(0.0, 20.0))
+
+
+def test_a_study_reads_each_file_once(monkeypatch, tmp_path):
+    """The mode comparison, the oracle's and the bound's studies run two or more campaigns of one spec:
+    the sensor, plant and embryo files are each read once for all of them (until stop 36 three or four
+    times, so that a file changed during a study could give its campaigns different sensors), and the
+    comparison's figures are the same as when each campaign read its files itself."""
+    from dataclasses import replace
+
+    import cellpuncture.core.config as config
+    from cellpuncture.core.config import plant_to_toml
+    from cellpuncture.plant.catalogue import get_plant
+    from cellpuncture.plant.contact import DEFAULT_EMBRYOS
+    from cellpuncture.puncture.bound import bound_study
+    from cellpuncture.puncture.compare import compare_modes
+    from cellpuncture.puncture.oracle import way_out_study
+
+    plant_f, emb_f = tmp_path / "plant.toml", tmp_path / "embryos.toml"
+    plant_f.write_text(plant_to_toml(get_plant("book-ch3-lightly-damped")))
+    emb_f.write_text(DEFAULT_EMBRYOS.to_toml())
+    spec = CampaignSpec(embryos=2, stage="gastrula", seed=3, sensor_file=_file(tmp_path), plant=str(plant_f),
+                        embryo_file=str(emb_f))
+    reads = []
+    load = config.load_toml
+
+    def counted(path):
+        reads.append(str(path))
+        return load(path)
+
+    monkeypatch.setattr(config, "load_toml", counted)
+    every = {spec.sensor_file: 1, str(plant_f): 1, str(emb_f): 1}
+    for study in (lambda: compare_modes(spec, ["position"], workers=1), lambda: bound_study(spec, embryos=1),
+                  lambda: way_out_study(spec, embryos=1)):
+        reads.clear()
+        study()
+        assert {p: reads.count(p) for p in set(reads)} == every
+    mine = compare_modes(spec, ["position"], workers=1)["campaigns"]
+    for mode in ("hybrid", "position"):
+        alone = run_campaign(replace(spec, mode=mode), workers=1)["summary"]
+        assert mine[mode]["summary"] == alone

@@ -424,12 +424,12 @@ def bound_study(spec: CampaignSpec, *, step_bound_v: float = 0.5, embryos: int |
     if not (0.0 < step_bound_v <= 120.0):
         raise ConfigError(f"--step-v = {step_bound_v!r} is out of range (valid: 0 < step <= 120 V)")
     check_start(start)
-    spec.validate()
+    resolved = spec.resolve()  # each file read once, for both campaigns and the summary
     n = spec.embryos if embryos is None else int(embryos)
     if not (1 <= n <= spec.embryos):
         raise ConfigError(f"embryos = {embryos!r} is out of range (valid: 1..{spec.embryos})")
-    mine = run_campaign(replace(spec, embryos=n))["results"]
-    theirs = run_campaign(replace(spec, embryos=n, mode=against))["results"]
+    mine = run_campaign(replace(spec, embryos=n), resolved=resolved)["results"]
+    theirs = run_campaign(replace(spec, embryos=n, mode=against), resolved=resolved)["results"]
     rows = []
     for i, (r, q) in enumerate(zip(mine, theirs)):
         row = {"embryo": i, "stage": r.embryo.stage, "outcome": r.outcome,
@@ -464,7 +464,7 @@ def bound_study(spec: CampaignSpec, *, step_bound_v: float = 0.5, embryos: int |
     lb, theirs_tip, steps = col("tip_lower_bound_um"), col(f"{against}_tip_um"), col("step_lower_bound_v")
     summary = {"embryos": n, "bounded": len(done), "mode": spec.mode, "against": against,
                "conditions": spec.conditions,
-               **options_summary(spec.settings(), only=("target_depth_m", "approach_speed_m_per_s")),
+               **options_summary(spec.settings(resolved[2]), only=("target_depth_m", "approach_speed_m_per_s")),
                "sensor_file": spec.sensor_file,
                "step_bound_v": step_bound_v, "free_from": start,
                f"mean_{spec.mode}_tip_um": float(np.mean(col(f"{spec.mode}_tip_um"))),

@@ -429,12 +429,25 @@ class CampaignSpec:
     def resolve(self) -> tuple[EmbryoModel, PlantConfig, ForceSensorParams]:
         """:meth:`validate`, returning the embryos to draw from, the piezo stage and the force
         sensor, each file read once here."""
-        if not (1 <= int(self.embryos) <= 1_000_000):
-            raise ConfigError(f"--embryos = {self.embryos!r} is out of range (valid: 1..1000000)")
-        check_seed(self.seed)
+        self._check_counts()
         plant = resolve_plant(self.plant)
         model = resolve_embryos(self.embryo_file)
         sensor = self.sensor()
+        self._check_with(model, plant, sensor)
+        return model, plant, sensor
+
+    def check_resolved(self, resolved: tuple[EmbryoModel, PlantConfig, ForceSensorParams]) -> None:
+        """:meth:`validate` against what a :meth:`resolve` of this spec's files returned (read nothing)."""
+        self._check_counts()
+        self._check_with(*resolved)
+
+    def _check_counts(self) -> None:
+        if not (1 <= int(self.embryos) <= 1_000_000):
+            raise ConfigError(f"--embryos = {self.embryos!r} is out of range (valid: 1..1000000)")
+        check_seed(self.seed)
+
+    def _check_with(self, model: EmbryoModel, plant: PlantConfig, sensor: ForceSensorParams) -> None:
+        """The checks that need the files' contents (the embryos, the stage, the sensor)."""
         self.survival()
         if self.stage != "mixed":
             model.embryo(self.stage)
@@ -452,7 +465,6 @@ class CampaignSpec:
         move_duration(self.pitch_m, self.stage_speed_m_per_s)
         check_options(self.options(), stroke_m=get_conditions(self.conditions).apply(plant).stroke_m,
                       sensor_range_n=sensor.reads_n, sensor=sensor_words(self.sensor_file))
-        return model, plant, sensor
 
 
 def check_way_out(way_out: str, way_out_slew_v_per_s: float | None, force_slew_v_per_s: float | None,
@@ -515,10 +527,15 @@ def puncture_of(spec: CampaignSpec, index: int) -> PunctureResult:
     return _embryo_task(spec, plant, sensor, emb, index, 0.0)
 
 
-def run_campaign(spec: CampaignSpec, *, workers: int | None = None, scheduler: str | None = None) -> dict:
+def run_campaign(spec: CampaignSpec, *, workers: int | None = None, scheduler: str | None = None,
+                 resolved: tuple[EmbryoModel, PlantConfig, ForceSensorParams] | None = None) -> dict:
     """Puncture the row; return ``{"summary": ..., "embryos": [rows], "results": [...], "plant": ...,
     "sensor": ...}`` (``plant``: the :class:`~cellpuncture.plant.catalogue.PlantConfig` it ran on,
     ``sensor``: the :class:`~cellpuncture.plant.sensors.ForceSensorParams`).
+
+    ``resolved``: what ``spec.resolve()`` returned (the embryos, the stage and the sensor, its files
+    read once), for a study that runs several campaigns of one spec: each then runs on what was read
+    once, not on a file read again (which might have changed between them).
 
     Embryos run across this machine's cores (threads: the compiled loop
     releases the GIL), or, with ``scheduler`` (a Dask scheduler address; the
@@ -540,7 +557,12 @@ def run_campaign(spec: CampaignSpec, *, workers: int | None = None, scheduler: s
     [('approach', 'puncture', 'contact'), ('puncture', 'positioning', 'rupture'),
      ('positioning', 'exit', 'on_target'), ('exit', 'done', 'home')]
     """
-    model, plant, sensor = spec.resolve()  # each file read once: the workers get the stage, not its file
+    # each file read once: the workers get the stage, not its file
+    if resolved is None:
+        resolved = spec.resolve()
+    else:
+        spec.check_resolved(resolved)
+    model, plant, sensor = resolved
     n = thread_count(workers, spec.embryos)  # checked before any embryo, whichever runs them
     embryos = model.draw(spec.stage, spec.embryos, np.random.default_rng(spec.seed))
     move = stage_move_time(spec.pitch_m, spec.stage_speed_m_per_s)

@@ -120,7 +120,7 @@ def compare_modes(spec: CampaignSpec, against: list[str], *, workers: int | None
     """
     from .supervisor import MODES
 
-    spec.validate()
+    resolved = spec.resolve()  # each file read once, for every mode's campaign
     if not against:
         raise ConfigError(f"--compare is empty (valid: one or more of {', '.join(MODES)}, comma-separated)")
     for m in against:
@@ -135,7 +135,7 @@ def compare_modes(spec: CampaignSpec, against: list[str], *, workers: int | None
     campaigns = {m: run_campaign(spec if m == spec.mode else
                                  replace(spec, mode=m, way_out="blend", way_out_slew_v_per_s=None,
                                          way_out_rate_v_per_s=None, way_out_plan="stage"),
-                                 workers=workers, scheduler=scheduler)
+                                 workers=workers, scheduler=scheduler, resolved=resolved)
                  for m in (spec.mode, *against)}
     base = campaigns[spec.mode]
     paired, outcomes = {}, {}

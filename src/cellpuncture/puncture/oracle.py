@@ -436,12 +436,12 @@ def way_out_study(spec: CampaignSpec, *, step_bound_v: float = 0.5, embryos: int
         raise ConfigError(f"--against = {against!r} is not valid (valid: {', '.join(MODES)})")
     if not (0.0 < step_bound_v <= 120.0):
         raise ConfigError(f"--step-v = {step_bound_v!r} is out of range (valid: 0 < step <= 120 V)")
-    spec.validate()
+    resolved = spec.resolve()  # each file read once, for both campaigns and the summary
     n = spec.embryos if embryos is None else int(embryos)
     if not (1 <= n <= spec.embryos):
         raise ConfigError(f"embryos = {embryos!r} is out of range (valid: 1..{spec.embryos})")
-    mine = run_campaign(replace(spec, embryos=n))["results"]
-    theirs = run_campaign(replace(spec, embryos=n, mode=against))["results"]
+    mine = run_campaign(replace(spec, embryos=n), resolved=resolved)["results"]
+    theirs = run_campaign(replace(spec, embryos=n, mode=against), resolved=resolved)["results"]
     rows, first = [], None
     for i, (r, q) in enumerate(zip(mine, theirs)):
         row = {"embryo": i, "stage": r.embryo.stage, "outcome": r.outcome,
@@ -467,7 +467,7 @@ def way_out_study(spec: CampaignSpec, *, step_bound_v: float = 0.5, embryos: int
     tips, theirs_tip = col("oracle_tip_um"), col(f"{against}_tip_um")
     steps = col("oracle_step_v")
     summary = {"embryos": n, "mode": spec.mode, "against": against, "conditions": spec.conditions,
-               **options_summary(spec.settings(), only=("target_depth_m", "approach_speed_m_per_s")),
+               **options_summary(spec.settings(resolved[2]), only=("target_depth_m", "approach_speed_m_per_s")),
                "sensor_file": spec.sensor_file,
                "step_bound_v": step_bound_v, "free_from": start,
                f"mean_{spec.mode}_tip_um": float(np.mean(col(f"{spec.mode}_tip_um"))),
