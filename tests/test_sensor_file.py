@@ -215,9 +215,10 @@ def test_on_the_emulator_a_client_is_refused_another_sensor_and_reads_its_own(ca
     """``hil serve --sensor-file`` with a bridge 1.5 times as sensitive (strain 1.8e-4 per newton; its ADC
     then clips at 165 mN). A client calibrated on the built-in sensor would read that 165 mN as 248 mN
     (at stop 36 it punctured so, reading the tear at about 1.4 times its force): it is refused in one
-    line naming the key and the misreading, before anything is written, and the emulator serves on. A
-    client given the same file then reads the chorion's tear at its force (the gastrula of seed 0 tears
-    at 92.9 mN). Up to three tries (a 2-core machine)."""
+    line naming the key and the misreading, before anything is written, and the emulator serves on.
+    ``sensor --port`` asks the emulator for its sensor and writes it as a file (the same sensor as the
+    emulator's file); a client given that file then reads the chorion's tear at its force (the gastrula
+    of seed 0 tears at 92.9 mN). Up to three tries (a 2-core machine)."""
     import subprocess
     import sys
 
@@ -239,8 +240,15 @@ def test_on_the_emulator_a_client_is_refused_another_sensor_and_reads_its_own(ca
                     f"0.00012" in err), err
             assert not out.exists()  # nothing written
             assert emu.poll() is None  # the emulator serves on
+            rc, so, err = _run(capsys, "sensor", "--port", str(port), "--template")  # the emulator's, as a file
+            assert rc == 0, err
+            asked = tmp_path / f"asked{attempt}.toml"
+            asked.write_text(so)
+            assert load_force_sensor(asked) == load_force_sensor(f)
+            rc, so, err = _run(capsys, "sensor", "--port", str(port), "--json")
+            assert rc == 0 and json.loads(so)["port"] == port and json.loads(so)["adc_full_scale_mN"] < 166
             rc, so, err = _run(capsys, "rig", "puncture", "--backend", "hil", "--port", str(port), "--json",
-                               "--sensor-file", f)
+                               "--sensor-file", str(asked))
             emu.communicate(timeout=10)
         finally:
             if emu.poll() is None:
@@ -252,7 +260,7 @@ def test_on_the_emulator_a_client_is_refused_another_sensor_and_reads_its_own(ca
     assert s["peak_force_mN"] == pytest.approx(tear_mn, abs=3.0)
 
 
-def test_the_emulator_says_its_sensor_and_a_client_that_misreads_it_is_refused(free_port):
+def test_the_emulator_says_its_sensor_and_a_client_that_misreads_it_is_refused(capsys, free_port):
     """In-process: the emulator answers the question with its sensor to the last bit (without taking the
     asker for its client), or with none where it serves no embryo. A client whose map reads it right but
     whose model differs (a softer flexure) is refused only where it gives that model; a client whose map
@@ -284,6 +292,8 @@ def test_the_emulator_says_its_sensor_and_a_client_that_misreads_it_is_refused(f
                 with pytest.raises(ConfigError, match=r"serves no embryo, so it has no force sensor \(valid: start "
                                                       r"it with 'cellpuncture hil serve --embryo STAGE'\)"):
                     check_emulator_sensor(port, calibrate(lab))
+                rc, so, err = _run(capsys, "sensor", "--port", str(port))
+                assert rc == 2 and err.count("\n") == 1 and "the emulator there serves no embryo" in err, err
                 HilRig(port, plant).close()  # (goodbye: the emulator stops)
                 continue
             assert emulator_sensor(port) == lab
@@ -304,6 +314,8 @@ def test_the_emulator_says_its_sensor_and_a_client_that_misreads_it_is_refused(f
         assert counts["received"] == 0 and counts["reason"] == "goodbye", counts  # nothing was commanded
     with pytest.raises(DeviceGone, match="is gone"):
         emulator_sensor(port)
+    rc, so, err = _run(capsys, "sensor", "--port", str(port))
+    assert rc == 2 and err.count("\n") == 1 and "(valid: the port of a running 'cellpuncture hil serve')" in err
 
 
 def test_the_calibration_leaves_out_the_weights_past_the_adc_s_full_scale():

@@ -199,19 +199,37 @@ def embryos_cmd(
 def sensor_cmd(
     sensor_file: Optional[str] = typer.Option(None, "--sensor-file", help="Force sensor file (TOML); default: "
                                                                           "built in."),
+    port: Optional[int] = typer.Option(None, "--port", help="The sensor the emulator at this UDP port runs "
+                                                            "('hil serve --embryo STAGE'), asked over UDP."),
     template: bool = typer.Option(False, "--template", help="Print the sensor file of this sensor (TOML)."),
     as_json: bool = typer.Option(False, "--json", help="Print one JSON object."),
 ) -> None:
     """What a force sensor does (deflection, ring, resolution, range) against issue #5's specification."""
+    from .core.errors import ConfigError
     from .plant.sensor_file import force_sensor_to_toml, resolve_force_sensor
     from .plant.sensors import SPEC_DEFLECTION_AT_100MN_M, SPEC_RANGE_N, SPEC_RESOLUTION_N, sensor_figures
 
-    sensor = resolve_force_sensor(sensor_file)
+    if port is None:
+        sensor = resolve_force_sensor(sensor_file)
+    else:
+        from .hardware.backends.hil import emulator_sensor
+        from .hardware.interfaces import DeviceGone, SensorTimeout
+
+        if sensor_file is not None:
+            raise ConfigError("--port asks the emulator for its sensor (valid: --port or --sensor-file, not both)")
+        try:
+            sensor = emulator_sensor(port)
+        except (DeviceGone, SensorTimeout) as exc:
+            raise ConfigError(f"--port = {port}: {exc} (valid: the port of a running 'cellpuncture hil serve')") \
+                from None
+        if sensor is None:
+            raise ConfigError(f"--port = {port}: the emulator there serves no embryo, so it has no force sensor "
+                              f"(valid: one started with 'cellpuncture hil serve --embryo STAGE')")
     if template:
         sys.stdout.write(force_sensor_to_toml(sensor))
         return
     figs = sensor_figures(sensor)
-    obj = {"sensor_file": sensor_file, **figs}
+    obj = {"sensor_file": sensor_file, **({} if port is None else {"port": port}), **figs}
     if as_json:
         print_json(obj)
         return
@@ -220,7 +238,8 @@ def sensor_cmd(
             "damping_ratio": ("< 1 (it rings)", "rings"), "range_mN": (f">= {SPEC_RANGE_N * 1e3:g}", "range"),
             "resolution_mN": (f"<= {SPEC_RESOLUTION_N * 1e3:g}", "resolution"),
             "adc_full_scale_mN": (">= the range", "adc_holds_range")}
-    t = Table(title=f"force sensor ({sensor_file or 'built in'})", show_edge=False)
+    label = sensor_file or ("built in" if port is None else f"the emulator at port {port}")
+    t = Table(title=f"force sensor ({label})", show_edge=False)
     for col in ("figure", "value", "issue #5", "meets"):
         t.add_column(col, justify="left" if col in ("figure", "issue #5") else "right")
     for k, v in figs.items():

@@ -278,7 +278,8 @@ def check_emulator_sensor(port: int, calibration: ForceCalibration, sensor: Forc
     if problems:
         raise ConfigError(f"the emulator at port {port} runs another force sensor: {'; '.join(problems)} (valid: "
                           f"the emulator's sensor, within {SENSOR_READ_TOLERANCE_N * 1e3:g} mN; give the client the "
-                          f"file 'hil serve --sensor-file' was given: --sensor-file)")
+                          f"file 'hil serve --sensor-file' was given: --sensor-file; 'cellpuncture sensor --port "
+                          f"{port} --template' writes the emulator's)")
     return emulated
 
 
