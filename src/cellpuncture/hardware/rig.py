@@ -609,15 +609,17 @@ def ljm_ain_range(v_min: float, v_max: float) -> float:
 
 def _sensor_ranges() -> tuple[tuple[str, float, bool, float, str], ...]:
     """The ``[force]`` keys that describe the sensor's flexure and needle, with the force sensor's own valid
-    ranges (:class:`~cellpuncture.plant.sensors.ForceSensorParams`) in the file's units."""
-    from ..plant.sensors import _FORCE_SENSOR_RANGES  # (here: a rig file loads without the compiled kernels)
+    ranges (:class:`~cellpuncture.plant.sensors.ForceSensorParams`) in a sensor file's units (its
+    ``[flexure]`` keys: the same quantities, ``flexure_n_per_mm`` there ``stiffness_n_per_mm``)."""
+    from ..plant.sensor_file import _KEYS, _to_file  # (here: importing this module imports no kernels)
+    from ..plant.sensors import _FORCE_SENSOR_RANGES
 
     out = []
-    for key, name, scale, unit in (("flexure_n_per_mm", "stiffness_n_per_m", 1e3, "N/mm"),
-                                   ("needle_mass_g", "needle_mass_kg", 1e-3, "g"),
-                                   ("damping_ns_per_m", "damping_ns_per_m", 1.0, "N s/m")):
+    for key, file_key in (("flexure_n_per_mm", "stiffness_n_per_mm"), ("needle_mass_g", "needle_mass_g"),
+                          ("damping_ns_per_m", "damping_ns_per_m")):
+        name, scale, unit, _ = _KEYS["flexure"][file_key]
         lo, lo_in, hi = _FORCE_SENSOR_RANGES[name]
-        out.append((key, lo / scale, lo_in, hi / scale, unit))
+        out.append((key, _to_file(lo, scale), lo_in, _to_file(hi, scale), unit))
     return tuple(out)
 
 

@@ -41,7 +41,7 @@ from ...core.errors import ConfigError, check_seed
 from ...plant.amplifier import amplifier_output
 from ...plant.catalogue import PlantConfig
 from ...plant.piezo_stage import plant_step, rest_state, step_args
-from ...plant.sensor_file import SENSOR_FIELDS
+from ...plant.sensor_file import SENSOR_FIELDS, sensor_differences
 from ...plant.sensors import ForceCalibration, ForceSensorParams, calibration_errors_n, sensor_reading
 from ..interfaces import ROW_STAGE_TRAVEL_M, DeviceGone, SensorTimeout, check_row_target
 from ..timing import wait_until
@@ -263,8 +263,6 @@ def check_emulator_sensor(port: int, calibration: ForceCalibration, sensor: Forc
     ConfigError
         Where the emulator serves no embryo, or runs another sensor (naming what differs).
     """
-    from ...plant.sensor_file import sensor_differences
-
     emulated = emulator_sensor(port, timeout_s)
     if emulated is None:
         raise ConfigError(f"the emulator at port {port} serves no embryo, so it has no force sensor (valid: start it "
