@@ -154,6 +154,17 @@ def rule_options() -> dict[str, Any]:
                                            "is no tear; --no-drop-gate: the book's rule on the force alone.")}
 
 
+def survival_options() -> dict[str, Any]:
+    """A lab's survival criterion (``puncture`` and ``rig puncture`` alike;
+    :class:`~cellpuncture.puncture.measure.SurvivalCriterion`), keyed by the command's parameter name [um]."""
+    return {"survival_deformation_um": typer.Option(
+                None, "--survival-deformation-um", help="Survival: the most the chorion may deform at the tear "
+                                                         "[um] (default 45, ours; README)."),
+            "survival_tip_um": typer.Option(
+                None, "--survival-tip-um", help="Survival: the most the needle's tip may go past the target [um] "
+                                                 "(default 5, ours; README).")}
+
+
 def out_dir_option(help: str, default: Optional[str] = None) -> Any:
     """``--out DIR``: created and checked writable as it is parsed, so that a run's results are
     never computed and then lost to an unwritable directory."""

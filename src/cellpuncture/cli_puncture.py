@@ -12,11 +12,12 @@ from rich.markup import escape
 from rich.table import Table
 
 from .cli_common import (console, format_value, out_dir_option, pitch_mm_option, print_figures, print_json,
-                         rule_options, seed_option, setting_options)
+                         rule_options, seed_option, setting_options, survival_options)
 from .plant.catalogue import DEFAULT_PLANT
 
 _SETTINGS = setting_options()
 _RULES = rule_options()
+_SURVIVAL = survival_options()
 _SENSOR_FILE = typer.Option(None, "--sensor-file",
                             help="Force sensor file (TOML): a lab's own flexure, bridge and ADC (`cellpuncture "
                                  "sensor --template` writes the built-in one; default: built in).")
@@ -67,12 +68,8 @@ def puncture_cmd(
                                               help="Embryo file (TOML): chorion mechanics per stage "
                                                    "(`cellpuncture embryos --template` writes the built-in one)."),
     sensor_file: Optional[str] = _SENSOR_FILE,
-    survival_deformation_um: Optional[float] = typer.Option(
-        None, "--survival-deformation-um", help="Survival: the most the chorion may deform at the tear [um] "
-                                                 "(default 45, ours; README)."),
-    survival_tip_um: Optional[float] = typer.Option(
-        None, "--survival-tip-um", help="Survival: the most the needle's tip may go past the target [um] "
-                                         "(default 5, ours; README)."),
+    survival_deformation_um: Optional[float] = _SURVIVAL["survival_deformation_um"],
+    survival_tip_um: Optional[float] = _SURVIVAL["survival_tip_um"],
     force_limit_mn: Optional[float] = _SETTINGS["force_limit_mn"],
     travel_limit_um: Optional[float] = _SETTINGS["travel_limit_um"],
     past_target_limit_um: Optional[float] = _SETTINGS["past_target_limit_um"],

@@ -13,7 +13,7 @@ from rich.markup import escape
 from typer.exceptions import Exit
 
 from .cli_common import (console, out_dir_option, out_file_option, pitch_mm_option, print_figures, print_json,
-                         rule_options, seed_option, setting_options)
+                         rule_options, seed_option, setting_options, survival_options)
 from .core.errors import CellpunctureError, ConfigError
 from .hardware.rig import BACKENDS, DEVICE_BACKENDS, MANIPULATORS, load_rig
 from .plant.catalogue import DEFAULT_PLANT
@@ -23,6 +23,7 @@ RIG_PUNCTURE_CONDITIONS = "hil"
 
 _SETTINGS = setting_options()
 _RULES = rule_options()
+_SURVIVAL = survival_options()
 
 NOT_DONE_EXIT = 3
 """``rig puncture``'s exit status when the puncture did not end on target and home (a trip, a safe stop)."""
@@ -81,6 +82,8 @@ def rig_puncture_cmd(
     puncture_timeout_s: Optional[float] = _SETTINGS["puncture_timeout_s"],
     target_depth_um: Optional[float] = _SETTINGS["target_depth_um"],
     approach_speed_um_s: Optional[float] = _SETTINGS["approach_speed_um_s"],
+    survival_deformation_um: Optional[float] = _SURVIVAL["survival_deformation_um"],
+    survival_tip_um: Optional[float] = _SURVIVAL["survival_tip_um"],
     seed: int = seed_option(help="Seed of the force sensor's calibration, the simulated rig's row and noise."),
     max_s: Optional[float] = typer.Option(None, "--max-s", help="Longest one puncture may run before the loop's "
                                                                 "safe stop [s] (default: the longest the settings "
@@ -108,14 +111,17 @@ def rig_puncture_cmd(
     from .hardware.interfaces import ROW_STAGE_TRAVEL_M
     from .plant.sensors import calibrate
     from .puncture.campaign import check_idle_reference, check_way_out, prepare_puncture, sensor_words, task_length_s
-    from .puncture.rig_campaign import check_row, check_trips_in_a_row, row_on_rig, row_summary
+    from .puncture.rig_campaign import check_row, check_trips_in_a_row, line_lost_to, row_on_rig, row_summary
     from .puncture.rig_record import write_rig_figure, write_rig_record
     from .puncture.row_record import ROW_FILE, RowRecorder
+    from .puncture.measure import SurvivalCriterion
     from .puncture.supervisor import PunctureSettings
     from .puncture.options import options_si, options_summary
 
     backend, _, port, rig_cfg = resolve_rig(backend, rig, port, 1000.0)
     cond = check_rig_rate(rig_cfg, rig, "a puncture runs")
+    survival = SurvivalCriterion(**{k: v * 1e-6 for k, v in (("deformation_m", survival_deformation_um),
+                                                             ("tip_overshoot_m", survival_tip_um)) if v is not None})
     check_row(embryos, pitch_mm * 1e-3)
     check_trips_in_a_row(max_trips_in_a_row)
     check_way_out(way_out, way_out_slew, force_slew, way_out_rate, way_out_plan)
@@ -206,16 +212,26 @@ def rig_puncture_cmd(
     lines = recorder.lines if recorder is not None else res.rows()  # the whole row's, a resumed one's too
     if embryos == 1:
         one = res.punctures[0]
-        s = {"backend": backend, **one.summary(), **options_summary(settings)}
+        s = {"backend": backend, **one.summary()}
+        lost = line_lost_to(s, survival)
+        s.update({"survived": not lost, "lost_to": "+".join(lost),
+                  "survival_deformation_um": survival.deformation_m * 1e6,
+                  "survival_tip_um": survival.tip_overshoot_m * 1e6, **options_summary(settings)})
         if backend == "sim":  # what only a simulator knows
+            from .puncture.rig_estimate import simulated_harm
+
             s["simulated_tear_s"] = the_rig.plant.torn_at_s if the_rig.plant.torn_at_s >= 0 else None
+            truth = simulated_harm(the_rig, one)
+            s["simulated_deformation_um"] = None if truth["deformation_m"] is None else truth["deformation_m"] * 1e6
+            s["simulated_tip_overshoot_um"] = (None if truth["tip_overshoot_m"] is None
+                                               else truth["tip_overshoot_m"] * 1e6)
         if out is not None:
             s["record"] = str(write_rig_record(one, Path(out) / "rig_puncture.h5", config))
             s["figure"] = str(write_rig_figure(one, Path(out) / "rig_puncture.png", config))
         title = f"one puncture on the {backend} rig, {mode} mode (um, mN, ms, us)"
     else:
         s = {"backend": backend, "mode": mode, **({"resumed_at": first} if first else {}),
-             **row_summary(lines, embryos, pitch_mm * 1e-3, res.stop_reason), **options_summary(settings)}
+             **row_summary(lines, embryos, pitch_mm * 1e-3, res.stop_reason, survival), **options_summary(settings)}
         if recorder is not None:
             recorder.close(s)
             s["files"] = [*recorder.files, str(recorder.out / ROW_FILE)]

@@ -131,6 +131,11 @@ class PunctureSetup:
     noise_m: float
     delay: int
 
+    @property
+    def flexure_n_per_m(self) -> float:
+        """The force sensor's flexure stiffness [N/m] (``fk`` holds it after the ADC's five arguments)."""
+        return float(self.fk[5])
+
 
 def prepare_puncture(emb: EmbryoParams, settings: PunctureSettings = PunctureSettings(), *,
                      plant: str | PlantConfig = DEFAULT_PLANT, conditions: str = "sim",

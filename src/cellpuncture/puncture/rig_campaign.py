@@ -27,6 +27,7 @@ from ..core.stats import rate_ci
 from ..hardware.loop import LOOP_FAULTS, fault_reason
 from ..plant.contact import check_pitch
 from .campaign import MAX_TASK_S, PunctureSetup
+from .measure import SURVIVAL_CRITERIA, SurvivalCriterion, survival_lost_to
 from .rig_loop import RigPuncture, puncture_on_rig
 from .row_record import interrupt_after
 
@@ -54,14 +55,38 @@ class RigRow:
         return [embryo_line(self.first + j, p, m, e)
                 for j, (p, m, e) in enumerate(zip(self.punctures, self.moves_s, self.stage_errors_m))]
 
-    def summary(self) -> dict:
-        """The row's figures (the campaign's names where they mean the same)."""
-        return row_summary(self.rows(), self.embryos, self.pitch_m, self.stop_reason)
+    def summary(self, survival: SurvivalCriterion = SurvivalCriterion()) -> dict:
+        """The row's figures (the campaign's names where they mean the same), survival by ``survival``."""
+        return row_summary(self.rows(), self.embryos, self.pitch_m, self.stop_reason, survival)
 
 
-def row_summary(lines: list[dict], embryos: int, pitch_m: float, stop_reason: str) -> dict:
+def survival_summary(lines: list[dict], survival: SurvivalCriterion = SurvivalCriterion()) -> dict:
+    """Survival on a rig by ``survival``, from each line's estimated deformation and tip past the target
+    (:meth:`~cellpuncture.puncture.rig_loop.RigPuncture.harm`; not measured: lost to it, as in a
+    campaign): the rate over the lines judged (a resumed row's lines written before the estimates were,
+    without their keys, are not), with its 95 % interval, and what each criterion lost."""
+    judged = [r for r in lines if "deformation_um" in r and "tip_overshoot_um" in r]
+    lost = [line_lost_to(r, survival) for r in judged]
+    alive = sum(not x for x in lost)
+    return {"survival_deformation_um": survival.deformation_m * 1e6, "survival_tip_um": survival.tip_overshoot_m * 1e6,
+            "survival_judged": len(judged), "survival_rate": alive / len(judged) if judged else None,
+            "survival_rate_ci95": rate_ci(alive, len(judged)) if judged else None,
+            "survival_lost_to": {c: sum(c in x for x in lost) for c in SURVIVAL_CRITERIA}}
+
+
+def line_lost_to(line: dict, survival: SurvivalCriterion = SurvivalCriterion()) -> tuple[str, ...]:
+    """The survival criteria a rig puncture's line (or summary: its ``outcome``, estimated ``deformation_um``
+    and ``tip_overshoot_um``) failed by ``survival`` (empty: survived;
+    :func:`~cellpuncture.puncture.measure.survival_lost_to`)."""
+    d, tip = line.get("deformation_um"), line.get("tip_overshoot_um")
+    return survival_lost_to(line["outcome"], None if d is None else d * 1e-6, None if tip is None else tip * 1e-6,
+                            survival)
+
+
+def row_summary(lines: list[dict], embryos: int, pitch_m: float, stop_reason: str,
+                survival: SurvivalCriterion = SurvivalCriterion()) -> dict:
     """A row's figures from its embryos' lines (:func:`embryo_line`; a resumed row's earlier ones too), the
-    success rate over ``embryos``."""
+    success rate over ``embryos``, survival by ``survival`` (:func:`survival_summary`)."""
     done = [r for r in lines if r["outcome"] == "done"]
     cyc = np.array([r["cycle_s"] for r in lines])
     moves = [r["move_s"] for r in lines if r["move_s"] > 0]  # not the first of a run: it was put there
@@ -75,6 +100,9 @@ def row_summary(lines: list[dict], embryos: int, pitch_m: float, stop_reason: st
             "embryos_per_min": 60.0 * len(lines) / total if total > 0 else None,
             "mean_move_s": float(np.mean(moves)) if moves else 0.0,
             "mean_peak_force_mN": float(np.mean([r["peak_force_mN"] for r in done])) if done else None,
+            **survival_summary(lines, survival),
+            "mean_deformation_um": _mean(done, "deformation_um"),
+            "mean_tip_overshoot_um": _mean(done, "tip_overshoot_um"),
             "max_abs_target_error_um": (float(max(abs(r["target_error_um"]) for r in done)) if done else None),
             "mean_stage_past_target_um": (float(np.mean([r["stage_past_target_um"] for r in done])) if done else None),
             "max_stage_past_target_um": (float(max(r["stage_past_target_um"] for r in done)) if done else None),
@@ -83,6 +111,12 @@ def row_summary(lines: list[dict], embryos: int, pitch_m: float, stop_reason: st
             "overruns": int(sum(r["overruns"] for r in lines)),
             "stale_readings": int(sum(r.get("stale_readings", 0) for r in lines)), "pitch_mm": pitch_m * 1e3,
             "stop_reason": stop_reason}
+
+
+def _mean(lines: list[dict], key: str) -> float | None:
+    """The mean of ``key`` over the lines that have it (``None``: none)."""
+    v = [r[key] for r in lines if r.get(key) is not None]
+    return float(np.mean(v)) if v else None
 
 
 def embryo_line(i: int, p: RigPuncture, move_s: float, stage_error_m: float) -> dict:

@@ -41,8 +41,9 @@ from ..core.errors import ConfigError
 from ..hardware.interfaces import PunctureRig
 from ..hardware.loop import LOOP_FAULTS, LoopSettings, collector_paused, fault_reason, ramp_down, sensor_timeout
 from ..hardware.timing import wait_until
-from .campaign import MAX_TASK_S, PunctureSetup
+from .campaign import MAX_TASK_S, PunctureSetup, _scaled
 from .measure import event_time, outcome_of
+from .rig_estimate import rig_harm
 from .stages import decode_events
 from .supervisor import (N_EVENTS, P_CALOFF, P_CALSCALE, P_FP2F, P_TEXIT, P_TOL, P_TSETTLE, P_X0, P_XCMAX, P_XMAX,
                          S_UF, S_ULAST, puncture_task)
@@ -69,7 +70,10 @@ class RigPuncture:
     0, a tare between them not counted; ``stage`` -1; ``xd`` its reference; ``rho`` and ``fd`` NaN) and
     ``lead_in_overruns`` its late periods (``overruns`` counts the puncture's);
     ``force_offset_n`` the force sensor's offset at rest that its tare removed (0 without one: the
-    log's force is the reading less it, the force the supervisor saw).
+    log's force is the reading less it, the force the supervisor saw); ``flexure_n_per_m`` the sensor's
+    flexure stiffness and ``laser_delay_samples`` the laser's delay, from which the summary estimates
+    the chorion's deformation and the tip past the target (:mod:`~cellpuncture.puncture.rig_estimate`;
+    NaN stiffness: not estimated).
     ``outcome`` is ``done`` (on target and home), ``not_home`` (on target, but the way back ended
     more than 1 um from the start), the reason of the supervisor's trip
     (``force_limit``, ``sensor_fault``, ``watchdog``, ...), or ``safe_stop`` when the loop
@@ -91,6 +95,8 @@ class RigPuncture:
     lead_in_s: float = 0.0
     lead_log: np.ndarray = field(default_factory=lambda: np.zeros((0, len(LOG))))
     lead_in_overruns: int = 0
+    flexure_n_per_m: float = float("nan")
+    laser_delay_samples: int = 0
 
     def __getitem__(self, name: str) -> np.ndarray:
         return self.log[:, LOG.index(name)]
@@ -122,6 +128,7 @@ class RigPuncture:
             out["target_error_um"] = float(y[k_on] - target) * 1e6
             out["stage_past_target_um"] = float(max(0.0, np.max(y[k_rup:k_on + 1]) - target)) * 1e6
         out["home_error_um"] = float(y[-1] - self.start_m) * 1e6 if y.size else None
+        out.update(self.harm())
         lat = self["lateness"] * 1e6
         out["lateness_p99_us"] = float(np.percentile(lat, 99)) if lat.size else 0.0
         out["compute_p99_us"] = float(np.percentile(self["compute"] * 1e6, 99)) if lat.size else 0.0
@@ -134,6 +141,18 @@ class RigPuncture:
         out["stale_readings_in_a_row"] = int(runs.max()) if runs.size else 0
         out["transitions"] = len(self.events)
         return out
+
+    def harm(self) -> dict:
+        """The chorion's deformation at the tear and the tip past the target, estimated from the laser and
+        the force (:func:`~cellpuncture.puncture.rig_estimate.rig_harm`; um, mN; ``None`` where they cannot
+        be), and the force's noise over the approach."""
+        est = {"deformation_m": None, "tip_overshoot_m": None, "force_noise_n": None}
+        if np.isfinite(self.flexure_n_per_m) and self.log.shape[0]:
+            est = rig_harm(self["t"], self["y"], self["f"], self.events, flexure_n_per_m=self.flexure_n_per_m,
+                           laser_delay_samples=self.laser_delay_samples, target_depth_m=self.target_depth_m)
+        return {"deformation_um": _scaled(est["deformation_m"], 1e6),
+                "tip_overshoot_um": _scaled(est["tip_overshoot_m"], 1e6),
+                "force_noise_mN": _scaled(est["force_noise_n"], 1e3)}
 
 
 class _NoStart(Exception):
@@ -375,7 +394,8 @@ def puncture_on_rig(rig: PunctureRig, setup: PunctureSetup, *, realtime: bool, t
     lead_log[:, 0] -= lead.periods * T  # it ends where the approach starts, at 0
     lead_log[:, 2] -= offset  # the force as the supervisor's (the tare after it)
     return RigPuncture(log[:k], events, outcome, safe, reason, clock.overruns if clock is not None else 0, 1.0 / T,
-                       target_depth_m, x0, ramp, offset, lead.periods * T, lead_log, lead.overruns)
+                       target_depth_m, x0, ramp, offset, lead.periods * T, lead_log, lead.overruns,
+                       setup.flexure_n_per_m, setup.delay)
 
 
 def _tare(rig, u_hold: float, T: float, timeout: float, realtime: bool) -> float:

@@ -102,7 +102,8 @@ class PuncturePlant:
         Seed of the laser's and the ADC's noise.
 
     Attributes (SI): ``x``, ``tip`` (stage and needle tip), ``torn_at_s`` (the chorion's tear,
-    -1 while intact; the simulator's truth, which a rig cannot know), ``t``.
+    -1 while intact; the simulator's truth, which a rig cannot know), ``tip_at_tear_m`` (where the tip
+    was as the chorion tore, within its sub-step; NaN while intact), ``t``.
     """
 
     def __init__(self, plant: PlantConfig, dt: float, embryo: EmbryoParams, *,
@@ -147,6 +148,12 @@ class PuncturePlant:
         else:
             self.ek = replace(embryo, surface_m=self.x_start + embryo.surface_m).kernel_args()
         self.torn_at_s = -1.0
+        self.tip_at_tear_m = float("nan")
+
+    @property
+    def surface_m(self) -> float:
+        """Where the embryo under the needle has its surface [m] (infinity: none)."""
+        return float(self.ek[5])
 
     def sample(self) -> tuple[float, float, float]:
         """The readings at the start of this period: the laser [m] (delayed), the ADC's counts held
@@ -163,9 +170,11 @@ class PuncturePlant:
     def advance(self, volts: float) -> None:
         """Hold the command ``volts`` [V] through the amplifier over one period."""
         u = float(amplifier_output(volts, self.up, *self.ak))
-        self.x, self.v, self.h, self.tip, self.tip_v, self.torn_at_s, _, _ = puncture_plant_period(
+        self.x, self.v, self.h, self.tip, self.tip_v, self.torn_at_s, tear_y, _ = puncture_plant_period(
             self.x, self.v, self.h, self.up, u, self.tip, self.tip_v, self.torn_at_s, self.t, self.hsub,
             self.nsub, self.pk, self.ek, self.ks, self.cs, self.mn)
+        if tear_y == tear_y:  # (not NaN: it tore this period)
+            self.tip_at_tear_m = float(tear_y)
         self.up = u
         self.t += self.dt
 
@@ -244,6 +253,7 @@ class _RowStage:
             self.rig.write(self.rig.u0)
         self.y = y
         self.rig.plant.load(None if self.row is None else self.row.at(y))
+        self.rig._truth.clear()  # (the last embryo's)
 
     def position(self) -> tuple[float, float, float]:
         return 0.0, self.y, 0.0
@@ -292,13 +302,24 @@ class PunctureSimRig:
         self.displacement = _Reading(self, 0)
         self.force = _Reading(self, 1)
         self._sample = None
+        self._truth: dict[float, tuple[float, float]] = {}
 
     def _sampled(self):
         if self._sample is None:
             y, counts, conv_t = self.plant.sample()
             t = self.clock.now()
             self._sample = ((y, t), (float(self.calibration.force(counts)), conv_t))
+            self._truth[t] = (self.plant.x, self.plant.tip)
         return self._sample
+
+    def truth(self, t_reading) -> tuple[np.ndarray, np.ndarray]:
+        """The stage and the needle's tip [m] the simulator had as it sampled at the rig clock's times
+        ``t_reading`` (a rig log's laser timestamps), since the embryo under the needle came there; NaN
+        at a time it did not sample. What only a simulator knows (a rig estimates it:
+        :mod:`~cellpuncture.puncture.rig_estimate`)."""
+        nan = (float("nan"), float("nan"))
+        xt = np.array([self._truth.get(float(t), nan) for t in np.atleast_1d(t_reading)], float).reshape(-1, 2)
+        return xt[:, 0], xt[:, 1]
 
     def write(self, volts: float) -> None:
         """Apply ``volts`` over the next period and advance the plant (sampled first if not yet)."""
