@@ -559,14 +559,23 @@ def test_no_embryo_under_the_needle_is_the_no_contact_trip():
 
 def test_a_row_on_the_emulator_in_real_time(free_port):
     """Three embryos over UDP, the emulator's stage moving on command: all done, each tear detected within
-    5 ms after it on the emulator's clock. Up to three tries (the machine is shared: a row not all done,
-    or a detection a stall made late; at stop 37 one CI run's row read a tear 7.5 ms after it)."""
+    5 ms after it on the emulator's clock, and each chorion's deformation at the tear, estimated from the
+    laser and the force alone, within 0.6 um of its closed form (rupture force over stiffness; the
+    simulated rig's truth is within 0.05 um of it, the estimate within 0.4 um of that). Up to three
+    tries (the machine is shared: a row not all done, or a detection a stall made late; at stop 37 one CI
+    run's row read a tear 7.5 ms after it)."""
     st, su = _setup()
     cal = calibrate(ForceSensorParams(), seed=1)
+    row = EmbryoRow(resolve_embryos(None), "mixed", seed=7)
+    closed = [row.at(i * 1.5e-3).deformation_at_rupture_m * 1e6 for i in range(3)]
 
     def delays(res, tail):
         tears = _tears_ms(tail)
         return [p.summary()["rupture_reading_rig_clock_s"] - torn * 1e-3 for p, torn in zip(res.punctures, tears)]
+
+    def deformation_errors(res):
+        return [abs(line["deformation_um"] - d) if line["deformation_um"] is not None else np.inf
+                for line, d in zip(res.rows(), closed)]
 
     for attempt in range(3):
         port = free_port()
@@ -577,12 +586,15 @@ def test_a_row_on_the_emulator_in_real_time(free_port):
         finally:
             rig.close()
         tail = emu.communicate(timeout=5)[0]
-        if res.summary()["success_rate"] == 1.0 and all(-1e-3 <= d <= 5e-3 for d in delays(res, tail)):
+        if (res.summary()["success_rate"] == 1.0 and all(-1e-3 <= d <= 5e-3 for d in delays(res, tail))
+                and max(deformation_errors(res)) <= 0.6):
             break
     assert res.summary()["success_rate"] == 1.0, (res.summary(), tail)
     tears = _tears_ms(tail)
     assert len(tears) == 3 and min(tears) > 0, tail
     assert all(-1e-3 <= d <= 5e-3 for d in delays(res, tail)), (delays(res, tail), tail)
+    assert max(deformation_errors(res)) <= 0.6, ([r["deformation_um"] for r in res.rows()], closed)
+    assert res.summary()["survival_judged"] == 3
     assert all(0.2 < m < 0.4 for m in res.moves_s[1:]), res.moves_s  # the move's 0.27 s, in real time
 
 
