@@ -14,8 +14,8 @@ from rich.table import Table
 from .cli_common import (command_group, console, created_dirs, out_dir_option, out_file_option, pitch_mm_option,
                          print_figures, print_json, seed_option)
 from .cli_design import design_app, table_2_3_cmd, table_2_4_cmd
-from .cli_puncture import (detect_rupture_cmd, embryos_cmd, puncture_cmd, reproduce_force_tracking_cmd, sensor_cmd,
-                           reproduce_hybrid_cmd, way_out_cmd)
+from .cli_puncture import (detect_rupture_cmd, embryos_cmd, identify_embryos_cmd, puncture_cmd,
+                           reproduce_force_tracking_cmd, reproduce_hybrid_cmd, sensor_cmd, way_out_cmd)
 from .cli_rig import (embryo_row, open_rig, resolve_rig, rig_calibrate_force_cmd, rig_characterize_cmd, rig_check_cmd,
                       rig_init_cmd, rig_plot_cmd, rig_puncture_cmd)
 from .core.errors import CellpunctureError
@@ -27,7 +27,7 @@ reproduce_app = command_group("Reproduce the book's tables, ours beside the book
 app.add_typer(reproduce_app, name="reproduce")
 experiment_app = command_group("Identification experiments (open loop) on the simulator.")
 app.add_typer(experiment_app, name="experiment")
-identify_app = command_group("Identify the plant from experiment records.")
+identify_app = command_group("Identify the plant from experiment records, or a lab's embryos from its punctures.")
 app.add_typer(identify_app, name="identify")
 hil_app = command_group("The real-time hardware-in-the-loop emulator.")
 app.add_typer(hil_app, name="hil")
@@ -44,6 +44,7 @@ app.command("detect-rupture")(detect_rupture_cmd)
 app.command("way-out")(way_out_cmd)
 reproduce_app.command("force-tracking")(reproduce_force_tracking_cmd)
 reproduce_app.command("hybrid")(reproduce_hybrid_cmd)
+identify_app.command("embryos")(identify_embryos_cmd)
 
 
 

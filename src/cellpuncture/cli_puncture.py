@@ -11,8 +11,8 @@ import typer
 from rich.markup import escape
 from rich.table import Table
 
-from .cli_common import (console, format_value, out_dir_option, pitch_mm_option, print_figures, print_json,
-                         rule_options, seed_option, setting_options, survival_options)
+from .cli_common import (console, format_value, out_dir_option, out_file_option, pitch_mm_option, print_figures,
+                         print_json, rule_options, seed_option, setting_options, survival_options)
 from .plant.catalogue import DEFAULT_PLANT
 
 _SETTINGS = setting_options()
@@ -191,6 +191,90 @@ def embryos_cmd(
     console.print(escape("needs: the approach gap + the deformation at rupture + the mechanism's and the "
                          "sensor's compliance at the rupture force + the target depth, against the stroke "
                          "(d v_max less the hysteresis at 0 V); a puncture that needs more trips and retracts"))
+
+
+def identify_embryos_cmd(
+    row: list[str] = typer.Option(..., "--row", help="STAGE=PATH: a rig row's --out directory or a rig puncture's "
+                                                     "record, its embryos all of that stage (repeat for more "
+                                                     "stages or rows)."),
+    embryo_file: Optional[str] = typer.Option(None, "--embryo-file", help="The embryo file the fit starts from: "
+                                                                          "its other stages, each stage's damping "
+                                                                          "and the common keys kept (default: "
+                                                                          "built in)."),
+    flexure_n_per_mm: Optional[float] = typer.Option(None, "--flexure-n-per-mm",
+                                                     help="The force sensor's flexure [N/mm] (default: what each "
+                                                          "record says; 10 for a record older than stop 38)."),
+    laser_delay_samples: Optional[int] = typer.Option(None, "--laser-delay-samples",
+                                                      help="The laser's delay [samples] (default: what each record "
+                                                           "says; 1 for a record older than stop 38)."),
+    out: Optional[str] = out_file_option(help="Embryo file to write (TOML), for puncture --embryo-file.",
+                                         required=False),
+    as_json: bool = typer.Option(False, "--json", help="Print one JSON object."),
+) -> None:
+    """A lab's embryos from its rig's punctures: each chorion's rupture force and stiffness, and the embryo
+    file they make (the simulator then draws a lab's own embryos)."""
+    import re
+    from pathlib import Path
+
+    from .core.errors import ConfigError
+    from .plant.contact import resolve_embryos
+    from .puncture.detection import trace_paths
+    from .puncture.embryo_fit import fit_embryos, record_chorion
+
+    if flexure_n_per_mm is not None and not 0.0 < flexure_n_per_mm <= 1e5:
+        raise ConfigError(f"--flexure-n-per-mm = {flexure_n_per_mm!r} is out of range (valid: 0 < value <= 1e5)")
+    if laser_delay_samples is not None and not 0 <= laser_delay_samples <= 1000:
+        raise ConfigError(f"--laser-delay-samples = {laser_delay_samples!r} is out of range (valid: 0..1000)")
+    base = resolve_embryos(embryo_file)
+    chorions: dict[str, list] = {}
+    measured, skipped = [], []
+    for spec in row:
+        stage, sep, path = spec.partition("=")
+        if not sep or not re.fullmatch(r"[A-Za-z][A-Za-z0-9_-]*", stage) or not path:
+            raise ConfigError(f"--row = {spec!r} is not STAGE=PATH (valid: e.g. --row gastrula=out/row; a stage "
+                              f"name of letters, digits, - and _)")
+        for p in trace_paths([path]):
+            c = record_chorion(p, flexure_n_per_m=None if flexure_n_per_mm is None else flexure_n_per_mm * 1e3,
+                               laser_delay_samples=laser_delay_samples)
+            if c is None:
+                skipped.append(str(p))
+                continue
+            chorions.setdefault(stage, []).append(c)
+            measured.append({"stage": stage, "source": str(p), "rupture_force_mN": c.rupture_force_n * 1e3,
+                             "stiffness_n_per_mm": c.stiffness_n_per_m * 1e-3, "deformation_um": c.deformation_m * 1e6,
+                             "loading_readings": c.loading_readings})
+    for spec in row:  # a stage none of whose records measured a chorion
+        stage = spec.partition("=")[0]
+        chorions.setdefault(stage, [])
+    model = fit_embryos(chorions, base)
+    obj = {"base": base.source, "rupture_cv": model.rupture_cv, "stiffness_cv": model.stiffness_cv,
+           "stages": {name: {"embryos": len(chorions[name]), "rupture_force_mN": model.stages[name][0] * 1e3,
+                             "stiffness_n_per_mm": model.stages[name][1] * 1e-3,
+                             "damping_ns_per_m": model.stages[name][2]} for name in chorions},
+           "punctures": measured, "not_measured": skipped, "embryo_file": None}
+    if out is not None:
+        try:
+            rows = ", ".join(row)
+            Path(out).write_text(f"# fitted by 'cellpuncture identify embryos' from {len(measured)} punctures "
+                                 f"({rows}); the rest from {base.source}\n" + model.to_toml(), encoding="utf-8")
+        except OSError as exc:
+            raise ConfigError(f"--out = '{out}': cannot write ({exc.strerror})") from None
+        obj["embryo_file"] = out
+    if as_json:
+        print_json(obj)
+        return
+    t = Table(title=f"embryos fitted from {len(measured)} punctures ({len(skipped)} not measured); lognormal "
+                    f"spread {model.rupture_cv:.3g} (force), {model.stiffness_cv:.3g} (stiffness)", show_edge=False)
+    for label in ("stage", "embryos", "tears at [mN]", "k [N/mm]", "c [N s/m] (kept)"):
+        t.add_column(escape(label), justify="left" if label == "stage" else "right")
+    for name, v in obj["stages"].items():
+        t.add_row(escape(name), str(v["embryos"]), f"{v['rupture_force_mN']:.4g}", f"{v['stiffness_n_per_mm']:.4g}",
+                  f"{v['damping_ns_per_m']:.4g}")
+    console.print(t)
+    if out is not None:
+        print(f"wrote {out} (puncture --embryo-file {out})")
+    else:
+        sys.stdout.write(model.to_toml())
 
 
 def sensor_cmd(

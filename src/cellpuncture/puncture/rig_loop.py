@@ -145,14 +145,16 @@ class RigPuncture:
     def harm(self) -> dict:
         """The chorion's deformation at the tear and the tip past the target, estimated from the laser and
         the force (:func:`~cellpuncture.puncture.rig_estimate.rig_harm`; um, mN; ``None`` where they cannot
-        be), and the force's noise over the approach."""
+        be), the force's noise over the approach, and the flexure and laser delay they took."""
         est = {"deformation_m": None, "tip_overshoot_m": None, "force_noise_n": None}
         if np.isfinite(self.flexure_n_per_m) and self.log.shape[0]:
             est = rig_harm(self["t"], self["y"], self["f"], self.events, flexure_n_per_m=self.flexure_n_per_m,
                            laser_delay_samples=self.laser_delay_samples, target_depth_m=self.target_depth_m)
         return {"deformation_um": _scaled(est["deformation_m"], 1e6),
                 "tip_overshoot_um": _scaled(est["tip_overshoot_m"], 1e6),
-                "force_noise_mN": _scaled(est["force_noise_n"], 1e3)}
+                "force_noise_mN": _scaled(est["force_noise_n"], 1e3),
+                "flexure_N_per_mm": self.flexure_n_per_m * 1e-3 if np.isfinite(self.flexure_n_per_m) else None,
+                "laser_delay_samples": self.laser_delay_samples}
 
 
 class _NoStart(Exception):
