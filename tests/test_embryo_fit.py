@@ -134,6 +134,18 @@ def test_identify_embryos_refuses_bad_input_in_one_line(tmp_path, capsys, args, 
     assert message in err and "Traceback" not in err and len(err.strip().splitlines()) == 1
 
 
+def test_a_simulated_rows_records_are_fitted_only_as_their_own_stage(tmp_path, capsys):
+    """A sim-backend row's records say its --stage: labelled as another, or a mixed row as one stage, refused."""
+    row_dir = tmp_path / "row"
+    assert main(["rig", "puncture", "--embryos", "3", "--stage", "mixed", "--seed", "4", "--out", str(row_dir),
+                 "--json"]) == 0
+    capsys.readouterr()
+    assert main(["identify", "embryos", "--row", f"gastrula={row_dir}"]) == 2
+    err = capsys.readouterr().err
+    assert "its row was punctured as --stage mixed (a simulated row), not gastrula" in err
+    assert "a mixed row holds every stage" in err
+
+
 def test_too_few_punctures_for_a_stage_is_refused(tmp_path, capsys):
     row_dir = tmp_path / "row"
     assert main(["rig", "puncture", "--embryos", "2", "--seed", "4", "--out", str(row_dir), "--json"]) == 0

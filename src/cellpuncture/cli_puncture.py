@@ -239,6 +239,10 @@ def identify_embryos_cmd(
             if c is None:
                 skipped.append(str(p))
                 continue
+            if c.row_stage is not None and c.row_stage != stage:
+                mixed = "; a mixed row holds every stage: one row per stage" if c.row_stage == "mixed" else ""
+                raise ConfigError(f"{p}: its row was punctured as --stage {c.row_stage} (a simulated row), not "
+                                  f"{stage} (valid: --row {c.row_stage}=PATH{mixed})")
             chorions.setdefault(stage, []).append(c)
             measured.append({"stage": stage, "source": str(p), "rupture_force_mN": c.rupture_force_n * 1e3,
                              "stiffness_n_per_mm": c.stiffness_n_per_m * 1e-3, "deformation_um": c.deformation_m * 1e6,

@@ -41,13 +41,16 @@ MIN_PUNCTURES = 3
 @dataclass(frozen=True)
 class Chorion:
     """One chorion as a rig measured it (SI): ``rupture_force_n``, ``stiffness_n_per_m``,
-    ``deformation_m`` (at the tear), ``loading_readings`` (the stiffness' readings), ``source``."""
+    ``deformation_m`` (at the tear), ``loading_readings`` (the stiffness' readings), ``source``, and
+    ``row_stage``, the stage its record says the row was (a simulated row's ``--stage``; ``None``: a rig's,
+    which does not know)."""
 
     rupture_force_n: float
     stiffness_n_per_m: float
     deformation_m: float
     loading_readings: int
     source: str = ""
+    row_stage: str | None = None
 
 
 def chorion_of(t: np.ndarray, laser_m: np.ndarray, force_n: np.ndarray, events: list, *, flexure_n_per_m: float,
@@ -115,8 +118,9 @@ def record_chorion(path: str | Path, *, flexure_n_per_m: float | None = None,
     k = flexure_n_per_m if flexure_n_per_m is not None else summary.get("flexure_N_per_mm", 10.0) * 1e3
     d = laser_delay_samples if laser_delay_samples is not None else summary.get("laser_delay_samples", 1)
     keep = t >= 0.0  # the approach on (the lead-in's periods come first, at t < 0)
-    return chorion_of(t[keep], y[keep], f[keep], events, flexure_n_per_m=float(k), laser_delay_samples=int(d),
-                      source=str(p))
+    c = chorion_of(t[keep], y[keep], f[keep], events, flexure_n_per_m=float(k), laser_delay_samples=int(d),
+                   source=str(p))
+    return None if c is None else replace(c, row_stage=attrs["config"].get("stage"))
 
 
 def fit_embryos(chorions: dict[str, list[Chorion]], base: EmbryoModel) -> EmbryoModel:
