@@ -166,3 +166,26 @@ def test_rig_puncture_prints_the_estimates_beside_the_simulators_truth(capsys):
     assert main(["rig", "puncture", "--survival-tip-um", "-1"]) == 2
     err = capsys.readouterr().err
     assert "--survival-tip-um = -1 um is out of range" in err and "Traceback" not in err
+
+
+def test_the_figure_draws_the_estimated_tip_and_surface_from_the_record_as_from_the_puncture(tmp_path):
+    """The record keeps what the estimates took (flexure, laser delay), so its figure's tip and surface are the
+    puncture's own: the same arrays from the record as from the log, the surface the estimate's."""
+    from cellpuncture.puncture.rig_record import _estimates, plot_rig_record, write_rig_figure, write_rig_record
+    from cellpuncture.records import read_record
+    from cellpuncture.puncture.rig_loop import LOG
+
+    (res, _), = _row("hybrid", 1)
+    rec = write_rig_record(res, tmp_path / "p.h5", {"backend": "sim"})
+    rows = res.record_log
+    live = _estimates({n: rows[:, j] for j, n in enumerate(LOG)}, res.events, res.flexure_n_per_m * 1e-3, 1)
+    sig, _, attrs = read_record(rec)
+    summary = json.loads(attrs["summary"])
+    back = _estimates(sig, attrs["config"]["events"], summary["flexure_N_per_mm"], summary["laser_delay_samples"])
+    np.testing.assert_array_equal(live[0], back[0])
+    on = rows[:, 0] >= 0
+    harm = rig_harm(rows[on, 0], rows[on, 1], rows[on, 2], res.events, flexure_n_per_m=res.flexure_n_per_m,
+                    laser_delay_samples=1, target_depth_m=0.0)
+    assert live[1] == back[1] == harm["surface_m"] and 10e-6 < live[1] < 40e-6
+    assert write_rig_figure(res, tmp_path / "p.png", {}).stat().st_size > 10_000
+    assert plot_rig_record(rec).stat().st_size > 10_000

@@ -8,6 +8,7 @@ import matplotlib
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
 
 from ..core.results import Run  # noqa: E402
 
@@ -207,10 +208,12 @@ RIG_STAGES = ("lead-in", "approach", "puncture", "positioning", "exit", "done", 
 """The stage axis of :func:`plot_rig_puncture`, from -1 (the lead-in) up."""
 
 
-def plot_rig_puncture(sig: dict, path: str | Path, *, title: str = "", events: list | None = None) -> Path:
+def plot_rig_puncture(sig: dict, path: str | Path, *, title: str = "", events: list | None = None,
+                      tip: np.ndarray | None = None, surface_m: float | None = None) -> Path:
     """One puncture on a rig, from its log or its record (SI: ``t``, ``y``, ``xd``, ``f``, ``fd``, ``u``,
-    ``rho``, ``stage``; a lead-in at ``t`` < 0): force, laser and reference, voltage, weight factor,
-    stage, each transition a dotted line (``events``: the record's ``{"t_s", "to"}``)."""
+    ``rho``, ``stage``; a lead-in at ``t`` < 0): force, laser and reference (and the needle's tip and the
+    chorion's surface as the rig estimates them, where given: ``tip`` per sample, ``surface_m``), voltage,
+    weight factor, stage, each transition a dotted line (``events``: the record's ``{"t_s", "to"}``)."""
     t = sig["t"]
     fig, ax = plt.subplots(5, 1, figsize=(8, 10), sharex=True)
     ax[0].plot(t, sig["f"] * 1e3, lw=0.7, label="measured")
@@ -218,6 +221,10 @@ def plot_rig_puncture(sig: dict, path: str | Path, *, title: str = "", events: l
     ax[0].set_ylabel("force [mN]")
     ax[1].plot(t, sig["y"] * 1e6, lw=0.8, label="laser")
     ax[1].plot(t, sig["xd"] * 1e6, "k--", lw=0.6, label="reference")
+    if tip is not None:
+        ax[1].plot(t, tip * 1e6, lw=0.6, label="tip (estimated)")
+    if surface_m is not None:
+        ax[1].axhline(surface_m * 1e6, color="0.4", lw=0.5, ls="--", label="chorion surface (estimated)")
     ax[1].set_ylabel("x [um]")
     ax[2].plot(t, sig["u"], lw=0.8)
     ax[2].set_ylabel("u [V]")
