@@ -12,7 +12,7 @@ from cellpuncture.hardware.backends.sim import EmbryoRow, PunctureSimRig
 from cellpuncture.plant.catalogue import get_plant
 from cellpuncture.plant.contact import DEFAULT_EMBRYOS, load_embryo_model, resolve_embryos
 from cellpuncture.puncture.campaign import prepare_puncture
-from cellpuncture.puncture.embryo_fit import Chorion, chorion_of, fit_embryos, record_chorion
+from cellpuncture.puncture.embryo_fit import Chorion, chorion_of, fit_embryos, record_chorion, trace_chorion
 from cellpuncture.puncture.rig_campaign import row_on_rig
 from cellpuncture.puncture.supervisor import PunctureSettings
 from cellpuncture.sim.conditions import get_conditions
@@ -152,3 +152,32 @@ def test_too_few_punctures_for_a_stage_is_refused(tmp_path, capsys):
     capsys.readouterr()
     assert main(["identify", "embryos", "--row", f"gastrula={row_dir}"]) == 2
     assert "stage 'gastrula': 2 punctures that tore and were measured (valid: at least 3" in capsys.readouterr().err
+
+
+def test_a_trace_from_any_rig_gives_the_same_chorion_as_the_record(tmp_path, capsys):
+    """A CSV of t, f_mN, y_um per puncture (another rig's, its force 2 mN off zero): the supervisor's own rule
+    finds the contact and the rupture, the approach's median tares it, and the chorion is the record's (the
+    stiffness to 1e-4, the rupture force to the tare's 0.05 mN); three such traces fit from the command."""
+    res, embryos = _rig_row("gastrula", 3, mode="position")
+    paths = []
+    for i, p in enumerate(res.punctures):
+        path = tmp_path / f"trace{i}.csv"
+        np.savetxt(path, np.column_stack([p["t"], p["f"] * 1e3 + 2.0, p["y"] * 1e6]), delimiter=",",
+                   header="t,f_mN,y_um", comments="")
+        paths.append(path)
+        rec = chorion_of(p["t"], p["y"], p["f"], p.events, flexure_n_per_m=1e4, laser_delay_samples=1)
+        tr = trace_chorion(path, flexure_n_per_m=1e4, laser_delay_samples=1)
+        assert tr.stiffness_n_per_m == pytest.approx(rec.stiffness_n_per_m, rel=1e-4)
+        assert tr.rupture_force_n == pytest.approx(rec.rupture_force_n, abs=0.05e-3)
+        assert tr.stiffness_n_per_m == pytest.approx(embryos[i].stiffness_n_per_m, rel=5e-3)
+    args = [a for path in paths for a in ("--row", f"gastrula={path}")]
+    assert main(["identify", "embryos", *args, "--laser-delay-samples", "1", "--json"]) == 0
+    obj = json.loads(capsys.readouterr().out)
+    assert obj["stages"]["gastrula"]["embryos"] == 3
+    k = np.exp(np.mean(np.log([e.stiffness_n_per_m for e in embryos])))
+    assert obj["stages"]["gastrula"]["stiffness_n_per_mm"] * 1e3 == pytest.approx(k, rel=5e-3)
+    bare = tmp_path / "bare.csv"
+    bare.write_text("t,f_mN\n0,0\n0.001,0\n")
+    assert main(["identify", "embryos", "--row", f"gastrula={bare}"]) == 2
+    err = capsys.readouterr().err
+    assert "y_um" in err and len(err.strip().splitlines()) == 1

@@ -194,19 +194,22 @@ def embryos_cmd(
 
 
 def identify_embryos_cmd(
-    row: list[str] = typer.Option(..., "--row", help="STAGE=PATH: a rig row's --out directory or a rig puncture's "
-                                                     "record, its embryos all of that stage (repeat for more "
-                                                     "stages or rows)."),
+    row: list[str] = typer.Option(..., "--row", help="STAGE=PATH: a rig row's --out directory, a rig puncture's "
+                                                     "record, or a trace from any rig (CSV t,f_mN,y_um or .mat: "
+                                                     "one puncture), its embryos all of that stage (repeat for "
+                                                     "more stages, rows or traces)."),
     embryo_file: Optional[str] = typer.Option(None, "--embryo-file", help="The embryo file the fit starts from: "
                                                                           "its other stages, each stage's damping "
                                                                           "and the common keys kept (default: "
                                                                           "built in)."),
     flexure_n_per_mm: Optional[float] = typer.Option(None, "--flexure-n-per-mm",
                                                      help="The force sensor's flexure [N/mm] (default: what each "
-                                                          "record says; 10 for a record older than stop 38)."),
+                                                          "record says; 10 for a trace, or a record older than "
+                                                          "stop 38)."),
     laser_delay_samples: Optional[int] = typer.Option(None, "--laser-delay-samples",
                                                       help="The laser's delay [samples] (default: what each record "
-                                                           "says; 1 for a record older than stop 38)."),
+                                                           "says; 1 for a record older than stop 38, 0 for a "
+                                                           "trace)."),
     out: Optional[str] = out_file_option(help="Embryo file to write (TOML), for puncture --embryo-file.",
                                          required=False),
     as_json: bool = typer.Option(False, "--json", help="Print one JSON object."),
@@ -219,7 +222,7 @@ def identify_embryos_cmd(
     from .core.errors import ConfigError
     from .plant.contact import resolve_embryos
     from .puncture.detection import trace_paths
-    from .puncture.embryo_fit import fit_embryos, record_chorion
+    from .puncture.embryo_fit import fit_embryos, record_chorion, trace_chorion
 
     if flexure_n_per_mm is not None and not 0.0 < flexure_n_per_mm <= 1e5:
         raise ConfigError(f"--flexure-n-per-mm = {flexure_n_per_mm!r} is out of range (valid: 0 < value <= 1e5)")
@@ -234,8 +237,12 @@ def identify_embryos_cmd(
             raise ConfigError(f"--row = {spec!r} is not STAGE=PATH (valid: e.g. --row gastrula=out/row; a stage "
                               f"name of letters, digits, - and _)")
         for p in trace_paths([path]):
-            c = record_chorion(p, flexure_n_per_m=None if flexure_n_per_mm is None else flexure_n_per_mm * 1e3,
-                               laser_delay_samples=laser_delay_samples)
+            if p.suffix.lower() in (".h5", ".hdf5"):
+                c = record_chorion(p, flexure_n_per_m=None if flexure_n_per_mm is None else flexure_n_per_mm * 1e3,
+                                   laser_delay_samples=laser_delay_samples)
+            else:  # a trace from any rig: t, f_mN, y_um
+                c = trace_chorion(p, flexure_n_per_m=(10.0 if flexure_n_per_mm is None else flexure_n_per_mm) * 1e3,
+                                  laser_delay_samples=laser_delay_samples or 0)
             if c is None:
                 skipped.append(str(p))
                 continue

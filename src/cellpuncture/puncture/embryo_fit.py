@@ -123,6 +123,42 @@ def record_chorion(path: str | Path, *, flexure_n_per_m: float | None = None,
     return None if c is None else replace(c, row_stage=attrs["config"].get("stage"))
 
 
+TRACE_COLUMNS = ("t", "f_mN", "y_um")
+"""A trace from any rig (CSV columns, or MATLAB variables): time [s], force [mN], stage position [um]."""
+
+
+def trace_chorion(path: str | Path, *, flexure_n_per_m: float, laser_delay_samples: int = 0,
+                  settings=None) -> Chorion | None:
+    """The chorion of a trace from any rig (a CSV with columns ``t, f_mN, y_um`` or a ``.mat`` with those
+    variables: one puncture, the approach first): the contact and the rupture found by the supervisor's
+    own rule (:func:`~cellpuncture.puncture.detection.detect_rupture`, the stage's position its drop
+    gate's; ``settings``: :class:`~cellpuncture.puncture.supervisor.PunctureSettings`, default its own),
+    the force tared by its median over the readings before the contact.
+
+    Raises
+    ------
+    ConfigError
+        One line for an unreadable file or one without the columns.
+    """
+    from ..core.files import read_columns
+    from .detection import detect_rupture
+    from .supervisor import PunctureSettings
+
+    arr = read_columns(path, TRACE_COLUMNS, min_rows=2)
+    t, f, y = arr[:, 0], arr[:, 1] * 1e-3, arr[:, 2] * 1e-6
+    st = (PunctureSettings() if settings is None else settings)
+    st = replace(st, drop_gate_stiffness_n_per_m=flexure_n_per_m)
+    found = detect_rupture(t, f, st, source=str(path), y_m=y)
+    if found.contact_s is None or found.rupture_s is None:
+        return None
+    k_c = int(np.searchsorted(t, found.contact_s - 1e-12))
+    if k_c >= MIN_LOADING_READINGS:
+        f = f - float(np.median(f[:k_c]))
+    events = [{"t_s": found.contact_s, "reason": "contact"}, {"t_s": found.rupture_s, "reason": "rupture"}]
+    return chorion_of(t, y, f, events, flexure_n_per_m=flexure_n_per_m, laser_delay_samples=laser_delay_samples,
+                      source=str(path))
+
+
 def fit_embryos(chorions: dict[str, list[Chorion]], base: EmbryoModel) -> EmbryoModel:
     """The embryo model of these stages' chorions: each stage's medians (geometric means), the two spreads
     pooled over them; the base model's other stages, each stage's damping (the base's, or 0.3 N s/m for a
@@ -157,5 +193,5 @@ def fit_embryos(chorions: dict[str, list[Chorion]], base: EmbryoModel) -> Embryo
                    source="fitted")
 
 
-__all__ = ["Chorion", "chorion_of", "record_chorion", "fit_embryos", "LOADING_BAND", "MIN_PUNCTURES",
-           "MIN_LOADING_READINGS"]
+__all__ = ["Chorion", "chorion_of", "record_chorion", "trace_chorion", "fit_embryos", "TRACE_COLUMNS", "LOADING_BAND",
+           "MIN_PUNCTURES", "MIN_LOADING_READINGS"]
