@@ -189,3 +189,14 @@ def test_the_figure_draws_the_estimated_tip_and_surface_from_the_record_as_from_
     assert live[1] == back[1] == harm["surface_m"] and 10e-6 < live[1] < 40e-6
     assert write_rig_figure(res, tmp_path / "p.png", {}).stat().st_size > 10_000
     assert plot_rig_record(rec).stat().st_size > 10_000
+
+
+def test_a_row_on_a_rig_notes_the_embryos_its_estimates_lose_to_the_tip(capsys):
+    """Hybrid's blended way out at a 10 um target at 1 ms: the rig's own estimates lose the row to the tip,
+    and the row says so under its table, as a campaign does (at the default 20 um, no note)."""
+    assert main(["rig", "puncture", "--embryos", "3", "--stage", "mixed", "--seed", "7",
+                 "--target-depth-um", "10"]) == 0
+    out = capsys.readouterr().out
+    assert "note (estimated from the laser and the force): hybrid mode: 3 of the 3 done" in " ".join(out.split())
+    assert main(["rig", "puncture", "--embryos", "3", "--stage", "mixed", "--seed", "7"]) == 0
+    assert "note" not in capsys.readouterr().out

@@ -107,6 +107,7 @@ def rig_puncture_cmd(
     """
     from pathlib import Path
 
+    from .cli_puncture import survival_note
     from .core.config import resolve_plant
     from .hardware.interfaces import ROW_STAGE_TRAVEL_M
     from .plant.sensors import calibrate
@@ -240,6 +241,9 @@ def rig_puncture_cmd(
         print_json(s)
     else:
         print_figures(title, s, skip=("files",))
+        if embryos > 1 and survival_note(s):  # the estimates' tip, judged as a campaign's
+            console.print(escape(survival_note(s).replace("note: ", "note (estimated from the laser and the force): ",
+                                                          1)))
         if embryos == 1:
             for e in res.punctures[0].events:
                 print(f"  {e['t_s'] * 1e3:8.1f} ms  {e['from']} -> {e['to']}  ({e['reason']})")
