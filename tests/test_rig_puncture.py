@@ -920,7 +920,7 @@ def test_rig_puncture_cli_on_the_sim_backend(capsys, tmp_path):
     (("--seed", "-1"), "--seed = -1"),
     (("--way-out", "fast"), "--way-out = 'fast' is not valid (valid: blend, lq)"),
     (("--idle-reference", "ahead"), "--idle-reference = 'ahead' is not valid (valid: approach, stage, never-ahead)"),
-    (("--way-out-slew", "500"), "--way-out-slew = 500.0 V/s limits the LQ way out (valid: with --way-out lq"),
+    (("--way-out-slew", "0"), "--way-out-slew = 0.0 V/s is out of range (valid: 0 < slew < inf)"),
     (("--way-out-rate", "5000"), "--way-out-rate = 5000.0 V/s is the LQ way out's cost (valid: with --way-out lq"),
     (("--way-out", "lq", "--way-out-rate", "0"), "--way-out-rate = 0.0 V/s is out of range (valid: 0 < rate < inf)"),
     (("--force-slew", "0"), "--force-slew = 0.0 V/s is out of range (valid: 0 < slew < inf)"),

@@ -211,8 +211,15 @@ def test_the_lq_way_out_slew_limit_bounds_each_change_and_the_observer_predicts_
         _lq(max_step_v=0.0)
     with pytest.raises(ConfigError, match=r"way_out_slew_v_per_s = -1.0 V/s is out of range"):
         PunctureSettings(way_out="lq", way_out_slew_v_per_s=-1.0)
-    with pytest.raises(ConfigError, match="limits the LQ way out, not way_out 'blend'"):
-        PunctureSettings(way_out_slew_v_per_s=1000.0)
+    # another way out takes the limit too (a clamp from the detection until on target), at a 1 ms step only
+    from cellpuncture.plant.contact import embryo
+    from cellpuncture.puncture.campaign import prepare_puncture
+    from cellpuncture.puncture.supervisor import P_OSLEW
+    blend = PunctureSettings(way_out_slew_v_per_s=1000.0)
+    assert prepare_puncture(embryo("gastrula"), blend, conditions="hil").sp[P_OSLEW] == 1000.0
+    assert prepare_puncture(embryo("gastrula"), PunctureSettings(), conditions="hil").sp[P_OSLEW] == 0.0
+    with pytest.raises(ConfigError, match="limits way_out 'blend' only at a step of 1 ms or longer"):
+        prepare_puncture(embryo("gastrula"), blend, conditions="sim")
 
 
 def test_lq_way_out_rejects_what_it_cannot_model():
@@ -397,8 +404,8 @@ def test_puncture_cli_way_out_reaches_the_supervisor(capsys):
                  "--json"]) == 0
     s = json.loads(capsys.readouterr().out)
     assert s["way_out_slew_V_per_s"] == 1000.0 and s["max_way_out_voltage_step_V"] <= 1.0 + 0.002
-    for argv, msg in ((["--way-out-slew", "1000"], "--way-out-slew = 1000.0 V/s limits the LQ way out (valid: "
-                                                   "with --way-out lq, not 'blend')"),
+    for argv, msg in ((["--way-out-slew", "1000"], "--way-out-slew = 1000.0 V/s with --way-out blend is for a 1 ms "
+                                                   "loop: at the 0.1 ms step it winds the position law up"),
                       (["--way-out", "lq", "--way-out-slew", "-5"], "--way-out-slew = -5.0 V/s is out of range "
                                                                     "(valid: 0 < slew < inf)")):
         assert main(["puncture", "--embryos", "2", *argv]) != 0
@@ -496,3 +503,39 @@ def test_a_trip_while_the_lq_way_out_has_the_command_retracts_home(fault):
     assert r.events[i]["t_s"] == pytest.approx(k * 1e-4, abs=1e-9) and r.events[-1]["to"] == "tripped"
     assert r.run["x"][-1] == pytest.approx(s.x_start_m, abs=1e-6)
     assert np.all(r.run["u"] <= 120) and np.all(r.run["u"] >= 0)
+
+
+@pytest.mark.slow
+def test_a_slew_limited_hard_switch_brakes_a_shallow_target_at_1_ms_with_half_position_modes_steps(capsys):
+    """At a 10 um target under ``hil`` (100 embryos of seed 7), the hard switch with its command limited to
+    15 V a sample from the detection until on target: no change above 15 V where position mode's reach 32 V,
+    the tip nearer the target than position mode's (0.46 against 0.92 um, the paired interval below 0), every
+    embryo done and survival no lower; without the limit it steps by 36 V."""
+    assert main(["puncture", "--embryos", "100", "--stage", "mixed", "--seed", "7", "--conditions", "hil",
+                 "--target-depth-um", "10", "--mode", "hard-switch", "--way-out-slew", "15000", "--compare",
+                 "position", "--json"]) == 0
+    d = json.loads(capsys.readouterr().out)
+    mine, pos = d["summaries"]["hard-switch"], d["summaries"]["position"]
+    assert mine["max_way_out_voltage_step_V"] <= 15.0 + 0.004 < 30.0 < pos["max_way_out_voltage_step_V"]  # (the DAC)
+    tip = d["paired"]["position"]["tip_overshoot_um"]
+    assert tip["verdict"] == "less" and tip["ci"][1] < 0.0, tip
+    assert mine["outcomes"] == {"done": 100} and mine["survival_rate"] >= pos["survival_rate"]
+
+
+def test_the_way_out_slew_limit_on_the_blend_holds_and_changes_nothing_before_the_detection():
+    """Hybrid's blend at 1 ms with a 2 V a sample limit: each change from the detection until on target within
+    it (the unlimited blend steps by 5 V there), and the command before the detection the unlimited one's."""
+    from cellpuncture.plant.contact import embryo
+    from cellpuncture.puncture.campaign import puncture_one
+    from cellpuncture.puncture.measure import event_time
+
+    free = puncture_one(embryo("gastrula"), settings=PunctureSettings(), conditions="hil", seed=3)
+    lim = puncture_one(embryo("gastrula"), settings=PunctureSettings(way_out_slew_v_per_s=2000.0), conditions="hil",
+                       seed=3)
+    assert free.outcome == lim.outcome == "done"
+    det, on = event_time(lim.events, "rupture"), event_time(lim.events, "on_target")
+    t = lim.run["t"]
+    k0, k1 = int(np.searchsorted(t, det - 1e-12)) - 1, int(np.searchsorted(t, on - 1e-12))
+    assert np.max(np.abs(np.diff(lim.run["u"][k0:k1 + 1]))) <= 2.0 + 0.004  # (and the 16-bit DAC's 1.8 mV step)
+    assert np.max(np.abs(np.diff(free.run["u"][k0:k1 + 1]))) > 4.0
+    np.testing.assert_array_equal(lim.run["u"][:k0 + 1], free.run["u"][:k0 + 1])

@@ -37,8 +37,10 @@ def puncture_cmd(
     way_out: str = typer.Option("blend", "--way-out", help="After the rupture: blend (the book's hand-back) | "
                                                            "lq (the LQ way out; README)."),
     way_out_slew: Optional[float] = typer.Option(None, "--way-out-slew",
-                                                 help="The LQ way out's slew limit [V/s] (its command changes by at "
-                                                      "most this times the step a sample; default: none)."),
+                                                 help="The way out's slew limit [V/s]: the command changes by at "
+                                                      "most this times the step a sample (the LQ way out's "
+                                                      "within its law; any other way out's from the rupture's "
+                                                      "detection until on target; README; default: none)."),
     way_out_rate: Optional[float] = typer.Option(None, "--way-out-rate",
                                                  help="The LQ way out's cost: a voltage change at this rate costs "
                                                       "as much as 1 um off the plan [V/s] (default 250; larger "

@@ -64,8 +64,9 @@ def rig_puncture_cmd(
     force_law: str = typer.Option("tde-pid-force", "--force-law", help="tde-pid-force | pid-force"),
     way_out: str = typer.Option("blend", "--way-out", help="After the rupture: blend (the book's hand-back) | "
                                                            "lq (the LQ way out; as 'puncture --way-out')."),
-    way_out_slew: Optional[float] = typer.Option(None, "--way-out-slew", help="The LQ way out's slew limit "
-                                                                              "[V/s] (default: none)."),
+    way_out_slew: Optional[float] = typer.Option(None, "--way-out-slew", help="The way out's slew limit [V/s] "
+                                                                              "(as 'puncture --way-out-slew'; "
+                                                                              "default: none)."),
     way_out_rate: Optional[float] = typer.Option(None, "--way-out-rate", help="The LQ way out's cost's rate "
                                                                               "scale [V/s] (default 250; as "
                                                                               "'puncture --way-out-rate')."),

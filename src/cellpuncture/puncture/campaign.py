@@ -177,6 +177,11 @@ def prepare_puncture(emb: EmbryoParams, settings: PunctureSettings = PunctureSet
     cond = get_conditions(conditions)
     model = resolve_plant(plant)
     true = cond.apply(model)
+    slewed = settings.way_out != "lq" and settings.way_out_slew_v_per_s is not None
+    if slewed and cond.dt_s < SLEW_MIN_STEP_S * (1 - 1e-9):
+        raise ConfigError(f"way_out_slew_v_per_s = {settings.way_out_slew_v_per_s!r} V/s limits way_out "
+                          f"{settings.way_out!r} only at a step of 1 ms or longer (valid: conditions 'hil', or way_out "
+                          f"'lq'; at {cond.dt_s:g} s it winds the position law up)")
     if settings.force_limit_n > sensor.reads_n:
         raise ConfigError(f"force_limit_n = {settings.force_limit_n!r} N is beyond what the force sensor reads "
                           f"(valid: <= {sensor.reads_n:.6g} N, its rated range or its ADC's full scale, the less)")
@@ -323,8 +328,8 @@ class CampaignSpec:
         After the rupture: ``blend`` (the book's hand-back, (8.1)) or ``lq`` (the LQ way out,
         :attr:`PunctureSettings.way_out`).
     way_out_slew_v_per_s : float or None
-        The LQ way out's slew limit [V/s] (:attr:`PunctureSettings.way_out_slew_v_per_s`);
-        ``None``: none.
+        The way out's slew limit [V/s] (:attr:`PunctureSettings.way_out_slew_v_per_s`: the LQ way out's
+        within its law, any other's from the detection until on target); ``None``: none.
     embryo_file : str or None
         An embryo file (:func:`~cellpuncture.plant.contact.load_embryo_model`: chorion mechanics
         per stage and their variation); ``None``: the built-in embryos.
@@ -462,9 +467,8 @@ class CampaignSpec:
         from .supervisor import FORCE_LAWS
         if self.force_law not in FORCE_LAWS:
             raise ConfigError(f"--force-law = {self.force_law!r} is not valid (valid: {', '.join(FORCE_LAWS)})")
-        get_conditions(self.conditions)
         check_way_out(self.way_out, self.way_out_slew_v_per_s, self.force_slew_v_per_s, self.way_out_rate_v_per_s,
-                      self.way_out_plan)
+                      self.way_out_plan, dt_s=get_conditions(self.conditions).dt_s)
         check_idle_reference(self.idle_reference)
         check_pitch(self.pitch_m)
         move_duration(self.pitch_m, self.stage_speed_m_per_s)
@@ -472,17 +476,26 @@ class CampaignSpec:
                       sensor_range_n=sensor.reads_n, sensor=sensor_words(self.sensor_file))
 
 
+SLEW_MIN_STEP_S = 1e-3
+"""A way out other than the LQ one is slew-limited only at a control step this long or longer [s]: at
+0.1 ms a limit winds the position law up (stop 38: 100 embryos of seed 7 in hybrid mode at 7000 V/s,
+96 past the target; position mode at 20 000 V/s, 63), where at 1 ms every limit measured kept every
+embryo done."""
+
+
 def check_way_out(way_out: str, way_out_slew_v_per_s: float | None, force_slew_v_per_s: float | None,
-                  way_out_rate_v_per_s: float | None = None, way_out_plan: str = "stage") -> None:
+                  way_out_rate_v_per_s: float | None = None, way_out_plan: str = "stage",
+                  dt_s: float | None = None) -> None:
     """The way out, the two slew limits and the LQ way out's rate scale and plan as the CLI names them
     (``--way-out``, ``--way-out-slew``, ``--force-slew``, ``--way-out-rate`` [V/s], ``--way-out-plan``),
     checked: an unknown way out or plan, a limit or scale that is not positive and finite, or the LQ
-    way out's limit, scale or other plan without the LQ way out is refused naming the option, its
-    value and what is valid."""
+    way out's scale or other plan without the LQ way out is refused naming the option, its value and
+    what is valid (the way out's slew limit applies to any way out:
+    :attr:`~cellpuncture.puncture.supervisor.PunctureSettings.way_out_slew_v_per_s`)."""
     from .supervisor import WAY_OUT_PLANS, WAY_OUTS
     if way_out not in WAY_OUTS:
         raise ConfigError(f"--way-out = {way_out!r} is not valid (valid: {', '.join(WAY_OUTS)})")
-    for option, value, word, what in (("--way-out-slew", way_out_slew_v_per_s, "slew", "limits the LQ way out"),
+    for option, value, word, what in (("--way-out-slew", way_out_slew_v_per_s, "slew", None),
                                       ("--force-slew", force_slew_v_per_s, "slew", None),
                                       ("--way-out-rate", way_out_rate_v_per_s, "rate", "is the LQ way out's cost")):
         if value is None:
@@ -491,6 +504,11 @@ def check_way_out(way_out: str, way_out_slew_v_per_s: float | None, force_slew_v
             raise ConfigError(f"{option} = {value!r} V/s is out of range (valid: 0 < {word} < inf)")
         if what is not None and way_out != "lq":
             raise ConfigError(f"{option} = {value!r} V/s {what} (valid: with --way-out lq, not {way_out!r})")
+    if (dt_s is not None and dt_s < SLEW_MIN_STEP_S * (1 - 1e-9) and way_out != "lq"
+            and way_out_slew_v_per_s is not None):
+        raise ConfigError(f"--way-out-slew = {way_out_slew_v_per_s!r} V/s with --way-out {way_out} is for a 1 ms "
+                          f"loop: at the {dt_s * 1e3:g} ms step it winds the position law up (README, shallow "
+                          f"targets; valid: --conditions hil, or --way-out lq)")
     if way_out_plan not in WAY_OUT_PLANS:
         raise ConfigError(f"--way-out-plan = {way_out_plan!r} is not valid (valid: {', '.join(WAY_OUT_PLANS)})")
     if way_out_plan != "stage" and way_out != "lq":

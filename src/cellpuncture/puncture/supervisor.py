@@ -77,7 +77,8 @@ P_LQ = P_WAYOUT + 1  # its parameters, N_LQ of them
 P_FSLEW = P_LQ + N_LQ  # the force law's slew limit [V/s] (0: none)
 P_XPAST = P_FSLEW + 1  # the trip's margin past the target after the rupture [m]
 P_GATE = P_XPAST + 1  # the drop gate's stiffness [N/m] (0: off; PunctureSettings.drop_gate)
-N_PARAMS = P_GATE + 1
+P_OSLEW = P_GATE + 1  # the command's slew limit from the detection until on target [V/s] (0: none; not the LQ's)
+N_PARAMS = P_OSLEW + 1
 
 # state slots
 (S_STAGE, S_RHO, S_TSTAGE, S_FPEAK, S_FCONTACT, S_TCONTACT, S_MX0, S_MV0, S_MX1, S_MT, S_MT0, S_XRUP,
@@ -272,8 +273,13 @@ class PunctureSettings:
         The LQ way out's cost: a position error of the first costs as much as a voltage change at
         the second rate [m, V/s] (250 V/s: 25 mV a 0.1 ms sample, 0.25 V a 1 ms one).
     way_out_slew_v_per_s : float or None
-        The LQ way out's slew limit: its command changes by at most this rate times the step a
-        sample [V/s] (7000 V/s: 0.7 V a 0.1 ms sample, 7 V a 1 ms one); ``None``: no limit.
+        The way out's slew limit [V/s] (7000 V/s: 0.7 V a 0.1 ms sample, 7 V a 1 ms one); ``None``: no
+        limit. The LQ way out's command changes by at most this rate times the step a sample, a limit
+        its law knows; any other way out's command (the blend's, position mode's, the hard switch's)
+        is clamped to it from the rupture's detection until on target, the position law told the
+        voltage applied (since stop 38: at a 10 um target under ``hil`` the hard switch limited to
+        12 V a sample brakes the lurch nearer the target than position mode with under half its
+        steps; README, *Shallow targets*). A retract after a trip is never limited.
     force_slew_v_per_s : float or None
         The force law's slew limit: its output changes by at most this rate times its step (the
         control step; PID on the held reading: the sensor's period) [V/s]; ``None``: no limit.
@@ -352,9 +358,6 @@ class PunctureSettings:
             if not 0.0 < self.way_out_slew_v_per_s < float("inf"):
                 raise ConfigError(f"way_out_slew_v_per_s = {self.way_out_slew_v_per_s!r} V/s is out of range "
                                   "(valid: 0 < slew < inf, or None for no limit)")
-            if self.way_out != "lq":
-                raise ConfigError(f"way_out_slew_v_per_s = {self.way_out_slew_v_per_s!r} V/s limits the LQ way "
-                                  f"out, not way_out {self.way_out!r} (valid: with way_out 'lq')")
         if self.force_slew_v_per_s is not None and not 0.0 < self.force_slew_v_per_s < float("inf"):
             raise ConfigError(f"force_slew_v_per_s = {self.force_slew_v_per_s!r} V/s is out of range "
                               "(valid: 0 < slew < inf, or None for no limit)")
@@ -406,6 +409,7 @@ class PunctureSettings:
         p[P_UNLOAD] = 1.0 if self.unload_held_force else 0.0
         p[P_PREDICT] = self.force_observer_gain if self.predicts_force() else 0.0
         p[P_FSLEW] = 0.0 if self.force_slew_v_per_s is None else self.force_slew_v_per_s
+        p[P_OSLEW] = 0.0 if self.way_out_slew_v_per_s is None or self.way_out == "lq" else self.way_out_slew_v_per_s
         p[P_TABLE:P_WAYOUT] = TRANSITIONS.ravel()
         return p
 
@@ -824,6 +828,11 @@ def puncture_task(sp, ss, pp, ps, fp, fs, ym, counts, fresh, late, tr, t, dt, si
         # the LQ way out has the command to the target and on the exit (the position law runs
         # beside it on the applied voltage, and takes over a retract after a trip)
         u = lq_way_out_step(sp[P_LQ:P_LQ + N_LQ], ss[S_LQ:S_LQ + N_LQS], ym, xd, vd, pp[7], pp[8])
+    elif stage == 2 and sp[P_OSLEW] > 0.0:
+        # any other way out slew-limited from the detection until on target (the laws told the
+        # voltage applied; a retract after a trip is stage 5, never limited)
+        lim = sp[P_OSLEW] * dt
+        u = clamp(u, ss[S_ULAST] - lim, ss[S_ULAST] + lim)
     ps[S_U] = u
     ss[S_ULAST] = u
     sig[0] = stage
