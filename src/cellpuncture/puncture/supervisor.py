@@ -277,9 +277,10 @@ class PunctureSettings:
         limit. The LQ way out's command changes by at most this rate times the step a sample, a limit
         its law knows; any other way out's command (the blend's, position mode's, the hard switch's)
         is clamped to it from the rupture's detection until on target, the position law told the
-        voltage applied (since stop 38: at a 10 um target under ``hil`` the hard switch limited to
-        12 V a sample brakes the lurch nearer the target than position mode with under half its
-        steps; README, *Shallow targets*). A retract after a trip is never limited.
+        voltage applied, at a step of 1 ms or longer (since stop 38: at a 10 um target under ``hil`` the
+        hard switch limited to 15 V a sample brakes the lurch nearer the target than position mode with
+        under half its steps; README, *A slew-limited hard switch at 1 ms*). A retract after a trip is
+        never limited.
     force_slew_v_per_s : float or None
         The force law's slew limit: its output changes by at most this rate times its step (the
         control step; PID on the held reading: the sensor's period) [V/s]; ``None``: no limit.
