@@ -181,3 +181,26 @@ def test_a_trace_from_any_rig_gives_the_same_chorion_as_the_record(tmp_path, cap
     assert main(["identify", "embryos", "--row", f"gastrula={bare}"]) == 2
     err = capsys.readouterr().err
     assert "y_um" in err and len(err.strip().splitlines()) == 1
+
+
+def test_a_fit_beyond_an_embryo_files_ranges_is_not_written(tmp_path, capsys):
+    """Traces of a chorion stiffer than an embryo file allows (a needle pressed on glass: 150 N/mm): refused in
+    one line naming the key, and no file left."""
+    paths = []
+    for i in range(3):
+        t = np.arange(300) * 1e-3
+        x = 10e-6 + 200e-6 * t
+        k_e, k_f, surface = 150e3 * (1 + 0.01 * i), 1e4, 14e-6
+        tip = np.where(x > surface, (k_f * x + k_e * surface) / (k_f + k_e), x)
+        f = k_f * (x - tip)
+        f[75:] = 0.0  # a tear at 75 ms, near 100 mN
+        f += 0.02e-3 * np.random.default_rng(i).standard_normal(t.size)
+        path = tmp_path / f"glass{i}.csv"
+        np.savetxt(path, np.column_stack([t, f * 1e3, x * 1e6]), delimiter=",", header="t,f_mN,y_um", comments="")
+        paths.append(path)
+    out = tmp_path / "glass.toml"
+    args = [a for p in paths for a in ("--row", f"glass={p}")]
+    assert main(["identify", "embryos", *args, "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert "the fitted embryos are not a valid embryo file, not written" in err and "stiffness_n_per_mm" in err
+    assert not out.exists() and len(err.strip().splitlines()) == 1

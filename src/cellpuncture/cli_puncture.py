@@ -222,7 +222,7 @@ def identify_embryos_cmd(
     from pathlib import Path
 
     from .core.errors import ConfigError
-    from .plant.contact import resolve_embryos
+    from .plant.contact import load_embryo_model, resolve_embryos
     from .puncture.detection import trace_paths
     from .puncture.embryo_fit import fit_embryos, record_chorion, trace_chorion
 
@@ -272,6 +272,11 @@ def identify_embryos_cmd(
                                  f"({rows}); the rest from {base.source}\n" + model.to_toml(), encoding="utf-8")
         except OSError as exc:
             raise ConfigError(f"--out = '{out}': cannot write ({exc.strerror})") from None
+        try:  # what it wrote, read back as a campaign will (a chorion beyond an embryo file's ranges refused)
+            load_embryo_model(out)
+        except ConfigError as exc:
+            Path(out).unlink(missing_ok=True)
+            raise ConfigError(f"the fitted embryos are not a valid embryo file, not written: {exc}") from None
         obj["embryo_file"] = out
     if as_json:
         print_json(obj)
