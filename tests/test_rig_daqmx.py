@@ -677,6 +677,21 @@ def test_tare_keys_are_checked(tmp_path):
             load_rig(p)
 
 
+def test_a_rig_file_says_how_far_its_laser_lags_its_force(tmp_path):
+    """``[displacement] latency_ms``: 1 ms by default (the laws' I/O delay at 1 kHz); given, what the rig
+    puncture's survival estimates undo; out of range refused in one line."""
+    p = tmp_path / "rig.toml"
+    p.write_text(RIG + FORCE)
+    assert load_rig(p).laser_latency_s == 1e-3
+    p.write_text((RIG + FORCE).replace("[displacement]\n", "[displacement]\nlatency_ms = 0.0\n", 1))
+    assert load_rig(p).laser_latency_s == 0.0
+    for bad in ("-1.0", "2000.0", "nan"):
+        p.write_text((RIG + FORCE).replace("[displacement]\n", f"[displacement]\nlatency_ms = {bad}\n", 1))
+        with pytest.raises(ConfigError, match=r"\[displacement\] latency_ms = .* is out of range \(valid: 0 <= "
+                                              r"value <= 1000 ms\)"):
+            load_rig(p)
+
+
 def test_a_device_rig_s_needle_is_its_rig_file_s(tmp_path):
     """``[force] needle_mass_g`` and ``damping_ns_per_m``: by default the built-in sensor's; given, the
     needle observer's and the LQ way out's model of the needle on a device rig (the laws' sensor)."""

@@ -426,6 +426,12 @@ def test_a_puncture_on_the_t7_from_the_cli_trips_safely_with_no_embryo(t7, tmp_p
     assert rc == 3 and s["outcome"] == "no_contact" and s["backend"] == "ljm"
     w = t7.written()
     assert len(w) > 100 and min(w) >= 0.0 and max(w) <= 120.0
+    assert s["laser_delay_samples"] == 1 and s["flexure_N_per_mm"] == 10.0 and s["deformation_um"] is None
+    late = tmp_path / "t7_late.toml"  # a laser 3 ms behind the force: the survival estimates undo 3 samples
+    late.write_text((RIG + FORCE).replace("[displacement]\n", "[displacement]\nlatency_ms = 3.0\n", 1))
+    assert "latency_ms = 3.0" in late.read_text()
+    assert main(["rig", "puncture", "--rig", str(late), "--json"]) == 3
+    assert json.loads(capsys.readouterr().out)["laser_delay_samples"] == 3
     rc = main(["rig", "puncture", "--rig", str(p), "--embryos", "3"])
     err = capsys.readouterr().err
     assert rc == 2 and err.count("\n") == 1 and "Traceback" not in err, err

@@ -183,6 +183,10 @@ def rig_puncture_cmd(
     row = embryo_row(stage, embryo_file, seed, pitch_mm, first=first)
     setup = prepare_puncture(row.at(0.0), settings, plant=model, conditions=cond.name, sensor=sensor,
                              seed=seed)
+    if backend in DEVICE_BACKENDS:  # how far its laser lags its force, as its rig file says (the estimates undo it)
+        from dataclasses import replace
+
+        setup = replace(setup, delay=int(round(rig_cfg.laser_latency_s / cond.dt_s)))
     if backend == "sim":
         from .hardware.backends.sim import PunctureSimRig
 

@@ -22,6 +22,7 @@ Example (the book's rig: NI PCI-6229, a gain-12 amplifier, a Keyence laser)::
     input_v_max = 10.0
     scale_um_per_v = 10.0      # the sensor's analog output [um/V]
     offset_um = 0.0
+    latency_ms = 1.0           # how far its reading lags the force's: undone by the survival estimates (default 1)
 
     [force]                    # optional
     channel = "Dev1/ai1"
@@ -115,7 +116,7 @@ _SCHEMA = {
                  "gain": (float, False), "input_offset_v": (float, False), "v_min": (float, False),
                  "v_max": (float, False)},
     "displacement": {"channel": (str, False), "input_v_min": (float, False), "input_v_max": (float, False),
-                     "scale_um_per_v": (float, False), "offset_um": (float, False)},
+                     "scale_um_per_v": (float, False), "offset_um": (float, False), "latency_ms": (float, False)},
     "force": {"channel": (str, True), "input_v_min": (float, False), "input_v_max": (float, False),
               "scale_mn_per_v": (float, True), "tare_ms": (float, False), "max_tare_mn": (float, False),
               "flexure_n_per_mm": (float, False), "needle_mass_g": (float, False),
@@ -327,6 +328,7 @@ class RigConfig:
     force_flexure_n_per_m: float = 1.0e4  # the built-in sensor's flexure and needle (ForceSensorParams; tested)
     force_needle_mass_kg: float = 2.0e-3
     force_damping_ns_per_m: float = 0.18
+    laser_latency_s: float = 1e-3  # how far the laser's reading lags the force's (the survival estimates undo it)
     hil_port: int = 47000
     stage: StageConfig | None = None
     ljm_connection: str = "USB"
@@ -426,6 +428,7 @@ def parse_rig(text: str, src: str = "rig file") -> RigConfig:
                ai_v_max=g("displacement", "input_v_max", 10.0),
                m_per_v=g("displacement", "scale_um_per_v", 10.0) * 1e-6,
                offset_m=g("displacement", "offset_um", 0.0) * 1e-6,
+               laser_latency_s=g("displacement", "latency_ms", RigConfig.laser_latency_s * 1e3) * 1e-3,
                force_channel=g("force", "channel", None), force_v_min=g("force", "input_v_min", -10.0),
                force_v_max=g("force", "input_v_max", 10.0), n_per_v=g("force", "scale_mn_per_v", 0.0) * 1e-3,
                force_tare_s=g("force", "tare_ms", 50.0) * 1e-3, force_max_tare_n=g("force", "max_tare_mn", 20.0) * 1e-3,
@@ -464,6 +467,8 @@ def parse_rig(text: str, src: str = "rig file") -> RigConfig:
                                    *_sensor_ranges()):
         if ("force", k) in v:
             _in_range(src, "force", k, v[("force", k)], lo, lo_in, hi, unit)
+    if ("displacement", "latency_ms") in v:
+        _in_range(src, "displacement", "latency_ms", v[("displacement", "latency_ms")], 0.0, True, 1000.0, "ms")
     cfg["trip_limits"] = _trips(v, src)
     if not (1 <= cfg["hil_port"] <= 65535):
         raise ConfigError(f"{src}: [hil] port = {cfg['hil_port']!r} is out of range (valid: 1..65535)")

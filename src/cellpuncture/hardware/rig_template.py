@@ -36,6 +36,7 @@ input_v_min = -10.0        # the DAQ input's span [V] (within +/-10 V)
 input_v_max = 10.0
 scale_um_per_v = 10.0      # the sensor's [um/V]
 offset_um = 0.0
+latency_ms = 1.0           # how far its reading lags the force's (rig puncture's survival estimates undo it)
 """
 
 _DAQMX_FORCE = """
@@ -64,6 +65,7 @@ input_v_min = -10.0        # its span [V]: the T7's smallest range holding it is
 input_v_max = 10.0
 scale_um_per_v = 10.0      # the sensor's [um/V]
 offset_um = 0.0
+latency_ms = 1.0           # how far its reading lags the force's (rig puncture's survival estimates undo it)
 
 [ljm]
 connection = "USB"         # USB | ETHERNET | WIFI | ANY
