@@ -238,6 +238,7 @@ def identify_embryos_cmd(
         if not sep or not re.fullmatch(r"[A-Za-z][A-Za-z0-9_-]*", stage) or not path:
             raise ConfigError(f"--row = {spec!r} is not STAGE=PATH (valid: e.g. --row gastrula=out/row; a stage "
                               f"name of letters, digits, - and _)")
+        fitted = chorions.setdefault(stage, [])  # (a stage none of whose records measured a chorion: refused)
         for p in trace_paths([path]):
             if p.suffix.lower() in (".h5", ".hdf5"):
                 c = record_chorion(p, flexure_n_per_m=None if flexure_n_per_mm is None else flexure_n_per_mm * 1e3,
@@ -252,13 +253,10 @@ def identify_embryos_cmd(
                 mixed = "; a mixed row holds every stage: one row per stage" if c.row_stage == "mixed" else ""
                 raise ConfigError(f"{p}: its row was punctured as --stage {c.row_stage} (a simulated row), not "
                                   f"{stage} (valid: --row {c.row_stage}=PATH{mixed})")
-            chorions.setdefault(stage, []).append(c)
+            fitted.append(c)
             measured.append({"stage": stage, "source": str(p), "rupture_force_mN": c.rupture_force_n * 1e3,
                              "stiffness_n_per_mm": c.stiffness_n_per_m * 1e-3, "deformation_um": c.deformation_m * 1e6,
                              "loading_readings": c.loading_readings})
-    for spec in row:  # a stage none of whose records measured a chorion
-        stage = spec.partition("=")[0]
-        chorions.setdefault(stage, [])
     model = fit_embryos(chorions, base)
     obj = {"base": base.source, "rupture_cv": model.rupture_cv, "stiffness_cv": model.stiffness_cv,
            "stages": {name: {"embryos": len(chorions[name]), "rupture_force_mN": model.stages[name][0] * 1e3,

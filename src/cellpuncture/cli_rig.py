@@ -220,9 +220,7 @@ def rig_puncture_cmd(
         one = res.punctures[0]
         s = {"backend": backend, **one.summary()}
         lost = line_lost_to(s, survival)
-        s.update({"survived": not lost, "lost_to": "+".join(lost),
-                  "survival_deformation_um": survival.deformation_m * 1e6,
-                  "survival_tip_um": survival.tip_overshoot_m * 1e6, **options_summary(settings)})
+        s.update({"survived": not lost, "lost_to": "+".join(lost), **survival.summary(), **options_summary(settings)})
         if backend == "sim":  # what only a simulator knows
             from .puncture.rig_estimate import simulated_harm
 
@@ -246,9 +244,9 @@ def rig_puncture_cmd(
         print_json(s)
     else:
         print_figures(title, s, skip=("files",))
-        if embryos > 1 and survival_note(s):  # the estimates' tip, judged as a campaign's
-            console.print(escape(survival_note(s).replace("note: ", "note (estimated from the laser and the force): ",
-                                                          1)))
+        note = survival_note(s) if embryos > 1 else None  # the estimates' tip, judged as a campaign's
+        if note:
+            console.print(escape(note.replace("note: ", "note (estimated from the laser and the force): ", 1)))
         if embryos == 1:
             for e in res.punctures[0].events:
                 print(f"  {e['t_s'] * 1e3:8.1f} ms  {e['from']} -> {e['to']}  ({e['reason']})")

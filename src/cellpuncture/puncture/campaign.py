@@ -177,8 +177,7 @@ def prepare_puncture(emb: EmbryoParams, settings: PunctureSettings = PunctureSet
     cond = get_conditions(conditions)
     model = resolve_plant(plant)
     true = cond.apply(model)
-    slewed = settings.way_out != "lq" and settings.way_out_slew_v_per_s is not None
-    if slewed and cond.dt_s < SLEW_MIN_STEP_S * (1 - 1e-9):
+    if slew_winds_up(settings.way_out, settings.way_out_slew_v_per_s, cond.dt_s):
         raise ConfigError(f"way_out_slew_v_per_s = {settings.way_out_slew_v_per_s!r} V/s limits way_out "
                           f"{settings.way_out!r} only at a step of 1 ms or longer (valid: conditions 'hil', or way_out "
                           f"'lq'; at {cond.dt_s:g} s it winds the position law up)")
@@ -483,6 +482,12 @@ SLEW_MIN_STEP_S = 1e-3
 embryo done."""
 
 
+def slew_winds_up(way_out: str, way_out_slew_v_per_s: float | None, dt_s: float) -> bool:
+    """Whether a way out's slew limit is one refused at this control step (:data:`SLEW_MIN_STEP_S`): any
+    limit but the LQ way out's, at a step shorter than 1 ms."""
+    return way_out != "lq" and way_out_slew_v_per_s is not None and dt_s < SLEW_MIN_STEP_S * (1 - 1e-9)
+
+
 def check_way_out(way_out: str, way_out_slew_v_per_s: float | None, force_slew_v_per_s: float | None,
                   way_out_rate_v_per_s: float | None = None, way_out_plan: str = "stage",
                   dt_s: float | None = None) -> None:
@@ -504,8 +509,7 @@ def check_way_out(way_out: str, way_out_slew_v_per_s: float | None, force_slew_v
             raise ConfigError(f"{option} = {value!r} V/s is out of range (valid: 0 < {word} < inf)")
         if what is not None and way_out != "lq":
             raise ConfigError(f"{option} = {value!r} V/s {what} (valid: with --way-out lq, not {way_out!r})")
-    if (dt_s is not None and dt_s < SLEW_MIN_STEP_S * (1 - 1e-9) and way_out != "lq"
-            and way_out_slew_v_per_s is not None):
+    if dt_s is not None and slew_winds_up(way_out, way_out_slew_v_per_s, dt_s):
         raise ConfigError(f"--way-out-slew = {way_out_slew_v_per_s!r} V/s with --way-out {way_out} is for a 1 ms "
                           f"loop: at the {dt_s * 1e3:g} ms step it winds the position law up (README, shallow "
                           f"targets; valid: --conditions hil, or --way-out lq)")
@@ -686,8 +690,7 @@ def summarize(results: list[PunctureResult], spec: CampaignSpec) -> dict:
             "stage_speed_mm_per_s": _scaled(spec.stage_speed_m_per_s, 1e3),
             "stage_move_s": stage_move_time(spec.pitch_m, spec.stage_speed_m_per_s),
             **options_summary(settings),
-            "survival_deformation_um": survival.deformation_m * 1e6,
-            "survival_tip_um": survival.tip_overshoot_m * 1e6,
+            **survival.summary(),
             "success_rate": len(ok) / len(rows), "survival_rate": sum(r["survived"] for r in rows) / len(rows),
             "success_rate_ci95": rate_ci(len(ok), len(rows)),
             "survival_rate_ci95": rate_ci(sum(bool(r["survived"]) for r in rows), len(rows)),

@@ -27,8 +27,7 @@ import numpy as np
 
 from ..core.errors import ConfigError
 from ..plant.contact import EmbryoModel
-from .measure import event_time
-from .rig_estimate import needle_tip, rig_harm
+from .rig_estimate import loading
 
 LOADING_BAND = (0.2, 0.9)
 """The stiffness is fitted over the readings between these fractions of the rupture force."""
@@ -71,15 +70,12 @@ def chorion_of(t: np.ndarray, laser_m: np.ndarray, force_n: np.ndarray, events: 
     source : str
         What the log came from (for the report).
     """
-    harm = rig_harm(t, laser_m, force_n, events, flexure_n_per_m=flexure_n_per_m,
-                    laser_delay_samples=laser_delay_samples, target_depth_m=0.0)
-    rupture = event_time(events, "rupture")
-    if harm["surface_m"] is None or rupture is None:
+    ld = loading(t, laser_m, force_n, events, flexure_n_per_m=flexure_n_per_m, laser_delay_samples=laser_delay_samples)
+    k_s, k_peak = ld["k_surface"], ld["k_peak"]
+    if k_s is None:
         return None
     f = np.asarray(force_n, float)
-    depth = needle_tip(laser_m, f, flexure_n_per_m, laser_delay_samples) - harm["surface_m"]
-    k_det = int(np.searchsorted(np.asarray(t, float), rupture - 1e-12))
-    k_peak = int(np.nanargmax(f[:k_det + 1]))
+    depth = ld["tip"] - ld["tip"][k_s]
     peak = float(f[k_peak])
     lo, hi = LOADING_BAND
     band = np.flatnonzero((f[:k_peak + 1] >= lo * peak) & (f[:k_peak + 1] <= hi * peak) & (depth[:k_peak + 1] > 0))
@@ -88,7 +84,7 @@ def chorion_of(t: np.ndarray, laser_m: np.ndarray, force_n: np.ndarray, events: 
     slope = float(np.polyfit(depth[band], f[band], 1)[0])
     if not slope > 0.0:
         return None
-    return Chorion(peak, slope, float(harm["deformation_m"]), int(band.size), source)
+    return Chorion(peak, slope, float(depth[k_peak]), int(band.size), source)
 
 
 def record_chorion(path: str | Path, *, flexure_n_per_m: float | None = None,
@@ -146,8 +142,7 @@ def trace_chorion(path: str | Path, *, flexure_n_per_m: float, laser_delay_sampl
 
     arr = read_columns(path, TRACE_COLUMNS, min_rows=2)
     t, f, y = arr[:, 0], arr[:, 1] * 1e-3, arr[:, 2] * 1e-6
-    st = (PunctureSettings() if settings is None else settings)
-    st = replace(st, drop_gate_stiffness_n_per_m=flexure_n_per_m)
+    st = replace(PunctureSettings() if settings is None else settings, drop_gate_stiffness_n_per_m=flexure_n_per_m)
     found = detect_rupture(t, f, st, source=str(path), y_m=y)
     if found.contact_s is None or found.rupture_s is None:
         return None

@@ -63,6 +63,12 @@ class SurvivalCriterion:
         if not 0.0 <= t <= SURVIVAL_OVERSHOOT_MAX_M:
             raise ConfigError(f"--survival-tip-um = {t * 1e6:g} um is out of range (valid: 0 <= value <= "
                               f"{SURVIVAL_OVERSHOOT_MAX_M * 1e6:g} um)")
+
+    def summary(self) -> dict:
+        """The criterion as the summaries name it [um]: ``survival_deformation_um``, ``survival_tip_um``."""
+        return {"survival_deformation_um": self.deformation_m * 1e6, "survival_tip_um": self.tip_overshoot_m * 1e6}
+
+
 WINDOW_MARGIN = 5
 """Samples either side of a hand-over that its step measures include."""
 

@@ -68,8 +68,8 @@ def survival_summary(lines: list[dict], survival: SurvivalCriterion = SurvivalCr
     judged = [r for r in lines if "deformation_um" in r and "tip_overshoot_um" in r]
     lost = [line_lost_to(r, survival) for r in judged]
     alive = sum(not x for x in lost)
-    return {"survival_deformation_um": survival.deformation_m * 1e6, "survival_tip_um": survival.tip_overshoot_m * 1e6,
-            "survival_judged": len(judged), "survival_rate": alive / len(judged) if judged else None,
+    return {**survival.summary(), "survival_judged": len(judged),
+            "survival_rate": alive / len(judged) if judged else None,
             "survival_rate_ci95": rate_ci(alive, len(judged)) if judged else None,
             "survival_lost_to": {c: sum(c in x for x in lost) for c in SURVIVAL_CRITERIA}}
 

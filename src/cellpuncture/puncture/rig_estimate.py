@@ -101,13 +101,37 @@ def rig_harm(t: np.ndarray, laser_m: np.ndarray, force_n: np.ndarray, events: li
         without a rupture detected), ``force_noise_n`` (over the approach before the contact; ``None``
         without one).
     """
+    ld = loading(t, laser_m, force_n, events, flexure_n_per_m=flexure_n_per_m,
+                 laser_delay_samples=laser_delay_samples)
+    tip, k_s, k_peak, k_det = ld["tip"], ld["k_surface"], ld["k_peak"], ld["k_detection"]
+    out: dict = {"deformation_m": None, "surface_m": None, "tip_overshoot_m": None,
+                 "force_noise_n": ld["force_noise_n"]}
+    if k_s is not None:
+        out["surface_m"] = float(tip[k_s])
+        out["deformation_m"] = float(tip[k_peak] - tip[k_s])
+    if k_det is not None and k_det < tip.size:
+        target = ld["stage"][k_det] + target_depth_m
+        after = tip[k_det:]
+        if np.isfinite(after).any():
+            out["tip_overshoot_m"] = max(0.0, float(np.nanmax(after)) - float(target))
+    return out
+
+
+def loading(t: np.ndarray, laser_m: np.ndarray, force_n: np.ndarray, events: list, *, flexure_n_per_m: float,
+            laser_delay_samples: int) -> dict:
+    """Where a rig's log loaded the chorion (what :func:`rig_harm` and the embryo fit both measure from):
+    ``stage`` and ``tip`` per sample [m]; ``k_surface``, the sample the chorion's surface is taken at
+    (the last reading before the contact's detection within :data:`ONSET_SIGMAS` of zero), and
+    ``k_peak``, the largest force's from there until the rupture's detection (both ``None`` without a
+    contact and a rupture, or with fewer than :data:`MIN_QUIET_READINGS` quiet readings before the
+    contact); ``k_detection`` (``None``: no rupture); ``force_noise_n`` (``None``: no quiet approach)."""
     t = np.asarray(t, float)
     f = np.asarray(force_n, float)
-    x = stage_m(laser_m, laser_delay_samples)
-    tip = needle_tip(laser_m, f, flexure_n_per_m, laser_delay_samples)
-    out: dict = {"deformation_m": None, "surface_m": None, "tip_overshoot_m": None, "force_noise_n": None}
+    out: dict = {"stage": stage_m(laser_m, laser_delay_samples),
+                 "tip": needle_tip(laser_m, f, flexure_n_per_m, laser_delay_samples),
+                 "k_surface": None, "k_peak": None, "k_detection": None, "force_noise_n": None}
     contact, rupture = event_time(events, "contact"), event_time(events, "rupture")
-    k_det = None if rupture is None else int(np.searchsorted(t, rupture - 1e-12))
+    k_det = out["k_detection"] = None if rupture is None else int(np.searchsorted(t, rupture - 1e-12))
     if contact is not None:
         k_c = int(np.searchsorted(t, contact - 1e-12))
         quiet = f[:k_c]
@@ -115,14 +139,8 @@ def rig_harm(t: np.ndarray, laser_m: np.ndarray, force_n: np.ndarray, events: li
             sigma = out["force_noise_n"] = force_noise_n(quiet)
             within = np.flatnonzero(np.abs(f[:k_c + 1]) <= ONSET_SIGMAS * sigma)
             if within.size and k_det is not None and k_det > within[-1]:
-                surface = out["surface_m"] = float(tip[within[-1]])
-                k_peak = within[-1] + int(np.nanargmax(f[within[-1]:k_det + 1]))
-                out["deformation_m"] = float(tip[k_peak] - surface)
-    if k_det is not None and k_det < t.size:
-        target = x[k_det] + target_depth_m
-        after = tip[k_det:]
-        if np.isfinite(after).any():
-            out["tip_overshoot_m"] = max(0.0, float(np.nanmax(after)) - float(target))
+                out["k_surface"] = k_s = int(within[-1])
+                out["k_peak"] = k_s + int(np.nanargmax(f[k_s:k_det + 1]))
     return out
 
 
@@ -148,4 +166,5 @@ def simulated_harm(rig, puncture) -> dict:
     return out
 
 
-__all__ = ["needle_tip", "stage_m", "force_noise_n", "rig_harm", "simulated_harm", "ONSET_SIGMAS", "MIN_QUIET_READINGS"]
+__all__ = ["needle_tip", "stage_m", "force_noise_n", "rig_harm", "loading", "simulated_harm", "ONSET_SIGMAS",
+           "MIN_QUIET_READINGS"]
